@@ -2,16 +2,23 @@
 
 ``rocket-attitude benchmark [--budget quick|standard|full] --out DIR`` calls :func:`run`:
 
-1. trains the budget's agents (stable-baselines3, :mod:`agents`), several seeds each, two at a
-   time on the machine's two cores; each run keeps its model, config and TensorBoard logs under
-   ``DIR/agents/``, and a rerun resumes what is there;
-2. flies every controller on every flight: both plans (Table 3.1 stepped, Table 7.1 ramped),
-   the nominal flight and a fixed, seeded set of randomized flights
-   (:func:`rocket_env.randomization.evaluation_flights`). The classical controllers are
-   designed for the nominal rocket and flown on every flight, as a real one would be;
+1. trains the budget's agents (stable-baselines3, :mod:`agents`), several seeds each, one job
+   per run; each run keeps its model, config and TensorBoard logs under ``DIR/agents/``;
+2. flies every controller on every flight, one job per controller and plan: both plans
+   (Table 3.1 stepped, Table 7.1 ramped), the nominal flight and a fixed, seeded set of
+   randomized flights (:func:`rocket_env.randomization.evaluation_flights`). The classical
+   controllers are designed for the nominal rocket and flown on every flight, as a real one
+   would be;
 3. writes ``results.json`` (every episode's metrics and the summaries), ``results.md`` (the
    tables) and figures: all controllers on the nominal ramped flight, in the style of the
    thesis's Figs. 6.4 and 6.6, and each metric's mean with its 95 % interval.
+
+The jobs run on a backend (:mod:`experiments.grid`): local processes, two at a time on the
+machine's two cores (default), or Ray tasks on a local instance or a cluster
+(``--backend ray [--address ADDR]``, :mod:`experiments.ray_backend`, ``docs/scaling.md``).
+Each finished job's result is kept in ``DIR/jobs/`` and a rerun skips it; a failing job is
+retried, and one that keeps failing stops the run with its name and error. The same seeds give
+the same tables on either backend.
 
 Statistics: a metric's mean over the episodes of a controller (seeds × flights) with a 95 %
 confidence interval from Student's t (``scipy.stats.t``). Settling time is averaged over the
@@ -22,13 +29,13 @@ every window (DESIGN.md §6; "not settled" is worse than any settling time).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
 import time
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +46,7 @@ import scipy.stats
 import rocket_env  # noqa: F401  (registers RocketAttitude-v0)
 from baselines import CONTROLLERS, atomic_open, make_controller, run_episode
 from baselines.records import package_versions
+from experiments.grid import Backend, Job, LocalBackend, make_backend, run_jobs
 from rocket_env.metrics import THESIS_WINDOWS, Trajectory
 from rocket_env.params import RocketParams
 
@@ -107,49 +115,70 @@ def _agent_name(algo: str, mode: str) -> str:
     return f"{algo.upper()}-{mode}"
 
 
-def _train_one(job: tuple[str, str, int, int, str, bool]) -> dict[str, Any]:
-    """Train one agent in a worker process; returns its run directory and cost."""
-    algo, mode, seed, timesteps, run_dir, progress = job
+def _train_one(algo: str, mode: str, seed: int, timesteps: int, run_dir: str) -> dict[str, Any]:
+    """One training job (a worker process or a Ray task): train, or resume, one agent into
+    ``run_dir``; returns its cost."""
     import torch
 
     from agents.config import default_config
     from agents.train import train
 
-    torch.set_num_threads(1)  # two workers share the two cores
-    config = default_config(algo, mode, seed=seed, total_timesteps=timesteps, progress_bar=progress)
+    torch.set_num_threads(1)  # one CPU per job, and the same arithmetic on every backend
+    config = default_config(algo, mode, seed=seed, total_timesteps=timesteps)
     path = Path(run_dir)
+    # A run interrupted before its job finished (its result file written) resumes here.
     resume = (path / "config.json").exists()
     start = time.perf_counter()
     train(config, path, resume=resume)
     info = json.loads((path / "train_info.json").read_text())
     return {
-        "algo": algo,
-        "mode": mode,
-        "seed": seed,
-        "run_dir": str(path),
         "wall_time_s": info.get("wall_time_s", time.perf_counter() - start),
         "env_steps": info.get("env_steps", timesteps),
     }
 
 
-def train_agents(budget: Budget, out: Path, workers: int = 2) -> list[dict[str, Any]]:
-    """Train every agent of ``budget`` (all seeds) into ``out/agents``; rerun resumes."""
+def train_agents(
+    budget: Budget, out: Path, workers: int = 2, backend: Backend | None = None
+) -> list[dict[str, Any]]:
+    """Train every agent of ``budget`` (all seeds) into ``out/agents``, one job per run.
+
+    A rerun skips the runs whose job finished (``out/jobs/train-*.json``) and resumes the
+    ones interrupted. ``backend`` defaults to local processes, ``workers`` at a time.
+    """
+    backend = backend if backend is not None else LocalBackend(workers)
+    root = out.resolve()  # workers (Ray tasks on other nodes) need absolute paths
+    keys = [(algo, mode, seed) for algo, mode in budget.agents for seed in range(budget.seeds)]
     jobs = [
-        (
-            algo,
-            mode,
-            seed,
-            budget.timesteps[algo],
-            str(out / "agents" / f"{algo}-{mode}-seed{seed}"),
-            False,
+        Job(
+            f"train-{_run_name(algo, mode, seed)}",
+            _train_one,
+            (
+                algo,
+                mode,
+                seed,
+                budget.timesteps[algo],
+                str(root / "agents" / _run_name(algo, mode, seed)),
+            ),
+            {"algo": algo, "mode": mode, "seed": seed, "timesteps": budget.timesteps[algo]},
         )
-        for algo, mode in budget.agents
-        for seed in range(budget.seeds)
+        for algo, mode, seed in keys
     ]
-    if workers <= 1:
-        return [_train_one(job) for job in jobs]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(_train_one, jobs))
+    results = run_jobs(jobs, backend, out / "jobs")
+    return [
+        {
+            "algo": algo,
+            "mode": mode,
+            "seed": seed,
+            "run_dir": str(out / "agents" / _run_name(algo, mode, seed)),
+            "wall_time_s": r["wall_time_s"],
+            "env_steps": r["env_steps"],
+        }
+        for (algo, mode, seed), r in zip(keys, results, strict=True)
+    ]
+
+
+def _run_name(algo: str, mode: str, seed: int) -> str:
+    return f"{algo}-{mode}-seed{seed}"
 
 
 # --- flying -------------------------------------------------------------------------------
@@ -175,34 +204,85 @@ def _fly(
     return traj, {name: m.as_dict() for name, m in metrics.items()}
 
 
+def _fly_one(
+    name: str, seed: int | None, mode: str, plan: str, model: str | None, budget: Budget
+) -> dict[str, Any]:
+    """One evaluation job: a controller (a trained ``model`` if given) on every flight of one
+    plan; returns the episodes and, for the figure, the nominal ramped trajectory."""
+    if model is None:
+        policy: Any = make_controller(name)
+    else:
+        import torch
+
+        from agents.evaluate import ModelPolicy, load_model
+
+        torch.set_num_threads(1)  # as in training: one CPU per job
+        policy = ModelPolicy(load_model(Path(model), action_mode=mode))
+    episodes = []
+    trajectory = None
+    for flight, params in flights(budget):
+        traj, metrics = _fly(policy, mode, plan, params)
+        episodes.append(asdict(Episode(name, plan, flight, seed, metrics)))
+        if plan == "ramped" and flight == "nominal" and seed in (None, 0):
+            trajectory = {f.name: getattr(traj, f.name).tolist() for f in fields(traj)}
+    return {"episodes": episodes, "nominal_trajectory": trajectory}
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def fly_all(
-    budget: Budget, runs: Sequence[Mapping[str, Any]]
+    budget: Budget,
+    runs: Sequence[Mapping[str, Any]],
+    out: Path,
+    backend: Backend | None = None,
 ) -> tuple[list[Episode], dict[str, Trajectory]]:
-    """Fly every controller on every flight of both plans.
+    """Fly every controller on every flight of both plans, one job per controller and plan.
 
-    Returns the episodes and, for the figure, each controller's nominal ramped trajectory
-    (seed 0 for agents).
+    Returns the episodes, in the order controllers × plans × flights, and, for the figure,
+    each controller's nominal ramped trajectory (seed 0 for agents). A rerun skips the jobs
+    that finished (``out/jobs/fly-*.json``) for the same flights and the same model file.
+    ``backend`` defaults to local processes, two at a time.
     """
-    from agents.evaluate import ModelPolicy, load_model
-
+    backend = backend if backend is not None else LocalBackend()
+    # What the flights are, not only their names: a changed flight set flies again.
+    flights_id = hashlib.sha256(repr(flights(budget)).encode()).hexdigest()
+    controllers: list[tuple[str, int | None, str, Path | None]] = [
+        (name, None, CONTROLLERS[name].action_mode, None) for name in CLASSICAL
+    ]
+    controllers += [
+        (
+            _agent_name(r["algo"], r["mode"]),
+            r["seed"],
+            r["mode"],
+            (Path(r["run_dir"]) / "model.zip").resolve(),
+        )
+        for r in runs
+    ]
+    jobs = [
+        Job(
+            f"fly-{name}{'' if seed is None else f'-seed{seed}'}-{plan}",
+            _fly_one,
+            (name, seed, mode, plan, None if model is None else str(model), budget),
+            {
+                "controller": name,
+                "seed": seed,
+                "mode": mode,
+                "plan": plan,
+                "flights": flights_id,
+                "model_sha256": None if model is None else _sha256(model),
+            },
+        )
+        for name, seed, mode, model in controllers
+        for plan in PLANS
+    ]
     episodes: list[Episode] = []
     nominal: dict[str, Trajectory] = {}
-    set_of_flights = flights(budget)
-    controllers: list[tuple[str, int | None, Any, str]] = [
-        (name, None, make_controller(name), CONTROLLERS[name].action_mode) for name in CLASSICAL
-    ]
-    for run in runs:
-        model = load_model(Path(run["run_dir"]) / "model.zip", action_mode=run["mode"])
-        controllers.append(
-            (_agent_name(run["algo"], run["mode"]), run["seed"], ModelPolicy(model), run["mode"])
-        )
-    for name, seed, policy, mode in controllers:
-        for plan in PLANS:
-            for flight, params in set_of_flights:
-                traj, metrics = _fly(policy, mode, plan, params)
-                episodes.append(Episode(name, plan, flight, seed, metrics))
-                if plan == "ramped" and flight == "nominal" and seed in (None, 0):
-                    nominal[name] = traj
+    for job, result in zip(jobs, run_jobs(jobs, backend, out / "jobs"), strict=True):
+        episodes += [Episode(**e) for e in result["episodes"]]
+        if result["nominal_trajectory"] is not None:
+            nominal[job.spec["controller"]] = Trajectory(**result["nominal_trajectory"])
     return episodes, nominal
 
 
@@ -402,17 +482,52 @@ def _figures(nominal: Mapping[str, Trajectory], summary: Mapping[str, Any], out:
         save_png(fig, out / f"{metric}.png")
 
 
-def run(budget_name: str, out_dir: str | os.PathLike[str], workers: int = 2) -> dict[str, Any]:
-    """Run the benchmark at ``budget_name`` into ``out_dir`` and return ``results.json``'s
-    content."""
-    if budget_name not in BUDGETS:
-        raise ValueError(f"budget={budget_name!r} is not one of {sorted(BUDGETS)}")
-    budget = BUDGETS[budget_name]
+def run(
+    budget: str | Budget,
+    out_dir: str | os.PathLike[str],
+    workers: int = 2,
+    backend: str = "local",
+    address: str | None = None,
+) -> dict[str, Any]:
+    """Run the benchmark at ``budget`` into ``out_dir`` and return ``results.json``'s content.
+
+    Parameters
+    ----------
+    budget : str or Budget
+        A name in :data:`BUDGETS`, or a budget of one's own.
+    out_dir : str or os.PathLike
+        Output directory (created): ``results.json``, ``results.md``, figures, the training
+        runs in ``agents/`` and every finished job's result in ``jobs/``, which a rerun skips.
+    workers : int, optional
+        Jobs at a time: local processes, or the CPUs of the local Ray instance. Default 2.
+    backend : {"local", "ray"}, optional
+        Who runs the jobs (:mod:`experiments.grid`): plain local processes (default) or Ray
+        tasks (:mod:`experiments.ray_backend`, the ``ray`` extra). Same seeds, same results.
+    address : str, optional
+        Ray only: the cluster to run on; default a new local Ray instance.
+
+    Raises
+    ------
+    ValueError
+        If ``budget`` or ``backend`` is unknown.
+    gymnasium.error.DependencyNotInstalled
+        If ``backend="ray"`` and Ray is not installed.
+    experiments.grid.GridError
+        If jobs failed on every retry (naming them); the finished ones are kept on disk.
+    """
+    if isinstance(budget, str):
+        if budget not in BUDGETS:
+            raise ValueError(f"budget={budget!r} is not one of {sorted(BUDGETS)}")
+        budget = BUDGETS[budget]
+    grid = make_backend(backend, workers=workers, address=address)  # before any file is made
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    runs = train_agents(budget, out, workers=workers)
-    episodes, nominal = fly_all(budget, runs)
+    try:
+        runs = train_agents(budget, out, backend=grid)
+        episodes, nominal = fly_all(budget, runs, out, backend=grid)
+    finally:
+        grid.close()
     summary = summarize(episodes)
     beat = beats_reference(episodes)
     cost: dict[str, dict[str, float]] = {}

@@ -319,9 +319,20 @@ def _evaluate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def _benchmark(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from experiments.benchmark import run
+    from gymnasium.error import DependencyNotInstalled
 
-    results = run(args.budget, args.out, workers=args.workers)
+    from experiments.benchmark import run
+    from experiments.grid import GridError
+
+    try:
+        results = run(
+            args.budget, args.out, workers=args.workers, backend=args.backend, address=args.address
+        )
+    except (DependencyNotInstalled, ValueError) as exc:
+        parser.error(str(exc))
+    except GridError as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 1
     print((Path(args.out) / "results.md").read_text())
     print(
         f"benchmark ({args.budget}) took {results['wall_time_s']:.0f} s; "
@@ -466,7 +477,26 @@ def build_parser() -> argparse.ArgumentParser:
         "15 minutes on 2 cores.",
     )
     bench.add_argument("--budget", choices=("test", "quick", "standard", "full"), default="quick")
-    bench.add_argument("--workers", type=int, default=2, help="training processes")
+    bench.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        help="jobs at a time: local processes, or the CPUs of the local Ray instance (default 2)",
+    )
+    bench.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="run the training and evaluation jobs as local processes (default) or as Ray "
+        'tasks (needs pip install -e ".[ray]"; see docs/scaling.md)',
+    )
+    bench.add_argument(
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="with --backend ray: the Ray cluster to run on (auto, HOST:6379, ray://HOST:10001); "
+        "default a new local Ray instance",
+    )
     bench.add_argument("--out", required=True, metavar="DIR")
     bench.set_defaults(handler=_benchmark, subparser=bench)
 

@@ -1,0 +1,314 @@
+"""The benchmark's grid: independent jobs, run by a backend, each finished result kept on disk.
+
+A benchmark is a grid (algorithms × action modes × seeds, then controllers × plans × flights).
+Each cell is a :class:`Job`: a top-level function, its arguments, and a *spec*, the JSON
+description of what it computes. :func:`run_jobs` hands the jobs that are not finished yet to
+a backend, and writes each result as it arrives to ``<store>/<job name>.json`` (atomically,
+:func:`baselines.io.atomic_open`), beside its spec:
+
+- a rerun skips every job whose file holds a result for the same spec; a changed spec (more
+  timesteps, other flights, a retrained model) runs the job again;
+- a job that raises, or whose worker process or node dies, is retried up to ``retries``
+  more times; one that still fails is reported by :class:`GridError`, naming the job and its
+  error, after every other job has finished and been saved. A row is never silently missing.
+
+Two backends run the jobs, one CPU each:
+
+- :class:`LocalBackend` (the default): plain processes on this machine
+  (:class:`concurrent.futures.ProcessPoolExecutor`), no Ray needed;
+- :class:`experiments.ray_backend.RayBackend`: Ray tasks on a local Ray instance or a
+  cluster (the ``ray`` extra).
+
+Results come back in the order of the jobs, whatever order they finish in, and pass through
+their JSON file either way, so a first run, a rerun and either backend give the same values.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from baselines.io import atomic_open
+
+__all__ = [
+    "BACKENDS",
+    "RETRIES",
+    "Backend",
+    "GridError",
+    "Job",
+    "JobFailure",
+    "LocalBackend",
+    "make_backend",
+    "run_jobs",
+]
+
+BACKENDS = ("local", "ray")
+RETRIES = 2  # attempts after the first: a job runs at most three times
+_FORMAT = 1  # version of the job-result files
+
+
+@dataclass(frozen=True)
+class Job:
+    """One cell of the grid.
+
+    Parameters
+    ----------
+    name : str
+        Unique within a grid, and a file name: ``train-ppo-gain-seed0``, ``fly-lqr-ramped``.
+    fn : callable
+        A module-level function (processes and Ray pickle it by reference) that returns a
+        JSON-serialisable dict.
+    args : tuple
+        Positional arguments of `fn`.
+    spec : mapping
+        JSON-serialisable description of what the job computes. A stored result is reused
+        only for an equal spec.
+    """
+
+    name: str
+    fn: Callable[..., dict[str, Any]]
+    args: tuple[Any, ...]
+    spec: Mapping[str, Any]
+
+
+@dataclass(frozen=True)
+class JobFailure:
+    """A job that failed on every attempt: its name, attempts and last error."""
+
+    name: str
+    attempts: int
+    error: str
+
+
+class GridError(RuntimeError):
+    """Jobs of a grid failed on every attempt; the finished ones are saved, a rerun retries
+    only the failed ones."""
+
+    def __init__(self, failures: Sequence[JobFailure], store: Path, total: int):
+        self.failures = tuple(failures)
+        lines = [
+            f"{len(self.failures)} of {total} jobs failed; the finished ones are saved in "
+            f"{store} and a rerun runs only the rest:"
+        ]
+        lines += [
+            f"  {f.name} failed after {f.attempts} attempt{'s' * (f.attempts > 1)}: {f.error}"
+            for f in self.failures
+        ]
+        super().__init__("\n".join(lines))
+
+
+class Backend(Protocol):
+    """Runs jobs, one CPU each, retrying failures; see :class:`LocalBackend`."""
+
+    name: str
+
+    def execute(
+        self, jobs: Sequence[Job], done: Callable[[int, dict[str, Any]], None]
+    ) -> list[JobFailure]:
+        """Run `jobs`; call ``done(i, result)`` in this process as job ``i`` finishes, and
+        return the jobs that failed on every attempt."""
+        ...
+
+    def close(self) -> None:
+        """Release what the backend holds (a Ray connection) once the grid is done."""
+        ...
+
+
+def describe_error(exc: BaseException) -> str:
+    """``Type: message`` of an exception, the last line of its message if it has several."""
+    lines = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {lines[-1] if lines else ''}".rstrip(": ")
+
+
+class LocalBackend:
+    """Jobs in processes on this machine, ``workers`` at a time.
+
+    Jobs run in rounds: every pending job is submitted to a fresh
+    :class:`~concurrent.futures.ProcessPoolExecutor`; the ones that raised, or were lost
+    with a worker process that died (``BrokenProcessPool``), go to the next round, at most
+    `retries` times. With ``workers <= 1`` the jobs run one after another in this process.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Processes at a time. Default 2, the cores of the machines this project targets.
+    retries : int, optional
+        Attempts after the first. Default :data:`RETRIES`.
+    """
+
+    name = "local"
+
+    def __init__(self, workers: int = 2, retries: int = RETRIES):
+        if retries < 0:
+            raise ValueError(f"retries must be >= 0, got {retries}")
+        self.workers = workers
+        self.retries = retries
+
+    def execute(
+        self, jobs: Sequence[Job], done: Callable[[int, dict[str, Any]], None]
+    ) -> list[JobFailure]:
+        """Run `jobs`; see :meth:`Backend.execute`."""
+        attempts = [0] * len(jobs)
+        last_error: dict[int, str] = {}
+        pending = list(range(len(jobs)))
+        while pending:
+            errors = self._round(jobs, pending, done)
+            for i in pending:
+                attempts[i] += 1
+            last_error.update(errors)
+            pending = [i for i in errors if attempts[i] <= self.retries]
+        failed = sorted(i for i in last_error if attempts[i] > self.retries)
+        return [JobFailure(jobs[i].name, attempts[i], last_error[i]) for i in failed]
+
+    def close(self) -> None:
+        """Nothing to release: each round's processes end with the round."""
+
+    def _round(
+        self,
+        jobs: Sequence[Job],
+        indices: Sequence[int],
+        done: Callable[[int, dict[str, Any]], None],
+    ) -> dict[int, str]:
+        errors: dict[int, str] = {}
+        if self.workers <= 1:
+            for i in indices:
+                try:
+                    result = jobs[i].fn(*jobs[i].args)
+                except Exception as exc:
+                    errors[i] = describe_error(exc)
+                else:
+                    done(i, result)
+            return errors
+        with ProcessPoolExecutor(max_workers=min(self.workers, len(indices))) as pool:
+            futures = {pool.submit(jobs[i].fn, *jobs[i].args): i for i in indices}
+            for future in as_completed(futures):
+                i = futures[future]
+                try:
+                    result = future.result()
+                except Exception as exc:  # the job's own error, or BrokenProcessPool
+                    errors[i] = describe_error(exc)
+                else:
+                    done(i, result)
+        return errors
+
+
+def make_backend(
+    name: str, workers: int = 2, address: str | None = None, retries: int = RETRIES
+) -> Backend:
+    """The backend called `name` (one of :data:`BACKENDS`).
+
+    Parameters
+    ----------
+    name : {"local", "ray"}
+        ``"ray"`` needs the ``ray`` extra.
+    workers : int, optional
+        Local processes, or the CPUs of the local Ray instance started when `address` is
+        None. Default 2.
+    address : str, optional
+        Ray only: the cluster to connect to (``"auto"``, ``"HOST:6379"``,
+        ``"ray://HOST:10001"``); default a new local Ray instance.
+    retries : int, optional
+        Attempts after a job's first. Default :data:`RETRIES`.
+
+    Raises
+    ------
+    ValueError
+        If `name` is not a backend, or `address` is given for the local backend.
+    gymnasium.error.DependencyNotInstalled
+        If `name` is ``"ray"`` and Ray is not installed, with the command that installs it.
+    """
+    if name == "local":
+        if address is not None:
+            raise ValueError(f"address={address!r} is for the ray backend, not the local one")
+        return LocalBackend(workers, retries)
+    if name == "ray":
+        from experiments.ray_backend import RayBackend
+
+        return RayBackend(address=address, workers=workers, retries=retries)
+    raise ValueError(f"backend={name!r} is not one of {BACKENDS}")
+
+
+def _normal(spec: Mapping[str, Any]) -> Any:
+    """`spec` as it reads back from JSON (tuples become lists)."""
+    return json.loads(json.dumps(spec, allow_nan=False))
+
+
+def _load(path: Path, job: Job) -> dict[str, Any] | None:
+    if not path.exists():
+        return None
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+        stored_name, stored_spec, result = record["job"], record["spec"], record["result"]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ValueError(
+            f"{path} is not a job result ({describe_error(exc)}); delete it to run {job.name} again"
+        ) from exc
+    if stored_name != job.name or stored_spec != _normal(job.spec):
+        return None  # computed for another spec: stale
+    if not isinstance(result, dict):
+        raise ValueError(f"{path} holds no result dict; delete it to run {job.name} again")
+    return result
+
+
+def run_jobs(jobs: Sequence[Job], backend: Backend, store: str | Path) -> list[dict[str, Any]]:
+    """Run the unfinished `jobs` on `backend` and return every job's result, in job order.
+
+    Parameters
+    ----------
+    jobs : sequence of Job
+        The grid; names must be unique.
+    backend : Backend
+        :class:`LocalBackend` or :class:`experiments.ray_backend.RayBackend`.
+    store : str or path
+        Directory of the result files (created), one ``<name>.json`` per job.
+
+    Returns
+    -------
+    list of dict
+        Each job's result as read back from its file.
+
+    Raises
+    ------
+    ValueError
+        If two jobs share a name, or a result file is corrupt (the message names it).
+    GridError
+        If jobs failed on every attempt; raised after the others have finished and been saved.
+    """
+    names = [job.name for job in jobs]
+    if len(set(names)) != len(names):
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        raise ValueError(f"job names must be unique, repeated: {dupes}")
+    folder = Path(store)
+    folder.mkdir(parents=True, exist_ok=True)
+    results = [_load(folder / f"{job.name}.json", job) for job in jobs]
+    todo = [i for i, r in enumerate(results) if r is None]
+    if not todo:
+        return [r for r in results if r is not None]
+
+    def done(k: int, result: dict[str, Any]) -> None:
+        job = jobs[todo[k]]
+        record = {
+            "format": _FORMAT,
+            "job": job.name,
+            "spec": job.spec,
+            "backend": backend.name,
+            "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "result": result,
+        }
+        text = json.dumps(record, indent=1, allow_nan=False)
+        with atomic_open(folder / f"{job.name}.json") as fh:
+            fh.write(text + "\n")
+        results[todo[k]] = json.loads(text)["result"]
+
+    failures = backend.execute([jobs[i] for i in todo], done)
+    if failures:
+        raise GridError(failures, folder, len(jobs))
+    missing = [jobs[i].name for i, r in enumerate(results) if r is None]
+    if missing:  # a backend that neither finished nor reported a job
+        raise RuntimeError(f"backend {backend.name} returned no result for {missing}")
+    return [r for r in results if r is not None]
