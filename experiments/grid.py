@@ -154,16 +154,19 @@ class LocalBackend:
     ) -> list[JobFailure]:
         """Run `jobs`; see :meth:`Backend.execute`."""
         attempts = [0] * len(jobs)
-        last_error: dict[int, str] = {}
+        failures: dict[int, JobFailure] = {}
         pending = list(range(len(jobs)))
         while pending:
             errors = self._round(jobs, pending, done)
             for i in pending:
                 attempts[i] += 1
-            last_error.update(errors)
             pending = [i for i in errors if attempts[i] <= self.retries]
-        failed = sorted(i for i in last_error if attempts[i] > self.retries)
-        return [JobFailure(jobs[i].name, attempts[i], last_error[i]) for i in failed]
+            failures.update(
+                (i, JobFailure(jobs[i].name, attempts[i], error))
+                for i, error in errors.items()
+                if attempts[i] > self.retries
+            )
+        return [failures[i] for i in sorted(failures)]
 
     def close(self) -> None:
         """Nothing to release: each round's processes end with the round."""

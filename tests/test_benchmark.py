@@ -3,6 +3,7 @@ budget."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 
@@ -101,8 +102,22 @@ def test_benchmark_runs_end_to_end_at_the_test_budget(tmp_path):
         assert (tmp_path / figure).read_bytes()[:4] == b"\x89PNG"
     assert (tmp_path / "agents" / "ppo-gain-seed0" / "model.zip").exists()
     assert all(math.isfinite(r["wall_time_s"]) for r in results["training_runs"])
-    # A rerun resumes the finished training runs instead of training again.
+    # A rerun skips every finished job: no training (the models are not rewritten), no
+    # flight, the same tables.
+    models = sorted((tmp_path / "agents").glob("*/model.zip"))
+    written = [m.stat().st_mtime_ns for m in models]
+    jobs = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "jobs").iterdir()}
+    assert len(jobs) == 2 + 7 * 2  # two training runs; seven controllers on two plans
     again = run("test", tmp_path, workers=1)
-    assert [r["env_steps"] for r in again["training_runs"]] == [
-        r["env_steps"] for r in results["training_runs"]
-    ]
+    assert [m.stat().st_mtime_ns for m in models] == written
+    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "jobs").iterdir()} == jobs
+    for key in ("summary", "training_runs", "episodes"):
+        assert again[key] == results[key]
+    # An interrupted run without its job result resumes from its checkpoints to the same steps.
+    (tmp_path / "jobs" / "train-ppo-gain-seed0.json").unlink()
+    resumed = run("test", tmp_path, workers=1)
+    assert resumed["training_runs"][0]["env_steps"] == results["training_runs"][0]["env_steps"]
+    # Its flights are of the model now on disk (flown again if resuming changed it).
+    model = (tmp_path / "agents" / "ppo-gain-seed0" / "model.zip").read_bytes()
+    flown = json.loads((tmp_path / "jobs" / "fly-PPO-gain-seed0-ramped.json").read_text())
+    assert flown["spec"]["model_sha256"] == hashlib.sha256(model).hexdigest()
