@@ -494,8 +494,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--address",
         default=None,
         metavar="ADDR",
-        help="with --backend ray: the Ray cluster to run on (auto, HOST:6379, ray://HOST:10001); "
-        "default a new local Ray instance",
+        help="with --backend ray: the Ray cluster this machine is a node of (auto, or "
+        "HEAD:6379); default a new local Ray instance",
     )
     bench.add_argument("--out", required=True, metavar="DIR")
     bench.set_defaults(handler=_benchmark, subparser=bench)

@@ -213,8 +213,8 @@ def make_backend(
         Local processes, or the CPUs of the local Ray instance started when `address` is
         None. Default 2.
     address : str, optional
-        Ray only: the cluster to connect to (``"auto"``, ``"HOST:6379"``,
-        ``"ray://HOST:10001"``); default a new local Ray instance.
+        Ray only: the cluster to connect to (``"auto"``, ``"HEAD:6379"``); default a new
+        local Ray instance.
     retries : int, optional
         Attempts after a job's first. Default :data:`RETRIES`.
 

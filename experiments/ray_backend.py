@@ -63,10 +63,10 @@ class RayBackend:
     Parameters
     ----------
     address : str, optional
-        The Ray cluster to connect to, as :func:`ray.init` takes it (``"auto"`` for a
-        cluster started on this machine with ``ray start --head``, ``"HOST:6379"``,
-        ``"ray://HOST:10001"``). Default None: start a new local instance with `workers`
-        CPUs, on the loopback interface, for this run only.
+        The Ray cluster to connect to, as :func:`ray.init` takes it: ``"auto"`` for the
+        cluster this machine is a node of (``ray start --head`` or ``ray start --address``),
+        or the head's ``"HOST:6379"``. Default None: start a new local instance with
+        `workers` CPUs, on the loopback interface, for this run only.
     workers : int, optional
         CPUs of the local instance (ignored with `address`: the cluster has its own).
     retries : int, optional

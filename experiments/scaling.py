@@ -53,6 +53,9 @@ def measure(
                     "workers": n,
                     "wall_time_s": wall,
                     "jobs": len(list((run_dir / "jobs").glob("*.json"))),
+                    # Each training job's own wall time, summed: on an idle machine it stays
+                    # put as workers are added; on a saturated one it grows instead.
+                    "training_jobs_s": sum(r["wall_time_s"] for r in results["training_runs"]),
                     "same_results_as_first": same,
                     # The machine is shared: its 1-minute load before and after the run.
                     "load_average": [load_before, os.getloadavg()[0]],
@@ -83,8 +86,9 @@ def _ray_version() -> str | None:
 def _markdown(report: dict[str, Any]) -> str:
     base = {r["backend"]: r["wall_time_s"] for r in report["runs"] if r["workers"] == 1}
     lines = [
-        "| backend | workers | jobs | wall time (s) | speed-up over 1 worker | same tables |",
-        "|---|---|---|---|---|---|",
+        "| backend | workers | jobs | wall time (s) | speed-up over 1 worker "
+        "| training jobs' own times, summed (s) | same tables | load before, after |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in report["runs"]:
         one = base.get(r["backend"])
@@ -92,7 +96,8 @@ def _markdown(report: dict[str, Any]) -> str:
         same = {None: "(first run)", True: "yes", False: "NO"}[r["same_results_as_first"]]
         lines.append(
             f"| {r['backend']} | {r['workers']} | {r['jobs']} | {r['wall_time_s']:.1f} | "
-            f"{speedup} | {same} | {r['load_average'][0]:.1f}, {r['load_average'][1]:.1f} |"
+            f"{speedup} | {r['training_jobs_s']:.0f} | {same} | "
+            "{:.1f}, {:.1f} |".format(*r["load_average"])
         )
     versions = ", ".join(f"{k} {v}" for k, v in report["versions"].items() if v)
     machine = report["machine"]
