@@ -221,9 +221,12 @@ class EnvConfig(_Section):
         Flight plan: Table 7.1 (ramped, the env's default) or Table 3.1 (stepped).
     substeps : int
         RK4 steps per 0.1 s control period, in [1, 1000]. Default 10 (the env's).
-    reward_roll, reward_pitch, reward_effort : float
+    reward_roll, reward_pitch, reward_effort, reward_band : float
         The env's reward weights (``rocket_env.RewardWeights``), each finite and >= 0.
-        Defaults 1, 1 and 0.05, the env's.
+        Defaults 1, 1, 0.05 and 0, the env's.
+    error_integral : bool
+        Append the errors' time integrals to the observation (the env's ``error_integral``).
+        Default False, the env's.
     """
 
     action_mode: str = "gain"
@@ -232,14 +235,17 @@ class EnvConfig(_Section):
     reward_roll: float = _DEFAULT_WEIGHTS.roll
     reward_pitch: float = _DEFAULT_WEIGHTS.pitch
     reward_effort: float = _DEFAULT_WEIGHTS.effort
+    reward_band: float = _DEFAULT_WEIGHTS.band
+    error_integral: bool = False
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
         _choice(owner, "action_mode", self.action_mode, ACTION_MODES)
         _choice(owner, "plan", self.plan, PLANS)
         _int(owner, "substeps", self.substeps, 1, 1000)
-        for name in ("reward_roll", "reward_pitch", "reward_effort"):
+        for name in ("reward_roll", "reward_pitch", "reward_effort", "reward_band"):
             _number(owner, name, getattr(self, name), 0.0, math.inf, hi_open=True)
+        _flag(owner, "error_integral", self.error_integral)
 
     def make_kwargs(self, plan: str | None = None) -> dict[str, Any]:
         """Keyword arguments of ``gym.make(ENV_ID, ...)`` for this env.
@@ -257,7 +263,9 @@ class EnvConfig(_Section):
                 "roll": self.reward_roll,
                 "pitch": self.reward_pitch,
                 "effort": self.reward_effort,
+                "band": self.reward_band,
             },
+            "error_integral": self.error_integral,
         }
 
 

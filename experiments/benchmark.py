@@ -168,9 +168,9 @@ def flights(budget: Budget) -> list[tuple[str, RocketParams]]:
 
 
 def _fly(
-    policy: Any, mode: str, plan: str, params: RocketParams
+    policy: Any, env_kwargs: Mapping[str, Any], plan: str, params: RocketParams
 ) -> tuple[Trajectory, dict[str, Any]]:
-    env = gym.make("RocketAttitude-v0", action_mode=mode, flight_plan=plan, params=params)
+    env = gym.make("RocketAttitude-v0", **env_kwargs, flight_plan=plan, params=params)
     traj, metrics, _ = run_episode(env, policy, seed=0)
     return traj, {name: m.as_dict() for name, m in metrics.items()}
 
@@ -183,23 +183,30 @@ def fly_all(
     Returns the episodes and, for the figure, each controller's nominal ramped trajectory
     (seed 0 for agents).
     """
+    from agents.config import EnvConfig
     from agents.evaluate import ModelPolicy, load_model
+    from agents.train import MODEL_META_ATTR
 
     episodes: list[Episode] = []
     nominal: dict[str, Trajectory] = {}
     set_of_flights = flights(budget)
-    controllers: list[tuple[str, int | None, Any, str]] = [
-        (name, None, make_controller(name), CONTROLLERS[name].action_mode) for name in CLASSICAL
+    # Each controller with the env options it flies: an agent's are those it trained with
+    # (its observation, e.g. ``error_integral``), the classical ones' the env's defaults.
+    controllers: list[tuple[str, int | None, Any, dict[str, Any]]] = [
+        (name, None, make_controller(name), {"action_mode": CONTROLLERS[name].action_mode})
+        for name in CLASSICAL
     ]
     for run in runs:
         model = load_model(Path(run["run_dir"]) / "model.zip", action_mode=run["mode"])
+        env_kwargs = EnvConfig.from_dict(getattr(model, MODEL_META_ATTR)["env"]).make_kwargs()
+        del env_kwargs["flight_plan"]
         controllers.append(
-            (_agent_name(run["algo"], run["mode"]), run["seed"], ModelPolicy(model), run["mode"])
+            (_agent_name(run["algo"], run["mode"]), run["seed"], ModelPolicy(model), env_kwargs)
         )
-    for name, seed, policy, mode in controllers:
+    for name, seed, policy, env_kwargs in controllers:
         for plan in PLANS:
             for flight, params in set_of_flights:
-                traj, metrics = _fly(policy, mode, plan, params)
+                traj, metrics = _fly(policy, env_kwargs, plan, params)
                 episodes.append(Episode(name, plan, flight, seed, metrics))
                 if plan == "ramped" and flight == "nominal" and seed in (None, 0):
                     nominal[name] = traj

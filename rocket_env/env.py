@@ -24,6 +24,7 @@ CONTROL_PERIOD_S = 0.1  # "the refresh rate of the equipment" (thesis §6)
 MAX_GAIN = 20.0  # the thesis's cap on K_R, K_P (§6)
 OBS_BOUND = 100.0  # observations are clipped to +-100 scale units
 REWARD_ERROR_CAP = 5.0  # a lost channel costs at most 5 maneuver sizes a step
+SETTLING_BAND = 0.05  # DESIGN §6: settled within 5 % of the maneuver's size
 # Fixed observation scales, so that a policy sees the same units whatever the plan.
 OBS_SCALES = {
     "roll_error": math.radians(90.0),
@@ -45,15 +46,23 @@ OBS_NAMES = (
     "time",
     "qbar",
 )
+# Appended with ``error_integral=True``: the time integrals of the two errors, each in its
+# error's scale times one second.
+INTEGRAL_OBS_NAMES = ("roll_error_integral", "pitch_error_integral")
 
 
 @dataclass(frozen=True)
 class RewardWeights:
-    """Weights of the reward's terms (see the env's ``## Rewards``); all must be >= 0."""
+    """Weights of the reward's terms (see the env's ``## Rewards``); all must be >= 0.
+
+    ``band`` (default 0, off) pays, per channel, for an error inside DESIGN §6's settling
+    band (5 % of the maneuver's size): a reward for settling, the benchmark's own measure.
+    """
 
     roll: float = 1.0
     pitch: float = 1.0
     effort: float = 0.05
+    band: float = 0.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -112,17 +121,26 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     | 8 | flight time | 15 s |
     | 9 | dynamic pressure | 350 lbf/ft² |
 
+    With ``error_integral=True`` the observation is ``(12,)``: two more entries, the time
+    integrals of the errors since ignition, ``I_k = 0.1 s · Σ_{j=1..k} e_j`` (the error at
+    the end of each step), each divided by its error's scale times 1 s (10 = a 1-scale error
+    held for 10 s). They give a memoryless policy the integral action that removes the
+    steady-state error: the pitch channel needs a trim flap that changes along the flight.
+
     ## Rewards
 
     Each step, with the angles and commands at the step's end and ``lim`` the flap limit:
 
     ``r = −w_roll min(|e_roll| / S_roll, 5) − w_pitch min(|e_pitch| / S_pitch, 5)
-    − w_effort ((δ_roll/lim)² + (δ_pitch/lim)²) / 2``
+    − w_effort ((δ_roll/lim)² + (δ_pitch/lim)²) / 2
+    + w_band (1[|e_roll| < 0.05 S_roll] + 1[|e_pitch| < 0.05 S_pitch]) / 2``
 
     ``S_roll, S_pitch`` are the plan's maneuver sizes (largest |command|, 90° and 10° for the
     thesis plans). The cap at 5 keeps a lost (diverging) channel from swamping the returns: the
     pitch channel is statically unstable, so a bad policy's pitch error grows without bound.
-    Weights ``RewardWeights(roll=1, pitch=1, effort=0.05)`` by default.
+    Weights ``RewardWeights(roll=1, pitch=1, effort=0.05, band=0)`` by default. The band term
+    (off by default) rewards being inside DESIGN §6's settling band, the benchmark's measure of
+    settling; the learning agents' default configs turn it on (``agents.config``).
 
     ## Starting State
 
@@ -177,6 +195,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``reward_weights`` | ``RewardWeights()`` | or a mapping of its fields |
     | ``substeps`` | 10 | RK4 steps per 0.1 s control period |
     | ``randomize`` | ``False`` | a new rocket each reset: ``True``, a ``RandomizationConfig`` |
+    | ``error_integral`` | ``False`` | append the errors' integrals to the observation (above) |
 
     ``randomize`` also takes a mapping of ``RandomizationConfig`` fields (over its defaults).
     Unknown keywords raise ``TypeError`` naming them; bad values raise ``ValueError`` naming
@@ -222,6 +241,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         reward_weights: RewardWeights | Mapping[str, float] | None = None,
         substeps: int = 10,
         randomize: bool | RandomizationConfig | Mapping[str, float] = False,
+        error_integral: bool = False,
         **overrides: Any,
     ) -> None:
         unknown = sorted(set(overrides) - set(field_names()))
@@ -235,6 +255,8 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"action_mode={action_mode!r} is not one of 'flap', 'gain'")
         if isinstance(substeps, bool) or not isinstance(substeps, int) or not 1 <= substeps <= 1000:
             raise ValueError(f"substeps={substeps!r} must be an integer in [1, 1000]")
+        if not isinstance(error_integral, bool):
+            raise ValueError(f"error_integral={error_integral!r} must be True or False")
         if params is None:
             params = RocketParams()
         elif isinstance(params, Mapping):
@@ -249,9 +271,14 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_mode = action_mode
         self.render_mode = render_mode
         self.substeps = substeps
+        self.error_integral = error_integral
+        self.obs_names = OBS_NAMES + (INTEGRAL_OBS_NAMES if error_integral else ())
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(10,), dtype=np.float32)
+        self.observation_space = spaces.Box(
+            -OBS_BOUND, OBS_BOUND, shape=(len(self.obs_names),), dtype=np.float32
+        )
+        self._integral = np.zeros(2)
         self._lead = LeadFilter(CONTROL_PERIOD_S)
         self._build_tables()
         self._k = 0
@@ -280,6 +307,9 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._reward_scale = np.array(
             [1.0 / math.radians(roll_size), 1.0 / math.radians(pitch_size)]
         )
+        self._integral_scale = CONTROL_PERIOD_S / np.array(
+            [OBS_SCALES["roll_error"], OBS_SCALES["pitch_error"]]
+        )
         self._states = np.zeros((self.n_steps + 1, plant.N_STATES))
 
     # --- Gymnasium API ----------------------------------------------------------------------
@@ -301,6 +331,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._k = 0
         self._x = np.zeros(plant.N_STATES)
         self._states[:] = 0.0
+        self._integral[:] = 0.0
         self._lead.reset()
         info = self._info()
         if drawn is not None:
@@ -333,10 +364,15 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         error = self._cmd[k] - x[[plant.ROLL, plant.PITCH]]
         flaps = x[[plant.FLAPS[0], plant.FLAPS[1]]] / self._limit
         w = self.reward_weights
-        tracking = np.minimum(np.abs(error) * self._reward_scale, REWARD_ERROR_CAP)
+        relative = np.abs(error) * self._reward_scale
+        tracking = np.minimum(relative, REWARD_ERROR_CAP)
         reward = -(w.roll * tracking[0] + w.pitch * tracking[1]) - w.effort * 0.5 * float(
             flaps @ flaps
         )
+        if w.band:
+            reward += w.band * 0.5 * float(np.count_nonzero(relative < SETTLING_BAND))
+        if self.error_integral:
+            self._integral += error * self._integral_scale
         terminated = k >= self.n_steps
         info = self._info()
         if terminated:
@@ -383,6 +419,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
                 cmd[1] / s["pitch_error"],
                 self._time[k] / s["time"],
                 self._qbar[k] / s["qbar"],
+                *(self._integral if self.error_integral else ()),
             ],
             dtype=np.float32,
         )

@@ -180,6 +180,51 @@ def test_reward_weights_shape_the_reward():
     assert total(roll=1.0, pitch=1.0, effort=1.0) < base
 
 
+def test_band_reward_pays_per_channel_inside_the_settling_band():
+    """The band term, recomputed from the info's angles and commands (DESIGN §6's 5 % band:
+    4.5 deg roll, 0.5 deg pitch on the ramped plan)."""
+    weights = {"roll": 0.0, "pitch": 0.0, "effort": 0.0, "band": 2.0}
+    env = gym.make("RocketAttitude-v0", reward_weights=weights)
+    env.reset(seed=0)
+    action = np.array([0.4, -0.2], np.float32)
+    seen = set()
+    for _ in range(150):
+        _, reward, *_, info = env.step(action)
+        inside = (abs(info["roll_deg"] - info["roll_cmd_deg"]) < 4.5) + (
+            abs(info["pitch_deg"] - info["pitch_cmd_deg"]) < 0.5
+        )
+        assert reward == pytest.approx(2.0 * inside / 2)
+        seen.add(inside)
+    assert seen == {0, 1, 2}  # the flight visits every case, so the check can fail
+
+
+@pytest.mark.parametrize("mode", ["flap", "gain"])
+def test_error_integral_observation_integrates_the_errors(mode):
+    env = gym.make("RocketAttitude-v0", action_mode=mode, error_integral=True)
+    assert env.observation_space.shape == (12,)
+    assert env.unwrapped.obs_names[10:] == rocket_env.env.INTEGRAL_OBS_NAMES
+    obs, _ = env.reset(seed=0)
+    assert obs[10:].tolist() == [0.0, 0.0]
+    rng = np.random.default_rng(1)
+    errors = []
+    for _ in range(150):
+        obs, _, terminated, _, info = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+        errors.append(
+            [info["roll_cmd_deg"] - info["roll_deg"], info["pitch_cmd_deg"] - info["pitch_deg"]]
+        )
+        expected = 0.1 * np.sum(errors, axis=0) / np.array([90.0, 10.0])
+        np.testing.assert_allclose(obs[10:], np.clip(expected, -100, 100), rtol=1e-5, atol=1e-6)
+    assert terminated
+    # the first ten entries are the plain env's, action for action
+    plain = gym.make("RocketAttitude-v0", action_mode=mode)
+    plain.reset(seed=0)
+    env.reset(seed=0)
+    for a in rng.uniform(-1, 1, (20, 2)).astype(np.float32):
+        np.testing.assert_array_equal(plain.step(a)[0], env.step(a)[0][:10])
+    with pytest.raises(ValueError, match="error_integral"):
+        gym.make("RocketAttitude-v0", error_integral=1)
+
+
 def test_rgb_array_render_without_a_display():
     env = gym.make("RocketAttitude-v0", render_mode="rgb_array")
     env.reset(seed=0)
