@@ -70,6 +70,7 @@ __all__ = [
 ENV_ID = "RocketAttitude-v0"
 ALGORITHMS = ("ppo", "sac", "td3")
 ACTION_MODES = ("flap", "gain")
+LR_SCHEDULES = ("constant", "linear")
 EPISODE_STEPS = 150
 """Control steps in one flight of the thesis rocket, ignition to apogee (15.0 s / 0.1 s)."""
 
@@ -306,6 +307,10 @@ class PPOParams(_Section):
     ----------
     learning_rate : float
         Adam step size, in (0, 1]. Default 3e-4 (PPO paper, SB3).
+    lr_schedule : {"constant", "linear"}
+        ``"linear"`` anneals the step size from `learning_rate` to 0 over the run (SB3's
+        ``LinearSchedule``, as rl-zoo3's ``lin_3e-4``), which settles the final policy;
+        ``"constant"`` keeps it. Default ``"constant"`` (SB3).
     n_steps : int
         Env steps per rollout, in [2, 1e7]. Default 1 500: ten whole flights, so that every
         rollout holds complete episodes of all three maneuver windows.
@@ -337,6 +342,7 @@ class PPOParams(_Section):
     """
 
     learning_rate: float = 3e-4
+    lr_schedule: str = "constant"
     n_steps: int = 10 * EPISODE_STEPS
     batch_size: int = EPISODE_STEPS
     n_epochs: int = 10
@@ -352,6 +358,7 @@ class PPOParams(_Section):
     def __post_init__(self) -> None:
         owner = type(self).__name__
         _number(owner, "learning_rate", self.learning_rate, 0.0, 1.0, lo_open=True)
+        _choice(owner, "lr_schedule", self.lr_schedule, LR_SCHEDULES)
         _int(owner, "n_steps", self.n_steps, 2, 10**7)
         _int(owner, "batch_size", self.batch_size, 2, self.n_steps)
         _int(owner, "n_epochs", self.n_epochs, 1, 100)

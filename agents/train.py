@@ -41,6 +41,7 @@ from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import rocket_env  # noqa: F401 -- registers RocketAttitude-v0
@@ -123,7 +124,11 @@ def _new_model(config: TrainConfig, env: DummyVecEnv, tb_dir: Path) -> BaseAlgor
     if isinstance(hp, PPOParams):
         return PPO(
             "MlpPolicy",
-            learning_rate=hp.learning_rate,
+            learning_rate=(
+                LinearSchedule(hp.learning_rate, 0.0, 1.0)
+                if hp.lr_schedule == "linear"
+                else hp.learning_rate
+            ),
             n_steps=hp.n_steps,
             batch_size=hp.batch_size,
             n_epochs=hp.n_epochs,

@@ -299,6 +299,19 @@ def test_a_run_is_reproducible_from_its_seed(runs, tmp_path):
     assert _history(other) != _history(out)
 
 
+def test_ppo_linear_schedule_anneals_the_step_size_to_zero(runs, tmp_path):
+    """SB3 sets the optimiser's step size from the schedule before each update; the last
+    update of a run comes at progress 1, where ``"linear"`` reaches 0."""
+    config, out = runs["ppo", "flap"]
+    assert load_model(out / "model.zip").policy.optimizer.param_groups[0]["lr"] == 3e-4
+    linear = config.replace(hyperparams={"lr_schedule": "linear"})
+    model = load_model(train(linear, tmp_path) / "model.zip")
+    assert model.lr_schedule(0.5) == pytest.approx(1.5e-4)
+    assert model.policy.optimizer.param_groups[0]["lr"] == 0.0
+    with pytest.raises(ValueError, match="lr_schedule='cosine'"):
+        config.replace(hyperparams={"lr_schedule": "cosine"})
+
+
 # --- resumption ---------------------------------------------------------------------------
 
 
