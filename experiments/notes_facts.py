@@ -38,6 +38,36 @@ def _accuracy(
     return float(err[:, plant.ROLL].max()), float(err[:, plant.PITCH].max())
 
 
+def _unstable_spans(channel: str, sampled: bool, step_s: float = 0.05) -> list[tuple[float, float]]:
+    """The flight times (s) at which thesis-7.2's loop, frozen there, is unstable: the thesis's
+    continuous loop (root locus, its §5 analysis), or the one the env flies, sampled at the
+    0.1 s control period (ZOH servo and airframe, the lead network discretised by ZOH as
+    ``rocket_env.lead`` does)."""
+    import control
+
+    from baselines.design import airframe_models, closed_loop_poles, open_loop
+    from baselines.schedules import THESIS_7_2
+
+    lead = {"roll": rocket_env.ROLL_LEAD, "pitch": rocket_env.PITCH_LEAD}[channel]
+    index = ("roll", "pitch").index(channel)
+    period = rocket_env.CONTROL_PERIOD_S
+    spans: list[tuple[float, float]] = []
+    for t in np.round(np.arange(0.5, 15.0 + 1e-9, step_s), 2):
+        gain = THESIS_7_2.gains(float(t))[index]
+        if sampled:
+            servo_airframe = airframe_models(float(t))[index] * control.ss(rocket_env.servo_tf())
+            g = control.sample_system(servo_airframe, period, method="zoh")
+            d = control.sample_system(lead.tf(), period, method="zoh")
+            unstable = np.abs(control.poles(control.feedback(gain * g * d, 1))).max() > 1.0
+        else:
+            unstable = closed_loop_poles(open_loop(channel, float(t)), [gain])[0].real.max() > 0
+        if unstable and spans and abs(spans[-1][1] - (t - step_s)) < 1e-6:
+            spans[-1] = (spans[-1][0], float(t))
+        elif unstable:
+            spans.append((float(t), float(t)))
+    return spans
+
+
 def main() -> None:
     """Print the facts, section by section of the notes."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -86,6 +116,12 @@ def main() -> None:
                 f"{name} {plan} {window}: overshoot {m.overshoot_deg:.1f} deg, {settle}, "
                 f"ss error {m.steady_state_error_deg:.1f} deg"
             )
+
+    for channel in ("roll", "pitch"):
+        for sampled, label in ((False, "continuous"), (True, "sampled at 0.1 s")):
+            spans = _unstable_spans(channel, sampled)
+            text = ", ".join(f"{a:.2f}-{b:.2f} s" for a, b in spans) or "never"
+            print(f"thesis-7.2 {channel} loop frozen in time, {label}: unstable {text}")
 
     n = 150
     rng = np.random.default_rng(7)
