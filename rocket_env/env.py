@@ -14,6 +14,14 @@ from gymnasium import spaces
 
 from rocket_env import metrics as _metrics
 from rocket_env import plant
+from rocket_env.disturbances import (
+    Disturbances,
+    Fault,
+    get_disturbances,
+    get_fault,
+    gust_averages,
+    turbulence_model,
+)
 from rocket_env.lead import LeadFilter
 from rocket_env.params import RocketParams, field_names
 from rocket_env.plans import FlightPlan, get_plan
@@ -222,6 +230,8 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         reward_weights: RewardWeights | Mapping[str, float] | None = None,
         substeps: int = 10,
         randomize: bool | RandomizationConfig | Mapping[str, float] = False,
+        disturbances: Disturbances | Mapping[str, Any] | None = None,
+        fault: str | Fault | Mapping[str, Any] | None = None,
         **overrides: Any,
     ) -> None:
         unknown = sorted(set(overrides) - set(field_names()))
@@ -249,6 +259,8 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_mode = action_mode
         self.render_mode = render_mode
         self.substeps = substeps
+        self.disturbances: Disturbances | None = get_disturbances(disturbances)
+        self.fault: Fault | None = get_fault(fault)
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(10,), dtype=np.float32)
@@ -256,6 +268,11 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._build_tables()
         self._k = 0
         self._x = np.zeros(plant.N_STATES)
+        self._wind: np.ndarray | None = None
+        self._meas: np.ndarray | None = None
+        self._gyro_errors = np.zeros((self.n_steps + 1, 4))
+        self._held_drive = np.zeros(2)
+        self._stuck = 0.0
 
     # --- set-up, once per parameter set ----------------------------------------------------
 
@@ -264,8 +281,10 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         p = self.params
         self.profile = FlightProfile.cached(p)
         self.n_steps = max(1, math.floor(self.profile.apogee_time_s / CONTROL_PERIOD_S + 1e-9))
+        d, fault = self.disturbances, self.fault
+        wind = d is not None and d.any_wind
         self._table = plant.step_table(
-            p, self.profile, CONTROL_PERIOD_S, self.n_steps, self.substeps
+            p, self.profile, CONTROL_PERIOD_S, self.n_steps, self.substeps, disturbance_inputs=wind
         )
         t_ctrl = np.arange(self.n_steps + 1) * CONTROL_PERIOD_S
         roll_cmd, pitch_cmd = self.plan.commands(t_ctrl)
@@ -281,6 +300,119 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             [1.0 / math.radians(roll_size), 1.0 / math.radians(pitch_size)]
         )
         self._states = np.zeros((self.n_steps + 1, plant.N_STATES))
+        # Disturbances and faults (rocket_env.disturbances); None when off.
+        self._wind_fixed: np.ndarray | None = None  # (n_steps, 2) alpha_w, delta_b (rad)
+        if wind:
+            assert d is not None
+            self._wind_fixed = np.zeros((self.n_steps, 2))
+            if d.gust_deg:
+                self._wind_fixed[:, 0] = gust_averages(
+                    t_ctrl[:-1],
+                    CONTROL_PERIOD_S,
+                    math.radians(d.gust_deg),
+                    d.gust_start_s,
+                    d.gust_duration_s,
+                )
+            self._wind_fixed[:, 1] = math.radians(d.roll_misalignment_deg)
+        self._fault_table: plant.StepTable | None = None
+        self._fault_k = self.n_steps + 1  # the control step from which the fault acts
+        if fault is not None:
+            self._fault_k = math.ceil(fault.onset_s / CONTROL_PERIOD_S - 1e-9)
+            if fault.kind == "weak":
+                if fault.channel == "roll":
+                    changes = {"cl_delta": p.cl_delta * fault.factor}
+                else:
+                    changes = {
+                        "cm_delta": p.cm_delta * fault.factor,
+                        "cz_delta": p.cz_delta * fault.factor,
+                    }
+                faulted, speed = p.replace(**changes), None
+            else:
+                faulted, speed = p, None
+                if fault.kind == "slow":
+                    speed = (fault.factor, 1.0) if fault.channel == "roll" else (1.0, fault.factor)
+            if fault.kind != "stuck":
+                self._fault_table = plant.step_table(
+                    faulted,
+                    self.profile,
+                    CONTROL_PERIOD_S,
+                    self.n_steps,
+                    self.substeps,
+                    disturbance_inputs=wind,
+                    servo_speed=speed,
+                )
+
+    def _reset_disturbances(self) -> None:
+        """Draw this flight's turbulence and gyro noise (through ``self.np_random``, always the
+        same numbers of them) and zero the actuators' memories."""
+        d, n = self.disturbances, self.n_steps + 1
+        self._wind = None if self._wind_fixed is None else self._wind_fixed.copy()
+        self._meas = None
+        self._held_drive = np.zeros(2)
+        self._stuck = 0.0
+        if d is None:
+            return
+        turbulence, noise = np.zeros(n), np.zeros((n, 2))
+        if d.random:
+            turbulence = self.np_random.standard_normal(n)
+            noise = self.np_random.standard_normal((n, 2))
+        if d.turbulence_deg and self._wind is not None:
+            rms = math.radians(d.turbulence_deg)
+            phi, q = turbulence_model(rms, d.turbulence_time_s, CONTROL_PERIOD_S)
+            series = np.empty(n)
+            series[0] = rms * turbulence[0]  # the stationary distribution
+            for k in range(1, n):
+                series[k] = phi * series[k - 1] + math.sqrt(q) * turbulence[k]
+            self._wind[:, 0] += series[:-1]
+        if d.any_sensor:
+            bias = np.radians([d.gyro_bias_roll_dps, d.gyro_bias_pitch_dps])
+            rate_error = bias + math.radians(d.gyro_noise_dps) * noise
+            angle_error = bias * self._time[:, None]
+            angle_error[1:] += CONTROL_PERIOD_S * np.cumsum(rate_error[:-1] - bias, axis=0)
+            self._gyro_errors = np.concatenate([angle_error, rate_error], axis=1)
+            self._meas = np.zeros((n, 4))
+            self._measure(0)
+
+    def _measure(self, k: int) -> None:
+        """Record what the gyros give at step ``k``: (roll, pitch, roll rate, pitch rate)."""
+        assert self._meas is not None
+        self._meas[k] = self._x[[plant.ROLL, plant.PITCH, 3, 8]] + self._gyro_errors[k]
+
+    def _sensed(self) -> tuple[float, float, float, float]:
+        """The measured roll, pitch (rad) and their rates (rad/s) the flight computer has now:
+        the true ones without sensor options, else those measured ``delay_steps`` ago."""
+        if self._meas is None:
+            x = self._x
+            return x[plant.ROLL], x[plant.PITCH], x[3], x[8]
+        assert self.disturbances is not None
+        m = self._meas[max(self._k - self.disturbances.delay_steps, 0)]
+        return m[0], m[1], m[2], m[3]
+
+    def _actuate(self, drive: np.ndarray, k: int) -> np.ndarray:
+        """The drives the servos get: fin mixing, deadband and the fault applied."""
+        d, fault = self.disturbances, self.fault
+        c0 = self.params.servo_stiffness_per_s2
+        if d is not None and d.fin_mixing:  # the diamond |e_r| + |e_p| <= c0 lim, pitch first
+            pitch = float(np.clip(drive[1], -self._flap_drive, self._flap_drive))
+            room = self._flap_drive - abs(pitch)
+            drive = np.array([float(np.clip(drive[0], -room, room)), pitch])
+        if d is not None and d.servo_deadband_deg:
+            moved = np.abs(drive - self._held_drive) > c0 * math.radians(d.servo_deadband_deg)
+            self._held_drive = np.where(moved, drive, self._held_drive)
+            drive = self._held_drive.copy()
+        if fault is not None and k >= self._fault_k:
+            i = fault.index
+            drive = drive.copy()
+            if fault.kind == "stuck":
+                flap = plant.FLAPS[i]
+                if k == self._fault_k:  # frozen where it is: rate zeroed, held by c0 delta
+                    self._stuck = float(self._x[flap])
+                    self._x = self._x.copy()
+                    self._x[flap + 1] = 0.0
+                drive[i] = c0 * self._stuck
+            elif fault.kind == "slow":
+                drive[i] *= fault.factor**2  # the DC gain kept: e_a scaled as c0 is
+        return drive
 
     # --- Gymnasium API ----------------------------------------------------------------------
 
@@ -302,6 +434,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._x = np.zeros(plant.N_STATES)
         self._states[:] = 0.0
         self._lead.reset()
+        self._reset_disturbances()
         info = self._info()
         if drawn is not None:
             info["params"] = dict(drawn.changes)
@@ -325,11 +458,19 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.action_mode == "flap":
             drive = self._flap_drive * a
         else:
-            error = self._cmd[k] - x[[plant.ROLL, plant.PITCH]]
+            if self._meas is None:
+                error = self._cmd[k] - x[[plant.ROLL, plant.PITCH]]
+            else:
+                error = self._cmd[k] - np.array(self._sensed()[:2])
             drive = (MAX_GAIN / 2.0) * (a + 1.0) * self._lead.step(error)
-        self._x = x = plant.advance(x, drive, self._table, k, self._limit)
+        if self.disturbances is None and self.fault is None:
+            self._x = x = plant.advance(x, drive, self._table, k, self._limit)
+        else:
+            self._x = x = self._advance_disturbed(drive, k)
         self._k = k = k + 1
         self._states[k] = x
+        if self._meas is not None:
+            self._measure(k)
         error = self._cmd[k] - x[[plant.ROLL, plant.PITCH]]
         flaps = x[[plant.FLAPS[0], plant.FLAPS[1]]] / self._limit
         w = self.reward_weights
@@ -342,6 +483,25 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         if terminated:
             info["metrics"] = {name: m.as_dict() for name, m in self.flight_metrics().items()}
         return self._observation(), float(reward), terminated, False, info
+
+    def _advance_disturbed(self, drive: np.ndarray, k: int) -> np.ndarray:
+        """One control period with the disturbances and the fault (``_actuate``, then the
+        plant with the wind inputs, the fault's table and the servo rate limit)."""
+        drive = self._actuate(drive, k)
+        d, fault = self.disturbances, self.fault
+        table = self._table
+        if self._fault_table is not None and k >= self._fault_k:
+            table = self._fault_table
+        w = None if self._wind is None else self._wind[k]
+        if d is not None and d.servo_rate_limit_dps:
+            rate = math.radians(d.servo_rate_limit_dps)
+            x = plant.advance_rate_limited(self._x, drive, table, k, self._limit, rate, w)
+        else:
+            x = plant.advance(self._x, drive, table, k, self._limit, w)
+        if fault is not None and fault.kind == "stuck" and k >= self._fault_k:
+            flap = plant.FLAPS[fault.index]  # exactly where it stuck (the map's round-off off)
+            x[flap], x[flap + 1] = self._stuck, 0.0
+        return x
 
     def render(self) -> np.ndarray | None:  # type: ignore[override]
         """An RGB frame (``render_mode="rgb_array"``): the attitude and the strip charts."""
@@ -371,12 +531,13 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         """The one place observations leave the env (cast to float32 here)."""
         k, x, s = self._k, self._x, OBS_SCALES
         cmd = self._cmd[k]
+        roll, pitch, roll_rate, pitch_rate = self._sensed()
         obs = np.array(
             [
-                (cmd[0] - x[plant.ROLL]) / s["roll_error"],
-                (cmd[1] - x[plant.PITCH]) / s["pitch_error"],
-                x[3] / s["roll_rate"],
-                x[8] / s["pitch_rate"],
+                (cmd[0] - roll) / s["roll_error"],
+                (cmd[1] - pitch) / s["pitch_error"],
+                roll_rate / s["roll_rate"],
+                pitch_rate / s["pitch_rate"],
                 x[0] / self._limit,
                 x[4] / self._limit,
                 cmd[0] / s["roll_error"],

@@ -52,10 +52,14 @@ def validate_ranges(obj: Any) -> None:
             )
 
 
+def check_names(cls: Any, names: Any) -> None:
+    """Raise ``TypeError`` naming the ``names`` that are not fields of the dataclass ``cls``."""
+    unknown = sorted(set(names) - {f.name for f in dataclasses.fields(cls)})
+    if unknown:
+        raise TypeError(f"unknown {cls.__name__} field(s): {', '.join(unknown)}")
+
+
 def replace_fields(obj: T, **changes: Any) -> T:
     """``dataclasses.replace`` that names unknown fields in a ``TypeError``."""
-    names = {f.name for f in dataclasses.fields(obj)}  # type: ignore[arg-type]
-    unknown = sorted(set(changes) - names)
-    if unknown:
-        raise TypeError(f"unknown {type(obj).__name__} field(s): {', '.join(unknown)}")
+    check_names(type(obj), changes)
     return dataclasses.replace(obj, **changes)  # type: ignore[type-var]

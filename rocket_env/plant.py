@@ -43,6 +43,22 @@ apogee, where the episode ends.
 
 The flap stop: after every integration step a deflection past the limit is put back on the
 limit and an outward flap rate is zeroed, so the servo state never passes the limit.
+
+Disturbance inputs (:mod:`rocket_env.disturbances`, all zero unless asked for): a wind angle
+of attack :math:`\alpha_w` (rad) that the aerodynamic terms see added to :math:`\alpha`, and
+a roll-flap bias :math:`\delta_b` (rad, fin misalignment) that the roll moment sees added to
+:math:`\delta_r`. Both enter through columns of ``A`` itself (``DISTURBANCE_COLUMNS``):
+
+.. math::
+
+    \dot\alpha \mathrel{+}= Z_\alpha \alpha_w, \quad
+    \dot q \mathrel{+}= (M_\alpha + M_{\dot\alpha} Z_\alpha)\,\alpha_w, \quad
+    \dot p \mathrel{+}= L_\delta \delta_b
+
+so the :math:`C_{m_{\dot\alpha}}` term sees the :math:`\dot\alpha` that the wind's normal force
+causes, not the rate of the wind angle itself (the disturbance is held over a control period,
+its own rate would be a train of impulses). :func:`servo_path` and :func:`advance_rate_limited`
+add a servo rate limit: the flap rate is held at the limit as the stop holds the deflection.
 """
 
 from __future__ import annotations
@@ -53,6 +69,7 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
+from scipy.optimize import brentq
 
 from rocket_env.params import RocketParams
 from rocket_env.profile import FlightProfile
@@ -73,6 +90,11 @@ ROLL, PITCH = 2, 7  # indices of the two attitude angles
 FLAPS = (0, 4)  # indices of the two flap deflections
 MIN_AIRSPEED_FPS = 1.0  # floor on U in the g/U gravity term only
 STOP_MARGIN_FACTOR = 8.0  # safety factor on the between-substep excursion bound (advance)
+# Disturbance inputs: (row of x', column of A, index in the disturbance vector). The wind
+# angle alpha_w (index 0) enters as alpha does in the aerodynamic rows; the roll-flap bias
+# delta_b (index 1) as delta_r does in the roll moment.
+DISTURBANCE_COLUMNS = ((6, 6, 0), (8, 6, 0), (3, 0, 1))
+N_DISTURBANCES = 2
 
 
 @dataclass(frozen=True)
@@ -151,19 +173,23 @@ def coefficients(
     )
 
 
-def system_matrices(params: RocketParams, c: Coefficients) -> tuple[np.ndarray, np.ndarray]:
+def system_matrices(
+    params: RocketParams, c: Coefficients, servo_speed: tuple[float, float] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """The plant as ``x' = A x + B e_a``: ``A`` of shape ``(*t.shape, 9, 9)``, ``B`` ``(9, 2)``.
 
     ``alpha'`` appears in the pitch-moment equation (through ``Cm_alphadot``); it is
-    substituted, so ``A`` is explicit.
+    substituted, so ``A`` is explicit. ``servo_speed`` scales each servo's natural frequency
+    (roll, pitch), its damping ratio kept: ``c0 -> s^2 c0``, ``c1 -> s c1`` (a slowed servo).
     """
     shape = np.shape(c.free)
     a = np.zeros((*shape, N_STATES, N_STATES))
     c0, c1 = params.servo_stiffness_per_s2, params.servo_damping_per_s
-    for i in FLAPS:  # servos: delta' = ddelta, ddelta' = e - c1 ddelta - c0 delta
+    speeds = (1.0, 1.0) if servo_speed is None else servo_speed
+    for i, s in zip(FLAPS, speeds, strict=True):  # delta'' = e - c1 delta' - c0 delta
         a[..., i, i + 1] = 1.0
-        a[..., i + 1, i] = -c0
-        a[..., i + 1, i + 1] = -c1
+        a[..., i + 1, i] = -c0 * s * s  # exact for s = 1
+        a[..., i + 1, i + 1] = -c1 * s
     f = c.free
     a[..., 2, 3] = f  # phi' = p
     a[..., 3, 0] = f * c.l_delta
@@ -213,18 +239,35 @@ def held_at_stop(
 
 
 def derivative(
-    x: np.ndarray, drive: np.ndarray, a: np.ndarray, held: np.ndarray | None = None
+    x: np.ndarray,
+    drive: np.ndarray,
+    a: np.ndarray,
+    held: np.ndarray | None = None,
+    disturbance: np.ndarray | None = None,
 ) -> np.ndarray:
-    """``x' = A x + B e_a``, with the deflection and rate of ``held`` flaps frozen (see
-    :func:`held_at_stop`)."""
+    """``x' = A x + B e_a (+ B_w w)``, with the deflection and rate of ``held`` flaps frozen
+    (see :func:`held_at_stop`); ``disturbance`` is ``w = (alpha_w, delta_b)`` (rad), entering
+    through ``DISTURBANCE_COLUMNS``."""
     k = _matvec(a, x)
     k[..., 1] += drive[..., 0]
     k[..., 5] += drive[..., 1]
+    if disturbance is not None:
+        for row, col, j in DISTURBANCE_COLUMNS:
+            k[..., row] += a[..., row, col] * disturbance[..., j]
     if held is not None:
         for j, i in enumerate(FLAPS):
             k[..., i] = np.where(held[..., j], 0.0, k[..., i])
             k[..., i + 1] = np.where(held[..., j], 0.0, k[..., i + 1])
     return k
+
+
+def disturbance_matrix(a: np.ndarray) -> np.ndarray:
+    """``B_w`` of ``x' = A x + B e_a + B_w w`` for ``A`` of shape ``(..., 9, 9)``: shape
+    ``(..., 9, 2)``, the entries of ``DISTURBANCE_COLUMNS``."""
+    bw = np.zeros((*a.shape[:-2], N_STATES, N_DISTURBANCES))
+    for row, col, j in DISTURBANCE_COLUMNS:
+        bw[..., row, j] = a[..., row, col]
+    return bw
 
 
 def _matvec(a: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -242,12 +285,13 @@ def _rk4(
     a1: np.ndarray,
     h: float,
     limit_rad: float,
+    w: np.ndarray | None = None,
 ) -> np.ndarray:
     held = held_at_stop(x, drive, a0, limit_rad)
-    k1 = derivative(x, drive, a0, held)
-    k2 = derivative(x + 0.5 * h * k1, drive, ah, held)
-    k3 = derivative(x + 0.5 * h * k2, drive, ah, held)
-    k4 = derivative(x + h * k3, drive, a1, held)
+    k1 = derivative(x, drive, a0, held, w)
+    k2 = derivative(x + 0.5 * h * k1, drive, ah, held, w)
+    k3 = derivative(x + 0.5 * h * k2, drive, ah, held, w)
+    k4 = derivative(x + h * k3, drive, a1, held, w)
     return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
@@ -259,8 +303,10 @@ def rk4_step(
     a1: np.ndarray,
     h: float,
     limit_rad: float,
+    disturbance: np.ndarray | None = None,
 ) -> np.ndarray:
-    """One RK4 step of length ``h`` of :func:`derivative`, ``e_a = drive`` held.
+    """One RK4 step of length ``h`` of :func:`derivative`, ``e_a = drive`` (and the
+    ``disturbance``, if any) held.
 
     ``a0, a_half, a1`` are ``A`` at the step's start, middle and end (one matrix, or one per
     state of a batch ``x`` of shape ``(n, 9)``). A step in which a flap would run past its
@@ -268,15 +314,17 @@ def rk4_step(
     the flap is stopped there (outward rate zeroed), and the rest of the step is integrated
     from there, so the stop is met at the right time whatever ``h`` is.
     """
-    x_new = _rk4(x, drive, a0, a_half, a1, h, limit_rad)
+    w = disturbance
+    x_new = _rk4(x, drive, a0, a_half, a1, h, limit_rad, w)
     past = np.abs(x_new[..., FLAPS]) > limit_rad
     if not past.any():
         return x_new
     if x.ndim == 1:
-        return _split_at_stop(x, x_new, drive, (a0, a_half, a1), 0.0, 1.0, h, limit_rad, 0)
+        return _split_at_stop(x, x_new, drive, (a0, a_half, a1), 0.0, 1.0, h, limit_rad, 0, w)
     for n in np.flatnonzero(past.any(axis=-1)):
         stages = (a0, a_half, a1) if a0.ndim == 2 else (a0[n], a_half[n], a1[n])
-        x_new[n] = _split_at_stop(x[n], x_new[n], drive[n], stages, 0.0, 1.0, h, limit_rad, 0)
+        wn = None if w is None else w[n]
+        x_new[n] = _split_at_stop(x[n], x_new[n], drive[n], stages, 0.0, 1.0, h, limit_rad, 0, wn)
     return x_new
 
 
@@ -311,6 +359,7 @@ def _split_at_stop(
     h: float,
     limit_rad: float,
     depth: int,
+    w: np.ndarray | None = None,
 ) -> np.ndarray:
     """Integrate one state over fractions ``[t0, t1]`` of a step, splitting at flap stops.
 
@@ -346,15 +395,15 @@ def _split_at_stop(
         return _stop_flaps(x1.copy(), limit_rad)
     if t_hit > t0:
         a = (_a_at(stages, t0), _a_at(stages, 0.5 * (t0 + t_hit)), _a_at(stages, t_hit))
-        x_hit = _rk4(x0, drive, *a, (t_hit - t0) * h, limit_rad)
+        x_hit = _rk4(x0, drive, *a, (t_hit - t0) * h, limit_rad, w)
     else:
         x_hit = x0.copy()
     x_hit = _stop_flaps(x_hit, limit_rad)
     a = (_a_at(stages, t_hit), _a_at(stages, 0.5 * (t_hit + t1)), _a_at(stages, t1))
-    x_end = _rk4(x_hit, drive, *a, (t1 - t_hit) * h, limit_rad)
+    x_end = _rk4(x_hit, drive, *a, (t1 - t_hit) * h, limit_rad, w)
     if np.all(np.abs(x_end[list(FLAPS)]) <= limit_rad):
         return x_end
-    return _split_at_stop(x_hit, x_end, drive, stages, t_hit, t1, h, limit_rad, depth + 1)
+    return _split_at_stop(x_hit, x_end, drive, stages, t_hit, t1, h, limit_rad, depth + 1, w)
 
 
 @dataclass(frozen=True)
@@ -370,7 +419,8 @@ class StepTable:
     map ``x -> phi[k] x + gamma[k] e_a`` (the same RK4 arithmetic, multiplied out once).
     ``servo[j]`` maps ``(delta, ddelta, e_a)`` of one servo to its ``(delta, ddelta)`` after
     ``j + 1`` of the equal substeps; :func:`advance` uses it to see whether a period can touch a
-    stop, and takes the composed map when it cannot.
+    stop, and takes the composed map when it cannot. ``gamma_w[k]`` (tabulated on request)
+    is the composed map's column for the disturbance inputs ``w`` held over the period.
     """
 
     h: np.ndarray  # (n_pieces,) piece lengths (s)
@@ -383,16 +433,18 @@ class StepTable:
     servo_accel_bound: float  # h^2/8 factor for the excursion between substep ends
     servo_c1: float  # servo coefficients (1/s, 1/s^2), for that bound
     servo_c0: float
+    gamma_w: np.ndarray | None = None  # (n_periods, 9, 2) disturbance columns, if tabulated
 
 
 def _rk4_maps(a: np.ndarray, b: np.ndarray, h: np.ndarray) -> np.ndarray:
     """The RK4 step of ``z' = [[A, B], [0, 0]] z`` as matrices, batched over pieces.
 
-    ``a`` is ``(n, 3, m, m)`` (start, middle, end), ``b`` ``(m, r)``, ``h`` ``(n,)``; returns
+    ``a`` is ``(n, 3, m, m)`` (start, middle, end), ``b`` ``(m, r)`` or, for an input matrix
+    that varies like ``A``, ``(n, 3, m, r)``; ``h`` is ``(n,)``; returns
     ``(n, m + r, m + r)``, the exact linear map that one RK4 step applies to ``(x, e)``.
     """
     n, _, m, _ = a.shape
-    r = b.shape[1]
+    r = b.shape[-1]
     aug = np.zeros((n, 3, m + r, m + r))
     aug[:, :, :m, :m] = a
     aug[:, :, :m, m:] = b
@@ -406,9 +458,21 @@ def _rk4_maps(a: np.ndarray, b: np.ndarray, h: np.ndarray) -> np.ndarray:
 
 
 def step_table(
-    params: RocketParams, profile: FlightProfile, period: float, n_periods: int, substeps: int
+    params: RocketParams,
+    profile: FlightProfile,
+    period: float,
+    n_periods: int,
+    substeps: int,
+    *,
+    disturbance_inputs: bool = False,
+    servo_speed: tuple[float, float] | None = None,
 ) -> StepTable:
-    """Tabulate the integration of ``n_periods`` control periods of length ``period`` (s)."""
+    """Tabulate the integration of ``n_periods`` control periods of length ``period`` (s).
+
+    ``disturbance_inputs`` also tabulates ``gamma_w``; ``servo_speed`` slows the servos (see
+    :func:`system_matrices`) and turns the composed map off (its stop check assumes one servo
+    for both channels), so every period is integrated piece by piece.
+    """
     jumps = np.array([profile.rail_exit_time_s, params.burn_time_s])
     # Every period's substep edges at once (the same floating-point operations, period by
     # period, as k * period + period * j / substeps); only a period that holds a jump is split.
@@ -423,23 +487,15 @@ def step_table(
     t1 = np.concatenate([e[1:] for e in edges])
     eps = 1e-9 * period
     t_stage = np.stack([t0 + eps, 0.5 * (t0 + t1), t1 - eps], axis=-1)
-    a, b = system_matrices(params, coefficients(params, profile, t_stage))
+    a, b = system_matrices(params, coefficients(params, profile, t_stage), servo_speed)
     h = t1 - t0
-    maps = _rk4_maps(a, b, h)
-    # Compose each period's pieces: the periods of `substeps` equal pieces all at once (a
-    # stack of the same matrix products), the split ones one by one.
-    composed = np.empty((n_periods, N_STATES + 2, N_STATES + 2))
     uniform = counts == substeps
-    starts = first[:-1][uniform]
-    m = maps[starts]
-    for j in range(1, substeps):
-        m = maps[starts + j] @ m
-    composed[uniform] = m
-    for k in np.flatnonzero(~uniform):
-        m = maps[first[k]]
-        for j in range(first[k] + 1, first[k + 1]):
-            m = maps[j] @ m
-        composed[k] = m
+    composed = _compose(_rk4_maps(a, b, h), first, uniform, substeps)
+    gamma_w = None
+    if disturbance_inputs:
+        gamma_w = _compose(_rk4_maps(a, disturbance_matrix(a), h), first, uniform, substeps)[
+            :, :N_STATES, N_STATES:
+        ].copy()
     # One servo's own map over j equal substeps (its rows of A do not vary in time).
     hs = period / substeps
     servo_a = a[0, 0][np.ix_([0, 1], [0, 1])]
@@ -455,12 +511,30 @@ def step_table(
         first=first,
         phi=composed[:, :N_STATES, :N_STATES].copy(),
         gamma=composed[:, :N_STATES, N_STATES:].copy(),
-        uniform=uniform,
+        uniform=uniform if servo_speed is None else np.zeros_like(uniform),
         servo=servo,
         servo_accel_bound=hs * hs / 8.0,
         servo_c1=params.servo_damping_per_s,
         servo_c0=params.servo_stiffness_per_s2,
+        gamma_w=gamma_w,
     )
+
+
+def _compose(maps: np.ndarray, first: np.ndarray, uniform: np.ndarray, substeps: int) -> np.ndarray:
+    """Each period's pieces' maps multiplied out: the periods of ``substeps`` equal pieces all
+    at once (a stack of the same matrix products), the split ones one by one."""
+    composed = np.empty((uniform.size, *maps.shape[1:]))
+    starts = first[:-1][uniform]
+    m = maps[starts]
+    for j in range(1, substeps):
+        m = maps[starts + j] @ m
+    composed[uniform] = m
+    for k in np.flatnonzero(~uniform):
+        m = maps[first[k]]
+        for j in range(first[k] + 1, first[k + 1]):
+            m = maps[j] @ m
+        composed[k] = m
+    return composed
 
 
 def _clear_of_stops(x: np.ndarray, drive: np.ndarray, table: StepTable, limit_rad: float) -> bool:
@@ -484,19 +558,231 @@ def _clear_of_stops(x: np.ndarray, drive: np.ndarray, table: StepTable, limit_ra
 
 
 def advance(
-    x: np.ndarray, drive: np.ndarray, table: StepTable, k: int, limit_rad: float
+    x: np.ndarray,
+    drive: np.ndarray,
+    table: StepTable,
+    k: int,
+    limit_rad: float,
+    disturbance: np.ndarray | None = None,
 ) -> np.ndarray:
     """Integrate control period ``k`` of ``table`` from state ``x`` with ``e_a = drive`` held.
 
     A period in which no flap can reach its stop takes the composed linear map (one
     matrix-vector product); the others are integrated piece by piece with the stop.
+    ``disturbance`` (``w = (alpha_w, delta_b)``, rad, held over the period) needs a table
+    built with ``disturbance_inputs=True``.
     """
     if x.ndim == 1 and table.uniform[k] and _clear_of_stops(x, drive, table, limit_rad):
-        return table.phi[k] @ x + table.gamma[k] @ drive
+        if disturbance is None:
+            return table.phi[k] @ x + table.gamma[k] @ drive
+        if table.gamma_w is None:
+            raise ValueError("a disturbance needs a step table built with disturbance_inputs")
+        return table.phi[k] @ x + table.gamma[k] @ drive + table.gamma_w[k] @ disturbance
     a, h = table.a, table.h
     for j in range(table.first[k], table.first[k + 1]):
         aj = a[j]
-        x = rk4_step(x, drive, aj[0], aj[1], aj[2], float(h[j]), limit_rad)
+        x = rk4_step(x, drive, aj[0], aj[1], aj[2], float(h[j]), limit_rad, disturbance)
+    return x
+
+
+# --- servo rate limit ------------------------------------------------------------------
+
+SERVO_FREE, SERVO_RATE_HELD, SERVO_STOPPED = 0, 1, 2
+_EVENT_GRID = 64  # points per control period on which a free servo's events are looked for
+
+
+def _free_servo(
+    d0: float, r0: float, e: float, c0: float, c1: float, tau: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Deflection and rate of the linear servo ``d'' = e - c1 d' - c0 d`` a time ``tau`` after
+    ``(d0, r0)``, exactly: ``exp(M tau)`` of its matrix ``M`` about the equilibrium ``e / c0``
+    by Sylvester's formula over the eigenvalues ``l1, l2`` (the repeated-root form when they
+    meet), checked against ``scipy.linalg.expm`` in the tests."""
+    tau = np.atleast_1d(np.asarray(tau, dtype=float))
+    z0 = np.array([d0 - e / c0, r0])
+    root = np.sqrt(complex(c1 * c1 - 4.0 * c0))
+    l1, l2 = 0.5 * (-c1 + root), 0.5 * (-c1 - root)
+    if abs(root) > 1e-6 * max(1.0, abs(l1)):
+        e1, e2 = np.exp(l1 * tau), np.exp(l2 * tau)
+        f0 = (l1 * e2 - l2 * e1) / (l1 - l2)  # exp(M tau) = f0 I + f1 M
+        f1 = (e1 - e2) / (l1 - l2)
+    else:
+        lam = -0.5 * c1
+        f1 = tau * np.exp(lam * tau)
+        f0 = np.exp(lam * tau) - lam * f1
+    f0, f1 = np.real(f0), np.real(f1)
+    d = f0 * z0[0] + f1 * z0[1]
+    r = f0 * z0[1] + f1 * (-c0 * z0[0] - c1 * z0[1])
+    return d + e / c0, r
+
+
+def _servo_mode(
+    d: float, r: float, e: float, c0: float, c1: float, limit: float, rate_limit: float
+) -> tuple[int, float, float]:
+    """The mode a servo at ``(d, r)`` moves on in, and the state snapped onto its limits."""
+    if abs(d) >= limit * (1.0 - 1e-12):
+        side = math.copysign(1.0, d)
+        d, r = side * limit, (0.0 if side * r > 0.0 else r)
+        if r == 0.0 and side * (e - c0 * d) >= 0.0:
+            return SERVO_STOPPED, d, 0.0
+    if abs(r) >= rate_limit * (1.0 - 1e-12):
+        side = math.copysign(1.0, r)
+        r = side * rate_limit
+        if side * (e - c1 * r - c0 * d) > 0.0:  # at zero, the jerk -c0 r turns it inward
+            return SERVO_RATE_HELD, d, r
+    return SERVO_FREE, d, r
+
+
+def servo_path(
+    d: float,
+    r: float,
+    e: float,
+    c0: float,
+    c1: float,
+    limit: float,
+    rate_limit: float,
+    duration: float,
+) -> list[tuple[float, int, float, float]]:
+    """One servo over ``duration`` (s) from deflection ``d`` (rad) and rate ``r`` (rad/s) under
+    the held drive ``e``, with its deflection stopped at ``±limit`` and its rate at
+    ``±rate_limit``: the segments ``(t_start, mode, d_start, r_start)``.
+
+    The rate limit is modelled as the stop is, one derivative down: a servo whose rate
+    reaches the limit while still accelerating outward keeps that rate (``d'' = 0``) until
+    its acceleration ``e - c1 r - c0 d`` turns inward, which happens at the deflection
+    ``(e - c1 r) / c0``, found in closed form, as is the stop on that ramp. Free segments
+    are the exact linear solution; their events (the deflection at the stop, the rate at
+    the limit) are found on a grid of ``duration / 64`` and refined by Brent's method, so an
+    excursion that comes and goes within one grid interval (1.6 ms at 0.1 s) is missed.
+    """
+    mode, d, r = _servo_mode(d, max(-rate_limit, min(rate_limit, r)), e, c0, c1, limit, rate_limit)
+    t = 0.0
+    path = [(t, mode, d, r)]
+    for _ in range(64):
+        t_next = duration
+        released = False
+        if mode == SERVO_RATE_HELD:
+            release = ((e - c1 * r) / c0 - d) / r
+            stop = (math.copysign(limit, r) - d) / r
+            t_next = min(duration, t + max(min(release, stop), 0.0))
+            if t_next < duration:
+                d = d + r * (t_next - t)
+                released = release < stop
+                if not released:
+                    d = math.copysign(limit, r)
+        elif mode == SERVO_FREE:
+            grid = np.linspace(
+                0.0, duration - t, max(2, math.ceil(_EVENT_GRID * (duration - t) / duration) + 1)
+            )
+            dg, rg = _free_servo(d, r, e, c0, c1, grid)
+            gap = np.maximum(np.abs(dg) - limit, np.abs(rg) - rate_limit)
+            past = np.flatnonzero(gap[1:] > 0.0)
+            if past.size:
+                i = int(past[0]) + 1
+
+                def gap_at(tau: float, d0: float = d, r0: float = r) -> float:
+                    dd, rr = _free_servo(d0, r0, e, c0, c1, np.array([tau]))
+                    return float(max(abs(dd[0]) - limit, abs(rr[0]) - rate_limit))
+
+                lo = float(grid[i - 1])
+                if gap_at(lo) < 0.0:
+                    tau = brentq(gap_at, lo, float(grid[i]), xtol=1e-14)
+                else:  # on a limit already (round-off): take the grid point past it
+                    tau = lo if i > 1 else float(grid[i])
+                dd, rr = _free_servo(d, r, e, c0, c1, np.array([tau]))
+                d, r = float(dd[0]), float(rr[0])
+                if abs(d) - limit >= abs(r) - rate_limit:
+                    d = math.copysign(limit, d)
+                else:
+                    r = math.copysign(rate_limit, r)
+                t_next = t + float(tau)
+        if t_next >= duration:
+            return path
+        t = t_next
+        if released:  # its acceleration is zero and turning inward: free
+            mode = SERVO_FREE
+        else:
+            mode, d, r = _servo_mode(d, r, e, c0, c1, limit, rate_limit)
+        path.append((t, mode, d, r))
+    return path
+
+
+def servo_state(
+    path: list[tuple[float, int, float, float]], t: np.ndarray, e: float, c0: float, c1: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Deflection and rate of a :func:`servo_path` at the times ``t`` (s, from its start)."""
+    t = np.asarray(t, dtype=float)
+    starts = np.array([seg[0] for seg in path])
+    which = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(path) - 1)
+    d_out, r_out = np.empty_like(t), np.empty_like(t)
+    for n in np.unique(which):
+        t0, mode, d, r = path[n]
+        sel = which == n
+        tau = t[sel] - t0
+        if mode == SERVO_FREE:
+            d_out[sel], r_out[sel] = _free_servo(d, r, e, c0, c1, tau)
+        else:  # held rate (zero when stopped)
+            d_out[sel], r_out[sel] = d + r * tau, r
+    return d_out, r_out
+
+
+def advance_rate_limited(
+    x: np.ndarray,
+    drive: np.ndarray,
+    table: StepTable,
+    k: int,
+    limit_rad: float,
+    rate_limit: float,
+    disturbance: np.ndarray | None = None,
+) -> np.ndarray:
+    """:func:`advance` with each servo's rate limited to ``±rate_limit`` (rad/s), one state.
+
+    The servos do not involve the airframe, so each is integrated exactly over the period
+    (:func:`servo_path`, its coefficients read from the table's ``A``). A period in which
+    neither servo meets a limit is the plain linear one and takes :func:`advance`. Otherwise
+    the airframe is integrated by the table's RK4 pieces, each split again where a servo
+    changes mode (its deflection has a kink there), with the flap deflections at the stages
+    taken from the exact servo solution.
+    """
+    a, h = table.a, table.h
+    j0, j1 = int(table.first[k]), int(table.first[k + 1])
+    edges = np.concatenate([[0.0], np.cumsum(h[j0:j1])])
+    paths, coeffs = [], []
+    for n, i in enumerate(FLAPS):
+        c0, c1 = -float(a[j0, 0, i + 1, i]), -float(a[j0, 0, i + 1, i + 1])
+        e = float(drive[n])
+        path = servo_path(
+            float(x[i]), float(x[i + 1]), e, c0, c1, limit_rad, rate_limit, float(edges[-1])
+        )
+        paths.append(path)
+        coeffs.append((e, c0, c1))
+    if all(len(p) == 1 and p[0][1] == SERVO_FREE for p in paths):
+        return advance(x, drive, table, k, limit_rad, disturbance)
+    events = sorted({seg[0] for path in paths for seg in path[1:]})
+    intervals = []  # (piece, start, end), times from the period's start
+    for j in range(j0, j1):
+        p0, p1 = float(edges[j - j0]), float(edges[j - j0 + 1])
+        cuts = [p0, *[t for t in events if p0 < t < p1], p1]
+        intervals += [(j, u0, u1) for u0, u1 in zip(cuts[:-1], cuts[1:], strict=True)]
+    times = np.array([[u0, 0.5 * (u0 + u1), u1] for _, u0, u1 in intervals])
+    servo = np.empty((*times.shape, 4))  # (interval, stage, delta_r ddelta_r delta_p ddelta_p)
+    for n, (path, (e, c0, c1)) in enumerate(zip(paths, coeffs, strict=True)):
+        d, r = servo_state(path, times.ravel(), e, c0, c1)
+        servo[..., 2 * n], servo[..., 2 * n + 1] = d.reshape(times.shape), r.reshape(times.shape)
+    rows = [FLAPS[0], FLAPS[0] + 1, FLAPS[1], FLAPS[1] + 1]
+    x = x.copy()
+    for (j, u0, u1), stage_times, stage_servo in zip(intervals, times, servo, strict=True):
+        p0, p1 = float(edges[j - j0]), float(edges[j - j0 + 1])
+        pieces = (a[j][0], a[j][1], a[j][2])
+        mats = [_a_at(pieces, (u - p0) / (p1 - p0)) for u in stage_times]
+        hh = u1 - u0
+        ks: list[np.ndarray] = []
+        for stage, frac in ((0, 0.0), (1, 0.5), (1, 0.5), (2, 1.0)):
+            xs = x + (frac * hh) * ks[-1] if ks else x.copy()
+            xs[rows] = stage_servo[stage]
+            ks.append(derivative(xs, drive, mats[stage], None, disturbance))
+        x = x + (hh / 6.0) * (ks[0] + 2.0 * ks[1] + 2.0 * ks[2] + ks[3])
+        x[rows] = stage_servo[2]
     return x
 
 

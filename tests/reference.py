@@ -7,6 +7,13 @@ time, its own breakpoints at rail exit and burnout, its own handling of the flap
 step that crosses the stop is split where its own RK4 deflection meets it, found by the
 secant method), and its own lead filter and drive, recomputed at each 0.1 s control instant from its
 own state.
+
+Disturbances and the servo rate limit (rocket_env.disturbances) have their own forms here:
+the wind angle and the fin misalignment by evaluating the airframe's rows of the derivative
+at a state whose angle of attack and roll flap are shifted by them ("the aerodynamics see
+alpha + alpha_w, delta_r + delta_b"), the servo rows at the true state; the rate limit by
+zeroing an outward flap acceleration at the limit (decided once per fine step) and clipping
+the rate after each step.
 """
 
 from __future__ import annotations
@@ -27,15 +34,38 @@ def _a(params: RocketParams, profile: FlightProfile, t: float) -> np.ndarray:
     return a
 
 
-def _rk4(params, profile, x, drive, t0, t1, lim):
+SERVO_ROWS = [0, 1, 4, 5]
+
+
+def _deriv(x, drive, a, held, wind, rate_held):
+    k = plant.derivative(x, drive, a, held)
+    if wind is not None:
+        shifted = x.copy()
+        shifted[6] += wind[0]  # the aerodynamics see alpha + alpha_w
+        shifted[0] += wind[1]  # and delta_r + delta_b
+        servo = k[SERVO_ROWS]
+        k = plant.derivative(shifted, drive, a, held)
+        k[SERVO_ROWS] = servo
+    for j, i in enumerate((0, 4)):
+        if rate_held[j]:
+            k[i + 1] = 0.0
+    return k
+
+
+def _rk4(params, profile, x, drive, t0, t1, lim, wind=None, rate=np.inf):
     eps = 1e-12
     h = t1 - t0
     a0 = _a(params, profile, t0 + eps)
     held = plant.held_at_stop(x, drive, a0, lim)  # decided once per step, like the env
-    k1 = plant.derivative(x, drive, a0, held)
-    k2 = plant.derivative(x + h / 2 * k1, drive, _a(params, profile, t0 + h / 2), held)
-    k3 = plant.derivative(x + h / 2 * k2, drive, _a(params, profile, t0 + h / 2), held)
-    k4 = plant.derivative(x + h * k3, drive, _a(params, profile, t1 - eps), held)
+    rate_held = [
+        abs(x[i + 1]) >= rate and np.sign(x[i + 1]) * (a0[i + 1] @ x + drive[j]) > 0
+        for j, i in enumerate((0, 4))
+    ]
+    k1 = _deriv(x, drive, a0, held, wind, rate_held)
+    am = _a(params, profile, t0 + h / 2)
+    k2 = _deriv(x + h / 2 * k1, drive, am, held, wind, rate_held)
+    k3 = _deriv(x + h / 2 * k2, drive, am, held, wind, rate_held)
+    k4 = _deriv(x + h * k3, drive, _a(params, profile, t1 - eps), held, wind, rate_held)
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
@@ -48,33 +78,45 @@ def _stop(x: np.ndarray, lim: float) -> np.ndarray:
     return x
 
 
-def _interval(params, profile, x, drive, t0, t1, lim):
-    """One fine step, split where a flap meets its stop: the meeting time is found by the
-    secant method on the deflection integrated by RK4 over shortened steps."""
-    x1 = _rk4(params, profile, x, drive, t0, t1, lim)
-    for i in (0, 4):
-        if abs(x1[i]) > lim and abs(x[i]) < lim:
-            side = np.sign(x1[i])
+def _limit(x: np.ndarray, lim: float, rate: float) -> np.ndarray:
+    x[[1, 5]] = np.clip(x[[1, 5]], -rate, rate)
+    return _stop(x, lim)
 
-            def gap(tm: float, i: int = i, side: float = side) -> float:
-                return side * _rk4(params, profile, x, drive, t0, tm, lim)[i] - lim
 
-            lo, hi = t0, t1
-            g_lo, g_hi = side * x[i] - lim, side * x1[i] - lim
-            for _ in range(30):
-                tm = hi - g_hi * (hi - lo) / (g_hi - g_lo)
-                g = gap(tm)
-                if abs(g) < 1e-13:
-                    break
-                if g < 0:
-                    lo, g_lo = tm, g
-                else:
-                    hi, g_hi = tm, g
-            xm = _rk4(params, profile, x, drive, t0, tm, lim)
-            xm[i] = side * lim  # the flap is on its stop at tm (to 1e-13 rad)
-            xm = _stop(xm, lim)
-            return _stop(_interval(params, profile, xm, drive, tm, t1, lim), lim)
-    return _stop(x1, lim)
+def _interval(params, profile, x, drive, t0, t1, lim, wind=None, rate=np.inf):
+    """One fine step, split where a flap meets its stop or its rate meets the rate limit
+    (the earliest): the meeting time is found by the secant method on the deflection (rate)
+    integrated by RK4 over shortened steps."""
+    x1 = _rk4(params, profile, x, drive, t0, t1, lim, wind, rate)
+    first = None
+    for idx, bound in ((0, lim), (4, lim), (1, rate), (5, rate)):
+        if not (abs(x1[idx]) > bound and abs(x[idx]) < bound):
+            continue
+        side = np.sign(x1[idx])
+
+        def gap(tm: float, idx: int = idx, side: float = side, bound: float = bound) -> float:
+            return side * _rk4(params, profile, x, drive, t0, tm, lim, wind, rate)[idx] - bound
+
+        lo, hi = t0, t1
+        g_lo, g_hi = side * x[idx] - bound, side * x1[idx] - bound
+        for _ in range(30):
+            tm = hi - g_hi * (hi - lo) / (g_hi - g_lo)
+            g = gap(tm)
+            if abs(g) < 1e-13:
+                break
+            if g < 0:
+                lo, g_lo = tm, g
+            else:
+                hi, g_hi = tm, g
+        if first is None or tm < first[0]:
+            first = (tm, idx, side * bound)
+    if first is None:
+        return _limit(x1, lim, rate)
+    tm, idx, value = first
+    xm = _rk4(params, profile, x, drive, t0, tm, lim, wind, rate)
+    xm[idx] = value  # on its stop or at its rate limit at tm (to 1e-13)
+    xm = _limit(xm, lim, rate)
+    return _limit(_interval(params, profile, xm, drive, tm, t1, lim, wind, rate), lim, rate)
 
 
 def _discrete_lead(lead) -> tuple[float, float, float]:
@@ -86,13 +128,19 @@ def _discrete_lead(lead) -> tuple[float, float, float]:
 
 
 def reference_flight(
-    params: RocketParams, commands_rad: np.ndarray, actions: np.ndarray, mode: str
+    params: RocketParams,
+    commands_rad: np.ndarray,
+    actions: np.ndarray,
+    mode: str,
+    wind: np.ndarray | None = None,
+    rate_limit: float = np.inf,
 ) -> np.ndarray:
     """Integrate a flight under a recorded action sequence.
 
     ``commands_rad`` has shape ``(n + 1, 2)`` (roll, pitch commands at the control instants),
-    ``actions`` shape ``(n, 2)`` in [-1, 1]. Returns the states at the control instants,
-    shape ``(n + 1, 9)``.
+    ``actions`` shape ``(n, 2)`` in [-1, 1]. ``wind``, shape ``(n, 2)``, holds the wind angle
+    of attack and the roll-flap bias (rad) of each period; ``rate_limit`` the flap rate limit
+    (rad/s). Returns the states at the control instants, shape ``(n + 1, 9)``.
     """
     n = len(actions)
     profile = FlightProfile.from_params(params)
@@ -117,6 +165,7 @@ def reference_flight(
         edges = sorted(edges)
         for t0, t1 in zip(edges[:-1], edges[1:], strict=True):
             if t1 - t0 > 1e-12:
-                x = _interval(params, profile, x, drive, t0, t1, lim)
+                w = None if wind is None else wind[k]
+                x = _interval(params, profile, x, drive, t0, t1, lim, w, rate_limit)
         out[k + 1] = x
     return out

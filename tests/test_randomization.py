@@ -5,15 +5,12 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
-import os
-import subprocess
-import sys
 import warnings
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from fresh import fresh_python
 from gymnasium.utils import seeding
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -22,7 +19,6 @@ import rocket_env  # noqa: F401  (registers the env)
 from rocket_env import FlightProfile, RandomizationConfig, RocketParams, evaluation_flights
 from rocket_env.randomization import FlightSampler, range_names
 
-ROOT = Path(__file__).resolve().parents[1]
 NOMINAL = RocketParams()
 # The fields each range draws (the module docstring's table), read independently of the code.
 RANGE_FIELDS = {
@@ -141,15 +137,7 @@ def test_fresh_process_same_flight_and_same_evaluation_set():
         h.update(np.float64(r).tobytes())
         if term or trunc:
             break
-    child_env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), *sys.path])}
-    out = subprocess.run(
-        [sys.executable, "-c", _FRESH],
-        capture_output=True,
-        text=True,
-        check=True,
-        cwd=ROOT,
-        env=child_env,
-    ).stdout.splitlines()
+    out = fresh_python(_FRESH)
     assert out[0] == h.hexdigest()
     assert out[1] == repr(sorted(info["params"].items()))
     assert out[2] == repr(evaluation_flights(4, seed=3))

@@ -1,0 +1,318 @@
+r"""Disturbances, sensor realism and actuator faults: options of the env, all off by default.
+
+``gym.make("RocketAttitude-v0", disturbances={...}, fault="stuck-roll-flap")``. With every
+option off (the default) the env is bit for bit the env without them. The options, their
+units and their modelling (the env's ``## Disturbances and faults`` gives the same table):
+
+============================  =======  ==========================================================
+option (``Disturbances``)     unit     meaning
+============================  =======  ==========================================================
+``gust_deg``                  deg      peak wind angle of attack of a 1-cosine gust,
+                                       :math:`\alpha_w = \tfrac{A}{2}(1 - \cos 2\pi (t - t_0)/L)`
+``gust_start_s``              s        its start :math:`t_0`
+``gust_duration_s``           s        its length :math:`L`
+``turbulence_deg``            deg      rms wind angle of attack of Dryden-like turbulence
+``turbulence_time_s``         s        its correlation time :math:`\tau`
+``roll_misalignment_deg``     deg      fin misalignment, a constant extra roll-flap deflection
+                                       in the roll moment (it scales with dynamic pressure)
+``gyro_bias_roll_dps``        deg/s    roll gyro bias
+``gyro_bias_pitch_dps``       deg/s    pitch gyro bias
+``gyro_noise_dps``            deg/s    standard deviation of each gyro's rate samples
+``delay_steps``               steps    measurement delay, in 0.1 s control periods
+``servo_rate_limit_dps``      deg/s    flap rate limit (0: none)
+``servo_deadband_deg``        deg      servo command deadband
+``fin_mixing``                bool     four fins carry pitch ± roll, each within ±limit
+============================  =======  ==========================================================
+
+**Wind.** The wind angle :math:`\alpha_w` enters the aerodynamic terms as :math:`\alpha`
+does (``rocket_env.plant``: the normal force and the pitching moment, including the
+:math:`C_{m_{\dot\alpha}}` term's share through the normal force; the rate of
+:math:`\alpha_w` itself is not modelled). It is held over each control period at its
+*average* over the period (the 1-cosine shape's average in closed form), so a gust much
+shorter than 0.1 s is smoothed. The turbulence is a first-order Gauss-Markov process (the
+form of Dryden's longitudinal spectrum, :math:`H(s) = \sigma\sqrt{2\tau}/(\tau s + 1)`), with
+a constant correlation time (Dryden's :math:`L/V` is not used: V runs from 0 to 600 ft/s);
+it is discretised exactly at the control period (Van Loan's method, ``scipy.linalg.expm``)
+and sampled at the control instants, starting from its stationary distribution. The fin
+misalignment acts as an extra roll-flap deflection :math:`\delta_b` in the roll moment,
+:math:`\bar q S d C_{l_\delta} \delta_b / I_{xx}`.
+
+**Gyros.** The flight computer measures each rate as rate + bias + noise (white noise at the
+control rate, independent each sample) and its angle as the integral of the measured rate
+since ignition: angle + bias · t + T Σ noise, so the bias drifts the angle linearly and the
+noise makes it a random walk. With a delay of ``d`` steps the observations' angles and rates,
+and the gain-mode loop's error, are those measured ``d`` periods earlier (held at the pad's
+values for the first ``d``). The reward, the metrics and ``info`` use the true state.
+
+**Servos.** The rate limit holds a flap's rate at the limit as the stop holds its
+deflection (``rocket_env.plant.servo_path``; the servos are then integrated exactly and the
+fast composed map is not used). The deadband keeps a servo's command unless the new one
+differs from it by more than the band. Fin mixing: the roll and pitch commands share the
+four fins, fin deflections ``pitch ± roll``, each limited to ±``flap_limit_deg``, so
+``|pitch| + |roll| <= limit``; commands outside that diamond are allocated with pitch
+priority (pitch clipped to the limit, roll to what remains), as pitch is the unstable
+channel. The servos follow the allocated commands; a linear servo's output stays in the
+diamond scaled by its impulse response's L1 norm (1.03 for the thesis servo), and each
+channel stays within its stop.
+
+**Faults** (:class:`Fault`, named in :data:`FAULTS`) act from the first control instant at
+or after ``onset_s``: ``"stuck"`` freezes the flap at its deflection then (its rate is zeroed
+and it is driven with ``c0 δ``, an exact equilibrium of the servo); ``"weak"`` scales the
+channel's control derivatives by ``factor`` (roll: ``cl_delta``; pitch: ``cm_delta`` and
+``cz_delta``), exactly a change of ``params`` from the onset (a fin misalignment bias on a
+weak roll flap weakens with it); ``"slow"`` scales the servo's natural frequency by
+``factor`` with its damping ratio and its DC gain kept (a servo that still reaches its
+command, later).
+
+Every random draw (turbulence, gyro noise) is made at ``reset`` through the env's
+``np_random``, the same number whichever options are on, so ``reset(seed=s)`` gives the same
+flight in any process.
+
+Examples
+--------
+>>> Disturbances(gust_deg=2.0).any_wind
+True
+>>> Disturbances(delay_steps=1.5)
+Traceback (most recent call last):
+...
+ValueError: delay_steps=1.5 must be an integer in [0, 10] (control steps)
+>>> FAULTS["stuck-roll-flap"].channel
+'roll'
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from rocket_env.fields import check_names, ranged, replace_fields, validate_ranges
+
+__all__ = [
+    "FAULTS",
+    "FAULT_KINDS",
+    "Disturbances",
+    "Fault",
+    "get_disturbances",
+    "get_fault",
+    "gust_averages",
+    "turbulence_model",
+]
+
+MAX_DELAY_STEPS = 10
+FAULT_KINDS = ("stuck", "weak", "slow")
+CHANNELS = ("roll", "pitch")
+
+
+@dataclass(frozen=True)
+class Disturbances:
+    """Wind, fin misalignment, gyro and servo options of the env; every default is off.
+
+    The module docstring gives each option's model.
+
+    Raises
+    ------
+    ValueError
+        If a value is outside its range (the message names the option, the value and the
+        range), ``delay_steps`` is not an integer or ``fin_mixing`` not a bool.
+    """
+
+    gust_deg: float = ranged(0.0, "deg", -10.0, 10.0, "1-cosine gust peak wind angle of attack")
+    gust_start_s: float = ranged(5.0, "s", 0.0, 60.0, "the gust's start")
+    gust_duration_s: float = ranged(1.0, "s", 0.01, 60.0, "the gust's length")
+    turbulence_deg: float = ranged(0.0, "deg", 0.0, 5.0, "turbulence rms wind angle of attack")
+    turbulence_time_s: float = ranged(0.5, "s", 0.01, 100.0, "turbulence correlation time")
+    roll_misalignment_deg: float = ranged(0.0, "deg", -2.0, 2.0, "fin misalignment (roll)")
+    gyro_bias_roll_dps: float = ranged(0.0, "deg/s", -10.0, 10.0, "roll gyro bias")
+    gyro_bias_pitch_dps: float = ranged(0.0, "deg/s", -10.0, 10.0, "pitch gyro bias")
+    gyro_noise_dps: float = ranged(0.0, "deg/s", 0.0, 10.0, "gyro rate noise, per sample")
+    delay_steps: int = 0  # measurement delay (control steps), 0 to MAX_DELAY_STEPS
+    servo_rate_limit_dps: float = ranged(0.0, "deg/s", 0.0, 10_000.0, "flap rate limit, 0: none")
+    servo_deadband_deg: float = ranged(0.0, "deg", 0.0, 5.0, "servo command deadband")
+    fin_mixing: bool = False  # four fins carry pitch ± roll, |pitch| + |roll| <= limit
+
+    def __post_init__(self) -> None:
+        validate_ranges(self)
+        d = self.delay_steps
+        if isinstance(d, bool) or not isinstance(d, int) or not 0 <= d <= MAX_DELAY_STEPS:
+            raise ValueError(
+                f"delay_steps={d!r} must be an integer in [0, {MAX_DELAY_STEPS}] (control steps)"
+            )
+        if not isinstance(self.fin_mixing, bool):
+            raise ValueError(f"fin_mixing={self.fin_mixing!r} must be a bool")
+
+    def replace(self, **changes: Any) -> Disturbances:
+        """A copy with some options changed; unknown names raise ``TypeError`` naming them."""
+        return replace_fields(self, **changes)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The options by name, e.g. to save beside a run."""
+        return dataclasses.asdict(self)
+
+    @property
+    def off(self) -> bool:
+        """True when every option is off (the env is then the env without disturbances)."""
+        return self == Disturbances(
+            gust_start_s=self.gust_start_s,
+            gust_duration_s=self.gust_duration_s,
+            turbulence_time_s=self.turbulence_time_s,
+        )
+
+    @property
+    def any_wind(self) -> bool:
+        """True when a disturbance input of the plant (gust, turbulence, misalignment) is on."""
+        return bool(self.gust_deg or self.turbulence_deg or self.roll_misalignment_deg)
+
+    @property
+    def any_sensor(self) -> bool:
+        """True when the measurements differ from the true state (gyro errors, delay)."""
+        return bool(
+            self.gyro_bias_roll_dps
+            or self.gyro_bias_pitch_dps
+            or self.gyro_noise_dps
+            or self.delay_steps
+        )
+
+    @property
+    def random(self) -> bool:
+        """True when a reset draws random numbers (turbulence or gyro noise)."""
+        return bool(self.turbulence_deg or self.gyro_noise_dps)
+
+
+def get_disturbances(value: Disturbances | Mapping[str, Any] | None) -> Disturbances | None:
+    """The env's ``disturbances`` argument as a config, or ``None`` when every option is off.
+
+    Raises
+    ------
+    TypeError
+        If a mapping names an unknown option.
+    ValueError
+        If a value is out of range, or ``value`` is of another type.
+    """
+    if value is None:
+        return None
+    if isinstance(value, Mapping):
+        value = Disturbances().replace(**dict(value))
+    if not isinstance(value, Disturbances):
+        raise ValueError(
+            f"disturbances={value!r} must be None, a Disturbances or a mapping of its fields"
+        )
+    return None if value.off else value
+
+
+@dataclass(frozen=True)
+class Fault:
+    """An actuator fault of one channel from ``onset_s`` on (module docstring: the models).
+
+    Parameters
+    ----------
+    kind : {"stuck", "weak", "slow"}
+        Flap stuck at its deflection; flap with reduced effectiveness; servo slowed down.
+    channel : {"roll", "pitch"}
+    onset_s : float
+        Flight time (s) from which it acts (from the first control instant at or after it).
+    factor : float
+        ``"weak"``: the effectiveness left, in [0, 1]; ``"slow"``: the natural frequency left,
+        in (0, 1]; ``"stuck"``: 0 (a stuck servo has no speed left).
+    name : str
+        A label for reports.
+
+    Raises
+    ------
+    ValueError
+        If a field is outside its range or the kind and the factor do not fit.
+    """
+
+    kind: str
+    channel: str
+    onset_s: float = ranged(3.17, "s", 0.0, 60.0, "flight time from which the fault acts")
+    factor: float = ranged(0.0, "-", 0.0, 1.0, "effectiveness or servo speed left")
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        if self.kind not in FAULT_KINDS:
+            raise ValueError(f"fault kind={self.kind!r} is not one of {FAULT_KINDS}")
+        if self.channel not in CHANNELS:
+            raise ValueError(f"fault channel={self.channel!r} is not one of {CHANNELS}")
+        validate_ranges(self)
+        if self.kind == "stuck" and self.factor != 0.0:
+            raise ValueError(
+                f"a stuck flap has factor 0 (no servo speed left), got {self.factor!r}"
+            )
+        if self.kind == "slow" and self.factor == 0.0:
+            raise ValueError("a slow servo with factor 0 is a stuck flap: use kind='stuck'")
+
+    @property
+    def index(self) -> int:
+        """The channel's index in the actions and drives (0 roll, 1 pitch)."""
+        return CHANNELS.index(self.channel)
+
+
+BURNOUT_S = 3.17  # Table 2.1's burn time: the faults' default onset (the motor's shock)
+
+FAULTS: dict[str, Fault] = {
+    "stuck-roll-flap": Fault("stuck", "roll", BURNOUT_S, 0.0, "stuck-roll-flap"),
+    "weak-pitch-flap": Fault("weak", "pitch", BURNOUT_S, 0.5, "weak-pitch-flap"),
+    "slow-pitch-servo": Fault("slow", "pitch", BURNOUT_S, 0.5, "slow-pitch-servo"),
+}
+"""The named fault scenarios: each at burnout (3.17 s); half the pitch flap's effectiveness;
+half the pitch servo's natural frequency."""
+
+
+def get_fault(value: str | Fault | Mapping[str, Any] | None) -> Fault | None:
+    """The env's ``fault`` argument: ``None``, a name of :data:`FAULTS`, a :class:`Fault` or a
+    mapping of its fields.
+
+    Raises
+    ------
+    TypeError
+        If a mapping names an unknown field.
+    ValueError
+        For an unknown name, a bad field or a value of another type.
+    """
+    if value is None or isinstance(value, Fault):
+        return value
+    if isinstance(value, str):
+        if value not in FAULTS:
+            raise ValueError(f"fault={value!r} is not one of {sorted(FAULTS)}")
+        return FAULTS[value]
+    if isinstance(value, Mapping):
+        check_names(Fault, value)
+        return Fault(**dict(value))
+    raise ValueError(
+        f"fault={value!r} must be None, a name of {sorted(FAULTS)}, a Fault or a mapping"
+    )
+
+
+def gust_averages(
+    t_start: np.ndarray, period: float, amplitude: float, start: float, duration: float
+) -> np.ndarray:
+    """The 1-cosine gust's average over each period ``[t, t + period]`` (same unit as
+    ``amplitude``), in closed form: the integral of ``A/2 (1 - cos 2 pi u / L)`` is
+    ``A/2 (u - L/(2 pi) sin 2 pi u / L)``."""
+    lo = np.clip(np.asarray(t_start, dtype=float) - start, 0.0, duration)
+    hi = np.clip(np.asarray(t_start, dtype=float) + period - start, 0.0, duration)
+    w = 2.0 * math.pi / duration
+
+    def integral(u: np.ndarray) -> np.ndarray:
+        return 0.5 * amplitude * (u - np.sin(w * u) / w)
+
+    return (integral(hi) - integral(lo)) / period
+
+
+def turbulence_model(rms: float, correlation_time: float, period: float) -> tuple[float, float]:
+    """``(phi, q)`` of the turbulence sampled at ``period``: ``x_{k+1} = phi x_k + sqrt(q) n_k``
+    with ``n_k`` standard normal, from ``x' = -x / tau + sqrt(2 rms^2 / tau) w(t)`` by Van Loan's
+    method (the exact discretisation of a white-noise-driven linear system)."""
+    a = np.array([[-1.0 / correlation_time]])
+    gqg = np.array([[2.0 * rms * rms / correlation_time]])
+    m = np.block([[-a, gqg], [np.zeros((1, 1)), a.T]]) * period
+    e = scipy.linalg.expm(m)
+    phi = e[1:, 1:].T
+    q = phi @ e[:1, 1:]
+    return float(phi[0, 0]), float(q[0, 0])
