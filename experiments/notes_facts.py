@@ -11,6 +11,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import control
 import gymnasium as gym
 import numpy as np
 
@@ -20,21 +21,33 @@ from rocket_env import FlightProfile, RocketAttitudeEnv, RocketParams, plant, tr
 
 
 def _accuracy(
-    mode: str, actions: np.ndarray, plan: str = "ramped", substeps: int = 10, h_ref: float = 1e-3
+    mode: str,
+    actions: np.ndarray,
+    plan: str = "ramped",
+    substeps: int = 10,
+    h_ref: float = 1e-3,
+    disturbances: dict[str, float] | None = None,
 ) -> tuple[float, float]:
-    """Largest roll and pitch difference (deg) between the env and the reference."""
+    """Largest roll and pitch difference (deg) between the env and the reference; with
+    ``disturbances`` (wind, misalignment, rate limit), the reference gets the env's
+    per-period wind and the rate limit."""
     import reference  # tests/reference.py
 
     reference.H_REF = h_ref
-    env = RocketAttitudeEnv(action_mode=mode, flight_plan=plan, substeps=substeps)
+    env = RocketAttitudeEnv(
+        action_mode=mode, flight_plan=plan, substeps=substeps, disturbances=disturbances
+    )
     env.reset(seed=0)
     for a in actions:
         env.step(a)
     tr = env.trajectory()
     cmd = np.radians(np.stack([tr.roll_cmd_deg, tr.pitch_cmd_deg], -1))
-    err = np.degrees(
-        np.abs(env.states - reference.reference_flight(env.params, cmd, actions, mode))
+    d = env.disturbances
+    rate = np.radians(d.servo_rate_limit_dps) if d and d.servo_rate_limit_dps else np.inf
+    ref = reference.reference_flight(
+        env.params, cmd, actions, mode, wind=env._wind, rate_limit=float(rate)
     )
+    err = np.degrees(np.abs(env.states - ref))
     return float(err[:, plant.ROLL].max()), float(err[:, plant.PITCH].max())
 
 
@@ -132,6 +145,20 @@ def main() -> None:
             f"fast servo (c1 8, c0 100), random flaps, {label} vs a 0.125 ms reference: "
             f"roll {err[:, plant.ROLL].max():.2g}, pitch {err[:, plant.PITCH].max():.2g} deg"
         )
+    acts = SCHEDULES["thesis-7.2"].sample(np.arange(n) * 0.1) / 10.0 - 1.0
+    roll_err, pitch_err = _accuracy("gain", acts, disturbances={"servo_rate_limit_dps": 20.0})
+    print(f"accuracy, thesis-7.2 with a 20 deg/s servo: roll {roll_err:.1e}, pitch {pitch_err:.1e}")
+    wind = {"gust_deg": 2.0, "gust_start_s": 4.0, "gust_duration_s": 2.0}
+    roll_err, pitch_err = _accuracy(
+        "flap", flaps, disturbances=wind | {"roll_misalignment_deg": 0.5}
+    )
+    print(
+        f"accuracy, gust and misalignment, random flaps: roll {roll_err:.1e}, pitch {pitch_err:.1e}"
+    )
+    c0 = p.servo_stiffness_per_s2
+    t = np.linspace(0.0, 5.0, 50001)
+    h = np.squeeze(control.impulse_response(c0 * rocket_env.servo_tf(), t).outputs)
+    print(f"servo impulse response L1 norm (unit DC gain): {np.trapezoid(np.abs(h), t):.3f}")
     print(
         f"(rocket-attitude {rocket_env.__version__}, numpy {np.__version__}, "
         f"python {sys.version.split()[0]})"

@@ -7,6 +7,7 @@ Importing the package registers ``RocketAttitude-v0``::
 
     env = gym.make("RocketAttitude-v0")
     env = gym.make("RocketAttitude-v0", randomize=True)  # a new rocket at each reset
+    env = gym.make("RocketAttitude-v0", disturbances={"gust_deg": 2.0}, fault="weak-pitch-flap")
 
 The package never imports torch or stable-baselines3.
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
+from rocket_env.disturbances import FAULTS, Disturbances, Fault
 from rocket_env.env import CONTROL_PERIOD_S, RewardWeights, RocketAttitudeEnv
 from rocket_env.lead import PITCH_LEAD, ROLL_LEAD, Lead, LeadFilter
 from rocket_env.params import RocketParams
@@ -25,11 +27,14 @@ from rocket_env.randomization import RandomizationConfig, evaluation_flights
 
 __all__ = [
     "CONTROL_PERIOD_S",
+    "FAULTS",
     "PITCH_LEAD",
     "RAMPED",
     "ROLL_LEAD",
     "STEPPED",
     "airframe_models",
+    "Disturbances",
+    "Fault",
     "FlightPlan",
     "FlightProfile",
     "Lead",

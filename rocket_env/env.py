@@ -158,6 +158,44 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     ``velocity_scale`` (``s``). ``rocket_env.randomization.evaluation_flights(n, seed)`` is
     the benchmark's fixed set of such rockets; fly one with ``params=p``.
 
+    ## Disturbances and faults
+
+    All off by default; with them off the env is bit for bit the env without them.
+    ``disturbances`` takes a ``Disturbances`` or a mapping of its fields
+    (``rocket_env.disturbances`` gives each model in full):
+
+    | option | default | unit | meaning |
+    |---|---|---|---|
+    | ``gust_deg`` | 0 | deg | 1-cosine gust, peak wind angle of attack (range ±10) |
+    | ``gust_start_s``, ``gust_duration_s`` | 5, 1 | s | its start and length |
+    | ``turbulence_deg`` | 0 | deg | Dryden-like (first-order) turbulence, rms angle (0-5) |
+    | ``turbulence_time_s`` | 0.5 | s | its correlation time |
+    | ``roll_misalignment_deg`` | 0 | deg | fin misalignment, an extra roll-flap angle (±2) |
+    | ``gyro_bias_roll_dps``, ``gyro_bias_pitch_dps`` | 0 | deg/s | gyro biases (±10) |
+    | ``gyro_noise_dps`` | 0 | deg/s | gyro rate noise, per 0.1 s sample (0-10) |
+    | ``delay_steps`` | 0 | steps | measurement delay (0-10 control periods) |
+    | ``servo_rate_limit_dps`` | 0 (none) | deg/s | flap rate limit |
+    | ``servo_deadband_deg`` | 0 | deg | servo command deadband (0-5) |
+    | ``fin_mixing`` | ``False`` | | four fins carry pitch ± roll: ``|pitch| + |roll| <= limit`` |
+
+    The wind acts on the angle of attack the aerodynamics see, held over each control period
+    at its average. The gyros' angles are integrals of their measured rates, so a bias drifts
+    them; observations and the gain-mode loop see the measured, delayed values, the reward,
+    the metrics and ``info`` the true ones. Fin mixing allocates the commands with pitch
+    priority.
+
+    ``fault`` takes a name, a ``Fault(kind, channel, onset_s, factor)`` or a mapping of its
+    fields; it acts from the first control instant at or after ``onset_s``:
+
+    | name | kind | effect |
+    |---|---|---|
+    | ``"stuck-roll-flap"`` | ``"stuck"`` | roll flap frozen at its angle at burnout (3.17 s) |
+    | ``"weak-pitch-flap"`` | ``"weak"`` | pitch flap at half its effectiveness from burnout |
+    | ``"slow-pitch-servo"`` | ``"slow"`` | pitch servo at half its natural frequency from burnout |
+
+    A random disturbance (turbulence, gyro noise) is drawn at ``reset`` through
+    ``self.np_random``: ``reset(seed=s)`` flies the same flight in any process.
+
     ## Episode End
 
     ``terminated`` at the last control sample before apogee (150 steps, t = 15.0 s, for the
@@ -185,8 +223,11 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``reward_weights`` | ``RewardWeights()`` | or a mapping of its fields |
     | ``substeps`` | 10 | RK4 steps per 0.1 s control period |
     | ``randomize`` | ``False`` | a new rocket each reset: ``True``, a ``RandomizationConfig`` |
+    | ``disturbances`` | ``None`` | a ``Disturbances`` or a mapping (see its section) |
+    | ``fault`` | ``None`` | a fault's name, a ``Fault`` or a mapping (same section) |
 
-    ``randomize`` also takes a mapping of ``RandomizationConfig`` fields (over its defaults).
+    ``randomize`` also takes a mapping of ``RandomizationConfig`` fields (over its defaults),
+    ``disturbances`` of ``Disturbances`` fields.
     Unknown keywords raise ``TypeError`` naming them; bad values raise ``ValueError`` naming
     the field, the value and the allowed range.
 
@@ -197,7 +238,8 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Version History
 
     * v0: the thesis rocket, both action modes, stepped and ramped plans; randomised flights
-      (``randomize``, issue 6).
+      (``randomize``, issue 6); disturbances, sensor errors and actuator faults
+      (``disturbances``, ``fault``, issue 6).
 
     Examples
     --------
@@ -216,6 +258,14 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     True
     >>> env.unwrapped.params.thrust_lbf == info["params"]["thrust_lbf"]
     True
+    >>> env = gym.make(
+    ...     "RocketAttitude-v0",
+    ...     disturbances={"turbulence_deg": 1.0, "gyro_noise_dps": 0.2, "delay_steps": 1},
+    ...     fault="stuck-roll-flap",
+    ... )
+    >>> obs, info = env.reset(seed=0)
+    >>> env.unwrapped.fault.onset_s
+    3.17
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
