@@ -70,6 +70,7 @@ __all__ = [
 ENV_ID = "RocketAttitude-v0"
 ALGORITHMS = ("ppo", "sac", "td3")
 ACTION_MODES = ("flap", "gain")
+LR_SCHEDULES = ("constant", "linear")
 EPISODE_STEPS = 150
 """Control steps in one flight of the thesis rocket, ignition to apogee (15.0 s / 0.1 s)."""
 
@@ -221,9 +222,12 @@ class EnvConfig(_Section):
         Flight plan: Table 7.1 (ramped, the env's default) or Table 3.1 (stepped).
     substeps : int
         RK4 steps per 0.1 s control period, in [1, 1000]. Default 10 (the env's).
-    reward_roll, reward_pitch, reward_effort : float
+    reward_roll, reward_pitch, reward_effort, reward_band : float
         The env's reward weights (``rocket_env.RewardWeights``), each finite and >= 0.
-        Defaults 1, 1 and 0.05, the env's.
+        Defaults 1, 1, 0.05 and 0, the env's.
+    error_integral : bool
+        Append the errors' time integrals to the observation (the env's ``error_integral``).
+        Default False, the env's.
     """
 
     action_mode: str = "gain"
@@ -232,14 +236,17 @@ class EnvConfig(_Section):
     reward_roll: float = _DEFAULT_WEIGHTS.roll
     reward_pitch: float = _DEFAULT_WEIGHTS.pitch
     reward_effort: float = _DEFAULT_WEIGHTS.effort
+    reward_band: float = _DEFAULT_WEIGHTS.band
+    error_integral: bool = False
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
         _choice(owner, "action_mode", self.action_mode, ACTION_MODES)
         _choice(owner, "plan", self.plan, PLANS)
         _int(owner, "substeps", self.substeps, 1, 1000)
-        for name in ("reward_roll", "reward_pitch", "reward_effort"):
+        for name in ("reward_roll", "reward_pitch", "reward_effort", "reward_band"):
             _number(owner, name, getattr(self, name), 0.0, math.inf, hi_open=True)
+        _flag(owner, "error_integral", self.error_integral)
 
     def make_kwargs(self, plan: str | None = None) -> dict[str, Any]:
         """Keyword arguments of ``gym.make(ENV_ID, ...)`` for this env.
@@ -257,7 +264,9 @@ class EnvConfig(_Section):
                 "roll": self.reward_roll,
                 "pitch": self.reward_pitch,
                 "effort": self.reward_effort,
+                "band": self.reward_band,
             },
+            "error_integral": self.error_integral,
         }
 
 
@@ -298,6 +307,10 @@ class PPOParams(_Section):
     ----------
     learning_rate : float
         Adam step size, in (0, 1]. Default 3e-4 (PPO paper, SB3).
+    lr_schedule : {"constant", "linear"}
+        ``"linear"`` anneals the step size from `learning_rate` to 0 over the run (SB3's
+        ``LinearSchedule``, as rl-zoo3's ``lin_3e-4``), which settles the final policy;
+        ``"constant"`` keeps it. Default ``"constant"`` (SB3).
     n_steps : int
         Env steps per rollout, in [2, 1e7]. Default 1 500: ten whole flights, so that every
         rollout holds complete episodes of all three maneuver windows.
@@ -329,6 +342,7 @@ class PPOParams(_Section):
     """
 
     learning_rate: float = 3e-4
+    lr_schedule: str = "constant"
     n_steps: int = 10 * EPISODE_STEPS
     batch_size: int = EPISODE_STEPS
     n_epochs: int = 10
@@ -344,6 +358,7 @@ class PPOParams(_Section):
     def __post_init__(self) -> None:
         owner = type(self).__name__
         _number(owner, "learning_rate", self.learning_rate, 0.0, 1.0, lo_open=True)
+        _choice(owner, "lr_schedule", self.lr_schedule, LR_SCHEDULES)
         _int(owner, "n_steps", self.n_steps, 2, 10**7)
         _int(owner, "batch_size", self.batch_size, 2, self.n_steps)
         _int(owner, "n_epochs", self.n_epochs, 1, 100)

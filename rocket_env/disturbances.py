@@ -41,8 +41,9 @@ misalignment acts as an extra roll-flap deflection :math:`\delta_b` in the roll 
 control rate, independent each sample) and its angle as the integral of the measured rate
 since ignition: angle + bias · t + T Σ noise, so the bias drifts the angle linearly and the
 noise makes it a random walk. With a delay of ``d`` steps the observations' angles and rates,
-and the gain-mode loop's error, are those measured ``d`` periods earlier (held at the pad's
-values for the first ``d``). The reward, the metrics and ``info`` use the true state.
+the gain-mode loop's error and the ``error_integral`` observations are those measured ``d``
+periods earlier (held at the pad's values for the first ``d``). The reward, the metrics and
+``info`` use the true state.
 
 **Servos.** The rate limit holds a flap's rate at the limit as the stop holds its
 deflection (``rocket_env.plant.servo_path``; the servos are then integrated exactly and the

@@ -163,12 +163,19 @@ def test_turbulence_discretisation_and_statistics():
 
 
 def test_gyro_bias_drifts_the_measured_angle_linearly():
-    env = _make(disturbances={"gyro_bias_roll_dps": 2.0, "gyro_bias_pitch_dps": -0.5})
+    env = _make(
+        disturbances={"gyro_bias_roll_dps": 2.0, "gyro_bias_pitch_dps": -0.5},
+        error_integral=True,
+    )
     env.reset(seed=0)
+    integral = np.zeros(2)
     for k in range(1, 60):
-        env.step(np.array([0.3, -0.2]))
+        obs = env.step(np.array([0.3, -0.2]))[0]
         roll, pitch, p, q = env._sensed()
         x = env._x
+        # the error integrals integrate the measured error
+        integral += T * (env._cmd[k] - np.array([roll, pitch])) / np.radians([90.0, 10.0])
+        np.testing.assert_allclose(obs[10:], np.clip(integral, -100, 100), rtol=1e-6, atol=1e-6)
         assert roll - x[2] == pytest.approx(math.radians(2.0) * k * T, rel=1e-12)
         assert pitch - x[7] == pytest.approx(math.radians(-0.5) * k * T, rel=1e-12)
         assert p - x[3] == pytest.approx(math.radians(2.0), rel=1e-12)
@@ -469,7 +476,7 @@ actions_st = st.one_of(
     seed=st.integers(0, 2**31),
 )
 def test_any_options_and_actions_stay_finite_and_within_the_flap_limit(opts, actions, mode, seed):
-    env = _make(action_mode=mode, **opts)
+    env = _make(action_mode=mode, error_integral=seed % 2 == 0, **opts)
     obs, rewards, info = _fly(env, [np.array(a) for a in actions], seed)
     assert np.isfinite(obs).all() and np.isfinite(rewards).all()
     assert np.isfinite(env.states).all()
