@@ -6,9 +6,12 @@
    time on the machine's two cores; each run keeps its model, config and TensorBoard logs under
    ``DIR/agents/``, and a rerun resumes what is there;
 2. flies every controller on every flight: both plans (Table 3.1 stepped, Table 7.1 ramped),
-   the nominal flight and a fixed, seeded set of randomized flights
-   (:func:`rocket_env.randomization.evaluation_flights`). The classical controllers are
-   designed for the nominal rocket and flown on every flight, as a real one would be;
+   the nominal flight, a fixed, seeded set of randomized flights
+   (:func:`rocket_env.randomization.evaluation_flights`) and the fault flights, the nominal
+   rocket with each named actuator fault of :data:`rocket_env.disturbances.FAULTS` (a stuck
+   roll flap, a weak pitch flap, a slow pitch servo, each from burnout). The classical
+   controllers are designed for the nominal rocket and flown on every flight, as a real one
+   would be, so robustness is a column of the report: nominal, randomized, fault;
 3. writes ``results.json`` (every episode's metrics and the summaries), ``results.md`` (the
    tables) and figures: all controllers on the nominal ramped flight, in the style of the
    thesis's Figs. 6.4 and 6.6, and each metric's mean with its 95 % interval.
@@ -95,7 +98,7 @@ class Episode:
 
     controller: str
     plan: str
-    flight: str  # "nominal" or "randomized-<i>"
+    flight: str  # "nominal", "randomized-<i>" or "fault-<scenario>"
     seed: int | None  # training seed of an agent, None for a classical controller
     metrics: dict[str, dict[str, Any]]  # window name -> WindowMetrics.as_dict()
 
@@ -155,22 +158,38 @@ def train_agents(budget: Budget, out: Path, workers: int = 2) -> list[dict[str, 
 # --- flying -------------------------------------------------------------------------------
 
 
-def flights(budget: Budget) -> list[tuple[str, RocketParams]]:
-    """The nominal flight and the budget's randomized flights, named."""
+FLIGHT_SETS = ("nominal", "randomized", "fault")
+
+
+def flight_set(flight: str) -> str:
+    """The set an episode's flight belongs to: ``"nominal"``, ``"randomized"`` or ``"fault"``."""
+    return flight.split("-", 1)[0]
+
+
+def flights(budget: Budget) -> list[tuple[str, RocketParams, str | None]]:
+    """The nominal flight, the budget's randomized flights and the fault flights (the nominal
+    rocket with each named fault), as ``(name, params, fault)``."""
+    from rocket_env.disturbances import FAULTS
     from rocket_env.randomization import evaluation_flights
 
-    out = [("nominal", RocketParams())]
+    nominal = RocketParams()
+    out: list[tuple[str, RocketParams, str | None]] = [("nominal", nominal, None)]
     out += [
-        (f"randomized-{i}", p)
+        (f"randomized-{i}", p, None)
         for i, p in enumerate(evaluation_flights(budget.randomized_flights, seed=0))
     ]
+    out += [(f"fault-{name}", nominal, name) for name in FAULTS]
     return out
 
 
 def _fly(
-    policy: Any, env_kwargs: Mapping[str, Any], plan: str, params: RocketParams
+    policy: Any,
+    env_kwargs: Mapping[str, Any],
+    plan: str,
+    params: RocketParams,
+    fault: str | None = None,
 ) -> tuple[Trajectory, dict[str, Any]]:
-    env = gym.make("RocketAttitude-v0", **env_kwargs, flight_plan=plan, params=params)
+    env = gym.make("RocketAttitude-v0", **env_kwargs, flight_plan=plan, params=params, fault=fault)
     traj, metrics, _ = run_episode(env, policy, seed=0)
     return traj, {name: m.as_dict() for name, m in metrics.items()}
 
@@ -205,8 +224,8 @@ def fly_all(
         )
     for name, seed, policy, env_kwargs in controllers:
         for plan in PLANS:
-            for flight, params in set_of_flights:
-                traj, metrics = _fly(policy, env_kwargs, plan, params)
+            for flight, params, fault in set_of_flights:
+                traj, metrics = _fly(policy, env_kwargs, plan, params, fault)
                 episodes.append(Episode(name, plan, flight, seed, metrics))
                 if plan == "ramped" and flight == "nominal" and seed in (None, 0):
                     nominal[name] = traj
@@ -232,7 +251,7 @@ def summarize(episodes: Sequence[Episode]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     groups: dict[tuple[str, str, str], list[Episode]] = {}
     for e in episodes:
-        kind = "nominal" if e.flight == "nominal" else "randomized"
+        kind = flight_set(e.flight)
         groups.setdefault((e.controller, e.plan, kind), []).append(e)
     for (controller, plan, kind), eps in groups.items():
         windows: dict[str, Any] = {}
@@ -308,8 +327,8 @@ def results_markdown(
     """The tables of ``results.md``."""
     lines = [f"# Benchmark results ({budget.name} budget)", ""]
     for plan in PLANS:
-        for kind in ("nominal", "randomized"):
-            lines += [f"## {plan} plan, {kind} flight{'s' if kind == 'randomized' else ''}", ""]
+        for kind in FLIGHT_SETS:
+            lines += [f"## {plan} plan, {kind} flight{'' if kind == 'nominal' else 's'}", ""]
             head = ["controller"]
             for w in THESIS_WINDOWS:
                 head += [
@@ -383,7 +402,7 @@ def _figures(nominal: Mapping[str, Trajectory], summary: Mapping[str, Any], out:
         axs = fig.subplots(1, len(THESIS_WINDOWS))
         names = list(summary)
         for ax, w in zip(axs, THESIS_WINDOWS, strict=True):
-            for offset, kind in ((-0.2, "nominal"), (0.2, "randomized")):
+            for offset, kind in zip((-0.25, 0.0, 0.25), FLIGHT_SETS, strict=True):
                 means, halves = [], []
                 for name in names:
                     e = summary[name].get("ramped", {}).get(kind, {}).get(w.name)

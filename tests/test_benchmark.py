@@ -11,7 +11,20 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from experiments.benchmark import BUDGETS, Budget, Episode, _ci95, beats, run, summarize  # noqa: E402
+from baselines import make_controller  # noqa: E402
+from experiments.benchmark import (  # noqa: E402
+    BUDGETS,
+    Budget,
+    Episode,
+    _ci95,
+    _fly,
+    beats,
+    flight_set,
+    flights,
+    run,
+    summarize,
+)
+from rocket_env import FAULTS, RocketParams  # noqa: E402
 
 
 def _w(overshoot: float, settling: float | None, error: float) -> dict:
@@ -68,6 +81,25 @@ def test_summary_averages_settling_over_settled_episodes_only():
     assert roll["settled_fraction"] == pytest.approx(2 / 3)
 
 
+def test_flight_sets_are_nominal_randomized_and_the_named_faults():
+    named = flights(BUDGETS["quick"])
+    assert [n for n, _, _ in named][:1] == ["nominal"]
+    assert [flight_set(n) for n, _, _ in named].count("randomized") == 4
+    faults = [(n, p, f) for n, p, f in named if flight_set(n) == "fault"]
+    assert [f for _, _, f in faults] == list(FAULTS)
+    assert all(p == RocketParams() and n == f"fault-{f}" for n, p, f in faults)
+    # the fault reaches the env: a stuck roll flap does not move after burnout
+    traj, _ = _fly(
+        make_controller("thesis-7.2"),
+        {"action_mode": "gain"},
+        "ramped",
+        RocketParams(),
+        "stuck-roll-flap",
+    )
+    after = traj.roll_flap_deg[traj.time_s >= 3.2 - 1e-9]
+    assert np.all(after == after[0])
+
+
 def test_budgets_are_valid_and_whole_ppo_rollouts():
     for budget in BUDGETS.values():
         assert budget.timesteps.get("ppo", 1500) % 1500 == 0
@@ -86,10 +118,14 @@ def test_benchmark_runs_end_to_end_at_the_test_budget(tmp_path):
     for plans in results["summary"].values():
         assert set(plans) == {"ramped", "stepped"}
         for kinds in plans.values():
-            assert set(kinds) == {"nominal", "randomized"}
+            assert set(kinds) == {"nominal", "randomized", "fault"}
     md = (tmp_path / "results.md").read_text()
     for name in controllers:
         assert f"| {name} |" in md
+    for section in ("nominal flight", "randomized flights", "fault flights"):
+        assert f"## ramped plan, {section}" in md
+    faulted = {e["flight"] for e in on_disk["episodes"] if e["flight"].startswith("fault-")}
+    assert faulted == {f"fault-{name}" for name in FAULTS}
     # LQR beats the thesis's design on the nominal ramped flight (DESIGN §6).
     assert results["beats_thesis_7_2"]["lqr"]["ramped"]["beats"] == 1
     for figure in (
