@@ -461,7 +461,7 @@ def build_parser() -> argparse.ArgumentParser:
         "benchmark",
         help="train the agents and compare every controller on the same flights",
         description="Train the budget's agents, fly every controller (thesis schedules, "
-        "designed, PID, LQR, agents) on both plans, nominal and randomized flights, and "
+        "designed, PID, LQR, agents) on both plans, nominal, randomized and fault flights, and "
         "write results.md, results.json and figures into --out. quick (default) fits in "
         "15 minutes on 2 cores.",
     )
