@@ -492,6 +492,22 @@ def test_any_options_and_actions_stay_finite_and_within_the_flap_limit(opts, act
                 assert value is not None and math.isfinite(value), key
 
 
+@pytest.mark.slow
+@settings(
+    max_examples=300, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow]
+)
+@given(
+    opts=options(),
+    actions=actions_st,
+    mode=st.sampled_from(["flap", "gain"]),
+    seed=st.integers(0, 2**31),
+)
+def test_many_options_and_actions_stay_finite_and_within_the_flap_limit(opts, actions, mode, seed):
+    test_any_options_and_actions_stay_finite_and_within_the_flap_limit.hypothesis.inner_test(
+        opts, actions, mode, seed
+    )
+
+
 # --- seeding -------------------------------------------------------------------------------
 
 _OPTIONS = (
