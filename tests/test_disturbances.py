@@ -11,7 +11,7 @@ import pytest
 import scipy.integrate
 import scipy.linalg
 from fresh import fresh_python
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from reference import reference_flight
 
@@ -466,16 +466,16 @@ actions_st = st.one_of(
 )
 
 
-@settings(
-    max_examples=30, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow]
-)
-@given(
-    opts=options(),
-    actions=actions_st,
-    mode=st.sampled_from(["flap", "gain"]),
-    seed=st.integers(0, 2**31),
-)
-def test_any_options_and_actions_stay_finite_and_within_the_flap_limit(opts, actions, mode, seed):
+FLIGHTS = {
+    "opts": options(),
+    "actions": actions_st,
+    "mode": st.sampled_from(["flap", "gain"]),
+    "seed": st.integers(0, 2**31),
+}
+
+
+def _check_flight(opts, actions, mode, seed):
+    """No NaN or inf anywhere, the flaps within their limit, metrics finite or not settled."""
     env = _make(action_mode=mode, error_integral=seed % 2 == 0, **opts)
     obs, rewards, info = _fly(env, [np.array(a) for a in actions], seed)
     assert np.isfinite(obs).all() and np.isfinite(rewards).all()
@@ -492,20 +492,17 @@ def test_any_options_and_actions_stay_finite_and_within_the_flap_limit(opts, act
                 assert value is not None and math.isfinite(value), key
 
 
+@settings(max_examples=30, deadline=None, database=None)
+@given(**FLIGHTS)
+def test_any_options_and_actions_stay_finite_and_within_the_flap_limit(opts, actions, mode, seed):
+    _check_flight(opts, actions, mode, seed)
+
+
 @pytest.mark.slow
-@settings(
-    max_examples=300, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow]
-)
-@given(
-    opts=options(),
-    actions=actions_st,
-    mode=st.sampled_from(["flap", "gain"]),
-    seed=st.integers(0, 2**31),
-)
+@settings(max_examples=300, deadline=None, database=None)
+@given(**FLIGHTS)
 def test_many_options_and_actions_stay_finite_and_within_the_flap_limit(opts, actions, mode, seed):
-    test_any_options_and_actions_stay_finite_and_within_the_flap_limit.hypothesis.inner_test(
-        opts, actions, mode, seed
-    )
+    _check_flight(opts, actions, mode, seed)
 
 
 # --- seeding -------------------------------------------------------------------------------
