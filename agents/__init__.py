@@ -37,7 +37,14 @@ if TYPE_CHECKING:
         load_config,
         save_config,
     )
-    from agents.evaluate import ModelInfo, ModelPolicy, evaluate, inspect_model, load_model
+    from agents.evaluate import (
+        ModelInfo,
+        ModelPolicy,
+        evaluate,
+        inspect_model,
+        load_model,
+        model_env_config,
+    )
     from agents.train import ALGORITHM_CLASSES, make_env, train
 
 _EXPORTS = {
@@ -57,6 +64,7 @@ _EXPORTS = {
     "train": "agents.train",
     "ModelInfo": "agents.evaluate",
     "ModelPolicy": "agents.evaluate",
+    "model_env_config": "agents.evaluate",
     "evaluate": "agents.evaluate",
     "inspect_model": "agents.evaluate",
     "load_model": "agents.evaluate",
@@ -74,6 +82,7 @@ __all__ = [
     "FlightEvalCallback",
     "ModelInfo",
     "ModelPolicy",
+    "model_env_config",
     "PPOParams",
     "RunCheckpointCallback",
     "SACParams",

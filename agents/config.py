@@ -725,6 +725,10 @@ _DEFAULT_BUDGET: dict[tuple[str, str], int] = {
 def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> TrainConfig:
     """The default config of `algo` in `action_mode`, with `changes` applied.
 
+    In flap mode the env observes the errors' time integrals (``EnvConfig.error_integral``):
+    with them a memoryless flap policy can have integral action, and PPO's then removes the
+    1–2° pitch steady-state error it keeps without them (``docs/benchmark.md``).
+
     Parameters
     ----------
     algo : {"ppo", "sac", "td3"}
@@ -751,7 +755,8 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
     base = TrainConfig(
         algo=algo,
         hyperparams=_HYPERPARAMS[algo](),
-        env=EnvConfig(action_mode=action_mode),
+        # A flap policy needs the error integrals for integral action (docs/benchmark.md).
+        env=EnvConfig(action_mode=action_mode, error_integral=action_mode == "flap"),
         total_timesteps=_DEFAULT_BUDGET[algo, action_mode],
     )
     return base.replace(**changes) if changes else base

@@ -45,6 +45,7 @@ __all__ = [
     "evaluate",
     "inspect_model",
     "load_model",
+    "model_env_config",
 ]
 
 """Columns of ``trajectory.csv``: degrees, feet, seconds, lbf/ft^2."""
@@ -232,6 +233,22 @@ def load_model(path: str | Path, *, action_mode: str | None = None) -> BaseAlgor
     return _load(path, action_mode)[0]
 
 
+def model_env_config(model: BaseAlgorithm) -> EnvConfig:
+    """The env a model from :func:`load_model` (or :func:`agents.train.train`) was trained on:
+    fly it in ``agents.train.make_env(model_env_config(model), plan)``, which has the
+    observation the model expects (``error_integral``, for one).
+
+    Raises
+    ------
+    ValueError
+        If the model carries no env (:data:`~agents.train.MODEL_META_ATTR`).
+    """
+    meta = getattr(model, MODEL_META_ATTR, None)
+    if not (isinstance(meta, Mapping) and isinstance(meta.get("env"), Mapping)):
+        raise ValueError("the model does not say which env it was trained on")
+    return EnvConfig.from_dict(meta["env"])
+
+
 def _load(path: str | Path, action_mode: str | None) -> tuple[BaseAlgorithm, ModelInfo]:
     info = inspect_model(path, action_mode=action_mode)
     cls = ALGORITHM_CLASSES[info.algo]
@@ -316,7 +333,20 @@ class ModelPolicy:
         """Start a new episode. The MLP policies of PPO, SAC and TD3 keep no state."""
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        """The model's action for observation `obs`, as ``float32`` in ``[-1, 1]``."""
+        """The model's action for observation `obs`, as ``float32`` in ``[-1, 1]``.
+
+        Raises
+        ------
+        ValueError
+            If `obs` is not the shape the model observes (an env made with other options
+            than the model's: fly it in ``make_env(model_env_config(model))``).
+        """
+        expected = self.model.observation_space.shape
+        if np.shape(obs) != expected:
+            raise ValueError(
+                f"the model observes shape {expected}, got {np.shape(obs)}: fly it in the env "
+                "it was trained on, agents.train.make_env(agents.evaluate.model_env_config(model))"
+            )
         action, _ = self.model.predict(obs, deterministic=self.deterministic)
         return np.asarray(action, dtype=np.float32)
 

@@ -61,27 +61,43 @@ METRICS = (
 
 @dataclass(frozen=True)
 class Budget:
-    """How much the benchmark trains and how many flights it flies."""
+    """How much the benchmark trains and how many flights it flies.
+
+    ``timesteps`` holds each agent's training budget in env steps, keyed by algorithm
+    (``"ppo"``) or, for one action mode only, by algorithm and mode (``"ppo-flap"``), which
+    takes precedence: :meth:`timesteps_of`.
+    """
 
     name: str
     seeds: int  # training seeds per agent
     randomized_flights: int  # per plan, besides the nominal flight
     agents: tuple[tuple[str, str], ...]  # (algorithm, action mode)
-    timesteps: Mapping[str, int] = field(default_factory=dict)  # per algorithm
+    timesteps: Mapping[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.seeds < 1 or self.randomized_flights < 0:
             raise ValueError(f"budget {self.name}: seeds >= 1 and randomized_flights >= 0")
-        missing = {algo for algo, _ in self.agents} - set(self.timesteps)
+        missing = [
+            f"{algo}-{mode}"
+            for algo, mode in self.agents
+            if f"{algo}-{mode}" not in self.timesteps and algo not in self.timesteps
+        ]
         if missing:
-            raise ValueError(f"budget {self.name}: no timesteps for {sorted(missing)}")
+            raise ValueError(f"budget {self.name}: no timesteps for {missing}")
+
+    def timesteps_of(self, algo: str, mode: str) -> int:
+        """The training budget (env steps) of agent ``algo`` in action mode ``mode``."""
+        return self.timesteps.get(f"{algo}-{mode}", self.timesteps.get(algo, 0))
 
 
 _FOUR = (("ppo", "gain"), ("ppo", "flap"), ("sac", "gain"), ("sac", "flap"))
 BUDGETS: dict[str, Budget] = {
     "test": Budget("test", 1, 1, (("ppo", "gain"), ("sac", "flap")), {"ppo": 1500, "sac": 1600}),
     "quick": Budget("quick", 1, 4, _FOUR, {"ppo": 30_000, "sac": 6_000}),
-    "standard": Budget("standard", 3, 8, _FOUR, {"ppo": 150_000, "sac": 20_000}),
+    # PPO-flap needs about 500k steps to beat thesis-7.2 (docs/benchmark.md, "What it took").
+    "standard": Budget(
+        "standard", 3, 8, _FOUR, {"ppo": 150_000, "ppo-flap": 600_000, "sac": 20_000}
+    ),
     "full": Budget(
         "full",
         5,
@@ -142,7 +158,7 @@ def train_agents(budget: Budget, out: Path, workers: int = 2) -> list[dict[str, 
             algo,
             mode,
             seed,
-            budget.timesteps[algo],
+            budget.timesteps_of(algo, mode),
             str(out / "agents" / f"{algo}-{mode}-seed{seed}"),
             False,
         )
@@ -202,9 +218,7 @@ def fly_all(
     Returns the episodes and, for the figure, each controller's nominal ramped trajectory
     (seed 0 for agents).
     """
-    from agents.config import EnvConfig
-    from agents.evaluate import ModelPolicy, load_model
-    from agents.train import MODEL_META_ATTR
+    from agents.evaluate import ModelPolicy, load_model, model_env_config
 
     episodes: list[Episode] = []
     nominal: dict[str, Trajectory] = {}
@@ -217,7 +231,7 @@ def fly_all(
     ]
     for run in runs:
         model = load_model(Path(run["run_dir"]) / "model.zip", action_mode=run["mode"])
-        env_kwargs = EnvConfig.from_dict(getattr(model, MODEL_META_ATTR)["env"]).make_kwargs()
+        env_kwargs = model_env_config(model).make_kwargs()
         del env_kwargs["flight_plan"]
         controllers.append(
             (_agent_name(run["algo"], run["mode"]), run["seed"], ModelPolicy(model), env_kwargs)

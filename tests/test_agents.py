@@ -32,8 +32,8 @@ from agents.config import (  # noqa: E402
     load_config,
     save_config,
 )
-from agents.evaluate import ModelPolicy, evaluate, load_model  # noqa: E402
-from agents.train import train  # noqa: E402
+from agents.evaluate import ModelPolicy, evaluate, load_model, model_env_config  # noqa: E402
+from agents.train import make_env, train  # noqa: E402
 from baselines import run_episode  # noqa: E402
 from baselines.records import TRAJECTORY_COLUMNS  # noqa: E402
 
@@ -91,6 +91,7 @@ def _scalars(tb_run_dir):
 def test_default_configs(algo, mode):
     cfg = default_config(algo, mode)
     assert cfg.algo == algo and cfg.action_mode == mode
+    assert cfg.env.error_integral == (mode == "flap")  # flap policies need integral action
     hp = cfg.hyperparams
     assert hp.gamma == 0.99
     if algo == "ppo":
@@ -417,9 +418,11 @@ def test_evaluate_reproduces_the_flight_of_a_saved_model(runs, tmp_path, algo, m
         assert first["versions"][dist]
     assert (tmp_path / "a" / "flight.png").read_bytes()[:8] == PNG_SIGNATURE
 
-    # The same model flown by baselines.run_episode through ModelPolicy.
-    env = gym.make("RocketAttitude-v0", action_mode=mode, flight_plan="ramped")
-    traj, metrics, infos = run_episode(env, ModelPolicy(load_model(out / "model.zip")), seed=0)
+    # The same model flown by baselines.run_episode through ModelPolicy, in its own env.
+    model = load_model(out / "model.zip")
+    assert model_env_config(model) == config.env
+    env = make_env(model_env_config(model), "ramped")
+    traj, metrics, infos = run_episode(env, ModelPolicy(model), seed=0)
     assert first["windows"] == {name: m.as_dict() for name, m in metrics.items()}
     rows = _csv_rows(tmp_path / "a" / "trajectory.csv")
     assert tuple(rows[0]) == TRAJECTORY_COLUMNS and len(rows) == 1 + traj.time_s.size
@@ -427,6 +430,11 @@ def test_evaluate_reproduces_the_flight_of_a_saved_model(runs, tmp_path, algo, m
     pitch_flap = np.array([float(r[6]) for r in rows[1:]])
     np.testing.assert_array_equal(roll, traj.roll_deg)
     np.testing.assert_array_equal(pitch_flap, traj.pitch_flap_deg)
+
+    if mode == "flap":  # a model that observes the error integrals, in an env without them
+        plain = gym.make("RocketAttitude-v0", action_mode=mode)
+        with pytest.raises(ValueError, match=r"observes shape \(12,\), got \(10,\)"):
+            run_episode(plain, ModelPolicy(model), seed=0)
 
     # And the flight the training's final evaluation logged for the final model.
     assert first["windows"] == _history(out)[-1]["windows"]
@@ -554,7 +562,7 @@ def test_model_policy_flies_like_a_controller(runs):
     policy = ModelPolicy(model)
     assert policy.action_mode == "flap"
     policy.reset()
-    obs, _ = gym.make("RocketAttitude-v0", action_mode="flap").reset(seed=0)
+    obs, _ = make_env(model_env_config(model)).reset(seed=0)
     action = policy(obs)
     assert action.shape == (2,) and action.dtype == np.float32
     assert np.all(np.abs(action) <= 1.0)

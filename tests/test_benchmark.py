@@ -102,9 +102,14 @@ def test_flight_sets_are_nominal_randomized_and_the_named_faults():
 
 def test_budgets_are_valid_and_whole_ppo_rollouts():
     for budget in BUDGETS.values():
-        assert budget.timesteps.get("ppo", 1500) % 1500 == 0
-    with pytest.raises(ValueError, match="timesteps"):
+        for algo, mode in budget.agents:
+            assert budget.timesteps_of(algo, mode) > 0
+            if algo == "ppo":
+                assert budget.timesteps_of(algo, mode) % 1500 == 0
+    with pytest.raises(ValueError, match=r"no timesteps for \['td3-gain'\]"):
         Budget("bad", 1, 1, (("td3", "gain"),), {"ppo": 1500})
+    mixed = Budget("mixed", 1, 1, (("ppo", "gain"), ("ppo", "flap")), {"ppo": 1, "ppo-flap": 2})
+    assert (mixed.timesteps_of("ppo", "gain"), mixed.timesteps_of("ppo", "flap")) == (1, 2)
     with pytest.raises(ValueError, match="budget"):
         run("enormous", "unused")
 
