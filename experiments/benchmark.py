@@ -5,10 +5,14 @@
 1. trains the budget's agents (stable-baselines3, :mod:`agents`), several seeds each, one job
    per run; each run keeps its model, config and TensorBoard logs under ``DIR/agents/``;
 2. flies every controller on every flight, one job per controller and plan: both plans
-   (Table 3.1 stepped, Table 7.1 ramped), the nominal flight and a fixed, seeded set of
-   randomized flights (:func:`rocket_env.randomization.evaluation_flights`). The classical
-   controllers are designed for the nominal rocket and flown on every flight, as a real one
-   would be;
+   (Table 3.1 stepped, Table 7.1 ramped), the nominal flight, a fixed, seeded set of
+   randomized flights (:func:`rocket_env.randomization.evaluation_flights`) and the fault
+   flights, the nominal rocket with each named actuator fault of
+   :data:`rocket_env.disturbances.FAULTS` (a stuck roll flap, a weak pitch flap, a slow pitch
+   servo, each from burnout). Each agent flies in the env it was trained in (its observation,
+   e.g. ``error_integral``). The classical controllers are designed for the nominal rocket and
+   flown on every flight, as a real one would be, so robustness is a column of the report:
+   nominal, randomized, fault;
 3. writes ``results.json`` (every episode's metrics and the summaries), ``results.md`` (the
    tables) and figures: all controllers on the nominal ramped flight, in the style of the
    thesis's Figs. 6.4 and 6.6, and each metric's mean with its 95 % interval.
@@ -66,27 +70,43 @@ METRICS = (
 
 @dataclass(frozen=True)
 class Budget:
-    """How much the benchmark trains and how many flights it flies."""
+    """How much the benchmark trains and how many flights it flies.
+
+    ``timesteps`` holds each agent's training budget in env steps, keyed by algorithm
+    (``"ppo"``) or, for one action mode only, by algorithm and mode (``"ppo-flap"``), which
+    takes precedence: :meth:`timesteps_of`.
+    """
 
     name: str
     seeds: int  # training seeds per agent
     randomized_flights: int  # per plan, besides the nominal flight
     agents: tuple[tuple[str, str], ...]  # (algorithm, action mode)
-    timesteps: Mapping[str, int] = field(default_factory=dict)  # per algorithm
+    timesteps: Mapping[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.seeds < 1 or self.randomized_flights < 0:
             raise ValueError(f"budget {self.name}: seeds >= 1 and randomized_flights >= 0")
-        missing = {algo for algo, _ in self.agents} - set(self.timesteps)
+        missing = [
+            f"{algo}-{mode}"
+            for algo, mode in self.agents
+            if f"{algo}-{mode}" not in self.timesteps and algo not in self.timesteps
+        ]
         if missing:
-            raise ValueError(f"budget {self.name}: no timesteps for {sorted(missing)}")
+            raise ValueError(f"budget {self.name}: no timesteps for {missing}")
+
+    def timesteps_of(self, algo: str, mode: str) -> int:
+        """The training budget (env steps) of agent ``algo`` in action mode ``mode``."""
+        return self.timesteps.get(f"{algo}-{mode}", self.timesteps.get(algo, 0))
 
 
 _FOUR = (("ppo", "gain"), ("ppo", "flap"), ("sac", "gain"), ("sac", "flap"))
 BUDGETS: dict[str, Budget] = {
     "test": Budget("test", 1, 1, (("ppo", "gain"), ("sac", "flap")), {"ppo": 1500, "sac": 1600}),
     "quick": Budget("quick", 1, 4, _FOUR, {"ppo": 30_000, "sac": 6_000}),
-    "standard": Budget("standard", 3, 8, _FOUR, {"ppo": 150_000, "sac": 20_000}),
+    # PPO-flap needs about 500k steps to beat thesis-7.2 (docs/benchmark.md, "What it took").
+    "standard": Budget(
+        "standard", 3, 8, _FOUR, {"ppo": 150_000, "ppo-flap": 600_000, "sac": 20_000}
+    ),
     "full": Budget(
         "full",
         5,
@@ -103,7 +123,7 @@ class Episode:
 
     controller: str
     plan: str
-    flight: str  # "nominal" or "randomized-<i>"
+    flight: str  # "nominal", "randomized-<i>" or "fault-<scenario>"
     seed: int | None  # training seed of an agent, None for a classical controller
     metrics: dict[str, dict[str, Any]]  # window name -> WindowMetrics.as_dict()
 
@@ -147,21 +167,19 @@ def train_agents(
     """
     backend = backend if backend is not None else LocalBackend(workers)
     root = out.resolve()  # workers (Ray tasks on other nodes) need absolute paths
-    keys = [(algo, mode, seed) for algo, mode in budget.agents for seed in range(budget.seeds)]
+    keys = [
+        (algo, mode, seed, budget.timesteps_of(algo, mode))
+        for algo, mode in budget.agents
+        for seed in range(budget.seeds)
+    ]
     jobs = [
         Job(
             f"train-{_run_name(algo, mode, seed)}",
             _train_one,
-            (
-                algo,
-                mode,
-                seed,
-                budget.timesteps[algo],
-                str(root / "agents" / _run_name(algo, mode, seed)),
-            ),
-            {"algo": algo, "mode": mode, "seed": seed, "timesteps": budget.timesteps[algo]},
+            (algo, mode, seed, steps, str(root / "agents" / _run_name(algo, mode, seed))),
+            {"algo": algo, "mode": mode, "seed": seed, "timesteps": steps},
         )
-        for algo, mode, seed in keys
+        for algo, mode, seed, steps in keys
     ]
     results = run_jobs(jobs, backend, out / "jobs")
     return [
@@ -173,7 +191,7 @@ def train_agents(
             "wall_time_s": r["wall_time_s"],
             "env_steps": r["env_steps"],
         }
-        for (algo, mode, seed), r in zip(keys, results, strict=True)
+        for (algo, mode, seed, _), r in zip(keys, results, strict=True)
     ]
 
 
@@ -184,31 +202,54 @@ def _run_name(algo: str, mode: str, seed: int) -> str:
 # --- flying -------------------------------------------------------------------------------
 
 
-def flights(budget: Budget) -> list[tuple[str, RocketParams]]:
-    """The nominal flight and the budget's randomized flights, named."""
+FLIGHT_SETS = ("nominal", "randomized", "fault")
+Flight = tuple[str, RocketParams, str | None]  # (name, params, fault name or None)
+
+
+def flight_set(flight: str) -> str:
+    """The set an episode's flight belongs to: ``"nominal"``, ``"randomized"`` or ``"fault"``."""
+    return flight.split("-", 1)[0]
+
+
+def flights(budget: Budget) -> list[Flight]:
+    """The nominal flight, the budget's randomized flights and the fault flights (the nominal
+    rocket with each named fault), as ``(name, params, fault)``."""
+    from rocket_env.disturbances import FAULTS
     from rocket_env.randomization import evaluation_flights
 
-    out = [("nominal", RocketParams())]
+    nominal = RocketParams()
+    out: list[Flight] = [("nominal", nominal, None)]
     out += [
-        (f"randomized-{i}", p)
+        (f"randomized-{i}", p, None)
         for i, p in enumerate(evaluation_flights(budget.randomized_flights, seed=0))
     ]
+    out += [(f"fault-{name}", nominal, name) for name in FAULTS]
     return out
 
 
 def _fly(
-    policy: Any, mode: str, plan: str, params: RocketParams
+    policy: Any,
+    env_kwargs: Mapping[str, Any],
+    plan: str,
+    params: RocketParams,
+    fault: str | None = None,
 ) -> tuple[Trajectory, dict[str, Any]]:
-    env = gym.make("RocketAttitude-v0", action_mode=mode, flight_plan=plan, params=params)
+    env = gym.make("RocketAttitude-v0", **env_kwargs, flight_plan=plan, params=params, fault=fault)
     traj, metrics, _ = run_episode(env, policy, seed=0)
     return traj, {name: m.as_dict() for name, m in metrics.items()}
 
 
 def _fly_one(
-    name: str, seed: int | None, mode: str, plan: str, model: str | None, budget: Budget
+    name: str,
+    seed: int | None,
+    plan: str,
+    env_kwargs: Mapping[str, Any],
+    model: str | None,
+    set_of_flights: Sequence[Flight],
 ) -> dict[str, Any]:
-    """One evaluation job: a controller (a trained ``model`` if given) on every flight of one
-    plan; returns the episodes and, for the figure, the nominal ramped trajectory."""
+    """One evaluation job: a controller (a trained ``model`` if given) in the env of
+    ``env_kwargs`` on every flight of one plan; returns the episodes and, for the figure, the
+    nominal ramped trajectory."""
     if model is None:
         policy: Any = make_controller(name)
     else:
@@ -217,11 +258,11 @@ def _fly_one(
         from agents.evaluate import ModelPolicy, load_model
 
         torch.set_num_threads(1)  # as in training: one CPU per job
-        policy = ModelPolicy(load_model(Path(model), action_mode=mode))
+        policy = ModelPolicy(load_model(Path(model), action_mode=env_kwargs["action_mode"]))
     episodes = []
     trajectory = None
-    for flight, params in flights(budget):
-        traj, metrics = _fly(policy, mode, plan, params)
+    for flight, params, fault in set_of_flights:
+        traj, metrics = _fly(policy, env_kwargs, plan, params, fault)
         episodes.append(asdict(Episode(name, plan, flight, seed, metrics)))
         if plan == "ramped" and flight == "nominal" and seed in (None, 0):
             trajectory = {f.name: getattr(traj, f.name).tolist() for f in fields(traj)}
@@ -232,6 +273,26 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def _flights_id(set_of_flights: Sequence[Flight]) -> str:
+    """A hash of what the flights are, not only their names: the rockets and each fault's
+    definition. A changed flight set flies again."""
+    from rocket_env.disturbances import FAULTS
+
+    described = [(n, p, None if f is None else FAULTS[f]) for n, p, f in set_of_flights]
+    return hashlib.sha256(repr(described).encode()).hexdigest()
+
+
+def _model_env_kwargs(model: Path, mode: str) -> dict[str, Any]:
+    """``gym.make`` keywords, flight plan left out, of the env the model at ``model`` was
+    trained on: :func:`agents.evaluate.model_env_config` of the loaded model, read here by
+    :func:`agents.evaluate.inspect_model` without loading its networks."""
+    from agents.evaluate import inspect_model
+
+    env_kwargs = inspect_model(model, action_mode=mode).env.make_kwargs()
+    del env_kwargs["flight_plan"]
+    return env_kwargs
+
+
 def fly_all(
     budget: Budget,
     runs: Sequence[Mapping[str, Any]],
@@ -240,41 +301,39 @@ def fly_all(
 ) -> tuple[list[Episode], dict[str, Trajectory]]:
     """Fly every controller on every flight of both plans, one job per controller and plan.
 
-    Returns the episodes, in the order controllers × plans × flights, and, for the figure,
-    each controller's nominal ramped trajectory (seed 0 for agents). A rerun skips the jobs
-    that finished (``out/jobs/fly-*.json``) for the same flights and the same model file.
-    ``backend`` defaults to local processes, two at a time.
+    Each agent flies in the env it was trained on (its observation, e.g. ``error_integral``),
+    the classical controllers in the env's defaults. Returns the episodes, in the order
+    controllers × plans × flights, and, for the figure, each controller's nominal ramped
+    trajectory (seed 0 for agents). A rerun skips the jobs that finished
+    (``out/jobs/fly-*.json``) for the same flights, env and model file. ``backend`` defaults
+    to local processes, two at a time.
     """
     backend = backend if backend is not None else LocalBackend()
-    # What the flights are, not only their names: a changed flight set flies again.
-    flights_id = hashlib.sha256(repr(flights(budget)).encode()).hexdigest()
-    controllers: list[tuple[str, int | None, str, Path | None]] = [
-        (name, None, CONTROLLERS[name].action_mode, None) for name in CLASSICAL
+    set_of_flights = flights(budget)
+    flights_id = _flights_id(set_of_flights)
+    # (name, seed, env keywords, model file): the agents' env is the one they trained on.
+    controllers: list[tuple[str, int | None, dict[str, Any], Path | None]] = [
+        (name, None, {"action_mode": CONTROLLERS[name].action_mode}, None) for name in CLASSICAL
     ]
-    controllers += [
-        (
-            _agent_name(r["algo"], r["mode"]),
-            r["seed"],
-            r["mode"],
-            (Path(r["run_dir"]) / "model.zip").resolve(),
-        )
-        for r in runs
-    ]
+    for r in runs:
+        model = (Path(r["run_dir"]) / "model.zip").resolve()
+        name = _agent_name(r["algo"], r["mode"])
+        controllers.append((name, r["seed"], _model_env_kwargs(model, r["mode"]), model))
     jobs = [
         Job(
             f"fly-{name}{'' if seed is None else f'-seed{seed}'}-{plan}",
             _fly_one,
-            (name, seed, mode, plan, None if model is None else str(model), budget),
+            (name, seed, plan, env_kwargs, None if model is None else str(model), set_of_flights),
             {
                 "controller": name,
                 "seed": seed,
-                "mode": mode,
                 "plan": plan,
+                "env": env_kwargs,
                 "flights": flights_id,
                 "model_sha256": None if model is None else _sha256(model),
             },
         )
-        for name, seed, mode, model in controllers
+        for name, seed, env_kwargs, model in controllers
         for plan in PLANS
     ]
     episodes: list[Episode] = []
@@ -305,7 +364,7 @@ def summarize(episodes: Sequence[Episode]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     groups: dict[tuple[str, str, str], list[Episode]] = {}
     for e in episodes:
-        kind = "nominal" if e.flight == "nominal" else "randomized"
+        kind = flight_set(e.flight)
         groups.setdefault((e.controller, e.plan, kind), []).append(e)
     for (controller, plan, kind), eps in groups.items():
         windows: dict[str, Any] = {}
@@ -381,8 +440,8 @@ def results_markdown(
     """The tables of ``results.md``."""
     lines = [f"# Benchmark results ({budget.name} budget)", ""]
     for plan in PLANS:
-        for kind in ("nominal", "randomized"):
-            lines += [f"## {plan} plan, {kind} flight{'s' if kind == 'randomized' else ''}", ""]
+        for kind in FLIGHT_SETS:
+            lines += [f"## {plan} plan, {kind} flight{'' if kind == 'nominal' else 's'}", ""]
             head = ["controller"]
             for w in THESIS_WINDOWS:
                 head += [
@@ -456,7 +515,7 @@ def _figures(nominal: Mapping[str, Trajectory], summary: Mapping[str, Any], out:
         axs = fig.subplots(1, len(THESIS_WINDOWS))
         names = list(summary)
         for ax, w in zip(axs, THESIS_WINDOWS, strict=True):
-            for offset, kind in ((-0.2, "nominal"), (0.2, "randomized")):
+            for offset, kind in zip((-0.25, 0.0, 0.25), FLIGHT_SETS, strict=True):
                 means, halves = [], []
                 for name in names:
                     e = summary[name].get("ramped", {}).get(kind, {}).get(w.name)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import control
 import gymnasium as gym
 import numpy as np
 
@@ -20,22 +21,64 @@ from rocket_env import FlightProfile, RocketAttitudeEnv, RocketParams, plant, tr
 
 
 def _accuracy(
-    mode: str, actions: np.ndarray, plan: str = "ramped", substeps: int = 10, h_ref: float = 1e-3
+    mode: str,
+    actions: np.ndarray,
+    plan: str = "ramped",
+    substeps: int = 10,
+    h_ref: float = 1e-3,
+    disturbances: dict[str, float] | None = None,
 ) -> tuple[float, float]:
-    """Largest roll and pitch difference (deg) between the env and the reference."""
+    """Largest roll and pitch difference (deg) between the env and the reference; with
+    ``disturbances`` (wind, misalignment, rate limit), the reference gets the env's
+    per-period wind and the rate limit."""
     import reference  # tests/reference.py
 
     reference.H_REF = h_ref
-    env = RocketAttitudeEnv(action_mode=mode, flight_plan=plan, substeps=substeps)
+    env = RocketAttitudeEnv(
+        action_mode=mode, flight_plan=plan, substeps=substeps, disturbances=disturbances
+    )
     env.reset(seed=0)
     for a in actions:
         env.step(a)
     tr = env.trajectory()
     cmd = np.radians(np.stack([tr.roll_cmd_deg, tr.pitch_cmd_deg], -1))
-    err = np.degrees(
-        np.abs(env.states - reference.reference_flight(env.params, cmd, actions, mode))
+    d = env.disturbances
+    rate = np.radians(d.servo_rate_limit_dps) if d and d.servo_rate_limit_dps else np.inf
+    ref = reference.reference_flight(
+        env.params, cmd, actions, mode, wind=env._wind, rate_limit=float(rate)
     )
+    err = np.degrees(np.abs(env.states - ref))
     return float(err[:, plant.ROLL].max()), float(err[:, plant.PITCH].max())
+
+
+def _unstable_spans(channel: str, sampled: bool, step_s: float = 0.05) -> list[tuple[float, float]]:
+    """The flight times (s) at which thesis-7.2's loop, frozen there, is unstable: the thesis's
+    continuous loop (root locus, its §5 analysis), or the one the env flies, sampled at the
+    0.1 s control period (ZOH servo and airframe, the lead network discretised by ZOH as
+    ``rocket_env.lead`` does)."""
+    import control
+
+    from baselines.design import airframe_models, closed_loop_poles, open_loop
+    from baselines.schedules import THESIS_7_2
+
+    lead = {"roll": rocket_env.ROLL_LEAD, "pitch": rocket_env.PITCH_LEAD}[channel]
+    index = ("roll", "pitch").index(channel)
+    period = rocket_env.CONTROL_PERIOD_S
+    spans: list[tuple[float, float]] = []
+    for t in np.round(np.arange(0.5, 15.0 + 1e-9, step_s), 2):
+        gain = THESIS_7_2.gains(float(t))[index]
+        if sampled:
+            servo_airframe = airframe_models(float(t))[index] * control.ss(rocket_env.servo_tf())
+            g = control.sample_system(servo_airframe, period, method="zoh")
+            d = control.sample_system(lead.tf(), period, method="zoh")
+            unstable = np.abs(control.poles(control.feedback(gain * g * d, 1))).max() > 1.0
+        else:
+            unstable = closed_loop_poles(open_loop(channel, float(t)), [gain])[0].real.max() > 0
+        if unstable and spans and abs(spans[-1][1] - (t - step_s)) < 1e-6:
+            spans[-1] = (spans[-1][0], float(t))
+        elif unstable:
+            spans.append((float(t), float(t)))
+    return spans
 
 
 def main() -> None:
@@ -87,6 +130,12 @@ def main() -> None:
                 f"ss error {m.steady_state_error_deg:.1f} deg"
             )
 
+    for channel in ("roll", "pitch"):
+        for sampled, label in ((False, "continuous"), (True, "sampled at 0.1 s")):
+            spans = _unstable_spans(channel, sampled)
+            text = ", ".join(f"{a:.2f}-{b:.2f} s" for a, b in spans) or "never"
+            print(f"thesis-7.2 {channel} loop frozen in time, {label}: unstable {text}")
+
     n = 150
     rng = np.random.default_rng(7)
     flaps = rng.uniform(-1, 1, (n, 2))
@@ -132,6 +181,20 @@ def main() -> None:
             f"fast servo (c1 8, c0 100), random flaps, {label} vs a 0.125 ms reference: "
             f"roll {err[:, plant.ROLL].max():.2g}, pitch {err[:, plant.PITCH].max():.2g} deg"
         )
+    acts = SCHEDULES["thesis-7.2"].sample(np.arange(n) * 0.1) / 10.0 - 1.0
+    roll_err, pitch_err = _accuracy("gain", acts, disturbances={"servo_rate_limit_dps": 20.0})
+    print(f"accuracy, thesis-7.2 with a 20 deg/s servo: roll {roll_err:.1e}, pitch {pitch_err:.1e}")
+    wind = {"gust_deg": 2.0, "gust_start_s": 4.0, "gust_duration_s": 2.0}
+    roll_err, pitch_err = _accuracy(
+        "flap", flaps, disturbances=wind | {"roll_misalignment_deg": 0.5}
+    )
+    print(
+        f"accuracy, gust and misalignment, random flaps: roll {roll_err:.1e}, pitch {pitch_err:.1e}"
+    )
+    c0 = p.servo_stiffness_per_s2
+    t = np.linspace(0.0, 5.0, 50001)
+    h = np.squeeze(control.impulse_response(c0 * rocket_env.servo_tf(), t).outputs)
+    print(f"servo impulse response L1 norm (unit DC gain): {np.trapezoid(np.abs(h), t):.3f}")
     print(
         f"(rocket-attitude {rocket_env.__version__}, numpy {np.__version__}, "
         f"python {sys.version.split()[0]})"
