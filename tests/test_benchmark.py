@@ -115,6 +115,26 @@ def test_budgets_are_valid_and_whole_ppo_rollouts():
         run("enormous", "unused")
 
 
+def test_training_jobs_train_each_agent_for_its_own_budget(tmp_path, monkeypatch):
+    import experiments.benchmark as benchmark
+    from experiments.grid import LocalBackend
+
+    calls = []
+
+    def fake_training(algo, mode, seed, timesteps, run_dir):
+        calls.append((algo, mode, timesteps))
+        return {"wall_time_s": 0.0, "env_steps": timesteps}
+
+    monkeypatch.setattr(benchmark, "_train_one", fake_training)
+    agents = (("ppo", "gain"), ("ppo", "flap"))
+    budget = Budget("mixed", 1, 0, agents, {"ppo": 1500, "ppo-flap": 3000})
+    runs = benchmark.train_agents(budget, tmp_path, backend=LocalBackend(1))
+    assert calls == [("ppo", "gain", 1500), ("ppo", "flap", 3000)]
+    assert [r["env_steps"] for r in runs] == [1500, 3000]
+    record = json.loads((tmp_path / "jobs" / "train-ppo-flap-seed0.json").read_text())
+    assert record["spec"]["timesteps"] == 3000
+
+
 def test_benchmark_runs_end_to_end_at_the_test_budget(tmp_path):
     results = run("test", tmp_path, workers=1)
     on_disk = json.loads((tmp_path / "results.json").read_text())
@@ -132,6 +152,13 @@ def test_benchmark_runs_end_to_end_at_the_test_budget(tmp_path):
         assert f"## ramped plan, {section}" in md
     faulted = {e["flight"] for e in on_disk["episodes"] if e["flight"].startswith("fault-")}
     assert faulted == {f"fault-{name}" for name in FAULTS}
+    # Each fly job carries every flight set, and an agent's job the env it trained in: SAC-flap
+    # observes the error integrals (its model refuses any other observation).
+    sac = json.loads((tmp_path / "jobs" / "fly-SAC-flap-seed0-stepped.json").read_text())
+    assert sac["spec"]["env"]["action_mode"] == "flap" and sac["spec"]["env"]["error_integral"]
+    assert [e["flight"] for e in sac["result"]["episodes"]] == [
+        n for n, _, _ in flights(BUDGETS["test"])
+    ]
     # LQR beats the thesis's design on the nominal ramped flight (DESIGN §6).
     assert results["beats_thesis_7_2"]["lqr"]["ramped"]["beats"] == 1
     for figure in (
