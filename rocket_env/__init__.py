@@ -7,6 +7,7 @@ Importing the package registers ``RocketAttitude-v0``::
 
     env = gym.make("RocketAttitude-v0")
     env = gym.make("RocketAttitude-v0", randomize=True)  # a new rocket at each reset
+    envs = gym.make_vec("RocketAttitude-v0", num_envs=1024, vectorization_mode="vector_entry_point")
 
 The package never imports torch or stable-baselines3.
 """
@@ -51,5 +52,6 @@ if "RocketAttitude-v0" not in registry:
     register(
         id="RocketAttitude-v0",
         entry_point="rocket_env.env:RocketAttitudeEnv",
+        vector_entry_point="rocket_env.vector:RocketAttitudeVectorEnv",
         max_episode_steps=300,
     )

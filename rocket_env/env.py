@@ -47,6 +47,180 @@ OBS_NAMES = (
 )
 
 
+@dataclass(frozen=True, eq=False)
+class FlightTables:
+    """What a step reads for one rocket and one flight plan, tabulated at the control samples
+    (``n_steps + 1`` of them, t = 0 to the last before apogee); built once per rocket and
+    shared by the single env and the vector env (``rocket_env.vector``).
+
+    ``obs_offset[k]`` holds the observation's terms that do not depend on the state (the
+    commands, time and dynamic pressure, already scaled), so that an observation is
+    ``x @ OBS_MATRIX.T + obs_offset[k]`` (:func:`observe`).
+    """
+
+    profile: FlightProfile
+    n_steps: int
+    table: plant.StepTable
+    cmd: np.ndarray  # (n + 1, 2) roll, pitch commands (rad)
+    time: np.ndarray  # (n + 1,) flight time (s)
+    alt: np.ndarray  # (n + 1,) altitude (ft)
+    vel: np.ndarray  # (n + 1,) velocity (ft/s)
+    qbar: np.ndarray  # (n + 1,) dynamic pressure (lbf/ft^2)
+    obs_offset: np.ndarray  # (n + 1, 10)
+
+
+def flight_tables(params: RocketParams, plan: FlightPlan, substeps: int) -> FlightTables:
+    """Integrate the profile of ``params`` and tabulate everything a step reads."""
+    profile = FlightProfile.cached(params)
+    n_steps = max(1, math.floor(profile.apogee_time_s / CONTROL_PERIOD_S + 1e-9))
+    table = plant.step_table(params, profile, CONTROL_PERIOD_S, n_steps, substeps)
+    t_ctrl = np.arange(n_steps + 1) * CONTROL_PERIOD_S
+    roll_cmd, pitch_cmd = plan.commands(t_ctrl)
+    cmd = np.radians(np.stack([roll_cmd, pitch_cmd], axis=-1))
+    qbar = profile.dynamic_pressure(t_ctrl, params)
+    s = OBS_SCALES
+    offset = np.zeros((n_steps + 1, len(OBS_NAMES)))
+    offset[:, 0] = offset[:, 6] = cmd[:, 0] / s["roll_error"]
+    offset[:, 1] = offset[:, 7] = cmd[:, 1] / s["pitch_error"]
+    offset[:, 8] = t_ctrl / s["time"]
+    offset[:, 9] = qbar / s["qbar"]
+    return FlightTables(
+        profile=profile,
+        n_steps=n_steps,
+        table=table,
+        cmd=cmd,
+        time=t_ctrl,
+        alt=profile.altitude(t_ctrl),
+        vel=profile.velocity(t_ctrl),
+        qbar=qbar,
+        obs_offset=offset,
+    )
+
+
+def observation_matrix(limit_rad: float) -> np.ndarray:
+    """``(10, 9)``: the observation's state-dependent part, ``x @ M.T`` (see ``## Observation
+    Space``; errors are command minus angle, the flaps are divided by the limit)."""
+    s = OBS_SCALES
+    m = np.zeros((len(OBS_NAMES), plant.N_STATES))
+    m[0, plant.ROLL] = -1.0 / s["roll_error"]
+    m[1, plant.PITCH] = -1.0 / s["pitch_error"]
+    m[2, 3] = 1.0 / s["roll_rate"]
+    m[3, 8] = 1.0 / s["pitch_rate"]
+    m[4, plant.FLAPS[0]] = 1.0 / limit_rad
+    m[5, plant.FLAPS[1]] = 1.0 / limit_rad
+    return m
+
+
+def observe(x: np.ndarray, offset: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """The observation(s) of state(s) ``x`` (``(9,)`` or ``(n, 9)``), float32, clipped to
+    ``±OBS_BOUND``; ``offset`` is ``FlightTables.obs_offset`` at the step(s) ``k``."""
+    obs = (x @ matrix.T + offset).astype(np.float32)
+    np.minimum(obs, OBS_BOUND, out=obs)
+    return np.maximum(obs, -OBS_BOUND, out=obs)
+
+
+def check_actions(action: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """An action (or a batch) as float64 of ``shape``, clipped to ``[-1, 1]``.
+
+    Raises
+    ------
+    ValueError
+        If the shape differs or a value is not finite.
+    """
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != shape:
+        raise ValueError(f"action must have shape {shape}, got {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"action must be finite, got {a.tolist()}")
+    return np.clip(a, -1.0, 1.0)
+
+
+def gain_drive(action: np.ndarray, lead_output: np.ndarray) -> np.ndarray:
+    """The servo drive of ``action_mode="gain"``: ``e_a = K Lead(z)(cmd - angle)`` with
+    ``K = 10 (a + 1)``, for actions in ``[-1, 1]`` (one ``(2,)`` or a batch ``(n, 2)``)."""
+    drive: np.ndarray = (MAX_GAIN / 2.0) * (action + 1.0) * lead_output
+    return drive
+
+
+def tracking_error(x: np.ndarray, cmd: np.ndarray) -> np.ndarray:
+    """Command minus angle, roll and pitch (rad), for one state or a batch."""
+    return cmd - x[..., (plant.ROLL, plant.PITCH)]
+
+
+def step_reward(
+    x: np.ndarray,
+    cmd: np.ndarray,
+    reward_scale: np.ndarray,
+    weights: RewardWeights,
+    limit_rad: float,
+) -> np.ndarray:
+    """The reward of ``## Rewards`` for state(s) ``x`` and command(s) ``cmd`` at a step's end:
+    ``(...)`` for ``x`` of shape ``(..., 9)``."""
+    tracking = np.minimum(np.abs(tracking_error(x, cmd)) * reward_scale, REWARD_ERROR_CAP)
+    flaps = x[..., (plant.FLAPS[0], plant.FLAPS[1])] / limit_rad
+    effort = 0.5 * (flaps[..., 0] * flaps[..., 0] + flaps[..., 1] * flaps[..., 1])
+    reward: np.ndarray = -(weights.roll * tracking[..., 0] + weights.pitch * tracking[..., 1])
+    return reward - weights.effort * effort
+
+
+INFO_KEYS = (
+    "time_s",
+    "altitude_ft",
+    "velocity_fps",
+    "qbar_psf",
+    "roll_deg",
+    "pitch_deg",
+    "roll_cmd_deg",
+    "pitch_cmd_deg",
+    "roll_flap_deg",
+    "pitch_flap_deg",
+)
+
+
+def step_info(x: np.ndarray, tables: Any, k: Any) -> dict[str, Any]:
+    """The per-step info of ``## Info`` (without ``metrics``), for one state at step ``k``
+    (floats), or arrays for a batch of states at steps ``k`` (an index array, or a tuple
+    ``(rows, k)`` into tables stacked per env); ``tables`` has the arrays of
+    :class:`FlightTables`."""
+    deg = 180.0 / math.pi
+    cmd = tables.cmd[k]
+    values = (
+        tables.time[k],
+        tables.alt[k],
+        tables.vel[k],
+        tables.qbar[k],
+        x[..., plant.ROLL] * deg,
+        x[..., plant.PITCH] * deg,
+        cmd[..., 0] * deg,
+        cmd[..., 1] * deg,
+        x[..., plant.FLAPS[0]] * deg,
+        x[..., plant.FLAPS[1]] * deg,
+    )
+    if x.ndim == 1:
+        return {key: float(v) for key, v in zip(INFO_KEYS, values, strict=True)}
+    return dict(zip(INFO_KEYS, values, strict=True))
+
+
+def reward_scale(plan: FlightPlan) -> np.ndarray:
+    """``(1 / S_roll, 1 / S_pitch)`` (1/rad): the plan's maneuver sizes of ``## Rewards``."""
+    roll_size, pitch_size = plan.maneuver_sizes_deg
+    return np.array([1.0 / math.radians(roll_size), 1.0 / math.radians(pitch_size)])
+
+
+def window_metrics(
+    trajectory: _metrics.Trajectory, finished: bool, flap_limit_deg: float
+) -> dict[str, _metrics.WindowMetrics]:
+    """DESIGN §6 metrics of a flight so far (see :meth:`RocketAttitudeEnv.flight_metrics`)."""
+    t_end = float(trajectory.time_s[-1])
+    windows = []
+    for w in _metrics.THESIS_WINDOWS:
+        if w.end_s <= t_end + 1e-9:
+            windows.append(w)
+        elif finished and w.start_s + 1.0 <= t_end - 1e-9:
+            windows.append(dataclasses.replace(w, end_s=t_end))
+    return _metrics.flight_metrics(trajectory, windows, flap_limit_deg=flap_limit_deg)
+
+
 @dataclass(frozen=True)
 class RewardWeights:
     """Weights of the reward's terms (see the env's ``## Rewards``); all must be >= 0."""
@@ -184,12 +358,19 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Vectorized environment
 
-    Not yet: ``gym.make_vec`` wraps copies of this env (``vectorization_mode="sync"``).
+    ``gym.make_vec("RocketAttitude-v0", num_envs=N, vectorization_mode="vector_entry_point")``
+    (the default mode of ``make_vec`` for this id) builds ``rocket_env.vector``'s native
+    vector env: the ``N`` states as one ``(N, 9)`` array through the same plant and the same
+    observation, reward and action functions as this env, the same keywords, Gymnasium's
+    ``NEXT_STEP`` autoreset by default (``autoreset_mode="SameStep"`` on request); with the
+    same seeds it flies the same flights as ``N`` of these envs, to rounding. Its infos hold
+    the per-step keys below as arrays, without ``metrics``. ``"sync"`` and ``"async"`` wrap
+    copies of this env as usual.
 
     ## Version History
 
     * v0: the thesis rocket, both action modes, stepped and ramped plans; randomised flights
-      (``randomize``, issue 6).
+      (``randomize``, issue 6); the native vector env (issue 5).
 
     Examples
     --------
@@ -262,24 +443,19 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     def _build_tables(self) -> None:
         """Integrate the profile and tabulate everything the step reads."""
         p = self.params
-        self.profile = FlightProfile.cached(p)
-        self.n_steps = max(1, math.floor(self.profile.apogee_time_s / CONTROL_PERIOD_S + 1e-9))
-        self._table = plant.step_table(
-            p, self.profile, CONTROL_PERIOD_S, self.n_steps, self.substeps
-        )
-        t_ctrl = np.arange(self.n_steps + 1) * CONTROL_PERIOD_S
-        roll_cmd, pitch_cmd = self.plan.commands(t_ctrl)
-        self._cmd = np.radians(np.stack([roll_cmd, pitch_cmd], axis=-1))
-        self._time = t_ctrl
-        self._alt = self.profile.altitude(t_ctrl)
-        self._vel = self.profile.velocity(t_ctrl)
-        self._qbar = self.profile.dynamic_pressure(t_ctrl, p)
+        self._tables = tables = flight_tables(p, self.plan, self.substeps)
+        self.profile = tables.profile
+        self.n_steps = tables.n_steps
+        self._table = tables.table
+        self._cmd = tables.cmd
+        self._time = tables.time
+        self._alt = tables.alt
+        self._vel = tables.vel
+        self._qbar = tables.qbar
         self._limit = p.flap_limit_rad
         self._flap_drive = p.servo_stiffness_per_s2 * self._limit  # e_a holding a flap at limit
-        roll_size, pitch_size = self.plan.maneuver_sizes_deg
-        self._reward_scale = np.array(
-            [1.0 / math.radians(roll_size), 1.0 / math.radians(pitch_size)]
-        )
+        self._obs_matrix = observation_matrix(self._limit)
+        self._reward_scale = reward_scale(self.plan)
         self._states = np.zeros((self.n_steps + 1, plant.N_STATES))
 
     # --- Gymnasium API ----------------------------------------------------------------------
@@ -314,29 +490,17 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         """Hold the action for one 0.1 s control period and advance the flight."""
         if self._k >= self.n_steps:
             raise RuntimeError("step() called after the episode ended; call reset()")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,):
-            raise ValueError(f"action must have shape (2,), got {a.shape}")
-        if not np.isfinite(a).all():
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        a = np.clip(a, -1.0, 1.0)
+        a = check_actions(action, (2,))
         k = self._k
         x = self._x
         if self.action_mode == "flap":
             drive = self._flap_drive * a
         else:
-            error = self._cmd[k] - x[[plant.ROLL, plant.PITCH]]
-            drive = (MAX_GAIN / 2.0) * (a + 1.0) * self._lead.step(error)
+            drive = gain_drive(a, self._lead.step(tracking_error(x, self._cmd[k])))
         self._x = x = plant.advance(x, drive, self._table, k, self._limit)
         self._k = k = k + 1
         self._states[k] = x
-        error = self._cmd[k] - x[[plant.ROLL, plant.PITCH]]
-        flaps = x[[plant.FLAPS[0], plant.FLAPS[1]]] / self._limit
-        w = self.reward_weights
-        tracking = np.minimum(np.abs(error) * self._reward_scale, REWARD_ERROR_CAP)
-        reward = -(w.roll * tracking[0] + w.pitch * tracking[1]) - w.effort * 0.5 * float(
-            flaps @ flaps
-        )
+        reward = step_reward(x, self._cmd[k], self._reward_scale, self.reward_weights, self._limit)
         terminated = k >= self.n_steps
         info = self._info()
         if terminated:
@@ -368,41 +532,11 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     # --- what the rocket knows and what a user reads -------------------------------------
 
     def _observation(self) -> np.ndarray:
-        """The one place observations leave the env (cast to float32 here)."""
-        k, x, s = self._k, self._x, OBS_SCALES
-        cmd = self._cmd[k]
-        obs = np.array(
-            [
-                (cmd[0] - x[plant.ROLL]) / s["roll_error"],
-                (cmd[1] - x[plant.PITCH]) / s["pitch_error"],
-                x[3] / s["roll_rate"],
-                x[8] / s["pitch_rate"],
-                x[0] / self._limit,
-                x[4] / self._limit,
-                cmd[0] / s["roll_error"],
-                cmd[1] / s["pitch_error"],
-                self._time[k] / s["time"],
-                self._qbar[k] / s["qbar"],
-            ],
-            dtype=np.float32,
-        )
-        return np.clip(obs, -OBS_BOUND, OBS_BOUND, out=obs)
+        """The one place observations leave the env (cast to float32 in :func:`observe`)."""
+        return observe(self._x, self._tables.obs_offset[self._k], self._obs_matrix)
 
     def _info(self) -> dict[str, Any]:
-        k, x = self._k, self._x
-        deg = 180.0 / math.pi
-        return {
-            "time_s": float(self._time[k]),
-            "altitude_ft": float(self._alt[k]),
-            "velocity_fps": float(self._vel[k]),
-            "qbar_psf": float(self._qbar[k]),
-            "roll_deg": float(x[plant.ROLL] * deg),
-            "pitch_deg": float(x[plant.PITCH] * deg),
-            "roll_cmd_deg": float(self._cmd[k, 0] * deg),
-            "pitch_cmd_deg": float(self._cmd[k, 1] * deg),
-            "roll_flap_deg": float(x[plant.FLAPS[0]] * deg),
-            "pitch_flap_deg": float(x[plant.FLAPS[1]] * deg),
-        }
+        return step_info(self._x, self._tables, self._k)
 
     @property
     def states(self) -> np.ndarray:
@@ -432,13 +566,6 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         ``randomize=True``) ends that window at apogee, as long as at least its last second is
         flown: control stops there, so that is all of the maneuver there is to judge.
         """
-        tr = self.trajectory()
-        t_end = float(tr.time_s[-1])
-        finished = self._k >= self.n_steps
-        windows = []
-        for w in _metrics.THESIS_WINDOWS:
-            if w.end_s <= t_end + 1e-9:
-                windows.append(w)
-            elif finished and w.start_s + 1.0 <= t_end - 1e-9:
-                windows.append(dataclasses.replace(w, end_s=t_end))
-        return _metrics.flight_metrics(tr, windows, flap_limit_deg=self.params.flap_limit_deg)
+        return window_metrics(
+            self.trajectory(), self._k >= self.n_steps, self.params.flap_limit_deg
+        )

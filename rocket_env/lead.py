@@ -41,18 +41,30 @@ class LeadFilter:
     """Both channels' discrete lead networks as one difference equation over arrays.
 
     ``y_k = b0 e_k + b1 e_{k-1} - a1 y_{k-1}``, channel-wise, on inputs of shape ``(..., 2)``.
+    ``batch`` is the shape of a batch of independent filters (one per env of a vector env):
+    the memory then has shape ``(*batch, 2)``.
     """
 
-    def __init__(self, dt: float, leads: tuple[Lead, Lead] = (ROLL_LEAD, PITCH_LEAD)) -> None:
+    def __init__(
+        self,
+        dt: float,
+        leads: tuple[Lead, Lead] = (ROLL_LEAD, PITCH_LEAD),
+        batch: tuple[int, ...] = (),
+    ) -> None:
         coeffs = np.array([lead.discrete(dt) for lead in leads])  # rows (b0, b1, a1)
         self.b0, self.b1, self.a1 = coeffs[:, 0], coeffs[:, 1], coeffs[:, 2]
-        self.e_prev = np.zeros(2)
-        self.y_prev = np.zeros(2)
+        self.batch = tuple(batch)
+        self.reset()
 
-    def reset(self) -> None:
-        """Zero the filter's memory (the error was zero before launch)."""
-        self.e_prev = np.zeros(2)
-        self.y_prev = np.zeros(2)
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Zero the filter's memory (the error was zero before launch); of the batch's
+        ``rows`` only (an index or mask) when given."""
+        if rows is None:
+            self.e_prev = np.zeros((*self.batch, 2))
+            self.y_prev = np.zeros((*self.batch, 2))
+        else:
+            self.e_prev[rows] = 0.0
+            self.y_prev[rows] = 0.0
 
     def step(self, error: np.ndarray) -> np.ndarray:
         """Filter one sample of the (roll, pitch) errors; returns the lead outputs."""

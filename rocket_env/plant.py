@@ -50,6 +50,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import control
 import numpy as np
@@ -73,6 +74,7 @@ ROLL, PITCH = 2, 7  # indices of the two attitude angles
 FLAPS = (0, 4)  # indices of the two flap deflections
 MIN_AIRSPEED_FPS = 1.0  # floor on U in the g/U gravity term only
 STOP_MARGIN_FACTOR = 8.0  # safety factor on the between-substep excursion bound (advance)
+_SAFE = 1.0 + 1e-9  # relative allowance for rounding in the cheap clearance bound
 
 
 @dataclass(frozen=True)
@@ -240,7 +242,7 @@ def _rk4(
     a0: np.ndarray,
     ah: np.ndarray,
     a1: np.ndarray,
-    h: float,
+    h: float | np.ndarray,
     limit_rad: float,
 ) -> np.ndarray:
     held = held_at_stop(x, drive, a0, limit_rad)
@@ -274,13 +276,16 @@ def rk4_step(
         return x_new
     if x.ndim == 1:
         return _split_at_stop(x, x_new, drive, (a0, a_half, a1), 0.0, 1.0, h, limit_rad, 0)
-    for n in np.flatnonzero(past.any(axis=-1)):
-        stages = (a0, a_half, a1) if a0.ndim == 2 else (a0[n], a_half[n], a1[n])
-        x_new[n] = _split_at_stop(x[n], x_new[n], drive[n], stages, 0.0, 1.0, h, limit_rad, 0)
+    rows = np.flatnonzero(past.any(axis=-1))
+    stages = (a0, a_half, a1) if a0.ndim == 2 else (a0[rows], a_half[rows], a1[rows])
+    zero, one = np.zeros(rows.size), np.ones(rows.size)
+    x_new[rows] = _split_at_stop_batch(
+        x[rows], x_new[rows], drive[rows], stages, zero, one, h, limit_rad, 0
+    )
     return x_new
 
 
-def _a_at(stages: tuple[np.ndarray, np.ndarray, np.ndarray], tau: float) -> np.ndarray:
+def _a_at(stages: tuple[np.ndarray, np.ndarray, np.ndarray], tau: float | np.ndarray) -> np.ndarray:
     """``A`` at fraction ``tau`` of the step: the quadratic through its start, middle, end."""
     a0, ah, a1 = stages
     return (
@@ -299,6 +304,18 @@ def _stop_flaps(x: np.ndarray, limit_rad: float) -> np.ndarray:
             if side * x[i + 1] > 0.0:
                 x[i + 1] = 0.0
     return x
+
+
+def _hermite(tau: Any, d0: Any, m0: Any, d1: Any, m1: Any) -> Any:
+    """The cubic Hermite interpolant at ``tau`` in [0, 1] of values ``d0, d1`` and scaled
+    slopes ``m0, m1`` (floats, or arrays elementwise)."""
+    s2, s3 = tau * tau, tau * tau * tau
+    return (
+        (2 * s3 - 3 * s2 + 1) * d0
+        + (s3 - 2 * s2 + tau) * m0
+        + (-2 * s3 + 3 * s2) * d1
+        + (s3 - s2) * m1
+    )
 
 
 def _split_at_stop(
@@ -330,14 +347,7 @@ def _split_at_stop(
         if d0 < 0.0:
             for _ in range(40):  # bisection: 1e-12 of the interval
                 mid = 0.5 * (lo + hi)
-                s2, s3 = mid * mid, mid * mid * mid
-                val = (
-                    (2 * s3 - 3 * s2 + 1) * d0
-                    + (s3 - 2 * s2 + mid) * m0
-                    + (-2 * s3 + 3 * s2) * d1
-                    + (s3 - s2) * m1
-                )
-                lo, hi = (mid, hi) if val < 0.0 else (lo, mid)
+                lo, hi = (mid, hi) if _hermite(mid, d0, m0, d1, m1) < 0.0 else (lo, mid)
             tau_hit = min(tau_hit, hi)
         else:
             tau_hit = 0.0
@@ -357,6 +367,112 @@ def _split_at_stop(
     return _split_at_stop(x_hit, x_end, drive, stages, t_hit, t1, h, limit_rad, depth + 1)
 
 
+def _side(v: np.ndarray) -> np.ndarray:
+    """``copysign(1, v)`` elementwise (``v`` is never zero where it is used)."""
+    return np.where(v < 0.0, -1.0, 1.0)
+
+
+def _stop_flaps_batch(x: np.ndarray, limit_rad: float) -> np.ndarray:
+    """:func:`_stop_flaps` for a batch ``(n, 9)``, in place."""
+    for i in FLAPS:
+        at = np.abs(x[:, i]) >= limit_rad * (1.0 - 1e-12)
+        if at.any():
+            side = _side(x[:, i])
+            x[:, i] = np.where(at, side * limit_rad, x[:, i])
+            x[:, i + 1] = np.where(at & (side * x[:, i + 1] > 0.0), 0.0, x[:, i + 1])
+    return x
+
+
+def _pick(
+    stages: tuple[np.ndarray, np.ndarray, np.ndarray], rows: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The stage matrices of some states: shared matrices stay, per-state ones are indexed."""
+    if stages[0].ndim == 2:
+        return stages
+    return stages[0][rows], stages[1][rows], stages[2][rows]
+
+
+def _split_at_stop_batch(
+    x0: np.ndarray,
+    x1: np.ndarray,
+    drive: np.ndarray,
+    stages: tuple[np.ndarray, np.ndarray, np.ndarray],
+    t0: np.ndarray,
+    t1: np.ndarray,
+    h: float,
+    limit_rad: float,
+    depth: int,
+) -> np.ndarray:
+    """:func:`_split_at_stop` for a batch of states ``(n, 9)`` with their own intervals
+    ``[t0, t1]`` (arrays ``(n,)``): the same bisection and the same splits, elementwise.
+
+    The arithmetic is :func:`_split_at_stop`'s operation for operation; only the matrix-vector
+    products of the RK4 stages may round differently (per-state matrices go through
+    ``einsum``), so a state agrees with the single-state split to rounding (about 1e-15).
+    """
+    span = (t1 - t0) * h
+    tau_hit = np.ones(t0.shape)
+    for i in FLAPS:
+        past = np.abs(x1[:, i]) > limit_rad
+        if not past.any():
+            continue
+        side = _side(x1[:, i])
+        d0, d1 = side * x0[:, i] - limit_rad, side * x1[:, i] - limit_rad
+        m0, m1 = side * x0[:, i + 1] * span, side * x1[:, i + 1] * span
+        lo, hi = np.zeros(t0.shape), np.ones(t0.shape)
+        for _ in range(40):  # bisection: 1e-12 of the interval
+            mid = 0.5 * (lo + hi)
+            below = _hermite(mid, d0, m0, d1, m1) < 0.0
+            lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+        tau = np.where(d0 < 0.0, hi, 0.0)
+        tau_hit = np.where(past, np.minimum(tau_hit, tau), tau_hit)
+    t_hit = t0 + tau_hit * (t1 - t0)
+    out = np.empty_like(x1)
+    done = np.ones(t0.shape, dtype=bool) if depth >= 4 else t_hit >= t1
+    out[done] = _stop_flaps_batch(x1[done].copy(), limit_rad)
+    go = np.flatnonzero(~done)
+    if go.size == 0:
+        return out
+    st = _pick(stages, go)
+    x0g, dg, t0g, thg, t1g = x0[go], drive[go], t0[go], t_hit[go], t1[go]
+
+    def at(tau: np.ndarray) -> np.ndarray:
+        return _a_at(st, tau[:, None, None])
+
+    x_hit = x0g.copy()
+    moved = np.flatnonzero(thg > t0g)
+    if moved.size:
+        t0m, thm = t0g[moved], thg[moved]
+        st_m = _pick(st, moved)
+        x_hit[moved] = _rk4(
+            x0g[moved],
+            dg[moved],
+            _a_at(st_m, t0m[:, None, None]),
+            _a_at(st_m, (0.5 * (t0m + thm))[:, None, None]),
+            _a_at(st_m, thm[:, None, None]),
+            ((thm - t0m) * h)[:, None],
+            limit_rad,
+        )
+    x_hit = _stop_flaps_batch(x_hit, limit_rad)
+    a = (at(thg), at(0.5 * (thg + t1g)), at(t1g))
+    x_end = _rk4(x_hit, dg, *a, ((t1g - thg) * h)[:, None], limit_rad)
+    again = np.flatnonzero(np.any(np.abs(x_end[:, FLAPS]) > limit_rad, axis=1))
+    if again.size:
+        x_end[again] = _split_at_stop_batch(
+            x_hit[again],
+            x_end[again],
+            dg[again],
+            _pick(st, again),
+            thg[again],
+            t1g[again],
+            h,
+            limit_rad,
+            depth + 1,
+        )
+    out[go] = x_end
+    return out
+
+
 @dataclass(frozen=True)
 class StepTable:
     """Precomputed integration of every control period of a flight.
@@ -370,7 +486,15 @@ class StepTable:
     map ``x -> phi[k] x + gamma[k] e_a`` (the same RK4 arithmetic, multiplied out once).
     ``servo[j]`` maps ``(delta, ddelta, e_a)`` of one servo to its ``(delta, ddelta)`` after
     ``j + 1`` of the equal substeps; :func:`advance` uses it to see whether a period can touch a
-    stop, and takes the composed map when it cannot.
+    stop, and takes the composed map when it cannot. ``servo_clear`` is a cheaper, looser form
+    of the same test: with ``y = delta - e_a / c0`` the distance from the servo's equilibrium,
+    ``servo[j] (delta, ddelta, e_a) = P_j (y, ddelta, e_a)``; bounding the deflection and the
+    rate at every substep end by ``max_j |P_j|`` (entrywise) turns the test into
+    ``w_y |y| + w_r |ddelta| + w_e |e_a| < limit (1 - m c0)``, and ``servo_clear`` holds
+    ``(w_y, w_r, w_e, m c0)`` (``m`` the between-substep margin), rounding allowance included.
+
+    ``start`` (of :func:`step_table`) is the first period's index; a table of one period from
+    ``start = k`` holds bit for bit the pieces and maps of period ``k`` of a whole flight's.
     """
 
     h: np.ndarray  # (n_pieces,) piece lengths (s)
@@ -383,6 +507,7 @@ class StepTable:
     servo_accel_bound: float  # h^2/8 factor for the excursion between substep ends
     servo_c1: float  # servo coefficients (1/s, 1/s^2), for that bound
     servo_c0: float
+    servo_clear: tuple[float, float, float, float]  # the cheap clearance bound, see below
 
 
 def _rk4_maps(a: np.ndarray, b: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -406,13 +531,20 @@ def _rk4_maps(a: np.ndarray, b: np.ndarray, h: np.ndarray) -> np.ndarray:
 
 
 def step_table(
-    params: RocketParams, profile: FlightProfile, period: float, n_periods: int, substeps: int
+    params: RocketParams,
+    profile: FlightProfile,
+    period: float,
+    n_periods: int,
+    substeps: int,
+    start: int = 0,
 ) -> StepTable:
-    """Tabulate the integration of ``n_periods`` control periods of length ``period`` (s)."""
+    """Tabulate the integration of ``n_periods`` control periods of length ``period`` (s),
+    periods ``start`` to ``start + n_periods - 1`` of the flight."""
     jumps = np.array([profile.rail_exit_time_s, params.burn_time_s])
     # Every period's substep edges at once (the same floating-point operations, period by
     # period, as k * period + period * j / substeps); only a period that holds a jump is split.
-    grid = np.arange(n_periods)[:, None] * period + period * np.arange(substeps + 1) / substeps
+    periods = np.arange(start, start + n_periods)[:, None]
+    grid = periods * period + period * np.arange(substeps + 1) / substeps
     inside = (jumps[None, :] > grid[:, :1] + 1e-9) & (jumps[None, :] < grid[:, -1:] - 1e-9)
     edges = list(grid)
     for k in np.flatnonzero(inside.any(axis=1)):
@@ -449,6 +581,14 @@ def step_table(
     for j in range(substeps):
         acc = one @ acc
         servo[j] = acc[:2]
+    c0 = params.servo_stiffness_per_s2
+    about_rest = servo.copy()  # the same maps on (y, ddelta, e_a), y = delta - e_a / c0
+    about_rest[:, :, 2] += servo[:, :, 0] / c0
+    peak = np.abs(about_rest).max(axis=0) * _SAFE  # (2, 3): rows deflection, rate
+    margin = STOP_MARGIN_FACTOR * hs * hs / 8.0
+    c1 = params.servo_damping_per_s
+    weights = peak[0] + margin * c1 * peak[1]
+    weights[2] += margin
     return StepTable(
         h=h,
         a=a,
@@ -459,28 +599,140 @@ def step_table(
         servo=servo,
         servo_accel_bound=hs * hs / 8.0,
         servo_c1=params.servo_damping_per_s,
-        servo_c0=params.servo_stiffness_per_s2,
+        servo_c0=c0,
+        servo_clear=(float(weights[0]), float(weights[1]), float(weights[2]), margin * c0),
     )
 
 
-def _clear_of_stops(x: np.ndarray, drive: np.ndarray, table: StepTable, limit_rad: float) -> bool:
-    """True when neither flap can reach its stop during the period (one state).
+def _flap_clear(d: float, r: float, e: float, table: StepTable, limit_rad: float) -> bool:
+    """True when one flap, from deflection ``d`` and rate ``r`` with drive ``e`` held, cannot
+    reach its stop during the period.
 
     The servo's deflection and rate at every substep end come from ``table.servo``; between
     those ends the deflection can stray at most ``h^2/8 max|delta''|`` further. ``|delta''|`` is
     bounded by ``|e_a| + c1 max|ddelta| + c0 limit`` at the substep ends; it varies within a
-    substep, so the margin takes ``STOP_MARGIN_FACTOR`` times that bound.
+    substep, so the margin takes ``STOP_MARGIN_FACTOR`` times that bound. The peak and the rate
+    are first bounded cheaply from ``table.servo_peak`` (no array work); only when that bound
+    is not enough are the substep ends computed.
     """
-    d0, d1 = x[0], x[4]
-    if abs(d0) >= limit_rad or abs(d1) >= limit_rad:
+    if abs(d) >= limit_rad:
         return False
-    s = table.servo
-    both = np.array([[x[0], x[4]], [x[1], x[5]], [drive[0], drive[1]]])  # (3, 2)
-    ends = s @ both  # (substeps, 2, 2): (delta, ddelta) of each servo
-    peak = np.abs(ends[:, 0, :]).max()
-    rate = np.abs(ends[:, 1, :]).max()
-    accel = float(np.abs(drive).max()) + table.servo_c1 * rate + table.servo_c0 * limit_rad
-    return bool(peak + STOP_MARGIN_FACTOR * table.servo_accel_bound * accel < limit_rad)
+    c0, c1 = table.servo_c0, table.servo_c1
+    w_y, w_r, w_e, mc0 = table.servo_clear
+    ae = abs(e)
+    if w_y * abs(d - e / c0) + w_r * abs(r) + w_e * ae < limit_rad * (1.0 - mc0):
+        return True
+    margin = STOP_MARGIN_FACTOR * table.servo_accel_bound
+    ends = table.servo @ np.array([d, r, e])  # (substeps, 2)
+    peak = float(np.abs(ends[:, 0]).max())
+    rate = float(np.abs(ends[:, 1]).max())
+    return peak + margin * (ae + c1 * rate + c0 * limit_rad) < limit_rad
+
+
+def _clear_of_stops(x: np.ndarray, drive: np.ndarray, table: StepTable, limit_rad: float) -> bool:
+    """True when neither flap can reach its stop during the period (one state)."""
+    return _flap_clear(float(x[0]), float(x[1]), float(drive[0]), table, limit_rad) and (
+        _flap_clear(float(x[4]), float(x[5]), float(drive[1]), table, limit_rad)
+    )
+
+
+def _flaps_clear_batch(
+    d: np.ndarray, r: np.ndarray, drive: np.ndarray, table: StepTable, limit_rad: float
+) -> np.ndarray:
+    """:func:`_flap_clear` for arrays of flaps (deflections ``d``, rates ``r``, drives, all of
+    one shape): bool of that shape, the same decisions (the cheap bound, else the substep
+    ends, computed only where the cheap bound is not enough)."""
+    c0, c1 = table.servo_c0, table.servo_c1
+    w_y, w_r, w_e, mc0 = table.servo_clear
+    ae = np.abs(drive)
+    test = np.abs(d - drive / c0) * w_y
+    test += np.abs(r) * w_r
+    test += ae * w_e
+    clear = test < limit_rad * (1.0 - mc0)
+    inside = np.abs(d) < limit_rad
+    if clear.all():
+        return clear & inside
+    unsure = np.flatnonzero(inside & ~clear)
+    if unsure.size:
+        margin = STOP_MARGIN_FACTOR * table.servo_accel_bound
+        s = table.servo  # (substeps, 2, 3)
+        du, ru, eu = d.flat[unsure], r.flat[unsure], drive.flat[unsure]
+        ends = du[:, None, None] * s[:, :, 0] + ru[:, None, None] * s[:, :, 1]
+        ends += eu[:, None, None] * s[:, :, 2]  # (m, substeps, 2)
+        peak = np.abs(ends[..., 0]).max(axis=-1)
+        rate = np.abs(ends[..., 1]).max(axis=-1)
+        fixed = ae.flat[unsure] + c0 * limit_rad
+        clear.flat[unsure] = peak + margin * (fixed + c1 * rate) < limit_rad
+    clear &= inside
+    return clear
+
+
+def _held_still(x: np.ndarray, drive: np.ndarray, table: StepTable, limit_rad: float) -> np.ndarray:
+    """Which flaps sit exactly on their stop at rest, pushed outward, ``(..., 2)`` bool.
+
+    Such a flap stays held for the whole period (:func:`held_at_stop`): the piece-by-piece
+    integration freezes it at every piece, so the period is linear in the rest of the state.
+    """
+    d, r = x[..., FLAPS], x[..., (1, 5)]
+    accel = -table.servo_c0 * d + drive
+    return (np.abs(d) == limit_rad) & (r == 0.0) & (np.sign(d) * accel >= 0.0)
+
+
+def fast_periods(
+    x: np.ndarray, drive: np.ndarray, table: StepTable, limit_rad: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Which states of a batch ``(n, 9)`` can take a period's composed map, and how.
+
+    Returns ``(fast, drive_eff, held)``: ``fast (n,)`` is true where each flap is either clear
+    of its stops for the period (:func:`_flap_clear`) or held on a stop for all of it
+    (:func:`_held_still`); ``drive_eff (n, 2)`` is the drive to put through the composed map,
+    a held flap's replaced by ``c0 delta``, the drive that holds the free servo still where it
+    is; ``held (n, 2)`` marks the held flaps (``None`` when there are none), which
+    :func:`compose` puts back on their stop. Whether the period itself is free of a rail exit
+    or burnout (``table.uniform``) is the caller's to check.
+    """
+    d = x[:, FLAPS]
+    clear = _flaps_clear_batch(d, x[:, (1, 5)], drive, table, limit_rad)
+    if not (np.abs(d) == limit_rad).any():
+        fast = np.asarray(clear.all(axis=1))
+        return fast, drive, None
+    held = _held_still(x, drive, table, limit_rad)
+    drive_eff = np.where(held, table.servo_c0 * d, drive)
+    return np.all(clear | held, axis=1), drive_eff, held
+
+
+def compose(
+    x: np.ndarray,
+    drive_eff: np.ndarray,
+    held: np.ndarray | None,
+    phi: np.ndarray,
+    gamma: np.ndarray,
+) -> np.ndarray:
+    """One period's composed map ``phi x + gamma e`` for a batch, held flaps kept on their stop.
+
+    ``phi`` ``(9, 9)`` and ``gamma`` ``(9, 2)`` shared by the batch, or ``(n, 9, 9)`` and
+    ``(n, 9, 2)`` per state (flights at different periods or of different rockets).
+    """
+    if phi.ndim == 2:
+        out = x @ phi.T + drive_eff @ gamma.T
+    else:
+        out = np.einsum("nij,nj->ni", phi, x) + np.einsum("nij,nj->ni", gamma, drive_eff)
+    if held is not None and held.any():
+        for j, i in enumerate(FLAPS):
+            out[:, i] = np.where(held[:, j], x[:, i], out[:, i])
+            out[:, i + 1] = np.where(held[:, j], 0.0, out[:, i + 1])
+    return out
+
+
+def _pieces(
+    x: np.ndarray, drive: np.ndarray, table: StepTable, k: int, limit_rad: float
+) -> np.ndarray:
+    """Period ``k`` integrated piece by piece with the stop (one state or a batch)."""
+    a, h = table.a, table.h
+    for j in range(table.first[k], table.first[k + 1]):
+        aj = a[j]
+        x = rk4_step(x, drive, aj[0], aj[1], aj[2], float(h[j]), limit_rad)
+    return x
 
 
 def advance(
@@ -489,15 +741,64 @@ def advance(
     """Integrate control period ``k`` of ``table`` from state ``x`` with ``e_a = drive`` held.
 
     A period in which no flap can reach its stop takes the composed linear map (one
-    matrix-vector product); the others are integrated piece by piece with the stop.
+    matrix-vector product), and so does one in which a flap is held on its stop throughout
+    (:func:`fast_periods`); the others are integrated piece by piece with the stop. A batch
+    ``x`` of shape ``(n, 9)`` goes to :func:`advance_batch`.
     """
-    if x.ndim == 1 and table.uniform[k] and _clear_of_stops(x, drive, table, limit_rad):
-        return table.phi[k] @ x + table.gamma[k] @ drive
-    a, h = table.a, table.h
-    for j in range(table.first[k], table.first[k + 1]):
-        aj = a[j]
-        x = rk4_step(x, drive, aj[0], aj[1], aj[2], float(h[j]), limit_rad)
-    return x
+    if x.ndim == 2:
+        return advance_batch(x, drive, table, np.full(len(x), k), limit_rad)
+    if table.uniform[k]:
+        d0, r0, d1, r1 = float(x[0]), float(x[1]), float(x[4]), float(x[5])
+        e0, e1 = float(drive[0]), float(drive[1])
+        if _flap_clear(d0, r0, e0, table, limit_rad) and _flap_clear(d1, r1, e1, table, limit_rad):
+            out: np.ndarray = table.phi[k] @ x + table.gamma[k] @ drive
+            return out
+        if abs(d0) == limit_rad or abs(d1) == limit_rad:
+            held = _held_still(x, drive, table, limit_rad)
+            free = [
+                bool(held[0]) or _flap_clear(d0, r0, e0, table, limit_rad),
+                bool(held[1]) or _flap_clear(d1, r1, e1, table, limit_rad),
+            ]
+            if all(free):
+                eff = np.where(held, table.servo_c0 * x[list(FLAPS)], drive)
+                return compose(x[None], eff[None], held[None], table.phi[k], table.gamma[k])[0]
+    return _pieces(x, drive, table, k, limit_rad)
+
+
+def advance_batch(
+    x: np.ndarray, drive: np.ndarray, table: StepTable, k: np.ndarray, limit_rad: float
+) -> np.ndarray:
+    """:func:`advance` for a batch of states ``(n, 9)`` sharing one ``table``, each at its own
+    period ``k[i]`` (``k`` of shape ``(n,)``).
+
+    States that can take their period's composed map (:func:`fast_periods`) take it together;
+    the others are integrated piece by piece, grouped by period, with the stop split done on
+    arrays (:func:`_split_at_stop_batch`). Each state agrees with :func:`advance` on it alone to
+    rounding (the matrix products are the same, their summation order may not be).
+    """
+    k = np.asarray(k)
+    fast, drive_eff, held = fast_periods(x, drive, table, limit_rad)
+    fast &= table.uniform[k]
+    uniform_k = bool(k.size) and bool((k == k[0]).all())
+    if fast.all():
+        if uniform_k:
+            return compose(x, drive_eff, held, table.phi[k[0]], table.gamma[k[0]])
+        return compose(x, drive_eff, held, table.phi[k], table.gamma[k])
+    out = np.empty_like(x)
+    rows = np.flatnonzero(fast)
+    if rows.size:
+        kr = k[rows]
+        phi, gamma = (
+            (table.phi[k[0]], table.gamma[k[0]]) if uniform_k else (table.phi[kr], table.gamma[kr])
+        )
+        out[rows] = compose(
+            x[rows], drive_eff[rows], None if held is None else held[rows], phi, gamma
+        )
+    slow = np.flatnonzero(~fast)
+    for kk in np.unique(k[slow]):
+        sel = slow[k[slow] == kk]
+        out[sel] = _pieces(x[sel], drive[sel], table, int(kk), limit_rad)
+    return out
 
 
 # --- frozen-time linear models ------------------------------------------------------------

@@ -1,0 +1,424 @@
+r"""``RocketAttitude-v0`` as a native vector env: ``num_envs`` flights stepped as arrays.
+
+``gym.make_vec("RocketAttitude-v0", num_envs=N, vectorization_mode="vector_entry_point")``
+builds a :class:`RocketAttitudeVectorEnv`. The states are one ``(N, 9)`` array stepped by the
+same plant code as the single env (``rocket_env.plant.advance_batch``, the composed map of
+each control period, the exact flap-stop split only for states that cross a stop), and the
+observation, reward, action scaling and info come from the same functions of
+``rocket_env.env`` (``observe``, ``step_reward``, ``check_actions``, ``gain_drive``,
+``step_info``): nothing of the single env is copied.
+
+Each env is one :class:`~rocket_env.env.RocketAttitudeEnv`: same keywords (``action_mode``,
+``flight_plan``, ``params`` and its fields, ``reward_weights``, ``substeps``, ``randomize``),
+same spaces per env, same episode end (``terminated`` at the last control sample before
+apogee, ``truncated`` after ``max_episode_steps``, 300 from the registration).
+
+**Seeding.** ``reset(seed=s)`` seeds env ``i`` with ``s + i`` (as ``SyncVectorEnv`` does), or
+with ``seed[i]`` for a list. With ``randomize`` on, env ``i`` draws its rockets from its own
+generator, exactly as a single env reset with that seed and then reset without a seed at each
+later episode: the vector env flies the same flights as ``N`` single envs, to rounding
+(``tests/test_vector.py`` checks 1e-9 of the state's scale, stops and randomized flights
+included). Without ``randomize`` nothing is drawn.
+
+**Autoreset.** ``autoreset_mode=AutoresetMode.NEXT_STEP`` (the default, Gymnasium's and
+``CartPoleVectorEnv``'s): the step after an env's episode ends resets it, ignoring its action,
+and returns its first observation with reward 0 and ``terminated = truncated = False``, its
+info the reset's. ``AutoresetMode.SAME_STEP``: an ending env is reset within the step that
+ends it; the returned observation is the new episode's first, and the info holds
+``final_obs`` and ``final_info`` (with their ``_final_obs`` / ``_final_info`` masks) of the
+ending episode. ``DISABLED`` is not supported.
+
+**Info.** Gymnasium's vector format: each key of the single env's per-step info
+(``rocket_env.env.INFO_KEYS``) as an array of shape ``(N,)`` beside a ``_key`` mask. The vector
+env keeps no trajectories, so its infos have no ``metrics``: score flights with
+``baselines.rollout.evaluate_flights``. With ``randomize`` on, a reset's info also holds
+``velocity_scale`` and ``params`` (the changed fields per env, an object array of dicts).
+
+**Memory.** Without ``randomize`` all envs share one table of the flight (about 3 MB, once);
+each env then costs a few hundred bytes (state, step counter, filter memory) plus the step's
+temporary arrays, about 1.5 kB at 65,536 envs (``rocket-attitude perf`` measures it). With
+``randomize`` each env holds its own rocket's composed maps and tabulated commands (about
+125 kB per env for a 150-step flight); a state that meets a stop then has its period's pieces
+rebuilt for it (bit for bit those of the single env's table).
+
+Examples
+--------
+>>> import gymnasium as gym
+>>> import numpy as np
+>>> import rocket_env
+>>> envs = gym.make_vec("RocketAttitude-v0", num_envs=4, vectorization_mode="vector_entry_point")
+>>> obs, info = envs.reset(seed=0)
+>>> obs.shape, obs.dtype
+((4, 10), dtype('float32'))
+>>> obs, reward, terminated, truncated, info = envs.step(np.zeros((4, 2), dtype=np.float32))
+>>> info["time_s"].round(1).tolist()
+[0.1, 0.1, 0.1, 0.1]
+>>> envs.close()
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from rocket_env import plant
+from rocket_env.env import (
+    CONTROL_PERIOD_S,
+    FlightTables,
+    RocketAttitudeEnv,
+    check_actions,
+    flight_tables,
+    gain_drive,
+    observe,
+    step_info,
+    step_reward,
+    tracking_error,
+)
+from rocket_env.lead import LeadFilter
+from rocket_env.params import RocketParams
+from rocket_env.profile import FlightProfile
+
+__all__ = ["RocketAttitudeVectorEnv"]
+
+
+class _Stack:
+    """The per-env tables of a randomized batch, stacked so that a step gathers them.
+
+    Slot ``i`` holds env ``i``'s rocket; arrays grow along the step axis when a longer flight
+    arrives. Only the composed maps are kept, not the pieces' matrices (2.9 MB a flight): a
+    state that needs the pieces gets its period's rebuilt (``plant.step_table(start=k)``, bit
+    for bit the single env's).
+    """
+
+    _ARRAYS = ("phi", "gamma", "uniform", "obs_offset", "cmd", "time", "alt", "vel", "qbar")
+
+    def __init__(self, n: int, tables: FlightTables) -> None:
+        self.params: list[RocketParams | None] = [None] * n
+        self.profiles: list[FlightProfile | None] = [None] * n
+        s = tables.n_steps
+        self.phi = np.zeros((n, s, plant.N_STATES, plant.N_STATES))
+        self.gamma = np.zeros((n, s, plant.N_STATES, 2))
+        self.uniform = np.zeros((n, s), dtype=bool)
+        self.obs_offset = np.zeros((n, s + 1, tables.obs_offset.shape[1]))
+        self.cmd = np.zeros((n, s + 1, 2))
+        self.time = np.zeros((n, s + 1))
+        self.alt = np.zeros((n, s + 1))
+        self.vel = np.zeros((n, s + 1))
+        self.qbar = np.zeros((n, s + 1))
+        self.n_steps = np.zeros(n, dtype=np.int64)
+
+    def put(self, i: int, params: RocketParams, tables: FlightTables) -> None:
+        """Slot ``i`` flies ``params`` (tabulated as ``tables``)."""
+        n = tables.n_steps
+        extra = n - self.phi.shape[1]
+        if extra > 0:
+            for name in self._ARRAYS:
+                old = getattr(self, name)
+                pad = [(0, 0)] * old.ndim
+                pad[1] = (0, extra)
+                setattr(self, name, np.pad(old, pad))
+        t = tables.table
+        self.phi[i, :n], self.gamma[i, :n], self.uniform[i, :n] = t.phi, t.gamma, t.uniform
+        self.uniform[i, n:] = False
+        for name in ("obs_offset", "cmd", "time", "alt", "vel", "qbar"):
+            getattr(self, name)[i, : n + 1] = getattr(tables, name)
+        self.n_steps[i] = n
+        self.params[i], self.profiles[i] = params, tables.profile
+
+
+class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
+    """``num_envs`` flights of ``RocketAttitude-v0`` as arrays (see the module docstring).
+
+    Parameters
+    ----------
+    num_envs : int
+        Number of flights, >= 1.
+    max_episode_steps : int, optional
+        Steps after which an episode is truncated (``make_vec`` passes the registration's 300).
+    render_mode : None
+        The vector env does not render; anything else raises ``ValueError``.
+    autoreset_mode : AutoresetMode or str, optional
+        ``NEXT_STEP`` (default) or ``SAME_STEP``.
+    **kwargs
+        The single env's keywords (``action_mode``, ``flight_plan``, ``params``,
+        ``reward_weights``, ``substeps``, ``randomize`` and ``RocketParams`` fields), checked
+        by the single env's own constructor.
+
+    Raises
+    ------
+    TypeError
+        For an unknown keyword.
+    ValueError
+        For a bad value, a render mode, or an autoreset mode other than the two above.
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        max_episode_steps: int | None = 300,
+        render_mode: str | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        **kwargs: Any,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs={num_envs!r} must be an integer >= 1")
+        if render_mode is not None:
+            raise ValueError(
+                f"render_mode={render_mode!r}: the vector env does not render; render a single "
+                "env (gym.make('RocketAttitude-v0', render_mode='rgb_array'))"
+            )
+        mode = AutoresetMode(autoreset_mode)
+        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(
+                f"autoreset_mode={mode!r} is not supported: use AutoresetMode.NEXT_STEP or "
+                "AutoresetMode.SAME_STEP"
+            )
+        if max_episode_steps is not None and (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, int)
+            or max_episode_steps < 1
+        ):
+            raise ValueError(f"max_episode_steps={max_episode_steps!r} must be an integer >= 1")
+        # The single env validates every keyword and holds the nominal rocket's tables.
+        self.single_env = RocketAttitudeEnv(**kwargs)
+        single = self.single_env
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        self.num_envs = num_envs
+        self.render_mode = None
+        self.max_episode_steps = max_episode_steps
+        self.autoreset_mode = mode
+        self.action_mode = single.action_mode
+        self.single_action_space = single.action_space
+        self.single_observation_space = single.observation_space
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        assert isinstance(self.action_space, spaces.Box)
+
+        self._nominal = single._tables
+        self._sampler = single._sampler
+        self._limit = single._limit
+        self._flap_drive = single._flap_drive
+        self._obs_matrix = single._obs_matrix
+        self._reward_scale = single._reward_scale
+        self._weights = single.reward_weights
+        self._stack = _Stack(num_envs, self._nominal) if self._sampler is not None else None
+        self._rngs: list[np.random.Generator] = []
+        self._lead = LeadFilter(CONTROL_PERIOD_S, batch=(num_envs,))
+        self._x = np.zeros((num_envs, plant.N_STATES))
+        self._k = np.zeros(num_envs, dtype=np.int64)
+        self._steps = np.zeros(num_envs, dtype=np.int64)
+        self._pending = np.zeros(num_envs, dtype=bool)  # NEXT_STEP: reset at the next step
+        self._mask = np.ones(num_envs, dtype=bool)
+        self._rows = np.arange(num_envs)
+        self._ready = False
+
+    # --- state a user reads ----------------------------------------------------------------
+
+    @property
+    def states(self) -> np.ndarray:
+        """The plant states of every env now, shape ``(num_envs, 9)`` (a copy)."""
+        return self._x.copy()
+
+    @property
+    def step_index(self) -> np.ndarray:
+        """Each env's control step within its episode, shape ``(num_envs,)`` (a copy)."""
+        return self._k.copy()
+
+    def rocket(self, i: int) -> RocketParams:
+        """The rocket env ``i`` flies in its current episode."""
+        if self._stack is None:
+            return self.single_env.nominal_params
+        p = self._stack.params[i]
+        if p is None:
+            raise RuntimeError("reset() the vector env first")
+        return p
+
+    # --- Gymnasium API ---------------------------------------------------------------------
+
+    def reset(
+        self,
+        *,
+        seed: int | list[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Put every env on the pad (see the module docstring for the seeds).
+
+        Raises
+        ------
+        TypeError
+            If ``options`` is not empty (no options are supported).
+        ValueError
+            If a list of seeds does not have ``num_envs`` entries.
+        """
+        if options:
+            raise TypeError(f"reset got unknown option(s): {', '.join(sorted(options))}")
+        if isinstance(seed, (list, tuple)):
+            if len(seed) != self.num_envs:
+                raise ValueError(f"seed has {len(seed)} entries, not num_envs={self.num_envs}")
+            seeds = list(seed)
+            super().reset(seed=seeds[0])
+        else:
+            super().reset(seed=seed)
+            seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
+        if self._sampler is not None:
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        self._pending[:] = False
+        drawn = self._reset_rows(self._rows)
+        self._ready = True
+        return self._observe(), {**self._info(self._x, self._k), **drawn}
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Hold each env's action for one 0.1 s control period (see the module docstring).
+
+        Raises
+        ------
+        ValueError
+            If ``actions`` does not have shape ``(num_envs, 2)`` or holds a non-finite value.
+        """
+        if not self._ready:
+            raise RuntimeError("reset() the vector env first")
+        a = check_actions(actions, (self.num_envs, 2))
+        x, k = self._x, self._k
+        cmd = self._commands(k)
+        if self.action_mode == "flap":
+            drive = self._flap_drive * a
+        else:
+            drive = gain_drive(a, self._lead.step(tracking_error(x, cmd)))
+        pending = self._pending
+        live = None if not pending.any() else np.flatnonzero(~pending)
+        if live is None:
+            self._x = x = self._advance(x, drive, k)
+            self._k = k = k + 1
+            self._steps += 1
+        else:
+            x = x.copy()
+            x[live] = self._advance(x[live], drive[live], k[live], live)
+            k = k.copy()
+            k[live] += 1
+            self._steps[live] += 1
+            self._x, self._k = x, k
+        drawn = self._reset_rows(np.flatnonzero(pending)) if live is not None else {}
+        x, k = self._x, self._k
+        reward = step_reward(x, self._commands(k), self._reward_scale, self._weights, self._limit)
+        terminated = k >= self._n_steps()
+        truncated = (
+            np.zeros(self.num_envs, dtype=bool)
+            if self.max_episode_steps is None
+            else (self._steps >= self.max_episode_steps) & ~terminated
+        )
+        if live is not None:
+            reward[pending] = 0.0
+            terminated[pending] = False
+            truncated[pending] = False
+        done = terminated | truncated
+        obs = self._observe()
+        info = {**self._info(x, k), **drawn}
+        if self.autoreset_mode is AutoresetMode.NEXT_STEP:
+            self._pending = done
+        elif done.any():
+            final_info = info
+            drawn = self._reset_rows(np.flatnonzero(done))
+            info = {**self._info(self._x, self._k), **drawn}
+            info["final_obs"], info["_final_obs"] = obs, done
+            info["final_info"], info["_final_info"] = final_info, done
+            obs = self._observe()
+        return obs, reward, terminated, truncated, info
+
+    # --- internals -----------------------------------------------------------------------
+
+    def _n_steps(self) -> np.ndarray | int:
+        return self._nominal.n_steps if self._stack is None else self._stack.n_steps
+
+    def _index(self, k: np.ndarray) -> Any:
+        """Index of the envs' steps ``k`` into the tables: one step for all envs of a nominal
+        batch in step (the common case: a scalar, so the tables are read once), else per env.
+        """
+        if self._stack is not None:
+            return self._rows, k
+        k0 = k[0]
+        return int(k0) if (k == k0).all() else k
+
+    def _commands(self, k: np.ndarray) -> np.ndarray:
+        tables = self._nominal if self._stack is None else self._stack
+        cmd: np.ndarray = tables.cmd[self._index(k)]
+        return cmd
+
+    def _observe(self) -> np.ndarray:
+        tables = self._nominal if self._stack is None else self._stack
+        return observe(self._x, tables.obs_offset[self._index(self._k)], self._obs_matrix)
+
+    def _info(self, x: np.ndarray, k: np.ndarray) -> dict[str, Any]:
+        tables = self._nominal if self._stack is None else self._stack
+        info: dict[str, Any] = {}
+        for key, value in step_info(x, tables, self._index(k)).items():
+            info[key] = value if np.ndim(value) else np.full(self.num_envs, value)
+            info["_" + key] = self._mask
+        return info
+
+    def _advance(
+        self, x: np.ndarray, drive: np.ndarray, k: np.ndarray, rows: np.ndarray | None = None
+    ) -> np.ndarray:
+        """One control period for the envs ``rows`` (all when None) at their steps ``k``."""
+        if self._stack is None:
+            return plant.advance_batch(x, drive, self._nominal.table, k, self._limit)
+        slots = self._rows if rows is None else rows
+        st = self._stack
+        servo = self._nominal.table  # the servo is not randomized: its data are the nominal's
+        fast, drive_eff, held = plant.fast_periods(x, drive, servo, self._limit)
+        fast &= st.uniform[slots, k]
+        out = np.empty_like(x)
+        sel = np.flatnonzero(fast)
+        if sel.size:
+            s, kk = slots[sel], k[sel]
+            held_sel = None if held is None else held[sel]
+            out[sel] = plant.compose(
+                x[sel], drive_eff[sel], held_sel, st.phi[s, kk], st.gamma[s, kk]
+            )
+        substeps = self.single_env.substeps
+        for j in np.flatnonzero(~fast):
+            slot, kj = int(slots[j]), int(k[j])
+            p, profile = st.params[slot], st.profiles[slot]
+            assert p is not None and profile is not None
+            one = plant.step_table(p, profile, CONTROL_PERIOD_S, 1, substeps, start=kj)
+            out[j] = plant.advance(x[j], drive[j], one, 0, self._limit)
+        return out
+
+    def _reset_rows(self, rows: np.ndarray) -> dict[str, Any]:
+        """Put the envs ``rows`` on the pad, drawing their rockets if ``randomize`` is on;
+        returns the draw's info entries (``velocity_scale``, ``params``), empty without."""
+        self._x[rows] = 0.0
+        self._k[rows] = 0
+        self._steps[rows] = 0
+        self._lead.reset(rows)
+        if self._sampler is None:
+            return {}
+        assert self._stack is not None
+        single = self.single_env
+        scale = np.ones(self.num_envs)
+        changes = np.empty(self.num_envs, dtype=object)
+        for i in rows:
+            drawn = self._sampler.sample(self._rngs[i])
+            tables = self._nominal
+            if drawn.params != single.nominal_params:
+                tables = flight_tables(drawn.params, single.plan, single.substeps)
+            self._stack.put(int(i), drawn.params, tables)
+            scale[i] = drawn.velocity_scale
+            changes[i] = dict(drawn.changes)
+        mask = np.zeros(self.num_envs, dtype=bool)
+        mask[rows] = True
+        return {
+            "velocity_scale": scale,
+            "_velocity_scale": mask,
+            "params": changes,
+            "_params": mask,
+        }

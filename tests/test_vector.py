@@ -1,0 +1,185 @@
+"""The native vector env against N single envs (the single env is held to the fine-step
+reference by tests/test_accuracy.py), and the batched plant against the single-state one.
+
+Tolerance: states agree to 1e-9 of their scale (``|dx| <= 1e-9 (1 + |x|)``); the two differ
+only in the summation order of the same matrix products (about 1e-14 seen).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import rocket_env  # noqa: F401
+from rocket_env import FlightProfile, RocketParams, plant
+from rocket_env.vector import RocketAttitudeVectorEnv
+
+TOL = 1e-9
+
+
+def _actions(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Random actions, a third of them bang-bang (the flaps run onto their stops)."""
+    a = rng.uniform(-1.0, 1.0, (n, 2))
+    bang = rng.random((n, 1)) < 0.3
+    return np.where(bang, np.sign(a), a).astype(np.float32)
+
+
+def _close(a: np.ndarray, b: np.ndarray) -> bool:
+    return bool(np.all(np.abs(a - b) <= TOL * (1.0 + np.abs(b))))
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"action_mode": "flap", "servo_damping_per_s": 8.0, "servo_stiffness_per_s2": 100.0},
+        {"action_mode": "gain"},
+        {"action_mode": "flap", "randomize": True},
+        {"action_mode": "gain", "randomize": True, "flight_plan": "stepped"},
+    ],
+    ids=["flap-fast-servo", "gain", "flap-randomized", "gain-randomized-stepped"],
+)
+def test_vector_env_flies_the_flights_of_single_envs(kwargs):
+    """NEXT_STEP autoreset over more than two episodes: the vector env and N single envs
+    (reset with seed s + i, then without a seed) give the same trajectories."""
+    n = 5
+    venv = gym.make_vec(
+        "RocketAttitude-v0", num_envs=n, vectorization_mode="vector_entry_point", **kwargs
+    )
+    singles = [gym.make("RocketAttitude-v0", **kwargs) for _ in range(n)]
+    obs, info = venv.reset(seed=20)
+    single_obs = [env.reset(seed=20 + i) for i, env in enumerate(singles)]
+    np.testing.assert_array_equal(obs, np.stack([o for o, _ in single_obs]))
+    if kwargs.get("randomize"):
+        scales = [i["velocity_scale"] for _, i in single_obs]
+        np.testing.assert_array_equal(info["velocity_scale"], scales)
+    rng = np.random.default_rng(5)
+    done = [False] * n
+    at_stop = 0
+    episodes = 0
+    for step in range(330):
+        if step % 4 == 0:  # held for 0.4 s: long enough for the servo to overshoot
+            actions = _actions(rng, n)
+        obs, reward, terminated, truncated, info = venv.step(actions)
+        x = venv.unwrapped.states
+        for i, env in enumerate(singles):
+            if done[i]:  # NEXT_STEP: this step resets env i
+                o, one_info = env.reset()
+                r, te, tr = 0.0, False, False
+                episodes += 1
+            else:
+                o, r, te, tr, one_info = env.step(actions[i])
+            done[i] = te or tr
+            assert (terminated[i], truncated[i]) == (te, tr)
+            assert abs(reward[i] - r) <= TOL * (1.0 + abs(r))
+            assert _close(x[i], env.unwrapped._x)
+            assert np.allclose(obs[i], o, rtol=1e-5, atol=1e-6)
+            assert info["time_s"][i] == one_info["time_s"]
+        flaps = np.abs(x[:, list(plant.FLAPS)])
+        assert flaps.max() <= venv.unwrapped.single_env.params.flap_limit_rad
+        at_stop += int(np.sum(flaps == venv.unwrapped.single_env.params.flap_limit_rad))
+    assert episodes >= 2 * n - 1  # every env autoreset at least once
+    assert at_stop > 20  # the flaps sat on their stops
+
+
+def test_same_step_autoreset_returns_the_final_observation():
+    n = 3
+    venv = RocketAttitudeVectorEnv(n, autoreset_mode="SameStep", randomize=True)
+    singles = [gym.make("RocketAttitude-v0", randomize=True) for _ in range(n)]
+    venv.reset(seed=[3, 4, 5])
+    for i, env in enumerate(singles):
+        env.reset(seed=3 + i)
+    rng = np.random.default_rng(0)
+    ended = 0
+    for _ in range(200):
+        actions = _actions(rng, n)
+        obs, _, terminated, truncated, info = venv.step(actions)
+        for i, env in enumerate(singles):
+            o, _, te, tr, _ = env.step(actions[i])
+            assert (terminated[i], truncated[i]) == (te, tr)
+            if te or tr:
+                ended += 1
+                assert info["_final_obs"][i]
+                assert np.allclose(info["final_obs"][i], o, rtol=1e-5, atol=1e-6)
+                o, reset_info = env.reset()
+                assert info["velocity_scale"][i] == reset_info["velocity_scale"]
+            assert np.allclose(obs[i], o, rtol=1e-5, atol=1e-6)
+            assert _close(venv.states[i], env.unwrapped._x)
+    assert ended == n
+
+
+def test_batched_plant_matches_the_single_state_plant():
+    """advance_batch at mixed periods, drives far past the stops, against advance state by
+    state; the flap limit holds exactly in both."""
+    p = RocketParams()
+    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 150, 10)
+    lim = p.flap_limit_rad
+    rng = np.random.default_rng(1)
+    n = 64
+    xb = np.zeros((n, plant.N_STATES))
+    xs = xb.copy()
+    k = rng.integers(0, 40, n)
+    for _ in range(100):
+        drive = 40.0 * lim * _actions(rng, n) * rng.choice([1.0, 3.0], (n, 1))
+        xb = plant.advance_batch(xb, drive, table, k, lim)
+        xs = np.stack([plant.advance(xs[i], drive[i], table, int(k[i]), lim) for i in range(n)])
+        assert _close(xb, xs)
+        assert np.abs(xb[:, list(plant.FLAPS)]).max() <= lim
+        k = k + 1
+    assert np.any(np.abs(xb[:, list(plant.FLAPS)]) == lim)
+
+
+def test_one_period_table_is_the_flight_table_bit_for_bit():
+    p = RocketParams(burn_time_s=3.175)  # between substep edges: period 31 is split
+    prof = FlightProfile.cached(p)
+    full = plant.step_table(p, prof, 0.1, 150, 10)
+    for k in (0, 31, 77):  # 31 holds burnout
+        one = plant.step_table(p, prof, 0.1, 1, 10, start=k)
+        np.testing.assert_array_equal(one.phi[0], full.phi[k])
+        np.testing.assert_array_equal(one.a, full.a[full.first[k] : full.first[k + 1]])
+    assert not full.uniform[31]
+
+
+def test_held_flap_period_takes_the_composed_map_and_stays_on_the_stop():
+    """A flap on its stop, pushed outward, with the other flap free: the composed map with
+    the holding drive equals the piece-by-piece integration with the flap frozen."""
+    p = RocketParams()
+    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 150, 10)
+    lim = p.flap_limit_rad
+    x = np.zeros(plant.N_STATES)
+    x[0], x[3], x[4], x[8] = lim, 0.2, 0.01, -0.05
+    drive = np.array([60.0 * lim, 5.0 * lim])
+    fast = plant.advance(x, drive, table, 60, lim)
+    pieces = plant._pieces(x, drive, table, 60, lim)
+    assert fast[0] == lim and fast[1] == 0.0
+    np.testing.assert_allclose(fast, pieces, rtol=1e-12, atol=1e-14)
+
+
+def test_unsupported_options_raise_clear_errors():
+    with pytest.raises(ValueError, match="does not render"):
+        RocketAttitudeVectorEnv(2, render_mode="rgb_array")
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        RocketAttitudeVectorEnv(2, autoreset_mode=AutoresetMode.DISABLED)
+    with pytest.raises(TypeError, match="wind"):
+        RocketAttitudeVectorEnv(2, wind=3.0)
+    venv = RocketAttitudeVectorEnv(2)
+    with pytest.raises(RuntimeError, match="reset"):
+        venv.step(np.zeros((2, 2)))
+    with pytest.raises(TypeError, match="option"):
+        venv.reset(options={"state": 1})
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        venv.step(np.zeros(2))
+    with pytest.raises(ValueError, match="finite"):
+        venv.step(np.array([[0.0, np.nan], [0.0, 0.0]]))
+    with pytest.raises(ValueError, match="num_envs"):
+        RocketAttitudeVectorEnv(0)
+
+
+def test_make_vec_declares_its_autoreset_mode_and_spaces():
+    venv = gym.make_vec("RocketAttitude-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    assert venv.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
+    assert venv.observation_space.shape == (3, 10)
+    assert venv.action_space.shape == (3, 2)
+    assert venv.unwrapped.max_episode_steps == 300
