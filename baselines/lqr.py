@@ -119,6 +119,7 @@ import control
 import numpy as np
 import numpy.typing as npt
 
+from baselines.rollout import as_observations
 from baselines.schedules import ScheduledGainPolicy
 from rocket_env.env import CONTROL_PERIOD_S, OBS_NAMES, OBS_SCALES
 from rocket_env.fields import ranged, validate_ranges
@@ -300,21 +301,32 @@ class ChannelSchedule:
     trim: np.ndarray
     observer: np.ndarray
 
-    def at(self, times_s: np.ndarray, t: float) -> ChannelSchedule:
+    def at(self, times_s: np.ndarray, t: float | np.ndarray) -> ChannelSchedule:
         """The tables linearly interpolated at time `t` (s) on the grid `times_s`.
 
         Parameters
         ----------
         times_s : ndarray
             The schedule's grid (:attr:`LQRSchedule.times_s`).
-        t : float
-            Flight time (s); outside the grid the nearest end is held.
+        t : float or ndarray
+            Flight time (s); outside the grid the nearest end is held. An array of times
+            ``(n,)`` gives the tables at each (elementwise the same arithmetic).
 
         Returns
         -------
         ChannelSchedule
-            The same tables at `t`: every attribute loses its first axis.
+            The same tables at `t`: every attribute loses its first axis (for an array of
+            times, that axis has the times' length).
         """
+        if np.ndim(t):  # a batch of times: every attribute gains a leading batch axis
+            ib = np.clip(np.searchsorted(times_s, t, side="right") - 1, 0, times_s.size - 2)
+            fb = np.clip((t - times_s[ib]) / (times_s[ib + 1] - times_s[ib]), 0.0, 1.0)
+            out = []
+            for k in dataclasses.fields(self):
+                table = getattr(self, k.name)
+                fk = fb.reshape(fb.shape + (1,) * (table.ndim - 1))
+                out.append((1.0 - fk) * table[ib] + fk * table[ib + 1])
+            return ChannelSchedule(*out)
         i = int(np.clip(np.searchsorted(times_s, t, side="right") - 1, 0, times_s.size - 2))
         f = float(np.clip((t - times_s[i]) / (times_s[i + 1] - times_s[i]), 0.0, 1.0))
         return ChannelSchedule(
@@ -692,86 +704,105 @@ class LQRPolicy:
 
     def reset(self) -> None:
         """Forget the episode: estimates, integrals, references and commands go to zero."""
-        self._x = [np.zeros(len(ROLL_STATES)), np.zeros(len(PITCH_STATES))]
-        self._integral = np.zeros(2)  # rad s: integrals of (angle - reference)
-        self._ref = np.zeros(2)  # rad: the governed references
-        self._u = np.zeros(2)  # rad: the flap commands applied over the last period
-        # The tables of the last period flown (its model predicts the next estimate); None
-        # until the first call off the rail.
+        self._n: int | None = None  # the batch size, fixed by the first call
+        self._single = True
+
+    def _start(self, n: int, single: bool) -> None:
+        """Zero the memory of a batch of ``n`` flights (1 for one observation)."""
+        self._n, self._single = n, single
+        self._x = [np.zeros((n, len(ROLL_STATES))), np.zeros((n, len(PITCH_STATES)))]
+        self._integral = np.zeros((n, 2))  # rad s: integrals of (angle - reference)
+        self._ref = np.zeros((n, 2))  # rad: the governed references
+        self._u = np.zeros((n, 2))  # rad: the flap commands applied over the last period
+        # The tables of the last period flown (its model predicts the next estimate);
+        # `_fresh` marks the flights without a last period (after a reset, or on the rail).
         self._model: tuple[ChannelSchedule, ChannelSchedule] | None = None
+        self._fresh = np.ones(n, dtype=bool)
+
+    def _one(self, value: np.ndarray) -> np.ndarray:
+        return value[0].copy() if self._single else value.copy()
 
     @property
     def state_estimate(self) -> np.ndarray:
         """The current estimate of the nine plant states, in ``rocket_env.plant.STATE_NAMES``
-        order (rad, rad/s), as a copy."""
-        return np.concatenate(self._x)
+        order (rad, rad/s), as a copy (``(n, 9)`` for a batch)."""
+        if self._n is None:
+            return np.zeros(len(ROLL_STATES) + len(PITCH_STATES))
+        return self._one(np.concatenate(self._x, axis=1))
 
     @property
     def error_integrals(self) -> np.ndarray:
         """The integrals of (angle − reference) of roll and pitch (rad s), as a copy."""
-        return self._integral.copy()
+        return np.zeros(2) if self._n is None else self._one(self._integral)
 
     @property
     def references(self) -> np.ndarray:
         """The governed roll and pitch references the LQR tracks (rad), as a copy."""
-        return self._ref.copy()
+        return np.zeros(2) if self._n is None else self._one(self._ref)
 
     def __call__(self, obs: npt.ArrayLike) -> np.ndarray:
-        """The flap action for one observation.
+        """The flap action for one observation, or for a batch (one per flight).
 
         Parameters
         ----------
         obs : array_like
-            Observation of ``RocketAttitude-v0``, shape ``(10,)``.
+            Observation of ``RocketAttitude-v0``, shape ``(10,)``, or a batch ``(n, 10)``:
+            each row is its own flight with its own estimates (elementwise the arithmetic of
+            one observation, up to the summation order of the matrix products).
 
         Returns
         -------
         numpy.ndarray
-            float32, shape ``(2,)``, in ``[-1, 1]``: roll and pitch flap commands as fractions
-            of the flap limit.
+            float32, shape ``(2,)`` (or ``(n, 2)``), in ``[-1, 1]``: roll and pitch flap
+            commands as fractions of the flap limit.
 
         Raises
         ------
         ValueError
-            If `obs` does not have shape ``(10,)`` or holds a non-finite value.
+            If `obs` has another shape, holds a non-finite value, or its batch size differs
+            from the calls since :meth:`reset`.
         """
-        o = np.asarray(obs, dtype=np.float64)
-        if o.shape != (len(OBS_NAMES),):
-            raise ValueError(f"obs must have shape ({len(OBS_NAMES)},), got {o.shape}")
-        if not np.all(np.isfinite(o)):
-            raise ValueError(f"obs must be finite, got {o.tolist()}")
+        o, single = as_observations(obs)
+        n = len(o)
+        if self._n is None:
+            self._start(n, single)
+        elif self._n != n or self._single != single:
+            raise ValueError(
+                f"obs has shape {np.shape(obs)}, but the policy has flown a batch of "
+                f"{self._n} since reset(); call reset() first"
+            )
         s = self.schedule
-        t = float(ScheduledGainPolicy.flight_time(o))
-        if t < s.rail_exit_time_s:
-            self.reset()
-            return np.zeros(2, dtype=np.float32)
+        t = ScheduledGainPolicy.flight_time(o)
+        rail = t < s.rail_exit_time_s  # on the rail: no command, the memory is cleared
 
         lim = s.flap_limit_rad
         sc = OBS_SCALES
-        cmd = np.array(
-            [o[_OBS["roll_cmd"]] * sc["roll_error"], o[_OBS["pitch_cmd"]] * sc["pitch_error"]]
-        )
-        err = np.array(
-            [o[_OBS["roll_error"]] * sc["roll_error"], o[_OBS["pitch_error"]] * sc["pitch_error"]]
-        )
-        angle = cmd - err
-        rate = np.array(
-            [o[_OBS["roll_rate"]] * sc["roll_rate"], o[_OBS["pitch_rate"]] * sc["pitch_rate"]]
-        )
-        flap = np.array([o[_OBS["roll_flap"]], o[_OBS["pitch_flap"]]]) * lim
-        y = [np.array([flap[j], angle[j], rate[j]]) for j in range(2)]
-        model = (s.roll.at(s.times_s, t + 0.5 * _T), s.pitch.at(s.times_s, t + 0.5 * _T))
 
-        # Estimate: predict with the last period's model and command, correct with y.
-        if self._model is None:
-            for j in range(2):
-                self._x[j][list(_MEASURED[j])] = y[j]
-            self._ref = angle.copy()
-        else:
-            for j in range(2):
-                self._x[j] = self._model[j].phi @ self._x[j] + self._model[j].gamma * self._u[j]
+        def pair(name_r: str, name_p: str, scale_r: float, scale_p: float) -> np.ndarray:
+            return np.stack([o[:, _OBS[name_r]] * scale_r, o[:, _OBS[name_p]] * scale_p], axis=1)
+
+        cmd = pair("roll_cmd", "pitch_cmd", sc["roll_error"], sc["pitch_error"])
+        err = pair("roll_error", "pitch_error", sc["roll_error"], sc["pitch_error"])
+        angle = cmd - err
+        rate = pair("roll_rate", "pitch_rate", sc["roll_rate"], sc["pitch_rate"])
+        flap = np.stack([o[:, _OBS["roll_flap"]], o[:, _OBS["pitch_flap"]]], axis=1) * lim
+        y = [np.stack([flap[:, j], angle[:, j], rate[:, j]], axis=1) for j in range(2)]
+        half = t + 0.5 * _T
+        model = (s.roll.at(s.times_s, half), s.pitch.at(s.times_s, half))
+
+        # Estimate: predict with the last period's model and command, correct with y; a
+        # fresh flight starts from the measurements, its references at the measured angles.
+        fresh = self._fresh
         for j in range(2):
-            self._x[j] = self._x[j] + model[j].observer @ (y[j] - self._x[j][list(_MEASURED[j])])
+            x = self._x[j]
+            if self._model is not None:
+                last = self._model[j]
+                x = np.where(
+                    fresh[:, None], x, _matvec(last.phi, x) + last.gamma * self._u[:, j : j + 1]
+                )
+            x[np.ix_(fresh, np.array(_MEASURED[j]))] = y[j][fresh]
+            self._x[j] = x + _matvec(model[j].observer, y[j] - x[:, list(_MEASURED[j])])
+        self._ref[fresh] = angle[fresh]
 
         # Reference governor: prefilter, slew limit, window about the measured angle.
         ref = self._ref + np.clip(
@@ -781,20 +812,39 @@ class LQRPolicy:
         ref_rate = np.clip((ref - self._ref) / _T, -self._slew, self._slew)
         self._ref = ref
 
-        u = np.empty(2)
+        u = np.empty((n, 2))
         for j in range(2):
             ch, x = model[j], self._x[j]
-            m = x.size
-            target = ch.trim[:, 0] * ref[j] + ch.trim[:, 1] * ref_rate[j]  # [x_ref, u_ref]
-            k_x, k_xi = ch.gain[:m], ch.gain[m]
-            u_lin = float(target[m] - k_x @ (x - target[:m]) - k_xi * self._integral[j])
-            u[j] = min(max(u_lin, -lim), lim)
-            step = _T * (angle[j] - ref[j])
+            m = x.shape[1]
+            target = (
+                ch.trim[:, :, 0] * ref[:, j : j + 1] + ch.trim[:, :, 1] * ref_rate[:, j : j + 1]
+            )
+            k_x, k_xi = ch.gain[:, :m], ch.gain[:, m]
+            u_lin = target[:, m] - _dot(k_x, x - target[:, :m]) - k_xi * self._integral[:, j]
+            u[:, j] = np.minimum(np.maximum(u_lin, -lim), lim)
+            step = _T * (angle[:, j] - ref[:, j])
             # Conditional integration: a saturated command stops the integral from pushing
             # it further; integrating back out of saturation is allowed.
-            if u[j] == u_lin or math.copysign(1.0, k_xi * step) == math.copysign(1.0, u_lin):
-                self._integral[j] += step
+            free = (u[:, j] == u_lin) | (np.sign(k_xi * step) == np.sign(u_lin))
+            self._integral[:, j] += np.where(free, step, 0.0)
         action = np.clip((u / lim).astype(np.float32), -1.0, 1.0)
+        action[rail] = 0.0
         self._u = action.astype(np.float64) * lim  # exactly what the env will apply
+        if rail.any():
+            for x in self._x:
+                x[rail] = 0.0
+            self._integral[rail] = 0.0
+            self._ref[rail] = 0.0
         self._model = model
-        return action
+        self._fresh = rail.copy()
+        return action[0] if single else action
+
+
+def _matvec(a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``a[i] @ x[i]`` for a batch: ``(n, p, q)`` times ``(n, q)``."""
+    return np.einsum("npq,nq->np", a, x)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot products of two ``(n, m)`` arrays."""
+    return np.einsum("nm,nm->n", a, b)

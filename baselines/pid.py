@@ -149,6 +149,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from baselines.rollout import as_observations
 from rocket_env.env import CONTROL_PERIOD_S, OBS_NAMES, OBS_SCALES
 from rocket_env.fields import ranged, replace_fields, validate_ranges
 from rocket_env.params import RocketParams
@@ -302,8 +303,10 @@ class PIDPolicy:
     Notes
     -----
     The policy is stateful: it keeps each loop's integral term, which :meth:`reset` zeroes
-    (:func:`baselines.run_episode` calls it before each episode). One policy object serves
-    one env; it takes a single observation of shape ``(10,)``, not a batch.
+    (:func:`baselines.run_episode` calls it before each episode). It takes one observation
+    ``(10,)`` or a batch ``(n, 10)`` (one per flight of a vector env, each with its own
+    integrals, elementwise the same arithmetic); the first call after :meth:`reset` fixes
+    which.
 
     Examples
     --------
@@ -337,20 +340,24 @@ class PIDPolicy:
         self._z_max = gains._pair("integral_limit_deg")
         self._band = gains._pair("integral_band_deg")
         self._limit_deg = params.flap_limit_deg
-        self._z = np.zeros(2)
+        self._z: np.ndarray | None = None  # (n, 2) once the first call fixes n
+        self._single = True  # the calls since reset() took one observation, not a batch
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.gains!r})"
 
     def reset(self) -> None:
         """Start a new episode: zero both integral terms."""
-        self._z = np.zeros(2)
+        self._z = None
+        self._single = True
 
     @property
     def integral_deg(self) -> np.ndarray:
         """The integral terms ``z`` (roll, pitch), in flap degrees at the reference pressure
-        (a copy)."""
-        return self._z.copy()
+        (a copy; ``(n, 2)`` for a batch)."""
+        if self._z is None:
+            return np.zeros(2)
+        return self._z[0].copy() if self._single else self._z.copy()
 
     def schedule(self, qbar_psf: float) -> np.ndarray:
         """The gain factors ``qbar_ref / max(qbar, qbar_min)`` (roll, pitch) at a pressure.
@@ -389,27 +396,32 @@ class PIDPolicy:
         Parameters
         ----------
         obs : array_like
-            An observation of ``RocketAttitude-v0``, shape ``(10,)``.
+            An observation of ``RocketAttitude-v0``, shape ``(10,)``, or a batch ``(n, 10)``.
 
         Returns
         -------
         numpy.ndarray
-            float32, shape ``(2,)``, in ``[-1, 1]``: roll and pitch flap commands divided by
-            the flap limit.
+            float32, shape ``(2,)`` (or ``(n, 2)``), in ``[-1, 1]``: roll and pitch flap
+            commands divided by the flap limit.
 
         Raises
         ------
         ValueError
-            If `obs` does not have shape ``(10,)`` or holds a value that is not finite.
+            If `obs` has another shape, holds a value that is not finite, or its batch size
+            differs from the calls since :meth:`reset`.
         """
-        o = np.asarray(obs, dtype=np.float64)
-        if o.shape != (len(OBS_NAMES),):
-            raise ValueError(f"obs must have shape ({len(OBS_NAMES)},), got {o.shape}")
-        if not np.all(np.isfinite(o)):
-            raise ValueError(f"obs must be finite, got {o.tolist()}")
-        error = o[_ERROR_INDEX] * _ERROR_SCALE_DEG
-        rate = o[_RATE_INDEX] * _RATE_SCALE_DEG_S
-        factor = self.schedule(o[_QBAR_INDEX] * _QBAR_SCALE_PSF)
+        o, single = as_observations(obs)
+        if self._z is None:
+            self._z, self._single = np.zeros((len(o), 2)), single
+        elif self._z.shape[0] != len(o) or self._single != single:
+            raise ValueError(
+                f"obs has shape {np.shape(obs)}, but the policy has flown a batch of "
+                f"{self._z.shape[0]} since reset(); call reset() first"
+            )
+        error = o[:, _ERROR_INDEX] * _ERROR_SCALE_DEG
+        rate = o[:, _RATE_INDEX] * _RATE_SCALE_DEG_S
+        qbar = o[:, _QBAR_INDEX] * _QBAR_SCALE_PSF
+        factor = self._qbar_ref / np.maximum(qbar[:, None], self._qbar_min)
         flap = factor * (self._kp * error - self._kd * rate + self._z)
         action = np.clip(flap / self._limit_deg, -1.0, 1.0)
 
@@ -417,4 +429,5 @@ class PIDPolicy:
         winding = (np.abs(flap) >= self._limit_deg) & (step * flap > 0.0)
         held = winding | (np.abs(error) > self._band)
         self._z = np.clip(np.where(held, self._z, self._z + step), -self._z_max, self._z_max)
-        return action.astype(np.float32)
+        out = action.astype(np.float32)
+        return out[0] if single else out

@@ -2,15 +2,37 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, Protocol, runtime_checkable
 
 import gymnasium as gym
 import numpy as np
 
-from rocket_env.env import RocketAttitudeEnv
+from rocket_env import plant
+from rocket_env.env import OBS_NAMES, RocketAttitudeEnv, trajectory_of, window_metrics
 from rocket_env.metrics import Trajectory, WindowMetrics
+from rocket_env.params import RocketParams
+from rocket_env.vector import RocketAttitudeVectorEnv
 
-__all__ = ["Policy", "run_episode"]
+__all__ = ["Policy", "as_observations", "evaluate_flights", "run_episode"]
+
+
+def as_observations(obs: Any) -> tuple[np.ndarray, bool]:
+    """One observation ``(10,)`` or a batch ``(n, 10)`` as a float64 batch ``(n, 10)``, and
+    whether it was a single one (a policy then returns the action ``[0]``).
+
+    Raises
+    ------
+    ValueError
+        If the shape is neither, or a value is not finite.
+    """
+    o = np.asarray(obs, dtype=np.float64)
+    size = len(OBS_NAMES)
+    if o.ndim not in (1, 2) or o.shape[-1] != size:
+        raise ValueError(f"obs must have shape ({size},) or (n, {size}), got {o.shape}")
+    if not np.all(np.isfinite(o)):
+        raise ValueError(f"obs must be finite, got {o.tolist()}")
+    return (o[None], True) if o.ndim == 1 else (o, False)
 
 
 @runtime_checkable
@@ -81,3 +103,78 @@ def run_episode(
         infos.append(info)
         done = terminated or truncated
     return base.trajectory(), base.flight_metrics(), infos
+
+
+def evaluate_flights(
+    policy: Policy,
+    flights: Sequence[RocketParams],
+    *,
+    action_mode: str | None = None,
+    flight_plan: str = "ramped",
+    substeps: int = 10,
+) -> tuple[list[Trajectory], list[dict[str, WindowMetrics]]]:
+    """Fly `policy` once on each rocket of `flights`, all at once through the vector env.
+
+    The batched form of :func:`run_episode`: one ``RocketAttitudeVectorEnv`` with one rocket
+    per env (``params=flights``), the policy called on the ``(n, 10)`` batch of observations
+    each step (its ``reset()`` first), every flight flown to its apogee. Each flight's
+    trajectory and metrics are those :func:`run_episode` gives on
+    ``gym.make("RocketAttitude-v0", params=p)``, to rounding (``tests/test_rollout.py``).
+
+    Parameters
+    ----------
+    policy : Policy
+        Must accept a batch ``(n, 10)`` and return ``(n, 2)`` (the classical controllers do).
+    flights : sequence of RocketParams
+        The rockets, e.g. ``rocket_env.evaluation_flights(1000)``.
+    action_mode : str, optional
+        The env's; default the policy's ``action_mode`` (else ``"flap"``).
+    flight_plan : str, optional
+        Default ``"ramped"``.
+    substeps : int, optional
+        RK4 steps per control period, default 10.
+
+    Returns
+    -------
+    trajectories : list of rocket_env.metrics.Trajectory
+        Per flight, every control sample from t = 0 to apogee.
+    metrics : list of dict of str to rocket_env.metrics.WindowMetrics
+        Per flight, the DESIGN.md §6 metrics per window (``RocketAttitudeEnv.flight_metrics``).
+
+    Raises
+    ------
+    ValueError
+        If `flights` is empty, or the policy's ``action_mode`` differs from `action_mode`.
+    """
+    if not flights:
+        raise ValueError("flights is empty")
+    wanted = getattr(policy, "action_mode", None)
+    mode = action_mode or wanted or "flap"
+    if wanted is not None and wanted != mode:
+        raise ValueError(f"the policy's action_mode={wanted!r} differs from action_mode={mode!r}")
+    n = len(flights)
+    env = RocketAttitudeVectorEnv(
+        n,
+        params=list(flights),
+        action_mode=mode,
+        flight_plan=flight_plan,
+        substeps=substeps,
+        max_episode_steps=None,
+    )
+    reset = getattr(policy, "reset", None)
+    if callable(reset):
+        reset()
+    obs, _ = env.reset(seed=0)
+    steps = np.array([len(env.flight_schedule(i)[0]) - 1 for i in range(n)])
+    states = np.zeros((int(steps.max()) + 1, n, plant.N_STATES))
+    for k in range(1, int(steps.max()) + 1):
+        obs, *_ = env.step(policy(obs))
+        flying = steps >= k
+        states[k, flying] = env.states[flying]
+    trajectories, metrics = [], []
+    for i, p in enumerate(flights):
+        time_s, cmd = env.flight_schedule(i)
+        tr = trajectory_of(time_s, states[: steps[i] + 1, i], cmd)
+        trajectories.append(tr)
+        metrics.append(window_metrics(tr, True, p.flap_limit_deg))
+    return trajectories, metrics

@@ -207,6 +207,22 @@ def reward_scale(plan: FlightPlan) -> np.ndarray:
     return np.array([1.0 / math.radians(roll_size), 1.0 / math.radians(pitch_size)])
 
 
+def trajectory_of(time_s: np.ndarray, states: np.ndarray, cmd: np.ndarray) -> _metrics.Trajectory:
+    """A flight's :class:`~rocket_env.metrics.Trajectory` (degrees) from its control times,
+    plant states ``(n, 9)`` and commands ``(n, 2)`` (rad) at those times."""
+    x = np.degrees(states)
+    c = np.degrees(cmd)
+    return _metrics.Trajectory(
+        time_s=time_s,
+        roll_deg=x[:, plant.ROLL],
+        pitch_deg=x[:, plant.PITCH],
+        roll_cmd_deg=c[:, 0],
+        pitch_cmd_deg=c[:, 1],
+        roll_flap_deg=x[:, plant.FLAPS[0]],
+        pitch_flap_deg=x[:, plant.FLAPS[1]],
+    )
+
+
 def window_metrics(
     trajectory: _metrics.Trajectory, finished: bool, flap_limit_deg: float
 ) -> dict[str, _metrics.WindowMetrics]:
@@ -547,17 +563,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     def trajectory(self) -> _metrics.Trajectory:
         """The flight so far at the control samples, in degrees, for metrics and plots."""
         n = self._k + 1
-        x = np.degrees(self._states[:n])
-        cmd = np.degrees(self._cmd[:n])
-        return _metrics.Trajectory(
-            time_s=self._time[:n],
-            roll_deg=x[:, plant.ROLL],
-            pitch_deg=x[:, plant.PITCH],
-            roll_cmd_deg=cmd[:, 0],
-            pitch_cmd_deg=cmd[:, 1],
-            roll_flap_deg=x[:, plant.FLAPS[0]],
-            pitch_flap_deg=x[:, plant.FLAPS[1]],
-        )
+        return trajectory_of(self._time[:n], self._states[:n], self._cmd[:n])
 
     def flight_metrics(self) -> dict[str, _metrics.WindowMetrics]:
         """DESIGN §6 metrics of the flight so far, for every window it covers.

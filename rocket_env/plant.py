@@ -492,9 +492,6 @@ class StepTable:
     rate at every substep end by ``max_j |P_j|`` (entrywise) turns the test into
     ``w_y |y| + w_r |ddelta| + w_e |e_a| < limit (1 - m c0)``, and ``servo_clear`` holds
     ``(w_y, w_r, w_e, m c0)`` (``m`` the between-substep margin), rounding allowance included.
-
-    ``start`` (of :func:`step_table`) is the first period's index; a table of one period from
-    ``start = k`` holds bit for bit the pieces and maps of period ``k`` of a whole flight's.
     """
 
     h: np.ndarray  # (n_pieces,) piece lengths (s)
@@ -530,21 +527,19 @@ def _rk4_maps(a: np.ndarray, b: np.ndarray, h: np.ndarray) -> np.ndarray:
     return eye + (hh / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-def step_table(
+def _layout(
     params: RocketParams,
     profile: FlightProfile,
     period: float,
-    n_periods: int,
     substeps: int,
-    start: int = 0,
-) -> StepTable:
-    """Tabulate the integration of ``n_periods`` control periods of length ``period`` (s),
-    periods ``start`` to ``start + n_periods - 1`` of the flight."""
+    periods: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The pieces of control periods ``periods`` (indices): ``(first, h, a, b)`` as in
+    :class:`StepTable` (``first`` indexes ``h`` and ``a`` per period) and ``B``."""
     jumps = np.array([profile.rail_exit_time_s, params.burn_time_s])
     # Every period's substep edges at once (the same floating-point operations, period by
     # period, as k * period + period * j / substeps); only a period that holds a jump is split.
-    periods = np.arange(start, start + n_periods)[:, None]
-    grid = periods * period + period * np.arange(substeps + 1) / substeps
+    grid = periods[:, None] * period + period * np.arange(substeps + 1) / substeps
     inside = (jumps[None, :] > grid[:, :1] + 1e-9) & (jumps[None, :] < grid[:, -1:] - 1e-9)
     edges = list(grid)
     for k in np.flatnonzero(inside.any(axis=1)):
@@ -556,7 +551,24 @@ def step_table(
     eps = 1e-9 * period
     t_stage = np.stack([t0 + eps, 0.5 * (t0 + t1), t1 - eps], axis=-1)
     a, b = system_matrices(params, coefficients(params, profile, t_stage))
-    h = t1 - t0
+    return first, t1 - t0, a, b
+
+
+def period_pieces(
+    params: RocketParams, profile: FlightProfile, period: float, substeps: int, k: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(h, a)`` of control period ``k``'s pieces, bit for bit those of :func:`step_table`'s
+    table of the flight, without its maps (for :func:`integrate_pieces`)."""
+    _, h, a, _ = _layout(params, profile, period, substeps, np.array([k]))
+    return h, a
+
+
+def step_table(
+    params: RocketParams, profile: FlightProfile, period: float, n_periods: int, substeps: int
+) -> StepTable:
+    """Tabulate the integration of ``n_periods`` control periods of length ``period`` (s)."""
+    first, h, a, b = _layout(params, profile, period, substeps, np.arange(n_periods))
+    counts = np.diff(first)
     maps = _rk4_maps(a, b, h)
     # Compose each period's pieces: the periods of `substeps` equal pieces all at once (a
     # stack of the same matrix products), the split ones one by one.
@@ -728,10 +740,17 @@ def _pieces(
     x: np.ndarray, drive: np.ndarray, table: StepTable, k: int, limit_rad: float
 ) -> np.ndarray:
     """Period ``k`` integrated piece by piece with the stop (one state or a batch)."""
-    a, h = table.a, table.h
-    for j in range(table.first[k], table.first[k + 1]):
-        aj = a[j]
-        x = rk4_step(x, drive, aj[0], aj[1], aj[2], float(h[j]), limit_rad)
+    sl = slice(table.first[k], table.first[k + 1])
+    return integrate_pieces(x, drive, table.h[sl], table.a[sl], limit_rad)
+
+
+def integrate_pieces(
+    x: np.ndarray, drive: np.ndarray, h: np.ndarray, a: np.ndarray, limit_rad: float
+) -> np.ndarray:
+    """Integrate pieces of lengths ``h`` with stage matrices ``a`` (``(n, 3, 9, 9)``) one after
+    the other with :func:`rk4_step` (one state or a batch sharing the pieces)."""
+    for hj, aj in zip(h, a, strict=True):
+        x = rk4_step(x, drive, aj[0], aj[1], aj[2], float(hj), limit_rad)
     return x
 
 

@@ -58,6 +58,7 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -80,7 +81,7 @@ from rocket_env.env import (
     tracking_error,
 )
 from rocket_env.lead import LeadFilter
-from rocket_env.params import RocketParams
+from rocket_env.params import RocketParams, field_names
 from rocket_env.profile import FlightProfile
 
 __all__ = ["RocketAttitudeVectorEnv"]
@@ -91,8 +92,8 @@ class _Stack:
 
     Slot ``i`` holds env ``i``'s rocket; arrays grow along the step axis when a longer flight
     arrives. Only the composed maps are kept, not the pieces' matrices (2.9 MB a flight): a
-    state that needs the pieces gets its period's rebuilt (``plant.step_table(start=k)``, bit
-    for bit the single env's).
+    state that needs the pieces gets its period's rebuilt (``plant.period_pieces``, bit for
+    bit the single env's).
     """
 
     _ARRAYS = ("phi", "gamma", "uniform", "obs_offset", "cmd", "time", "alt", "vel", "qbar")
@@ -144,8 +145,12 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         The vector env does not render; anything else raises ``ValueError``.
     autoreset_mode : AutoresetMode or str, optional
         ``NEXT_STEP`` (default) or ``SAME_STEP``.
+    params : RocketParams, mapping, or sequence of RocketParams, optional
+        The rocket of every env (as for the single env), or one rocket per env (a list of
+        ``num_envs``, e.g. ``rocket_env.evaluation_flights(n)``), flown at every episode
+        (then without ``randomize`` and without field keywords).
     **kwargs
-        The single env's keywords (``action_mode``, ``flight_plan``, ``params``,
+        The single env's other keywords (``action_mode``, ``flight_plan``,
         ``reward_weights``, ``substeps``, ``randomize`` and ``RocketParams`` fields), checked
         by the single env's own constructor.
 
@@ -166,6 +171,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         max_episode_steps: int | None = 300,
         render_mode: str | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        params: RocketParams | Mapping[str, Any] | Sequence[RocketParams] | None = None,
         **kwargs: Any,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
@@ -187,8 +193,22 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             or max_episode_steps < 1
         ):
             raise ValueError(f"max_episode_steps={max_episode_steps!r} must be an integer >= 1")
+        fixed: list[RocketParams] | None = None
+        if isinstance(params, Sequence):
+            fixed = list(params)
+            if len(fixed) != num_envs or not all(isinstance(p, RocketParams) for p in fixed):
+                raise ValueError(
+                    f"params as a sequence must hold num_envs={num_envs} RocketParams, got "
+                    f"{len(fixed)} item(s)"
+                )
+            if kwargs.get("randomize") or set(kwargs) & set(field_names()):
+                raise ValueError(
+                    "params as one RocketParams per env excludes randomize and RocketParams "
+                    "field keywords; set the fields in each RocketParams"
+                )
+            params = fixed[0]
         # The single env validates every keyword and holds the nominal rocket's tables.
-        self.single_env = RocketAttitudeEnv(**kwargs)
+        self.single_env = RocketAttitudeEnv(params=params, **kwargs)
         single = self.single_env
         self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         self.num_envs = num_envs
@@ -209,7 +229,12 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._obs_matrix = single._obs_matrix
         self._reward_scale = single._reward_scale
         self._weights = single.reward_weights
-        self._stack = _Stack(num_envs, self._nominal) if self._sampler is not None else None
+        self._fixed = fixed
+        self._stack = (
+            _Stack(num_envs, self._nominal)
+            if self._sampler is not None or fixed is not None
+            else None
+        )
         self._rngs: list[np.random.Generator] = []
         self._lead = LeadFilter(CONTROL_PERIOD_S, batch=(num_envs,))
         self._x = np.zeros((num_envs, plant.N_STATES))
@@ -231,6 +256,14 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def step_index(self) -> np.ndarray:
         """Each env's control step within its episode, shape ``(num_envs,)`` (a copy)."""
         return self._k.copy()
+
+    def flight_schedule(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Env ``i``'s current flight: its control times ``(n + 1,)`` (s) and commands
+        ``(n + 1, 2)`` (rad), ``n`` its number of steps to apogee."""
+        if self._stack is None:
+            return self._nominal.time, self._nominal.cmd
+        n = int(self._stack.n_steps[i])
+        return self._stack.time[i, : n + 1], self._stack.cmd[i, : n + 1]
 
     def rocket(self, i: int) -> RocketParams:
         """The rocket env ``i`` flies in its current episode."""
@@ -389,8 +422,8 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             slot, kj = int(slots[j]), int(k[j])
             p, profile = st.params[slot], st.profiles[slot]
             assert p is not None and profile is not None
-            one = plant.step_table(p, profile, CONTROL_PERIOD_S, 1, substeps, start=kj)
-            out[j] = plant.advance(x[j], drive[j], one, 0, self._limit)
+            h, a = plant.period_pieces(p, profile, CONTROL_PERIOD_S, substeps, kj)
+            out[j] = plant.integrate_pieces(x[j], drive[j], h, a, self._limit)
         return out
 
     def _reset_rows(self, rows: np.ndarray) -> dict[str, Any]:
@@ -400,10 +433,17 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._k[rows] = 0
         self._steps[rows] = 0
         self._lead.reset(rows)
+        single = self.single_env
+        if self._fixed is not None:  # one rocket per env: tabulated at its first reset
+            assert self._stack is not None
+            for i in rows:
+                p = self._fixed[i]
+                if self._stack.params[i] is not p:
+                    self._stack.put(int(i), p, flight_tables(p, single.plan, single.substeps))
+            return {}
         if self._sampler is None:
             return {}
         assert self._stack is not None
-        single = self.single_env
         scale = np.ones(self.num_envs)
         changes = np.empty(self.num_envs, dtype=object)
         for i in rows:

@@ -383,7 +383,7 @@ def test_custom_grid_is_used():
     assert s.times_s.tolist() == [1.0, 5.0, 9.0] and s.pitch.gain.shape == (3, 6)
 
 
-@pytest.mark.parametrize("obs", [np.zeros(3), np.zeros((2, 10)), np.full(10, np.nan)])
+@pytest.mark.parametrize("obs", [np.zeros(3), np.zeros((2, 5)), np.full(10, np.nan)])
 def test_policy_rejects_malformed_observations(obs):
     with pytest.raises(ValueError, match="obs must"):
         LQRPolicy()(obs)

@@ -247,7 +247,7 @@ def test_unknown_fields_and_bad_arguments_are_rejected():
     with pytest.raises(TypeError, match="params must be a RocketParams"):
         PIDPolicy(params={"flap_limit_deg": 5.0})  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=r"shape \(10,\)"):
-        PIDPolicy()(np.zeros((2, 10), dtype=np.float32))
+        PIDPolicy()(np.zeros((2, 5), dtype=np.float32))
     bad = make_obs()
     bad[3] = np.nan
     with pytest.raises(ValueError, match="finite"):

@@ -130,14 +130,14 @@ def test_batched_plant_matches_the_single_state_plant():
     assert np.any(np.abs(xb[:, list(plant.FLAPS)]) == lim)
 
 
-def test_one_period_table_is_the_flight_table_bit_for_bit():
+def test_one_periods_pieces_are_the_flight_tables_bit_for_bit():
     p = RocketParams(burn_time_s=3.175)  # between substep edges: period 31 is split
     prof = FlightProfile.cached(p)
     full = plant.step_table(p, prof, 0.1, 150, 10)
     for k in (0, 31, 77):  # 31 holds burnout
-        one = plant.step_table(p, prof, 0.1, 1, 10, start=k)
-        np.testing.assert_array_equal(one.phi[0], full.phi[k])
-        np.testing.assert_array_equal(one.a, full.a[full.first[k] : full.first[k + 1]])
+        h, a = plant.period_pieces(p, prof, 0.1, 10, k)
+        np.testing.assert_array_equal(a, full.a[full.first[k] : full.first[k + 1]])
+        np.testing.assert_array_equal(h, full.h[full.first[k] : full.first[k + 1]])
     assert not full.uniform[31]
 
 
