@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, SupportsFloat
 
@@ -55,7 +55,8 @@ class FlightTables:
 
     ``obs_offset[k]`` holds the observation's terms that do not depend on the state (the
     commands, time and dynamic pressure, already scaled), so that an observation is
-    ``x @ OBS_MATRIX.T + obs_offset[k]`` (:func:`observe`).
+    ``x @ observation_matrix(limit) + obs_offset[k]`` (:func:`observe`); ``info_table[k]``
+    those of the info (:func:`step_info`).
     """
 
     profile: FlightProfile
@@ -67,6 +68,7 @@ class FlightTables:
     vel: np.ndarray  # (n + 1,) velocity (ft/s)
     qbar: np.ndarray  # (n + 1,) dynamic pressure (lbf/ft^2)
     obs_offset: np.ndarray  # (n + 1, 10)
+    info_table: np.ndarray  # (n + 1, 6) the info's state-free values (INFO_KEYS[:4], commands)
 
 
 def flight_tables(params: RocketParams, plan: FlightPlan, substeps: int) -> FlightTables:
@@ -84,55 +86,61 @@ def flight_tables(params: RocketParams, plan: FlightPlan, substeps: int) -> Flig
     offset[:, 1] = offset[:, 7] = cmd[:, 1] / s["pitch_error"]
     offset[:, 8] = t_ctrl / s["time"]
     offset[:, 9] = qbar / s["qbar"]
+    alt, vel = profile.altitude(t_ctrl), profile.velocity(t_ctrl)
+    deg = 180.0 / math.pi
+    info = np.stack([t_ctrl, alt, vel, qbar, cmd[:, 0] * deg, cmd[:, 1] * deg], axis=1)
     return FlightTables(
         profile=profile,
         n_steps=n_steps,
         table=table,
         cmd=cmd,
         time=t_ctrl,
-        alt=profile.altitude(t_ctrl),
-        vel=profile.velocity(t_ctrl),
+        alt=alt,
+        vel=vel,
         qbar=qbar,
         obs_offset=offset,
+        info_table=info,
     )
 
 
 def observation_matrix(limit_rad: float) -> np.ndarray:
-    """``(10, 9)``: the observation's state-dependent part, ``x @ M.T`` (see ``## Observation
+    """``(9, 10)``: the observation's state-dependent part, ``x @ M`` (see ``## Observation
     Space``; errors are command minus angle, the flaps are divided by the limit)."""
     s = OBS_SCALES
-    m = np.zeros((len(OBS_NAMES), plant.N_STATES))
-    m[0, plant.ROLL] = -1.0 / s["roll_error"]
-    m[1, plant.PITCH] = -1.0 / s["pitch_error"]
-    m[2, 3] = 1.0 / s["roll_rate"]
-    m[3, 8] = 1.0 / s["pitch_rate"]
-    m[4, plant.FLAPS[0]] = 1.0 / limit_rad
-    m[5, plant.FLAPS[1]] = 1.0 / limit_rad
+    m = np.zeros((plant.N_STATES, len(OBS_NAMES)))
+    m[plant.ROLL, 0] = -1.0 / s["roll_error"]
+    m[plant.PITCH, 1] = -1.0 / s["pitch_error"]
+    m[3, 2] = 1.0 / s["roll_rate"]
+    m[8, 3] = 1.0 / s["pitch_rate"]
+    m[plant.FLAPS[0], 4] = 1.0 / limit_rad
+    m[plant.FLAPS[1], 5] = 1.0 / limit_rad
     return m
 
 
 def observe(x: np.ndarray, offset: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     """The observation(s) of state(s) ``x`` (``(9,)`` or ``(n, 9)``), float32, clipped to
     ``±OBS_BOUND``; ``offset`` is ``FlightTables.obs_offset`` at the step(s) ``k``."""
-    obs = (x @ matrix.T + offset).astype(np.float32)
+    obs = (x @ matrix + offset).astype(np.float32)
     np.minimum(obs, OBS_BOUND, out=obs)
     return np.maximum(obs, -OBS_BOUND, out=obs)
 
 
 def check_actions(action: Any, shape: tuple[int, ...]) -> np.ndarray:
-    """An action (or a batch) as float64 of ``shape``, clipped to ``[-1, 1]``.
+    """An action (or a batch) as a new float64 array of ``shape``, clipped to ``[-1, 1]``.
 
     Raises
     ------
     ValueError
         If the shape differs or a value is not finite.
     """
-    a = np.asarray(action, dtype=np.float64)
+    a = np.array(action, dtype=np.float64)
     if a.shape != shape:
         raise ValueError(f"action must have shape {shape}, got {a.shape}")
-    if not np.isfinite(a).all():
+    finite = all(map(math.isfinite, a.tolist())) if a.ndim == 1 else np.isfinite(a).all()
+    if not finite:
         raise ValueError(f"action must be finite, got {a.tolist()}")
-    return np.clip(a, -1.0, 1.0)
+    np.maximum(a, -1.0, out=a)
+    return np.minimum(a, 1.0, out=a)
 
 
 def gain_drive(action: np.ndarray, lead_output: np.ndarray) -> np.ndarray:
@@ -148,19 +156,24 @@ def tracking_error(x: np.ndarray, cmd: np.ndarray) -> np.ndarray:
 
 
 def step_reward(
-    x: np.ndarray,
-    cmd: np.ndarray,
-    reward_scale: np.ndarray,
+    roll_error: Any,
+    pitch_error: Any,
+    roll_flap: Any,
+    pitch_flap: Any,
+    scale: tuple[float, float],
     weights: RewardWeights,
-    limit_rad: float,
-) -> np.ndarray:
-    """The reward of ``## Rewards`` for state(s) ``x`` and command(s) ``cmd`` at a step's end:
-    ``(...)`` for ``x`` of shape ``(..., 9)``."""
-    tracking = np.minimum(np.abs(tracking_error(x, cmd)) * reward_scale, REWARD_ERROR_CAP)
-    flaps = x[..., (plant.FLAPS[0], plant.FLAPS[1])] / limit_rad
-    effort = 0.5 * (flaps[..., 0] * flaps[..., 0] + flaps[..., 1] * flaps[..., 1])
-    reward: np.ndarray = -(weights.roll * tracking[..., 0] + weights.pitch * tracking[..., 1])
-    return reward - weights.effort * effort
+    minimum: Callable[[Any, Any], Any] = np.minimum,
+) -> Any:
+    """The reward of ``## Rewards`` from a step's end: the tracking errors (rad), the flaps
+    as fractions of the limit, ``scale = (1 / S_roll, 1 / S_pitch)`` (:func:`reward_scale`).
+
+    The same arithmetic on floats (the single env, ``minimum=min``) or on arrays of a batch
+    (the vector env, ``minimum=np.minimum``).
+    """
+    roll = minimum(abs(roll_error) * scale[0], REWARD_ERROR_CAP)
+    pitch = minimum(abs(pitch_error) * scale[1], REWARD_ERROR_CAP)
+    effort = 0.5 * (roll_flap * roll_flap + pitch_flap * pitch_flap)
+    return -(weights.roll * roll + weights.pitch * pitch) - weights.effort * effort
 
 
 INFO_KEYS = (
@@ -177,34 +190,32 @@ INFO_KEYS = (
 )
 
 
-def step_info(x: np.ndarray, tables: Any, k: Any) -> dict[str, Any]:
-    """The per-step info of ``## Info`` (without ``metrics``), for one state at step ``k``
-    (floats), or arrays for a batch of states at steps ``k`` (an index array, or a tuple
-    ``(rows, k)`` into tables stacked per env); ``tables`` has the arrays of
-    :class:`FlightTables`."""
+def step_info(
+    roll: Any, pitch: Any, roll_flap: Any, pitch_flap: Any, row: Sequence[Any]
+) -> dict[str, Any]:
+    """The per-step info of ``## Info`` (without ``metrics``) from the state's angles and
+    flaps (rad) and the step's ``FlightTables.info_table`` row: floats for one state, arrays
+    for a batch (``row`` then holds one array per column)."""
     deg = 180.0 / math.pi
-    cmd = tables.cmd[k]
-    values = (
-        tables.time[k],
-        tables.alt[k],
-        tables.vel[k],
-        tables.qbar[k],
-        x[..., plant.ROLL] * deg,
-        x[..., plant.PITCH] * deg,
-        cmd[..., 0] * deg,
-        cmd[..., 1] * deg,
-        x[..., plant.FLAPS[0]] * deg,
-        x[..., plant.FLAPS[1]] * deg,
-    )
-    if x.ndim == 1:
-        return {key: float(v) for key, v in zip(INFO_KEYS, values, strict=True)}
-    return dict(zip(INFO_KEYS, values, strict=True))
+    time_s, alt, vel, qbar, roll_cmd, pitch_cmd = row
+    return {
+        "time_s": time_s,
+        "altitude_ft": alt,
+        "velocity_fps": vel,
+        "qbar_psf": qbar,
+        "roll_deg": roll * deg,
+        "pitch_deg": pitch * deg,
+        "roll_cmd_deg": roll_cmd,
+        "pitch_cmd_deg": pitch_cmd,
+        "roll_flap_deg": roll_flap * deg,
+        "pitch_flap_deg": pitch_flap * deg,
+    }
 
 
-def reward_scale(plan: FlightPlan) -> np.ndarray:
+def reward_scale(plan: FlightPlan) -> tuple[float, float]:
     """``(1 / S_roll, 1 / S_pitch)`` (1/rad): the plan's maneuver sizes of ``## Rewards``."""
     roll_size, pitch_size = plan.maneuver_sizes_deg
-    return np.array([1.0 / math.radians(roll_size), 1.0 / math.radians(pitch_size)])
+    return 1.0 / math.radians(roll_size), 1.0 / math.radians(pitch_size)
 
 
 def trajectory_of(time_s: np.ndarray, states: np.ndarray, cmd: np.ndarray) -> _metrics.Trajectory:
@@ -472,6 +483,8 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._flap_drive = p.servo_stiffness_per_s2 * self._limit  # e_a holding a flap at limit
         self._obs_matrix = observation_matrix(self._limit)
         self._reward_scale = reward_scale(self.plan)
+        self._info_rows = tables.info_table.tolist()  # floats: the info reads a row a step
+        self._cmd_rows = tables.cmd.tolist()
         self._states = np.zeros((self.n_steps + 1, plant.N_STATES))
 
     # --- Gymnasium API ----------------------------------------------------------------------
@@ -516,7 +529,18 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._x = x = plant.advance(x, drive, self._table, k, self._limit)
         self._k = k = k + 1
         self._states[k] = x
-        reward = step_reward(x, self._cmd[k], self._reward_scale, self.reward_weights, self._limit)
+        xl = x.tolist()
+        lim = self._limit
+        roll_cmd, pitch_cmd = self._cmd_rows[k]
+        reward = step_reward(
+            roll_cmd - xl[plant.ROLL],
+            pitch_cmd - xl[plant.PITCH],
+            xl[plant.FLAPS[0]] / lim,
+            xl[plant.FLAPS[1]] / lim,
+            self._reward_scale,
+            self.reward_weights,
+            min,
+        )
         terminated = k >= self.n_steps
         info = self._info()
         if terminated:
@@ -552,7 +576,9 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         return observe(self._x, self._tables.obs_offset[self._k], self._obs_matrix)
 
     def _info(self) -> dict[str, Any]:
-        return step_info(self._x, self._tables, self._k)
+        xl = self._x.tolist()
+        i, j = plant.FLAPS
+        return step_info(xl[plant.ROLL], xl[plant.PITCH], xl[i], xl[j], self._info_rows[self._k])
 
     @property
     def states(self) -> np.ndarray:

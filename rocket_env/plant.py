@@ -271,18 +271,62 @@ def rk4_step(
     from there, so the stop is met at the right time whatever ``h`` is.
     """
     x_new = _rk4(x, drive, a0, a_half, a1, h, limit_rad)
+    return _stop_split(x, x_new, drive, (a0, a_half, a1), h, limit_rad)
+
+
+def _stop_split(
+    x: np.ndarray,
+    x_new: np.ndarray,
+    drive: np.ndarray,
+    stages: tuple[np.ndarray, np.ndarray, np.ndarray],
+    h: float,
+    limit_rad: float,
+) -> np.ndarray:
+    """``x_new``, the unsplit step from ``x``, with every state whose flap runs past its stop
+    integrated again, split at the stop (:func:`_split_at_stop`)."""
     past = np.abs(x_new[..., FLAPS]) > limit_rad
     if not past.any():
         return x_new
     if x.ndim == 1:
-        return _split_at_stop(x, x_new, drive, (a0, a_half, a1), 0.0, 1.0, h, limit_rad, 0)
+        return _split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, limit_rad, 0)
     rows = np.flatnonzero(past.any(axis=-1))
-    stages = (a0, a_half, a1) if a0.ndim == 2 else (a0[rows], a_half[rows], a1[rows])
     zero, one = np.zeros(rows.size), np.ones(rows.size)
     x_new[rows] = _split_at_stop_batch(
-        x[rows], x_new[rows], drive[rows], stages, zero, one, h, limit_rad, 0
+        x[rows], x_new[rows], drive[rows], _pick(stages, rows), zero, one, h, limit_rad, 0
     )
     return x_new
+
+
+def piece_step(
+    x: np.ndarray,
+    drive: np.ndarray,
+    a: np.ndarray,
+    phi: np.ndarray,
+    gamma: np.ndarray,
+    h: float,
+    limit_rad: float,
+) -> np.ndarray:
+    """:func:`rk4_step` of one piece whose RK4 map ``x -> phi x + gamma e_a`` is known.
+
+    With no flap on its stop the RK4 step is that linear map (the same arithmetic, multiplied
+    out, so equal to rounding), so the map is applied and only a state that runs past a stop is
+    integrated again, split; otherwise :func:`rk4_step` integrates the piece. ``a`` is the
+    piece's ``(3, 9, 9)`` stage matrices (one state, or a batch sharing the piece).
+    """
+    held = held_at_stop(x, drive, a[0], limit_rad)
+    if held is None:
+        x_new = x @ phi.T + drive @ gamma.T
+    else:
+        c0 = -float(a[0][1, 0])
+        if not np.array_equal(held, _held_still(x, drive, c0, limit_rad)):
+            return rk4_step(x, drive, a[0], a[1], a[2], h, limit_rad)
+        # Every held flap sits still on its stop: the map with its holding drive (fast_periods)
+        eff = np.where(held, c0 * x[..., FLAPS], drive)
+        x_new = x @ phi.T + eff @ gamma.T
+        for j, i in enumerate(FLAPS):
+            x_new[..., i] = np.where(held[..., j], x[..., i], x_new[..., i])
+            x_new[..., i + 1] = np.where(held[..., j], 0.0, x_new[..., i + 1])
+    return _stop_split(x, x_new, drive, (a[0], a[1], a[2]), h, limit_rad)
 
 
 def _a_at(stages: tuple[np.ndarray, np.ndarray, np.ndarray], tau: float | np.ndarray) -> np.ndarray:
@@ -496,6 +540,8 @@ class StepTable:
 
     h: np.ndarray  # (n_pieces,) piece lengths (s)
     a: np.ndarray  # (n_pieces, 3, 9, 9)
+    piece_phi: np.ndarray  # (n_pieces, 9, 9) each piece's RK4 map (piece_step)
+    piece_gamma: np.ndarray  # (n_pieces, 9, 2)
     first: np.ndarray  # (n_periods + 1,)
     phi: np.ndarray  # (n_periods, 9, 9)
     gamma: np.ndarray  # (n_periods, 9, 2)
@@ -556,11 +602,12 @@ def _layout(
 
 def period_pieces(
     params: RocketParams, profile: FlightProfile, period: float, substeps: int, k: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(h, a)`` of control period ``k``'s pieces, bit for bit those of :func:`step_table`'s
-    table of the flight, without its maps (for :func:`integrate_pieces`)."""
-    _, h, a, _ = _layout(params, profile, period, substeps, np.array([k]))
-    return h, a
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(h, a, piece_phi, piece_gamma)`` of control period ``k``'s pieces, bit for bit those
+    of :func:`step_table`'s table of the flight (for :func:`integrate_pieces`)."""
+    _, h, a, b = _layout(params, profile, period, substeps, np.array([k]))
+    maps = _rk4_maps(a, b, h)
+    return h, a, maps[:, :N_STATES, :N_STATES], maps[:, :N_STATES, N_STATES:]
 
 
 def step_table(
@@ -604,6 +651,8 @@ def step_table(
     return StepTable(
         h=h,
         a=a,
+        piece_phi=maps[:, :N_STATES, :N_STATES].copy(),
+        piece_gamma=maps[:, :N_STATES, N_STATES:].copy(),
         first=first,
         phi=composed[:, :N_STATES, :N_STATES].copy(),
         gamma=composed[:, :N_STATES, N_STATES:].copy(),
@@ -679,14 +728,14 @@ def _flaps_clear_batch(
     return clear
 
 
-def _held_still(x: np.ndarray, drive: np.ndarray, table: StepTable, limit_rad: float) -> np.ndarray:
+def _held_still(x: np.ndarray, drive: np.ndarray, c0: float, limit_rad: float) -> np.ndarray:
     """Which flaps sit exactly on their stop at rest, pushed outward, ``(..., 2)`` bool.
 
     Such a flap stays held for the whole period (:func:`held_at_stop`): the piece-by-piece
     integration freezes it at every piece, so the period is linear in the rest of the state.
     """
     d, r = x[..., FLAPS], x[..., (1, 5)]
-    accel = -table.servo_c0 * d + drive
+    accel = -c0 * d + drive
     return (np.abs(d) == limit_rad) & (r == 0.0) & (np.sign(d) * accel >= 0.0)
 
 
@@ -708,7 +757,7 @@ def fast_periods(
     if not (np.abs(d) == limit_rad).any():
         fast = np.asarray(clear.all(axis=1))
         return fast, drive, None
-    held = _held_still(x, drive, table, limit_rad)
+    held = _held_still(x, drive, table.servo_c0, limit_rad)
     drive_eff = np.where(held, table.servo_c0 * d, drive)
     return np.all(clear | held, axis=1), drive_eff, held
 
@@ -741,16 +790,22 @@ def _pieces(
 ) -> np.ndarray:
     """Period ``k`` integrated piece by piece with the stop (one state or a batch)."""
     sl = slice(table.first[k], table.first[k + 1])
-    return integrate_pieces(x, drive, table.h[sl], table.a[sl], limit_rad)
+    t = table
+    return integrate_pieces(
+        x, drive, (t.h[sl], t.a[sl], t.piece_phi[sl], t.piece_gamma[sl]), limit_rad
+    )
 
 
 def integrate_pieces(
-    x: np.ndarray, drive: np.ndarray, h: np.ndarray, a: np.ndarray, limit_rad: float
+    x: np.ndarray,
+    drive: np.ndarray,
+    pieces: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    limit_rad: float,
 ) -> np.ndarray:
-    """Integrate pieces of lengths ``h`` with stage matrices ``a`` (``(n, 3, 9, 9)``) one after
-    the other with :func:`rk4_step` (one state or a batch sharing the pieces)."""
-    for hj, aj in zip(h, a, strict=True):
-        x = rk4_step(x, drive, aj[0], aj[1], aj[2], float(hj), limit_rad)
+    """Integrate pieces ``(h, a, piece_phi, piece_gamma)`` (:func:`period_pieces`) one after
+    the other with :func:`piece_step` (one state, or a batch sharing the pieces)."""
+    for hj, aj, pj, gj in zip(*pieces, strict=True):
+        x = piece_step(x, drive, aj, pj, gj, float(hj), limit_rad)
     return x
 
 
@@ -767,13 +822,13 @@ def advance(
     if x.ndim == 2:
         return advance_batch(x, drive, table, np.full(len(x), k), limit_rad)
     if table.uniform[k]:
-        d0, r0, d1, r1 = float(x[0]), float(x[1]), float(x[4]), float(x[5])
-        e0, e1 = float(drive[0]), float(drive[1])
+        d0, r0, _, _, d1, r1, _, _, _ = x.tolist()
+        e0, e1 = drive.tolist()
         if _flap_clear(d0, r0, e0, table, limit_rad) and _flap_clear(d1, r1, e1, table, limit_rad):
             out: np.ndarray = table.phi[k] @ x + table.gamma[k] @ drive
             return out
         if abs(d0) == limit_rad or abs(d1) == limit_rad:
-            held = _held_still(x, drive, table, limit_rad)
+            held = _held_still(x, drive, table.servo_c0, limit_rad)
             free = [
                 bool(held[0]) or _flap_clear(d0, r0, e0, table, limit_rad),
                 bool(held[1]) or _flap_clear(d1, r1, e1, table, limit_rad),

@@ -96,7 +96,7 @@ class _Stack:
     bit the single env's).
     """
 
-    _ARRAYS = ("phi", "gamma", "uniform", "obs_offset", "cmd", "time", "alt", "vel", "qbar")
+    _ARRAYS = ("phi", "gamma", "uniform", "obs_offset", "cmd", "info_table")
 
     def __init__(self, n: int, tables: FlightTables) -> None:
         self.params: list[RocketParams | None] = [None] * n
@@ -107,10 +107,7 @@ class _Stack:
         self.uniform = np.zeros((n, s), dtype=bool)
         self.obs_offset = np.zeros((n, s + 1, tables.obs_offset.shape[1]))
         self.cmd = np.zeros((n, s + 1, 2))
-        self.time = np.zeros((n, s + 1))
-        self.alt = np.zeros((n, s + 1))
-        self.vel = np.zeros((n, s + 1))
-        self.qbar = np.zeros((n, s + 1))
+        self.info_table = np.zeros((n, s + 1, tables.info_table.shape[1]))
         self.n_steps = np.zeros(n, dtype=np.int64)
 
     def put(self, i: int, params: RocketParams, tables: FlightTables) -> None:
@@ -126,7 +123,7 @@ class _Stack:
         t = tables.table
         self.phi[i, :n], self.gamma[i, :n], self.uniform[i, :n] = t.phi, t.gamma, t.uniform
         self.uniform[i, n:] = False
-        for name in ("obs_offset", "cmd", "time", "alt", "vel", "qbar"):
+        for name in ("obs_offset", "cmd", "info_table"):
             getattr(self, name)[i, : n + 1] = getattr(tables, name)
         self.n_steps[i] = n
         self.params[i], self.profiles[i] = params, tables.profile
@@ -263,7 +260,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self._stack is None:
             return self._nominal.time, self._nominal.cmd
         n = int(self._stack.n_steps[i])
-        return self._stack.time[i, : n + 1], self._stack.cmd[i, : n + 1]
+        return self._stack.info_table[i, : n + 1, 0], self._stack.cmd[i, : n + 1]
 
     def rocket(self, i: int) -> RocketParams:
         """The rocket env ``i`` flies in its current episode."""
@@ -342,7 +339,12 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             self._x, self._k = x, k
         drawn = self._reset_rows(np.flatnonzero(pending)) if live is not None else {}
         x, k = self._x, self._k
-        reward = step_reward(x, self._commands(k), self._reward_scale, self._weights, self._limit)
+        err = tracking_error(x, self._commands(k))
+        lim = self._limit
+        i, j = plant.FLAPS
+        reward = step_reward(
+            err[:, 0], err[:, 1], x[:, i] / lim, x[:, j] / lim, self._reward_scale, self._weights
+        )
         terminated = k >= self._n_steps()
         truncated = (
             np.zeros(self.num_envs, dtype=bool)
@@ -393,7 +395,10 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def _info(self, x: np.ndarray, k: np.ndarray) -> dict[str, Any]:
         tables = self._nominal if self._stack is None else self._stack
         info: dict[str, Any] = {}
-        for key, value in step_info(x, tables, self._index(k)).items():
+        row = tables.info_table[self._index(k)]
+        i, j = plant.FLAPS
+        values = step_info(x[:, plant.ROLL], x[:, plant.PITCH], x[:, i], x[:, j], row.T)
+        for key, value in values.items():
             info[key] = value if np.ndim(value) else np.full(self.num_envs, value)
             info["_" + key] = self._mask
         return info
@@ -422,8 +427,8 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             slot, kj = int(slots[j]), int(k[j])
             p, profile = st.params[slot], st.profiles[slot]
             assert p is not None and profile is not None
-            h, a = plant.period_pieces(p, profile, CONTROL_PERIOD_S, substeps, kj)
-            out[j] = plant.integrate_pieces(x[j], drive[j], h, a, self._limit)
+            pieces = plant.period_pieces(p, profile, CONTROL_PERIOD_S, substeps, kj)
+            out[j] = plant.integrate_pieces(x[j], drive[j], pieces, self._limit)
         return out
 
     def _reset_rows(self, rows: np.ndarray) -> dict[str, Any]:

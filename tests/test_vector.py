@@ -135,9 +135,12 @@ def test_one_periods_pieces_are_the_flight_tables_bit_for_bit():
     prof = FlightProfile.cached(p)
     full = plant.step_table(p, prof, 0.1, 150, 10)
     for k in (0, 31, 77):  # 31 holds burnout
-        h, a = plant.period_pieces(p, prof, 0.1, 10, k)
-        np.testing.assert_array_equal(a, full.a[full.first[k] : full.first[k + 1]])
-        np.testing.assert_array_equal(h, full.h[full.first[k] : full.first[k + 1]])
+        sl = slice(full.first[k], full.first[k + 1])
+        h, a, phi, gamma = plant.period_pieces(p, prof, 0.1, 10, k)
+        np.testing.assert_array_equal(a, full.a[sl])
+        np.testing.assert_array_equal(h, full.h[sl])
+        np.testing.assert_array_equal(phi, full.piece_phi[sl])
+        np.testing.assert_array_equal(gamma, full.piece_gamma[sl])
     assert not full.uniform[31]
 
 
