@@ -333,7 +333,9 @@ def _benchmark(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
 def _perf(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from experiments.perf import main as perf_main
 
-    return perf_main(["--seconds", str(args.seconds), "--repeats", str(args.repeats)])
+    argv = ["--seconds", str(args.seconds), "--repeats", str(args.repeats)]
+    argv += ["--num-envs", str(args.num_envs), *(["--full"] if args.full else [])]
+    return perf_main(argv)
 
 
 # --- parser -------------------------------------------------------------------------------
@@ -472,10 +474,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     perf = sub.add_parser(
         "perf",
-        help="env steps per second against Gymnasium's CartPole-v1, measured in the same run",
+        help="env steps per second against Gymnasium's CartPole-v1 and CartPoleVectorEnv, "
+        "measured in the same run",
     )
     perf.add_argument("--seconds", type=float, default=1.0)
     perf.add_argument("--repeats", type=int, default=3)
+    perf.add_argument("--num-envs", type=int, default=1024, help="vector envs compared")
+    perf.add_argument(
+        "--full", action="store_true", help="also num_envs 1-65,536, episode length, PPO share"
+    )
     perf.set_defaults(handler=_perf, subparser=perf)
     return parser
 

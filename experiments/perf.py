@@ -1,18 +1,29 @@
-"""Speed of ``RocketAttitude-v0`` against Gymnasium's own ``CartPole-v1``, in the same run.
+"""Speed of ``RocketAttitude-v0`` against Gymnasium's own CartPole, measured in the same run.
 
-``rocket-attitude perf`` (or ``python -m experiments.perf``) prints a table: env, action mode,
-number of envs, env-steps per second, and the ratio to the Gymnasium reference measured in the
-same process, so the ratio holds on a shared, noisy machine where the absolute numbers do not.
+``rocket-attitude perf`` (or ``python -m experiments.perf``) prints tables of env-steps per
+second and their ratio to a Gymnasium reference measured in the same process, so the ratio
+holds on a shared, noisy machine where the absolute numbers do not:
 
-Each measurement steps a fixed action through ``gym.make`` (the wrappers a user gets:
-``TimeLimit``, ``OrderEnforcing``, ``PassiveEnvChecker``), resetting at episode ends, for a
-fixed wall time, and takes the best of ``repeats`` rounds (the least disturbed by other load).
+- single envs through ``gym.make`` (the wrappers a user gets: ``TimeLimit``,
+  ``OrderEnforcing``, ``PassiveEnvChecker``) against ``CartPole-v1`` through ``gym.make``;
+- native vector envs through ``gym.make_vec(..., vectorization_mode="vector_entry_point")``
+  against Gymnasium's ``CartPoleVectorEnv`` at the same ``num_envs``;
+- with ``--full``: the vector env's cost from 1 to 65,536 envs, the single env's cost against
+  the episode length (a ``TimeLimit`` cut, so resets and end-of-flight metrics weigh more),
+  and the share of the env in the wall time of PPO training on ``agents.vecenv.RocketVecEnv``.
+
+Every measurement steps a fixed mid-range action (0.3: away from the flap stops in flap mode,
+gain 13 in gain mode), resetting at episode ends, for a fixed wall time, and keeps the best of
+``repeats`` rounds (the least disturbed by other load). Memory per env (``B/env``) is what
+``tracemalloc`` (which sees NumPy's buffers) finds the env holding once made and reset, plus
+the peak of a step's temporaries, divided by ``num_envs``.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+import tracemalloc
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -21,62 +32,242 @@ import numpy as np
 
 import rocket_env  # noqa: F401  (registers RocketAttitude-v0)
 
-__all__ = ["measure", "perf_table"]
+__all__ = ["measure", "measure_vector", "memory_per_env", "perf_table", "ppo_env_share"]
+
+ROCKET = "RocketAttitude-v0"
+CARTPOLE = "CartPole-v1"
+Row = tuple[str, str, int, float, float, float]  # env, mode, num_envs, steps/s, ratio, B/env
 
 
-def _steps_per_second(make: Callable[[], gym.Env], action: object, seconds: float) -> float:
-    env = make()
-    env.reset(seed=0)
-    for _ in range(200):  # warm up: tables, caches
-        _, _, terminated, truncated, _ = env.step(action)
-        if terminated or truncated:
-            env.reset()
+def _best_rate(step: Callable[[], bool], steps_per_call: int, seconds: float) -> float:
+    """Calls of ``step`` (which returns whether the episode ended) per second, times
+    ``steps_per_call``, over ``seconds`` of wall time."""
     n = 0
     start = time.perf_counter()
     deadline = start + seconds
     while True:
-        for _ in range(100):
-            _, _, terminated, truncated, _ = env.step(action)
-            if terminated or truncated:
-                env.reset()
-        n += 100
+        for _ in range(20):
+            step()
+        n += 20
         now = time.perf_counter()
         if now >= deadline:
-            return n / (now - start)
+            return n * steps_per_call / (now - start)
+
+
+def _single_rate(env_id: str, seconds: float, **kwargs: Any) -> float:
+    env = gym.make(env_id, **kwargs)
+    action: Any = 1 if env_id == CARTPOLE else np.full(2, 0.3, dtype=np.float32)
+    env.reset(seed=0)
+
+    def step() -> bool:
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+        return bool(terminated or truncated)
+
+    for _ in range(200):  # warm up: tables, caches
+        step()
+    return _best_rate(step, 1, seconds)
 
 
 def measure(env_id: str, seconds: float = 1.0, repeats: int = 3, **kwargs: Any) -> float:
     """Best of ``repeats`` rounds of single-env steps per second through ``gym.make``."""
-    probe = gym.make(env_id, **kwargs)
-    action = probe.action_space.sample() if env_id != "CartPole-v1" else 1
-    if isinstance(action, np.ndarray):
-        action = np.full_like(action, 0.3)  # a mid-range command, away from the flap stops
-    probe.close()
-    return max(
-        _steps_per_second(lambda: gym.make(env_id, **kwargs), action, seconds)
-        for _ in range(repeats)
+    return max(_single_rate(env_id, seconds, **kwargs) for _ in range(repeats))
+
+
+def _make_vec(env_id: str, num_envs: int, **kwargs: Any) -> gym.vector.VectorEnv:
+    return gym.make_vec(
+        env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs
     )
 
 
-def perf_table(seconds: float = 1.0, repeats: int = 3) -> list[tuple[str, str, int, float, float]]:
-    """Rows ``(env, mode, num_envs, steps/s, ratio to CartPole-v1)``, reference first."""
-    reference = measure("CartPole-v1", seconds, repeats)
-    rows = [("CartPole-v1", "-", 1, reference, 1.0)]
+def _vector_action(env_id: str, num_envs: int) -> np.ndarray:
+    if env_id == CARTPOLE:
+        return np.ones(num_envs, dtype=np.int64)
+    return np.full((num_envs, 2), 0.3, dtype=np.float32)
+
+
+def measure_vector(
+    env_id: str, num_envs: int, seconds: float = 1.0, repeats: int = 3, **kwargs: Any
+) -> float:
+    """Best of ``repeats`` rounds of env-steps per second (steps times ``num_envs``) of the
+    native vector env through ``gym.make_vec``; it resets ended episodes itself."""
+    best = 0.0
+    for _ in range(repeats):
+        env = _make_vec(env_id, num_envs, **kwargs)
+        action = _vector_action(env_id, num_envs)
+        env.reset(seed=0)
+        for _ in range(5):
+            env.step(action)
+
+        def step(env: gym.vector.VectorEnv = env, action: np.ndarray = action) -> bool:
+            env.step(action)
+            return False
+
+        best = max(best, _best_rate(step, num_envs, seconds))
+        env.close()
+    return best
+
+
+def memory_per_env(env_id: str, num_envs: int | None = None, **kwargs: Any) -> float:
+    """Bytes per env (``tracemalloc``): what the env holds after it is made and reset, plus
+    the peak of the temporaries of 20 steps; a single env through ``gym.make`` when
+    ``num_envs`` is None, else the vector env (whose shared tables are divided among its
+    envs)."""
+    tracemalloc.start()
+    try:
+        if num_envs is None:
+            env: Any = gym.make(env_id, **kwargs)
+            action: Any = 1 if env_id == CARTPOLE else np.full(2, 0.3, dtype=np.float32)
+        else:
+            env = _make_vec(env_id, num_envs, **kwargs)
+            action = _vector_action(env_id, num_envs)
+        env.reset(seed=0)
+        tracemalloc.reset_peak()
+        for _ in range(20):
+            out = env.step(action)
+            if num_envs is None and (out[2] or out[3]):
+                env.reset()
+        _, peak = tracemalloc.get_traced_memory()
+        env.close()
+    finally:
+        tracemalloc.stop()
+    return peak / (num_envs or 1)
+
+
+def perf_table(
+    seconds: float = 1.0, repeats: int = 3, num_envs: int = 1024
+) -> tuple[list[Row], list[Row]]:
+    """The single-env rows and the vector-env rows, each reference first:
+    ``(env, mode, num_envs, steps/s, ratio to the reference, bytes per env)``."""
+    reference = measure(CARTPOLE, seconds, repeats)
+    single: list[Row] = [(CARTPOLE, "-", 1, reference, 1.0, memory_per_env(CARTPOLE))]
     for mode in ("flap", "gain"):
-        rate = measure("RocketAttitude-v0", seconds, repeats, action_mode=mode)
-        rows.append(("RocketAttitude-v0", mode, 1, rate, rate / reference))
+        rate = measure(ROCKET, seconds, repeats, action_mode=mode)
+        mem = memory_per_env(ROCKET, action_mode=mode)
+        single.append((ROCKET, mode, 1, rate, rate / reference, mem))
+    vector: list[Row] = []
+    ref_vec = measure_vector(CARTPOLE, num_envs, seconds, repeats)
+    vector.append(
+        ("CartPoleVectorEnv", "-", num_envs, ref_vec, 1.0, memory_per_env(CARTPOLE, num_envs))
+    )
+    for mode in ("flap", "gain"):
+        rate = measure_vector(ROCKET, num_envs, seconds, repeats, action_mode=mode)
+        mem = memory_per_env(ROCKET, num_envs, action_mode=mode)
+        vector.append((ROCKET, mode, num_envs, rate, rate / ref_vec, mem))
+    return single, vector
+
+
+def scaling_rows(
+    seconds: float, repeats: int, counts: Sequence[int] = (1, 16, 256, 4096, 65536)
+) -> list[Row]:
+    """The vector env (flap mode, nominal and randomized) at each ``num_envs``, with the
+    ratio to ``CartPoleVectorEnv`` at the same ``num_envs``."""
+    rows: list[Row] = []
+    for n in counts:
+        ref = measure_vector(CARTPOLE, n, seconds, repeats)
+        rate = measure_vector(ROCKET, n, seconds, repeats)
+        rows.append((ROCKET, "flap", n, rate, rate / ref, memory_per_env(ROCKET, n)))
+        if n <= 256:  # a randomized batch tabulates every env's own rocket at reset
+            rate = measure_vector(ROCKET, n, seconds, 1, randomize=True)
+            mem = memory_per_env(ROCKET, n, randomize=True)
+            rows.append((ROCKET, "flap+rand", n, rate, rate / ref, mem))
     return rows
 
 
+def episode_length_rows(
+    seconds: float, repeats: int, lengths: Sequence[int] = (10, 50, 150)
+) -> list[Row]:
+    """The single env (flap mode, nominal and randomized) with episodes cut at ``lengths``
+    steps (150 is the whole flight to apogee), against CartPole-v1 through ``gym.make``."""
+    reference = measure(CARTPOLE, seconds, repeats)
+    rows: list[Row] = []
+    for n in lengths:
+        for mode, extra in (("flap", {}), ("flap+rand", {"randomize": True})):
+            rate = measure(ROCKET, seconds, repeats, max_episode_steps=n, **extra)
+            rows.append((ROCKET, mode, n, rate, rate / reference, float("nan")))
+    return rows
+
+
+def ppo_env_share(num_envs: int = 16, total_steps: int = 32_768) -> tuple[float, float]:
+    """Train PPO (SB3 defaults, ``n_steps=256``) on ``RocketVecEnv(num_envs)`` and time the
+    env's calls (``reset`` and ``step_wait``): returns ``(env share of the wall time, wall
+    time s)``. Needs the ``train`` extra (torch, stable-baselines3)."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
+
+    from agents.vecenv import RocketVecEnv
+
+    class _Timed(VecEnvWrapper):
+        def __init__(self, venv: Any) -> None:
+            super().__init__(venv)
+            self.seconds = 0.0
+
+        def reset(self) -> Any:
+            start = time.perf_counter()
+            obs = self.venv.reset()
+            self.seconds += time.perf_counter() - start
+            return obs
+
+        def step_wait(self) -> Any:
+            start = time.perf_counter()
+            out = self.venv.step_wait()
+            self.seconds += time.perf_counter() - start
+            return out
+
+    torch.set_num_threads(1)
+    env = _Timed(VecMonitor(RocketVecEnv(num_envs)))
+    env.seed(0)
+    model = PPO("MlpPolicy", env, n_steps=256, seed=0, device="cpu")
+    start = time.perf_counter()
+    model.learn(total_steps)
+    wall = time.perf_counter() - start
+    return env.seconds / wall, wall
+
+
+def _print(title: str, rows: Sequence[Row], ratio: str) -> None:
+    print(title)
+    print(f"{'env':<20} {'mode':<9} {'num_envs':>8} {'steps/s':>13} {ratio:>10} {'B/env':>10}")
+    for env_id, mode, n, rate, r, mem in rows:
+        mem_s = "-" if mem != mem else f"{mem:,.0f}"
+        print(f"{env_id:<20} {mode:<9} {n:>8} {rate:>13,.0f} {r:>10.2f} {mem_s:>10}")
+    print()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Print the table."""
+    """Print the tables."""
     parser = argparse.ArgumentParser(prog="rocket-attitude perf", description=__doc__)
     parser.add_argument("--seconds", type=float, default=1.0, help="wall time per round")
     parser.add_argument("--repeats", type=int, default=3, help="rounds, best is kept")
+    parser.add_argument("--num-envs", type=int, default=1024, help="vector envs compared")
+    parser.add_argument(
+        "--full",
+        action="store_true",
+        help="also the cost against num_envs (1 to 65,536) and episode length, and the env's "
+        "share of PPO training time",
+    )
     args = parser.parse_args(argv)
-    print(f"{'env':<20} {'mode':<5} {'num_envs':>8} {'steps/s':>12} {'x CartPole':>10}")
-    for env_id, mode, n, rate, ratio in perf_table(args.seconds, args.repeats):
-        print(f"{env_id:<20} {mode:<5} {n:>8} {rate:>12,.0f} {ratio:>10.2f}")
+    single, vector = perf_table(args.seconds, args.repeats, args.num_envs)
+    _print("single env, gym.make (ratio: CartPole-v1 via gym.make)", single, "x CartPole")
+    _print(
+        "vector env, gym.make_vec vector_entry_point (ratio: CartPoleVectorEnv, same num_envs)",
+        vector,
+        "x CartPole",
+    )
+    if args.full:
+        _print(
+            "vector env against num_envs (ratio: CartPoleVectorEnv, same num_envs)",
+            scaling_rows(args.seconds, args.repeats),
+            "x CartPole",
+        )
+        _print(
+            "single env against episode length (num_envs column: steps per episode)",
+            episode_length_rows(args.seconds, args.repeats),
+            "x CartPole",
+        )
+        share, wall = ppo_env_share()
+        print(f"PPO on RocketVecEnv(16), 32,768 steps: {wall:.1f} s, env share {share:.1%}")
     return 0
 
 

@@ -188,8 +188,10 @@ def test_train_evaluate_and_resume_through_the_cli(tmp_path, capsys):
 
 
 def test_perf_prints_ratios_to_cartpole(capsys):
-    assert main(["perf", "--seconds", "0.05", "--repeats", "1"]) == 0
+    assert main(["perf", "--seconds", "0.05", "--repeats", "1", "--num-envs", "8"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[1].split()[0] == "CartPole-v1" and lines[1].split()[-1] == "1.00"
-    assert {line.split()[1] for line in lines[2:]} == {"flap", "gain"}
-    assert all(float(line.split()[-1]) > 0 for line in lines[2:])
+    single, vector = lines[2:5], lines[8:11]
+    for rows, reference, n in ((single, "CartPole-v1", "1"), (vector, "CartPoleVectorEnv", "8")):
+        assert rows[0].split()[0] == reference and rows[0].split()[-2] == "1.00"
+        assert [row.split()[1] for row in rows[1:]] == ["flap", "gain"]
+        assert all(row.split()[2] == n and float(row.split()[-2]) > 0 for row in rows)
