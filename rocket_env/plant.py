@@ -820,7 +820,7 @@ def advance(
     ``x`` of shape ``(n, 9)`` goes to :func:`advance_batch`.
     """
     if x.ndim == 2:
-        return advance_batch(x, drive, table, np.full(len(x), k), limit_rad)
+        return advance_batch(x, drive, table, k, limit_rad)
     if table.uniform[k]:
         d0, r0, _, _, d1, r1, _, _, _ = x.tolist()
         e0, e1 = drive.tolist()
@@ -840,37 +840,40 @@ def advance(
 
 
 def advance_batch(
-    x: np.ndarray, drive: np.ndarray, table: StepTable, k: np.ndarray, limit_rad: float
+    x: np.ndarray, drive: np.ndarray, table: StepTable, k: int | np.ndarray, limit_rad: float
 ) -> np.ndarray:
-    """:func:`advance` for a batch of states ``(n, 9)`` sharing one ``table``, each at its own
-    period ``k[i]`` (``k`` of shape ``(n,)``).
+    """:func:`advance` for a batch of states ``(n, 9)`` sharing one ``table``, all at period
+    ``k`` (an int) or each at its own (``k`` of shape ``(n,)``).
 
     States that can take their period's composed map (:func:`fast_periods`) take it together;
     the others are integrated piece by piece, grouped by period, with the stop split done on
     arrays (:func:`_split_at_stop_batch`). Each state agrees with :func:`advance` on it alone to
     rounding (the matrix products are the same, their summation order may not be).
     """
-    k = np.asarray(k)
     fast, drive_eff, held = fast_periods(x, drive, table, limit_rad)
-    fast &= table.uniform[k]
-    uniform_k = bool(k.size) and bool((k == k[0]).all())
-    if fast.all():
-        if uniform_k:
-            return compose(x, drive_eff, held, table.phi[k[0]], table.gamma[k[0]])
-        return compose(x, drive_eff, held, table.phi[k], table.gamma[k])
+    if isinstance(k, (int, np.integer)):
+        if not table.uniform[k]:
+            return _pieces(x, drive, table, int(k), limit_rad)
+        if fast.all():
+            return compose(x, drive_eff, held, table.phi[k], table.gamma[k])
+        ks = np.full(len(x), k)
+    else:
+        ks = np.asarray(k)
+        fast &= table.uniform[ks]
+        if fast.all():
+            return compose(x, drive_eff, held, table.phi[ks], table.gamma[ks])
     out = np.empty_like(x)
     rows = np.flatnonzero(fast)
     if rows.size:
-        kr = k[rows]
-        phi, gamma = (
-            (table.phi[k[0]], table.gamma[k[0]]) if uniform_k else (table.phi[kr], table.gamma[kr])
-        )
+        kr = ks[rows]
+        shared = isinstance(k, (int, np.integer))
+        phi, gamma = (table.phi[k], table.gamma[k]) if shared else (table.phi[kr], table.gamma[kr])
         out[rows] = compose(
             x[rows], drive_eff[rows], None if held is None else held[rows], phi, gamma
         )
     slow = np.flatnonzero(~fast)
-    for kk in np.unique(k[slow]):
-        sel = slow[k[slow] == kk]
+    for kk in np.unique(ks[slow]):
+        sel = slow[ks[slow] == kk]
         out[sel] = _pieces(x[sel], drive[sel], table, int(kk), limit_rad)
     return out
 

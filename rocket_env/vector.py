@@ -303,7 +303,8 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._pending[:] = False
         drawn = self._reset_rows(self._rows)
         self._ready = True
-        return self._observe(), {**self._info(self._x, self._k), **drawn}
+        idx = self._index(self._k)
+        return self._observe(idx), {**self._info(self._x, idx), **drawn}
 
     def step(
         self, actions: np.ndarray
@@ -319,17 +320,18 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             raise RuntimeError("reset() the vector env first")
         a = check_actions(actions, (self.num_envs, 2))
         x, k = self._x, self._k
-        cmd = self._commands(k)
+        idx = self._index(k)
         if self.action_mode == "flap":
             drive = self._flap_drive * a
         else:
-            drive = gain_drive(a, self._lead.step(tracking_error(x, cmd)))
+            drive = gain_drive(a, self._lead.step(tracking_error(x, self._commands(idx))))
         pending = self._pending
         live = None if not pending.any() else np.flatnonzero(~pending)
         if live is None:
-            self._x = x = self._advance(x, drive, k)
+            self._x = x = self._advance(x, drive, idx if isinstance(idx, int) else k)
             self._k = k = k + 1
             self._steps += 1
+            idx = idx + 1 if isinstance(idx, int) else self._index(k)
         else:
             x = x.copy()
             x[live] = self._advance(x[live], drive[live], k[live], live)
@@ -337,9 +339,12 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             k[live] += 1
             self._steps[live] += 1
             self._x, self._k = x, k
-        drawn = self._reset_rows(np.flatnonzero(pending)) if live is not None else {}
-        x, k = self._x, self._k
-        err = tracking_error(x, self._commands(k))
+        drawn = {}
+        if live is not None:
+            drawn = self._reset_rows(np.flatnonzero(pending))
+            x, k = self._x, self._k
+            idx = self._index(k)
+        err = tracking_error(x, self._commands(idx))
         lim = self._limit
         i, j = plant.FLAPS
         reward = step_reward(
@@ -356,17 +361,18 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             terminated[pending] = False
             truncated[pending] = False
         done = terminated | truncated
-        obs = self._observe()
-        info = {**self._info(x, k), **drawn}
+        obs = self._observe(idx)
+        info = {**self._info(x, idx), **drawn}
         if self.autoreset_mode is AutoresetMode.NEXT_STEP:
             self._pending = done
         elif done.any():
             final_info = info
             drawn = self._reset_rows(np.flatnonzero(done))
-            info = {**self._info(self._x, self._k), **drawn}
+            idx = self._index(self._k)
+            info = {**self._info(self._x, idx), **drawn}
             info["final_obs"], info["_final_obs"] = obs, done
             info["final_info"], info["_final_info"] = final_info, done
-            obs = self._observe()
+            obs = self._observe(idx)
         return obs, reward, terminated, truncated, info
 
     # --- internals -----------------------------------------------------------------------
@@ -376,40 +382,46 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def _index(self, k: np.ndarray) -> Any:
         """Index of the envs' steps ``k`` into the tables: one step for all envs of a nominal
-        batch in step (the common case: a scalar, so the tables are read once), else per env.
+        batch in step (the common case: an int, so the tables are read once), else per env.
         """
         if self._stack is not None:
             return self._rows, k
-        k0 = k[0]
-        return int(k0) if (k == k0).all() else k
+        k0 = int(k[0])
+        return k0 if (k == k0).all() else k
 
-    def _commands(self, k: np.ndarray) -> np.ndarray:
+    def _commands(self, idx: Any) -> np.ndarray:
         tables = self._nominal if self._stack is None else self._stack
-        cmd: np.ndarray = tables.cmd[self._index(k)]
+        cmd: np.ndarray = tables.cmd[idx]
         return cmd
 
-    def _observe(self) -> np.ndarray:
+    def _observe(self, idx: Any) -> np.ndarray:
         tables = self._nominal if self._stack is None else self._stack
-        return observe(self._x, tables.obs_offset[self._index(self._k)], self._obs_matrix)
+        return observe(self._x, tables.obs_offset[idx], self._obs_matrix)
 
-    def _info(self, x: np.ndarray, k: np.ndarray) -> dict[str, Any]:
+    def _info(self, x: np.ndarray, idx: Any) -> dict[str, Any]:
         tables = self._nominal if self._stack is None else self._stack
-        info: dict[str, Any] = {}
-        row = tables.info_table[self._index(k)]
+        row = tables.info_table[idx]
         i, j = plant.FLAPS
         values = step_info(x[:, plant.ROLL], x[:, plant.PITCH], x[:, i], x[:, j], row.T)
+        info: dict[str, Any] = {}
         for key, value in values.items():
             info[key] = value if np.ndim(value) else np.full(self.num_envs, value)
             info["_" + key] = self._mask
         return info
 
     def _advance(
-        self, x: np.ndarray, drive: np.ndarray, k: np.ndarray, rows: np.ndarray | None = None
+        self,
+        x: np.ndarray,
+        drive: np.ndarray,
+        k: int | np.ndarray,
+        rows: np.ndarray | None = None,
     ) -> np.ndarray:
-        """One control period for the envs ``rows`` (all when None) at their steps ``k``."""
+        """One control period for the envs ``rows`` (all when None) at their steps ``k`` (an
+        int when all are at the same step of a shared table)."""
         if self._stack is None:
             return plant.advance_batch(x, drive, self._nominal.table, k, self._limit)
         slots = self._rows if rows is None else rows
+        k = np.broadcast_to(k, slots.shape)
         st = self._stack
         servo = self._nominal.table  # the servo is not randomized: its data are the nominal's
         fast, drive_eff, held = plant.fast_periods(x, drive, servo, self._limit)
