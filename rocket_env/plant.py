@@ -606,8 +606,48 @@ def period_pieces(
     """``(h, a, piece_phi, piece_gamma)`` of control period ``k``'s pieces, bit for bit those
     of :func:`step_table`'s table of the flight (for :func:`integrate_pieces`)."""
     _, h, a, b = _layout(params, profile, period, substeps, np.array([k]))
-    maps = _rk4_maps(a, b, h)
-    return h, a, maps[:, :N_STATES, :N_STATES], maps[:, :N_STATES, N_STATES:]
+    piece_phi = np.zeros((len(h), N_STATES, N_STATES))
+    piece_gamma = np.zeros((len(h), N_STATES, 2))
+    for states, inputs, maps in _block_maps(a, b, h):
+        m = len(states)
+        piece_phi[:, states[:, None], states] = maps[:, :m, :m]
+        piece_gamma[:, states[:, None], inputs] = maps[:, :m, m:]
+    return h, a, piece_phi, piece_gamma
+
+
+_CHANNELS = (np.arange(0, 4), np.arange(4, 9))  # roll's states (driven by e_r), pitch's (e_p)
+
+
+def _block_maps(
+    a: np.ndarray, b: np.ndarray, h: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The pieces' RK4 maps (:func:`_rk4_maps`) channel by channel: ``(states, inputs,
+    maps)`` per block of the plant that does not couple to the others.
+
+    Roll and pitch do not couple (``system_matrices``), so each channel's map is that of its
+    own 4 (5) states and one drive: a quarter of the arithmetic of the whole plant's, the same
+    numbers (the whole map's other entries are exactly zero). Should ``A`` or ``B`` ever couple
+    the channels, the whole plant is one block.
+    """
+    roll, pitch = _CHANNELS
+    coupled = (
+        np.any(a[..., roll[:, None], pitch])
+        or np.any(a[..., pitch[:, None], roll])
+        or np.any(b[roll, 1])
+        or np.any(b[pitch, 0])
+    )
+    blocks = (
+        [(np.arange(N_STATES), np.arange(2))]
+        if coupled
+        else [
+            (roll, np.array([0])),
+            (pitch, np.array([1])),
+        ]
+    )
+    return [
+        (states, inputs, _rk4_maps(a[..., states[:, None], states], b[np.ix_(states, inputs)], h))
+        for states, inputs in blocks
+    ]
 
 
 def step_table(
@@ -616,21 +656,31 @@ def step_table(
     """Tabulate the integration of ``n_periods`` control periods of length ``period`` (s)."""
     first, h, a, b = _layout(params, profile, period, substeps, np.arange(n_periods))
     counts = np.diff(first)
-    maps = _rk4_maps(a, b, h)
-    # Compose each period's pieces: the periods of `substeps` equal pieces all at once (a
-    # stack of the same matrix products), the split ones one by one.
-    composed = np.empty((n_periods, N_STATES + 2, N_STATES + 2))
     uniform = counts == substeps
-    starts = first[:-1][uniform]
-    m = maps[starts]
-    for j in range(1, substeps):
-        m = maps[starts + j] @ m
-    composed[uniform] = m
-    for k in np.flatnonzero(~uniform):
-        m = maps[first[k]]
-        for j in range(first[k] + 1, first[k + 1]):
-            m = maps[j] @ m
-        composed[k] = m
+    piece_phi = np.zeros((len(h), N_STATES, N_STATES))
+    piece_gamma = np.zeros((len(h), N_STATES, 2))
+    phi = np.zeros((n_periods, N_STATES, N_STATES))
+    gamma = np.zeros((n_periods, N_STATES, 2))
+    for states, inputs, maps in _block_maps(a, b, h):
+        m = len(states)
+        rows = states[:, None]
+        piece_phi[:, rows, states] = maps[:, :m, :m]
+        piece_gamma[:, rows, inputs] = maps[:, :m, m:]
+        # Compose each period's pieces: the periods of `substeps` equal pieces all at once (a
+        # stack of the same matrix products), the split ones one by one.
+        composed = np.empty((n_periods, *maps.shape[1:]))
+        starts = first[:-1][uniform]
+        acc = maps[starts]
+        for j in range(1, substeps):
+            acc = maps[starts + j] @ acc
+        composed[uniform] = acc
+        for k in np.flatnonzero(~uniform):
+            acc = maps[first[k]]
+            for j in range(first[k] + 1, first[k + 1]):
+                acc = maps[j] @ acc
+            composed[k] = acc
+        phi[:, rows, states] = composed[:, :m, :m]
+        gamma[:, rows, inputs] = composed[:, :m, m:]
     # One servo's own map over j equal substeps (its rows of A do not vary in time).
     hs = period / substeps
     servo_a = a[0, 0][np.ix_([0, 1], [0, 1])]
@@ -651,11 +701,11 @@ def step_table(
     return StepTable(
         h=h,
         a=a,
-        piece_phi=maps[:, :N_STATES, :N_STATES].copy(),
-        piece_gamma=maps[:, :N_STATES, N_STATES:].copy(),
+        piece_phi=piece_phi,
+        piece_gamma=piece_gamma,
         first=first,
-        phi=composed[:, :N_STATES, :N_STATES].copy(),
-        gamma=composed[:, :N_STATES, N_STATES:].copy(),
+        phi=phi,
+        gamma=gamma,
         uniform=uniform,
         servo=servo,
         servo_accel_bound=hs * hs / 8.0,
@@ -672,9 +722,9 @@ def _flap_clear(d: float, r: float, e: float, table: StepTable, limit_rad: float
     The servo's deflection and rate at every substep end come from ``table.servo``; between
     those ends the deflection can stray at most ``h^2/8 max|delta''|`` further. ``|delta''|`` is
     bounded by ``|e_a| + c1 max|ddelta| + c0 limit`` at the substep ends; it varies within a
-    substep, so the margin takes ``STOP_MARGIN_FACTOR`` times that bound. The peak and the rate
-    are first bounded cheaply from ``table.servo_peak`` (no array work); only when that bound
-    is not enough are the substep ends computed.
+    substep, so the margin takes ``STOP_MARGIN_FACTOR`` times that bound. The test is first made
+    with the cheap bound ``table.servo_clear`` (no array work); only when that is not enough
+    are the substep ends computed.
     """
     if abs(d) >= limit_rad:
         return False

@@ -34,12 +34,14 @@ env keeps no trajectories, so its infos have no ``metrics``: score flights with
 ``baselines.rollout.evaluate_flights``. With ``randomize`` on, a reset's info also holds
 ``velocity_scale`` and ``params`` (the changed fields per env, an object array of dicts).
 
-**Memory.** Without ``randomize`` all envs share one table of the flight (about 3 MB, once);
-each env then costs a few hundred bytes (state, step counter, filter memory) plus the step's
-temporary arrays, about 1.5 kB at 65,536 envs (``rocket-attitude perf`` measures it). With
-``randomize`` each env holds its own rocket's composed maps and tabulated commands (about
-125 kB per env for a 150-step flight); a state that meets a stop then has its period's pieces
-rebuilt for it (bit for bit those of the single env's table).
+**Memory.** Without ``randomize`` all envs share one table of the flight (about 4.4 MB,
+once: the composed maps, the pieces' matrices and maps); each env then costs its state, step
+counter and filter memory plus its share of a step's temporary arrays, under 1 kB per env at
+65,536 envs (``rocket-attitude perf`` measures it; ``docs/performance.md``). With
+``randomize`` (or one rocket per env, ``params=[...]``) each env holds its own rocket's
+composed maps and tabulated commands, about 140 kB per env for a 150-step flight, and tabulating
+a rocket at a reset takes about 25 ms (the profile's integration and the period maps); a state
+that meets a stop then has its period's pieces rebuilt for it (bit for bit the single env's).
 
 Examples
 --------
