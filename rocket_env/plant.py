@@ -313,6 +313,9 @@ def piece_step(
     integrated again, split; otherwise :func:`rk4_step` integrates the piece. ``a`` is the
     piece's ``(3, 9, 9)`` stage matrices (one state, or a batch sharing the piece).
     """
+    stages = (a[0], a[1], a[2])
+    if x.ndim == 1:
+        return _piece_step_one(x, drive, stages, phi, gamma, h, limit_rad)
     held = held_at_stop(x, drive, a[0], limit_rad)
     if held is None:
         x_new = x @ phi.T + drive @ gamma.T
@@ -326,7 +329,7 @@ def piece_step(
         for j, i in enumerate(FLAPS):
             x_new[..., i] = np.where(held[..., j], x[..., i], x_new[..., i])
             x_new[..., i + 1] = np.where(held[..., j], 0.0, x_new[..., i + 1])
-    return _stop_split(x, x_new, drive, (a[0], a[1], a[2]), h, limit_rad)
+    return _stop_split(x, x_new, drive, stages, h, limit_rad)
 
 
 def _a_at(stages: tuple[np.ndarray, np.ndarray, np.ndarray], tau: float | np.ndarray) -> np.ndarray:
@@ -348,6 +351,40 @@ def _stop_flaps(x: np.ndarray, limit_rad: float) -> np.ndarray:
             if side * x[i + 1] > 0.0:
                 x[i + 1] = 0.0
     return x
+
+
+def _piece_step_one(
+    x: np.ndarray,
+    drive: np.ndarray,
+    stages: tuple[np.ndarray, np.ndarray, np.ndarray],
+    phi: np.ndarray,
+    gamma: np.ndarray,
+    h: float,
+    limit_rad: float,
+) -> np.ndarray:
+    """:func:`piece_step` for one state, its decisions taken on floats: the same decisions as
+    :func:`held_at_stop` and :func:`_held_still` make on arrays."""
+    d0, r0, _, _, d1, r1, _, _, _ = x.tolist()
+    e0, e1 = drive.tolist()
+    held, eff = [False, False], [e0, e1]
+    if abs(d0) >= limit_rad or abs(d1) >= limit_rad:
+        a0 = stages[0]
+        c0, c1 = -float(a0[1, 0]), -float(a0[1, 1])
+        for j, (d, r, e) in enumerate(((d0, r0, e0), (d1, r1, e1))):
+            if abs(d) < limit_rad:
+                continue
+            side = math.copysign(1.0, d)
+            if side * r >= 0.0 and side * (-c0 * d + -c1 * r + e) >= 0.0:
+                if r != 0.0 or abs(d) != limit_rad:  # held, but not still: integrate it
+                    return rk4_step(x, drive, *stages, h, limit_rad)
+                held[j], eff[j] = True, c0 * d
+    x_new: np.ndarray = phi @ x + gamma @ (np.array(eff) if held[0] or held[1] else drive)
+    for j, i in enumerate(FLAPS):
+        if held[j]:
+            x_new[i], x_new[i + 1] = x[i], 0.0
+    if abs(x_new[0]) <= limit_rad and abs(x_new[4]) <= limit_rad:
+        return x_new
+    return _split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, limit_rad, 0)
 
 
 def _hermite(tau: Any, d0: Any, m0: Any, d1: Any, m1: Any) -> Any:
