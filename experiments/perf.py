@@ -10,7 +10,8 @@ holds on a shared, noisy machine where the absolute numbers do not:
   against Gymnasium's ``CartPoleVectorEnv`` at the same ``num_envs``;
 - with ``--full``: the vector env's cost from 1 to 65,536 envs, the single env's cost against
   the episode length (a ``TimeLimit`` cut, so resets and end-of-flight metrics weigh more),
-  and the share of the env in the wall time of PPO training on ``agents.vecenv.RocketVecEnv``.
+  the share of the env in the wall time of PPO training on ``agents.vecenv.RocketVecEnv``,
+  and the time to evaluate the classical controllers on 1,000 randomized flights.
 
 Every measurement steps a fixed mid-range action (0.3: away from the flap stops in flap mode,
 gain 13 in gain mode), resetting at episode ends, for a fixed wall time, and keeps the best of
@@ -32,7 +33,14 @@ import numpy as np
 
 import rocket_env  # noqa: F401  (registers RocketAttitude-v0)
 
-__all__ = ["measure", "measure_vector", "memory_per_env", "perf_table", "ppo_env_share"]
+__all__ = [
+    "evaluation_seconds",
+    "measure",
+    "measure_vector",
+    "memory_per_env",
+    "perf_table",
+    "ppo_env_share",
+]
 
 ROCKET = "RocketAttitude-v0"
 CARTPOLE = "CartPole-v1"
@@ -226,6 +234,23 @@ def ppo_env_share(num_envs: int = 16, total_steps: int = 32_768) -> tuple[float,
     return env.seconds / wall, wall
 
 
+def evaluation_seconds(n: int = 1000) -> dict[str, float]:
+    """Wall time (s) of ``baselines.rollout.evaluate_flights`` flying each classical controller
+    (the thesis's Table 7.2 schedule, PID, LQR) on the first ``n`` evaluation flights."""
+    from baselines.registry import make_controller
+    from baselines.rollout import evaluate_flights
+    from rocket_env import evaluation_flights
+
+    flights = evaluation_flights(n)
+    out = {}
+    for name in ("thesis-7.2", "pid", "lqr"):
+        policy = make_controller(name)
+        start = time.perf_counter()
+        evaluate_flights(policy, flights)
+        out[name] = time.perf_counter() - start
+    return out
+
+
 def _print(title: str, rows: Sequence[Row], ratio: str) -> None:
     print(title)
     print(f"{'env':<20} {'mode':<9} {'num_envs':>8} {'steps/s':>13} {ratio:>10} {'B/env':>10}")
@@ -268,6 +293,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         share, wall = ppo_env_share()
         print(f"PPO on RocketVecEnv(16), 32,768 steps: {wall:.1f} s, env share {share:.1%}")
+        times = evaluation_seconds()
+        print(
+            "evaluate_flights on 1,000 randomized flights (s): "
+            + ", ".join(f"{name} {t:.1f}" for name, t in times.items())
+        )
     return 0
 
 
