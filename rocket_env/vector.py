@@ -40,7 +40,7 @@ counter and filter memory plus its share of a step's temporary arrays, under 1 k
 65,536 envs (``rocket-attitude perf`` measures it; ``docs/performance.md``). With
 ``randomize`` (or one rocket per env, ``params=[...]``) each env holds its own rocket's
 composed maps and tabulated commands, about 140 kB per env for a 150-step flight, and tabulating
-a rocket at a reset takes about 25 ms (the profile's integration and the period maps); a state
+a rocket at a reset takes 6 to 10 ms (the profile's integration and the period maps); a state
 that meets a stop then has its period's pieces rebuilt for it (bit for bit the single env's).
 
 Examples
