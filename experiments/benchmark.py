@@ -6,9 +6,12 @@
    time on the machine's two cores; each run keeps its model, config and TensorBoard logs under
    ``DIR/agents/``, and a rerun resumes what is there;
 2. flies every controller on every flight: both plans (Table 3.1 stepped, Table 7.1 ramped),
-   the nominal flight and a fixed, seeded set of randomized flights
-   (:func:`rocket_env.randomization.evaluation_flights`). The classical controllers are
-   designed for the nominal rocket and flown on every flight, as a real one would be;
+   the nominal flight, a fixed, seeded set of randomized flights
+   (:func:`rocket_env.randomization.evaluation_flights`) and the fault flights, the nominal
+   rocket with each named actuator fault of :data:`rocket_env.disturbances.FAULTS` (a stuck
+   roll flap, a weak pitch flap, a slow pitch servo, each from burnout). The classical
+   controllers are designed for the nominal rocket and flown on every flight, as a real one
+   would be, so robustness is a column of the report: nominal, randomized, fault;
 3. writes ``results.json`` (every episode's metrics and the summaries), ``results.md`` (the
    tables) and figures: all controllers on the nominal ramped flight, in the style of the
    thesis's Figs. 6.4 and 6.6, and each metric's mean with its 95 % interval.
@@ -58,27 +61,43 @@ METRICS = (
 
 @dataclass(frozen=True)
 class Budget:
-    """How much the benchmark trains and how many flights it flies."""
+    """How much the benchmark trains and how many flights it flies.
+
+    ``timesteps`` holds each agent's training budget in env steps, keyed by algorithm
+    (``"ppo"``) or, for one action mode only, by algorithm and mode (``"ppo-flap"``), which
+    takes precedence: :meth:`timesteps_of`.
+    """
 
     name: str
     seeds: int  # training seeds per agent
     randomized_flights: int  # per plan, besides the nominal flight
     agents: tuple[tuple[str, str], ...]  # (algorithm, action mode)
-    timesteps: Mapping[str, int] = field(default_factory=dict)  # per algorithm
+    timesteps: Mapping[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.seeds < 1 or self.randomized_flights < 0:
             raise ValueError(f"budget {self.name}: seeds >= 1 and randomized_flights >= 0")
-        missing = {algo for algo, _ in self.agents} - set(self.timesteps)
+        missing = [
+            f"{algo}-{mode}"
+            for algo, mode in self.agents
+            if f"{algo}-{mode}" not in self.timesteps and algo not in self.timesteps
+        ]
         if missing:
-            raise ValueError(f"budget {self.name}: no timesteps for {sorted(missing)}")
+            raise ValueError(f"budget {self.name}: no timesteps for {missing}")
+
+    def timesteps_of(self, algo: str, mode: str) -> int:
+        """The training budget (env steps) of agent ``algo`` in action mode ``mode``."""
+        return self.timesteps.get(f"{algo}-{mode}", self.timesteps.get(algo, 0))
 
 
 _FOUR = (("ppo", "gain"), ("ppo", "flap"), ("sac", "gain"), ("sac", "flap"))
 BUDGETS: dict[str, Budget] = {
     "test": Budget("test", 1, 1, (("ppo", "gain"), ("sac", "flap")), {"ppo": 1500, "sac": 1600}),
     "quick": Budget("quick", 1, 4, _FOUR, {"ppo": 30_000, "sac": 6_000}),
-    "standard": Budget("standard", 3, 8, _FOUR, {"ppo": 150_000, "sac": 20_000}),
+    # PPO-flap needs about 500k steps to beat thesis-7.2 (docs/benchmark.md, "What it took").
+    "standard": Budget(
+        "standard", 3, 8, _FOUR, {"ppo": 150_000, "ppo-flap": 600_000, "sac": 20_000}
+    ),
     "full": Budget(
         "full",
         5,
@@ -95,7 +114,7 @@ class Episode:
 
     controller: str
     plan: str
-    flight: str  # "nominal" or "randomized-<i>"
+    flight: str  # "nominal", "randomized-<i>" or "fault-<scenario>"
     seed: int | None  # training seed of an agent, None for a classical controller
     metrics: dict[str, dict[str, Any]]  # window name -> WindowMetrics.as_dict()
 
@@ -139,7 +158,7 @@ def train_agents(budget: Budget, out: Path, workers: int = 2) -> list[dict[str, 
             algo,
             mode,
             seed,
-            budget.timesteps[algo],
+            budget.timesteps_of(algo, mode),
             str(out / "agents" / f"{algo}-{mode}-seed{seed}"),
             False,
         )
@@ -155,22 +174,38 @@ def train_agents(budget: Budget, out: Path, workers: int = 2) -> list[dict[str, 
 # --- flying -------------------------------------------------------------------------------
 
 
-def flights(budget: Budget) -> list[tuple[str, RocketParams]]:
-    """The nominal flight and the budget's randomized flights, named."""
+FLIGHT_SETS = ("nominal", "randomized", "fault")
+
+
+def flight_set(flight: str) -> str:
+    """The set an episode's flight belongs to: ``"nominal"``, ``"randomized"`` or ``"fault"``."""
+    return flight.split("-", 1)[0]
+
+
+def flights(budget: Budget) -> list[tuple[str, RocketParams, str | None]]:
+    """The nominal flight, the budget's randomized flights and the fault flights (the nominal
+    rocket with each named fault), as ``(name, params, fault)``."""
+    from rocket_env.disturbances import FAULTS
     from rocket_env.randomization import evaluation_flights
 
-    out = [("nominal", RocketParams())]
+    nominal = RocketParams()
+    out: list[tuple[str, RocketParams, str | None]] = [("nominal", nominal, None)]
     out += [
-        (f"randomized-{i}", p)
+        (f"randomized-{i}", p, None)
         for i, p in enumerate(evaluation_flights(budget.randomized_flights, seed=0))
     ]
+    out += [(f"fault-{name}", nominal, name) for name in FAULTS]
     return out
 
 
 def _fly(
-    policy: Any, mode: str, plan: str, params: RocketParams
+    policy: Any,
+    env_kwargs: Mapping[str, Any],
+    plan: str,
+    params: RocketParams,
+    fault: str | None = None,
 ) -> tuple[Trajectory, dict[str, Any]]:
-    env = gym.make("RocketAttitude-v0", action_mode=mode, flight_plan=plan, params=params)
+    env = gym.make("RocketAttitude-v0", **env_kwargs, flight_plan=plan, params=params, fault=fault)
     traj, metrics, _ = run_episode(env, policy, seed=0)
     return traj, {name: m.as_dict() for name, m in metrics.items()}
 
@@ -183,23 +218,28 @@ def fly_all(
     Returns the episodes and, for the figure, each controller's nominal ramped trajectory
     (seed 0 for agents).
     """
-    from agents.evaluate import ModelPolicy, load_model
+    from agents.evaluate import ModelPolicy, load_model, model_env_config
 
     episodes: list[Episode] = []
     nominal: dict[str, Trajectory] = {}
     set_of_flights = flights(budget)
-    controllers: list[tuple[str, int | None, Any, str]] = [
-        (name, None, make_controller(name), CONTROLLERS[name].action_mode) for name in CLASSICAL
+    # Each controller with the env options it flies: an agent's are those it trained with
+    # (its observation, e.g. ``error_integral``), the classical ones' the env's defaults.
+    controllers: list[tuple[str, int | None, Any, dict[str, Any]]] = [
+        (name, None, make_controller(name), {"action_mode": CONTROLLERS[name].action_mode})
+        for name in CLASSICAL
     ]
     for run in runs:
         model = load_model(Path(run["run_dir"]) / "model.zip", action_mode=run["mode"])
+        env_kwargs = model_env_config(model).make_kwargs()
+        del env_kwargs["flight_plan"]
         controllers.append(
-            (_agent_name(run["algo"], run["mode"]), run["seed"], ModelPolicy(model), run["mode"])
+            (_agent_name(run["algo"], run["mode"]), run["seed"], ModelPolicy(model), env_kwargs)
         )
-    for name, seed, policy, mode in controllers:
+    for name, seed, policy, env_kwargs in controllers:
         for plan in PLANS:
-            for flight, params in set_of_flights:
-                traj, metrics = _fly(policy, mode, plan, params)
+            for flight, params, fault in set_of_flights:
+                traj, metrics = _fly(policy, env_kwargs, plan, params, fault)
                 episodes.append(Episode(name, plan, flight, seed, metrics))
                 if plan == "ramped" and flight == "nominal" and seed in (None, 0):
                     nominal[name] = traj
@@ -225,7 +265,7 @@ def summarize(episodes: Sequence[Episode]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     groups: dict[tuple[str, str, str], list[Episode]] = {}
     for e in episodes:
-        kind = "nominal" if e.flight == "nominal" else "randomized"
+        kind = flight_set(e.flight)
         groups.setdefault((e.controller, e.plan, kind), []).append(e)
     for (controller, plan, kind), eps in groups.items():
         windows: dict[str, Any] = {}
@@ -301,8 +341,8 @@ def results_markdown(
     """The tables of ``results.md``."""
     lines = [f"# Benchmark results ({budget.name} budget)", ""]
     for plan in PLANS:
-        for kind in ("nominal", "randomized"):
-            lines += [f"## {plan} plan, {kind} flight{'s' if kind == 'randomized' else ''}", ""]
+        for kind in FLIGHT_SETS:
+            lines += [f"## {plan} plan, {kind} flight{'' if kind == 'nominal' else 's'}", ""]
             head = ["controller"]
             for w in THESIS_WINDOWS:
                 head += [
@@ -376,7 +416,7 @@ def _figures(nominal: Mapping[str, Trajectory], summary: Mapping[str, Any], out:
         axs = fig.subplots(1, len(THESIS_WINDOWS))
         names = list(summary)
         for ax, w in zip(axs, THESIS_WINDOWS, strict=True):
-            for offset, kind in ((-0.2, "nominal"), (0.2, "randomized")):
+            for offset, kind in zip((-0.25, 0.0, 0.25), FLIGHT_SETS, strict=True):
                 means, halves = [], []
                 for name in names:
                     e = summary[name].get("ramped", {}).get(kind, {}).get(w.name)

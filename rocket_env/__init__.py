@@ -7,6 +7,7 @@ Importing the package registers ``RocketAttitude-v0``::
 
     env = gym.make("RocketAttitude-v0")
     env = gym.make("RocketAttitude-v0", randomize=True)  # a new rocket at each reset
+    env = gym.make("RocketAttitude-v0", disturbances={"gust_deg": 2.0}, fault="weak-pitch-flap")
     envs = gym.make_vec("RocketAttitude-v0", num_envs=1024, vectorization_mode="vector_entry_point")
 
 The package never imports torch or stable-baselines3.
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
+from rocket_env.disturbances import FAULTS, Disturbances, Fault
 from rocket_env.env import CONTROL_PERIOD_S, RewardWeights, RocketAttitudeEnv
 from rocket_env.lead import PITCH_LEAD, ROLL_LEAD, Lead, LeadFilter
 from rocket_env.params import RocketParams
@@ -26,11 +28,14 @@ from rocket_env.randomization import RandomizationConfig, evaluation_flights
 
 __all__ = [
     "CONTROL_PERIOD_S",
+    "FAULTS",
     "PITCH_LEAD",
     "RAMPED",
     "ROLL_LEAD",
     "STEPPED",
     "airframe_models",
+    "Disturbances",
+    "Fault",
     "FlightPlan",
     "FlightProfile",
     "Lead",

@@ -14,6 +14,14 @@ from gymnasium import spaces
 
 from rocket_env import metrics as _metrics
 from rocket_env import plant
+from rocket_env.disturbances import (
+    Disturbances,
+    Fault,
+    get_disturbances,
+    get_fault,
+    gust_averages,
+    turbulence_model,
+)
 from rocket_env.lead import LeadFilter
 from rocket_env.params import RocketParams, field_names
 from rocket_env.plans import FlightPlan, get_plan
@@ -24,6 +32,7 @@ CONTROL_PERIOD_S = 0.1  # "the refresh rate of the equipment" (thesis §6)
 MAX_GAIN = 20.0  # the thesis's cap on K_R, K_P (§6)
 OBS_BOUND = 100.0  # observations are clipped to +-100 scale units
 REWARD_ERROR_CAP = 5.0  # a lost channel costs at most 5 maneuver sizes a step
+SETTLING_BAND = 0.05  # DESIGN §6: settled within 5 % of the maneuver's size
 # Fixed observation scales, so that a policy sees the same units whatever the plan.
 OBS_SCALES = {
     "roll_error": math.radians(90.0),
@@ -45,6 +54,9 @@ OBS_NAMES = (
     "time",
     "qbar",
 )
+# Appended with ``error_integral=True``: the time integrals of the two errors, each in its
+# error's scale times one second.
+INTEGRAL_OBS_NAMES = ("roll_error_integral", "pitch_error_integral")
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,11 +83,21 @@ class FlightTables:
     info_table: np.ndarray  # (n + 1, 6) the info's state-free values (INFO_KEYS[:4], commands)
 
 
-def flight_tables(params: RocketParams, plan: FlightPlan, substeps: int) -> FlightTables:
-    """Integrate the profile of ``params`` and tabulate everything a step reads."""
+def flight_tables(
+    params: RocketParams, plan: FlightPlan, substeps: int, *, disturbance_inputs: bool = False
+) -> FlightTables:
+    """Integrate the profile of ``params`` and tabulate everything a step reads
+    (``disturbance_inputs``: the step table's disturbance columns too, ``plant.step_table``)."""
     profile = FlightProfile.cached(params)
     n_steps = max(1, math.floor(profile.apogee_time_s / CONTROL_PERIOD_S + 1e-9))
-    table = plant.step_table(params, profile, CONTROL_PERIOD_S, n_steps, substeps)
+    table = plant.step_table(
+        params,
+        profile,
+        CONTROL_PERIOD_S,
+        n_steps,
+        substeps,
+        disturbance_inputs=disturbance_inputs,
+    )
     t_ctrl = np.arange(n_steps + 1) * CONTROL_PERIOD_S
     roll_cmd, pitch_cmd = plan.commands(t_ctrl)
     cmd = np.radians(np.stack([roll_cmd, pitch_cmd], axis=-1))
@@ -117,10 +139,17 @@ def observation_matrix(limit_rad: float) -> np.ndarray:
     return m
 
 
-def observe(x: np.ndarray, offset: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+def observe(
+    x: np.ndarray, offset: np.ndarray, matrix: np.ndarray, integral: np.ndarray | None = None
+) -> np.ndarray:
     """The observation(s) of state(s) ``x`` (``(9,)`` or ``(n, 9)``), float32, clipped to
-    ``±OBS_BOUND``; ``offset`` is ``FlightTables.obs_offset`` at the step(s) ``k``."""
-    obs = (x @ matrix + offset).astype(np.float32)
+    ``±OBS_BOUND``; ``offset`` is ``FlightTables.obs_offset`` at the step(s) ``k``. With
+    ``error_integral`` the errors' integrals (``(2,)`` or ``(n, 2)``, :func:`integral_increment`)
+    follow as the last two entries."""
+    values = x @ matrix + offset
+    if integral is not None:
+        values = np.concatenate([values, integral], axis=-1)
+    obs = values.astype(np.float32)
     np.minimum(obs, OBS_BOUND, out=obs)
     return np.maximum(obs, -OBS_BOUND, out=obs)
 
@@ -155,6 +184,16 @@ def tracking_error(x: np.ndarray, cmd: np.ndarray) -> np.ndarray:
     return cmd - x[..., (plant.ROLL, plant.PITCH)]
 
 
+_INTEGRAL_SCALE = CONTROL_PERIOD_S / np.array([OBS_SCALES["roll_error"], OBS_SCALES["pitch_error"]])
+
+
+def integral_increment(error: np.ndarray) -> np.ndarray:
+    """One control period's share of the ``error_integral`` observations, ``T e / S`` (see
+    ``## Observation Space``), from the errors ``e`` (rad, ``(2,)`` or ``(n, 2)``)."""
+    increment: np.ndarray = error * _INTEGRAL_SCALE
+    return increment
+
+
 def step_reward(
     roll_error: Any,
     pitch_error: Any,
@@ -170,10 +209,16 @@ def step_reward(
     The same arithmetic on floats (the single env, ``minimum=min``) or on arrays of a batch
     (the vector env, ``minimum=np.minimum``).
     """
-    roll = minimum(abs(roll_error) * scale[0], REWARD_ERROR_CAP)
-    pitch = minimum(abs(pitch_error) * scale[1], REWARD_ERROR_CAP)
+    roll_rel = abs(roll_error) * scale[0]
+    pitch_rel = abs(pitch_error) * scale[1]
+    roll = minimum(roll_rel, REWARD_ERROR_CAP)
+    pitch = minimum(pitch_rel, REWARD_ERROR_CAP)
     effort = 0.5 * (roll_flap * roll_flap + pitch_flap * pitch_flap)
-    return -(weights.roll * roll + weights.pitch * pitch) - weights.effort * effort
+    reward = -(weights.roll * roll + weights.pitch * pitch) - weights.effort * effort
+    if weights.band:  # 1 per channel inside the settling band (a bool times 1.0)
+        inside = (roll_rel < SETTLING_BAND) * 1.0 + (pitch_rel < SETTLING_BAND) * 1.0
+        reward = reward + weights.band * 0.5 * inside
+    return reward
 
 
 INFO_KEYS = (
@@ -250,11 +295,16 @@ def window_metrics(
 
 @dataclass(frozen=True)
 class RewardWeights:
-    """Weights of the reward's terms (see the env's ``## Rewards``); all must be >= 0."""
+    """Weights of the reward's terms (see the env's ``## Rewards``); all must be >= 0.
+
+    ``band`` (default 0, off) pays, per channel, for an error inside DESIGN §6's settling
+    band (5 % of the maneuver's size): a reward for settling, the benchmark's own measure.
+    """
 
     roll: float = 1.0
     pitch: float = 1.0
     effort: float = 0.05
+    band: float = 0.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -313,17 +363,26 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     | 8 | flight time | 15 s |
     | 9 | dynamic pressure | 350 lbf/ft² |
 
+    With ``error_integral=True`` the observation is ``(12,)``: two more entries, the time
+    integrals of the errors since ignition, ``I_k = 0.1 s · Σ_{j=1..k} e_j`` (the error at
+    the end of each step), each divided by its error's scale times 1 s (10 = a 1-scale error
+    held for 10 s). They give a memoryless policy the integral action that removes the
+    steady-state error: the pitch channel needs a trim flap that changes along the flight.
+
     ## Rewards
 
     Each step, with the angles and commands at the step's end and ``lim`` the flap limit:
 
     ``r = −w_roll min(|e_roll| / S_roll, 5) − w_pitch min(|e_pitch| / S_pitch, 5)
-    − w_effort ((δ_roll/lim)² + (δ_pitch/lim)²) / 2``
+    − w_effort ((δ_roll/lim)² + (δ_pitch/lim)²) / 2
+    + w_band (1[|e_roll| < 0.05 S_roll] + 1[|e_pitch| < 0.05 S_pitch]) / 2``
 
     ``S_roll, S_pitch`` are the plan's maneuver sizes (largest |command|, 90° and 10° for the
     thesis plans). The cap at 5 keeps a lost (diverging) channel from swamping the returns: the
     pitch channel is statically unstable, so a bad policy's pitch error grows without bound.
-    Weights ``RewardWeights(roll=1, pitch=1, effort=0.05)`` by default.
+    Weights ``RewardWeights(roll=1, pitch=1, effort=0.05, band=0)`` by default. The band term
+    (off by default) rewards being inside DESIGN §6's settling band, the benchmark's measure of
+    settling; the learning agents' default configs turn it on (``agents.config``).
 
     ## Starting State
 
@@ -350,6 +409,44 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     holds ``params`` (the drawn fields that differ from ``params``, by name) and
     ``velocity_scale`` (``s``). ``rocket_env.randomization.evaluation_flights(n, seed)`` is
     the benchmark's fixed set of such rockets; fly one with ``params=p``.
+
+    ## Disturbances and faults
+
+    All off by default; with them off the env is bit for bit the env without them.
+    ``disturbances`` takes a ``Disturbances`` or a mapping of its fields
+    (``rocket_env.disturbances`` gives each model in full):
+
+    | option | default | unit | meaning |
+    |---|---|---|---|
+    | ``gust_deg`` | 0 | deg | 1-cosine gust, peak wind angle of attack (range ±10) |
+    | ``gust_start_s``, ``gust_duration_s`` | 5, 1 | s | its start and length |
+    | ``turbulence_deg`` | 0 | deg | Dryden-like (first-order) turbulence, rms angle (0-5) |
+    | ``turbulence_time_s`` | 0.5 | s | its correlation time |
+    | ``roll_misalignment_deg`` | 0 | deg | fin misalignment, an extra roll-flap angle (±2) |
+    | ``gyro_bias_roll_dps``, ``gyro_bias_pitch_dps`` | 0 | deg/s | gyro biases (±10) |
+    | ``gyro_noise_dps`` | 0 | deg/s | gyro rate noise, per 0.1 s sample (0-10) |
+    | ``delay_steps`` | 0 | steps | measurement delay (0-10 control periods) |
+    | ``servo_rate_limit_dps`` | 0 (none) | deg/s | flap rate limit |
+    | ``servo_deadband_deg`` | 0 | deg | servo command deadband (0-5) |
+    | ``fin_mixing`` | ``False`` | | four fins carry pitch ± roll: ``|pitch| + |roll| <= limit`` |
+
+    The wind acts on the angle of attack the aerodynamics see, held over each control period
+    at its average. The gyros' angles are integrals of their measured rates, so a bias drifts
+    them; observations (the error integrals too) and the gain-mode loop see the measured,
+    delayed values, the reward, the metrics and ``info`` the true ones. Fin mixing allocates
+    the commands with pitch priority.
+
+    ``fault`` takes a name, a ``Fault(kind, channel, onset_s, factor)`` or a mapping of its
+    fields; it acts from the first control instant at or after ``onset_s``:
+
+    | name | kind | effect |
+    |---|---|---|
+    | ``"stuck-roll-flap"`` | ``"stuck"`` | roll flap frozen at its angle at burnout (3.17 s) |
+    | ``"weak-pitch-flap"`` | ``"weak"`` | pitch flap at half its effectiveness from burnout |
+    | ``"slow-pitch-servo"`` | ``"slow"`` | pitch servo at half its natural frequency from burnout |
+
+    A random disturbance (turbulence, gyro noise) is drawn at ``reset`` through
+    ``self.np_random``: ``reset(seed=s)`` flies the same flight in any process.
 
     ## Episode End
 
@@ -378,8 +475,12 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``reward_weights`` | ``RewardWeights()`` | or a mapping of its fields |
     | ``substeps`` | 10 | RK4 steps per 0.1 s control period |
     | ``randomize`` | ``False`` | a new rocket each reset: ``True``, a ``RandomizationConfig`` |
+    | ``error_integral`` | ``False`` | append the errors' integrals to the observation (above) |
+    | ``disturbances`` | ``None`` | a ``Disturbances`` or a mapping (see its section) |
+    | ``fault`` | ``None`` | a fault's name, a ``Fault`` or a mapping (same section) |
 
-    ``randomize`` also takes a mapping of ``RandomizationConfig`` fields (over its defaults).
+    ``randomize`` also takes a mapping of ``RandomizationConfig`` fields (over its defaults),
+    ``disturbances`` of ``Disturbances`` fields.
     Unknown keywords raise ``TypeError`` naming them; bad values raise ``ValueError`` naming
     the field, the value and the allowed range.
 
@@ -397,7 +498,8 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Version History
 
     * v0: the thesis rocket, both action modes, stepped and ramped plans; randomised flights
-      (``randomize``, issue 6); the native vector env (issue 5).
+      (``randomize``, issue 6); disturbances, sensor errors and actuator faults
+      (``disturbances``, ``fault``, issue 6); the native vector env (issue 5).
 
     Examples
     --------
@@ -416,6 +518,14 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     True
     >>> env.unwrapped.params.thrust_lbf == info["params"]["thrust_lbf"]
     True
+    >>> env = gym.make(
+    ...     "RocketAttitude-v0",
+    ...     disturbances={"turbulence_deg": 1.0, "gyro_noise_dps": 0.2, "delay_steps": 1},
+    ...     fault="stuck-roll-flap",
+    ... )
+    >>> obs, info = env.reset(seed=0)
+    >>> env.unwrapped.fault.onset_s
+    3.17
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -430,6 +540,9 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         reward_weights: RewardWeights | Mapping[str, float] | None = None,
         substeps: int = 10,
         randomize: bool | RandomizationConfig | Mapping[str, float] = False,
+        error_integral: bool = False,
+        disturbances: Disturbances | Mapping[str, Any] | None = None,
+        fault: str | Fault | Mapping[str, Any] | None = None,
         **overrides: Any,
     ) -> None:
         unknown = sorted(set(overrides) - set(field_names()))
@@ -443,6 +556,8 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"action_mode={action_mode!r} is not one of 'flap', 'gain'")
         if isinstance(substeps, bool) or not isinstance(substeps, int) or not 1 <= substeps <= 1000:
             raise ValueError(f"substeps={substeps!r} must be an integer in [1, 1000]")
+        if not isinstance(error_integral, bool):
+            raise ValueError(f"error_integral={error_integral!r} must be True or False")
         if params is None:
             params = RocketParams()
         elif isinstance(params, Mapping):
@@ -457,25 +572,39 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_mode = action_mode
         self.render_mode = render_mode
         self.substeps = substeps
+        self.error_integral = error_integral
+        self.obs_names = OBS_NAMES + (INTEGRAL_OBS_NAMES if error_integral else ())
+        self.disturbances: Disturbances | None = get_disturbances(disturbances)
+        self.fault: Fault | None = get_fault(fault)
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(10,), dtype=np.float32)
+        self.observation_space = spaces.Box(
+            -OBS_BOUND, OBS_BOUND, shape=(len(self.obs_names),), dtype=np.float32
+        )
+        self._integral = np.zeros(2)
         self._lead = LeadFilter(CONTROL_PERIOD_S)
         self._build_tables()
         self._k = 0
         self._x = np.zeros(plant.N_STATES)
+        self._wind: np.ndarray | None = None
+        self._meas: np.ndarray | None = None
+        self._gyro_errors = np.zeros((self.n_steps + 1, 4))
+        self._held_drive = np.zeros(2)
+        self._stuck = 0.0
 
     # --- set-up, once per parameter set ----------------------------------------------------
 
     def _build_tables(self) -> None:
         """Integrate the profile and tabulate everything the step reads."""
         p = self.params
-        self._tables = tables = flight_tables(p, self.plan, self.substeps)
+        d, fault = self.disturbances, self.fault
+        wind = d is not None and d.any_wind
+        self._tables = tables = flight_tables(p, self.plan, self.substeps, disturbance_inputs=wind)
         self.profile = tables.profile
         self.n_steps = tables.n_steps
         self._table = tables.table
         self._cmd = tables.cmd
-        self._time = tables.time
+        self._time = t_ctrl = tables.time
         self._alt = tables.alt
         self._vel = tables.vel
         self._qbar = tables.qbar
@@ -486,6 +615,128 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._info_rows = tables.info_table.tolist()  # floats: the info reads a row a step
         self._cmd_rows = tables.cmd.tolist()
         self._states = np.zeros((self.n_steps + 1, plant.N_STATES))
+        # Disturbances and faults (rocket_env.disturbances); None when off.
+        self._wind_fixed: np.ndarray | None = None  # (n_steps, 2) alpha_w, delta_b (rad)
+        if wind:
+            assert d is not None
+            self._wind_fixed = np.zeros((self.n_steps, 2))
+            if d.gust_deg:
+                self._wind_fixed[:, 0] = gust_averages(
+                    t_ctrl[:-1],
+                    CONTROL_PERIOD_S,
+                    math.radians(d.gust_deg),
+                    d.gust_start_s,
+                    d.gust_duration_s,
+                )
+            self._wind_fixed[:, 1] = math.radians(d.roll_misalignment_deg)
+        self._fault_table: plant.StepTable | None = None
+        self._fault_k = self.n_steps + 1  # the control step from which the fault acts
+        if fault is not None:
+            self._fault_k = math.ceil(fault.onset_s / CONTROL_PERIOD_S - 1e-9)
+            if fault.kind == "weak":
+                if fault.channel == "roll":
+                    changes = {"cl_delta": p.cl_delta * fault.factor}
+                else:
+                    changes = {
+                        "cm_delta": p.cm_delta * fault.factor,
+                        "cz_delta": p.cz_delta * fault.factor,
+                    }
+                faulted, speed = p.replace(**changes), None
+            else:
+                faulted, speed = p, None
+                if fault.kind == "slow":
+                    speed = (fault.factor, 1.0) if fault.channel == "roll" else (1.0, fault.factor)
+            if fault.kind != "stuck":
+                self._fault_table = plant.step_table(
+                    faulted,
+                    self.profile,
+                    CONTROL_PERIOD_S,
+                    self.n_steps,
+                    self.substeps,
+                    disturbance_inputs=wind,
+                    servo_speed=speed,
+                )
+
+    def _reset_disturbances(self) -> None:
+        """Draw this flight's turbulence and gyro noise (through ``self.np_random``, always the
+        same numbers of them) and zero the actuators' memories."""
+        d, n = self.disturbances, self.n_steps + 1
+        self._wind = None if self._wind_fixed is None else self._wind_fixed.copy()
+        self._meas = None
+        self._held_drive = np.zeros(2)
+        self._stuck = 0.0
+        if d is None:
+            return
+        turbulence, noise = np.zeros(n), np.zeros((n, 2))
+        if d.random:
+            turbulence = self.np_random.standard_normal(n)
+            noise = self.np_random.standard_normal((n, 2))
+        if d.turbulence_deg and self._wind is not None:
+            rms = math.radians(d.turbulence_deg)
+            phi, q = turbulence_model(rms, d.turbulence_time_s, CONTROL_PERIOD_S)
+            series = np.empty(n)
+            series[0] = rms * turbulence[0]  # the stationary distribution
+            for k in range(1, n):
+                series[k] = phi * series[k - 1] + math.sqrt(q) * turbulence[k]
+            self._wind[:, 0] += series[:-1]
+        if d.any_sensor:
+            bias = np.radians([d.gyro_bias_roll_dps, d.gyro_bias_pitch_dps])
+            rate_error = bias + math.radians(d.gyro_noise_dps) * noise
+            angle_error = bias * self._time[:, None]
+            angle_error[1:] += CONTROL_PERIOD_S * np.cumsum(rate_error[:-1] - bias, axis=0)
+            self._gyro_errors = np.concatenate([angle_error, rate_error], axis=1)
+            self._meas = np.zeros((n, 4))
+            self._measure(0)
+
+    def _measure(self, k: int) -> None:
+        """Record what the gyros give at step ``k``: (roll, pitch, roll rate, pitch rate)."""
+        assert self._meas is not None
+        self._meas[k] = self._x[[plant.ROLL, plant.PITCH, 3, 8]] + self._gyro_errors[k]
+
+    def _sensed(self) -> tuple[float, float, float, float]:
+        """The measured roll, pitch (rad) and their rates (rad/s) the flight computer has now:
+        the true ones without sensor options, else those measured ``delay_steps`` ago."""
+        if self._meas is None:
+            x = self._x
+            return x[plant.ROLL], x[plant.PITCH], x[3], x[8]
+        assert self.disturbances is not None
+        m = self._meas[max(self._k - self.disturbances.delay_steps, 0)]
+        return m[0], m[1], m[2], m[3]
+
+    def _measured_state(self) -> np.ndarray:
+        """The state as the flight computer knows it: the true one, its angles and rates
+        replaced by the measured ones (:meth:`_sensed`) when a sensor option is on."""
+        if self._meas is None:
+            return self._x
+        x = self._x.copy()
+        x[[plant.ROLL, plant.PITCH, 3, 8]] = self._sensed()
+        return x
+
+    def _actuate(self, drive: np.ndarray, k: int) -> np.ndarray:
+        """The drives the servos get: fin mixing, deadband and the fault applied."""
+        d, fault = self.disturbances, self.fault
+        c0 = self.params.servo_stiffness_per_s2
+        if d is not None and d.fin_mixing:  # the diamond |e_r| + |e_p| <= c0 lim, pitch first
+            pitch = float(np.clip(drive[1], -self._flap_drive, self._flap_drive))
+            room = self._flap_drive - abs(pitch)
+            drive = np.array([float(np.clip(drive[0], -room, room)), pitch])
+        if d is not None and d.servo_deadband_deg:
+            moved = np.abs(drive - self._held_drive) > c0 * math.radians(d.servo_deadband_deg)
+            self._held_drive = np.where(moved, drive, self._held_drive)
+            drive = self._held_drive.copy()
+        if fault is not None and k >= self._fault_k:
+            i = fault.index
+            drive = drive.copy()
+            if fault.kind == "stuck":
+                flap = plant.FLAPS[i]
+                if k == self._fault_k:  # frozen where it is: rate zeroed, held by c0 delta
+                    self._stuck = float(self._x[flap])
+                    self._x = self._x.copy()
+                    self._x[flap + 1] = 0.0
+                drive[i] = c0 * self._stuck
+            elif fault.kind == "slow":
+                drive[i] *= fault.factor**2  # the DC gain kept: e_a scaled as c0 is
+        return drive
 
     # --- Gymnasium API ----------------------------------------------------------------------
 
@@ -506,7 +757,9 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._k = 0
         self._x = np.zeros(plant.N_STATES)
         self._states[:] = 0.0
+        self._integral[:] = 0.0
         self._lead.reset()
+        self._reset_disturbances()
         info = self._info()
         if drawn is not None:
             info["params"] = dict(drawn.changes)
@@ -521,14 +774,19 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             raise RuntimeError("step() called after the episode ended; call reset()")
         a = check_actions(action, (2,))
         k = self._k
-        x = self._x
         if self.action_mode == "flap":
             drive = self._flap_drive * a
         else:
-            drive = gain_drive(a, self._lead.step(tracking_error(x, self._cmd[k])))
-        self._x = x = plant.advance(x, drive, self._table, k, self._limit)
+            error = tracking_error(self._measured_state(), self._cmd[k])
+            drive = gain_drive(a, self._lead.step(error))
+        if self.disturbances is None and self.fault is None:
+            self._x = x = plant.advance(self._x, drive, self._table, k, self._limit)
+        else:
+            self._x = x = self._advance_disturbed(drive, k)
         self._k = k = k + 1
         self._states[k] = x
+        if self._meas is not None:
+            self._measure(k)
         xl = x.tolist()
         lim = self._limit
         roll_cmd, pitch_cmd = self._cmd_rows[k]
@@ -541,11 +799,34 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             self.reward_weights,
             min,
         )
+        if self.error_integral:  # the flight computer integrates the error it measures
+            self._integral += integral_increment(
+                tracking_error(self._measured_state(), self._cmd[k])
+            )
         terminated = k >= self.n_steps
         info = self._info()
         if terminated:
             info["metrics"] = {name: m.as_dict() for name, m in self.flight_metrics().items()}
         return self._observation(), float(reward), terminated, False, info
+
+    def _advance_disturbed(self, drive: np.ndarray, k: int) -> np.ndarray:
+        """One control period with the disturbances and the fault (``_actuate``, then the
+        plant with the wind inputs, the fault's table and the servo rate limit)."""
+        drive = self._actuate(drive, k)
+        d, fault = self.disturbances, self.fault
+        table = self._table
+        if self._fault_table is not None and k >= self._fault_k:
+            table = self._fault_table
+        w = None if self._wind is None else self._wind[k]
+        if d is not None and d.servo_rate_limit_dps:
+            rate = math.radians(d.servo_rate_limit_dps)
+            x = plant.advance_rate_limited(self._x, drive, table, k, self._limit, rate, w)
+        else:
+            x = plant.advance(self._x, drive, table, k, self._limit, w)
+        if fault is not None and fault.kind == "stuck" and k >= self._fault_k:
+            flap = plant.FLAPS[fault.index]  # exactly where it stuck (the map's round-off off)
+            x[flap], x[flap + 1] = self._stuck, 0.0
+        return x
 
     def render(self) -> np.ndarray | None:  # type: ignore[override]
         """An RGB frame (``render_mode="rgb_array"``): the attitude and the strip charts."""
@@ -572,8 +853,13 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     # --- what the rocket knows and what a user reads -------------------------------------
 
     def _observation(self) -> np.ndarray:
-        """The one place observations leave the env (cast to float32 in :func:`observe`)."""
-        return observe(self._x, self._tables.obs_offset[self._k], self._obs_matrix)
+        """The one place observations leave the env (cast to float32 in :func:`observe`): the
+        state as measured (:meth:`_measured_state`), the error integrals if asked for."""
+        integral = self._integral if self.error_integral else None
+        k = self._k
+        return observe(
+            self._measured_state(), self._tables.obs_offset[k], self._obs_matrix, integral
+        )
 
     def _info(self) -> dict[str, Any]:
         xl = self._x.tolist()

@@ -157,3 +157,61 @@ def test_finite_from_launch_to_apogee(rail):
     assert np.all(np.isfinite(a))
     roll, pitch = transfer_functions(0.0, p)
     assert np.all(np.isfinite(pitch.den[0][0]))
+
+
+def test_period_maps_with_disturbance_inputs_are_the_rk4_pieces():
+    """step_table's composed maps, built channel by channel with each disturbance input in
+    the block of the channel it enters, against rk4_step itself piece by piece, away from the
+    stops; period 31 holds burnout (split pieces)."""
+    p = RocketParams(burn_time_s=3.175)
+    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 150, 10, disturbance_inputs=True)
+    assert table.gamma_w is not None and not table.uniform[31]
+    lim = p.flap_limit_rad
+    rng = np.random.default_rng(3)
+    for k in (0, 5, 31, 120):
+        x = rng.normal(0.0, 1e-3, plant.N_STATES)
+        drive, w = rng.normal(0.0, 1e-3, 2), rng.normal(0.0, 1e-2, 2)
+        want = x.copy()
+        for j in range(table.first[k], table.first[k + 1]):
+            a = table.a[j]
+            want = plant.rk4_step(want, drive, a[0], a[1], a[2], float(table.h[j]), lim, w)
+        got = table.phi[k] @ x + table.gamma[k] @ drive + table.gamma_w[k] @ w
+        np.testing.assert_allclose(got, want, rtol=1e-11, atol=1e-16)
+    # the fin bias (input 1) acts on roll's states only, the wind (input 0) on pitch's
+    assert not table.gamma_w[:, 4:, 1].any() and not table.gamma_w[:, :4, 0].any()
+    assert table.gamma_w[120, 3, 1] != 0.0 and table.gamma_w[120, 8, 0] != 0.0
+
+
+def test_block_maps_take_the_whole_plant_when_an_input_enters_both_channels():
+    p = RocketParams()
+    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 5, 10)
+    a, h = table.a[:3], table.h[:3]
+    b = np.zeros((plant.N_STATES, 1))
+    b[3, 0] = b[8, 0] = 1.0
+    (block,) = plant._block_maps(a, b, h)
+    assert block[0].size == plant.N_STATES
+    np.testing.assert_array_equal(block[2], plant._rk4_maps(a, b, h))
+
+
+def test_slowed_servo_holds_its_flap_on_the_stop_with_its_own_stiffness():
+    """A slowed pitch servo (the "slow" fault) on its stop, pushed outward: advance (the
+    pieces' maps with the holding drive ``c0 delta``, the composed map being off) against
+    rk4_step itself, one state and a batch; the holding drive must be the slowed servo's own,
+    or the airframe sees the map's servo move within each piece."""
+    p = RocketParams()
+    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 60, 10, servo_speed=(1.0, 0.5))
+    assert not table.uniform.any()
+    lim, c0 = p.flap_limit_rad, p.servo_stiffness_per_s2
+    x = np.zeros(plant.N_STATES)
+    x[0], x[4], x[6], x[8] = 0.3 * lim, lim, 0.01, -0.05
+    drive = np.array([0.0, 2.0 * c0 * lim])  # past what holds either servo on the stop
+    k = 40
+    want = x.copy()
+    for j in range(table.first[k], table.first[k + 1]):
+        a = table.a[j]
+        want = plant.rk4_step(want, drive, a[0], a[1], a[2], float(table.h[j]), lim)
+    got = plant.advance(x, drive, table, k, lim)
+    assert got[4] == lim and got[5] == 0.0
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+    batch = plant.advance(np.stack([x, x]), np.stack([drive, drive]), table, k, lim)
+    np.testing.assert_allclose(batch, np.stack([want, want]), rtol=1e-12, atol=1e-15)
