@@ -50,7 +50,9 @@ class RocketVecEnv(VecEnv):
     max_episode_steps : int, optional
         The time limit (``TimeLimit.truncated``); default 300, the registration's.
     **kwargs
-        Keywords of ``RocketAttitude-v0`` (``action_mode``, ``flight_plan``, ``randomize``...).
+        Keywords of ``RocketAttitude-v0`` (``action_mode``, ``flight_plan``, ``randomize``,
+        ``error_integral``, ``reward_weights``...: ``agents.config.EnvConfig.make_kwargs``),
+        except ``disturbances`` and ``fault``, which the native vector env does not model.
 
     Raises
     ------

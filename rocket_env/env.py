@@ -489,11 +489,12 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     ``gym.make_vec("RocketAttitude-v0", num_envs=N, vectorization_mode="vector_entry_point")``
     (the default mode of ``make_vec`` for this id) builds ``rocket_env.vector``'s native
     vector env: the ``N`` states as one ``(N, 9)`` array through the same plant and the same
-    observation, reward and action functions as this env, the same keywords, Gymnasium's
-    ``NEXT_STEP`` autoreset by default (``autoreset_mode="SameStep"`` on request); with the
-    same seeds it flies the same flights as ``N`` of these envs, to rounding. Its infos hold
-    the per-step keys below as arrays, without ``metrics``. ``"sync"`` and ``"async"`` wrap
-    copies of this env as usual.
+    observation, reward and action functions as this env, the same keywords except
+    ``disturbances`` and ``fault`` (refused with ``ValueError``), Gymnasium's ``NEXT_STEP``
+    autoreset by default (``autoreset_mode="SameStep"`` on request); with the same seeds it
+    flies the same flights as ``N`` of these envs, to rounding. Its infos hold the per-step
+    keys below as arrays, without ``metrics``. ``"sync"`` and ``"async"`` wrap copies of this
+    env as usual, and fly the disturbances and faults.
 
     ## Version History
 

@@ -9,9 +9,16 @@ observation, reward, action scaling and info come from the same functions of
 ``step_info``): nothing of the single env is copied.
 
 Each env is one :class:`~rocket_env.env.RocketAttitudeEnv`: same keywords (``action_mode``,
-``flight_plan``, ``params`` and its fields, ``reward_weights``, ``substeps``, ``randomize``),
-same spaces per env, same episode end (``terminated`` at the last control sample before
-apogee, ``truncated`` after ``max_episode_steps``, 300 from the registration).
+``flight_plan``, ``params`` and its fields, ``reward_weights`` with its settling-band term,
+``substeps``, ``randomize``, ``error_integral``), same spaces per env (``(12,)``
+observations with ``error_integral``), same episode end (``terminated`` at the last control
+sample before apogee, ``truncated`` after ``max_episode_steps``, 300 from the registration).
+
+**Not supported:** the single env's ``disturbances`` and ``fault`` (wind, gyro errors and
+delay, servo rate limit and deadband, fin mixing, actuator faults). Asking for either (with
+an option on) raises ``ValueError``; fly them through
+``gym.make_vec(..., vectorization_mode="sync")`` (or ``"async"``), which wraps copies of the
+single env.
 
 **Seeding.** ``reset(seed=s)`` seeds env ``i`` with ``s + i`` (as ``SyncVectorEnv`` does), or
 with ``seed[i]`` for a list. With ``randomize`` on, env ``i`` draws its rockets from its own
@@ -77,6 +84,7 @@ from rocket_env.env import (
     check_actions,
     flight_tables,
     gain_drive,
+    integral_increment,
     observe,
     step_info,
     step_reward,
@@ -150,15 +158,16 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         (then without ``randomize`` and without field keywords).
     **kwargs
         The single env's other keywords (``action_mode``, ``flight_plan``,
-        ``reward_weights``, ``substeps``, ``randomize`` and ``RocketParams`` fields), checked
-        by the single env's own constructor.
+        ``reward_weights``, ``substeps``, ``randomize``, ``error_integral`` and
+        ``RocketParams`` fields), checked by the single env's own constructor.
 
     Raises
     ------
     TypeError
         For an unknown keyword.
     ValueError
-        For a bad value, a render mode, or an autoreset mode other than the two above.
+        For a bad value, a render mode, an autoreset mode other than the two above, or
+        ``disturbances`` or ``fault`` (not supported: use ``vectorization_mode="sync"``).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -209,6 +218,14 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # The single env validates every keyword and holds the nominal rocket's tables.
         self.single_env = RocketAttitudeEnv(params=params, **kwargs)
         single = self.single_env
+        unsupported = {"disturbances": single.disturbances, "fault": single.fault}
+        for name, value in unsupported.items():
+            if value is not None:
+                raise ValueError(
+                    f"{name}={kwargs[name]!r}: the native vector env does not support "
+                    f"{name}; use gym.make_vec(..., vectorization_mode='sync') (or 'async'), "
+                    "which wraps copies of the single env"
+                )
         self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         self.num_envs = num_envs
         self.render_mode = None
@@ -228,6 +245,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._obs_matrix = single._obs_matrix
         self._reward_scale = single._reward_scale
         self._weights = single.reward_weights
+        self._error_integral = single.error_integral
         self._fixed = fixed
         self._stack = (
             _Stack(num_envs, self._nominal)
@@ -237,6 +255,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._rngs: list[np.random.Generator] = []
         self._lead = LeadFilter(CONTROL_PERIOD_S, batch=(num_envs,))
         self._x = np.zeros((num_envs, plant.N_STATES))
+        self._integral = np.zeros((num_envs, 2))  # the error integrals (error_integral)
         self._k = np.zeros(num_envs, dtype=np.int64)
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._pending = np.zeros(num_envs, dtype=bool)  # NEXT_STEP: reset at the next step
@@ -347,6 +366,11 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             x, k = self._x, self._k
             idx = self._index(k)
         err = tracking_error(x, self._commands(idx))
+        if self._error_integral:  # the envs that advanced (the others were just reset)
+            if live is None:
+                self._integral += integral_increment(err)
+            else:
+                self._integral[live] += integral_increment(err[live])
         lim = self._limit
         i, j = plant.FLAPS
         reward = step_reward(
@@ -398,7 +422,8 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def _observe(self, idx: Any) -> np.ndarray:
         tables = self._nominal if self._stack is None else self._stack
-        return observe(self._x, tables.obs_offset[idx], self._obs_matrix)
+        integral = self._integral if self._error_integral else None
+        return observe(self._x, tables.obs_offset[idx], self._obs_matrix, integral)
 
     def _info(self, x: np.ndarray, idx: Any) -> dict[str, Any]:
         tables = self._nominal if self._stack is None else self._stack
@@ -449,6 +474,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """Put the envs ``rows`` on the pad, drawing their rockets if ``randomize`` is on;
         returns the draw's info entries (``velocity_scale``, ``params``), empty without."""
         self._x[rows] = 0.0
+        self._integral[rows] = 0.0
         self._k[rows] = 0
         self._steps[rows] = 0
         self._lead.reset(rows)

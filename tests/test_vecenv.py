@@ -11,15 +11,24 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, VecCheckNan, VecMonitor
 
 import rocket_env  # noqa: F401
+from agents.config import default_config
 from agents.vecenv import RocketVecEnv
 
+# the flap agents' env (agents.config): the error integrals observed
+FLAP_AGENT_ENV = {**default_config("ppo", "flap").env.make_kwargs(), "randomize": True}
+assert FLAP_AGENT_ENV["error_integral"]
 
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"action_mode": "gain", "randomize": True}, FLAP_AGENT_ENV],
+    ids=["gain", "flap-agents-env"],
+)
 @pytest.mark.parametrize("max_steps", [300, 40], ids=["apogee", "time-limit"])
-def test_adapter_has_the_semantics_of_dummy_vec_env(max_steps):
+def test_adapter_has_the_semantics_of_dummy_vec_env(max_steps, kwargs):
     """Same-step reset, terminal_observation and TimeLimit.truncated as SB3's DummyVecEnv of
     gym.make envs (with the same TimeLimit), randomized flights, same seeds."""
     n = 3
-    kwargs = {"action_mode": "gain", "randomize": True}
     ours = RocketVecEnv(n, max_episode_steps=max_steps, **kwargs)
     ref = DummyVecEnv(
         [
@@ -27,6 +36,7 @@ def test_adapter_has_the_semantics_of_dummy_vec_env(max_steps):
             for _ in range(n)
         ]
     )
+    assert ours.observation_space.shape == (12 if kwargs.get("error_integral") else 10,)
     ours.seed(7)
     ref.seed(7)
     np.testing.assert_array_equal(ours.reset(), ref.reset())

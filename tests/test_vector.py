@@ -37,8 +37,17 @@ def _close(a: np.ndarray, b: np.ndarray) -> bool:
         {"action_mode": "gain"},
         {"action_mode": "flap", "randomize": True},
         {"action_mode": "gain", "randomize": True, "flight_plan": "stepped"},
+        {"action_mode": "flap", "error_integral": True, "reward_weights": {"band": 0.5}},
+        {"action_mode": "gain", "randomize": True, "error_integral": True},
     ],
-    ids=["flap-fast-servo", "gain", "flap-randomized", "gain-randomized-stepped"],
+    ids=[
+        "flap-fast-servo",
+        "gain",
+        "flap-randomized",
+        "gain-randomized-stepped",
+        "flap-integral-band",
+        "gain-randomized-integral",
+    ],
 )
 def test_vector_env_flies_the_flights_of_single_envs(kwargs):
     """NEXT_STEP autoreset over more than two episodes: the vector env and N single envs
@@ -83,10 +92,12 @@ def test_vector_env_flies_the_flights_of_single_envs(kwargs):
     assert at_stop > 20  # the flaps sat on their stops
 
 
-def test_same_step_autoreset_returns_the_final_observation():
+@pytest.mark.parametrize("integral", [False, True])
+def test_same_step_autoreset_returns_the_final_observation(integral):
     n = 3
-    venv = RocketAttitudeVectorEnv(n, autoreset_mode="SameStep", randomize=True)
-    singles = [gym.make("RocketAttitude-v0", randomize=True) for _ in range(n)]
+    kwargs = {"randomize": True, "error_integral": integral}
+    venv = RocketAttitudeVectorEnv(n, autoreset_mode="SameStep", **kwargs)
+    singles = [gym.make("RocketAttitude-v0", **kwargs) for _ in range(n)]
     venv.reset(seed=[3, 4, 5])
     for i, env in enumerate(singles):
         env.reset(seed=3 + i)
@@ -109,11 +120,13 @@ def test_same_step_autoreset_returns_the_final_observation():
     assert ended == n
 
 
-def test_batched_plant_matches_the_single_state_plant():
-    """advance_batch at mixed periods, drives far past the stops, against advance state by
-    state; the flap limit holds exactly in both."""
+@pytest.mark.parametrize("disturbed", [False, True], ids=["plain", "disturbance-inputs"])
+def test_batched_plant_matches_the_single_state_plant(disturbed):
+    """advance_batch at mixed periods, drives far past the stops (and, with disturbance
+    inputs, a wind angle and a roll-flap bias per state), against advance state by state;
+    the flap limit holds exactly in both."""
     p = RocketParams()
-    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 150, 10)
+    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 150, 10, disturbance_inputs=disturbed)
     lim = p.flap_limit_rad
     rng = np.random.default_rng(1)
     n = 64
@@ -122,8 +135,14 @@ def test_batched_plant_matches_the_single_state_plant():
     k = rng.integers(0, 40, n)
     for _ in range(100):
         drive = 40.0 * lim * _actions(rng, n) * rng.choice([1.0, 3.0], (n, 1))
-        xb = plant.advance_batch(xb, drive, table, k, lim)
-        xs = np.stack([plant.advance(xs[i], drive[i], table, int(k[i]), lim) for i in range(n)])
+        w = rng.normal(0.0, 0.03, (n, 2)) if disturbed else None
+        xb = plant.advance_batch(xb, drive, table, k, lim, w)
+        xs = np.stack(
+            [
+                plant.advance(xs[i], drive[i], table, int(k[i]), lim, None if w is None else w[i])
+                for i in range(n)
+            ]
+        )
         assert _close(xb, xs)
         assert np.abs(xb[:, list(plant.FLAPS)]).max() <= lim
         k = k + 1
@@ -178,6 +197,32 @@ def test_unsupported_options_raise_clear_errors():
         venv.step(np.array([[0.0, np.nan], [0.0, 0.0]]))
     with pytest.raises(ValueError, match="num_envs"):
         RocketAttitudeVectorEnv(0)
+
+
+@pytest.mark.parametrize(
+    "option",
+    [{"disturbances": {"gust_deg": 2.0}}, {"fault": "stuck-roll-flap"}],
+    ids=["disturbances", "fault"],
+)
+def test_disturbances_and_faults_are_refused_and_fly_through_sync(option):
+    """The native vector env does not model them: a ValueError names the option and the
+    vectorization modes that do; "sync" flies them (copies of the single env)."""
+    (name,) = option
+    with pytest.raises(ValueError, match=f"{name}=.*vectorization_mode='sync'"):
+        gym.make_vec(
+            "RocketAttitude-v0", num_envs=2, vectorization_mode="vector_entry_point", **option
+        )
+    sync = gym.make_vec("RocketAttitude-v0", num_envs=2, vectorization_mode="sync", **option)
+    single = gym.make("RocketAttitude-v0", **option)
+    sync.reset(seed=0)
+    single.reset(seed=0)
+    for _ in range(60):
+        obs, *_ = sync.step(np.full((2, 2), 0.5, dtype=np.float32))
+        o, *_ = single.step(np.full(2, 0.5, dtype=np.float32))
+    np.testing.assert_array_equal(obs[0], o)
+    # every option off is the env without them, which the native vector env flies
+    venv = RocketAttitudeVectorEnv(2, disturbances={"gust_deg": 0.0}, fault=None)
+    assert venv.reset(seed=0)[0].shape == (2, 10)
 
 
 def test_make_vec_declares_its_autoreset_mode_and_spaces():
