@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, SupportsFloat
 
@@ -57,6 +57,240 @@ OBS_NAMES = (
 # Appended with ``error_integral=True``: the time integrals of the two errors, each in its
 # error's scale times one second.
 INTEGRAL_OBS_NAMES = ("roll_error_integral", "pitch_error_integral")
+
+
+@dataclass(frozen=True, eq=False)
+class FlightTables:
+    """What a step reads for one rocket and one flight plan, tabulated at the control samples
+    (``n_steps + 1`` of them, t = 0 to the last before apogee); built once per rocket and
+    shared by the single env and the vector env (``rocket_env.vector``).
+
+    ``obs_offset[k]`` holds the observation's terms that do not depend on the state (the
+    commands, time and dynamic pressure, already scaled), so that an observation is
+    ``x @ observation_matrix(limit) + obs_offset[k]`` (:func:`observe`); ``info_table[k]``
+    those of the info (:func:`step_info`).
+    """
+
+    profile: FlightProfile
+    n_steps: int
+    table: plant.StepTable
+    cmd: np.ndarray  # (n + 1, 2) roll, pitch commands (rad)
+    time: np.ndarray  # (n + 1,) flight time (s)
+    alt: np.ndarray  # (n + 1,) altitude (ft)
+    vel: np.ndarray  # (n + 1,) velocity (ft/s)
+    qbar: np.ndarray  # (n + 1,) dynamic pressure (lbf/ft^2)
+    obs_offset: np.ndarray  # (n + 1, 10)
+    info_table: np.ndarray  # (n + 1, 6) the info's state-free values (INFO_KEYS[:4], commands)
+
+
+def flight_tables(
+    params: RocketParams, plan: FlightPlan, substeps: int, *, disturbance_inputs: bool = False
+) -> FlightTables:
+    """Integrate the profile of ``params`` and tabulate everything a step reads
+    (``disturbance_inputs``: the step table's disturbance columns too, ``plant.step_table``)."""
+    profile = FlightProfile.cached(params)
+    n_steps = max(1, math.floor(profile.apogee_time_s / CONTROL_PERIOD_S + 1e-9))
+    table = plant.step_table(
+        params,
+        profile,
+        CONTROL_PERIOD_S,
+        n_steps,
+        substeps,
+        disturbance_inputs=disturbance_inputs,
+    )
+    t_ctrl = np.arange(n_steps + 1) * CONTROL_PERIOD_S
+    roll_cmd, pitch_cmd = plan.commands(t_ctrl)
+    cmd = np.radians(np.stack([roll_cmd, pitch_cmd], axis=-1))
+    qbar = profile.dynamic_pressure(t_ctrl, params)
+    s = OBS_SCALES
+    offset = np.zeros((n_steps + 1, len(OBS_NAMES)))
+    offset[:, 0] = offset[:, 6] = cmd[:, 0] / s["roll_error"]
+    offset[:, 1] = offset[:, 7] = cmd[:, 1] / s["pitch_error"]
+    offset[:, 8] = t_ctrl / s["time"]
+    offset[:, 9] = qbar / s["qbar"]
+    alt, vel = profile.altitude(t_ctrl), profile.velocity(t_ctrl)
+    deg = 180.0 / math.pi
+    info = np.stack([t_ctrl, alt, vel, qbar, cmd[:, 0] * deg, cmd[:, 1] * deg], axis=1)
+    return FlightTables(
+        profile=profile,
+        n_steps=n_steps,
+        table=table,
+        cmd=cmd,
+        time=t_ctrl,
+        alt=alt,
+        vel=vel,
+        qbar=qbar,
+        obs_offset=offset,
+        info_table=info,
+    )
+
+
+def observation_matrix(limit_rad: float) -> np.ndarray:
+    """``(9, 10)``: the observation's state-dependent part, ``x @ M`` (see ``## Observation
+    Space``; errors are command minus angle, the flaps are divided by the limit)."""
+    s = OBS_SCALES
+    m = np.zeros((plant.N_STATES, len(OBS_NAMES)))
+    m[plant.ROLL, 0] = -1.0 / s["roll_error"]
+    m[plant.PITCH, 1] = -1.0 / s["pitch_error"]
+    m[3, 2] = 1.0 / s["roll_rate"]
+    m[8, 3] = 1.0 / s["pitch_rate"]
+    m[plant.FLAPS[0], 4] = 1.0 / limit_rad
+    m[plant.FLAPS[1], 5] = 1.0 / limit_rad
+    return m
+
+
+def observe(
+    x: np.ndarray, offset: np.ndarray, matrix: np.ndarray, integral: np.ndarray | None = None
+) -> np.ndarray:
+    """The observation(s) of state(s) ``x`` (``(9,)`` or ``(n, 9)``), float32, clipped to
+    ``±OBS_BOUND``; ``offset`` is ``FlightTables.obs_offset`` at the step(s) ``k``. With
+    ``error_integral`` the errors' integrals (``(2,)`` or ``(n, 2)``, :func:`integral_increment`)
+    follow as the last two entries."""
+    values = x @ matrix + offset
+    if integral is not None:
+        values = np.concatenate([values, integral], axis=-1)
+    obs = values.astype(np.float32)
+    np.minimum(obs, OBS_BOUND, out=obs)
+    return np.maximum(obs, -OBS_BOUND, out=obs)
+
+
+def check_actions(action: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """An action (or a batch) as a new float64 array of ``shape``, clipped to ``[-1, 1]``.
+
+    Raises
+    ------
+    ValueError
+        If the shape differs or a value is not finite.
+    """
+    a = np.array(action, dtype=np.float64)
+    if a.shape != shape:
+        raise ValueError(f"action must have shape {shape}, got {a.shape}")
+    finite = all(map(math.isfinite, a.tolist())) if a.ndim == 1 else np.isfinite(a).all()
+    if not finite:
+        raise ValueError(f"action must be finite, got {a.tolist()}")
+    np.maximum(a, -1.0, out=a)
+    return np.minimum(a, 1.0, out=a)
+
+
+def gain_drive(action: np.ndarray, lead_output: np.ndarray) -> np.ndarray:
+    """The servo drive of ``action_mode="gain"``: ``e_a = K Lead(z)(cmd - angle)`` with
+    ``K = 10 (a + 1)``, for actions in ``[-1, 1]`` (one ``(2,)`` or a batch ``(n, 2)``)."""
+    drive: np.ndarray = (MAX_GAIN / 2.0) * (action + 1.0) * lead_output
+    return drive
+
+
+def tracking_error(x: np.ndarray, cmd: np.ndarray) -> np.ndarray:
+    """Command minus angle, roll and pitch (rad), for one state or a batch."""
+    return cmd - x[..., (plant.ROLL, plant.PITCH)]
+
+
+_INTEGRAL_SCALE = CONTROL_PERIOD_S / np.array([OBS_SCALES["roll_error"], OBS_SCALES["pitch_error"]])
+
+
+def integral_increment(error: np.ndarray) -> np.ndarray:
+    """One control period's share of the ``error_integral`` observations, ``T e / S`` (see
+    ``## Observation Space``), from the errors ``e`` (rad, ``(2,)`` or ``(n, 2)``)."""
+    increment: np.ndarray = error * _INTEGRAL_SCALE
+    return increment
+
+
+def step_reward(
+    roll_error: Any,
+    pitch_error: Any,
+    roll_flap: Any,
+    pitch_flap: Any,
+    scale: tuple[float, float],
+    weights: RewardWeights,
+    minimum: Callable[[Any, Any], Any] = np.minimum,
+) -> Any:
+    """The reward of ``## Rewards`` from a step's end: the tracking errors (rad), the flaps
+    as fractions of the limit, ``scale = (1 / S_roll, 1 / S_pitch)`` (:func:`reward_scale`).
+
+    The same arithmetic on floats (the single env, ``minimum=min``) or on arrays of a batch
+    (the vector env, ``minimum=np.minimum``).
+    """
+    roll_rel = abs(roll_error) * scale[0]
+    pitch_rel = abs(pitch_error) * scale[1]
+    roll = minimum(roll_rel, REWARD_ERROR_CAP)
+    pitch = minimum(pitch_rel, REWARD_ERROR_CAP)
+    effort = 0.5 * (roll_flap * roll_flap + pitch_flap * pitch_flap)
+    reward = -(weights.roll * roll + weights.pitch * pitch) - weights.effort * effort
+    if weights.band:  # 1 per channel inside the settling band (a bool times 1.0)
+        inside = (roll_rel < SETTLING_BAND) * 1.0 + (pitch_rel < SETTLING_BAND) * 1.0
+        reward = reward + weights.band * 0.5 * inside
+    return reward
+
+
+INFO_KEYS = (
+    "time_s",
+    "altitude_ft",
+    "velocity_fps",
+    "qbar_psf",
+    "roll_deg",
+    "pitch_deg",
+    "roll_cmd_deg",
+    "pitch_cmd_deg",
+    "roll_flap_deg",
+    "pitch_flap_deg",
+)
+
+
+def step_info(
+    roll: Any, pitch: Any, roll_flap: Any, pitch_flap: Any, row: Sequence[Any]
+) -> dict[str, Any]:
+    """The per-step info of ``## Info`` (without ``metrics``) from the state's angles and
+    flaps (rad) and the step's ``FlightTables.info_table`` row: floats for one state, arrays
+    for a batch (``row`` then holds one array per column)."""
+    deg = 180.0 / math.pi
+    time_s, alt, vel, qbar, roll_cmd, pitch_cmd = row
+    return {
+        "time_s": time_s,
+        "altitude_ft": alt,
+        "velocity_fps": vel,
+        "qbar_psf": qbar,
+        "roll_deg": roll * deg,
+        "pitch_deg": pitch * deg,
+        "roll_cmd_deg": roll_cmd,
+        "pitch_cmd_deg": pitch_cmd,
+        "roll_flap_deg": roll_flap * deg,
+        "pitch_flap_deg": pitch_flap * deg,
+    }
+
+
+def reward_scale(plan: FlightPlan) -> tuple[float, float]:
+    """``(1 / S_roll, 1 / S_pitch)`` (1/rad): the plan's maneuver sizes of ``## Rewards``."""
+    roll_size, pitch_size = plan.maneuver_sizes_deg
+    return 1.0 / math.radians(roll_size), 1.0 / math.radians(pitch_size)
+
+
+def trajectory_of(time_s: np.ndarray, states: np.ndarray, cmd: np.ndarray) -> _metrics.Trajectory:
+    """A flight's :class:`~rocket_env.metrics.Trajectory` (degrees) from its control times,
+    plant states ``(n, 9)`` and commands ``(n, 2)`` (rad) at those times."""
+    x = np.degrees(states)
+    c = np.degrees(cmd)
+    return _metrics.Trajectory(
+        time_s=time_s,
+        roll_deg=x[:, plant.ROLL],
+        pitch_deg=x[:, plant.PITCH],
+        roll_cmd_deg=c[:, 0],
+        pitch_cmd_deg=c[:, 1],
+        roll_flap_deg=x[:, plant.FLAPS[0]],
+        pitch_flap_deg=x[:, plant.FLAPS[1]],
+    )
+
+
+def window_metrics(
+    trajectory: _metrics.Trajectory, finished: bool, flap_limit_deg: float
+) -> dict[str, _metrics.WindowMetrics]:
+    """DESIGN §6 metrics of a flight so far (see :meth:`RocketAttitudeEnv.flight_metrics`)."""
+    t_end = float(trajectory.time_s[-1])
+    windows = []
+    for w in _metrics.THESIS_WINDOWS:
+        if w.end_s <= t_end + 1e-9:
+            windows.append(w)
+        elif finished and w.start_s + 1.0 <= t_end - 1e-9:
+            windows.append(dataclasses.replace(w, end_s=t_end))
+    return _metrics.flight_metrics(trajectory, windows, flap_limit_deg=flap_limit_deg)
 
 
 @dataclass(frozen=True)
@@ -252,13 +486,21 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Vectorized environment
 
-    Not yet: ``gym.make_vec`` wraps copies of this env (``vectorization_mode="sync"``).
+    ``gym.make_vec("RocketAttitude-v0", num_envs=N, vectorization_mode="vector_entry_point")``
+    (the default mode of ``make_vec`` for this id) builds ``rocket_env.vector``'s native
+    vector env: the ``N`` states as one ``(N, 9)`` array through the same plant and the same
+    observation, reward and action functions as this env, the same keywords except
+    ``disturbances`` and ``fault`` (refused with ``ValueError``), Gymnasium's ``NEXT_STEP``
+    autoreset by default (``autoreset_mode="SameStep"`` on request); with the same seeds it
+    flies the same flights as ``N`` of these envs, to rounding. Its infos hold the per-step
+    keys below as arrays, without ``metrics``. ``"sync"`` and ``"async"`` wrap copies of this
+    env as usual, and fly the disturbances and faults.
 
     ## Version History
 
     * v0: the thesis rocket, both action modes, stepped and ramped plans; randomised flights
       (``randomize``, issue 6); disturbances, sensor errors and actuator faults
-      (``disturbances``, ``fault``, issue 6).
+      (``disturbances``, ``fault``, issue 6); the native vector env (issue 5).
 
     Examples
     --------
@@ -356,29 +598,23 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     def _build_tables(self) -> None:
         """Integrate the profile and tabulate everything the step reads."""
         p = self.params
-        self.profile = FlightProfile.cached(p)
-        self.n_steps = max(1, math.floor(self.profile.apogee_time_s / CONTROL_PERIOD_S + 1e-9))
         d, fault = self.disturbances, self.fault
         wind = d is not None and d.any_wind
-        self._table = plant.step_table(
-            p, self.profile, CONTROL_PERIOD_S, self.n_steps, self.substeps, disturbance_inputs=wind
-        )
-        t_ctrl = np.arange(self.n_steps + 1) * CONTROL_PERIOD_S
-        roll_cmd, pitch_cmd = self.plan.commands(t_ctrl)
-        self._cmd = np.radians(np.stack([roll_cmd, pitch_cmd], axis=-1))
-        self._time = t_ctrl
-        self._alt = self.profile.altitude(t_ctrl)
-        self._vel = self.profile.velocity(t_ctrl)
-        self._qbar = self.profile.dynamic_pressure(t_ctrl, p)
+        self._tables = tables = flight_tables(p, self.plan, self.substeps, disturbance_inputs=wind)
+        self.profile = tables.profile
+        self.n_steps = tables.n_steps
+        self._table = tables.table
+        self._cmd = tables.cmd
+        self._time = t_ctrl = tables.time
+        self._alt = tables.alt
+        self._vel = tables.vel
+        self._qbar = tables.qbar
         self._limit = p.flap_limit_rad
         self._flap_drive = p.servo_stiffness_per_s2 * self._limit  # e_a holding a flap at limit
-        roll_size, pitch_size = self.plan.maneuver_sizes_deg
-        self._reward_scale = np.array(
-            [1.0 / math.radians(roll_size), 1.0 / math.radians(pitch_size)]
-        )
-        self._integral_scale = CONTROL_PERIOD_S / np.array(
-            [OBS_SCALES["roll_error"], OBS_SCALES["pitch_error"]]
-        )
+        self._obs_matrix = observation_matrix(self._limit)
+        self._reward_scale = reward_scale(self.plan)
+        self._info_rows = tables.info_table.tolist()  # floats: the info reads a row a step
+        self._cmd_rows = tables.cmd.tolist()
         self._states = np.zeros((self.n_steps + 1, plant.N_STATES))
         # Disturbances and faults (rocket_env.disturbances); None when off.
         self._wind_fixed: np.ndarray | None = None  # (n_steps, 2) alpha_w, delta_b (rad)
@@ -468,6 +704,15 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         m = self._meas[max(self._k - self.disturbances.delay_steps, 0)]
         return m[0], m[1], m[2], m[3]
 
+    def _measured_state(self) -> np.ndarray:
+        """The state as the flight computer knows it: the true one, its angles and rates
+        replaced by the measured ones (:meth:`_sensed`) when a sensor option is on."""
+        if self._meas is None:
+            return self._x
+        x = self._x.copy()
+        x[[plant.ROLL, plant.PITCH, 3, 8]] = self._sensed()
+        return x
+
     def _actuate(self, drive: np.ndarray, k: int) -> np.ndarray:
         """The drives the servos get: fin mixing, deadband and the fault applied."""
         d, fault = self.disturbances, self.fault
@@ -528,44 +773,37 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         """Hold the action for one 0.1 s control period and advance the flight."""
         if self._k >= self.n_steps:
             raise RuntimeError("step() called after the episode ended; call reset()")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,):
-            raise ValueError(f"action must have shape (2,), got {a.shape}")
-        if not np.isfinite(a).all():
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        a = np.clip(a, -1.0, 1.0)
+        a = check_actions(action, (2,))
         k = self._k
-        x = self._x
         if self.action_mode == "flap":
             drive = self._flap_drive * a
         else:
-            if self._meas is None:
-                error = self._cmd[k] - x[[plant.ROLL, plant.PITCH]]
-            else:
-                error = self._cmd[k] - np.array(self._sensed()[:2])
-            drive = (MAX_GAIN / 2.0) * (a + 1.0) * self._lead.step(error)
+            error = tracking_error(self._measured_state(), self._cmd[k])
+            drive = gain_drive(a, self._lead.step(error))
         if self.disturbances is None and self.fault is None:
-            self._x = x = plant.advance(x, drive, self._table, k, self._limit)
+            self._x = x = plant.advance(self._x, drive, self._table, k, self._limit)
         else:
             self._x = x = self._advance_disturbed(drive, k)
         self._k = k = k + 1
         self._states[k] = x
         if self._meas is not None:
             self._measure(k)
-        error = self._cmd[k] - x[[plant.ROLL, plant.PITCH]]
-        flaps = x[[plant.FLAPS[0], plant.FLAPS[1]]] / self._limit
-        w = self.reward_weights
-        relative = np.abs(error) * self._reward_scale
-        tracking = np.minimum(relative, REWARD_ERROR_CAP)
-        reward = -(w.roll * tracking[0] + w.pitch * tracking[1]) - w.effort * 0.5 * float(
-            flaps @ flaps
+        xl = x.tolist()
+        lim = self._limit
+        roll_cmd, pitch_cmd = self._cmd_rows[k]
+        reward = step_reward(
+            roll_cmd - xl[plant.ROLL],
+            pitch_cmd - xl[plant.PITCH],
+            xl[plant.FLAPS[0]] / lim,
+            xl[plant.FLAPS[1]] / lim,
+            self._reward_scale,
+            self.reward_weights,
+            min,
         )
-        if w.band:
-            reward += w.band * 0.5 * float(np.count_nonzero(relative < SETTLING_BAND))
         if self.error_integral:  # the flight computer integrates the error it measures
-            if self._meas is not None:
-                error = self._cmd[k] - np.array(self._sensed()[:2])
-            self._integral += error * self._integral_scale
+            self._integral += integral_increment(
+                tracking_error(self._measured_state(), self._cmd[k])
+            )
         terminated = k >= self.n_steps
         info = self._info()
         if terminated:
@@ -616,43 +854,18 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     # --- what the rocket knows and what a user reads -------------------------------------
 
     def _observation(self) -> np.ndarray:
-        """The one place observations leave the env (cast to float32 here)."""
-        k, x, s = self._k, self._x, OBS_SCALES
-        cmd = self._cmd[k]
-        roll, pitch, roll_rate, pitch_rate = self._sensed()
-        obs = np.array(
-            [
-                (cmd[0] - roll) / s["roll_error"],
-                (cmd[1] - pitch) / s["pitch_error"],
-                roll_rate / s["roll_rate"],
-                pitch_rate / s["pitch_rate"],
-                x[0] / self._limit,
-                x[4] / self._limit,
-                cmd[0] / s["roll_error"],
-                cmd[1] / s["pitch_error"],
-                self._time[k] / s["time"],
-                self._qbar[k] / s["qbar"],
-                *(self._integral if self.error_integral else ()),
-            ],
-            dtype=np.float32,
+        """The one place observations leave the env (cast to float32 in :func:`observe`): the
+        state as measured (:meth:`_measured_state`), the error integrals if asked for."""
+        integral = self._integral if self.error_integral else None
+        k = self._k
+        return observe(
+            self._measured_state(), self._tables.obs_offset[k], self._obs_matrix, integral
         )
-        return np.clip(obs, -OBS_BOUND, OBS_BOUND, out=obs)
 
     def _info(self) -> dict[str, Any]:
-        k, x = self._k, self._x
-        deg = 180.0 / math.pi
-        return {
-            "time_s": float(self._time[k]),
-            "altitude_ft": float(self._alt[k]),
-            "velocity_fps": float(self._vel[k]),
-            "qbar_psf": float(self._qbar[k]),
-            "roll_deg": float(x[plant.ROLL] * deg),
-            "pitch_deg": float(x[plant.PITCH] * deg),
-            "roll_cmd_deg": float(self._cmd[k, 0] * deg),
-            "pitch_cmd_deg": float(self._cmd[k, 1] * deg),
-            "roll_flap_deg": float(x[plant.FLAPS[0]] * deg),
-            "pitch_flap_deg": float(x[plant.FLAPS[1]] * deg),
-        }
+        xl = self._x.tolist()
+        i, j = plant.FLAPS
+        return step_info(xl[plant.ROLL], xl[plant.PITCH], xl[i], xl[j], self._info_rows[self._k])
 
     @property
     def states(self) -> np.ndarray:
@@ -663,17 +876,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     def trajectory(self) -> _metrics.Trajectory:
         """The flight so far at the control samples, in degrees, for metrics and plots."""
         n = self._k + 1
-        x = np.degrees(self._states[:n])
-        cmd = np.degrees(self._cmd[:n])
-        return _metrics.Trajectory(
-            time_s=self._time[:n],
-            roll_deg=x[:, plant.ROLL],
-            pitch_deg=x[:, plant.PITCH],
-            roll_cmd_deg=cmd[:, 0],
-            pitch_cmd_deg=cmd[:, 1],
-            roll_flap_deg=x[:, plant.FLAPS[0]],
-            pitch_flap_deg=x[:, plant.FLAPS[1]],
-        )
+        return trajectory_of(self._time[:n], self._states[:n], self._cmd[:n])
 
     def flight_metrics(self) -> dict[str, _metrics.WindowMetrics]:
         """DESIGN §6 metrics of the flight so far, for every window it covers.
@@ -682,13 +885,6 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         ``randomize=True``) ends that window at apogee, as long as at least its last second is
         flown: control stops there, so that is all of the maneuver there is to judge.
         """
-        tr = self.trajectory()
-        t_end = float(tr.time_s[-1])
-        finished = self._k >= self.n_steps
-        windows = []
-        for w in _metrics.THESIS_WINDOWS:
-            if w.end_s <= t_end + 1e-9:
-                windows.append(w)
-            elif finished and w.start_s + 1.0 <= t_end - 1e-9:
-                windows.append(dataclasses.replace(w, end_s=t_end))
-        return _metrics.flight_metrics(tr, windows, flap_limit_deg=self.params.flap_limit_deg)
+        return window_metrics(
+            self.trajectory(), self._k >= self.n_steps, self.params.flap_limit_deg
+        )

@@ -66,6 +66,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import control
 import numpy as np
@@ -90,6 +91,7 @@ ROLL, PITCH = 2, 7  # indices of the two attitude angles
 FLAPS = (0, 4)  # indices of the two flap deflections
 MIN_AIRSPEED_FPS = 1.0  # floor on U in the g/U gravity term only
 STOP_MARGIN_FACTOR = 8.0  # safety factor on the between-substep excursion bound (advance)
+_SAFE = 1.0 + 1e-9  # relative allowance for rounding in the cheap clearance bound
 # Disturbance inputs: (row of x', column of A, index in the disturbance vector). The wind
 # angle alpha_w (index 0) enters as alpha does in the aerodynamic rows; the roll-flap bias
 # delta_b (index 1) as delta_r does in the roll moment.
@@ -283,7 +285,7 @@ def _rk4(
     a0: np.ndarray,
     ah: np.ndarray,
     a1: np.ndarray,
-    h: float,
+    h: float | np.ndarray,
     limit_rad: float,
     w: np.ndarray | None = None,
 ) -> np.ndarray:
@@ -314,21 +316,79 @@ def rk4_step(
     the flap is stopped there (outward rate zeroed), and the rest of the step is integrated
     from there, so the stop is met at the right time whatever ``h`` is.
     """
-    w = disturbance
-    x_new = _rk4(x, drive, a0, a_half, a1, h, limit_rad, w)
+    x_new = _rk4(x, drive, a0, a_half, a1, h, limit_rad, disturbance)
+    return _stop_split(x, x_new, drive, (a0, a_half, a1), h, limit_rad, disturbance)
+
+
+def _stop_split(
+    x: np.ndarray,
+    x_new: np.ndarray,
+    drive: np.ndarray,
+    stages: tuple[np.ndarray, np.ndarray, np.ndarray],
+    h: float,
+    limit_rad: float,
+    w: np.ndarray | None = None,
+) -> np.ndarray:
+    """``x_new``, the unsplit step from ``x``, with every state whose flap runs past its stop
+    integrated again, split at the stop (:func:`_split_at_stop`); ``w`` the disturbance."""
     past = np.abs(x_new[..., FLAPS]) > limit_rad
     if not past.any():
         return x_new
     if x.ndim == 1:
-        return _split_at_stop(x, x_new, drive, (a0, a_half, a1), 0.0, 1.0, h, limit_rad, 0, w)
-    for n in np.flatnonzero(past.any(axis=-1)):
-        stages = (a0, a_half, a1) if a0.ndim == 2 else (a0[n], a_half[n], a1[n])
-        wn = None if w is None else w[n]
-        x_new[n] = _split_at_stop(x[n], x_new[n], drive[n], stages, 0.0, 1.0, h, limit_rad, 0, wn)
+        return _split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, limit_rad, 0, w)
+    rows = np.flatnonzero(past.any(axis=-1))
+    zero, one = np.zeros(rows.size), np.ones(rows.size)
+    x_new[rows] = _split_at_stop_batch(
+        x[rows],
+        x_new[rows],
+        drive[rows],
+        _pick(stages, rows),
+        zero,
+        one,
+        h,
+        limit_rad,
+        0,
+        _take(w, rows),
+    )
     return x_new
 
 
-def _a_at(stages: tuple[np.ndarray, np.ndarray, np.ndarray], tau: float) -> np.ndarray:
+def piece_step(
+    x: np.ndarray,
+    drive: np.ndarray,
+    a: np.ndarray,
+    phi: np.ndarray,
+    gamma: np.ndarray,
+    h: float,
+    limit_rad: float,
+) -> np.ndarray:
+    """:func:`rk4_step` of one piece whose RK4 map ``x -> phi x + gamma e_a`` is known.
+
+    With no flap on its stop the RK4 step is that linear map (the same arithmetic, multiplied
+    out, so equal to rounding), so the map is applied and only a state that runs past a stop is
+    integrated again, split; otherwise :func:`rk4_step` integrates the piece. ``a`` is the
+    piece's ``(3, 9, 9)`` stage matrices (one state, or a batch sharing the piece).
+    """
+    stages = (a[0], a[1], a[2])
+    if x.ndim == 1:
+        return _piece_step_one(x, drive, stages, phi, gamma, h, limit_rad)
+    held = held_at_stop(x, drive, a[0], limit_rad)
+    if held is None:
+        x_new = x @ phi.T + drive @ gamma.T
+    else:
+        c0 = -a[0][(1, 5), (0, 4)]  # each servo's own stiffness (a slowed one differs)
+        if not np.array_equal(held, _held_still(x, drive, c0, limit_rad)):
+            return rk4_step(x, drive, a[0], a[1], a[2], h, limit_rad)
+        # Every held flap sits still on its stop: the map with its holding drive (fast_periods)
+        eff = np.where(held, c0 * x[..., FLAPS], drive)
+        x_new = x @ phi.T + eff @ gamma.T
+        for j, i in enumerate(FLAPS):
+            x_new[..., i] = np.where(held[..., j], x[..., i], x_new[..., i])
+            x_new[..., i + 1] = np.where(held[..., j], 0.0, x_new[..., i + 1])
+    return _stop_split(x, x_new, drive, stages, h, limit_rad)
+
+
+def _a_at(stages: tuple[np.ndarray, np.ndarray, np.ndarray], tau: float | np.ndarray) -> np.ndarray:
     """``A`` at fraction ``tau`` of the step: the quadratic through its start, middle, end."""
     a0, ah, a1 = stages
     return (
@@ -347,6 +407,53 @@ def _stop_flaps(x: np.ndarray, limit_rad: float) -> np.ndarray:
             if side * x[i + 1] > 0.0:
                 x[i + 1] = 0.0
     return x
+
+
+def _piece_step_one(
+    x: np.ndarray,
+    drive: np.ndarray,
+    stages: tuple[np.ndarray, np.ndarray, np.ndarray],
+    phi: np.ndarray,
+    gamma: np.ndarray,
+    h: float,
+    limit_rad: float,
+) -> np.ndarray:
+    """:func:`piece_step` for one state, its decisions taken on floats: the same decisions as
+    :func:`held_at_stop` and :func:`_held_still` make on arrays."""
+    d0, r0, _, _, d1, r1, _, _, _ = x.tolist()
+    e0, e1 = drive.tolist()
+    held, eff = [False, False], [e0, e1]
+    if abs(d0) >= limit_rad or abs(d1) >= limit_rad:
+        a0 = stages[0]
+        for j, (d, r, e) in enumerate(((d0, r0, e0), (d1, r1, e1))):
+            if abs(d) < limit_rad:
+                continue
+            i = FLAPS[j]  # each servo's own coefficients (a slowed one differs)
+            c0, c1 = -float(a0[i + 1, i]), -float(a0[i + 1, i + 1])
+            side = math.copysign(1.0, d)
+            if side * r >= 0.0 and side * (-c0 * d + -c1 * r + e) >= 0.0:
+                if r != 0.0 or abs(d) != limit_rad:  # held, but not still: integrate it
+                    return rk4_step(x, drive, *stages, h, limit_rad)
+                held[j], eff[j] = True, c0 * d
+    x_new: np.ndarray = phi @ x + gamma @ (np.array(eff) if held[0] or held[1] else drive)
+    for j, i in enumerate(FLAPS):
+        if held[j]:
+            x_new[i], x_new[i + 1] = x[i], 0.0
+    if abs(x_new[0]) <= limit_rad and abs(x_new[4]) <= limit_rad:
+        return x_new
+    return _split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, limit_rad, 0)
+
+
+def _hermite(tau: Any, d0: Any, m0: Any, d1: Any, m1: Any) -> Any:
+    """The cubic Hermite interpolant at ``tau`` in [0, 1] of values ``d0, d1`` and scaled
+    slopes ``m0, m1`` (floats, or arrays elementwise)."""
+    s2, s3 = tau * tau, tau * tau * tau
+    return (
+        (2 * s3 - 3 * s2 + 1) * d0
+        + (s3 - 2 * s2 + tau) * m0
+        + (-2 * s3 + 3 * s2) * d1
+        + (s3 - s2) * m1
+    )
 
 
 def _split_at_stop(
@@ -379,14 +486,7 @@ def _split_at_stop(
         if d0 < 0.0:
             for _ in range(40):  # bisection: 1e-12 of the interval
                 mid = 0.5 * (lo + hi)
-                s2, s3 = mid * mid, mid * mid * mid
-                val = (
-                    (2 * s3 - 3 * s2 + 1) * d0
-                    + (s3 - 2 * s2 + mid) * m0
-                    + (-2 * s3 + 3 * s2) * d1
-                    + (s3 - s2) * m1
-                )
-                lo, hi = (mid, hi) if val < 0.0 else (lo, mid)
+                lo, hi = (mid, hi) if _hermite(mid, d0, m0, d1, m1) < 0.0 else (lo, mid)
             tau_hit = min(tau_hit, hi)
         else:
             tau_hit = 0.0
@@ -406,6 +506,122 @@ def _split_at_stop(
     return _split_at_stop(x_hit, x_end, drive, stages, t_hit, t1, h, limit_rad, depth + 1, w)
 
 
+def _side(v: np.ndarray) -> np.ndarray:
+    """``copysign(1, v)`` elementwise (``v`` is never zero where it is used)."""
+    return np.where(v < 0.0, -1.0, 1.0)
+
+
+def _stop_flaps_batch(x: np.ndarray, limit_rad: float) -> np.ndarray:
+    """:func:`_stop_flaps` for a batch ``(n, 9)``, in place."""
+    for i in FLAPS:
+        at = np.abs(x[:, i]) >= limit_rad * (1.0 - 1e-12)
+        if at.any():
+            side = _side(x[:, i])
+            x[:, i] = np.where(at, side * limit_rad, x[:, i])
+            x[:, i + 1] = np.where(at & (side * x[:, i + 1] > 0.0), 0.0, x[:, i + 1])
+    return x
+
+
+def _pick(
+    stages: tuple[np.ndarray, np.ndarray, np.ndarray], rows: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The stage matrices of some states: shared matrices stay, per-state ones are indexed."""
+    if stages[0].ndim == 2:
+        return stages
+    return stages[0][rows], stages[1][rows], stages[2][rows]
+
+
+def _take(v: np.ndarray | None, rows: Any) -> np.ndarray | None:
+    """``v[rows]``, or ``None`` for no array (an optional input such as the disturbance)."""
+    return None if v is None else v[rows]
+
+
+def _split_at_stop_batch(
+    x0: np.ndarray,
+    x1: np.ndarray,
+    drive: np.ndarray,
+    stages: tuple[np.ndarray, np.ndarray, np.ndarray],
+    t0: np.ndarray,
+    t1: np.ndarray,
+    h: float,
+    limit_rad: float,
+    depth: int,
+    w: np.ndarray | None = None,
+) -> np.ndarray:
+    """:func:`_split_at_stop` for a batch of states ``(n, 9)`` with their own intervals
+    ``[t0, t1]`` (arrays ``(n,)``) and disturbances ``w`` (``(n, 2)``, if any): the same
+    bisection and the same splits, elementwise.
+
+    The arithmetic is :func:`_split_at_stop`'s operation for operation; only the matrix-vector
+    products of the RK4 stages may round differently (per-state matrices go through
+    ``einsum``), so a state agrees with the single-state split to rounding (about 1e-15).
+    """
+    span = (t1 - t0) * h
+    tau_hit = np.ones(t0.shape)
+    for i in FLAPS:
+        past = np.abs(x1[:, i]) > limit_rad
+        if not past.any():
+            continue
+        side = _side(x1[:, i])
+        d0, d1 = side * x0[:, i] - limit_rad, side * x1[:, i] - limit_rad
+        m0, m1 = side * x0[:, i + 1] * span, side * x1[:, i + 1] * span
+        lo, hi = np.zeros(t0.shape), np.ones(t0.shape)
+        for _ in range(40):  # bisection: 1e-12 of the interval
+            mid = 0.5 * (lo + hi)
+            below = _hermite(mid, d0, m0, d1, m1) < 0.0
+            lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+        tau = np.where(d0 < 0.0, hi, 0.0)
+        tau_hit = np.where(past, np.minimum(tau_hit, tau), tau_hit)
+    t_hit = t0 + tau_hit * (t1 - t0)
+    out = np.empty_like(x1)
+    done = np.ones(t0.shape, dtype=bool) if depth >= 4 else t_hit >= t1
+    out[done] = _stop_flaps_batch(x1[done].copy(), limit_rad)
+    go = np.flatnonzero(~done)
+    if go.size == 0:
+        return out
+    st = _pick(stages, go)
+    x0g, dg, t0g, thg, t1g = x0[go], drive[go], t0[go], t_hit[go], t1[go]
+    wg = _take(w, go)
+
+    def at(tau: np.ndarray) -> np.ndarray:
+        return _a_at(st, tau[:, None, None])
+
+    x_hit = x0g.copy()
+    moved = np.flatnonzero(thg > t0g)
+    if moved.size:
+        t0m, thm = t0g[moved], thg[moved]
+        st_m = _pick(st, moved)
+        x_hit[moved] = _rk4(
+            x0g[moved],
+            dg[moved],
+            _a_at(st_m, t0m[:, None, None]),
+            _a_at(st_m, (0.5 * (t0m + thm))[:, None, None]),
+            _a_at(st_m, thm[:, None, None]),
+            ((thm - t0m) * h)[:, None],
+            limit_rad,
+            _take(wg, moved),
+        )
+    x_hit = _stop_flaps_batch(x_hit, limit_rad)
+    a = (at(thg), at(0.5 * (thg + t1g)), at(t1g))
+    x_end = _rk4(x_hit, dg, *a, ((t1g - thg) * h)[:, None], limit_rad, wg)
+    again = np.flatnonzero(np.any(np.abs(x_end[:, FLAPS]) > limit_rad, axis=1))
+    if again.size:
+        x_end[again] = _split_at_stop_batch(
+            x_hit[again],
+            x_end[again],
+            dg[again],
+            _pick(st, again),
+            thg[again],
+            t1g[again],
+            h,
+            limit_rad,
+            depth + 1,
+            _take(wg, again),
+        )
+    out[go] = x_end
+    return out
+
+
 @dataclass(frozen=True)
 class StepTable:
     """Precomputed integration of every control period of a flight.
@@ -419,12 +635,20 @@ class StepTable:
     map ``x -> phi[k] x + gamma[k] e_a`` (the same RK4 arithmetic, multiplied out once).
     ``servo[j]`` maps ``(delta, ddelta, e_a)`` of one servo to its ``(delta, ddelta)`` after
     ``j + 1`` of the equal substeps; :func:`advance` uses it to see whether a period can touch a
-    stop, and takes the composed map when it cannot. ``gamma_w[k]`` (tabulated on request)
-    is the composed map's column for the disturbance inputs ``w`` held over the period.
+    stop, and takes the composed map when it cannot. ``servo_clear`` is a cheaper, looser form
+    of the same test: with ``y = delta - e_a / c0`` the distance from the servo's equilibrium,
+    ``servo[j] (delta, ddelta, e_a) = P_j (y, ddelta, e_a)``; bounding the deflection and the
+    rate at every substep end by ``max_j |P_j|`` (entrywise) turns the test into
+    ``w_y |y| + w_r |ddelta| + w_e |e_a| < limit (1 - m c0)``, and ``servo_clear`` holds
+    ``(w_y, w_r, w_e, m c0)`` (``m`` the between-substep margin), rounding allowance included.
+    ``gamma_w[k]`` (tabulated on request) is the composed map's column for the disturbance
+    inputs ``w`` held over the period.
     """
 
     h: np.ndarray  # (n_pieces,) piece lengths (s)
     a: np.ndarray  # (n_pieces, 3, 9, 9)
+    piece_phi: np.ndarray  # (n_pieces, 9, 9) each piece's RK4 map (piece_step)
+    piece_gamma: np.ndarray  # (n_pieces, 9, 2)
     first: np.ndarray  # (n_periods + 1,)
     phi: np.ndarray  # (n_periods, 9, 9)
     gamma: np.ndarray  # (n_periods, 9, 2)
@@ -433,6 +657,7 @@ class StepTable:
     servo_accel_bound: float  # h^2/8 factor for the excursion between substep ends
     servo_c1: float  # servo coefficients (1/s, 1/s^2), for that bound
     servo_c0: float
+    servo_clear: tuple[float, float, float, float]  # the cheap clearance bound, see below
     gamma_w: np.ndarray | None = None  # (n_periods, 9, 2) disturbance columns, if tabulated
 
 
@@ -457,6 +682,88 @@ def _rk4_maps(a: np.ndarray, b: np.ndarray, h: np.ndarray) -> np.ndarray:
     return eye + (hh / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
+def _layout(
+    params: RocketParams,
+    profile: FlightProfile,
+    period: float,
+    substeps: int,
+    periods: np.ndarray,
+    servo_speed: tuple[float, float] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The pieces of control periods ``periods`` (indices): ``(first, h, a, b)`` as in
+    :class:`StepTable` (``first`` indexes ``h`` and ``a`` per period) and ``B``;
+    ``servo_speed`` as in :func:`system_matrices`."""
+    jumps = np.array([profile.rail_exit_time_s, params.burn_time_s])
+    # Every period's substep edges at once (the same floating-point operations, period by
+    # period, as k * period + period * j / substeps); only a period that holds a jump is split.
+    grid = periods[:, None] * period + period * np.arange(substeps + 1) / substeps
+    inside = (jumps[None, :] > grid[:, :1] + 1e-9) & (jumps[None, :] < grid[:, -1:] - 1e-9)
+    edges = list(grid)
+    for k in np.flatnonzero(inside.any(axis=1)):
+        edges[k] = np.unique(np.concatenate([grid[k], jumps[inside[k]]]))
+    counts = np.array([e.size - 1 for e in edges])
+    first = np.concatenate([[0], np.cumsum(counts)])
+    t0 = np.concatenate([e[:-1] for e in edges])
+    t1 = np.concatenate([e[1:] for e in edges])
+    eps = 1e-9 * period
+    t_stage = np.stack([t0 + eps, 0.5 * (t0 + t1), t1 - eps], axis=-1)
+    a, b = system_matrices(params, coefficients(params, profile, t_stage), servo_speed)
+    return first, t1 - t0, a, b
+
+
+def period_pieces(
+    params: RocketParams, profile: FlightProfile, period: float, substeps: int, k: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(h, a, piece_phi, piece_gamma)`` of control period ``k``'s pieces, bit for bit those
+    of :func:`step_table`'s table of the flight (for :func:`integrate_pieces`)."""
+    _, h, a, b = _layout(params, profile, period, substeps, np.array([k]))
+    piece_phi = np.zeros((len(h), N_STATES, N_STATES))
+    piece_gamma = np.zeros((len(h), N_STATES, 2))
+    for states, inputs, maps in _block_maps(a, b, h):
+        m = len(states)
+        piece_phi[:, states[:, None], states] = maps[:, :m, :m]
+        piece_gamma[:, states[:, None], inputs] = maps[:, :m, m:]
+    return h, a, piece_phi, piece_gamma
+
+
+_CHANNELS = (np.arange(0, 4), np.arange(4, 9))  # roll's states (driven by e_r), pitch's (e_p)
+
+
+def _block_maps(
+    a: np.ndarray, b: np.ndarray, h: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The pieces' RK4 maps (:func:`_rk4_maps`) channel by channel: ``(states, inputs,
+    maps)`` per block of the plant that does not couple to the others.
+
+    Roll and pitch do not couple (``system_matrices``), so each channel's map is that of its
+    own 4 (5) states and the inputs that enter them: a quarter of the arithmetic of the whole
+    plant's, the same numbers (the whole map's other entries are exactly zero). ``b`` is
+    ``(9, r)`` or, varying like ``A``, ``(n, 3, 9, r)``; each input belongs to the channel
+    whose rows it enters (the drives ``e_r``, ``e_p``; of the disturbance inputs,
+    ``DISTURBANCE_COLUMNS``, the roll-flap bias the roll channel's, the wind the pitch
+    channel's). Should ``A`` couple the channels, or an input enter both, the whole plant is
+    one block.
+    """
+    roll, pitch = _CHANNELS
+    enters = np.any(b != 0.0, axis=tuple(range(b.ndim - 2)))  # (9, r): rows each input enters
+    in_roll, in_pitch = enters[roll].any(axis=0), enters[pitch].any(axis=0)
+    coupled = (
+        np.any(a[..., roll[:, None], pitch])
+        or np.any(a[..., pitch[:, None], roll])
+        or np.any(in_roll & in_pitch)
+    )
+    inputs = np.arange(b.shape[-1])
+    blocks = (
+        [(np.arange(N_STATES), inputs)]
+        if coupled
+        else [(roll, inputs[~in_pitch]), (pitch, inputs[in_pitch])]
+    )
+    return [
+        (states, cols, _rk4_maps(a[..., states[:, None], states], b[..., states[:, None], cols], h))
+        for states, cols in blocks
+    ]
+
+
 def step_table(
     params: RocketParams,
     profile: FlightProfile,
@@ -470,32 +777,32 @@ def step_table(
     """Tabulate the integration of ``n_periods`` control periods of length ``period`` (s).
 
     ``disturbance_inputs`` also tabulates ``gamma_w``; ``servo_speed`` slows the servos (see
-    :func:`system_matrices`) and turns the composed map off (its stop check assumes one servo
-    for both channels), so every period is integrated piece by piece.
+    :func:`system_matrices`) and turns the composed map off (its stop check assumes the
+    nominal servo for both channels), so every period is integrated piece by piece.
     """
-    jumps = np.array([profile.rail_exit_time_s, params.burn_time_s])
-    # Every period's substep edges at once (the same floating-point operations, period by
-    # period, as k * period + period * j / substeps); only a period that holds a jump is split.
-    grid = np.arange(n_periods)[:, None] * period + period * np.arange(substeps + 1) / substeps
-    inside = (jumps[None, :] > grid[:, :1] + 1e-9) & (jumps[None, :] < grid[:, -1:] - 1e-9)
-    edges = list(grid)
-    for k in np.flatnonzero(inside.any(axis=1)):
-        edges[k] = np.unique(np.concatenate([grid[k], jumps[inside[k]]]))
-    counts = np.array([e.size - 1 for e in edges])
-    first = np.concatenate([[0], np.cumsum(counts)])
-    t0 = np.concatenate([e[:-1] for e in edges])
-    t1 = np.concatenate([e[1:] for e in edges])
-    eps = 1e-9 * period
-    t_stage = np.stack([t0 + eps, 0.5 * (t0 + t1), t1 - eps], axis=-1)
-    a, b = system_matrices(params, coefficients(params, profile, t_stage), servo_speed)
-    h = t1 - t0
+    first, h, a, b = _layout(params, profile, period, substeps, np.arange(n_periods), servo_speed)
+    counts = np.diff(first)
     uniform = counts == substeps
-    composed = _compose(_rk4_maps(a, b, h), first, uniform, substeps)
+    piece_phi = np.zeros((len(h), N_STATES, N_STATES))
+    piece_gamma = np.zeros((len(h), N_STATES, 2))
+    phi = np.zeros((n_periods, N_STATES, N_STATES))
+    gamma = np.zeros((n_periods, N_STATES, 2))
+    for states, inputs, maps in _block_maps(a, b, h):
+        m = len(states)
+        rows = states[:, None]
+        piece_phi[:, rows, states] = maps[:, :m, :m]
+        piece_gamma[:, rows, inputs] = maps[:, :m, m:]
+        composed = _compose(maps, first, uniform, substeps)
+        phi[:, rows, states] = composed[:, :m, :m]
+        gamma[:, rows, inputs] = composed[:, :m, m:]
     gamma_w = None
-    if disturbance_inputs:
-        gamma_w = _compose(_rk4_maps(a, disturbance_matrix(a), h), first, uniform, substeps)[
-            :, :N_STATES, N_STATES:
-        ].copy()
+    if disturbance_inputs:  # the same composition with B_w as the input matrix
+        gamma_w = np.zeros((n_periods, N_STATES, N_DISTURBANCES))
+        for states, inputs, maps in _block_maps(a, disturbance_matrix(a), h):
+            m = len(states)
+            gamma_w[:, states[:, None], inputs] = _compose(maps, first, uniform, substeps)[
+                :, :m, m:
+            ]
     # One servo's own map over j equal substeps (its rows of A do not vary in time).
     hs = period / substeps
     servo_a = a[0, 0][np.ix_([0, 1], [0, 1])]
@@ -505,17 +812,28 @@ def step_table(
     for j in range(substeps):
         acc = one @ acc
         servo[j] = acc[:2]
+    c0 = params.servo_stiffness_per_s2
+    about_rest = servo.copy()  # the same maps on (y, ddelta, e_a), y = delta - e_a / c0
+    about_rest[:, :, 2] += servo[:, :, 0] / c0
+    peak = np.abs(about_rest).max(axis=0) * _SAFE  # (2, 3): rows deflection, rate
+    margin = STOP_MARGIN_FACTOR * hs * hs / 8.0
+    c1 = params.servo_damping_per_s
+    weights = peak[0] + margin * c1 * peak[1]
+    weights[2] += margin
     return StepTable(
         h=h,
         a=a,
+        piece_phi=piece_phi,
+        piece_gamma=piece_gamma,
         first=first,
-        phi=composed[:, :N_STATES, :N_STATES].copy(),
-        gamma=composed[:, :N_STATES, N_STATES:].copy(),
+        phi=phi,
+        gamma=gamma,
         uniform=uniform if servo_speed is None else np.zeros_like(uniform),
         servo=servo,
         servo_accel_bound=hs * hs / 8.0,
         servo_c1=params.servo_damping_per_s,
-        servo_c0=params.servo_stiffness_per_s2,
+        servo_c0=c0,
+        servo_clear=(float(weights[0]), float(weights[1]), float(weights[2]), margin * c0),
         gamma_w=gamma_w,
     )
 
@@ -537,24 +855,178 @@ def _compose(maps: np.ndarray, first: np.ndarray, uniform: np.ndarray, substeps:
     return composed
 
 
-def _clear_of_stops(x: np.ndarray, drive: np.ndarray, table: StepTable, limit_rad: float) -> bool:
-    """True when neither flap can reach its stop during the period (one state).
+def _flap_clear(d: float, r: float, e: float, table: StepTable, limit_rad: float) -> bool:
+    """True when one flap, from deflection ``d`` and rate ``r`` with drive ``e`` held, cannot
+    reach its stop during the period.
 
     The servo's deflection and rate at every substep end come from ``table.servo``; between
     those ends the deflection can stray at most ``h^2/8 max|delta''|`` further. ``|delta''|`` is
     bounded by ``|e_a| + c1 max|ddelta| + c0 limit`` at the substep ends; it varies within a
-    substep, so the margin takes ``STOP_MARGIN_FACTOR`` times that bound.
+    substep, so the margin takes ``STOP_MARGIN_FACTOR`` times that bound. The test is first made
+    with the cheap bound ``table.servo_clear`` (no array work); only when that is not enough
+    are the substep ends computed.
     """
-    d0, d1 = x[0], x[4]
-    if abs(d0) >= limit_rad or abs(d1) >= limit_rad:
+    if abs(d) >= limit_rad:
         return False
-    s = table.servo
-    both = np.array([[x[0], x[4]], [x[1], x[5]], [drive[0], drive[1]]])  # (3, 2)
-    ends = s @ both  # (substeps, 2, 2): (delta, ddelta) of each servo
-    peak = np.abs(ends[:, 0, :]).max()
-    rate = np.abs(ends[:, 1, :]).max()
-    accel = float(np.abs(drive).max()) + table.servo_c1 * rate + table.servo_c0 * limit_rad
-    return bool(peak + STOP_MARGIN_FACTOR * table.servo_accel_bound * accel < limit_rad)
+    c0, c1 = table.servo_c0, table.servo_c1
+    w_y, w_r, w_e, mc0 = table.servo_clear
+    ae = abs(e)
+    if w_y * abs(d - e / c0) + w_r * abs(r) + w_e * ae < limit_rad * (1.0 - mc0):
+        return True
+    margin = STOP_MARGIN_FACTOR * table.servo_accel_bound
+    ends = table.servo @ np.array([d, r, e])  # (substeps, 2)
+    peak = float(np.abs(ends[:, 0]).max())
+    rate = float(np.abs(ends[:, 1]).max())
+    return peak + margin * (ae + c1 * rate + c0 * limit_rad) < limit_rad
+
+
+def _flaps_clear_batch(
+    d: np.ndarray, r: np.ndarray, drive: np.ndarray, table: StepTable, limit_rad: float
+) -> np.ndarray:
+    """:func:`_flap_clear` for arrays of flaps (deflections ``d``, rates ``r``, drives, all of
+    one shape): bool of that shape, the same decisions (the cheap bound, else the substep
+    ends, computed only where the cheap bound is not enough)."""
+    c0, c1 = table.servo_c0, table.servo_c1
+    w_y, w_r, w_e, mc0 = table.servo_clear
+    ae = np.abs(drive)
+    test = np.abs(d - drive / c0) * w_y
+    test += np.abs(r) * w_r
+    test += ae * w_e
+    clear = test < limit_rad * (1.0 - mc0)
+    inside = np.abs(d) < limit_rad
+    if clear.all():
+        return clear & inside
+    unsure = np.flatnonzero(inside & ~clear)
+    if unsure.size:
+        margin = STOP_MARGIN_FACTOR * table.servo_accel_bound
+        s = table.servo  # (substeps, 2, 3)
+        du, ru, eu = d.flat[unsure], r.flat[unsure], drive.flat[unsure]
+        ends = du[:, None, None] * s[:, :, 0] + ru[:, None, None] * s[:, :, 1]
+        ends += eu[:, None, None] * s[:, :, 2]  # (m, substeps, 2)
+        peak = np.abs(ends[..., 0]).max(axis=-1)
+        rate = np.abs(ends[..., 1]).max(axis=-1)
+        fixed = ae.flat[unsure] + c0 * limit_rad
+        clear.flat[unsure] = peak + margin * (fixed + c1 * rate) < limit_rad
+    clear &= inside
+    return clear
+
+
+def _held_still(x: np.ndarray, drive: np.ndarray, c0: float, limit_rad: float) -> np.ndarray:
+    """Which flaps sit exactly on their stop at rest, pushed outward, ``(..., 2)`` bool.
+
+    Such a flap stays held for the whole period (:func:`held_at_stop`): the piece-by-piece
+    integration freezes it at every piece, so the period is linear in the rest of the state.
+    """
+    d, r = x[..., FLAPS], x[..., (1, 5)]
+    accel = -c0 * d + drive
+    return (np.abs(d) == limit_rad) & (r == 0.0) & (np.sign(d) * accel >= 0.0)
+
+
+def fast_periods(
+    x: np.ndarray, drive: np.ndarray, table: StepTable, limit_rad: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Which states of a batch ``(n, 9)`` can take a period's composed map, and how.
+
+    Returns ``(fast, drive_eff, held)``: ``fast (n,)`` is true where each flap is either clear
+    of its stops for the period (:func:`_flap_clear`) or held on a stop for all of it
+    (:func:`_held_still`); ``drive_eff (n, 2)`` is the drive to put through the composed map,
+    a held flap's replaced by ``c0 delta``, the drive that holds the free servo still where it
+    is; ``held (n, 2)`` marks the held flaps (``None`` when there are none), which
+    :func:`compose` puts back on their stop. Whether the period itself is free of a rail exit
+    or burnout (``table.uniform``) is the caller's to check.
+    """
+    d = x[:, FLAPS]
+    clear = _flaps_clear_batch(d, x[:, (1, 5)], drive, table, limit_rad)
+    if not (np.abs(d) == limit_rad).any():
+        fast = np.asarray(clear.all(axis=1))
+        return fast, drive, None
+    held = _held_still(x, drive, table.servo_c0, limit_rad)
+    drive_eff = np.where(held, table.servo_c0 * d, drive)
+    return np.all(clear | held, axis=1), drive_eff, held
+
+
+def compose(
+    x: np.ndarray,
+    drive_eff: np.ndarray,
+    held: np.ndarray | None,
+    phi: np.ndarray,
+    gamma: np.ndarray,
+    disturbance: np.ndarray | None = None,
+    gamma_w: np.ndarray | None = None,
+) -> np.ndarray:
+    """One period's composed map ``phi x + gamma e (+ gamma_w w)`` for a batch, held flaps
+    kept on their stop.
+
+    ``phi`` ``(9, 9)``, ``gamma`` ``(9, 2)`` and ``gamma_w`` ``(9, 2)`` shared by the batch, or
+    ``(n, 9, 9)``, ``(n, 9, 2)`` and ``(n, 9, 2)`` per state (flights at different periods or of
+    different rockets); ``disturbance`` ``(n, 2)`` goes with ``gamma_w``. The disturbance
+    inputs do not enter the servo rows, so a held flap is held with them as without.
+    """
+    if phi.ndim == 2:
+        out = x @ phi.T + drive_eff @ gamma.T
+        if disturbance is not None and gamma_w is not None:
+            out += disturbance @ gamma_w.T
+    else:
+        out = np.einsum("nij,nj->ni", phi, x) + np.einsum("nij,nj->ni", gamma, drive_eff)
+        if disturbance is not None and gamma_w is not None:
+            out += np.einsum("nij,nj->ni", gamma_w, disturbance)
+    if held is not None and held.any():
+        for j, i in enumerate(FLAPS):
+            out[:, i] = np.where(held[:, j], x[:, i], out[:, i])
+            out[:, i + 1] = np.where(held[:, j], 0.0, out[:, i + 1])
+    return out
+
+
+def _pieces(
+    x: np.ndarray,
+    drive: np.ndarray,
+    table: StepTable,
+    k: int,
+    limit_rad: float,
+    disturbance: np.ndarray | None = None,
+) -> np.ndarray:
+    """Period ``k`` integrated piece by piece with the stop (one state or a batch).
+
+    The pieces' maps have no disturbance columns: with a ``disturbance`` each piece is
+    integrated by :func:`rk4_step` itself.
+    """
+    sl = slice(table.first[k], table.first[k + 1])
+    t = table
+    if disturbance is None:
+        return integrate_pieces(
+            x, drive, (t.h[sl], t.a[sl], t.piece_phi[sl], t.piece_gamma[sl]), limit_rad
+        )
+    for hj, aj in zip(t.h[sl], t.a[sl], strict=True):
+        x = rk4_step(x, drive, aj[0], aj[1], aj[2], float(hj), limit_rad, disturbance)
+    return x
+
+
+def integrate_pieces(
+    x: np.ndarray,
+    drive: np.ndarray,
+    pieces: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    limit_rad: float,
+) -> np.ndarray:
+    """Integrate pieces ``(h, a, piece_phi, piece_gamma)`` (:func:`period_pieces`) one after
+    the other with :func:`piece_step` (one state, or a batch sharing the pieces)."""
+    for hj, aj, pj, gj in zip(*pieces, strict=True):
+        x = piece_step(x, drive, aj, pj, gj, float(hj), limit_rad)
+    return x
+
+
+def _gamma_w(table: StepTable, disturbance: np.ndarray | None) -> np.ndarray | None:
+    """``table.gamma_w`` for a ``disturbance`` (``None`` without one).
+
+    Raises
+    ------
+    ValueError
+        If there is a disturbance and the table was built without ``disturbance_inputs``.
+    """
+    if disturbance is None:
+        return None
+    if table.gamma_w is None:
+        raise ValueError("a disturbance needs a step table built with disturbance_inputs")
+    return table.gamma_w
 
 
 def advance(
@@ -568,21 +1040,83 @@ def advance(
     """Integrate control period ``k`` of ``table`` from state ``x`` with ``e_a = drive`` held.
 
     A period in which no flap can reach its stop takes the composed linear map (one
-    matrix-vector product); the others are integrated piece by piece with the stop.
-    ``disturbance`` (``w = (alpha_w, delta_b)``, rad, held over the period) needs a table
-    built with ``disturbance_inputs=True``.
+    matrix-vector product), and so does one in which a flap is held on its stop throughout
+    (:func:`fast_periods`); the others are integrated piece by piece with the stop. A batch
+    ``x`` of shape ``(n, 9)`` goes to :func:`advance_batch`. ``disturbance`` (``w = (alpha_w,
+    delta_b)``, rad, held over the period) needs a table built with ``disturbance_inputs=True``.
     """
-    if x.ndim == 1 and table.uniform[k] and _clear_of_stops(x, drive, table, limit_rad):
-        if disturbance is None:
-            return table.phi[k] @ x + table.gamma[k] @ drive
-        if table.gamma_w is None:
-            raise ValueError("a disturbance needs a step table built with disturbance_inputs")
-        return table.phi[k] @ x + table.gamma[k] @ drive + table.gamma_w[k] @ disturbance
-    a, h = table.a, table.h
-    for j in range(table.first[k], table.first[k + 1]):
-        aj = a[j]
-        x = rk4_step(x, drive, aj[0], aj[1], aj[2], float(h[j]), limit_rad, disturbance)
-    return x
+    if x.ndim == 2:
+        return advance_batch(x, drive, table, k, limit_rad, disturbance)
+    gamma_w = _gamma_w(table, disturbance)
+    if table.uniform[k]:
+        d0, r0, _, _, d1, r1, _, _, _ = x.tolist()
+        e0, e1 = drive.tolist()
+        if _flap_clear(d0, r0, e0, table, limit_rad) and _flap_clear(d1, r1, e1, table, limit_rad):
+            out: np.ndarray = table.phi[k] @ x + table.gamma[k] @ drive
+            if gamma_w is not None:
+                out += gamma_w[k] @ disturbance
+            return out
+        if abs(d0) == limit_rad or abs(d1) == limit_rad:
+            held = _held_still(x, drive, table.servo_c0, limit_rad)
+            free = [
+                bool(held[0]) or _flap_clear(d0, r0, e0, table, limit_rad),
+                bool(held[1]) or _flap_clear(d1, r1, e1, table, limit_rad),
+            ]
+            if all(free):
+                eff = np.where(held, table.servo_c0 * x[list(FLAPS)], drive)
+                w, gw = _take(disturbance, None), _take(gamma_w, k)
+                phi, gamma = table.phi[k], table.gamma[k]
+                return compose(x[None], eff[None], held[None], phi, gamma, w, gw)[0]
+    return _pieces(x, drive, table, k, limit_rad, disturbance)
+
+
+def advance_batch(
+    x: np.ndarray,
+    drive: np.ndarray,
+    table: StepTable,
+    k: int | np.ndarray,
+    limit_rad: float,
+    disturbance: np.ndarray | None = None,
+) -> np.ndarray:
+    """:func:`advance` for a batch of states ``(n, 9)`` sharing one ``table``, all at period
+    ``k`` (an int) or each at its own (``k`` of shape ``(n,)``); ``disturbance`` ``(n, 2)``.
+
+    States that can take their period's composed map (:func:`fast_periods`) take it together;
+    the others are integrated piece by piece, grouped by period, with the stop split done on
+    arrays (:func:`_split_at_stop_batch`). Each state agrees with :func:`advance` on it alone to
+    rounding (the matrix products are the same, their summation order may not be).
+    """
+    w = disturbance
+    gamma_w = _gamma_w(table, w)
+    fast, drive_eff, held = fast_periods(x, drive, table, limit_rad)
+    shared = isinstance(k, (int, np.integer))
+    if shared:
+        if not table.uniform[k]:
+            return _pieces(x, drive, table, int(k), limit_rad, w)
+        ks = np.full(len(x), k)
+        phi, gamma, gw = table.phi[k], table.gamma[k], _take(gamma_w, k)
+        if fast.all():
+            return compose(x, drive_eff, held, phi, gamma, w, gw)
+    else:
+        ks = np.asarray(k)
+        fast &= table.uniform[ks]
+        if fast.all():
+            gw = _take(gamma_w, ks)
+            return compose(x, drive_eff, held, table.phi[ks], table.gamma[ks], w, gw)
+    out = np.empty_like(x)
+    rows = np.flatnonzero(fast)
+    if rows.size:
+        if not shared:
+            kr = ks[rows]
+            phi, gamma, gw = table.phi[kr], table.gamma[kr], _take(gamma_w, kr)
+        out[rows] = compose(
+            x[rows], drive_eff[rows], _take(held, rows), phi, gamma, _take(w, rows), gw
+        )
+    slow = np.flatnonzero(~fast)
+    for kk in np.unique(ks[slow]):
+        sel = slow[ks[slow] == kk]
+        out[sel] = _pieces(x[sel], drive[sel], table, int(kk), limit_rad, _take(w, sel))
+    return out
 
 
 # --- servo rate limit ------------------------------------------------------------------
