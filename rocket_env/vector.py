@@ -23,9 +23,10 @@ single env.
 **Seeding.** ``reset(seed=s)`` seeds env ``i`` with ``s + i`` (as ``SyncVectorEnv`` does), or
 with ``seed[i]`` for a list. With ``randomize`` on, env ``i`` draws its rockets from its own
 generator, exactly as a single env reset with that seed and then reset without a seed at each
-later episode: the vector env flies the same flights as ``N`` single envs, to rounding
-(``tests/test_vector.py`` checks 1e-9 of the state's scale, stops and randomized flights
-included). Without ``randomize`` nothing is drawn.
+later episode (a later ``reset()`` without a seed, or a ``None`` in a list, keeps that env's
+generator, as a single env's does): the vector env flies the same flights as ``N`` single
+envs, to rounding (``tests/test_vector.py`` checks 1e-9 of the state's scale, stops and
+randomized flights included). Without ``randomize`` nothing is drawn.
 
 **Autoreset.** ``autoreset_mode=AutoresetMode.NEXT_STEP`` (the default, Gymnasium's and
 ``CartPoleVectorEnv``'s): the step after an env's episode ends resets it, ignoring its action,
@@ -97,6 +98,21 @@ from rocket_env.profile import FlightProfile
 __all__ = ["RocketAttitudeVectorEnv"]
 
 
+# The rocket fields the envs of one vector env share: the flap stop, and the servo, whose
+# maps decide which periods take the composed map.
+_SHARED_FIELDS = ("flap_limit_deg", "servo_stiffness_per_s2", "servo_damping_per_s")
+
+
+def _as_params(p: object, n: int) -> RocketParams:
+    """Item ``n`` of a per-env ``params`` sequence as ``RocketParams`` (a mapping of its
+    fields is accepted, as the single env accepts one)."""
+    if isinstance(p, RocketParams):
+        return p
+    if isinstance(p, Mapping):
+        return RocketParams.from_mapping(p)
+    raise ValueError(f"params[{n}] is a {type(p).__name__}, not a RocketParams or a mapping")
+
+
 class _Stack:
     """The per-env tables of a randomized batch, stacked so that a step gathers them.
 
@@ -152,10 +168,13 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         The vector env does not render; anything else raises ``ValueError``.
     autoreset_mode : AutoresetMode or str, optional
         ``NEXT_STEP`` (default) or ``SAME_STEP``.
-    params : RocketParams, mapping, or sequence of RocketParams, optional
+    params : RocketParams, mapping, or sequence of RocketParams or mappings, optional
         The rocket of every env (as for the single env), or one rocket per env (a list of
         ``num_envs``, e.g. ``rocket_env.evaluation_flights(n)``), flown at every episode
-        (then without ``randomize`` and without field keywords).
+        (then without ``randomize`` and without field keywords). The rockets of one vector
+        env share the flap limit and the servo (``flap_limit_deg``,
+        ``servo_stiffness_per_s2``, ``servo_damping_per_s``); rockets that differ in those
+        raise ``ValueError``: fly them in separate vector envs.
     **kwargs
         The single env's other keywords (``action_mode``, ``flight_plan``,
         ``reward_weights``, ``substeps``, ``randomize``, ``error_integral`` and
@@ -179,7 +198,10 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         max_episode_steps: int | None = 300,
         render_mode: str | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-        params: RocketParams | Mapping[str, Any] | Sequence[RocketParams] | None = None,
+        params: RocketParams
+        | Mapping[str, Any]
+        | Sequence[RocketParams | Mapping[str, Any]]
+        | None = None,
         **kwargs: Any,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
@@ -203,12 +225,20 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             raise ValueError(f"max_episode_steps={max_episode_steps!r} must be an integer >= 1")
         fixed: list[RocketParams] | None = None
         if isinstance(params, Sequence):
-            fixed = list(params)
-            if len(fixed) != num_envs or not all(isinstance(p, RocketParams) for p in fixed):
+            if len(params) != num_envs:
                 raise ValueError(
-                    f"params as a sequence must hold num_envs={num_envs} RocketParams, got "
-                    f"{len(fixed)} item(s)"
+                    f"params as a sequence must hold num_envs={num_envs} rockets, got "
+                    f"{len(params)} item(s)"
                 )
+            fixed = [_as_params(p, n) for n, p in enumerate(params)]
+            for n, p in enumerate(fixed[1:], start=1):
+                for name in _SHARED_FIELDS:
+                    if getattr(p, name) != getattr(fixed[0], name):
+                        raise ValueError(
+                            f"params[{n}].{name}={getattr(p, name)!r} differs from params[0]'s "
+                            f"{getattr(fixed[0], name)!r}: the envs of one vector env share "
+                            f"{', '.join(_SHARED_FIELDS)}"
+                        )
             if kwargs.get("randomize") or set(kwargs) & set(field_names()):
                 raise ValueError(
                     "params as one RocketParams per env excludes randomize and RocketParams "
@@ -320,7 +350,15 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             super().reset(seed=seed)
             seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
         if self._sampler is not None:
-            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+            # A seed restarts that env's generator; None keeps it, as a single env's reset
+            # does (a generator from OS entropy only for an env that has none yet).
+            if not self._rngs:
+                self._rngs = [seeding.np_random(s)[0] for s in seeds]
+            else:
+                self._rngs = [
+                    rng if s is None else seeding.np_random(s)[0]
+                    for rng, s in zip(self._rngs, seeds, strict=True)
+                ]
         self._pending[:] = False
         drawn = self._reset_rows(self._rows)
         self._ready = True
@@ -380,7 +418,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         truncated = (
             np.zeros(self.num_envs, dtype=bool)
             if self.max_episode_steps is None
-            else (self._steps >= self.max_episode_steps) & ~terminated
+            else self._steps >= self.max_episode_steps
         )
         if live is not None:
             reward[pending] = 0.0

@@ -231,3 +231,60 @@ def test_make_vec_declares_its_autoreset_mode_and_spaces():
     assert venv.observation_space.shape == (3, 10)
     assert venv.action_space.shape == (3, 2)
     assert venv.unwrapped.max_episode_steps == 300
+
+
+def test_reset_without_a_seed_keeps_each_envs_generator():
+    """reset() (or a None in a list) continues each env's generator, as a single env's reset
+    without a seed does: the same rockets in every process, not OS entropy."""
+    n = 3
+
+    def scales(venv: RocketAttitudeVectorEnv) -> list[list[float]]:
+        out = [venv.reset(seed=7)[1]["velocity_scale"].tolist()]
+        out.append(venv.reset()[1]["velocity_scale"].tolist())
+        out.append(venv.reset(seed=[None, 11, None])[1]["velocity_scale"].tolist())
+        return out
+
+    first = scales(RocketAttitudeVectorEnv(n, randomize=True))
+    assert first == scales(RocketAttitudeVectorEnv(n, randomize=True))
+    singles = [gym.make("RocketAttitude-v0", randomize=True) for _ in range(n)]
+    expected = [[e.reset(seed=7 + i)[1]["velocity_scale"] for i, e in enumerate(singles)]]
+    expected.append([e.reset()[1]["velocity_scale"] for e in singles])
+    expected.append(
+        [
+            e.reset(seed=s)[1]["velocity_scale"]
+            for e, s in zip(singles, [None, 11, None], strict=True)
+        ]
+    )
+    assert first == expected
+
+
+def test_per_env_rockets_share_the_flap_limit_and_servo():
+    """Per-env rockets may differ in anything but the stop and the servo (their maps decide
+    the composed-map periods of every env); a mapping is accepted as a RocketParams."""
+    venv = RocketAttitudeVectorEnv(2, params=[RocketParams(), {"thrust_lbf": 240.0}])
+    assert venv.reset(seed=0)[0].shape == (2, 10)
+    for field, value in [
+        ("flap_limit_deg", 5.0),
+        ("servo_stiffness_per_s2", 25.0),
+        ("servo_damping_per_s", 8.0),
+    ]:
+        with pytest.raises(ValueError, match=rf"params\[1\]\.{field}="):
+            RocketAttitudeVectorEnv(2, params=[RocketParams(), RocketParams(**{field: value})])
+    with pytest.raises(ValueError, match=r"params\[1\] is a float"):
+        RocketAttitudeVectorEnv(2, params=[RocketParams(), 3.0])  # type: ignore[list-item]
+    with pytest.raises(ValueError, match="num_envs=2 rockets, got 1"):
+        RocketAttitudeVectorEnv(2, params=[RocketParams()])
+
+
+def test_time_limit_on_the_last_step_reports_terminated_and_truncated():
+    """As Gymnasium's TimeLimit does: a limit that lands on the terminal step sets both."""
+    single = gym.make("RocketAttitude-v0", max_episode_steps=150)
+    single.reset(seed=0)
+    venv = RocketAttitudeVectorEnv(1, max_episode_steps=150)
+    venv.reset(seed=0)
+    action = np.zeros(2, dtype=np.float32)
+    for _ in range(150):
+        _, _, te, tr, _ = single.step(action)
+        _, _, terminated, truncated, _ = venv.step(action[None])
+        assert (bool(terminated[0]), bool(truncated[0])) == (te, tr)
+    assert te and tr
