@@ -103,7 +103,7 @@ _FOUR = (("ppo", "gain"), ("ppo", "flap"), ("sac", "gain"), ("sac", "flap"))
 BUDGETS: dict[str, Budget] = {
     "test": Budget("test", 1, 1, (("ppo", "gain"), ("sac", "flap")), {"ppo": 1500, "sac": 1600}),
     "quick": Budget("quick", 1, 4, _FOUR, {"ppo": 30_000, "sac": 6_000}),
-    # PPO-flap needs about 500k steps to beat thesis-7.2 (docs/benchmark.md, "What it took").
+    # PPO-flap beats thesis-7.2 with 600k steps, not with 150k (docs/benchmark.md, "What it took").
     "standard": Budget(
         "standard", 3, 8, _FOUR, {"ppo": 150_000, "ppo-flap": 600_000, "sac": 20_000}
     ),
