@@ -1,16 +1,51 @@
-"""Ranged dataclass fields: a unit, an allowed range and a description on every field.
+"""Checked values: ranged dataclass fields and the checks every config of the project uses.
 
 Every parameter set of the project (the rocket's :class:`~rocket_env.params.RocketParams`, the
 classical controllers' gains and weights) declares its fields with :func:`ranged` and checks
 them with :func:`validate_ranges` in ``__post_init__``, so a bad value fails where it is given,
 with a message naming the field, the value and the allowed range.
+
+Any other checked value (a training config's field, a keyword argument of the env) goes
+through the same checks: :func:`check_number`, :func:`check_int`, :func:`check_choice`,
+:func:`check_flag`, :func:`check_numbers` and :func:`check_increasing`. Each raises
+``ValueError`` with one wording, ``<name>=<value> is outside the allowed range [low, high]``
+(or ``must be a number in``, ``must be an integer in``, ``must be a bool``, ``is not one of``),
+where ``<name>`` is ``owner.name`` when an ``owner`` (the class or function checking) is
+given. A bound that is infinite is shown open: ``[0.0, inf)``.
+
+Examples
+--------
+>>> check_number("gamma", 1.5, 0.0, 1.0, low_open=True, owner="SACParams")
+Traceback (most recent call last):
+...
+ValueError: SACParams.gamma=1.5 is outside the allowed range (0.0, 1.0]
+>>> check_int("delay_steps", 2.0, 0, 10, unit="control steps")
+Traceback (most recent call last):
+...
+ValueError: delay_steps=2.0 must be an integer in [0, 10] (control steps)
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterable, Sequence
 from typing import Any, TypeVar
+
+__all__ = [
+    "check_choice",
+    "check_flag",
+    "check_increasing",
+    "check_int",
+    "check_names",
+    "check_number",
+    "check_numbers",
+    "is_int",
+    "is_number",
+    "ranged",
+    "replace_fields",
+    "validate_ranges",
+]
 
 T = TypeVar("T")
 
@@ -27,7 +62,8 @@ def ranged(
 
 
 def validate_ranges(obj: Any) -> None:
-    """Check every :func:`ranged` field of the dataclass instance ``obj``.
+    """Check every :func:`ranged` field of the dataclass instance ``obj`` with
+    :func:`check_number`.
 
     Raises
     ------
@@ -38,25 +74,223 @@ def validate_ranges(obj: Any) -> None:
     for f in dataclasses.fields(obj):
         if "range" not in f.metadata:
             continue
-        value = getattr(obj, f.name)
-        unit = f.metadata["unit"]
         low, high = f.metadata["range"]
-        low_open = f.metadata["low_open"]
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"{f.name}={value!r} must be a number ({unit})")
-        above = value > low if low_open else value >= low
-        if not (math.isfinite(value) and above and value <= high):
-            bracket = "(" if low_open else "["
+        check_number(
+            f.name,
+            getattr(obj, f.name),
+            low,
+            high,
+            low_open=f.metadata["low_open"],
+            unit=f.metadata["unit"],
+        )
+
+
+# --- checks ---------------------------------------------------------------------------------
+
+
+def is_int(value: Any) -> bool:
+    """Whether ``value`` is an ``int`` and not a ``bool``."""
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def is_number(value: Any) -> bool:
+    """Whether ``value`` is a finite ``int`` or ``float`` and not a ``bool``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    return isinstance(value, int) or math.isfinite(value)
+
+
+def _label(name: str, owner: str | None) -> str:
+    return name if owner is None else f"{owner}.{name}"
+
+
+def _span(low: float, high: float, low_open: bool, high_open: bool, unit: str | None = None) -> str:
+    left = "(" if low_open or low == -math.inf else "["
+    right = ")" if high_open or high == math.inf else "]"
+    return f"{left}{low}, {high}{right}" + ("" if unit is None else f" ({unit})")
+
+
+def check_number(
+    name: str,
+    value: Any,
+    low: float,
+    high: float,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+    unit: str | None = None,
+    owner: str | None = None,
+) -> None:
+    """Check that ``value`` is a finite real number in ``[low, high]``.
+
+    Parameters
+    ----------
+    name : str
+        The value's name, as the message gives it (``"gamma"``, ``"times_s[2]"``).
+    value : Any
+        The value; an ``int`` or a ``float`` (a ``bool`` is not a number here).
+    low, high : float
+        The allowed range; either may be infinite (``math.inf``: no bound, the value must
+        still be finite).
+    low_open, high_open : bool, optional
+        Exclude ``low`` (``high``) from the range. Default False: both ends included.
+    unit : str, optional
+        The value's unit, shown after the range.
+    owner : str, optional
+        The class or function that checks; the message names ``owner.name``.
+
+    Raises
+    ------
+    ValueError
+        ``<name>=<value> must be a number in <range>`` if ``value`` is not an ``int`` or a
+        ``float`` or is a ``bool``; ``<name>=<value> is outside the allowed range <range>`` if
+        it is not finite or not in the range.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        span = _span(low, high, low_open, high_open, unit)
+        raise ValueError(f"{_label(name, owner)}={value!r} must be a number in {span}")
+    above = value > low if low_open else value >= low
+    below = value < high if high_open else value <= high
+    if not (is_number(value) and above and below):
+        span = _span(low, high, low_open, high_open, unit)
+        raise ValueError(f"{_label(name, owner)}={value!r} is outside the allowed range {span}")
+
+
+def check_int(
+    name: str,
+    value: Any,
+    low: float,
+    high: float,
+    *,
+    unit: str | None = None,
+    owner: str | None = None,
+) -> None:
+    """Check that ``value`` is an ``int`` (not a ``bool``) in ``[low, high]``.
+
+    ``low`` and ``high`` are included; either may be infinite (no bound). ``name``, ``unit``
+    and ``owner`` are as for :func:`check_number`.
+
+    Raises
+    ------
+    ValueError
+        ``<name>=<value> must be an integer in <range>`` if ``value`` is not an ``int`` (a
+        ``float`` with an integral value, a ``bool``, a string); ``<name>=<value> is outside
+        the allowed range <range>`` if it is not in the range.
+    """
+    if not is_int(value):
+        span = _span(low, high, False, False, unit)
+        raise ValueError(f"{_label(name, owner)}={value!r} must be an integer in {span}")
+    if not low <= value <= high:
+        span = _span(low, high, False, False, unit)
+        raise ValueError(f"{_label(name, owner)}={value!r} is outside the allowed range {span}")
+
+
+def check_choice(
+    name: str, value: Any, choices: Iterable[Any], *, owner: str | None = None
+) -> None:
+    """Check that ``value`` is one of ``choices`` (compared with ``==``).
+
+    Raises
+    ------
+    ValueError
+        ``<name>=<value> is not one of <choices>``, the choices in their order.
+    """
+    allowed = tuple(choices)
+    if value not in allowed:
+        raise ValueError(
+            f"{_label(name, owner)}={value!r} is not one of {', '.join(map(repr, allowed))}"
+        )
+
+
+def check_flag(name: str, value: Any, *, owner: str | None = None) -> None:
+    """Check that ``value`` is a ``bool`` (``1`` and ``"yes"`` are not).
+
+    Raises
+    ------
+    ValueError
+        ``<name>=<value> must be a bool (True or False)``.
+    """
+    if not isinstance(value, bool):
+        raise ValueError(f"{_label(name, owner)}={value!r} must be a bool (True or False)")
+
+
+def check_numbers(
+    name: str,
+    values: Any,
+    low: float,
+    high: float,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+    unit: str | None = None,
+    owner: str | None = None,
+) -> tuple[float, ...]:
+    """Convert a non-empty sequence to a tuple of floats, each checked by
+    :func:`check_number` as ``name[i]``.
+
+    Each item is converted with ``float`` first (a list, a numpy array or numpy scalars
+    are accepted). The arguments are as for :func:`check_number`.
+
+    Returns
+    -------
+    tuple of float
+        The values, converted.
+
+    Raises
+    ------
+    ValueError
+        ``<name>=<values> must be a sequence of numbers`` if an item cannot be converted,
+        ``must not be empty`` if there is none, and :func:`check_number`'s message, naming
+        ``<name>[i]``, for an item that is not finite or outside the range.
+    """
+    label = _label(name, owner)
+    try:
+        out = tuple(float(v) for v in values)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{label}={values!r} must be a sequence of numbers") from exc
+    if not out:
+        raise ValueError(f"{label}={values!r} must not be empty")
+    for i, v in enumerate(out):
+        check_number(
+            f"{name}[{i}]",
+            v,
+            low,
+            high,
+            low_open=low_open,
+            high_open=high_open,
+            unit=unit,
+            owner=owner,
+        )
+    return out
+
+
+def check_increasing(name: str, values: Sequence[float], *, owner: str | None = None) -> None:
+    """Check that ``values`` is strictly increasing.
+
+    Raises
+    ------
+    ValueError
+        ``<name> must be strictly increasing, got <name>[i]=<a> then <name>[i + 1]=<b>`` for
+        the first pair that is not.
+    """
+    label = _label(name, owner)
+    for i in range(len(values) - 1):
+        if not values[i + 1] > values[i]:
             raise ValueError(
-                f"{f.name}={value!r} is outside the allowed range {bracket}{low}, {high}] ({unit})"
+                f"{label} must be strictly increasing, got {label}[{i}]={values[i]!r} then "
+                f"{label}[{i + 1}]={values[i + 1]!r}"
             )
 
 
-def check_names(cls: Any, names: Any) -> None:
-    """Raise ``TypeError`` naming the ``names`` that are not fields of the dataclass ``cls``."""
-    unknown = sorted(set(names) - {f.name for f in dataclasses.fields(cls)})
+def check_names(cls: Any, names: Iterable[str]) -> None:
+    """Raise ``TypeError`` naming the ``names`` that are not fields of the dataclass ``cls``,
+    and the fields it has."""
+    known = sorted(f.name for f in dataclasses.fields(cls))
+    unknown = sorted(set(names) - set(known))
     if unknown:
-        raise TypeError(f"unknown {cls.__name__} field(s): {', '.join(unknown)}")
+        raise TypeError(
+            f"unknown {cls.__name__} field(s): {', '.join(unknown)} (known: {', '.join(known)})"
+        )
 
 
 def replace_fields(obj: T, **changes: Any) -> T:
