@@ -29,7 +29,7 @@ True
 >>> cfg.replace(hyperparams={"gamma": 1.5})
 Traceback (most recent call last):
 ...
-ValueError: SACParams.gamma=1.5 is outside the allowed range (0, 1]
+ValueError: SACParams.gamma=1.5 is outside the allowed range (0.0, 1.0]
 """
 
 from __future__ import annotations
@@ -46,6 +46,15 @@ from typing import Any, ClassVar, TypeVar
 from baselines.io import atomic_open
 from baselines.records import package_versions
 from rocket_env.env import RewardWeights
+from rocket_env.fields import (
+    check_choice,
+    check_flag,
+    check_int,
+    check_names,
+    check_number,
+    is_int,
+    is_number,
+)
 from rocket_env.plans import PLANS
 
 __all__ = [
@@ -90,69 +99,15 @@ _DEFAULT_WEIGHTS = RewardWeights()
 # --- checks -------------------------------------------------------------------------------
 
 
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _int(owner: str, name: str, value: Any, lo: int, hi: int) -> None:
-    if not _is_int(value):
-        raise ValueError(f"{owner}.{name}={value!r} is not an integer in [{lo}, {hi}]")
-    if not lo <= value <= hi:
-        raise ValueError(f"{owner}.{name}={value!r} is outside the allowed range [{lo}, {hi}]")
-
-
-def _number(
-    owner: str,
-    name: str,
-    value: Any,
-    lo: float,
-    hi: float,
-    *,
-    lo_open: bool = False,
-    hi_open: bool = False,
-) -> None:
-    span = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
-    if not _is_number(value):
-        raise ValueError(f"{owner}.{name}={value!r} is not a finite number in {span}")
-    below = value <= lo if lo_open else value < lo
-    above = value >= hi if hi_open else value > hi
-    if below or above:
-        raise ValueError(f"{owner}.{name}={value!r} is outside the allowed range {span}")
-
-
-def _choice(owner: str, name: str, value: Any, choices: Iterable[str]) -> None:
-    allowed = tuple(choices)
-    if value not in allowed:
-        raise ValueError(f"{owner}.{name}={value!r} is not one of {', '.join(map(repr, allowed))}")
-
-
-def _flag(owner: str, name: str, value: Any) -> None:
-    if not isinstance(value, bool):
-        raise ValueError(f"{owner}.{name}={value!r} is not a bool (True or False)")
-
-
 def _net_arch(owner: str, value: Any) -> None:
     if (
         not isinstance(value, tuple)
         or not 1 <= len(value) <= 8
-        or not all(_is_int(v) and 1 <= v <= 4096 for v in value)
+        or not all(is_int(v) and 1 <= v <= 4096 for v in value)
     ):
         raise ValueError(
             f"{owner}.net_arch={value!r} is not a tuple of 1 to 8 layer widths, "
             "each an integer in [1, 4096]"
-        )
-
-
-def _reject_unknown(owner: str, keys: Iterable[str], known: Iterable[str]) -> None:
-    known = tuple(known)
-    unknown = sorted(set(keys) - set(known))
-    if unknown:
-        raise TypeError(
-            f"{owner} got unknown key(s): {', '.join(unknown)} (known: {', '.join(sorted(known))})"
         )
 
 
@@ -190,7 +145,7 @@ class _Section:
         """
         if not isinstance(data, Mapping):
             raise TypeError(f"{cls.__name__} needs a mapping of its fields, got {data!r}")
-        _reject_unknown(cls.__name__, data, (f.name for f in dataclasses.fields(cls)))
+        check_names(cls, data)
         # JSON has no tuples: net_arch comes back as a list.
         kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
         return cls(**kwargs)
@@ -205,7 +160,7 @@ class _Section:
         ValueError
             If a value is outside its allowed range.
         """
-        _reject_unknown(type(self).__name__, changes, (f.name for f in dataclasses.fields(self)))
+        check_names(type(self), changes)
         return dataclasses.replace(self, **changes)
 
 
@@ -241,12 +196,12 @@ class EnvConfig(_Section):
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
-        _choice(owner, "action_mode", self.action_mode, ACTION_MODES)
-        _choice(owner, "plan", self.plan, PLANS)
-        _int(owner, "substeps", self.substeps, 1, 1000)
+        check_choice("action_mode", self.action_mode, ACTION_MODES, owner=owner)
+        check_choice("plan", self.plan, PLANS, owner=owner)
+        check_int("substeps", self.substeps, 1, 1000, owner=owner)
         for name in ("reward_roll", "reward_pitch", "reward_effort", "reward_band"):
-            _number(owner, name, getattr(self, name), 0.0, math.inf, hi_open=True)
-        _flag(owner, "error_integral", self.error_integral)
+            check_number(name, getattr(self, name), 0.0, math.inf, high_open=True, owner=owner)
+        check_flag("error_integral", self.error_integral, owner=owner)
 
     def make_kwargs(self, plan: str | None = None) -> dict[str, Any]:
         """Keyword arguments of ``gym.make(ENV_ID, ...)`` for this env.
@@ -294,9 +249,9 @@ class EvalConfig(_Section):
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
-        _int(owner, "freq", self.freq, 1, _MAX_STEPS)
-        _int(owner, "episodes", self.episodes, 1, 1000)
-        _int(owner, "seed", self.seed, 0, _MAX_SEED)
+        check_int("freq", self.freq, 1, _MAX_STEPS, owner=owner)
+        check_int("episodes", self.episodes, 1, 1000, owner=owner)
+        check_int("seed", self.seed, 0, _MAX_SEED, owner=owner)
 
 
 @dataclass(frozen=True)
@@ -357,30 +312,30 @@ class PPOParams(_Section):
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
-        _number(owner, "learning_rate", self.learning_rate, 0.0, 1.0, lo_open=True)
-        _choice(owner, "lr_schedule", self.lr_schedule, LR_SCHEDULES)
-        _int(owner, "n_steps", self.n_steps, 2, 10**7)
-        _int(owner, "batch_size", self.batch_size, 2, self.n_steps)
-        _int(owner, "n_epochs", self.n_epochs, 1, 100)
-        _number(owner, "gamma", self.gamma, 0.0, 1.0, lo_open=True)
-        _number(owner, "gae_lambda", self.gae_lambda, 0.0, 1.0)
-        _number(owner, "clip_range", self.clip_range, 0.0, 1.0, lo_open=True)
-        _number(owner, "ent_coef", self.ent_coef, 0.0, 1.0)
-        _number(owner, "vf_coef", self.vf_coef, 0.0, 10.0, lo_open=True)
-        _number(owner, "max_grad_norm", self.max_grad_norm, 0.0, 1e3, lo_open=True)
-        _number(owner, "log_std_init", self.log_std_init, -5.0, 2.0)
+        check_number("learning_rate", self.learning_rate, 0.0, 1.0, low_open=True, owner=owner)
+        check_choice("lr_schedule", self.lr_schedule, LR_SCHEDULES, owner=owner)
+        check_int("n_steps", self.n_steps, 2, 10**7, owner=owner)
+        check_int("batch_size", self.batch_size, 2, self.n_steps, owner=owner)
+        check_int("n_epochs", self.n_epochs, 1, 100, owner=owner)
+        check_number("gamma", self.gamma, 0.0, 1.0, low_open=True, owner=owner)
+        check_number("gae_lambda", self.gae_lambda, 0.0, 1.0, owner=owner)
+        check_number("clip_range", self.clip_range, 0.0, 1.0, low_open=True, owner=owner)
+        check_number("ent_coef", self.ent_coef, 0.0, 1.0, owner=owner)
+        check_number("vf_coef", self.vf_coef, 0.0, 10.0, low_open=True, owner=owner)
+        check_number("max_grad_norm", self.max_grad_norm, 0.0, 1e3, low_open=True, owner=owner)
+        check_number("log_std_init", self.log_std_init, -5.0, 2.0, owner=owner)
         _net_arch(owner, self.net_arch)
 
 
 def _check_off_policy(owner: str, p: SACParams | TD3Params) -> None:
-    _number(owner, "learning_rate", p.learning_rate, 0.0, 1.0, lo_open=True)
-    _int(owner, "buffer_size", p.buffer_size, 1, 10**8)
-    _int(owner, "learning_starts", p.learning_starts, 0, _MAX_STEPS)
-    _int(owner, "batch_size", p.batch_size, 1, 100_000)
-    _number(owner, "tau", p.tau, 0.0, 1.0, lo_open=True)
-    _number(owner, "gamma", p.gamma, 0.0, 1.0, lo_open=True)
-    _int(owner, "train_freq", p.train_freq, 1, 100_000)
-    _int(owner, "gradient_steps", p.gradient_steps, 1, 100_000)
+    check_number("learning_rate", p.learning_rate, 0.0, 1.0, low_open=True, owner=owner)
+    check_int("buffer_size", p.buffer_size, 1, 10**8, owner=owner)
+    check_int("learning_starts", p.learning_starts, 0, _MAX_STEPS, owner=owner)
+    check_int("batch_size", p.batch_size, 1, 100_000, owner=owner)
+    check_number("tau", p.tau, 0.0, 1.0, low_open=True, owner=owner)
+    check_number("gamma", p.gamma, 0.0, 1.0, low_open=True, owner=owner)
+    check_int("train_freq", p.train_freq, 1, 100_000, owner=owner)
+    check_int("gradient_steps", p.gradient_steps, 1, 100_000, owner=owner)
     _net_arch(owner, p.net_arch)
 
 
@@ -438,13 +393,13 @@ class SACParams(_Section):
         if isinstance(ec, str):
             ok = ec == "auto" or (ec.startswith("auto_") and _positive_float(ec[5:]))
         else:
-            ok = _is_number(ec) and ec >= 0
+            ok = is_number(ec) and ec >= 0
         if not ok:
             raise ValueError(
                 f"{owner}.ent_coef={ec!r} is not 'auto', 'auto_<number > 0>' or a number >= 0"
             )
         te = self.target_entropy
-        if not (te == "auto" or _is_number(te)):
+        if not (te == "auto" or is_number(te)):
             raise ValueError(f"{owner}.target_entropy={te!r} is not 'auto' or a finite number")
 
 
@@ -511,10 +466,10 @@ class TD3Params(_Section):
     def __post_init__(self) -> None:
         owner = type(self).__name__
         _check_off_policy(owner, self)
-        _int(owner, "policy_delay", self.policy_delay, 1, 100)
-        _number(owner, "target_policy_noise", self.target_policy_noise, 0.0, 1.0)
-        _number(owner, "target_noise_clip", self.target_noise_clip, 0.0, 1.0)
-        _number(owner, "action_noise_sigma", self.action_noise_sigma, 0.0, 1.0)
+        check_int("policy_delay", self.policy_delay, 1, 100, owner=owner)
+        check_number("target_policy_noise", self.target_policy_noise, 0.0, 1.0, owner=owner)
+        check_number("target_noise_clip", self.target_noise_clip, 0.0, 1.0, owner=owner)
+        check_number("action_noise_sigma", self.action_noise_sigma, 0.0, 1.0, owner=owner)
 
 
 Hyperparams = PPOParams | SACParams | TD3Params
@@ -580,7 +535,7 @@ class TrainConfig(_Section):
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
-        _choice(owner, "algo", self.algo, ALGORITHMS)
+        check_choice("algo", self.algo, ALGORITHMS, owner=owner)
         expected = _HYPERPARAMS[self.algo]
         if not isinstance(self.hyperparams, expected):
             raise ValueError(
@@ -591,13 +546,13 @@ class TrainConfig(_Section):
             raise ValueError(f"{owner}.env={self.env!r} is not an EnvConfig")
         if not isinstance(self.eval, EvalConfig):
             raise ValueError(f"{owner}.eval={self.eval!r} is not an EvalConfig")
-        _int(owner, "total_timesteps", self.total_timesteps, 1, _MAX_STEPS)
-        _int(owner, "seed", self.seed, 0, _MAX_SEED)
-        _int(owner, "checkpoint_freq", self.checkpoint_freq, 1, _MAX_STEPS)
-        _int(owner, "log_interval", self.log_interval, 1, 10**6)
-        _flag(owner, "progress_bar", self.progress_bar)
-        _int(owner, "torch_threads", self.torch_threads, 1, 64)
-        _int(owner, "verbose", self.verbose, 0, 2)
+        check_int("total_timesteps", self.total_timesteps, 1, _MAX_STEPS, owner=owner)
+        check_int("seed", self.seed, 0, _MAX_SEED, owner=owner)
+        check_int("checkpoint_freq", self.checkpoint_freq, 1, _MAX_STEPS, owner=owner)
+        check_int("log_interval", self.log_interval, 1, 10**6, owner=owner)
+        check_flag("progress_bar", self.progress_bar, owner=owner)
+        check_int("torch_threads", self.torch_threads, 1, 64, owner=owner)
+        check_int("verbose", self.verbose, 0, 2, owner=owner)
         if isinstance(self.hyperparams, PPOParams):
             n_steps = self.hyperparams.n_steps
             if self.total_timesteps % n_steps:
@@ -632,11 +587,11 @@ class TrainConfig(_Section):
         """
         if not isinstance(data, Mapping):
             raise TypeError(f"TrainConfig needs a mapping of its fields, got {data!r}")
-        _reject_unknown(cls.__name__, data, (f.name for f in dataclasses.fields(cls)))
+        check_names(cls, data)
         if "algo" not in data:
             raise ValueError(f"TrainConfig needs 'algo', one of {', '.join(ALGORITHMS)}")
         algo = data["algo"]
-        _choice(cls.__name__, "algo", algo, ALGORITHMS)
+        check_choice("algo", algo, ALGORITHMS, owner=cls.__name__)
         kwargs = dict(data)
         kwargs["hyperparams"] = _HYPERPARAMS[algo].from_dict(data.get("hyperparams", {}))
         kwargs["env"] = EnvConfig.from_dict(data.get("env", {}))
@@ -654,7 +609,7 @@ class TrainConfig(_Section):
         ValueError
             If a value is outside its allowed range.
         """
-        _reject_unknown(type(self).__name__, changes, (f.name for f in dataclasses.fields(self)))
+        check_names(type(self), changes)
         for name in self._SECTIONS:
             value = changes.get(name)
             if isinstance(value, Mapping):
@@ -750,8 +705,8 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
     ValueError
         If `algo`, `action_mode` or a changed value is not allowed.
     """
-    _choice("default_config", "algo", algo, ALGORITHMS)
-    _choice("default_config", "action_mode", action_mode, ACTION_MODES)
+    check_choice("algo", algo, ALGORITHMS, owner="default_config")
+    check_choice("action_mode", action_mode, ACTION_MODES, owner="default_config")
     base = TrainConfig(
         algo=algo,
         hyperparams=_HYPERPARAMS[algo](),

@@ -35,6 +35,7 @@ from agents.train import ALGORITHM_CLASSES, MODEL_META_ATTR, make_env
 from baselines.records import package_versions, write_json, write_trajectory_csv
 from baselines.rollout import run_episode
 from rocket_env.env import CONTROL_PERIOD_S, RocketAttitudeEnv
+from rocket_env.fields import check_choice, check_int
 from rocket_env.metrics import THESIS_WINDOWS
 from rocket_env.params import RocketParams
 from rocket_env.plans import PLANS
@@ -159,8 +160,8 @@ def inspect_model(path: str | Path, *, action_mode: str | None = None) -> ModelI
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"model file {p} does not exist")
-    if action_mode is not None and action_mode not in ACTION_MODES:
-        raise ValueError(f"action_mode={action_mode!r} is not one of 'flap', 'gain'")
+    if action_mode is not None:
+        check_choice("action_mode", action_mode, ACTION_MODES)
     data = _read_zip_data(p)
     algo = _algo_of(p, data)
     env: EnvConfig | None = None
@@ -323,8 +324,7 @@ class ModelPolicy:
             )
         if action_mode is None:
             raise ValueError("the model does not say its action mode; pass action_mode=")
-        if action_mode not in ACTION_MODES:
-            raise ValueError(f"action_mode={action_mode!r} is not one of 'flap', 'gain'")
+        check_choice("action_mode", action_mode, ACTION_MODES)
         self.model = model
         self.action_mode: str = action_mode
         self.deterministic = deterministic
@@ -442,12 +442,9 @@ def evaluate(
     NotADirectoryError
         If `out_dir` exists and is not a directory.
     """
-    if plan not in PLANS:
-        raise ValueError(f"plan={plan!r} is not one of {', '.join(map(repr, PLANS))}")
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or not 1 <= episodes <= 10_000:
-        raise ValueError(f"episodes={episodes!r} is not an integer in [1, 10000]")
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32 - episodes:
-        raise ValueError(f"seed={seed!r} is not an integer in [0, 2**32 - episodes)")
+    check_choice("plan", plan, PLANS)
+    check_int("episodes", episodes, 1, 10_000)
+    check_int("seed", seed, 0, 2**32 - 1 - episodes)  # the episodes' seeds, seed + i, are 32-bit
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"out_dir {out} exists and is not a directory")
