@@ -96,6 +96,7 @@ from baselines.io import atomic_open
 from baselines.schedules import THESIS_6_1, GainSchedule
 from rocket_env import plant
 from rocket_env.env import MAX_GAIN
+from rocket_env.fields import check_increasing, check_int, check_number, check_numbers
 from rocket_env.lead import PITCH_LEAD, ROLL_LEAD, Lead
 from rocket_env.params import RocketParams
 from rocket_env.profile import FlightProfile
@@ -220,42 +221,34 @@ class DesignConfig:
     min_decay_rate: float = 0.001
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "times_s", _float_tuple("times_s", self.times_s))
-        object.__setattr__(
-            self, "velocity_factors", _float_tuple("velocity_factors", self.velocity_factors)
-        )
-        for i, t in enumerate(self.times_s):
-            if t < 0.0:
-                raise ValueError(f"times_s[{i}]={t!r} is outside the allowed range [0, inf) (s)")
-        _increasing("times_s", self.times_s)
-        for i, f in enumerate(self.velocity_factors):
-            if not 0.5 <= f <= 1.5:
-                raise ValueError(
-                    f"velocity_factors[{i}]={f!r} is outside the allowed range [0.5, 1.5]"
-                )
-        _increasing("velocity_factors", self.velocity_factors)
-        _int_in_range("coarse_gains", self.coarse_gains, 3, 400)
-        _int_in_range("refine_gains", self.refine_gains, 2, 400)
-        _in_range("max_gain", self.max_gain, 0.0, MAX_GAIN, low_open=True)
-        _in_range("gain_resolution", self.gain_resolution, 0.001, 1.0)
+        times = check_numbers("times_s", self.times_s, 0.0, math.inf, unit="s")
+        check_increasing("times_s", times)
+        factors = check_numbers("velocity_factors", self.velocity_factors, 0.5, 1.5)
+        check_increasing("velocity_factors", factors)
+        object.__setattr__(self, "times_s", times)
+        object.__setattr__(self, "velocity_factors", factors)
+        check_int("coarse_gains", self.coarse_gains, 3, 400)
+        check_int("refine_gains", self.refine_gains, 2, 400)
+        check_number("max_gain", self.max_gain, 0.0, MAX_GAIN, low_open=True)
+        check_number("gain_resolution", self.gain_resolution, 0.001, 1.0)
         if self.gain_resolution > self.max_gain:
             raise ValueError(
                 f"gain_resolution={self.gain_resolution!r} is outside the allowed range "
                 f"[0.001, max_gain={self.max_gain!r}]"
             )
-        _in_range("horizon_s", self.horizon_s, 0.5, 30.0)
-        _in_range("sample_s", self.sample_s, 0.001, 0.1)
-        _in_range("roll_step_deg", self.roll_step_deg, 0.0, 180.0, low_open=True)
-        _in_range("pitch_step_deg", self.pitch_step_deg, 0.0, 45.0, low_open=True)
-        _in_range("settling_band", self.settling_band, 0.0, 0.5, low_open=True)
-        _in_range("final_window_s", self.final_window_s, 0.0, self.horizon_s, low_open=True)
+        check_number("horizon_s", self.horizon_s, 0.5, 30.0)
+        check_number("sample_s", self.sample_s, 0.001, 0.1)
+        check_number("roll_step_deg", self.roll_step_deg, 0.0, 180.0, low_open=True)
+        check_number("pitch_step_deg", self.pitch_step_deg, 0.0, 45.0, low_open=True)
+        check_number("settling_band", self.settling_band, 0.0, 0.5, low_open=True)
+        check_number("final_window_s", self.final_window_s, 0.0, self.horizon_s, low_open=True)
         weights = ("overshoot_weight", "settling_weight", "final_error_weight")
         for name in (*weights, "steady_state_error_weight"):
-            _in_range(name, getattr(self, name), 0.0, 1e6)
+            check_number(name, getattr(self, name), 0.0, 1e6)
         if all(getattr(self, n) == 0.0 for n in (*weights, "steady_state_error_weight")):
             raise ValueError("the cost weights are all zero: at least one must be positive")
-        _in_range("unsettled_factor", self.unsettled_factor, 1.0, 100.0)
-        _in_range("min_decay_rate", self.min_decay_rate, 0.0, 10.0)
+        check_number("unsettled_factor", self.unsettled_factor, 1.0, 100.0)
+        check_number("min_decay_rate", self.min_decay_rate, 0.0, 10.0)
 
     @property
     def time_grid_s(self) -> np.ndarray:
@@ -301,44 +294,6 @@ class DesignConfig:
             "excluded": f"closed loops with a pole at Re(s) >= -{self.min_decay_rate:g} 1/s at "
             "any velocity factor",
         }
-
-
-def _float_tuple(name: str, values: Any) -> tuple[float, ...]:
-    try:
-        out = tuple(float(v) for v in values)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}={values!r} must be a sequence of numbers") from exc
-    if not out:
-        raise ValueError(f"{name}={values!r} must not be empty")
-    for i, v in enumerate(out):
-        if not math.isfinite(v):
-            raise ValueError(f"{name}[{i}]={v!r} is not finite")
-    return out
-
-
-def _increasing(name: str, values: tuple[float, ...]) -> None:
-    for i in range(len(values) - 1):
-        if not values[i + 1] > values[i]:
-            raise ValueError(
-                f"{name} must be strictly increasing, got {name}[{i}]={values[i]!r} then "
-                f"{name}[{i + 1}]={values[i + 1]!r}"
-            )
-
-
-def _int_in_range(name: str, value: Any, low: int, high: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{name}={value!r} must be an integer in [{low}, {high}]")
-    if not low <= value <= high:
-        raise ValueError(f"{name}={value!r} is outside the allowed range [{low}, {high}]")
-
-
-def _in_range(name: str, value: Any, low: float, high: float, *, low_open: bool = False) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name}={value!r} must be a number")
-    ok = math.isfinite(value) and (low < value if low_open else low <= value) and value <= high
-    if not ok:
-        bracket = "(" if low_open else "["
-        raise ValueError(f"{name}={value!r} is outside the allowed range {bracket}{low}, {high}]")
 
 
 # --- frozen-time loops ---------------------------------------------------------------------

@@ -296,7 +296,10 @@ def test_write_design_writes_every_file(reduced, tmp_path):
         ({"velocity_factors": (1.1, 0.9)}, r"velocity_factors must be strictly increasing"),
         ({"times_s": (-1.0,)}, r"times_s\[0\]=-1.0 is outside"),
         ({"times_s": (1.0, 1.0)}, r"times_s must be strictly increasing"),
-        ({"times_s": (float("nan"),)}, r"times_s\[0\]=nan is not finite"),
+        (
+            {"times_s": (float("nan"),)},
+            r"times_s\[0\]=nan is outside the allowed range \[0.0, inf\) \(s\)",
+        ),
         ({"horizon_s": 0.1}, r"horizon_s=0.1 is outside the allowed range \[0.5, 30.0\]"),
         ({"sample_s": 0.0}, r"sample_s=0.0 is outside"),
         ({"final_window_s": 6.0}, r"final_window_s=6.0 is outside the allowed range \(0.0, 5.0\]"),
