@@ -94,7 +94,15 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from rocket_env.fields import check_names, ranged, replace_fields, validate_ranges
+from rocket_env.fields import (
+    check_choice,
+    check_flag,
+    check_int,
+    check_names,
+    ranged,
+    replace_fields,
+    validate_ranges,
+)
 
 __all__ = [
     "FAULTS",
@@ -141,13 +149,8 @@ class Disturbances:
 
     def __post_init__(self) -> None:
         validate_ranges(self)
-        d = self.delay_steps
-        if isinstance(d, bool) or not isinstance(d, int) or not 0 <= d <= MAX_DELAY_STEPS:
-            raise ValueError(
-                f"delay_steps={d!r} must be an integer in [0, {MAX_DELAY_STEPS}] (control steps)"
-            )
-        if not isinstance(self.fin_mixing, bool):
-            raise ValueError(f"fin_mixing={self.fin_mixing!r} must be a bool")
+        check_int("delay_steps", self.delay_steps, 0, MAX_DELAY_STEPS, unit="control steps")
+        check_flag("fin_mixing", self.fin_mixing)
 
     def replace(self, **changes: Any) -> Disturbances:
         """A copy with some options changed; unknown names raise ``TypeError`` naming them."""
@@ -238,10 +241,8 @@ class Fault:
     name: str = "custom"
 
     def __post_init__(self) -> None:
-        if self.kind not in FAULT_KINDS:
-            raise ValueError(f"fault kind={self.kind!r} is not one of {FAULT_KINDS}")
-        if self.channel not in CHANNELS:
-            raise ValueError(f"fault channel={self.channel!r} is not one of {CHANNELS}")
+        check_choice("kind", self.kind, FAULT_KINDS, owner="Fault")
+        check_choice("channel", self.channel, CHANNELS, owner="Fault")
         validate_ranges(self)
         if self.kind == "stuck" and self.factor != 0.0:
             raise ValueError(
@@ -281,8 +282,7 @@ def get_fault(value: str | Fault | Mapping[str, Any] | None) -> Fault | None:
     if value is None or isinstance(value, Fault):
         return value
     if isinstance(value, str):
-        if value not in FAULTS:
-            raise ValueError(f"fault={value!r} is not one of {sorted(FAULTS)}")
+        check_choice("fault", value, sorted(FAULTS))
         return FAULTS[value]
     if isinstance(value, Mapping):
         check_names(Fault, value)

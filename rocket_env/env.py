@@ -22,6 +22,7 @@ from rocket_env.disturbances import (
     gust_averages,
     turbulence_model,
 )
+from rocket_env.fields import check_choice, check_flag, check_int, check_number
 from rocket_env.lead import LeadFilter
 from rocket_env.params import RocketParams, field_names
 from rocket_env.plans import FlightPlan, get_plan
@@ -308,9 +309,7 @@ class RewardWeights:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"reward weight {f.name}={value!r} must be a finite number >= 0")
+            check_number(f.name, getattr(self, f.name), 0.0, math.inf, owner="RewardWeights")
 
 
 class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -551,14 +550,10 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             raise TypeError(
                 f"RocketAttitudeEnv got unknown keyword argument(s): {', '.join(unknown)}"
             )
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode={render_mode!r} is not one of [None, 'rgb_array']")
-        if action_mode not in ("flap", "gain"):
-            raise ValueError(f"action_mode={action_mode!r} is not one of 'flap', 'gain'")
-        if isinstance(substeps, bool) or not isinstance(substeps, int) or not 1 <= substeps <= 1000:
-            raise ValueError(f"substeps={substeps!r} must be an integer in [1, 1000]")
-        if not isinstance(error_integral, bool):
-            raise ValueError(f"error_integral={error_integral!r} must be True or False")
+        check_choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
+        check_choice("action_mode", action_mode, ("flap", "gain"))
+        check_int("substeps", substeps, 1, 1000)
+        check_flag("error_integral", error_integral)
         if params is None:
             params = RocketParams()
         elif isinstance(params, Mapping):

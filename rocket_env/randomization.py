@@ -77,6 +77,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -84,7 +85,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import brentq
 
-from rocket_env.fields import ranged, replace_fields, validate_ranges
+from rocket_env.fields import check_int, ranged, replace_fields, validate_ranges
 from rocket_env.params import RocketParams
 from rocket_env.profile import FlightProfile
 
@@ -404,9 +405,8 @@ def evaluation_flights(
     >>> env.unwrapped.params == p
     True
     """
-    for name, value in (("n", n), ("seed", seed)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise ValueError(f"{name}={value!r} must be an integer >= 0")
+    check_int("n", n, 0, math.inf)
+    check_int("seed", seed, 0, math.inf)
     sampler = FlightSampler(config, params)
     rng = np.random.Generator(
         np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(_EVALUATION_STREAM,)))

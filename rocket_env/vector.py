@@ -68,6 +68,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -91,6 +92,7 @@ from rocket_env.env import (
     step_reward,
     tracking_error,
 )
+from rocket_env.fields import check_int
 from rocket_env.lead import LeadFilter
 from rocket_env.params import RocketParams, field_names
 from rocket_env.profile import FlightProfile
@@ -204,8 +206,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         | None = None,
         **kwargs: Any,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs={num_envs!r} must be an integer >= 1")
+        check_int("num_envs", num_envs, 1, math.inf)
         if render_mode is not None:
             raise ValueError(
                 f"render_mode={render_mode!r}: the vector env does not render; render a single "
@@ -217,12 +218,8 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 f"autoreset_mode={mode!r} is not supported: use AutoresetMode.NEXT_STEP or "
                 "AutoresetMode.SAME_STEP"
             )
-        if max_episode_steps is not None and (
-            isinstance(max_episode_steps, bool)
-            or not isinstance(max_episode_steps, int)
-            or max_episode_steps < 1
-        ):
-            raise ValueError(f"max_episode_steps={max_episode_steps!r} must be an integer >= 1")
+        if max_episode_steps is not None:
+            check_int("max_episode_steps", max_episode_steps, 1, math.inf)
         fixed: list[RocketParams] | None = None
         if isinstance(params, Sequence):
             if len(params) != num_envs:

@@ -408,7 +408,11 @@ def test_named_faults_fly_and_start_at_burnout():
             r"gust_deg=12.0 is outside the allowed range \[-10.0, 10.0\] \(deg\)",
         ),
         ({"disturbances": {"gyro_noise_dps": float("nan")}}, ValueError, "gyro_noise_dps=nan"),
-        ({"disturbances": {"delay_steps": 11}}, ValueError, r"delay_steps=11 must be an integer"),
+        (
+            {"disturbances": {"delay_steps": 11}},
+            ValueError,
+            r"delay_steps=11 is outside the allowed range \[0, 10\] \(control steps\)",
+        ),
         ({"disturbances": {"delay_steps": 2.0}}, ValueError, "delay_steps=2.0"),
         ({"disturbances": {"fin_mixing": 1}}, ValueError, "fin_mixing=1 must be a bool"),
         ({"disturbances": 3}, ValueError, "disturbances=3 must be"),

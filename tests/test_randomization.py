@@ -167,7 +167,9 @@ def test_evaluation_set_is_fixed_prefix_stable_and_its_own_stream():
 
 @pytest.mark.parametrize("bad", [-1, 1.5, True, "3"])
 def test_evaluation_flights_rejects_bad_counts_and_seeds(bad):
-    with pytest.raises(ValueError, match="must be an integer"):
+    with pytest.raises(
+        ValueError, match=r"n=.* (must be an integer in|is outside the allowed range) "
+    ):
         evaluation_flights(bad)
     with pytest.raises(ValueError, match="seed"):
         evaluation_flights(2, seed=bad)
