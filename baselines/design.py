@@ -96,7 +96,13 @@ from baselines.io import atomic_open
 from baselines.schedules import THESIS_6_1, GainSchedule
 from rocket_env import plant
 from rocket_env.env import MAX_GAIN
-from rocket_env.fields import check_increasing, check_int, check_number, check_numbers
+from rocket_env.fields import (
+    check_choice,
+    check_increasing,
+    check_int,
+    check_number,
+    check_numbers,
+)
 from rocket_env.lead import PITCH_LEAD, ROLL_LEAD, Lead
 from rocket_env.params import RocketParams
 from rocket_env.profile import FlightProfile
@@ -382,8 +388,7 @@ def open_loop(
     ValueError
         If `channel` is not ``"roll"`` or ``"pitch"``.
     """
-    if channel not in CHANNELS:
-        raise ValueError(f"channel={channel!r} is not one of {CHANNELS}")
+    check_choice("channel", channel, CHANNELS)
     params = RocketParams() if params is None else params
     airframe = airframe_models(t, params, velocity_factor, profile)[CHANNELS.index(channel)]
     # python-control's ``a * b`` feeds ``b`` into ``a``: the chain runs right to left, drive
@@ -495,8 +500,7 @@ class TimeDesign:
 
     def channel(self, name: str) -> ChannelDesign:
         """The design of channel `name` (``"roll"`` or ``"pitch"``)."""
-        if name not in CHANNELS:
-            raise ValueError(f"channel={name!r} is not one of {CHANNELS}")
+        check_choice("channel", name, CHANNELS)
         return self.roll if name == "roll" else self.pitch
 
 

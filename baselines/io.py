@@ -15,6 +15,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
+from rocket_env.fields import check_choice
+
 __all__ = ["atomic_open"]
 
 _MODES = ("w", "wb")
@@ -54,8 +56,7 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs: Any) ->
     >>> target.read_text()
     'hello\\n'
     """
-    if mode not in _MODES:
-        raise ValueError(f"mode={mode!r} is not one of {_MODES}")
+    check_choice("mode", mode, _MODES)
     if mode == "w":
         kwargs.setdefault("encoding", "utf-8")
     dest = Path(path)

@@ -151,7 +151,7 @@ import numpy.typing as npt
 
 from baselines.rollout import as_observations
 from rocket_env.env import CONTROL_PERIOD_S, OBS_NAMES, OBS_SCALES
-from rocket_env.fields import ranged, replace_fields, validate_ranges
+from rocket_env.fields import check_choice, ranged, replace_fields, validate_ranges
 from rocket_env.params import RocketParams
 
 __all__ = ["CHANNELS", "PIDGains", "PIDPolicy"]
@@ -273,8 +273,7 @@ class PIDGains:
         ValueError
             If `channel` is not one of :data:`CHANNELS`.
         """
-        if channel not in CHANNELS:
-            raise ValueError(f"channel={channel!r} is not one of {CHANNELS}")
+        check_choice("channel", channel, CHANNELS)
         return {name: float(getattr(self, f"{channel}_{name}")) for name in _LOOP_FIELDS}
 
     def _pair(self, name: str) -> np.ndarray:

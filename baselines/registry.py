@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 from baselines.rollout import Policy
 from baselines.schedules import SCHEDULES, ScheduledGainPolicy
+from rocket_env.fields import check_choice
 from rocket_env.params import RocketParams
 
 __all__ = ["CONTROLLERS", "ControllerSpec", "make_controller"]
@@ -92,6 +93,5 @@ def make_controller(name: str, params: RocketParams | None = None) -> Policy:
     ValueError
         For an unknown name.
     """
-    if name not in CONTROLLERS:
-        raise ValueError(f"controller={name!r} is not one of {sorted(CONTROLLERS)}")
+    check_choice("controller", name, sorted(CONTROLLERS))
     return CONTROLLERS[name].factory(RocketParams() if params is None else params)

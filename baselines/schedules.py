@@ -56,6 +56,7 @@ import numpy.typing as npt
 
 from baselines.io import atomic_open
 from rocket_env.env import CONTROL_PERIOD_S, MAX_GAIN, OBS_NAMES, OBS_SCALES
+from rocket_env.fields import check_choice
 
 __all__ = [
     "CSV_COLUMNS",
@@ -439,8 +440,7 @@ class ScheduledGainPolicy:
 
     def __init__(self, schedule: GainSchedule | str) -> None:
         if isinstance(schedule, str):
-            if schedule not in SCHEDULES:
-                raise ValueError(f"schedule={schedule!r} is not one of {sorted(SCHEDULES)}")
+            check_choice("schedule", schedule, sorted(SCHEDULES))
             schedule = SCHEDULES[schedule]
         self.schedule: GainSchedule = schedule
 

@@ -51,6 +51,7 @@ import rocket_env  # noqa: F401  (registers RocketAttitude-v0)
 from baselines import CONTROLLERS, atomic_open, make_controller, run_episode
 from baselines.records import package_versions
 from experiments.grid import Backend, Job, LocalBackend, make_backend, run_jobs
+from rocket_env.fields import check_choice
 from rocket_env.metrics import THESIS_WINDOWS, Trajectory
 from rocket_env.params import RocketParams
 
@@ -575,8 +576,7 @@ def run(
         If jobs failed on every retry (naming them); the finished ones are kept on disk.
     """
     if isinstance(budget, str):
-        if budget not in BUDGETS:
-            raise ValueError(f"budget={budget!r} is not one of {sorted(BUDGETS)}")
+        check_choice("budget", budget, sorted(BUDGETS))
         budget = BUDGETS[budget]
     grid = make_backend(backend, workers=workers, address=address)  # before any file is made
     out = Path(out_dir)

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from rocket_env.fields import check_choice
+
 _TIMES = tuple(float(t) for t in range(16))
 
 
@@ -61,10 +63,7 @@ class FlightPlan:
             )
         if np.any(np.diff(self.times_s) <= 0):
             raise ValueError(f"flight plan times_s must be strictly increasing: {self.times_s}")
-        if self.interpolation not in ("linear", "previous"):
-            raise ValueError(
-                f"interpolation={self.interpolation!r} is not one of 'linear', 'previous'"
-            )
+        check_choice("interpolation", self.interpolation, ("linear", "previous"))
 
     def commands(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(roll, pitch) commands in degrees at flight time(s) ``t`` (s)."""
