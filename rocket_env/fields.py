@@ -215,21 +215,14 @@ def check_flag(name: str, value: Any, *, owner: str | None = None) -> None:
 
 
 def check_numbers(
-    name: str,
-    values: Any,
-    low: float,
-    high: float,
-    *,
-    low_open: bool = False,
-    high_open: bool = False,
-    unit: str | None = None,
-    owner: str | None = None,
+    name: str, values: Any, low: float, high: float, **options: Any
 ) -> tuple[float, ...]:
     """Convert a non-empty sequence to a tuple of floats, each checked by
     :func:`check_number` as ``name[i]``.
 
     Each item is converted with ``float`` first (a list, a numpy array or numpy scalars
-    are accepted). The arguments are as for :func:`check_number`.
+    are accepted). ``name``, ``low`` and ``high`` are as for :func:`check_number`, and
+    ``options`` are its keywords (``low_open``, ``high_open``, ``unit``, ``owner``).
 
     Returns
     -------
@@ -243,7 +236,7 @@ def check_numbers(
         ``must not be empty`` if there is none, and :func:`check_number`'s message, naming
         ``<name>[i]``, for an item that is not finite or outside the range.
     """
-    label = _label(name, owner)
+    label = _label(name, options.get("owner"))
     try:
         out = tuple(float(v) for v in values)
     except (TypeError, ValueError) as exc:
@@ -251,16 +244,7 @@ def check_numbers(
     if not out:
         raise ValueError(f"{label}={values!r} must not be empty")
     for i, v in enumerate(out):
-        check_number(
-            f"{name}[{i}]",
-            v,
-            low,
-            high,
-            low_open=low_open,
-            high_open=high_open,
-            unit=unit,
-            owner=owner,
-        )
+        check_number(f"{name}[{i}]", v, low, high, **options)
     return out
 
 

@@ -144,6 +144,10 @@ def test_check_numbers_converts_and_checks_each_item():
         check_numbers("times_s", (math.nan,), 0.0, math.inf, unit="s")
     with _raises("v[0]=0.0 is outside the allowed range (0.0, 1.0]"):
         check_numbers("v", (0.0,), 0.0, 1.0, low_open=True)
+    with _raises("C.v[0]=2.0 is outside the allowed range [0.0, 1.0) (-)"):
+        check_numbers("v", (2.0,), 0.0, 1.0, high_open=True, unit="-", owner="C")
+    with pytest.raises(TypeError, match="low_opne"):
+        check_numbers("v", (0.5,), 0.0, 1.0, low_opne=True)
     with _raises("v=() must not be empty"):
         check_numbers("v", (), 0.0, 1.0)
     with _raises("v=(1.0, 'x') must be a sequence of numbers"):
