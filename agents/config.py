@@ -14,7 +14,8 @@ it beside a run with the package versions that produced it.
 :func:`default_config` gives the defaults for each algorithm and action mode. They are
 starting points taken from the algorithms' papers and stable-baselines3's defaults, adapted
 to this task (150 control steps of 0.1 s from ignition to apogee, a 10-dimensional
-observation, 2 actions in ``[-1, 1]``); they have not been tuned.
+observation, 12 with the error integrals of the flap-mode defaults, 2 actions in
+``[-1, 1]``); they have not been tuned.
 
 This module imports neither torch nor stable-baselines3, so configs can be made, checked and
 compared cheaply.
@@ -681,8 +682,9 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
     """The default config of `algo` in `action_mode`, with `changes` applied.
 
     In flap mode the env observes the errors' time integrals (``EnvConfig.error_integral``):
-    with them a memoryless flap policy can have integral action, and PPO's then removes the
-    1–2° pitch steady-state error it keeps without them (``docs/benchmark.md``).
+    with them a memoryless flap policy can have integral action, and PPO's then cuts the
+    1–2° pitch steady-state error it keeps without them to under 1° on average
+    (``docs/benchmark.md``).
 
     Parameters
     ----------

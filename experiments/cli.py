@@ -473,10 +473,10 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser(
         "benchmark",
         help="train the agents and compare every controller on the same flights",
-        description="Train the budget's agents, fly every controller (thesis schedules, "
+        description="Train the budget's agents, fly every controller (thesis-6.1, thesis-7.2, "
         "designed, PID, LQR, agents) on both plans, nominal, randomized and fault flights, and "
-        "write results.md, results.json and figures into --out. quick (default) fits in "
-        "15 minutes on 2 cores.",
+        "write results.md, results.json and figures into --out. quick (default) takes "
+        "about 2 minutes on 2 cores.",
     )
     bench.add_argument("--budget", choices=("test", "quick", "standard", "full"), default="quick")
     bench.add_argument(

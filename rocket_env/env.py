@@ -381,7 +381,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     pitch channel is statically unstable, so a bad policy's pitch error grows without bound.
     Weights ``RewardWeights(roll=1, pitch=1, effort=0.05, band=0)`` by default. The band term
     (off by default) rewards being inside DESIGN §6's settling band, the benchmark's measure of
-    settling; the learning agents' default configs turn it on (``agents.config``).
+    settling; it is off in the learning agents' default configs too (``EnvConfig.reward_band``).
 
     ## Starting State
 
