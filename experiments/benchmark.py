@@ -166,6 +166,8 @@ def train_agents(
     A rerun skips the runs whose job finished (``out/jobs/train-*.json``) and resumes the
     ones interrupted. ``backend`` defaults to local processes, ``workers`` at a time.
     """
+    from agents.config import default_config
+
     backend = backend if backend is not None else LocalBackend(workers)
     root = out.resolve()  # workers (Ray tasks on other nodes) need absolute paths
     keys = [
@@ -178,7 +180,15 @@ def train_agents(
             f"train-{_run_name(algo, mode, seed)}",
             _train_one,
             (algo, mode, seed, steps, str(root / "agents" / _run_name(algo, mode, seed))),
-            {"algo": algo, "mode": mode, "seed": seed, "timesteps": steps},
+            # The whole config is in the spec: a changed default reruns the job (whose run
+            # directory then refuses to resume with a config that differs).
+            {
+                "algo": algo,
+                "mode": mode,
+                "seed": seed,
+                "timesteps": steps,
+                "config": default_config(algo, mode, seed=seed, total_timesteps=steps).to_dict(),
+            },
         )
         for algo, mode, seed, steps in keys
     ]

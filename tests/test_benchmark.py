@@ -133,6 +133,38 @@ def test_training_jobs_train_each_agent_for_its_own_budget(tmp_path, monkeypatch
     assert [r["env_steps"] for r in runs] == [1500, 3000]
     record = json.loads((tmp_path / "jobs" / "train-ppo-flap-seed0.json").read_text())
     assert record["spec"]["timesteps"] == 3000
+    assert record["spec"]["config"]["total_timesteps"] == 3000
+    assert record["spec"]["config"]["env"]["error_integral"]  # the flap-mode default
+
+
+def test_a_changed_training_config_reruns_the_job_and_the_same_one_is_skipped(
+    tmp_path, monkeypatch
+):
+    """The training job's spec holds the whole config: a rerun with the same defaults skips
+    the job, a changed default runs it again."""
+    import agents.config
+    import experiments.benchmark as benchmark
+    from experiments.grid import LocalBackend
+
+    calls = []
+
+    def fake_training(algo, mode, seed, timesteps, run_dir):
+        calls.append(algo)
+        return {"wall_time_s": 0.0, "env_steps": timesteps}
+
+    monkeypatch.setattr(benchmark, "_train_one", fake_training)
+    budget = Budget("one", 1, 0, (("ppo", "flap"),), {"ppo": 1500})
+    benchmark.train_agents(budget, tmp_path, backend=LocalBackend(1))
+    benchmark.train_agents(budget, tmp_path, backend=LocalBackend(1))
+    assert calls == ["ppo"]
+    original = agents.config.default_config
+    monkeypatch.setattr(
+        agents.config,
+        "default_config",
+        lambda *a, **k: original(*a, **k).replace(hyperparams={"gamma": 0.95}),
+    )
+    benchmark.train_agents(budget, tmp_path, backend=LocalBackend(1))
+    assert calls == ["ppo", "ppo"]
 
 
 def test_benchmark_runs_end_to_end_at_the_test_budget(tmp_path):
