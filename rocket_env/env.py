@@ -433,7 +433,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     at its average. The gyros' angles are integrals of their measured rates, so a bias drifts
     them; observations (the error integrals too) and the gain-mode loop see the measured,
     delayed values, the reward, the metrics and ``info`` the true ones. Fin mixing allocates
-    the commands with pitch priority.
+    the commands with pitch priority; a stuck flap's channel keeps its share of the fins first.
 
     ``fault`` takes a name, a ``Fault(kind, channel, onset_s, factor)`` or a mapping of its
     fields; it acts from the first control instant at or after ``onset_s``:
@@ -710,28 +710,33 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _actuate(self, drive: np.ndarray, k: int) -> np.ndarray:
         """The drives the servos get: fin mixing, deadband and the fault applied."""
-        d, fault = self.disturbances, self.fault
-        c0 = self.params.servo_stiffness_per_s2
-        if d is not None and d.fin_mixing:  # the diamond |e_r| + |e_p| <= c0 lim, pitch first
-            pitch = float(np.clip(drive[1], -self._flap_drive, self._flap_drive))
-            room = self._flap_drive - abs(pitch)
-            drive = np.array([float(np.clip(drive[0], -room, room)), pitch])
+        d, c0 = self.disturbances, self.params.servo_stiffness_per_s2
+        fault = self.fault if self.fault is not None and k >= self._fault_k else None
+        stuck = fault.index if fault is not None and fault.kind == "stuck" else None
+        if stuck is not None and k == self._fault_k:  # frozen: rate zeroed, held by c0 delta
+            flap = plant.FLAPS[stuck]
+            self._stuck = float(self._x[flap])
+            self._x = self._x.copy()
+            self._x[flap + 1] = 0.0
+        if d is not None and d.fin_mixing:  # the diamond |e_r| + |e_p| <= c0 lim
+            # Pitch first; a stuck flap's channel holds its share of the fins first.
+            first = 1 if stuck is None else stuck
+            lead = c0 * self._stuck if stuck is not None else float(drive[first])
+            lead = float(np.clip(lead, -self._flap_drive, self._flap_drive))
+            room = max(self._flap_drive - abs(lead), 0.0)
+            drive = drive.copy()
+            drive[first] = lead
+            drive[1 - first] = float(np.clip(drive[1 - first], -room, room))
         if d is not None and d.servo_deadband_deg:
             moved = np.abs(drive - self._held_drive) > c0 * math.radians(d.servo_deadband_deg)
             self._held_drive = np.where(moved, drive, self._held_drive)
             drive = self._held_drive.copy()
-        if fault is not None and k >= self._fault_k:
-            i = fault.index
+        if fault is not None:
             drive = drive.copy()
-            if fault.kind == "stuck":
-                flap = plant.FLAPS[i]
-                if k == self._fault_k:  # frozen where it is: rate zeroed, held by c0 delta
-                    self._stuck = float(self._x[flap])
-                    self._x = self._x.copy()
-                    self._x[flap + 1] = 0.0
-                drive[i] = c0 * self._stuck
+            if stuck is not None:
+                drive[stuck] = c0 * self._stuck
             elif fault.kind == "slow":
-                drive[i] *= fault.factor**2  # the DC gain kept: e_a scaled as c0 is
+                drive[fault.index] *= fault.factor**2  # the DC gain kept: e_a scaled as c0 is
         return drive
 
     # --- Gymnasium API ----------------------------------------------------------------------

@@ -332,6 +332,27 @@ def test_fin_mixing_keeps_each_fin_within_the_limit(mode):
     assert np.abs(env.states[:, 0]).max() == 0.0 and env.states[-1, 4] == pytest.approx(LIM)
 
 
+@pytest.mark.parametrize("channel", ["roll", "pitch"])
+def test_fin_mixing_leaves_the_other_channel_only_what_a_stuck_flap_does_not_take(channel):
+    """A stuck flap's channel keeps its share of the four fins: the other channel is allocated
+    the room left, so the fins stay in the diamond (up to the servo's overshoot)."""
+    bound = _servo_l1_norm() * LIM
+    onset = 2.0
+    fault = Fault("stuck", channel, onset)
+    # 0.6 of the limit on the channel that sticks, then the other channel at full command
+    first = np.array([0.6, 0.0]) if channel == "roll" else np.array([0.0, 0.6])
+    k_on = round(onset / T)
+    actions = [first] * k_on + [np.ones(2) - first / 0.6] * 150
+    env = _make(disturbances={"fin_mixing": True}, fault=fault)
+    _fly(env, actions)
+    stuck = env.states[k_on, 0 if channel == "roll" else 4]
+    assert abs(stuck) > 0.5 * LIM  # it stuck well off centre
+    fins = np.abs(env.states[k_on:, 0]) + np.abs(env.states[k_on:, 4])
+    assert fins.max() <= bound * (1 + 1e-9)
+    other = env.states[k_on:, 4 if channel == "roll" else 0]
+    assert np.abs(other).max() > 0.9 * (LIM - abs(stuck))  # and it gets the room that is left
+
+
 # --- faults --------------------------------------------------------------------------------
 
 
