@@ -46,6 +46,7 @@ from typing import Any, ClassVar, TypeVar
 
 from baselines.io import atomic_open
 from baselines.records import package_versions
+from rocket_env.disturbances import FAULTS, Disturbances
 from rocket_env.env import RewardWeights
 from rocket_env.fields import (
     check_choice,
@@ -95,6 +96,7 @@ run the config describes."""
 _MAX_SEED = 2**32 - 1  # numpy's and SB3's seeds are 32-bit
 _MAX_STEPS = 10**9
 _DEFAULT_WEIGHTS = RewardWeights()
+_DISTURBANCE_FIELDS = tuple(f.name for f in dataclasses.fields(Disturbances))
 
 
 # --- checks -------------------------------------------------------------------------------
@@ -167,7 +169,16 @@ class _Section:
 
 @dataclass(frozen=True)
 class EnvConfig(_Section):
-    """The ``RocketAttitude-v0`` env a run trains on (and evaluates on, nominal flight).
+    """The ``RocketAttitude-v0`` env a run trains on.
+
+    Two kinds of fields: those that define the agent's interface with the env, which every
+    flight of the agent keeps (the action mode, the observation's ``error_integral``, the
+    integration's ``substeps``, the plan and the reward weights of the returns it is scored
+    by), and the training conditions (``randomize``, ``disturbances``, ``fault``: domain
+    randomisation), which only training flies. :meth:`flight` drops the training
+    conditions: the evaluation during training and every later flight of the model
+    (``agents.evaluate.evaluate``, the benchmark) fly ``flight()``, under their own
+    conditions (the nominal flight, or rockets and faults they name).
 
     Parameters
     ----------
@@ -184,6 +195,37 @@ class EnvConfig(_Section):
     error_integral : bool
         Append the errors' time integrals to the observation (the env's ``error_integral``).
         Default False, the env's.
+    randomize : bool
+        Train on a new rocket each episode, drawn by the env from its default ranges
+        (``rocket_env.randomization.RandomizationConfig()``; the env's ``randomize=True``).
+        Default False: the thesis rocket every episode.
+    disturbances : tuple of (str, value) pairs, or None
+        Disturbance, sensor and servo options of the training env
+        (``rocket_env.disturbances.Disturbances`` fields over its defaults, e.g. gusts,
+        turbulence, gyro noise, a measurement delay). Given as a mapping (or pairs, or a
+        ``Disturbances``, whose fields that differ from the defaults are kept) and stored as
+        a tuple of ``(field, value)`` pairs in ``Disturbances``'s field order, so that the
+        config stays frozen and hashable; :meth:`to_dict` gives it as a JSON object and
+        :attr:`disturbance_options` as a dict. Each value is checked by ``Disturbances``
+        itself (its messages name the option and its range). An empty mapping is None.
+        Default None: no disturbances.
+    fault : str or None
+        An actuator fault of the training env, a name of ``rocket_env.disturbances.FAULTS``
+        (``"stuck-roll-flap"``, ``"weak-pitch-flap"``, ``"slow-pitch-servo"``). Default None.
+
+    Examples
+    --------
+    >>> env = EnvConfig(randomize=True, disturbances={"gust_deg": 2.0}, fault="stuck-roll-flap")
+    >>> env.disturbances
+    (('gust_deg', 2.0),)
+    >>> sorted(k for k in env.make_kwargs() if k in ("randomize", "disturbances", "fault"))
+    ['disturbances', 'fault', 'randomize']
+    >>> env.flight() == EnvConfig()
+    True
+    >>> EnvConfig(disturbances={"delay_steps": 1.5})  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    ValueError: EnvConfig.disturbances: delay_steps=1.5 must be an integer in [0, 10] ...
     """
 
     action_mode: str = "gain"
@@ -194,6 +236,13 @@ class EnvConfig(_Section):
     reward_effort: float = _DEFAULT_WEIGHTS.effort
     reward_band: float = _DEFAULT_WEIGHTS.band
     error_integral: bool = False
+    randomize: bool = False
+    # Given as a mapping or pairs; always held as sorted pairs (__post_init__).
+    disturbances: tuple[tuple[str, Any], ...] | Mapping[str, Any] | None = None
+    fault: str | None = None
+
+    TRAINING_CONDITIONS: ClassVar[tuple[str, ...]] = ("randomize", "disturbances", "fault")
+    """The fields that only training flies (:meth:`flight` drops them)."""
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
@@ -203,16 +252,43 @@ class EnvConfig(_Section):
         for name in ("reward_roll", "reward_pitch", "reward_effort", "reward_band"):
             check_number(name, getattr(self, name), 0.0, math.inf, high_open=True, owner=owner)
         check_flag("error_integral", self.error_integral, owner=owner)
+        check_flag("randomize", self.randomize, owner=owner)
+        # frozen: the normal form is set once, here
+        object.__setattr__(self, "disturbances", _disturbance_pairs(owner, self.disturbances))
+        if self.fault is not None:
+            check_choice("fault", self.fault, sorted(FAULTS), owner=owner)
+
+    @property
+    def disturbance_options(self) -> dict[str, Any]:
+        """:attr:`disturbances` as a dict of ``Disturbances`` fields (empty for none)."""
+        return dict(self.disturbances or ())
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as plain JSON types; ``disturbances`` as an object (or None)."""
+        out = super().to_dict()
+        out["disturbances"] = None if self.disturbances is None else self.disturbance_options
+        return out
+
+    def flight(self) -> EnvConfig:
+        """This env without its training conditions (:data:`TRAINING_CONDITIONS`): the
+        agent's interface (action mode, observation, substeps, plan, reward weights) on the
+        nominal flight. What the evaluation during training and every later flight of the
+        agent fly, adding their own rockets, disturbances or faults if any."""
+        return dataclasses.replace(self, randomize=False, disturbances=None, fault=None)
 
     def make_kwargs(self, plan: str | None = None) -> dict[str, Any]:
         """Keyword arguments of ``gym.make(ENV_ID, ...)`` for this env.
+
+        The training conditions are passed only when set (``randomize=True``,
+        ``disturbances`` as a dict, ``fault`` as its name), so ``flight().make_kwargs()``
+        holds none of them and the caller can add its own.
 
         Parameters
         ----------
         plan : str, optional
             Fly this flight plan instead of :attr:`plan` (for evaluation).
         """
-        return {
+        kwargs: dict[str, Any] = {
             "action_mode": self.action_mode,
             "flight_plan": self.plan if plan is None else plan,
             "substeps": self.substeps,
@@ -224,14 +300,64 @@ class EnvConfig(_Section):
             },
             "error_integral": self.error_integral,
         }
+        if self.randomize:
+            kwargs["randomize"] = True
+        if self.disturbances is not None:
+            kwargs["disturbances"] = self.disturbance_options
+        if self.fault is not None:
+            kwargs["fault"] = self.fault
+        return kwargs
+
+
+def _disturbance_pairs(owner: str, value: Any) -> tuple[tuple[str, Any], ...] | None:
+    """`value` (None, a mapping, ``(field, value)`` pairs or a ``Disturbances``) as sorted
+    pairs, checked by ``Disturbances``; None when empty."""
+    label = f"{owner}.disturbances"
+    if value is None:
+        return None
+    if isinstance(value, Disturbances):
+        default = Disturbances()
+        value = {
+            f.name: getattr(value, f.name)
+            for f in dataclasses.fields(value)
+            if getattr(value, f.name) != getattr(default, f.name)
+        }
+    if isinstance(value, Mapping):
+        items = list(value.items())
+    elif isinstance(value, (tuple, list)) and all(
+        isinstance(p, (tuple, list)) and len(p) == 2 for p in value
+    ):
+        items = [tuple(p) for p in value]
+    else:
+        raise ValueError(
+            f"{label}={value!r} must be None or a mapping of Disturbances fields "
+            f"({', '.join(_DISTURBANCE_FIELDS)})"
+        )
+    options = dict(items)
+    if len(options) != len(items):
+        raise ValueError(f"{label}={value!r} names a field twice")
+    try:  # the env's own checks and messages (unknown names: TypeError)
+        Disturbances().replace(**options)
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(f"{label}: {exc}") from None
+    if not options:
+        return None
+    return tuple((name, options[name]) for name in _DISTURBANCE_FIELDS if name in options)
 
 
 @dataclass(frozen=True)
 class EvalConfig(_Section):
     """Periodic evaluation on the nominal flight (a separate, seeded env).
 
-    The best model by mean evaluation return is kept as ``best_model.zip``. Evaluations run
-    at rollout boundaries, so the model evaluated at step N is the one checkpointed at N.
+    The evaluation env is :meth:`EnvConfig.flight` of the training env: the same action
+    mode, observation, plan and reward weights, but never the training conditions. An agent
+    trained on randomised rockets, under disturbances or with a fault is evaluated, and its
+    ``best_model.zip`` chosen, on the fixed nominal flight with deterministic actions, so the
+    choice is reproducible and comparable between runs trained under different conditions;
+    how it copes with other flights is the benchmark's question (its randomised and fault
+    flights). The best model by mean evaluation return is kept as ``best_model.zip``.
+    Evaluations run at rollout boundaries, so the model evaluated at step N is the one
+    checkpointed at N.
 
     Parameters
     ----------
@@ -493,7 +619,8 @@ class TrainConfig(_Section):
     hyperparams : PPOParams, SACParams or TD3Params
         The algorithm's hyperparameters; their type must match `algo`.
     env : EnvConfig
-        The env trained on; the evaluation env is the same env's nominal flight.
+        The env trained on; the evaluations fly its nominal flight, ``env.flight()``
+        (without the training conditions ``randomize``, ``disturbances``, ``fault``).
     total_timesteps : int
         Training budget (env steps), in [1, 1e9]. For PPO a multiple of
         ``hyperparams.n_steps`` (PPO trains on whole rollouts, so any other budget would be
@@ -644,10 +771,14 @@ class TrainConfig(_Section):
 
     def hparams(self) -> dict[str, bool | str | float | int]:
         """The config flattened for TensorBoard's HParams (``"hyperparams.gamma"``: 0.99);
-        layer widths become text (``"64x64"``)."""
+        layer widths become text (``"64x64"``), an unset field ``"none"``."""
         out: dict[str, bool | str | float | int] = {}
         for key, value in _flatten(self.to_dict()).items():
-            out[key] = "x".join(map(str, value)) if isinstance(value, list) else value
+            if isinstance(value, list):
+                value = "x".join(map(str, value))
+            elif value is None:  # TensorBoard takes no None (fault, disturbances unset)
+                value = "none"
+            out[key] = value
         return out
 
 

@@ -78,6 +78,12 @@ class ModelInfo:
         """The action mode the model's actions are meant for."""
         return self.env.action_mode
 
+    @property
+    def flight_env(self) -> EnvConfig:
+        """The env to fly the model in: :attr:`env` without its training conditions
+        (:meth:`~agents.config.EnvConfig.flight`)."""
+        return self.env.flight()
+
 
 def _config_beside(path: Path) -> Path | None:
     """The run's ``config.json``: beside the model, or one up for ``checkpoints/``."""
@@ -234,10 +240,20 @@ def load_model(path: str | Path, *, action_mode: str | None = None) -> BaseAlgor
     return _load(path, action_mode)[0]
 
 
-def model_env_config(model: BaseAlgorithm) -> EnvConfig:
-    """The env a model from :func:`load_model` (or :func:`agents.train.train`) was trained on:
-    fly it in ``agents.train.make_env(model_env_config(model), plan)``, which has the
+def model_env_config(model: BaseAlgorithm, *, training: bool = False) -> EnvConfig:
+    """The env to fly a model from :func:`load_model` (or :func:`agents.train.train`) in:
+    ``agents.train.make_env(model_env_config(model), plan)`` has the action mode and the
     observation the model expects (``error_integral``, for one).
+
+    Parameters
+    ----------
+    model : stable_baselines3.common.base_class.BaseAlgorithm
+        The model.
+    training : bool, optional
+        Return the env it was trained on, training conditions (``randomize``,
+        ``disturbances``, ``fault``) included. Default False: that env's
+        :meth:`~agents.config.EnvConfig.flight`, the agent's interface on the nominal
+        flight, to which a caller adds the rockets, disturbances or faults it means to fly.
 
     Raises
     ------
@@ -247,7 +263,8 @@ def model_env_config(model: BaseAlgorithm) -> EnvConfig:
     meta = getattr(model, MODEL_META_ATTR, None)
     if not (isinstance(meta, Mapping) and isinstance(meta.get("env"), Mapping)):
         raise ValueError("the model does not say which env it was trained on")
-    return EnvConfig.from_dict(meta["env"])
+    env = EnvConfig.from_dict(meta["env"])
+    return env if training else env.flight()
 
 
 def _load(path: str | Path, action_mode: str | None) -> tuple[BaseAlgorithm, ModelInfo]:
@@ -260,7 +277,7 @@ def _load(path: str | Path, action_mode: str | None) -> tuple[BaseAlgorithm, Mod
             f"model file {info.path} could not be loaded as a {info.algo.upper()} model: "
             f"{type(exc).__name__}: {exc}"
         ) from exc
-    env = make_env(info.env)
+    env = make_env(info.flight_env)
     try:
         for what, theirs, ours in (
             ("observation", model.observation_space, env.observation_space),
@@ -395,6 +412,12 @@ def evaluate(
 ) -> dict[str, Any]:
     """Fly a trained model on `plan` with deterministic actions and write its results.
 
+    The model flies its env's :meth:`~agents.config.EnvConfig.flight` (its action mode,
+    observation and reward weights) on the flights asked for here: the nominal rocket, or
+    the fixed randomised set with `randomize`; never the training conditions
+    (``randomize``, ``disturbances``, ``fault`` of its config), which ``metrics.json``
+    records under ``env.trained_on``.
+
     Writes into `out_dir` (created), atomically, the files of ``rocket-attitude simulate``:
     ``metrics.json`` (the returned record), ``trajectory.csv`` and ``flight.png`` of the first
     episode.
@@ -457,7 +480,8 @@ def evaluate(
     facts: dict[str, Any] = {}
     for i, rocket in enumerate(rockets):
         extra = {} if rocket is None else {"params": rocket}
-        env = RecordEpisodeStatistics(make_env(info.env, plan, **extra))
+        # The flight's conditions are evaluate's, never the training ones (EnvConfig.flight).
+        env = RecordEpisodeStatistics(make_env(info.flight_env, plan, **extra))
         try:
             flights.append(run_episode(env, policy, seed=seed + i))
             if i == 0:  # the flight of trajectory.csv and flight.png
@@ -487,7 +511,8 @@ def evaluate(
             "action_mode": info.action_mode,
             "control_period_s": CONTROL_PERIOD_S,
             **facts,
-            "config": info.env.to_dict(),
+            "config": info.flight_env.to_dict(),
+            "trained_on": info.env.to_dict(),
         },
         "window_definitions": {
             w.name: {"channel": w.channel, "start_s": w.start_s, "end_s": w.end_s}

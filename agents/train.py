@@ -8,6 +8,7 @@ file                     content
 ``config.json``          the config, its format tag and the package versions
 ``model.zip``            the final model (SB3 zip)
 ``best_model.zip``       the model with the best evaluation return on the nominal flight
+                         (``config.env.flight()``, whatever the training conditions)
 ``evaluations.json``     every evaluation: steps, mean return, window metrics, new best
 ``checkpoints/``         ``model_{steps}_steps.zip`` (all kept) and, for SAC and TD3,
                          ``model_replay_buffer_{steps}_steps.pkl`` (the newest)
@@ -377,7 +378,10 @@ def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = F
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.torch_threads)
     train_env = _vec_env(config.env, config.seed)
-    eval_env = _vec_env(config.env, config.eval.seed)
+    # The evaluations fly the fixed, seeded nominal flight without the training conditions
+    # (randomize, disturbances, fault: EnvConfig.flight), so best_model.zip is chosen
+    # reproducibly, on the same flight for every run (EvalConfig).
+    eval_env = _vec_env(config.env.flight(), config.eval.seed)
     try:
         if point is None:
             model = _new_model(config, train_env, tb_dir)

@@ -294,12 +294,15 @@ def _flights_id(set_of_flights: Sequence[Flight]) -> str:
 
 
 def _model_env_kwargs(model: Path, mode: str) -> dict[str, Any]:
-    """``gym.make`` keywords, flight plan left out, of the env the model at ``model`` was
-    trained on: :func:`agents.evaluate.model_env_config` of the loaded model, read here by
-    :func:`agents.evaluate.inspect_model` without loading its networks."""
+    """``gym.make`` keywords, flight plan left out, of the env to fly the model at ``model``
+    in: the env it was trained on without its training conditions (``randomize``,
+    ``disturbances``, ``fault``: :meth:`agents.config.EnvConfig.flight`, as
+    :func:`agents.evaluate.model_env_config` gives it), read by
+    :func:`agents.evaluate.inspect_model` without loading its networks. The benchmark's
+    flights add their own rockets and faults."""
     from agents.evaluate import inspect_model
 
-    env_kwargs = inspect_model(model, action_mode=mode).env.make_kwargs()
+    env_kwargs = inspect_model(model, action_mode=mode).flight_env.make_kwargs()
     del env_kwargs["flight_plan"]
     return env_kwargs
 
@@ -312,8 +315,10 @@ def fly_all(
 ) -> tuple[list[Episode], dict[str, Trajectory]]:
     """Fly every controller on every flight of both plans, one job per controller and plan.
 
-    Each agent flies in the env it was trained on (its observation, e.g. ``error_integral``),
-    the classical controllers in the env's defaults. Returns the episodes, in the order
+    Each agent flies in the env it was trained on (its observation, e.g. ``error_integral``)
+    without that env's training conditions (randomised rockets, disturbances, a fault: the
+    benchmark's flights are the same for every controller), the classical controllers in
+    the env's defaults. Returns the episodes, in the order
     controllers × plans × flights, and, for the figure, each controller's nominal ramped
     trajectory (seed 0 for agents). A rerun skips the jobs that finished
     (``out/jobs/fly-*.json``) for the same flights, env and model file. ``backend`` defaults
@@ -322,7 +327,8 @@ def fly_all(
     backend = backend if backend is not None else LocalBackend()
     set_of_flights = flights(budget)
     flights_id = _flights_id(set_of_flights)
-    # (name, seed, env keywords, model file): the agents' env is the one they trained on.
+    # (name, seed, env keywords, model file): the agents' env is the one they trained on,
+    # training conditions left out.
     controllers: list[tuple[str, int | None, dict[str, Any], Path | None]] = [
         (name, None, {"action_mode": CONTROLLERS[name].action_mode}, None) for name in CLASSICAL
     ]

@@ -32,6 +32,7 @@ Examples
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
@@ -46,6 +47,7 @@ from baselines.records import package_versions, write_json, write_trajectory_csv
 from baselines.registry import CONTROLLERS
 from baselines.rollout import run_episode
 from baselines.schedules import ScheduledGainPolicy
+from rocket_env.disturbances import FAULTS
 from rocket_env.env import CONTROL_PERIOD_S
 from rocket_env.metrics import THESIS_WINDOWS, WindowMetrics
 from rocket_env.params import RocketParams
@@ -277,6 +279,26 @@ def _window_metrics(d: Mapping[str, Any]) -> WindowMetrics:
     return WindowMetrics(**fields)
 
 
+def _disturbances_arg(text: str) -> dict[str, Any]:
+    """``--disturbances``: a JSON object of ``Disturbances`` fields, checked as the config
+    checks it (so a bad field fails here, naming the option)."""
+    from agents.config import EnvConfig
+
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r} is not valid JSON: {exc}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a JSON object of Disturbances fields, e.g. '{{\"gust_deg\": 2}}'"
+        )
+    try:
+        EnvConfig(disturbances=value)
+    except (TypeError, ValueError) as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return value
+
+
 def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from agents.config import default_config, load_config
     from agents.train import train
@@ -291,6 +313,15 @@ def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             changes["total_timesteps"] = args.timesteps
         if args.seed is not None:
             changes["seed"] = args.seed
+        env: dict[str, Any] = {}
+        if args.randomize:
+            env["randomize"] = True
+        if args.disturbances is not None:
+            env["disturbances"] = args.disturbances
+        if args.fault is not None:
+            env["fault"] = args.fault
+        if env:
+            changes["env"] = env
         config = config.replace(**changes)
         out = train(config, args.out, resume=args.resume)
     except (FileExistsError, FileNotFoundError, ValueError, TypeError) as exc:
@@ -433,7 +464,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="train a stable-baselines3 agent (PPO, SAC, TD3) in gain or flap mode",
         description="Train an agent into --out: model.zip, best_model.zip, checkpoints/, "
         "TensorBoard logs in tb/, config.json and train_info.json. --resume continues an "
-        "interrupted run from its last checkpoint to the same total budget.",
+        "interrupted run from its last checkpoint to the same total budget. --randomize, "
+        "--disturbances and --fault train under randomised rockets, disturbances or a fault "
+        "(domain randomisation); the evaluations during training, `evaluate` and the "
+        "benchmark fly their own flights without them.",
     )
     tr.add_argument("--algo", choices=("ppo", "sac", "td3"), default="sac")
     tr.add_argument("--mode", choices=("gain", "flap"), default="gain")
@@ -446,6 +480,25 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="JSON",
         help="a config.json to train from (as a run writes it)",
+    )
+    tr.add_argument(
+        "--randomize",
+        action="store_true",
+        help="a new rocket each training episode, from the env's default ranges",
+    )
+    tr.add_argument(
+        "--disturbances",
+        type=_disturbances_arg,
+        default=None,
+        metavar="JSON",
+        help="disturbances of the training env, a JSON object of Disturbances fields, e.g. "
+        '\'{"turbulence_deg": 1.0, "gyro_noise_dps": 0.2}\'',
+    )
+    tr.add_argument(
+        "--fault",
+        choices=sorted(FAULTS),
+        default=None,
+        help="an actuator fault of the training env",
     )
     tr.add_argument("--out", required=True, metavar="DIR")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out")

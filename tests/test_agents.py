@@ -36,6 +36,7 @@ from agents.evaluate import ModelPolicy, evaluate, load_model, model_env_config 
 from agents.train import make_env, train  # noqa: E402
 from baselines import run_episode  # noqa: E402
 from baselines.records import TRAJECTORY_COLUMNS  # noqa: E402
+from rocket_env import RocketParams  # noqa: E402
 
 WINDOWS = ("roll", "pitch_up", "pitch_return")
 COMBOS = [(algo, mode) for algo in ALGORITHMS for mode in ACTION_MODES]
@@ -571,3 +572,166 @@ def test_model_policy_flies_like_a_controller(runs):
     with pytest.raises(ValueError, match="'flap', not action_mode='gain'"):
         ModelPolicy(model, action_mode="gain")
     assert EnvConfig.from_dict(model.rocket_attitude["env"]) == config.env
+
+
+# --- training conditions (domain randomisation) -----------------------------------------
+
+ROBUST = {
+    "randomize": True,
+    "disturbances": {"gust_deg": 2.0, "turbulence_deg": 0.5},
+    "fault": "stuck-roll-flap",
+}
+
+
+@pytest.mark.parametrize(
+    ("changes", "error", "message"),
+    [
+        ({"randomize": 1}, ValueError, r"EnvConfig.randomize=1 must be a bool"),
+        ({"fault": "stuck-pitch-flap"}, ValueError, r"EnvConfig.fault='stuck-pitch-flap' is not"),
+        ({"fault": ""}, ValueError, r"EnvConfig.fault='' is not one of"),
+        ({"disturbances": "gust"}, ValueError, r"EnvConfig.disturbances='gust' must be None or"),
+        ({"disturbances": {"gust": 1.0}}, TypeError, r"unknown Disturbances field\(s\): gust"),
+        (
+            {"disturbances": {"delay_steps": 1.5}},
+            ValueError,
+            r"EnvConfig.disturbances: delay_steps=1.5 must be an integer in \[0, 10\]",
+        ),
+        (
+            {"disturbances": {"gust_deg": 20.0}},
+            ValueError,
+            r"gust_deg=20.0 is outside the allowed range \[-10.0, 10.0\] \(deg\)",
+        ),
+        ({"disturbances": {"fin_mixing": 1}}, ValueError, r"fin_mixing=1 must be a bool"),
+    ],
+)
+def test_bad_training_conditions_fail_in_the_config(changes, error, message):
+    with pytest.raises(error, match=message):
+        EnvConfig(**changes)
+    with pytest.raises(error, match=message):  # and through the run's config
+        default_config("sac", env=changes)
+
+
+def test_training_conditions_round_trip_and_stay_hashable(tmp_path):
+    config = default_config("ppo", "flap", env=ROBUST)
+    env = config.env
+    assert env.disturbances == (("gust_deg", 2.0), ("turbulence_deg", 0.5))  # field order
+    assert env == EnvConfig(
+        action_mode="flap",
+        error_integral=True,
+        randomize=True,
+        disturbances={"turbulence_deg": 0.5, "gust_deg": 2.0},  # any order, same config
+        fault="stuck-roll-flap",
+    )
+    assert hash(env) == hash(dataclasses.replace(env)) and len({config, config}) == 1
+    assert EnvConfig(disturbances={}).disturbances is None
+    data = config.to_dict()
+    assert data["env"]["disturbances"] == {"gust_deg": 2.0, "turbulence_deg": 0.5}
+    assert TrainConfig.from_dict(json.loads(json.dumps(data))) == config
+    save_config(config, tmp_path / "config.json")
+    assert load_config(tmp_path / "config.json") == config
+    # replace, differences and the TensorBoard hparams see the new fields
+    assert config.replace(env={"fault": None}).env.fault is None
+    plain = default_config("ppo", "flap")
+    assert plain.differences(config) == {
+        "env.randomize": (False, True),
+        "env.disturbances.gust_deg": (None, 2.0),
+        "env.disturbances.turbulence_deg": (None, 0.5),
+        "env.fault": (None, "stuck-roll-flap"),
+    }
+    hp = config.hparams()
+    assert hp["env.randomize"] is True and hp["env.fault"] == "stuck-roll-flap"
+    assert hp["env.disturbances.gust_deg"] == 2.0
+    assert plain.hparams()["env.fault"] == "none" and plain.hparams()["env.disturbances"] == "none"
+    assert all(isinstance(v, (bool, str, int, float)) for v in hp.values())
+    # make_kwargs passes them to the env, flight() leaves them out
+    base = gym.make("RocketAttitude-v0", **env.make_kwargs()).unwrapped
+    assert base._sampler is not None and base.fault.name == "stuck-roll-flap"
+    assert (base.disturbances.gust_deg, base.disturbances.turbulence_deg) == (2.0, 0.5)
+    flown = env.flight()
+    assert (flown.randomize, flown.disturbances, flown.fault) == (False, None, None)
+    assert flown.action_mode == "flap" and flown.error_integral
+    assert not {"randomize", "disturbances", "fault"} & set(flown.make_kwargs())
+    assert plain.env.make_kwargs() == flown.make_kwargs()
+
+
+@pytest.fixture(scope="module")
+def robust_run(tmp_path_factory):
+    """A tiny SAC run on randomised rockets under a gust, turbulence and a stuck roll flap,
+    with every env the run made recorded."""
+    import agents.train as agents_train
+
+    made = []
+    original = agents_train.make_env
+
+    def recording_make_env(env, plan=None, **extra):
+        made.append(original(env, plan, **extra))
+        return made[-1]
+
+    config = tiny("sac", "gain", env=ROBUST)
+    mp = pytest.MonkeyPatch()
+    mp.setattr(agents_train, "make_env", recording_make_env)
+    try:
+        out = train(config, tmp_path_factory.mktemp("robust"))
+    finally:
+        mp.undo()
+    return config, out, [e.unwrapped for e in made]
+
+
+def test_training_under_randomization_and_disturbances(robust_run):
+    config, out, made = robust_run
+    assert (out / "model.zip").is_file() and (out / "best_model.zip").is_file()
+    saved = load_config(out / "config.json")
+    assert saved == config
+    assert saved.env.randomize and saved.env.fault == "stuck-roll-flap"
+    assert saved.env.disturbance_options == {"gust_deg": 2.0, "turbulence_deg": 0.5}
+    assert load_model(out / "model.zip").num_timesteps == TINY_STEPS
+    # training env first, evaluation env second (agents.train.train)
+    trained, evaluated = made
+    assert trained._sampler is not None
+    assert trained.params != trained.nominal_params  # the rocket flown last was a drawn one
+    assert trained.disturbances.gust_deg == 2.0 and trained.disturbances.turbulence_deg == 0.5
+    assert trained.fault is not None and trained.fault.name == "stuck-roll-flap"
+    # the evaluations fly the fixed nominal flight (EvalConfig)
+    assert evaluated._sampler is None and evaluated.disturbances is None
+    assert evaluated.fault is None and evaluated.params == RocketParams()
+    history = _history(out)
+    assert [h["num_timesteps"] for h in history] == [150, 300]
+
+
+def _nominal_flight(model, mode):
+    """The model flown, independently of evaluate and the benchmark, on the thesis rocket
+    with no disturbance or fault."""
+    env = gym.make("RocketAttitude-v0", action_mode=mode)
+    _, metrics, infos = run_episode(env, ModelPolicy(model), seed=0)
+    return {n: m.as_dict() for n, m in metrics.items()}, infos
+
+
+def test_a_robust_model_is_flown_on_the_asked_flights_not_its_training_ones(robust_run, tmp_path):
+    config, out, _ = robust_run
+    model = load_model(out / "model.zip")
+    nominal, _ = _nominal_flight(model, "gain")
+    faulted = gym.make("RocketAttitude-v0", **config.env.make_kwargs())
+    _, faulted_metrics, _ = run_episode(faulted, ModelPolicy(model), seed=0)
+    assert {n: m.as_dict() for n, m in faulted_metrics.items()} != nominal  # conditions matter
+
+    assert model_env_config(model) == config.env.flight()
+    assert model_env_config(model, training=True) == config.env
+
+    # evaluate: the nominal flight, the training conditions only recorded
+    record = evaluate(out / "model.zip", "ramped", 1, tmp_path / "eval")
+    assert record["windows"] == nominal
+    assert record["env"]["config"] == config.env.flight().to_dict()
+    assert record["env"]["trained_on"] == config.env.to_dict()
+
+    # the benchmark's fly path: its own flights (nominal, and a fault it names)
+    from experiments.benchmark import _fly_one, _model_env_kwargs
+
+    env_kwargs = _model_env_kwargs(out / "model.zip", "gain")
+    assert not {"randomize", "disturbances", "fault"} & set(env_kwargs)
+    flights = [("nominal", RocketParams(), None), ("fault-weak", RocketParams(), "weak-pitch-flap")]
+    result = _fly_one("sac-gain", 0, "ramped", env_kwargs, str(out / "model.zip"), flights)
+    by_flight = {e["flight"]: e["metrics"] for e in result["episodes"]}
+    assert by_flight["nominal"] == nominal
+    weak = gym.make("RocketAttitude-v0", action_mode="gain", fault="weak-pitch-flap")
+    _, weak_metrics, _ = run_episode(weak, ModelPolicy(model), seed=0)
+    assert by_flight["fault-weak"] == {n: m.as_dict() for n, m in weak_metrics.items()}

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import json
+import re
+from pathlib import Path
 
 import pytest
 
@@ -195,3 +197,59 @@ def test_perf_prints_ratios_to_cartpole(capsys):
         assert rows[0].split()[0] == reference and rows[0].split()[-2] == "1.00"
         assert [row.split()[1] for row in rows[1:]] == ["flap", "gain"]
         assert all(row.split()[2] == n and float(row.split()[-2]) > 0 for row in rows)
+
+
+def test_train_flags_set_the_training_conditions(tmp_path, monkeypatch):
+    import agents.train
+
+    seen = []
+
+    def fake_train(config, out, resume=False):
+        seen.append(config)
+        return Path(out)
+
+    monkeypatch.setattr(agents.train, "train", fake_train)
+    argv = ["train", "--algo", "sac", "--mode", "flap", "--timesteps", "300", "--out"]
+    assert main([*argv, str(tmp_path / "plain")]) == 0
+    plain = seen[-1].env
+    assert (plain.randomize, plain.disturbances, plain.fault) == (False, None, None)
+    robust = [
+        "--randomize",
+        "--disturbances",
+        '{"turbulence_deg": 1.0, "delay_steps": 1}',
+        "--fault",
+        "weak-pitch-flap",
+    ]
+    assert main([*argv, str(tmp_path / "robust"), *robust]) == 0
+    env = seen[-1].env
+    assert env.randomize is True and env.fault == "weak-pitch-flap"
+    assert env.disturbance_options == {"turbulence_deg": 1.0, "delay_steps": 1}
+    assert env.error_integral  # the flap-mode default is kept beside them
+    kwargs = env.make_kwargs()
+    assert kwargs["randomize"] is True and kwargs["fault"] == "weak-pitch-flap"
+    assert kwargs["disturbances"] == {"turbulence_deg": 1.0, "delay_steps": 1}
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "message"),
+    [
+        ("--disturbances", "{gust", "argument --disturbances: '{gust' is not valid JSON"),
+        ("--disturbances", "[1, 2]", r"argument --disturbances: '\[1, 2\]' is not a JSON object"),
+        ("--disturbances", '{"gust": 1}', "argument --disturbances: .*unknown.*field.*gust"),
+        (
+            "--disturbances",
+            '{"delay_steps": 1.5}',
+            r"argument --disturbances: .*delay_steps=1.5 must be an integer in \[0, 10\]",
+        ),
+        ("--disturbances", '{"gust_deg": 20}', r"gust_deg=20 is outside the allowed range"),
+        ("--fault", "stuck-pitch-flap", "argument --fault: invalid choice: 'stuck-pitch-flap'"),
+    ],
+)
+def test_train_refuses_bad_training_conditions_naming_the_option(
+    tmp_path, capsys, flag, value, message
+):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--out", str(tmp_path / "run"), flag, value])
+    assert exc.value.code == 2
+    assert re.search(message, capsys.readouterr().err)
+    assert not (tmp_path / "run").exists()
