@@ -46,7 +46,7 @@ from typing import Any, ClassVar, TypeVar
 
 from baselines.io import atomic_open
 from baselines.records import package_versions
-from rocket_env.disturbances import FAULTS, Disturbances
+from rocket_env.disturbances import FAULTS, Disturbances, get_disturbances
 from rocket_env.env import RewardWeights
 from rocket_env.fields import (
     check_choice,
@@ -96,7 +96,6 @@ run the config describes."""
 _MAX_SEED = 2**32 - 1  # numpy's and SB3's seeds are 32-bit
 _MAX_STEPS = 10**9
 _DEFAULT_WEIGHTS = RewardWeights()
-_DISTURBANCE_FIELDS = tuple(f.name for f in dataclasses.fields(Disturbances))
 
 
 # --- checks -------------------------------------------------------------------------------
@@ -199,15 +198,14 @@ class EnvConfig(_Section):
         Train on a new rocket each episode, drawn by the env from its default ranges
         (``rocket_env.randomization.RandomizationConfig()``; the env's ``randomize=True``).
         Default False: the thesis rocket every episode.
-    disturbances : tuple of (str, value) pairs, or None
+    disturbances : Disturbances or None
         Disturbance, sensor and servo options of the training env
-        (``rocket_env.disturbances.Disturbances`` fields over its defaults, e.g. gusts,
-        turbulence, gyro noise, a measurement delay). Given as a mapping (or pairs, or a
-        ``Disturbances``, whose fields that differ from the defaults are kept) and stored as
-        a tuple of ``(field, value)`` pairs in ``Disturbances``'s field order, so that the
-        config stays frozen and hashable; :meth:`to_dict` gives it as a JSON object and
-        :attr:`disturbance_options` as a dict. Each value is checked by ``Disturbances``
-        itself (its messages name the option and its range). An empty mapping is None.
+        (``rocket_env.disturbances.Disturbances``: gusts, turbulence, gyro noise, a
+        measurement delay...). Given as a ``Disturbances`` or a mapping of its fields and held
+        as the env holds it (``rocket_env.disturbances.get_disturbances``): a frozen
+        ``Disturbances``, or None when every option is off. :meth:`to_dict` and
+        :attr:`disturbance_options` give the fields that differ from the defaults. Each value
+        is checked by ``Disturbances`` itself (its messages name the option and its range).
         Default None: no disturbances.
     fault : str or None
         An actuator fault of the training env, a name of ``rocket_env.disturbances.FAULTS``
@@ -216,8 +214,8 @@ class EnvConfig(_Section):
     Examples
     --------
     >>> env = EnvConfig(randomize=True, disturbances={"gust_deg": 2.0}, fault="stuck-roll-flap")
-    >>> env.disturbances
-    (('gust_deg', 2.0),)
+    >>> env.disturbance_options
+    {'gust_deg': 2.0}
     >>> sorted(k for k in env.make_kwargs() if k in ("randomize", "disturbances", "fault"))
     ['disturbances', 'fault', 'randomize']
     >>> env.flight() == EnvConfig()
@@ -237,12 +235,9 @@ class EnvConfig(_Section):
     reward_band: float = _DEFAULT_WEIGHTS.band
     error_integral: bool = False
     randomize: bool = False
-    # Given as a mapping or pairs; always held as sorted pairs (__post_init__).
-    disturbances: tuple[tuple[str, Any], ...] | Mapping[str, Any] | None = None
+    # Given as a mapping or a Disturbances; held as a Disturbances, or None when all off.
+    disturbances: Disturbances | Mapping[str, Any] | None = None
     fault: str | None = None
-
-    TRAINING_CONDITIONS: ClassVar[tuple[str, ...]] = ("randomize", "disturbances", "fault")
-    """The fields that only training flies (:meth:`flight` drops them)."""
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
@@ -253,15 +248,28 @@ class EnvConfig(_Section):
             check_number(name, getattr(self, name), 0.0, math.inf, high_open=True, owner=owner)
         check_flag("error_integral", self.error_integral, owner=owner)
         check_flag("randomize", self.randomize, owner=owner)
-        # frozen: the normal form is set once, here
-        object.__setattr__(self, "disturbances", _disturbance_pairs(owner, self.disturbances))
+        value = self.disturbances
+        if not isinstance(value, (Disturbances, Mapping, type(None))):
+            raise ValueError(
+                f"{owner}.disturbances={value!r} must be None or a mapping of Disturbances fields"
+            )
+        try:  # the env's own checks and messages (unknown names: TypeError)
+            value = get_disturbances(value)
+        except (TypeError, ValueError) as exc:
+            raise type(exc)(f"{owner}.disturbances: {exc}") from None
+        object.__setattr__(self, "disturbances", value)  # frozen: the normal form, set once
         if self.fault is not None:
             check_choice("fault", self.fault, sorted(FAULTS), owner=owner)
 
     @property
     def disturbance_options(self) -> dict[str, Any]:
-        """:attr:`disturbances` as a dict of ``Disturbances`` fields (empty for none)."""
-        return dict(self.disturbances or ())
+        """:attr:`disturbances` as a dict of the ``Disturbances`` fields that differ from
+        their defaults (empty for none)."""
+        d = self.disturbances
+        if not isinstance(d, Disturbances):
+            return {}
+        default = Disturbances().as_dict()
+        return {k: v for k, v in d.as_dict().items() if v != default[k]}
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as plain JSON types; ``disturbances`` as an object (or None)."""
@@ -270,7 +278,7 @@ class EnvConfig(_Section):
         return out
 
     def flight(self) -> EnvConfig:
-        """This env without its training conditions (:data:`TRAINING_CONDITIONS`): the
+        """This env without its training conditions (randomize, disturbances, fault): the
         agent's interface (action mode, observation, substeps, plan, reward weights) on the
         nominal flight. What the evaluation during training and every later flight of the
         agent fly, adding their own rockets, disturbances or faults if any."""
@@ -307,42 +315,6 @@ class EnvConfig(_Section):
         if self.fault is not None:
             kwargs["fault"] = self.fault
         return kwargs
-
-
-def _disturbance_pairs(owner: str, value: Any) -> tuple[tuple[str, Any], ...] | None:
-    """`value` (None, a mapping, ``(field, value)`` pairs or a ``Disturbances``) as sorted
-    pairs, checked by ``Disturbances``; None when empty."""
-    label = f"{owner}.disturbances"
-    if value is None:
-        return None
-    if isinstance(value, Disturbances):
-        default = Disturbances()
-        value = {
-            f.name: getattr(value, f.name)
-            for f in dataclasses.fields(value)
-            if getattr(value, f.name) != getattr(default, f.name)
-        }
-    if isinstance(value, Mapping):
-        items = list(value.items())
-    elif isinstance(value, (tuple, list)) and all(
-        isinstance(p, (tuple, list)) and len(p) == 2 for p in value
-    ):
-        items = [tuple(p) for p in value]
-    else:
-        raise ValueError(
-            f"{label}={value!r} must be None or a mapping of Disturbances fields "
-            f"({', '.join(_DISTURBANCE_FIELDS)})"
-        )
-    options = dict(items)
-    if len(options) != len(items):
-        raise ValueError(f"{label}={value!r} names a field twice")
-    try:  # the env's own checks and messages (unknown names: TypeError)
-        Disturbances().replace(**options)
-    except (TypeError, ValueError) as exc:
-        raise type(exc)(f"{label}: {exc}") from None
-    if not options:
-        return None
-    return tuple((name, options[name]) for name in _DISTURBANCE_FIELDS if name in options)
 
 
 @dataclass(frozen=True)

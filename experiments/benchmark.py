@@ -136,16 +136,18 @@ def _agent_name(algo: str, mode: str) -> str:
     return f"{algo.upper()}-{mode}"
 
 
-def _train_one(algo: str, mode: str, seed: int, timesteps: int, run_dir: str) -> dict[str, Any]:
-    """One training job (a worker process or a Ray task): train, or resume, one agent into
+def _train_one(config_dict: dict[str, Any], run_dir: str) -> dict[str, Any]:
+    """One training job (a worker process or a Ray task): train, or resume, the agent of the
+    config ``config_dict`` (``TrainConfig.to_dict``, as its job's spec holds it) into
     ``run_dir``; returns its cost."""
     import torch
 
-    from agents.config import default_config
+    from agents.config import TrainConfig
     from agents.train import train
 
     torch.set_num_threads(1)  # one CPU per job, and the same arithmetic on every backend
-    config = default_config(algo, mode, seed=seed, total_timesteps=timesteps)
+    config = TrainConfig.from_dict(config_dict)
+    timesteps = config.total_timesteps
     path = Path(run_dir)
     # A run interrupted before its job finished (its result file written) resumes here.
     resume = (path / "config.json").exists()
@@ -175,22 +177,20 @@ def train_agents(
         for algo, mode in budget.agents
         for seed in range(budget.seeds)
     ]
+    configs = [
+        default_config(algo, mode, seed=seed, total_timesteps=steps).to_dict()
+        for algo, mode, seed, steps in keys
+    ]
     jobs = [
         Job(
             f"train-{_run_name(algo, mode, seed)}",
             _train_one,
-            (algo, mode, seed, steps, str(root / "agents" / _run_name(algo, mode, seed))),
-            # The whole config is in the spec: a changed default reruns the job (whose run
-            # directory then refuses to resume with a config that differs).
-            {
-                "algo": algo,
-                "mode": mode,
-                "seed": seed,
-                "timesteps": steps,
-                "config": default_config(algo, mode, seed=seed, total_timesteps=steps).to_dict(),
-            },
+            (config, str(root / "agents" / _run_name(algo, mode, seed))),
+            # The job trains the config its spec holds: a changed default reruns the job
+            # (whose run directory then refuses to resume with a config that differs).
+            {"algo": algo, "mode": mode, "seed": seed, "timesteps": steps, "config": config},
         )
-        for algo, mode, seed, steps in keys
+        for (algo, mode, seed, steps), config in zip(keys, configs, strict=True)
     ]
     results = run_jobs(jobs, backend, out / "jobs")
     return [

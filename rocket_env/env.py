@@ -77,9 +77,6 @@ class FlightTables:
     table: plant.StepTable
     cmd: np.ndarray  # (n + 1, 2) roll, pitch commands (rad)
     time: np.ndarray  # (n + 1,) flight time (s)
-    alt: np.ndarray  # (n + 1,) altitude (ft)
-    vel: np.ndarray  # (n + 1,) velocity (ft/s)
-    qbar: np.ndarray  # (n + 1,) dynamic pressure (lbf/ft^2)
     obs_offset: np.ndarray  # (n + 1, 10)
     info_table: np.ndarray  # (n + 1, 6) the info's state-free values (INFO_KEYS[:4], commands)
 
@@ -118,9 +115,6 @@ def flight_tables(
         table=table,
         cmd=cmd,
         time=t_ctrl,
-        alt=alt,
-        vel=vel,
-        qbar=qbar,
         obs_offset=offset,
         info_table=info,
     )
@@ -601,9 +595,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._table = tables.table
         self._cmd = tables.cmd
         self._time = t_ctrl = tables.time
-        self._alt = tables.alt
-        self._vel = tables.vel
-        self._qbar = tables.qbar
+        self._alt, self._vel = tables.info_table[:, 1], tables.info_table[:, 2]
         self._limit = p.flap_limit_rad
         self._flap_drive = p.servo_stiffness_per_s2 * self._limit  # e_a holding a flap at limit
         self._obs_matrix = observation_matrix(self._limit)
@@ -713,16 +705,18 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         d, c0 = self.disturbances, self.params.servo_stiffness_per_s2
         fault = self.fault if self.fault is not None and k >= self._fault_k else None
         stuck = fault.index if fault is not None and fault.kind == "stuck" else None
-        if stuck is not None and k == self._fault_k:  # frozen: rate zeroed, held by c0 delta
-            flap = plant.FLAPS[stuck]
-            self._stuck = float(self._x[flap])
-            self._x = self._x.copy()
-            self._x[flap + 1] = 0.0
+        if stuck is not None:
+            if k == self._fault_k:  # frozen: rate zeroed, held by c0 delta
+                flap = plant.FLAPS[stuck]
+                self._stuck = float(self._x[flap])
+                self._x = self._x.copy()
+                self._x[flap + 1] = 0.0
+            drive = drive.copy()
+            drive[stuck] = c0 * self._stuck
         if d is not None and d.fin_mixing:  # the diamond |e_r| + |e_p| <= c0 lim
             # Pitch first; a stuck flap's channel holds its share of the fins first.
             first = 1 if stuck is None else stuck
-            lead = c0 * self._stuck if stuck is not None else float(drive[first])
-            lead = float(np.clip(lead, -self._flap_drive, self._flap_drive))
+            lead = float(np.clip(drive[first], -self._flap_drive, self._flap_drive))
             room = max(self._flap_drive - abs(lead), 0.0)
             drive = drive.copy()
             drive[first] = lead

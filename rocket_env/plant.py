@@ -1088,11 +1088,11 @@ def advance_batch(
     """
     w = disturbance
     gamma_w = _gamma_w(table, w)
-    fast, drive_eff, held = fast_periods(x, drive, table, limit_rad)
     shared = isinstance(k, (int, np.integer))
+    if shared and not table.uniform[k]:
+        return _pieces(x, drive, table, int(k), limit_rad, w)
+    fast, drive_eff, held = fast_periods(x, drive, table, limit_rad)
     if shared:
-        if not table.uniform[k]:
-            return _pieces(x, drive, table, int(k), limit_rad, w)
         ks = np.full(len(x), k)
         phi, gamma, gw = table.phi[k], table.gamma[k], _take(gamma_w, k)
         if fast.all():

@@ -36,7 +36,7 @@ from agents.evaluate import ModelPolicy, evaluate, load_model, model_env_config 
 from agents.train import make_env, train  # noqa: E402
 from baselines import run_episode  # noqa: E402
 from baselines.records import TRAJECTORY_COLUMNS  # noqa: E402
-from rocket_env import RocketParams  # noqa: E402
+from rocket_env import Disturbances, RocketParams  # noqa: E402
 
 WINDOWS = ("roll", "pitch_up", "pitch_return")
 COMBOS = [(algo, mode) for algo in ALGORITHMS for mode in ACTION_MODES]
@@ -614,15 +614,15 @@ def test_bad_training_conditions_fail_in_the_config(changes, error, message):
 def test_training_conditions_round_trip_and_stay_hashable(tmp_path):
     config = default_config("ppo", "flap", env=ROBUST)
     env = config.env
-    assert env.disturbances == (("gust_deg", 2.0), ("turbulence_deg", 0.5))  # field order
-    assert env == EnvConfig(
+    assert env.disturbances == Disturbances(gust_deg=2.0, turbulence_deg=0.5)
+    same = EnvConfig(
         action_mode="flap",
         error_integral=True,
         randomize=True,
         disturbances={"turbulence_deg": 0.5, "gust_deg": 2.0},  # any order, same config
         fault="stuck-roll-flap",
     )
-    assert hash(env) == hash(dataclasses.replace(env)) and len({config, config}) == 1
+    assert env == same and hash(env) == hash(same) and len({config, config}) == 1
     assert EnvConfig(disturbances={}).disturbances is None
     data = config.to_dict()
     assert data["env"]["disturbances"] == {"gust_deg": 2.0, "turbulence_deg": 0.5}

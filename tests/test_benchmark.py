@@ -121,9 +121,9 @@ def test_training_jobs_train_each_agent_for_its_own_budget(tmp_path, monkeypatch
 
     calls = []
 
-    def fake_training(algo, mode, seed, timesteps, run_dir):
-        calls.append((algo, mode, timesteps))
-        return {"wall_time_s": 0.0, "env_steps": timesteps}
+    def fake_training(config, run_dir):  # what the job would train
+        calls.append((config["algo"], config["env"]["action_mode"], config["total_timesteps"]))
+        return {"wall_time_s": 0.0, "env_steps": config["total_timesteps"]}
 
     monkeypatch.setattr(benchmark, "_train_one", fake_training)
     agents = (("ppo", "gain"), ("ppo", "flap"))
@@ -148,15 +148,17 @@ def test_a_changed_training_config_reruns_the_job_and_the_same_one_is_skipped(
 
     calls = []
 
-    def fake_training(algo, mode, seed, timesteps, run_dir):
-        calls.append(algo)
-        return {"wall_time_s": 0.0, "env_steps": timesteps}
+    def fake_training(config, run_dir):
+        calls.append(config)
+        return {"wall_time_s": 0.0, "env_steps": config["total_timesteps"]}
 
     monkeypatch.setattr(benchmark, "_train_one", fake_training)
     budget = Budget("one", 1, 0, (("ppo", "flap"),), {"ppo": 1500})
     benchmark.train_agents(budget, tmp_path, backend=LocalBackend(1))
     benchmark.train_agents(budget, tmp_path, backend=LocalBackend(1))
-    assert calls == ["ppo"]
+    assert len(calls) == 1
+    record = json.loads((tmp_path / "jobs" / "train-ppo-flap-seed0.json").read_text())
+    assert calls[0] == record["spec"]["config"]  # the job trains the config its spec holds
     original = agents.config.default_config
     monkeypatch.setattr(
         agents.config,
@@ -164,7 +166,7 @@ def test_a_changed_training_config_reruns_the_job_and_the_same_one_is_skipped(
         lambda *a, **k: original(*a, **k).replace(hyperparams={"gamma": 0.95}),
     )
     benchmark.train_agents(budget, tmp_path, backend=LocalBackend(1))
-    assert calls == ["ppo", "ppo"]
+    assert len(calls) == 2 and calls[1]["hyperparams"]["gamma"] == 0.95
 
 
 def test_benchmark_runs_end_to_end_at_the_test_budget(tmp_path):
