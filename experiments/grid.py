@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from baselines.io import atomic_open
+from rocket_env.fields import check_choice, check_int
 
 __all__ = [
     "BACKENDS",
@@ -49,6 +50,7 @@ __all__ = [
 
 BACKENDS = ("local", "ray")
 RETRIES = 2  # attempts after the first: a job runs at most three times
+MAX_RETRIES = 100  # a bound for the retries a backend accepts
 _FORMAT = 1  # version of the job-result files
 
 
@@ -144,8 +146,7 @@ class LocalBackend:
     name = "local"
 
     def __init__(self, workers: int = 2, retries: int = RETRIES):
-        if retries < 0:
-            raise ValueError(f"retries must be >= 0, got {retries}")
+        check_int("retries", retries, 0, MAX_RETRIES)
         self.workers = workers
         self.retries = retries
 
@@ -225,15 +226,14 @@ def make_backend(
     gymnasium.error.DependencyNotInstalled
         If `name` is ``"ray"`` and Ray is not installed, with the command that installs it.
     """
+    check_choice("backend", name, BACKENDS)
     if name == "local":
         if address is not None:
             raise ValueError(f"address={address!r} is for the ray backend, not the local one")
         return LocalBackend(workers, retries)
-    if name == "ray":
-        from experiments.ray_backend import RayBackend
+    from experiments.ray_backend import RayBackend
 
-        return RayBackend(address=address, workers=workers, retries=retries)
-    raise ValueError(f"backend={name!r} is not one of {BACKENDS}")
+    return RayBackend(address=address, workers=workers, retries=retries)
 
 
 def _normal(spec: Mapping[str, Any]) -> Any:

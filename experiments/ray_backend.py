@@ -21,7 +21,8 @@ import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from experiments.grid import RETRIES, Job, JobFailure, describe_error
+from experiments.grid import MAX_RETRIES, RETRIES, Job, JobFailure, describe_error
+from rocket_env.fields import check_int
 
 __all__ = ["RayBackend", "import_ray"]
 
@@ -88,8 +89,7 @@ class RayBackend:
     name = "ray"
 
     def __init__(self, address: str | None = None, workers: int = 2, retries: int = RETRIES):
-        if retries < 0:
-            raise ValueError(f"retries must be >= 0, got {retries}")
+        check_int("retries", retries, 0, MAX_RETRIES)
         if address is None:
             os.environ.setdefault(_LOOPBACK_ENV, "0")
         self.ray = import_ray()
