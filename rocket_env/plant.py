@@ -66,12 +66,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import control
 import numpy as np
 from scipy.optimize import brentq
 
+import rocket_env._kernel as _kernel
 from rocket_env.params import RocketParams
 from rocket_env.profile import FlightProfile
 
@@ -329,63 +331,11 @@ def _stop_split(
     limit_rad: float,
     w: np.ndarray | None = None,
 ) -> np.ndarray:
-    """``x_new``, the unsplit step from ``x``, with every state whose flap runs past its stop
-    integrated again, split at the stop (:func:`_split_at_stop`); ``w`` the disturbance."""
-    past = np.abs(x_new[..., FLAPS]) > limit_rad
-    if not past.any():
+    """``x_new``, the unsplit step from ``x`` (one state), integrated again split at the stop
+    (:func:`_split_at_stop`) if a flap runs past it; ``w`` the disturbance."""
+    if not (np.abs(x_new[list(FLAPS)]) > limit_rad).any():
         return x_new
-    if x.ndim == 1:
-        return _split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, limit_rad, 0, w)
-    rows = np.flatnonzero(past.any(axis=-1))
-    zero, one = np.zeros(rows.size), np.ones(rows.size)
-    x_new[rows] = _split_at_stop_batch(
-        x[rows],
-        x_new[rows],
-        drive[rows],
-        _pick(stages, rows),
-        zero,
-        one,
-        h,
-        limit_rad,
-        0,
-        _take(w, rows),
-    )
-    return x_new
-
-
-def piece_step(
-    x: np.ndarray,
-    drive: np.ndarray,
-    a: np.ndarray,
-    phi: np.ndarray,
-    gamma: np.ndarray,
-    h: float,
-    limit_rad: float,
-) -> np.ndarray:
-    """:func:`rk4_step` of one piece whose RK4 map ``x -> phi x + gamma e_a`` is known.
-
-    With no flap on its stop the RK4 step is that linear map (the same arithmetic, multiplied
-    out, so equal to rounding), so the map is applied and only a state that runs past a stop is
-    integrated again, split; otherwise :func:`rk4_step` integrates the piece. ``a`` is the
-    piece's ``(3, 9, 9)`` stage matrices (one state, or a batch sharing the piece).
-    """
-    stages = (a[0], a[1], a[2])
-    if x.ndim == 1:
-        return _piece_step_one(x, drive, stages, phi, gamma, h, limit_rad)
-    held = held_at_stop(x, drive, a[0], limit_rad)
-    if held is None:
-        x_new = x @ phi.T + drive @ gamma.T
-    else:
-        c0 = -a[0][(1, 5), (0, 4)]  # each servo's own stiffness (a slowed one differs)
-        if not np.array_equal(held, _held_still(x, drive, c0, limit_rad)):
-            return rk4_step(x, drive, a[0], a[1], a[2], h, limit_rad)
-        # Every held flap sits still on its stop: the map with its holding drive (fast_periods)
-        eff = np.where(held, c0 * x[..., FLAPS], drive)
-        x_new = x @ phi.T + eff @ gamma.T
-        for j, i in enumerate(FLAPS):
-            x_new[..., i] = np.where(held[..., j], x[..., i], x_new[..., i])
-            x_new[..., i + 1] = np.where(held[..., j], 0.0, x_new[..., i + 1])
-    return _stop_split(x, x_new, drive, stages, h, limit_rad)
+    return _split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, limit_rad, 0, w)
 
 
 def _a_at(stages: tuple[np.ndarray, np.ndarray, np.ndarray], tau: float | np.ndarray) -> np.ndarray:
@@ -407,41 +357,6 @@ def _stop_flaps(x: np.ndarray, limit_rad: float) -> np.ndarray:
             if side * x[i + 1] > 0.0:
                 x[i + 1] = 0.0
     return x
-
-
-def _piece_step_one(
-    x: np.ndarray,
-    drive: np.ndarray,
-    stages: tuple[np.ndarray, np.ndarray, np.ndarray],
-    phi: np.ndarray,
-    gamma: np.ndarray,
-    h: float,
-    limit_rad: float,
-) -> np.ndarray:
-    """:func:`piece_step` for one state, its decisions taken on floats: the same decisions as
-    :func:`held_at_stop` and :func:`_held_still` make on arrays."""
-    d0, r0, _, _, d1, r1, _, _, _ = x.tolist()
-    e0, e1 = drive.tolist()
-    held, eff = [False, False], [e0, e1]
-    if abs(d0) >= limit_rad or abs(d1) >= limit_rad:
-        a0 = stages[0]
-        for j, (d, r, e) in enumerate(((d0, r0, e0), (d1, r1, e1))):
-            if abs(d) < limit_rad:
-                continue
-            i = FLAPS[j]  # each servo's own coefficients (a slowed one differs)
-            c0, c1 = -float(a0[i + 1, i]), -float(a0[i + 1, i + 1])
-            side = math.copysign(1.0, d)
-            if side * r >= 0.0 and side * (-c0 * d + -c1 * r + e) >= 0.0:
-                if r != 0.0 or abs(d) != limit_rad:  # held, but not still: integrate it
-                    return rk4_step(x, drive, *stages, h, limit_rad)
-                held[j], eff[j] = True, c0 * d
-    x_new: np.ndarray = phi @ x + gamma @ (np.array(eff) if held[0] or held[1] else drive)
-    for j, i in enumerate(FLAPS):
-        if held[j]:
-            x_new[i], x_new[i + 1] = x[i], 0.0
-    if abs(x_new[0]) <= limit_rad and abs(x_new[4]) <= limit_rad:
-        return x_new
-    return _split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, limit_rad, 0)
 
 
 def _hermite(tau: Any, d0: Any, m0: Any, d1: Any, m1: Any) -> Any:
@@ -506,122 +421,6 @@ def _split_at_stop(
     return _split_at_stop(x_hit, x_end, drive, stages, t_hit, t1, h, limit_rad, depth + 1, w)
 
 
-def _side(v: np.ndarray) -> np.ndarray:
-    """``copysign(1, v)`` elementwise (``v`` is never zero where it is used)."""
-    return np.where(v < 0.0, -1.0, 1.0)
-
-
-def _stop_flaps_batch(x: np.ndarray, limit_rad: float) -> np.ndarray:
-    """:func:`_stop_flaps` for a batch ``(n, 9)``, in place."""
-    for i in FLAPS:
-        at = np.abs(x[:, i]) >= limit_rad * (1.0 - 1e-12)
-        if at.any():
-            side = _side(x[:, i])
-            x[:, i] = np.where(at, side * limit_rad, x[:, i])
-            x[:, i + 1] = np.where(at & (side * x[:, i + 1] > 0.0), 0.0, x[:, i + 1])
-    return x
-
-
-def _pick(
-    stages: tuple[np.ndarray, np.ndarray, np.ndarray], rows: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The stage matrices of some states: shared matrices stay, per-state ones are indexed."""
-    if stages[0].ndim == 2:
-        return stages
-    return stages[0][rows], stages[1][rows], stages[2][rows]
-
-
-def _take(v: np.ndarray | None, rows: Any) -> np.ndarray | None:
-    """``v[rows]``, or ``None`` for no array (an optional input such as the disturbance)."""
-    return None if v is None else v[rows]
-
-
-def _split_at_stop_batch(
-    x0: np.ndarray,
-    x1: np.ndarray,
-    drive: np.ndarray,
-    stages: tuple[np.ndarray, np.ndarray, np.ndarray],
-    t0: np.ndarray,
-    t1: np.ndarray,
-    h: float,
-    limit_rad: float,
-    depth: int,
-    w: np.ndarray | None = None,
-) -> np.ndarray:
-    """:func:`_split_at_stop` for a batch of states ``(n, 9)`` with their own intervals
-    ``[t0, t1]`` (arrays ``(n,)``) and disturbances ``w`` (``(n, 2)``, if any): the same
-    bisection and the same splits, elementwise.
-
-    The arithmetic is :func:`_split_at_stop`'s operation for operation; only the matrix-vector
-    products of the RK4 stages may round differently (per-state matrices go through
-    ``einsum``), so a state agrees with the single-state split to rounding (about 1e-15).
-    """
-    span = (t1 - t0) * h
-    tau_hit = np.ones(t0.shape)
-    for i in FLAPS:
-        past = np.abs(x1[:, i]) > limit_rad
-        if not past.any():
-            continue
-        side = _side(x1[:, i])
-        d0, d1 = side * x0[:, i] - limit_rad, side * x1[:, i] - limit_rad
-        m0, m1 = side * x0[:, i + 1] * span, side * x1[:, i + 1] * span
-        lo, hi = np.zeros(t0.shape), np.ones(t0.shape)
-        for _ in range(40):  # bisection: 1e-12 of the interval
-            mid = 0.5 * (lo + hi)
-            below = _hermite(mid, d0, m0, d1, m1) < 0.0
-            lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-        tau = np.where(d0 < 0.0, hi, 0.0)
-        tau_hit = np.where(past, np.minimum(tau_hit, tau), tau_hit)
-    t_hit = t0 + tau_hit * (t1 - t0)
-    out = np.empty_like(x1)
-    done = np.ones(t0.shape, dtype=bool) if depth >= 4 else t_hit >= t1
-    out[done] = _stop_flaps_batch(x1[done].copy(), limit_rad)
-    go = np.flatnonzero(~done)
-    if go.size == 0:
-        return out
-    st = _pick(stages, go)
-    x0g, dg, t0g, thg, t1g = x0[go], drive[go], t0[go], t_hit[go], t1[go]
-    wg = _take(w, go)
-
-    def at(tau: np.ndarray) -> np.ndarray:
-        return _a_at(st, tau[:, None, None])
-
-    x_hit = x0g.copy()
-    moved = np.flatnonzero(thg > t0g)
-    if moved.size:
-        t0m, thm = t0g[moved], thg[moved]
-        st_m = _pick(st, moved)
-        x_hit[moved] = _rk4(
-            x0g[moved],
-            dg[moved],
-            _a_at(st_m, t0m[:, None, None]),
-            _a_at(st_m, (0.5 * (t0m + thm))[:, None, None]),
-            _a_at(st_m, thm[:, None, None]),
-            ((thm - t0m) * h)[:, None],
-            limit_rad,
-            _take(wg, moved),
-        )
-    x_hit = _stop_flaps_batch(x_hit, limit_rad)
-    a = (at(thg), at(0.5 * (thg + t1g)), at(t1g))
-    x_end = _rk4(x_hit, dg, *a, ((t1g - thg) * h)[:, None], limit_rad, wg)
-    again = np.flatnonzero(np.any(np.abs(x_end[:, FLAPS]) > limit_rad, axis=1))
-    if again.size:
-        x_end[again] = _split_at_stop_batch(
-            x_hit[again],
-            x_end[again],
-            dg[again],
-            _pick(st, again),
-            thg[again],
-            t1g[again],
-            h,
-            limit_rad,
-            depth + 1,
-            _take(wg, again),
-        )
-    out[go] = x_end
-    return out
-
-
 @dataclass(frozen=True)
 class StepTable:
     """Precomputed integration of every control period of a flight.
@@ -659,6 +458,26 @@ class StepTable:
     servo_c0: float
     servo_clear: tuple[float, float, float, float]  # the cheap clearance bound, see below
     gamma_w: np.ndarray | None = None  # (n_periods, 9, 2) disturbance columns, if tabulated
+
+    @cached_property
+    def kernel(self) -> _kernel.Table:
+        """These arrays for the compiled integrator (:func:`advance`), made on first use."""
+        return _kernel.Table(
+            self.phi,
+            self.gamma,
+            self.uniform,
+            self.servo,
+            self.servo_clear,
+            self.servo_c0,
+            self.servo_c1,
+            self.servo_accel_bound,
+            self.first,
+            self.h,
+            self.a,
+            self.piece_phi,
+            self.piece_gamma,
+            self.gamma_w,
+        )
 
 
 def _rk4_maps(a: np.ndarray, b: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -855,180 +674,6 @@ def _compose(maps: np.ndarray, first: np.ndarray, uniform: np.ndarray, substeps:
     return composed
 
 
-def _flap_clear(d: float, r: float, e: float, table: StepTable, limit_rad: float) -> bool:
-    """True when one flap, from deflection ``d`` and rate ``r`` with drive ``e`` held, cannot
-    reach its stop during the period.
-
-    The servo's deflection and rate at every substep end come from ``table.servo``; between
-    those ends the deflection can stray at most ``h^2/8 max|delta''|`` further. ``|delta''|`` is
-    bounded by ``|e_a| + c1 max|ddelta| + c0 limit`` at the substep ends; it varies within a
-    substep, so the margin takes ``STOP_MARGIN_FACTOR`` times that bound. The test is first made
-    with the cheap bound ``table.servo_clear`` (no array work); only when that is not enough
-    are the substep ends computed.
-    """
-    if abs(d) >= limit_rad:
-        return False
-    c0, c1 = table.servo_c0, table.servo_c1
-    w_y, w_r, w_e, mc0 = table.servo_clear
-    ae = abs(e)
-    if w_y * abs(d - e / c0) + w_r * abs(r) + w_e * ae < limit_rad * (1.0 - mc0):
-        return True
-    margin = STOP_MARGIN_FACTOR * table.servo_accel_bound
-    ends = table.servo @ np.array([d, r, e])  # (substeps, 2)
-    peak = float(np.abs(ends[:, 0]).max())
-    rate = float(np.abs(ends[:, 1]).max())
-    return peak + margin * (ae + c1 * rate + c0 * limit_rad) < limit_rad
-
-
-def _flaps_clear_batch(
-    d: np.ndarray, r: np.ndarray, drive: np.ndarray, table: StepTable, limit_rad: float
-) -> np.ndarray:
-    """:func:`_flap_clear` for arrays of flaps (deflections ``d``, rates ``r``, drives, all of
-    one shape): bool of that shape, the same decisions (the cheap bound, else the substep
-    ends, computed only where the cheap bound is not enough)."""
-    c0, c1 = table.servo_c0, table.servo_c1
-    w_y, w_r, w_e, mc0 = table.servo_clear
-    ae = np.abs(drive)
-    test = np.abs(d - drive / c0) * w_y
-    test += np.abs(r) * w_r
-    test += ae * w_e
-    clear = test < limit_rad * (1.0 - mc0)
-    inside = np.abs(d) < limit_rad
-    if clear.all():
-        return clear & inside
-    unsure = np.flatnonzero(inside & ~clear)
-    if unsure.size:
-        margin = STOP_MARGIN_FACTOR * table.servo_accel_bound
-        s = table.servo  # (substeps, 2, 3)
-        du, ru, eu = d.flat[unsure], r.flat[unsure], drive.flat[unsure]
-        ends = du[:, None, None] * s[:, :, 0] + ru[:, None, None] * s[:, :, 1]
-        ends += eu[:, None, None] * s[:, :, 2]  # (m, substeps, 2)
-        peak = np.abs(ends[..., 0]).max(axis=-1)
-        rate = np.abs(ends[..., 1]).max(axis=-1)
-        fixed = ae.flat[unsure] + c0 * limit_rad
-        clear.flat[unsure] = peak + margin * (fixed + c1 * rate) < limit_rad
-    clear &= inside
-    return clear
-
-
-def _held_still(x: np.ndarray, drive: np.ndarray, c0: float, limit_rad: float) -> np.ndarray:
-    """Which flaps sit exactly on their stop at rest, pushed outward, ``(..., 2)`` bool.
-
-    Such a flap stays held for the whole period (:func:`held_at_stop`): the piece-by-piece
-    integration freezes it at every piece, so the period is linear in the rest of the state.
-    """
-    d, r = x[..., FLAPS], x[..., (1, 5)]
-    accel = -c0 * d + drive
-    return (np.abs(d) == limit_rad) & (r == 0.0) & (np.sign(d) * accel >= 0.0)
-
-
-def fast_periods(
-    x: np.ndarray, drive: np.ndarray, table: StepTable, limit_rad: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """Which states of a batch ``(n, 9)`` can take a period's composed map, and how.
-
-    Returns ``(fast, drive_eff, held)``: ``fast (n,)`` is true where each flap is either clear
-    of its stops for the period (:func:`_flap_clear`) or held on a stop for all of it
-    (:func:`_held_still`); ``drive_eff (n, 2)`` is the drive to put through the composed map,
-    a held flap's replaced by ``c0 delta``, the drive that holds the free servo still where it
-    is; ``held (n, 2)`` marks the held flaps (``None`` when there are none), which
-    :func:`compose` puts back on their stop. Whether the period itself is free of a rail exit
-    or burnout (``table.uniform``) is the caller's to check.
-    """
-    d = x[:, FLAPS]
-    clear = _flaps_clear_batch(d, x[:, (1, 5)], drive, table, limit_rad)
-    if not (np.abs(d) == limit_rad).any():
-        fast = np.asarray(clear.all(axis=1))
-        return fast, drive, None
-    held = _held_still(x, drive, table.servo_c0, limit_rad)
-    drive_eff = np.where(held, table.servo_c0 * d, drive)
-    return np.all(clear | held, axis=1), drive_eff, held
-
-
-def compose(
-    x: np.ndarray,
-    drive_eff: np.ndarray,
-    held: np.ndarray | None,
-    phi: np.ndarray,
-    gamma: np.ndarray,
-    disturbance: np.ndarray | None = None,
-    gamma_w: np.ndarray | None = None,
-) -> np.ndarray:
-    """One period's composed map ``phi x + gamma e (+ gamma_w w)`` for a batch, held flaps
-    kept on their stop.
-
-    ``phi`` ``(9, 9)``, ``gamma`` ``(9, 2)`` and ``gamma_w`` ``(9, 2)`` shared by the batch, or
-    ``(n, 9, 9)``, ``(n, 9, 2)`` and ``(n, 9, 2)`` per state (flights at different periods or of
-    different rockets); ``disturbance`` ``(n, 2)`` goes with ``gamma_w``. The disturbance
-    inputs do not enter the servo rows, so a held flap is held with them as without.
-    """
-    if phi.ndim == 2:
-        out = x @ phi.T + drive_eff @ gamma.T
-        if disturbance is not None and gamma_w is not None:
-            out += disturbance @ gamma_w.T
-    else:
-        out = np.einsum("nij,nj->ni", phi, x) + np.einsum("nij,nj->ni", gamma, drive_eff)
-        if disturbance is not None and gamma_w is not None:
-            out += np.einsum("nij,nj->ni", gamma_w, disturbance)
-    if held is not None and held.any():
-        for j, i in enumerate(FLAPS):
-            out[:, i] = np.where(held[:, j], x[:, i], out[:, i])
-            out[:, i + 1] = np.where(held[:, j], 0.0, out[:, i + 1])
-    return out
-
-
-def _pieces(
-    x: np.ndarray,
-    drive: np.ndarray,
-    table: StepTable,
-    k: int,
-    limit_rad: float,
-    disturbance: np.ndarray | None = None,
-) -> np.ndarray:
-    """Period ``k`` integrated piece by piece with the stop (one state or a batch).
-
-    The pieces' maps have no disturbance columns: with a ``disturbance`` each piece is
-    integrated by :func:`rk4_step` itself.
-    """
-    sl = slice(table.first[k], table.first[k + 1])
-    t = table
-    if disturbance is None:
-        return integrate_pieces(
-            x, drive, (t.h[sl], t.a[sl], t.piece_phi[sl], t.piece_gamma[sl]), limit_rad
-        )
-    for hj, aj in zip(t.h[sl], t.a[sl], strict=True):
-        x = rk4_step(x, drive, aj[0], aj[1], aj[2], float(hj), limit_rad, disturbance)
-    return x
-
-
-def integrate_pieces(
-    x: np.ndarray,
-    drive: np.ndarray,
-    pieces: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    limit_rad: float,
-) -> np.ndarray:
-    """Integrate pieces ``(h, a, piece_phi, piece_gamma)`` (:func:`period_pieces`) one after
-    the other with :func:`piece_step` (one state, or a batch sharing the pieces)."""
-    for hj, aj, pj, gj in zip(*pieces, strict=True):
-        x = piece_step(x, drive, aj, pj, gj, float(hj), limit_rad)
-    return x
-
-
-def _gamma_w(table: StepTable, disturbance: np.ndarray | None) -> np.ndarray | None:
-    """``table.gamma_w`` for a ``disturbance`` (``None`` without one).
-
-    Raises
-    ------
-    ValueError
-        If there is a disturbance and the table was built without ``disturbance_inputs``.
-    """
-    if disturbance is None:
-        return None
-    if table.gamma_w is None:
-        raise ValueError("a disturbance needs a step table built with disturbance_inputs")
-    return table.gamma_w
-
-
 def advance(
     x: np.ndarray,
     drive: np.ndarray,
@@ -1040,34 +685,24 @@ def advance(
     """Integrate control period ``k`` of ``table`` from state ``x`` with ``e_a = drive`` held.
 
     A period in which no flap can reach its stop takes the composed linear map (one
-    matrix-vector product), and so does one in which a flap is held on its stop throughout
-    (:func:`fast_periods`); the others are integrated piece by piece with the stop. A batch
-    ``x`` of shape ``(n, 9)`` goes to :func:`advance_batch`. ``disturbance`` (``w = (alpha_w,
-    delta_b)``, rad, held over the period) needs a table built with ``disturbance_inputs=True``.
+    matrix-vector product): the servo's own maps bound each flap's path over the period
+    (``StepTable.servo_clear``, then the substep ends). So does one in which a flap sits still
+    on its stop, pushed outward, for all of it: its drive replaced by ``c0 delta``, which holds
+    the free servo where it is, and the flap put back on the stop. The others are integrated
+    piece by piece, each piece by its RK4 map unless a flap is on or crosses its stop, where
+    :func:`rk4_step`'s exact split is made. The compiled integrator
+    (``rocket_env._kernel``, through ``table.kernel``) does all of it; :func:`rk4_step` is
+    its reference form, the tests' oracle for a piece.
+
+    A batch ``x`` of shape ``(n, 9)`` goes to :func:`advance_batch`. ``disturbance`` (``w =
+    (alpha_w, delta_b)``, rad, held over the period) needs a table built with
+    ``disturbance_inputs=True`` (``ValueError`` otherwise).
     """
     if x.ndim == 2:
         return advance_batch(x, drive, table, k, limit_rad, disturbance)
-    gamma_w = _gamma_w(table, disturbance)
-    if table.uniform[k]:
-        d0, r0, _, _, d1, r1, _, _, _ = x.tolist()
-        e0, e1 = drive.tolist()
-        if _flap_clear(d0, r0, e0, table, limit_rad) and _flap_clear(d1, r1, e1, table, limit_rad):
-            out: np.ndarray = table.phi[k] @ x + table.gamma[k] @ drive
-            if gamma_w is not None:
-                out += gamma_w[k] @ disturbance
-            return out
-        if abs(d0) == limit_rad or abs(d1) == limit_rad:
-            held = _held_still(x, drive, table.servo_c0, limit_rad)
-            free = [
-                bool(held[0]) or _flap_clear(d0, r0, e0, table, limit_rad),
-                bool(held[1]) or _flap_clear(d1, r1, e1, table, limit_rad),
-            ]
-            if all(free):
-                eff = np.where(held, table.servo_c0 * x[list(FLAPS)], drive)
-                w, gw = _take(disturbance, None), _take(gamma_w, k)
-                phi, gamma = table.phi[k], table.gamma[k]
-                return compose(x[None], eff[None], held[None], phi, gamma, w, gw)[0]
-    return _pieces(x, drive, table, k, limit_rad, disturbance)
+    w = None if disturbance is None else disturbance[None]
+    out: np.ndarray = table.kernel.advance(x[None], drive[None], k, limit_rad, w)[0]
+    return out
 
 
 def advance_batch(
@@ -1080,42 +715,38 @@ def advance_batch(
 ) -> np.ndarray:
     """:func:`advance` for a batch of states ``(n, 9)`` sharing one ``table``, all at period
     ``k`` (an int) or each at its own (``k`` of shape ``(n,)``); ``disturbance`` ``(n, 2)``.
+    Each state gets exactly what :func:`advance` gives it alone (the same compiled code)."""
+    out: np.ndarray = table.kernel.advance(x, drive, k, limit_rad, disturbance)
+    return out
 
-    States that can take their period's composed map (:func:`fast_periods`) take it together;
-    the others are integrated piece by piece, grouped by period, with the stop split done on
-    arrays (:func:`_split_at_stop_batch`). Each state agrees with :func:`advance` on it alone to
-    rounding (the matrix products are the same, their summation order may not be).
-    """
-    w = disturbance
-    gamma_w = _gamma_w(table, w)
-    shared = isinstance(k, (int, np.integer))
-    if shared and not table.uniform[k]:
-        return _pieces(x, drive, table, int(k), limit_rad, w)
-    fast, drive_eff, held = fast_periods(x, drive, table, limit_rad)
-    if shared:
-        ks = np.full(len(x), k)
-        phi, gamma, gw = table.phi[k], table.gamma[k], _take(gamma_w, k)
-        if fast.all():
-            return compose(x, drive_eff, held, phi, gamma, w, gw)
-    else:
-        ks = np.asarray(k)
-        fast &= table.uniform[ks]
-        if fast.all():
-            gw = _take(gamma_w, ks)
-            return compose(x, drive_eff, held, table.phi[ks], table.gamma[ks], w, gw)
-    out = np.empty_like(x)
-    rows = np.flatnonzero(fast)
-    if rows.size:
-        if not shared:
-            kr = ks[rows]
-            phi, gamma, gw = table.phi[kr], table.gamma[kr], _take(gamma_w, kr)
-        out[rows] = compose(
-            x[rows], drive_eff[rows], _take(held, rows), phi, gamma, _take(w, rows), gw
-        )
-    slow = np.flatnonzero(~fast)
-    for kk in np.unique(ks[slow]):
-        sel = slow[ks[slow] == kk]
-        out[sel] = _pieces(x[sel], drive[sel], table, int(kk), limit_rad, _take(w, sel))
+
+def integrate_pieces(
+    x: np.ndarray,
+    drive: np.ndarray,
+    pieces: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    table: StepTable,
+    limit_rad: float,
+) -> np.ndarray:
+    """One control period of state ``x`` integrated piece by piece from its pieces ``(h, a,
+    piece_phi, piece_gamma)`` (:func:`period_pieces`), exactly as :func:`advance` integrates a
+    period that needs its pieces; ``table`` gives the servo's data."""
+    h, a, piece_phi, piece_gamma = pieces
+    one = _kernel.Table(
+        np.zeros((1, N_STATES, N_STATES)),
+        np.zeros((1, N_STATES, 2)),
+        np.zeros(1, dtype=bool),
+        table.servo,
+        table.servo_clear,
+        table.servo_c0,
+        table.servo_c1,
+        table.servo_accel_bound,
+        np.array([0, len(h)]),
+        h,
+        a,
+        piece_phi,
+        piece_gamma,
+    )
+    out: np.ndarray = one.advance(x[None], drive[None], 0, limit_rad)[0]
     return out
 
 

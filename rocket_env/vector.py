@@ -78,6 +78,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+import rocket_env._kernel as _kernel
 from rocket_env import plant
 from rocket_env.env import (
     CONTROL_PERIOD_S,
@@ -137,6 +138,23 @@ class _Stack:
         self.cmd = np.zeros((n, s + 1, 2))
         self.info_table = np.zeros((n, s + 1, tables.info_table.shape[1]))
         self.n_steps = np.zeros(n, dtype=np.int64)
+        self._kernel: _kernel.Table | None = None
+
+    def kernel(self, servo: plant.StepTable) -> _kernel.Table:
+        """The stack's composed maps for the compiled integrator, period ``slot * steps + k``
+        (no pieces: it reports the states that need them); ``servo`` holds the servo's data."""
+        if self._kernel is None:
+            self._kernel = _kernel.Table(
+                self.phi.reshape(-1, plant.N_STATES, plant.N_STATES),
+                self.gamma.reshape(-1, plant.N_STATES, 2),
+                self.uniform.reshape(-1),
+                servo.servo,
+                servo.servo_clear,
+                servo.servo_c0,
+                servo.servo_c1,
+                servo.servo_accel_bound,
+            )
+        return self._kernel
 
     def put(self, i: int, params: RocketParams, tables: FlightTables) -> None:
         """Slot ``i`` flies ``params`` (tabulated as ``tables``)."""
@@ -148,6 +166,7 @@ class _Stack:
                 pad = [(0, 0)] * old.ndim
                 pad[1] = (0, extra)
                 setattr(self, name, np.pad(old, pad))
+            self._kernel = None  # new arrays: the kernel's view is rebuilt
         t = tables.table
         self.phi[i, :n], self.gamma[i, :n], self.uniform[i, :n] = t.phi, t.gamma, t.uniform
         self.uniform[i, n:] = False
@@ -483,26 +502,18 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self._stack is None:
             return plant.advance_batch(x, drive, self._nominal.table, k, self._limit)
         slots = self._rows if rows is None else rows
-        k = np.broadcast_to(k, slots.shape)
         st = self._stack
         servo = self._nominal.table  # the servo is not randomized: its data are the nominal's
-        fast, drive_eff, held = plant.fast_periods(x, drive, servo, self._limit)
-        fast &= st.uniform[slots, k]
-        out = np.empty_like(x)
-        sel = np.flatnonzero(fast)
-        if sel.size:
-            s, kk = slots[sel], k[sel]
-            held_sel = None if held is None else held[sel]
-            out[sel] = plant.compose(
-                x[sel], drive_eff[sel], held_sel, st.phi[s, kk], st.gamma[s, kk]
-            )
-        substeps = self.single_env.substeps
-        for j in np.flatnonzero(~fast):
-            slot, kj = int(slots[j]), int(k[j])
-            p, profile = st.params[slot], st.profiles[slot]
-            assert p is not None and profile is not None
-            pieces = plant.period_pieces(p, profile, CONTROL_PERIOD_S, substeps, kj)
-            out[j] = plant.integrate_pieces(x[j], drive[j], pieces, self._limit)
+        period = slots * st.phi.shape[1] + np.broadcast_to(k, slots.shape)  # into the stack
+        out, need = st.kernel(servo).advance(x, drive, period, self._limit)
+        if need is not None:  # the pieces of a period that meets a stop, rebuilt for it
+            substeps = self.single_env.substeps
+            for j in np.flatnonzero(need):
+                slot, kj = int(slots[j]), int(period[j]) % st.phi.shape[1]
+                p, profile = st.params[slot], st.profiles[slot]
+                assert p is not None and profile is not None
+                pieces = plant.period_pieces(p, profile, CONTROL_PERIOD_S, substeps, kj)
+                out[j] = plant.integrate_pieces(x[j], drive[j], pieces, servo, self._limit)
         return out
 
     def _reset_rows(self, rows: np.ndarray) -> dict[str, Any]:

@@ -173,7 +173,10 @@ def test_held_flap_period_takes_the_composed_map_and_stays_on_the_stop():
     x[0], x[3], x[4], x[8] = lim, 0.2, 0.01, -0.05
     drive = np.array([60.0 * lim, 5.0 * lim])
     fast = plant.advance(x, drive, table, 60, lim)
-    pieces = plant._pieces(x, drive, table, 60, lim)
+    pieces = x.copy()  # the reference: rk4_step, piece by piece
+    for j in range(table.first[60], table.first[61]):
+        a = table.a[j]
+        pieces = plant.rk4_step(pieces, drive, a[0], a[1], a[2], float(table.h[j]), lim)
     assert fast[0] == lim and fast[1] == 0.0
     np.testing.assert_allclose(fast, pieces, rtol=1e-12, atol=1e-14)
 

@@ -1,0 +1,600 @@
+/* rocket_env._kernel: the compiled integration of a control period and the env's step.
+ *
+ * This is the one integrator of the plant's control periods (rocket_env.plant.advance and
+ * advance_batch, the single env, the vector env): it applies the tables that
+ * rocket_env.plant.step_table builds from the equations (plant.system_matrices); it holds no
+ * model of its own. Its arithmetic follows plant.rk4_step (the reference form of one RK4
+ * piece with the exact flap-stop split, kept in Python for the tests) operation for
+ * operation, except the order of the matrix-vector sums, so the two agree to rounding.
+ *
+ * A control period k of a Table is integrated in one of three ways (plant.advance's
+ * docstring): the composed map when neither flap can reach a stop (a cheap bound from the
+ * servo's own maps, then the substep ends); the composed map with a held flap's drive
+ * replaced by c0 delta when a flap sits still on its stop pushed outward; else piece by
+ * piece, each piece by its RK4 map unless a flap is on or crosses a stop, a crossing found on
+ * the piece's cubic Hermite interpolant by bisection and the piece split there.
+ *
+ * Flight (below) is one flight's env step for the nominal env (no disturbances, no fault):
+ * action check and scaling, the gain-mode lead filter, the period, the observation, reward
+ * and info, with the same arithmetic as rocket_env.env's observe, step_reward, step_info,
+ * gain_drive and rocket_env.lead.LeadFilter.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/arrayobject.h>
+
+#define NS 9           /* states */
+#define NN (NS * NS)   /* entries of A */
+#define MAX_SUBSTEPS 1000
+#define STOP_MARGIN_FACTOR 8.0 /* plant.STOP_MARGIN_FACTOR */
+
+static const int FLAPS[2] = {0, 4};
+/* plant.DISTURBANCE_COLUMNS: (row of x', column of A, index in w) */
+static const int DCOL[3][3] = {{6, 6, 0}, {8, 6, 0}, {3, 0, 1}};
+
+/* ---------------------------------------------------------------------------------------- */
+/* Table                                                                                    */
+
+typedef struct {
+    PyObject_HEAD
+    PyObject *arrays; /* tuple: keeps every array below alive */
+    const double *phi, *gamma, *gamma_w; /* (P, 9, 9), (P, 9, 2), (P, 9, 2) or NULL */
+    const npy_bool *uniform;             /* (P,) */
+    Py_ssize_t n_periods;
+    const npy_int64 *first; /* (P + 1,) or NULL: no pieces tabulated */
+    const double *h, *a, *piece_phi, *piece_gamma; /* (n, ), (n, 3, 9, 9), (n, 9, 9), (n, 9, 2) */
+    Py_ssize_t n_pieces;
+    const double *servo; /* (substeps, 2, 3) */
+    Py_ssize_t substeps;
+    double w_y, w_r, w_e, mc0, c0, c1, margin;
+} TableObject;
+
+static void Table_dealloc(TableObject *self) {
+    Py_XDECREF(self->arrays);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+/* A C-contiguous array of `type` with `ndim` dims whose trailing dims are `tail`. */
+static PyArrayObject *as_array(PyObject *obj, int type, int ndim, const npy_intp *tail,
+                               const char *name) {
+    PyArrayObject *arr = (PyArrayObject *)PyArray_FROMANY(obj, type, ndim, ndim,
+                                                          NPY_ARRAY_IN_ARRAY);
+    if (arr == NULL) {
+        PyErr_Format(PyExc_ValueError, "Table: %s must be a %d-d array of %s", name, ndim,
+                     type == NPY_DOUBLE ? "float64" : type == NPY_BOOL ? "bool" : "int64");
+        return NULL;
+    }
+    for (int i = 1; i < ndim; i++) {
+        if (PyArray_DIM(arr, i) != tail[i - 1]) {
+            PyErr_Format(PyExc_ValueError, "Table: %s has dimension %d of size %zd, not %zd",
+                         name, i, (Py_ssize_t)PyArray_DIM(arr, i), (Py_ssize_t)tail[i - 1]);
+            Py_DECREF(arr);
+            return NULL;
+        }
+    }
+    return arr;
+}
+
+static int Table_init(TableObject *self, PyObject *args, PyObject *kwds) {
+    static char *kwlist[] = {"phi", "gamma", "uniform", "servo", "servo_clear", "c0", "c1",
+                             "accel_bound", "first", "h", "a", "piece_phi", "piece_gamma",
+                             "gamma_w", NULL};
+    PyObject *phi_o, *gamma_o, *uniform_o, *servo_o, *first_o = Py_None, *h_o = Py_None,
+             *a_o = Py_None, *pphi_o = Py_None, *pgamma_o = Py_None, *gw_o = Py_None;
+    double clear[4], c0, c1, accel_bound;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOO(dddd)ddd|OOOOOO", kwlist, &phi_o,
+                                     &gamma_o, &uniform_o, &servo_o, &clear[0], &clear[1],
+                                     &clear[2], &clear[3], &c0, &c1, &accel_bound, &first_o,
+                                     &h_o, &a_o, &pphi_o, &pgamma_o, &gw_o))
+        return -1;
+    npy_intp t99[2] = {NS, NS}, t92[2] = {NS, 2}, t399[3] = {3, NS, NS}, t23[2] = {2, 3};
+    PyArrayObject *arr[10] = {NULL};
+    int n = 0;
+#define TAKE(obj, type, nd, tail, name)                                                        \
+    (arr[n] = as_array(obj, type, nd, tail, name), arr[n] == NULL ? NULL : arr[n++])
+    PyArrayObject *phi = TAKE(phi_o, NPY_DOUBLE, 3, t99, "phi");
+    PyArrayObject *gamma = phi ? TAKE(gamma_o, NPY_DOUBLE, 3, t92, "gamma") : NULL;
+    PyArrayObject *uniform = gamma ? TAKE(uniform_o, NPY_BOOL, 1, NULL, "uniform") : NULL;
+    PyArrayObject *servo = uniform ? TAKE(servo_o, NPY_DOUBLE, 3, t23, "servo") : NULL;
+    if (servo == NULL) goto fail;
+    Py_ssize_t periods = PyArray_DIM(phi, 0);
+    if (PyArray_DIM(gamma, 0) != periods || PyArray_DIM(uniform, 0) != periods) {
+        PyErr_SetString(PyExc_ValueError, "Table: phi, gamma and uniform differ in length");
+        goto fail;
+    }
+    if (PyArray_DIM(servo, 0) < 1 || PyArray_DIM(servo, 0) > MAX_SUBSTEPS) {
+        PyErr_SetString(PyExc_ValueError, "Table: servo needs 1 to 1000 substep maps");
+        goto fail;
+    }
+    self->gamma_w = NULL;
+    if (gw_o != Py_None) {
+        PyArrayObject *gw = TAKE(gw_o, NPY_DOUBLE, 3, t92, "gamma_w");
+        if (gw == NULL) goto fail;
+        if (PyArray_DIM(gw, 0) != periods) {
+            PyErr_SetString(PyExc_ValueError, "Table: gamma_w differs from phi in length");
+            goto fail;
+        }
+        self->gamma_w = (const double *)PyArray_DATA(gw);
+    }
+    self->first = NULL;
+    self->n_pieces = 0;
+    if (first_o != Py_None) {
+        PyArrayObject *first = TAKE(first_o, NPY_INT64, 1, NULL, "first");
+        PyArrayObject *h = first ? TAKE(h_o, NPY_DOUBLE, 1, NULL, "h") : NULL;
+        PyArrayObject *a = h ? TAKE(a_o, NPY_DOUBLE, 4, t399, "a") : NULL;
+        PyArrayObject *pphi = a ? TAKE(pphi_o, NPY_DOUBLE, 3, t99, "piece_phi") : NULL;
+        PyArrayObject *pgam = pphi ? TAKE(pgamma_o, NPY_DOUBLE, 3, t92, "piece_gamma") : NULL;
+        if (pgam == NULL) goto fail;
+        Py_ssize_t pieces = PyArray_DIM(h, 0);
+        const npy_int64 *f = (const npy_int64 *)PyArray_DATA(first);
+        int ok = PyArray_DIM(first, 0) == periods + 1 && PyArray_DIM(a, 0) == pieces &&
+                 PyArray_DIM(pphi, 0) == pieces && PyArray_DIM(pgam, 0) == pieces && f[0] == 0;
+        for (Py_ssize_t k = 0; ok && k < periods; k++)
+            ok = f[k] <= f[k + 1] && f[k + 1] <= pieces;
+        if (!ok) {
+            PyErr_SetString(PyExc_ValueError,
+                            "Table: first must index the pieces (first[0] = 0, increasing, "
+                            "at most the number of pieces; one entry more than periods)");
+            goto fail;
+        }
+        self->first = f;
+        self->h = (const double *)PyArray_DATA(h);
+        self->a = (const double *)PyArray_DATA(a);
+        self->piece_phi = (const double *)PyArray_DATA(pphi);
+        self->piece_gamma = (const double *)PyArray_DATA(pgam);
+        self->n_pieces = pieces;
+    }
+#undef TAKE
+    self->phi = (const double *)PyArray_DATA(phi);
+    self->gamma = (const double *)PyArray_DATA(gamma);
+    self->uniform = (const npy_bool *)PyArray_DATA(uniform);
+    self->n_periods = periods;
+    self->servo = (const double *)PyArray_DATA(servo);
+    self->substeps = PyArray_DIM(servo, 0);
+    self->w_y = clear[0];
+    self->w_r = clear[1];
+    self->w_e = clear[2];
+    self->mc0 = clear[3];
+    self->c0 = c0;
+    self->c1 = c1;
+    self->margin = STOP_MARGIN_FACTOR * accel_bound;
+    PyObject *keep = PyTuple_New(n);
+    if (keep == NULL) goto fail;
+    for (int i = 0; i < n; i++) PyTuple_SET_ITEM(keep, i, (PyObject *)arr[i]);
+    Py_XSETREF(self->arrays, keep);
+    return 0;
+fail:
+    for (int i = 0; i < n; i++) Py_XDECREF(arr[i]);
+    return -1;
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* One RK4 piece with the stop (plant.rk4_step, plant._split_at_stop)                       */
+
+static inline double side_of(double v) { return copysign(1.0, v); }
+
+static inline void matvec(const double *a, const double *x, double *out) {
+    for (int i = 0; i < NS; i++) {
+        const double *row = a + i * NS;
+        double s = 0.0;
+        for (int j = 0; j < NS; j++) s += row[j] * x[j];
+        out[i] = s;
+    }
+}
+
+/* plant.held_at_stop for one state: held[j] for flap j. */
+static void held_at_stop(const double *x, const double *drive, const double *a0, double lim,
+                         int *held) {
+    held[0] = held[1] = 0;
+    if (fabs(x[0]) < lim && fabs(x[4]) < lim) return;
+    for (int j = 0; j < 2; j++) {
+        int i = FLAPS[j];
+        double v = x[i];
+        double side = v > 0.0 ? 1.0 : (v < 0.0 ? -1.0 : 0.0); /* np.sign */
+        double accel = a0[(i + 1) * NS + i] * x[i] + a0[(i + 1) * NS + i + 1] * x[i + 1] + drive[j];
+        held[j] = fabs(v) >= lim && side * x[i + 1] >= 0.0 && side * accel >= 0.0;
+    }
+}
+
+/* plant.derivative */
+static void derivative(const double *x, const double *drive, const double *a, const int *held,
+                       const double *w, double *k) {
+    matvec(a, x, k);
+    k[1] += drive[0];
+    k[5] += drive[1];
+    if (w != NULL)
+        for (int c = 0; c < 3; c++) k[DCOL[c][0]] += a[DCOL[c][0] * NS + DCOL[c][1]] * w[DCOL[c][2]];
+    for (int j = 0; j < 2; j++)
+        if (held[j]) k[FLAPS[j]] = k[FLAPS[j] + 1] = 0.0;
+}
+
+/* plant._rk4: one RK4 step of length h, A at start a0, middle ah, end a1. */
+static void rk4(const double *x, const double *drive, const double *a0, const double *ah,
+                const double *a1, double h, double lim, const double *w, double *out) {
+    int held[2];
+    double k1[NS], k2[NS], k3[NS], k4[NS], y[NS];
+    double hh = 0.5 * h;
+    held_at_stop(x, drive, a0, lim, held);
+    derivative(x, drive, a0, held, w, k1);
+    for (int i = 0; i < NS; i++) y[i] = x[i] + hh * k1[i];
+    derivative(y, drive, ah, held, w, k2);
+    for (int i = 0; i < NS; i++) y[i] = x[i] + hh * k2[i];
+    derivative(y, drive, ah, held, w, k3);
+    for (int i = 0; i < NS; i++) y[i] = x[i] + h * k3[i];
+    derivative(y, drive, a1, held, w, k4);
+    double h6 = h / 6.0;
+    for (int i = 0; i < NS; i++) out[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+}
+
+/* plant._a_at: A at fraction tau of the step, the quadratic through start, middle, end. */
+static void a_at(const double *stages, double tau, double *out) {
+    double c0 = 2.0 * (tau - 0.5) * (tau - 1.0);
+    double ch = 4.0 * tau * (tau - 1.0);
+    double c1 = 2.0 * tau * (tau - 0.5);
+    const double *a0 = stages, *ah = stages + NN, *a1 = stages + 2 * NN;
+    for (int i = 0; i < NN; i++) out[i] = c0 * a0[i] - ch * ah[i] + c1 * a1[i];
+}
+
+/* plant._stop_flaps, in place */
+static void stop_flaps(double *x, double lim) {
+    for (int j = 0; j < 2; j++) {
+        int i = FLAPS[j];
+        if (fabs(x[i]) >= lim * (1.0 - 1e-12)) {
+            double side = side_of(x[i]);
+            x[i] = side * lim;
+            if (side * x[i + 1] > 0.0) x[i + 1] = 0.0;
+        }
+    }
+}
+
+static inline double hermite(double tau, double d0, double m0, double d1, double m1) {
+    double s2 = tau * tau, s3 = tau * tau * tau;
+    return (2 * s3 - 3 * s2 + 1) * d0 + (s3 - 2 * s2 + tau) * m0 + (-2 * s3 + 3 * s2) * d1 +
+           (s3 - s2) * m1;
+}
+
+static inline int flaps_inside(const double *x, double lim) {
+    return fabs(x[0]) <= lim && fabs(x[4]) <= lim;
+}
+
+/* plant._split_at_stop: integrate x0 over fractions [t0, t1] of a step of length h whose
+ * unsplit RK4 result is x1, splitting at the first stop crossing; result in out. */
+static void split_at_stop(const double *x0, const double *x1, const double *drive,
+                          const double *stages, double t0, double t1, double h, double lim,
+                          int depth, const double *w, double *out) {
+    double xs0[NS], xs1[NS];
+    memcpy(xs0, x0, sizeof xs0);
+    memcpy(xs1, x1, sizeof xs1);
+    for (;;) {
+        double span = (t1 - t0) * h;
+        double tau_hit = 1.0;
+        for (int j = 0; j < 2; j++) {
+            int i = FLAPS[j];
+            if (fabs(xs1[i]) <= lim) continue;
+            double side = side_of(xs1[i]);
+            double d0 = side * xs0[i] - lim, d1 = side * xs1[i] - lim;
+            double m0 = side * xs0[i + 1] * span, m1 = side * xs1[i + 1] * span;
+            if (d0 < 0.0) {
+                double lo = 0.0, hi = 1.0;
+                for (int it = 0; it < 40; it++) { /* bisection: 1e-12 of the interval */
+                    double mid = 0.5 * (lo + hi);
+                    if (hermite(mid, d0, m0, d1, m1) < 0.0)
+                        lo = mid;
+                    else
+                        hi = mid;
+                }
+                if (hi < tau_hit) tau_hit = hi;
+            } else {
+                tau_hit = 0.0;
+            }
+        }
+        double t_hit = t0 + tau_hit * (t1 - t0);
+        if (depth >= 4 || t_hit >= t1) {
+            memcpy(out, xs1, sizeof xs1);
+            stop_flaps(out, lim);
+            return;
+        }
+        double ma[NN], mb[NN], mc[NN], x_hit[NS], x_end[NS];
+        if (t_hit > t0) {
+            a_at(stages, t0, ma);
+            a_at(stages, 0.5 * (t0 + t_hit), mb);
+            a_at(stages, t_hit, mc);
+            rk4(xs0, drive, ma, mb, mc, (t_hit - t0) * h, lim, w, x_hit);
+        } else {
+            memcpy(x_hit, xs0, sizeof x_hit);
+        }
+        stop_flaps(x_hit, lim);
+        a_at(stages, t_hit, ma);
+        a_at(stages, 0.5 * (t_hit + t1), mb);
+        a_at(stages, t1, mc);
+        rk4(x_hit, drive, ma, mb, mc, (t1 - t_hit) * h, lim, w, x_end);
+        if (flaps_inside(x_end, lim)) {
+            memcpy(out, x_end, sizeof x_end);
+            return;
+        }
+        memcpy(xs0, x_hit, sizeof xs0); /* the rest of the interval, once more split */
+        memcpy(xs1, x_end, sizeof xs1);
+        t0 = t_hit;
+        depth += 1;
+    }
+}
+
+/* plant.rk4_step: one piece with the stop split */
+static void rk4_step(const double *x, const double *drive, const double *stages, double h,
+                     double lim, const double *w, double *out) {
+    double x_new[NS];
+    rk4(x, drive, stages, stages + NN, stages + 2 * NN, h, lim, w, x_new);
+    if (flaps_inside(x_new, lim)) {
+        memcpy(out, x_new, sizeof x_new);
+        return;
+    }
+    split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, lim, 0, w, out);
+}
+
+/* phi x + gamma e (+ gamma_w w) */
+static inline void apply_map(const double *phi, const double *gamma, const double *gw,
+                             const double *x, const double *e, const double *w, double *out) {
+    for (int i = 0; i < NS; i++) {
+        const double *row = phi + i * NS;
+        double s = 0.0;
+        for (int j = 0; j < NS; j++) s += row[j] * x[j];
+        s += gamma[2 * i] * e[0] + gamma[2 * i + 1] * e[1];
+        if (gw != NULL) s += gw[2 * i] * w[0] + gw[2 * i + 1] * w[1];
+        out[i] = s;
+    }
+}
+
+/* plant.piece_step for one state (no disturbance): the piece's RK4 map unless a flap is on a
+ * stop and not still there, or the map's result runs past a stop. */
+static void piece_step(const double *x, const double *drive, const double *stages,
+                       const double *phi, const double *gamma, double h, double lim,
+                       double *out) {
+    int held[2] = {0, 0};
+    double eff[2] = {drive[0], drive[1]};
+    if (fabs(x[0]) >= lim || fabs(x[4]) >= lim) {
+        for (int j = 0; j < 2; j++) {
+            int i = FLAPS[j];
+            double d = x[i], r = x[i + 1];
+            if (fabs(d) < lim) continue;
+            double c0 = -stages[(i + 1) * NS + i], c1 = -stages[(i + 1) * NS + i + 1];
+            double side = side_of(d);
+            if (side * r >= 0.0 && side * (-c0 * d + -c1 * r + drive[j]) >= 0.0) {
+                if (r != 0.0 || fabs(d) != lim) { /* held, but not still: integrate it */
+                    rk4_step(x, drive, stages, h, lim, NULL, out);
+                    return;
+                }
+                held[j] = 1;
+                eff[j] = c0 * d;
+            }
+        }
+    }
+    double x_new[NS];
+    apply_map(phi, gamma, NULL, x, eff, NULL, x_new);
+    for (int j = 0; j < 2; j++)
+        if (held[j]) {
+            x_new[FLAPS[j]] = x[FLAPS[j]];
+            x_new[FLAPS[j] + 1] = 0.0;
+        }
+    if (flaps_inside(x_new, lim)) {
+        memcpy(out, x_new, sizeof x_new);
+        return;
+    }
+    split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, lim, 0, NULL, out);
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* One control period (plant.advance)                                                       */
+
+/* plant.StepTable's clearance test: flap (d, r) with drive e cannot reach its stop. */
+static int flap_clear(const TableObject *t, double d, double r, double e, double lim) {
+    if (fabs(d) >= lim) return 0;
+    double ae = fabs(e);
+    if (t->w_y * fabs(d - e / t->c0) + t->w_r * fabs(r) + t->w_e * ae < lim * (1.0 - t->mc0))
+        return 1;
+    double peak = 0.0, rate = 0.0;
+    for (Py_ssize_t j = 0; j < t->substeps; j++) {
+        const double *s = t->servo + 6 * j;
+        double dd = fabs(s[0] * d + s[1] * r + s[2] * e);
+        double rr = fabs(s[3] * d + s[4] * r + s[5] * e);
+        if (dd > peak) peak = dd;
+        if (rr > rate) rate = rr;
+    }
+    return peak + t->margin * (ae + t->c1 * rate + t->c0 * lim) < lim;
+}
+
+/* 1 when flap j sits exactly on its stop at rest, pushed outward (plant's held-still test). */
+static inline int held_still(const TableObject *t, double d, double r, double e, double lim) {
+    double accel = -t->c0 * d + e;
+    double sign = d > 0.0 ? 1.0 : (d < 0.0 ? -1.0 : 0.0);
+    return fabs(d) == lim && r == 0.0 && sign * accel >= 0.0;
+}
+
+/* Period k from x; 0 when done, 1 when the period needs pieces the table does not hold. */
+static int advance_one(const TableObject *t, const double *x, const double *drive, Py_ssize_t k,
+                       double lim, const double *w, double *out) {
+    const double *gw = (w != NULL && t->gamma_w != NULL) ? t->gamma_w + k * 2 * NS : NULL;
+    if (t->uniform[k]) {
+        double d0 = x[0], r0 = x[1], d1 = x[4], r1 = x[5];
+        int c0 = flap_clear(t, d0, r0, drive[0], lim), c1 = flap_clear(t, d1, r1, drive[1], lim);
+        if (c0 && c1) {
+            apply_map(t->phi + k * NN, t->gamma + k * 2 * NS, gw, x, drive, w, out);
+            return 0;
+        }
+        if (fabs(d0) == lim || fabs(d1) == lim) {
+            int h0 = held_still(t, d0, r0, drive[0], lim), h1 = held_still(t, d1, r1, drive[1], lim);
+            if ((h0 || c0) && (h1 || c1)) {
+                double eff[2] = {h0 ? t->c0 * d0 : drive[0], h1 ? t->c0 * d1 : drive[1]};
+                apply_map(t->phi + k * NN, t->gamma + k * 2 * NS, gw, x, eff, w, out);
+                if (h0) {
+                    out[0] = x[0];
+                    out[1] = 0.0;
+                }
+                if (h1) {
+                    out[4] = x[4];
+                    out[5] = 0.0;
+                }
+                return 0;
+            }
+        }
+    }
+    if (t->first == NULL) return 1;
+    double cur[NS], nxt[NS];
+    memcpy(cur, x, sizeof cur);
+    for (npy_int64 j = t->first[k]; j < t->first[k + 1]; j++) {
+        const double *stages = t->a + j * 3 * NN;
+        if (w == NULL)
+            piece_step(cur, drive, stages, t->piece_phi + j * NN, t->piece_gamma + j * 2 * NS,
+                       t->h[j], lim, nxt);
+        else
+            rk4_step(cur, drive, stages, t->h[j], lim, w, nxt);
+        memcpy(cur, nxt, sizeof cur);
+    }
+    memcpy(out, cur, sizeof cur);
+    return 0;
+}
+
+/* The period index of row r: k_arr[r] when given, else k_all. -1 after raising. */
+static Py_ssize_t period_of(const TableObject *t, const npy_int64 *k_arr, Py_ssize_t k_all,
+                            Py_ssize_t r) {
+    Py_ssize_t k = k_arr != NULL ? (Py_ssize_t)k_arr[r] : k_all;
+    if (k < 0 || k >= t->n_periods) {
+        PyErr_Format(PyExc_IndexError, "control period %zd outside the table's 0..%zd", k,
+                     t->n_periods - 1);
+        return -1;
+    }
+    return k;
+}
+
+static PyObject *Table_advance(TableObject *self, PyObject *args, PyObject *kwds) {
+    static char *kwlist[] = {"x", "drive", "k", "limit", "disturbance", NULL};
+    PyObject *x_o, *d_o, *k_o, *w_o = Py_None;
+    double lim;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOd|O", kwlist, &x_o, &d_o, &k_o, &lim, &w_o))
+        return NULL;
+    PyArrayObject *x = NULL, *d = NULL, *k = NULL, *w = NULL, *out = NULL, *need = NULL;
+    x = (PyArrayObject *)PyArray_FROMANY(x_o, NPY_DOUBLE, 2, 2, NPY_ARRAY_IN_ARRAY);
+    if (x == NULL) goto done;
+    Py_ssize_t n = PyArray_DIM(x, 0);
+    if (PyArray_DIM(x, 1) != NS) {
+        PyErr_SetString(PyExc_ValueError, "advance: x must have shape (n, 9)");
+        goto done;
+    }
+    d = (PyArrayObject *)PyArray_FROMANY(d_o, NPY_DOUBLE, 2, 2, NPY_ARRAY_IN_ARRAY);
+    if (d == NULL) goto done;
+    if (PyArray_DIM(d, 0) != n || PyArray_DIM(d, 1) != 2) {
+        PyErr_SetString(PyExc_ValueError, "advance: drive must have shape (n, 2)");
+        goto done;
+    }
+    Py_ssize_t k_all = 0;
+    const npy_int64 *k_arr = NULL;
+    if (PyLong_Check(k_o) || PyArray_IsScalar(k_o, Integer)) {
+        k_all = PyNumber_AsSsize_t(k_o, PyExc_IndexError);
+        if (k_all == -1 && PyErr_Occurred()) goto done;
+    } else {
+        k = (PyArrayObject *)PyArray_FROMANY(k_o, NPY_INT64, 1, 1, NPY_ARRAY_IN_ARRAY);
+        if (k == NULL) goto done;
+        if (PyArray_DIM(k, 0) != n) {
+            PyErr_SetString(PyExc_ValueError, "advance: k must be an int or have shape (n,)");
+            goto done;
+        }
+        k_arr = (const npy_int64 *)PyArray_DATA(k);
+    }
+    const double *wd = NULL;
+    if (w_o != Py_None) {
+        if (self->gamma_w == NULL) {
+            PyErr_SetString(PyExc_ValueError,
+                            "a disturbance needs a step table built with disturbance_inputs");
+            goto done;
+        }
+        w = (PyArrayObject *)PyArray_FROMANY(w_o, NPY_DOUBLE, 2, 2, NPY_ARRAY_IN_ARRAY);
+        if (w == NULL) goto done;
+        if (PyArray_DIM(w, 0) != n || PyArray_DIM(w, 1) != 2) {
+            PyErr_SetString(PyExc_ValueError, "advance: disturbance must have shape (n, 2)");
+            goto done;
+        }
+        wd = (const double *)PyArray_DATA(w);
+    }
+    npy_intp dims[2] = {n, NS};
+    out = (PyArrayObject *)PyArray_SimpleNew(2, dims, NPY_DOUBLE);
+    if (out == NULL) goto done;
+    const double *xd = (const double *)PyArray_DATA(x), *dd = (const double *)PyArray_DATA(d);
+    double *od = (double *)PyArray_DATA(out);
+    npy_bool *nd = NULL;
+    for (Py_ssize_t r = 0; r < n; r++) {
+        Py_ssize_t kr = period_of(self, k_arr, k_all, r);
+        if (kr < 0) goto fail;
+        int missing = advance_one(self, xd + r * NS, dd + 2 * r, kr, lim,
+                                  wd ? wd + 2 * r : NULL, od + r * NS);
+        if (missing) {
+            if (need == NULL) {
+                need = (PyArrayObject *)PyArray_ZEROS(1, dims, NPY_BOOL, 0);
+                if (need == NULL) goto fail;
+                nd = (npy_bool *)PyArray_DATA(need);
+            }
+            nd[r] = 1;
+            memset(od + r * NS, 0, NS * sizeof(double));
+        }
+    }
+    Py_XDECREF(x);
+    Py_XDECREF(d);
+    Py_XDECREF(k);
+    Py_XDECREF(w);
+    if (self->first != NULL) return (PyObject *)out;
+    PyObject *res = Py_BuildValue("(NO)", out, need ? (PyObject *)need : Py_None);
+    Py_XDECREF(need);
+    return res;
+fail:
+    Py_CLEAR(out);
+    Py_CLEAR(need);
+done:
+    Py_XDECREF(x);
+    Py_XDECREF(d);
+    Py_XDECREF(k);
+    Py_XDECREF(w);
+    return (PyObject *)out;
+}
+
+static PyMethodDef Table_methods[] = {
+    {"advance", (PyCFunction)(void (*)(void))Table_advance, METH_VARARGS | METH_KEYWORDS,
+     "advance(x, drive, k, limit, disturbance=None)\n--\n\n"
+     "Integrate control period ``k`` (an int, or one per state) from the states ``x`` "
+     "``(n, 9)`` with the drives ``(n, 2)`` held; returns the new states. A table built "
+     "without pieces returns ``(states, need)``: ``need`` marks (bool ``(n,)``, or None) the "
+     "states whose period needs pieces, left zero."},
+    {NULL, NULL, 0, NULL}};
+
+static PyTypeObject TableType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "rocket_env._kernel.Table",
+    .tp_doc = PyDoc_STR("A StepTable's arrays for the compiled integrator "
+                        "(rocket_env.plant.StepTable.kernel builds it)."),
+    .tp_basicsize = sizeof(TableObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Table_init,
+    .tp_dealloc = (destructor)Table_dealloc,
+    .tp_methods = Table_methods,
+};
+
+/* FLIGHT_PLACEHOLDER */
+
+static struct PyModuleDef kernel_module = {
+    PyModuleDef_HEAD_INIT, "_kernel",
+    "The compiled integrator of the plant's control periods and the nominal env's step.", -1,
+    NULL};
+
+PyMODINIT_FUNC PyInit__kernel(void) {
+    import_array();
+    if (PyType_Ready(&TableType) < 0) return NULL;
+    PyObject *m = PyModule_Create(&kernel_module);
+    if (m == NULL) return NULL;
+    Py_INCREF(&TableType);
+    if (PyModule_AddObject(m, "Table", (PyObject *)&TableType) < 0) {
+        Py_DECREF(&TableType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

@@ -1,0 +1,16 @@
+"""Builds the compiled integrator, ``rocket_env._kernel`` (everything else is in
+pyproject.toml; setuptools reads both). NumPy's headers come from the build environment."""
+
+import numpy
+from setuptools import Extension, setup
+
+setup(
+    ext_modules=[
+        Extension(
+            "rocket_env._kernel",
+            sources=["rocket_env/_kernel.c"],
+            include_dirs=[numpy.get_include()],
+            define_macros=[("NPY_TARGET_VERSION", "NPY_1_25_API_VERSION")],
+        )
+    ]
+)
