@@ -228,7 +228,7 @@ class FlightEvalCallback(EvalCallback):
         if locals_["done"]:
             metrics = locals_["info"].get("metrics")
             if metrics is not None:
-                self._flights.append(metrics)
+                self._flights.append(dict(metrics))  # a FlightMetrics: plain, for JSON
                 log_window_metrics(self.logger, "eval", metrics)
 
     def evaluate(self) -> bool:

@@ -18,7 +18,7 @@ from __future__ import annotations
 from gymnasium.envs.registration import register, registry
 
 from rocket_env.disturbances import FAULTS, Disturbances, Fault
-from rocket_env.env import CONTROL_PERIOD_S, RewardWeights, RocketAttitudeEnv
+from rocket_env.env import CONTROL_PERIOD_S, FlightMetrics, RewardWeights, RocketAttitudeEnv
 from rocket_env.lead import PITCH_LEAD, ROLL_LEAD, Lead, LeadFilter
 from rocket_env.params import RocketParams
 from rocket_env.plans import RAMPED, STEPPED, FlightPlan, get_plan
@@ -41,6 +41,7 @@ __all__ = [
     "Lead",
     "LeadFilter",
     "RandomizationConfig",
+    "FlightMetrics",
     "RewardWeights",
     "RocketAttitudeEnv",
     "RocketParams",

@@ -578,7 +578,347 @@ static PyTypeObject TableType = {
     .tp_methods = Table_methods,
 };
 
-/* FLIGHT_PLACEHOLDER */
+/* ---------------------------------------------------------------------------------------- */
+/* Flight: the nominal single env's step                                                    */
+
+typedef struct {
+    PyObject_HEAD
+    TableObject *table;
+    PyObject *arrays;  /* tuple of the arrays below, kept alive */
+    PyObject *keys;    /* tuple of the 10 info keys (rocket_env.env.INFO_KEYS) */
+    PyObject *check;   /* rocket_env.env.check_actions: the checks' one definition */
+    PyObject *shape;   /* (2,) */
+    double *x, *e_prev, *y_prev, *integral, *states; /* the env's own buffers, written here */
+    const double *cmd, *obs_offset, *obs_matrix, *info_table;
+    Py_ssize_t n_steps, k, n_obs;
+    double lim, flap_drive, max_gain, obs_bound;
+    double b0[2], b1[2], a1[2];
+    double scale[2], w_roll, w_pitch, w_effort, w_band, cap, band, int_scale[2];
+    int gain_mode, error_integral;
+} FlightObject;
+
+static void Flight_dealloc(FlightObject *self) {
+    Py_XDECREF(self->table);
+    Py_XDECREF(self->arrays);
+    Py_XDECREF(self->keys);
+    Py_XDECREF(self->check);
+    Py_XDECREF(self->shape);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+/* The float64 C-contiguous array `obj` itself (no copy: written or read in place) with
+ * `ndim` dims, dims[i] >= 0 checked (-1: any). */
+static double *own_data(PyObject *obj, int ndim, const npy_intp *dims, int writeable,
+                        const char *name) {
+    if (!PyArray_Check(obj)) goto bad;
+    PyArrayObject *a = (PyArrayObject *)obj;
+    if (PyArray_TYPE(a) != NPY_DOUBLE || PyArray_NDIM(a) != ndim || !PyArray_IS_C_CONTIGUOUS(a) ||
+        (writeable && !PyArray_ISWRITEABLE(a)))
+        goto bad;
+    for (int i = 0; i < ndim; i++)
+        if (dims[i] >= 0 && PyArray_DIM(a, i) != dims[i]) goto bad;
+    return (double *)PyArray_DATA(a);
+bad:
+    PyErr_Format(PyExc_ValueError, "Flight: %s must be a %s C-contiguous float64 array of %d "
+                 "dimension(s) of the flight's sizes", name, writeable ? "writeable" : "", ndim);
+    return NULL;
+}
+
+static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
+    static char *kwlist[] = {"table", "x", "e_prev", "y_prev", "integral", "states", "cmd",
+                             "obs_offset", "obs_matrix", "info_table", "info_keys",
+                             "check_actions", "limit", "flap_drive", "gain_mode", "lead",
+                             "max_gain", "reward", "integral_scale", "error_integral",
+                             "obs_bound", NULL};
+    PyObject *table, *x, *ep, *yp, *integ, *states, *cmd, *off, *mat, *info, *keys, *check;
+    double lim, flap_drive, max_gain, obs_bound;
+    int gain_mode, error_integral;
+    double b0[2], b1[2], a1[2], rw[8], is[2];
+    if (!PyArg_ParseTupleAndKeywords(
+            args, kwds, "O!OOOOOOOOOO!Oddp((dd)(dd)(dd))d(dddddddd)(dd)pd", kwlist, &TableType,
+            &table, &x, &ep, &yp, &integ, &states, &cmd, &off, &mat, &info, &PyTuple_Type, &keys,
+            &check, &lim, &flap_drive, &gain_mode, &b0[0], &b0[1], &b1[0], &b1[1], &a1[0],
+            &a1[1], &max_gain, &rw[0], &rw[1], &rw[2], &rw[3], &rw[4], &rw[5], &rw[6], &rw[7],
+            &is[0], &is[1], &error_integral, &obs_bound))
+        return -1;
+    if (PyTuple_GET_SIZE(keys) != 10) {
+        PyErr_SetString(PyExc_ValueError, "Flight: info_keys must hold 10 names");
+        return -1;
+    }
+    if (!PyArray_Check(cmd) || PyArray_NDIM((PyArrayObject *)cmd) != 2) {
+        PyErr_SetString(PyExc_ValueError, "Flight: cmd must be an (n + 1, 2) array");
+        return -1;
+    }
+    npy_intp rows = PyArray_DIM((PyArrayObject *)cmd, 0);
+    npy_intp d9[1] = {NS}, d2[1] = {2}, dst[2] = {rows, NS}, dc[2] = {rows, 2},
+             doff[2] = {rows, -1}, dinf[2] = {rows, 6};
+    double *xd = own_data(x, 1, d9, 1, "x"), *epd = xd ? own_data(ep, 1, d2, 1, "e_prev") : NULL;
+    double *ypd = epd ? own_data(yp, 1, d2, 1, "y_prev") : NULL;
+    double *id = ypd ? own_data(integ, 1, d2, 1, "integral") : NULL;
+    double *sd = id ? own_data(states, 2, dst, 1, "states") : NULL;
+    double *cd = sd ? own_data(cmd, 2, dc, 0, "cmd") : NULL;
+    double *od = cd ? own_data(off, 2, doff, 0, "obs_offset") : NULL;
+    if (od == NULL) return -1;
+    npy_intp n_obs = PyArray_DIM((PyArrayObject *)off, 1);
+    npy_intp dm[2] = {NS, n_obs};
+    double *md = own_data(mat, 2, dm, 0, "obs_matrix");
+    double *infd = md ? own_data(info, 2, dinf, 0, "info_table") : NULL;
+    if (infd == NULL) return -1;
+    if (rows - 1 > ((TableObject *)table)->n_periods || rows < 2) {
+        PyErr_SetString(PyExc_ValueError, "Flight: the table holds fewer periods than the flight");
+        return -1;
+    }
+    PyObject *keep = PyTuple_Pack(10, x, ep, yp, integ, states, cmd, off, mat, info, table);
+    PyObject *shape = Py_BuildValue("(i)", 2);
+    if (keep == NULL || shape == NULL) {
+        Py_XDECREF(keep);
+        Py_XDECREF(shape);
+        return -1;
+    }
+    Py_INCREF(table);
+    Py_XSETREF(self->table, (TableObject *)table);
+    Py_XSETREF(self->arrays, keep);
+    Py_INCREF(keys);
+    Py_XSETREF(self->keys, keys);
+    Py_INCREF(check);
+    Py_XSETREF(self->check, check);
+    Py_XSETREF(self->shape, shape);
+    self->x = xd;
+    self->e_prev = epd;
+    self->y_prev = ypd;
+    self->integral = id;
+    self->states = sd;
+    self->cmd = cd;
+    self->obs_offset = od;
+    self->obs_matrix = md;
+    self->info_table = infd;
+    self->n_steps = rows - 1;
+    self->n_obs = n_obs;
+    self->k = 0;
+    self->lim = lim;
+    self->flap_drive = flap_drive;
+    self->gain_mode = gain_mode;
+    self->max_gain = max_gain;
+    for (int j = 0; j < 2; j++) {
+        self->b0[j] = b0[j];
+        self->b1[j] = b1[j];
+        self->a1[j] = a1[j];
+        self->int_scale[j] = is[j];
+    }
+    self->scale[0] = rw[0];
+    self->scale[1] = rw[1];
+    self->w_roll = rw[2];
+    self->w_pitch = rw[3];
+    self->w_effort = rw[4];
+    self->w_band = rw[5];
+    self->cap = rw[6];
+    self->band = rw[7];
+    self->error_integral = error_integral;
+    self->obs_bound = obs_bound;
+    if (self->error_integral && n_obs + 2 > 64) {
+        PyErr_SetString(PyExc_ValueError, "Flight: too many observations");
+        return -1;
+    }
+    return 0;
+}
+
+/* The observation at step k (rocket_env.env.observe): x @ M + offset[k], the integrals, as
+ * float32 clipped to +-obs_bound. */
+static PyObject *flight_observation(FlightObject *self) {
+    npy_intp n = self->n_obs + (self->error_integral ? 2 : 0);
+    PyArrayObject *obs = (PyArrayObject *)PyArray_SimpleNew(1, &n, NPY_FLOAT32);
+    if (obs == NULL) return NULL;
+    float *o = (float *)PyArray_DATA(obs);
+    const double *off = self->obs_offset + self->k * self->n_obs;
+    const double *x = self->x;
+    float bound = (float)self->obs_bound;
+    for (Py_ssize_t j = 0; j < n; j++) {
+        double v;
+        if (j < self->n_obs) {
+            v = 0.0;
+            for (int i = 0; i < NS; i++) v += x[i] * self->obs_matrix[i * self->n_obs + j];
+            v += off[j];
+        } else {
+            v = self->integral[j - self->n_obs];
+        }
+        float f = (float)v;
+        if (f > bound) f = bound; /* np.minimum, np.maximum (NaN stays NaN) */
+        if (f < -bound) f = -bound;
+        o[j] = f;
+    }
+    return (PyObject *)obs;
+}
+
+/* The info at step k (rocket_env.env.step_info) */
+static PyObject *flight_info(FlightObject *self) {
+    const double deg = 180.0 / M_PI;
+    const double *row = self->info_table + self->k * 6;
+    const double *x = self->x;
+    double v[10] = {row[0], row[1],      row[2],      row[3],      x[2] * deg,
+                    x[7] * deg, row[4], row[5], x[0] * deg, x[4] * deg};
+    PyObject *info = PyDict_New();
+    if (info == NULL) return NULL;
+    for (int i = 0; i < 10; i++) {
+        PyObject *f = PyFloat_FromDouble(v[i]);
+        if (f == NULL || PyDict_SetItem(info, PyTuple_GET_ITEM(self->keys, i), f) < 0) {
+            Py_XDECREF(f);
+            Py_DECREF(info);
+            return NULL;
+        }
+        Py_DECREF(f);
+    }
+    return info;
+}
+
+/* The action as two doubles, checked and clipped (rocket_env.env.check_actions); anything
+ * but a finite (2,) float array goes through check_actions itself, which raises. */
+static int flight_action(FlightObject *self, PyObject *action, double *a) {
+    int fast = 0;
+    if (PyArray_Check(action)) {
+        PyArrayObject *arr = (PyArrayObject *)action;
+        if (PyArray_NDIM(arr) == 1 && PyArray_DIM(arr, 0) == 2) {
+            const char *p = PyArray_BYTES(arr);
+            npy_intp st = PyArray_STRIDE(arr, 0);
+            if (PyArray_TYPE(arr) == NPY_FLOAT32) {
+                a[0] = *(const float *)p;
+                a[1] = *(const float *)(p + st);
+                fast = 1;
+            } else if (PyArray_TYPE(arr) == NPY_DOUBLE) {
+                a[0] = *(const double *)p;
+                a[1] = *(const double *)(p + st);
+                fast = 1;
+            }
+        }
+    }
+    if (!fast || !isfinite(a[0]) || !isfinite(a[1])) {
+        PyObject *checked = PyObject_CallFunctionObjArgs(self->check, action, self->shape, NULL);
+        if (checked == NULL) return -1;
+        const double *c = (const double *)PyArray_DATA((PyArrayObject *)checked);
+        a[0] = c[0];
+        a[1] = c[1];
+        Py_DECREF(checked);
+        return 0;
+    }
+    for (int j = 0; j < 2; j++) a[j] = a[j] < -1.0 ? -1.0 : (a[j] > 1.0 ? 1.0 : a[j]);
+    return 0;
+}
+
+static PyObject *Flight_step(FlightObject *self, PyObject *action) {
+    if (self->k >= self->n_steps) {
+        PyErr_SetString(PyExc_RuntimeError, "step() called after the episode ended; call reset()");
+        return NULL;
+    }
+    double a[2], drive[2];
+    if (flight_action(self, action, a) < 0) return NULL;
+    Py_ssize_t k = self->k;
+    double *x = self->x;
+    if (self->gain_mode) { /* gain_drive(a, LeadFilter.step(tracking_error(x, cmd[k]))) */
+        const double *c = self->cmd + 2 * k;
+        double e[2] = {c[0] - x[2], c[1] - x[7]};
+        for (int j = 0; j < 2; j++) {
+            double y = self->b0[j] * e[j] + self->b1[j] * self->e_prev[j] -
+                       self->a1[j] * self->y_prev[j];
+            self->e_prev[j] = e[j];
+            self->y_prev[j] = y;
+            drive[j] = (self->max_gain / 2.0) * (a[j] + 1.0) * y;
+        }
+    } else {
+        drive[0] = self->flap_drive * a[0];
+        drive[1] = self->flap_drive * a[1];
+    }
+    double out[NS];
+    if (advance_one(self->table, x, drive, k, self->lim, NULL, out)) {
+        PyErr_SetString(PyExc_RuntimeError, "Flight: the table holds no pieces");
+        return NULL;
+    }
+    memcpy(x, out, sizeof out);
+    self->k = k = k + 1;
+    memcpy(self->states + k * NS, x, sizeof out);
+    const double *c = self->cmd + 2 * k;
+    double er = c[0] - x[2], ep = c[1] - x[7];
+    /* step_reward */
+    double rf = x[0] / self->lim, pf = x[4] / self->lim;
+    double roll_rel = fabs(er) * self->scale[0], pitch_rel = fabs(ep) * self->scale[1];
+    double roll = self->cap < roll_rel ? self->cap : roll_rel; /* min(roll_rel, cap) */
+    double pitch = self->cap < pitch_rel ? self->cap : pitch_rel;
+    double effort = 0.5 * (rf * rf + pf * pf);
+    double reward = -(self->w_roll * roll + self->w_pitch * pitch) - self->w_effort * effort;
+    if (self->w_band != 0.0) {
+        double inside = (roll_rel < self->band) * 1.0 + (pitch_rel < self->band) * 1.0;
+        reward = reward + self->w_band * 0.5 * inside;
+    }
+    if (self->error_integral) { /* integral_increment(tracking_error(x, cmd[k])) */
+        self->integral[0] += er * self->int_scale[0];
+        self->integral[1] += ep * self->int_scale[1];
+    }
+    PyObject *obs = flight_observation(self);
+    PyObject *info = obs ? flight_info(self) : NULL;
+    if (info == NULL) {
+        Py_XDECREF(obs);
+        return NULL;
+    }
+    PyObject *res = PyTuple_New(5);
+    if (res == NULL) {
+        Py_DECREF(obs);
+        Py_DECREF(info);
+        return NULL;
+    }
+    PyObject *term = k >= self->n_steps ? Py_True : Py_False;
+    Py_INCREF(term);
+    Py_INCREF(Py_False);
+    PyTuple_SET_ITEM(res, 0, obs);
+    PyTuple_SET_ITEM(res, 1, PyFloat_FromDouble(reward));
+    PyTuple_SET_ITEM(res, 2, term);
+    PyTuple_SET_ITEM(res, 3, Py_False);
+    PyTuple_SET_ITEM(res, 4, info);
+    if (PyTuple_GET_ITEM(res, 1) == NULL) {
+        Py_DECREF(res);
+        return NULL;
+    }
+    return res;
+}
+
+static PyObject *Flight_get_k(FlightObject *self, void *closure) {
+    return PyLong_FromSsize_t(self->k);
+}
+
+static int Flight_set_k(FlightObject *self, PyObject *value, void *closure) {
+    if (value == NULL) {
+        PyErr_SetString(PyExc_AttributeError, "k cannot be deleted");
+        return -1;
+    }
+    Py_ssize_t k = PyNumber_AsSsize_t(value, PyExc_OverflowError);
+    if (k == -1 && PyErr_Occurred()) return -1;
+    if (k < 0 || k > self->n_steps) {
+        PyErr_Format(PyExc_ValueError, "k=%zd outside 0..%zd", k, self->n_steps);
+        return -1;
+    }
+    self->k = k;
+    return 0;
+}
+
+static PyGetSetDef Flight_getset[] = {
+    {"k", (getter)Flight_get_k, (setter)Flight_set_k, "the control step reached", NULL},
+    {NULL, NULL, NULL, NULL, NULL}};
+
+static PyMethodDef Flight_methods[] = {
+    {"step", (PyCFunction)Flight_step, METH_O,
+     "step(action)\n--\n\nThe env's step for the nominal flight: "
+     "(observation, reward, terminated, False, info)."},
+    {NULL, NULL, 0, NULL}};
+
+static PyTypeObject FlightType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "rocket_env._kernel.Flight",
+    .tp_doc = PyDoc_STR("One flight's state and step for the nominal single env "
+                        "(rocket_env.env.RocketAttitudeEnv builds it)."),
+    .tp_basicsize = sizeof(FlightObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Flight_init,
+    .tp_dealloc = (destructor)Flight_dealloc,
+    .tp_methods = Flight_methods,
+    .tp_getset = Flight_getset,
+};
 
 static struct PyModuleDef kernel_module = {
     PyModuleDef_HEAD_INIT, "_kernel",
@@ -587,12 +927,18 @@ static struct PyModuleDef kernel_module = {
 
 PyMODINIT_FUNC PyInit__kernel(void) {
     import_array();
-    if (PyType_Ready(&TableType) < 0) return NULL;
+    if (PyType_Ready(&TableType) < 0 || PyType_Ready(&FlightType) < 0) return NULL;
     PyObject *m = PyModule_Create(&kernel_module);
     if (m == NULL) return NULL;
     Py_INCREF(&TableType);
     if (PyModule_AddObject(m, "Table", (PyObject *)&TableType) < 0) {
         Py_DECREF(&TableType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_INCREF(&FlightType);
+    if (PyModule_AddObject(m, "Flight", (PyObject *)&FlightType) < 0) {
+        Py_DECREF(&FlightType);
         Py_DECREF(m);
         return NULL;
     }

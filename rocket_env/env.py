@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, SupportsFloat
 
@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+import rocket_env._kernel as _kernel
 from rocket_env import metrics as _metrics
 from rocket_env import plant
 from rocket_env.disturbances import (
@@ -288,6 +289,47 @@ def window_metrics(
     return _metrics.flight_metrics(trajectory, windows, flap_limit_deg=flap_limit_deg)
 
 
+class FlightMetrics(Mapping[str, dict[str, Any]]):
+    """``info["metrics"]`` at an episode's last step: per maneuver window, its
+    :meth:`~rocket_env.metrics.WindowMetrics.as_dict` (:func:`window_metrics` of the flight).
+
+    A read-only mapping that computes the metrics when it is first read, not at the step: a
+    flight's metrics cost about as much as its 150 steps, and most episodes' are never read
+    (``dict(info["metrics"])`` gives a plain dict, for JSON). It holds a copy of the flight's
+    states, so a later ``reset`` does not change it.
+    """
+
+    def __init__(
+        self,
+        time_s: np.ndarray,
+        states: np.ndarray,
+        cmd: np.ndarray,
+        finished: bool,
+        flap_limit_deg: float,
+    ) -> None:
+        self._flight = (time_s, states.copy(), cmd, finished, flap_limit_deg)
+        self._values: dict[str, dict[str, Any]] | None = None
+
+    def _computed(self) -> dict[str, dict[str, Any]]:
+        if self._values is None:
+            time_s, states, cmd, finished, limit = self._flight
+            windows = window_metrics(trajectory_of(time_s, states, cmd), finished, limit)
+            self._values = {name: m.as_dict() for name, m in windows.items()}
+        return self._values
+
+    def __getitem__(self, window: str) -> dict[str, Any]:
+        return self._computed()[window]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._computed())
+
+    def __len__(self) -> int:
+        return len(self._computed())
+
+    def __repr__(self) -> str:
+        return f"FlightMetrics({self._computed()!r})"
+
+
 @dataclass(frozen=True)
 class RewardWeights:
     """Weights of the reward's terms (see the env's ``## Rewards``); all must be >= 0.
@@ -454,8 +496,10 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     ``pitch_deg``, ``roll_cmd_deg``, ``pitch_cmd_deg``, ``roll_flap_deg``,
     ``pitch_flap_deg``. At the last step also ``metrics``: per maneuver window (roll 0-5 s,
     pitch-up 5-10 s, pitch-return 10-15 s) the overshoot, settling time, steady-state error,
-    IAE, time at the flap limit and effort of ``rocket_env.metrics``. With ``randomize`` on,
-    the reset's info also holds ``params`` and ``velocity_scale`` (``## Starting State``).
+    IAE, time at the flap limit and effort of ``rocket_env.metrics``, as a read-only
+    ``FlightMetrics`` mapping that computes them when first read (``dict()`` it for JSON).
+    With ``randomize`` on, the reset's info also holds ``params`` and ``velocity_scale``
+    (``## Starting State``).
 
     ## Arguments
 
@@ -573,9 +617,8 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         )
         self._integral = np.zeros(2)
         self._lead = LeadFilter(CONTROL_PERIOD_S)
+        self._state = np.zeros(plant.N_STATES)  # the buffer behind _x, stepped in place
         self._build_tables()
-        self._k = 0
-        self._x = np.zeros(plant.N_STATES)
         self._wind: np.ndarray | None = None
         self._meas: np.ndarray | None = None
         self._gyro_errors = np.zeros((self.n_steps + 1, 4))
@@ -603,6 +646,41 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._info_rows = tables.info_table.tolist()  # floats: the info reads a row a step
         self._cmd_rows = tables.cmd.tolist()
         self._states = np.zeros((self.n_steps + 1, plant.N_STATES))
+        # The compiled step (rocket_env._kernel.Flight) holds the step counter and steps the
+        # nominal flight; with disturbances or a fault, step() runs in Python around it.
+        self._fast = d is None and fault is None
+        lead = self._lead
+        self._flight = _kernel.Flight(
+            tables.table.kernel,
+            self._state,
+            lead.e_prev,
+            lead.y_prev,
+            self._integral,
+            self._states,
+            tables.cmd,
+            tables.obs_offset,
+            self._obs_matrix,
+            tables.info_table,
+            INFO_KEYS,
+            check_actions,
+            self._limit,
+            self._flap_drive,
+            self.action_mode == "gain",
+            (tuple(lead.b0), tuple(lead.b1), tuple(lead.a1)),
+            MAX_GAIN,
+            (
+                *self._reward_scale,
+                self.reward_weights.roll,
+                self.reward_weights.pitch,
+                self.reward_weights.effort,
+                self.reward_weights.band,
+                REWARD_ERROR_CAP,
+                SETTLING_BAND,
+            ),
+            tuple(_INTEGRAL_SCALE),
+            self.error_integral,
+            OBS_BOUND,
+        )
         # Disturbances and faults (rocket_env.disturbances); None when off.
         self._wind_fixed: np.ndarray | None = None  # (n_steps, 2) alpha_w, delta_b (rad)
         if wind:
@@ -750,7 +828,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
                 self.params = drawn.params
                 self._build_tables()
         self._k = 0
-        self._x = np.zeros(plant.N_STATES)
+        self._x = 0.0
         self._states[:] = 0.0
         self._integral[:] = 0.0
         self._lead.reset()
@@ -765,6 +843,11 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self, action: np.ndarray
     ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         """Hold the action for one 0.1 s control period and advance the flight."""
+        if self._fast:  # the nominal flight: the compiled step (the same arithmetic)
+            out = self._flight.step(action)
+            if out[2]:
+                out[4]["metrics"] = self._metrics_info()
+            return out
         if self._k >= self.n_steps:
             raise RuntimeError("step() called after the episode ended; call reset()")
         a = check_actions(action, (2,))
@@ -801,7 +884,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         terminated = k >= self.n_steps
         info = self._info()
         if terminated:
-            info["metrics"] = {name: m.as_dict() for name, m in self.flight_metrics().items()}
+            info["metrics"] = self._metrics_info()
         return self._observation(), float(reward), terminated, False, info
 
     def _advance_disturbed(self, drive: np.ndarray, k: int) -> np.ndarray:
@@ -847,6 +930,25 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # --- what the rocket knows and what a user reads -------------------------------------
 
+    @property
+    def _x(self) -> np.ndarray:
+        """The plant state now (rocket_env.plant), the one buffer the compiled step writes."""
+        return self._state
+
+    @_x.setter
+    def _x(self, value: Any) -> None:
+        self._state[:] = value
+
+    @property
+    def _k(self) -> int:
+        """The control step reached in this episode (held by the compiled step)."""
+        k: int = self._flight.k
+        return k
+
+    @_k.setter
+    def _k(self, value: int) -> None:
+        self._flight.k = value
+
     def _observation(self) -> np.ndarray:
         """The one place observations leave the env (cast to float32 in :func:`observe`): the
         state as measured (:meth:`_measured_state`), the error integrals if asked for."""
@@ -871,6 +973,16 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         """The flight so far at the control samples, in degrees, for metrics and plots."""
         n = self._k + 1
         return trajectory_of(self._time[:n], self._states[:n], self._cmd[:n])
+
+    def _metrics_info(self) -> FlightMetrics:
+        n = self._k + 1
+        return FlightMetrics(
+            self._time[:n],
+            self._states[:n],
+            self._cmd[:n],
+            self._k >= self.n_steps,
+            self.params.flap_limit_deg,
+        )
 
     def flight_metrics(self) -> dict[str, _metrics.WindowMetrics]:
         """DESIGN §6 metrics of the flight so far, for every window it covers.

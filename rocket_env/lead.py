@@ -58,10 +58,14 @@ class LeadFilter:
 
     def reset(self, rows: np.ndarray | None = None) -> None:
         """Zero the filter's memory (the error was zero before launch); of the batch's
-        ``rows`` only (an index or mask) when given."""
-        if rows is None:
+        ``rows`` only (an index or mask) when given. The memory arrays stay the same objects
+        (the compiled env step, ``rocket_env._kernel.Flight``, runs the filter in them)."""
+        if not hasattr(self, "e_prev"):
             self.e_prev = np.zeros((*self.batch, 2))
             self.y_prev = np.zeros((*self.batch, 2))
+        if rows is None:
+            self.e_prev[...] = 0.0
+            self.y_prev[...] = 0.0
         else:
             self.e_prev[rows] = 0.0
             self.y_prev[rows] = 0.0
@@ -69,5 +73,6 @@ class LeadFilter:
     def step(self, error: np.ndarray) -> np.ndarray:
         """Filter one sample of the (roll, pitch) errors; returns the lead outputs."""
         y = self.b0 * error + self.b1 * self.e_prev - self.a1 * self.y_prev
-        self.e_prev, self.y_prev = error, y
+        self.e_prev[...] = error
+        self.y_prev[...] = y
         return y

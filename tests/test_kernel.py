@@ -1,0 +1,174 @@
+"""The compiled integrator and env step (``rocket_env._kernel``) against their references:
+``plant.rk4_step`` piece by piece for a control period, the env's Python step for the
+compiled step; and the errors its bad input gets."""
+
+from __future__ import annotations
+
+import json
+import pickle
+
+import numpy as np
+import pytest
+
+import rocket_env._kernel as _kernel
+from rocket_env import FlightProfile, RocketParams, plant
+from rocket_env.env import FlightMetrics, RocketAttitudeEnv
+
+LIM = RocketParams().flap_limit_rad
+
+
+def _reference(x, drive, table, k, lim, w=None):
+    """Period ``k`` by ``plant.rk4_step`` over its pieces (the stop split in Python)."""
+    for j in range(table.first[k], table.first[k + 1]):
+        a = table.a[j]
+        x = plant.rk4_step(x, drive, a[0], a[1], a[2], float(table.h[j]), lim, w)
+    return x
+
+
+@pytest.mark.parametrize("disturbed", [False, True], ids=["plain", "disturbance"])
+def test_compiled_periods_match_rk4_step_piece_by_piece(disturbed):
+    """States on, near and far from the stops, drives that hold, cross and release them, at
+    periods on the rail, through burnout (a split period) and in the coast: every way a
+    period is integrated (composed map, held flap, pieces with the split) against the
+    reference, and the stop holds exactly."""
+    p = RocketParams(burn_time_s=3.175)
+    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 150, 10, disturbance_inputs=disturbed)
+    rng = np.random.default_rng(7)
+    seen_on_stop = 0
+    for trial in range(300):
+        k = int(rng.choice([0, 2, 31, 32, 60, 100, 149]))
+        x = rng.normal(0.0, 0.02, plant.N_STATES)
+        for i in plant.FLAPS:
+            x[i] = rng.choice([rng.uniform(-LIM, LIM), LIM, -LIM, 0.97 * LIM])
+            if abs(x[i]) == LIM and trial % 2:
+                x[i + 1] = 0.0
+        drive = rng.choice([0.3, 1.0, 3.0]) * rng.uniform(-40.0, 40.0, 2) * LIM
+        w = rng.normal(0.0, 0.02, 2) if disturbed else None
+        got = plant.advance(x, drive, table, k, LIM, w)
+        want = _reference(x, drive, table, k, LIM, w)
+        np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-13)
+        assert np.abs(got[list(plant.FLAPS)]).max() <= LIM
+        seen_on_stop += int(np.any(np.abs(got[list(plant.FLAPS)]) == LIM))
+    assert seen_on_stop > 20
+
+
+def test_a_batch_is_each_state_alone_bit_for_bit():
+    p = RocketParams()
+    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 150, 10)
+    rng = np.random.default_rng(2)
+    x = rng.normal(0.0, 0.05, (40, plant.N_STATES))
+    x[:, 0] = np.clip(x[:, 0], -LIM, LIM)
+    drive = rng.uniform(-60.0, 60.0, (40, 2)) * LIM
+    k = rng.integers(0, 150, 40)
+    batch = plant.advance_batch(x, drive, table, k, LIM)
+    alone = np.stack([plant.advance(x[i], drive[i], table, int(k[i]), LIM) for i in range(40)])
+    np.testing.assert_array_equal(batch, alone)
+
+
+@pytest.mark.parametrize("mode", ["flap", "gain"])
+@pytest.mark.parametrize("integral", [False, True], ids=["", "integral"])
+def test_compiled_env_step_is_the_python_step_bit_for_bit(mode, integral):
+    """The nominal env's compiled step against the env's Python step (the path of flights
+    with disturbances or a fault) on the same flight: observations, rewards (band term on),
+    infos, ends, states and metrics identical; actions as float32, float64, lists and out of
+    the box."""
+    kw = {"action_mode": mode, "error_integral": integral, "reward_weights": {"band": 0.5}}
+    fast, slow = RocketAttitudeEnv(**kw), RocketAttitudeEnv(**kw)
+    assert fast._fast
+    slow._fast = False
+    rng = np.random.default_rng(0)
+    for seed in (1, 2):
+        a0, _ = fast.reset(seed=seed)
+        b0, _ = slow.reset(seed=seed)
+        np.testing.assert_array_equal(a0, b0)
+        for t in range(fast.n_steps):
+            action = rng.uniform(-1.5, 1.5, 2)
+            act = [action.astype(np.float32), action, list(action)][t % 3]
+            a, b = fast.step(act), slow.step(act)
+            np.testing.assert_array_equal(a[0], b[0])
+            assert a[0].dtype == b[0].dtype == np.float32
+            assert a[1:4] == b[1:4] and type(a[1]) is float
+            assert {k: v for k, v in a[4].items() if k != "metrics"} == {
+                k: v for k, v in b[4].items() if k != "metrics"
+            }
+        assert a[2] and dict(a[4]["metrics"]) == dict(b[4]["metrics"])
+        np.testing.assert_array_equal(fast.states, slow.states)
+    with pytest.raises(RuntimeError, match="episode ended"):
+        fast.step(np.zeros(2))
+
+
+def test_compiled_env_step_rejects_bad_actions_with_the_envs_messages():
+    env = RocketAttitudeEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([0.0, np.nan], dtype=np.float32))
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        env.step(np.zeros(3))
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        env.step(np.zeros((1, 2)))
+    with pytest.raises(ValueError, match="could not convert|finite|shape"):
+        env.step(["a", "b"])
+    assert env._k == 0 and not env._x.any()  # nothing was stepped
+
+
+def test_flight_metrics_info_is_read_when_asked_and_kept_over_a_reset():
+    env = RocketAttitudeEnv()
+    env.reset(seed=0)
+    for _ in range(env.n_steps):
+        out = env.step(np.full(2, 0.3, dtype=np.float32))
+    m = out[4]["metrics"]
+    assert isinstance(m, FlightMetrics) and m._values is None  # not computed at the step
+    want = {name: w.as_dict() for name, w in env.flight_metrics().items()}
+    env.reset(seed=1)
+    env.step(np.zeros(2))
+    assert dict(m) == want and set(m) == {"roll", "pitch_up", "pitch_return"}
+    assert json.loads(json.dumps(dict(m))) == json.loads(json.dumps(want))
+    assert dict(pickle.loads(pickle.dumps(m))) == want
+
+
+def _maps_only(table, **changes):
+    """A kernel table of ``table``'s composed maps only (no pieces), with ``changes``."""
+    args = {
+        "phi": table.phi,
+        "gamma": table.gamma,
+        "uniform": table.uniform,
+        "servo": table.servo,
+        "servo_clear": table.servo_clear,
+        "c0": table.servo_c0,
+        "c1": table.servo_c1,
+        "accel_bound": table.servo_accel_bound,
+    }
+    return _kernel.Table(**{**args, **changes})
+
+
+def test_kernel_table_and_advance_name_their_bad_input():
+    p = RocketParams()
+    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 20, 10)
+    kern = table.kernel
+    with pytest.raises(ValueError, match="x must have shape"):
+        kern.advance(np.zeros((2, 8)), np.zeros((2, 2)), 0, LIM)
+    with pytest.raises(ValueError, match="drive must have shape"):
+        kern.advance(np.zeros((2, 9)), np.zeros((3, 2)), 0, LIM)
+    with pytest.raises(IndexError, match="control period 20 outside"):
+        kern.advance(np.zeros((1, 9)), np.zeros((1, 2)), 20, LIM)
+    with pytest.raises(IndexError, match="control period -1 outside"):
+        kern.advance(np.zeros((2, 9)), np.zeros((2, 2)), np.array([0, -1]), LIM)
+    with pytest.raises(ValueError, match="disturbance_inputs"):
+        plant.advance(np.zeros(9), np.zeros(2), table, 0, LIM, np.zeros(2))
+    with pytest.raises(ValueError, match="phi has dimension 1"):
+        _maps_only(table, phi=np.zeros((3, 8, 9)))
+    with pytest.raises(ValueError, match="differ in length"):
+        _maps_only(table, gamma=table.gamma[:3])
+    bad_first = table.first.copy()
+    bad_first[3] = 10**6
+    pieces = {"h": table.h, "a": table.a, "piece_phi": table.piece_phi}
+    with pytest.raises(ValueError, match="first must index the pieces"):
+        _maps_only(table, first=bad_first, piece_gamma=table.piece_gamma, **pieces)
+    # A table of composed maps only reports the states that need pieces.
+    maps_only = _maps_only(table)
+    x = np.zeros((2, 9))
+    x[1, 0], x[1, 1] = 0.9 * LIM, 1.0  # running onto its stop
+    drive = np.array([[0.0, 0.0], [60.0 * LIM, 0.0]])
+    out, need = maps_only.advance(x, drive, 10, LIM)
+    assert need.tolist() == [False, True] and not out[1].any()
+    np.testing.assert_array_equal(out[0], plant.advance(x[0], drive[0], table, 10, LIM))
