@@ -49,7 +49,8 @@ typedef struct {
     Py_ssize_t n_pieces;
     const double *servo; /* (substeps, 2, 3) */
     Py_ssize_t substeps;
-    double w_y, w_r, w_e, mc0, c0, c1, margin;
+    double w_y, w_r, w_e, mc0, c0, c1, margin, inv_c0;
+    int blocked, pieces_blocked; /* the maps do not couple roll and pitch (plant._block_maps) */
 } TableObject;
 
 static void Table_dealloc(TableObject *self) {
@@ -76,6 +77,20 @@ static PyArrayObject *as_array(PyObject *obj, int type, int ndim, const npy_intp
         }
     }
     return arr;
+}
+
+/* 1 when every map of `m` (9 x 9 each) and its inputs `g` (9 x 2 each; column 0 the roll
+ * channel's, 1 the pitch channel's, `swap` for the disturbance columns, whose wind enters
+ * pitch and bias roll) stays within the roll (states 0-3) and pitch (4-8) blocks. */
+static int within_blocks(const double *m, const double *g, Py_ssize_t count, int swap) {
+    for (Py_ssize_t n = 0; n < count; n++)
+        for (int i = 0; i < NS; i++) {
+            int roll_row = i < 4;
+            for (int j = 0; m != NULL && j < NS; j++)
+                if (m[n * NN + i * NS + j] != 0.0 && (j < 4) != roll_row) return 0;
+            if (g[n * 2 * NS + 2 * i + (roll_row != swap ? 1 : 0)] != 0.0) return 0;
+        }
+    return 1;
 }
 
 static int Table_init(TableObject *self, PyObject *args, PyObject *kwds) {
@@ -159,8 +174,14 @@ static int Table_init(TableObject *self, PyObject *args, PyObject *kwds) {
     self->w_e = clear[2];
     self->mc0 = clear[3];
     self->c0 = c0;
+    self->inv_c0 = 1.0 / c0;
     self->c1 = c1;
     self->margin = STOP_MARGIN_FACTOR * accel_bound;
+    self->blocked = within_blocks(self->phi, self->gamma, periods, 0) &&
+                    (self->gamma_w == NULL || within_blocks(NULL, self->gamma_w, periods, 1));
+    self->pieces_blocked =
+        self->first != NULL &&
+        within_blocks(self->piece_phi, self->piece_gamma, self->n_pieces, 0);
     PyObject *keep = PyTuple_New(n);
     if (keep == NULL) goto fail;
     for (int i = 0; i < n; i++) PyTuple_SET_ITEM(keep, i, (PyObject *)arr[i]);
@@ -334,9 +355,23 @@ static void rk4_step(const double *x, const double *drive, const double *stages,
     split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, lim, 0, w, out);
 }
 
-/* phi x + gamma e (+ gamma_w w) */
+/* phi x + gamma e (+ gamma_w w); `blocked`: only the roll and pitch blocks' entries, the
+ * others being zero (the same sums without their zero terms). */
 static inline void apply_map(const double *phi, const double *gamma, const double *gw,
-                             const double *x, const double *e, const double *w, double *out) {
+                             const double *x, const double *e, const double *w, double *out,
+                             int blocked) {
+    if (blocked) {
+        for (int i = 0; i < NS; i++) {
+            const double *row = phi + i * NS;
+            int lo = i < 4 ? 0 : 4, hi = i < 4 ? 4 : NS, c = i < 4 ? 0 : 1;
+            double s = 0.0;
+            for (int j = lo; j < hi; j++) s += row[j] * x[j];
+            s += gamma[2 * i + c] * e[c];
+            if (gw != NULL) s += gw[2 * i + 1 - c] * w[1 - c];
+            out[i] = s;
+        }
+        return;
+    }
     for (int i = 0; i < NS; i++) {
         const double *row = phi + i * NS;
         double s = 0.0;
@@ -351,7 +386,7 @@ static inline void apply_map(const double *phi, const double *gamma, const doubl
  * stop and not still there, or the map's result runs past a stop. */
 static void piece_step(const double *x, const double *drive, const double *stages,
                        const double *phi, const double *gamma, double h, double lim,
-                       double *out) {
+                       int blocked, double *out) {
     int held[2] = {0, 0};
     double eff[2] = {drive[0], drive[1]};
     if (fabs(x[0]) >= lim || fabs(x[4]) >= lim) {
@@ -372,7 +407,7 @@ static void piece_step(const double *x, const double *drive, const double *stage
         }
     }
     double x_new[NS];
-    apply_map(phi, gamma, NULL, x, eff, NULL, x_new);
+    apply_map(phi, gamma, NULL, x, eff, NULL, x_new, blocked);
     for (int j = 0; j < 2; j++)
         if (held[j]) {
             x_new[FLAPS[j]] = x[FLAPS[j]];
@@ -392,7 +427,8 @@ static void piece_step(const double *x, const double *drive, const double *stage
 static int flap_clear(const TableObject *t, double d, double r, double e, double lim) {
     if (fabs(d) >= lim) return 0;
     double ae = fabs(e);
-    if (t->w_y * fabs(d - e / t->c0) + t->w_r * fabs(r) + t->w_e * ae < lim * (1.0 - t->mc0))
+    /* the cheap bound (its weights hold a rounding allowance far above 1/c0's rounding) */
+    if (t->w_y * fabs(d - e * t->inv_c0) + t->w_r * fabs(r) + t->w_e * ae < lim * (1.0 - t->mc0))
         return 1;
     double peak = 0.0, rate = 0.0;
     for (Py_ssize_t j = 0; j < t->substeps; j++) {
@@ -420,14 +456,14 @@ static int advance_one(const TableObject *t, const double *x, const double *driv
         double d0 = x[0], r0 = x[1], d1 = x[4], r1 = x[5];
         int c0 = flap_clear(t, d0, r0, drive[0], lim), c1 = flap_clear(t, d1, r1, drive[1], lim);
         if (c0 && c1) {
-            apply_map(t->phi + k * NN, t->gamma + k * 2 * NS, gw, x, drive, w, out);
+            apply_map(t->phi + k * NN, t->gamma + k * 2 * NS, gw, x, drive, w, out, t->blocked);
             return 0;
         }
         if (fabs(d0) == lim || fabs(d1) == lim) {
             int h0 = held_still(t, d0, r0, drive[0], lim), h1 = held_still(t, d1, r1, drive[1], lim);
             if ((h0 || c0) && (h1 || c1)) {
                 double eff[2] = {h0 ? t->c0 * d0 : drive[0], h1 ? t->c0 * d1 : drive[1]};
-                apply_map(t->phi + k * NN, t->gamma + k * 2 * NS, gw, x, eff, w, out);
+                apply_map(t->phi + k * NN, t->gamma + k * 2 * NS, gw, x, eff, w, out, t->blocked);
                 if (h0) {
                     out[0] = x[0];
                     out[1] = 0.0;
@@ -447,7 +483,7 @@ static int advance_one(const TableObject *t, const double *x, const double *driv
         const double *stages = t->a + j * 3 * NN;
         if (w == NULL)
             piece_step(cur, drive, stages, t->piece_phi + j * NN, t->piece_gamma + j * 2 * NS,
-                       t->h[j], lim, nxt);
+                       t->h[j], lim, t->pieces_blocked, nxt);
         else
             rk4_step(cur, drive, stages, t->h[j], lim, w, nxt);
         memcpy(cur, nxt, sizeof cur);
@@ -579,303 +615,315 @@ static PyTypeObject TableType = {
 };
 
 /* ---------------------------------------------------------------------------------------- */
-/* Flight: the nominal single env's step                                                    */
+/* Spec: what a step reads, shared by Flight (one env) and Batch (many)                      */
 
 typedef struct {
-    PyObject_HEAD
+    PyObject *refs; /* tuple: the table and the arrays below, kept alive */
     TableObject *table;
-    PyObject *arrays;  /* tuple of the arrays below, kept alive */
-    PyObject *keys;    /* tuple of the 10 info keys (rocket_env.env.INFO_KEYS) */
-    PyObject *check;   /* rocket_env.env.check_actions: the checks' one definition */
-    PyObject *shape;   /* (2,) */
-    double *x, *e_prev, *y_prev, *integral, *states; /* the env's own buffers, written here */
-    const double *cmd, *obs_offset, *obs_matrix, *info_table;
-    Py_ssize_t n_steps, k, n_obs;
+    PyObject *keys;  /* the 10 info keys (rocket_env.env.INFO_KEYS) */
+    PyObject *check; /* rocket_env.env.check_actions: the checks' one definition */
+    const double *cmd, *obs_offset, *obs_matrix, *info_table; /* rows: control samples */
+    Py_ssize_t rows, n_obs;
+    /* the observation matrix's nonzero entries, column by column: column j's are
+     * obs_at[obs_first[j]] .. obs_at[obs_first[j + 1] - 1], state index and value */
+    int obs_first[65], obs_state[64 * NS];
+    double obs_value[64 * NS];
     double lim, flap_drive, max_gain, obs_bound;
     double b0[2], b1[2], a1[2];
     double scale[2], w_roll, w_pitch, w_effort, w_band, cap, band, int_scale[2];
     int gain_mode, error_integral;
-} FlightObject;
+} Spec;
 
-static void Flight_dealloc(FlightObject *self) {
-    Py_XDECREF(self->table);
-    Py_XDECREF(self->arrays);
-    Py_XDECREF(self->keys);
-    Py_XDECREF(self->check);
-    Py_XDECREF(self->shape);
-    Py_TYPE(self)->tp_free((PyObject *)self);
+static void spec_clear(Spec *s) {
+    Py_CLEAR(s->refs);
+    Py_CLEAR(s->keys);
+    Py_CLEAR(s->check);
+    s->table = NULL;
 }
 
-/* The float64 C-contiguous array `obj` itself (no copy: written or read in place) with
- * `ndim` dims, dims[i] >= 0 checked (-1: any). */
+/* The float64 C-contiguous array `obj` itself (read or written in place, no copy), `ndim`
+ * dims, each dims[i] >= 0 checked (-1: any size). */
 static double *own_data(PyObject *obj, int ndim, const npy_intp *dims, int writeable,
                         const char *name) {
-    if (!PyArray_Check(obj)) goto bad;
-    PyArrayObject *a = (PyArrayObject *)obj;
-    if (PyArray_TYPE(a) != NPY_DOUBLE || PyArray_NDIM(a) != ndim || !PyArray_IS_C_CONTIGUOUS(a) ||
-        (writeable && !PyArray_ISWRITEABLE(a)))
-        goto bad;
-    for (int i = 0; i < ndim; i++)
-        if (dims[i] >= 0 && PyArray_DIM(a, i) != dims[i]) goto bad;
-    return (double *)PyArray_DATA(a);
-bad:
-    PyErr_Format(PyExc_ValueError, "Flight: %s must be a %s C-contiguous float64 array of %d "
-                 "dimension(s) of the flight's sizes", name, writeable ? "writeable" : "", ndim);
+    if (PyArray_Check(obj)) {
+        PyArrayObject *a = (PyArrayObject *)obj;
+        int ok = PyArray_TYPE(a) == NPY_DOUBLE && PyArray_NDIM(a) == ndim &&
+                 PyArray_IS_C_CONTIGUOUS(a) && (!writeable || PyArray_ISWRITEABLE(a));
+        for (int i = 0; ok && i < ndim; i++) ok = dims[i] < 0 || PyArray_DIM(a, i) == dims[i];
+        if (ok) return (double *)PyArray_DATA(a);
+    }
+    PyErr_Format(PyExc_ValueError, "%s must be a%s C-contiguous float64 array of %d dimension(s) "
+                 "of the flight's sizes", name, writeable ? " writeable" : "", ndim);
     return NULL;
 }
 
-static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
-    static char *kwlist[] = {"table", "x", "e_prev", "y_prev", "integral", "states", "cmd",
-                             "obs_offset", "obs_matrix", "info_table", "info_keys",
-                             "check_actions", "limit", "flap_drive", "gain_mode", "lead",
-                             "max_gain", "reward", "integral_scale", "error_integral",
-                             "obs_bound", NULL};
-    PyObject *table, *x, *ep, *yp, *integ, *states, *cmd, *off, *mat, *info, *keys, *check;
-    double lim, flap_drive, max_gain, obs_bound;
-    int gain_mode, error_integral;
-    double b0[2], b1[2], a1[2], rw[8], is[2];
-    if (!PyArg_ParseTupleAndKeywords(
-            args, kwds, "O!OOOOOOOOOO!Oddp((dd)(dd)(dd))d(dddddddd)(dd)pd", kwlist, &TableType,
-            &table, &x, &ep, &yp, &integ, &states, &cmd, &off, &mat, &info, &PyTuple_Type, &keys,
-            &check, &lim, &flap_drive, &gain_mode, &b0[0], &b0[1], &b1[0], &b1[1], &a1[0],
-            &a1[1], &max_gain, &rw[0], &rw[1], &rw[2], &rw[3], &rw[4], &rw[5], &rw[6], &rw[7],
-            &is[0], &is[1], &error_integral, &obs_bound))
+/* Parse the spec tuple (rocket_env.env.step_spec builds it). */
+static int spec_parse(Spec *s, PyObject *spec) {
+    PyObject *table, *cmd, *off, *mat, *info, *keys, *check;
+    double rw[8];
+    if (!PyArg_ParseTuple(spec, "O!OOOOO!Oddp((dd)(dd)(dd))d(dddddddd)(dd)pd;spec", &TableType,
+                          &table, &cmd, &off, &mat, &info, &PyTuple_Type, &keys, &check, &s->lim,
+                          &s->flap_drive, &s->gain_mode, &s->b0[0], &s->b0[1], &s->b1[0],
+                          &s->b1[1], &s->a1[0], &s->a1[1], &s->max_gain, &rw[0], &rw[1], &rw[2],
+                          &rw[3], &rw[4], &rw[5], &rw[6], &rw[7], &s->int_scale[0],
+                          &s->int_scale[1], &s->error_integral, &s->obs_bound))
         return -1;
     if (PyTuple_GET_SIZE(keys) != 10) {
-        PyErr_SetString(PyExc_ValueError, "Flight: info_keys must hold 10 names");
+        PyErr_SetString(PyExc_ValueError, "spec: info_keys must hold 10 names");
         return -1;
     }
-    if (!PyArray_Check(cmd) || PyArray_NDIM((PyArrayObject *)cmd) != 2) {
-        PyErr_SetString(PyExc_ValueError, "Flight: cmd must be an (n + 1, 2) array");
-        return -1;
-    }
+    npy_intp d2[2] = {-1, 2};
+    s->cmd = own_data(cmd, 2, d2, 0, "cmd");
+    if (s->cmd == NULL) return -1;
     npy_intp rows = PyArray_DIM((PyArrayObject *)cmd, 0);
-    npy_intp d9[1] = {NS}, d2[1] = {2}, dst[2] = {rows, NS}, dc[2] = {rows, 2},
-             doff[2] = {rows, -1}, dinf[2] = {rows, 6};
-    double *xd = own_data(x, 1, d9, 1, "x"), *epd = xd ? own_data(ep, 1, d2, 1, "e_prev") : NULL;
-    double *ypd = epd ? own_data(yp, 1, d2, 1, "y_prev") : NULL;
-    double *id = ypd ? own_data(integ, 1, d2, 1, "integral") : NULL;
-    double *sd = id ? own_data(states, 2, dst, 1, "states") : NULL;
-    double *cd = sd ? own_data(cmd, 2, dc, 0, "cmd") : NULL;
-    double *od = cd ? own_data(off, 2, doff, 0, "obs_offset") : NULL;
-    if (od == NULL) return -1;
-    npy_intp n_obs = PyArray_DIM((PyArrayObject *)off, 1);
-    npy_intp dm[2] = {NS, n_obs};
-    double *md = own_data(mat, 2, dm, 0, "obs_matrix");
-    double *infd = md ? own_data(info, 2, dinf, 0, "info_table") : NULL;
-    if (infd == NULL) return -1;
-    if (rows - 1 > ((TableObject *)table)->n_periods || rows < 2) {
-        PyErr_SetString(PyExc_ValueError, "Flight: the table holds fewer periods than the flight");
+    npy_intp doff[2] = {rows, -1}, dinf[2] = {rows, 6};
+    s->obs_offset = own_data(off, 2, doff, 0, "obs_offset");
+    if (s->obs_offset == NULL) return -1;
+    s->n_obs = PyArray_DIM((PyArrayObject *)off, 1);
+    npy_intp dm[2] = {NS, s->n_obs};
+    s->obs_matrix = own_data(mat, 2, dm, 0, "obs_matrix");
+    s->info_table = s->obs_matrix ? own_data(info, 2, dinf, 0, "info_table") : NULL;
+    if (s->info_table == NULL) return -1;
+    if (s->n_obs > 64) {
+        PyErr_SetString(PyExc_ValueError, "spec: at most 64 observations");
         return -1;
     }
-    PyObject *keep = PyTuple_Pack(10, x, ep, yp, integ, states, cmd, off, mat, info, table);
-    PyObject *shape = Py_BuildValue("(i)", 2);
-    if (keep == NULL || shape == NULL) {
-        Py_XDECREF(keep);
-        Py_XDECREF(shape);
-        return -1;
+    int nz = 0;
+    for (Py_ssize_t j = 0; j < s->n_obs; j++) {
+        s->obs_first[j] = nz;
+        for (int i = 0; i < NS; i++) {
+            double m = s->obs_matrix[i * s->n_obs + j];
+            if (m != 0.0) {
+                s->obs_state[nz] = i;
+                s->obs_value[nz++] = m;
+            }
+        }
     }
-    Py_INCREF(table);
-    Py_XSETREF(self->table, (TableObject *)table);
-    Py_XSETREF(self->arrays, keep);
+    s->obs_first[s->n_obs] = nz;
+    s->rows = rows;
+    s->scale[0] = rw[0];
+    s->scale[1] = rw[1];
+    s->w_roll = rw[2];
+    s->w_pitch = rw[3];
+    s->w_effort = rw[4];
+    s->w_band = rw[5];
+    s->cap = rw[6];
+    s->band = rw[7];
+    s->refs = PyTuple_Pack(5, table, cmd, off, mat, info);
+    if (s->refs == NULL) return -1;
+    s->table = (TableObject *)table;
     Py_INCREF(keys);
-    Py_XSETREF(self->keys, keys);
+    s->keys = keys;
     Py_INCREF(check);
-    Py_XSETREF(self->check, check);
-    Py_XSETREF(self->shape, shape);
-    self->x = xd;
-    self->e_prev = epd;
-    self->y_prev = ypd;
-    self->integral = id;
-    self->states = sd;
-    self->cmd = cd;
-    self->obs_offset = od;
-    self->obs_matrix = md;
-    self->info_table = infd;
-    self->n_steps = rows - 1;
-    self->n_obs = n_obs;
-    self->k = 0;
-    self->lim = lim;
-    self->flap_drive = flap_drive;
-    self->gain_mode = gain_mode;
-    self->max_gain = max_gain;
-    for (int j = 0; j < 2; j++) {
-        self->b0[j] = b0[j];
-        self->b1[j] = b1[j];
-        self->a1[j] = a1[j];
-        self->int_scale[j] = is[j];
-    }
-    self->scale[0] = rw[0];
-    self->scale[1] = rw[1];
-    self->w_roll = rw[2];
-    self->w_pitch = rw[3];
-    self->w_effort = rw[4];
-    self->w_band = rw[5];
-    self->cap = rw[6];
-    self->band = rw[7];
-    self->error_integral = error_integral;
-    self->obs_bound = obs_bound;
-    if (self->error_integral && n_obs + 2 > 64) {
-        PyErr_SetString(PyExc_ValueError, "Flight: too many observations");
-        return -1;
-    }
+    s->check = check;
     return 0;
 }
 
-/* The observation at step k (rocket_env.env.observe): x @ M + offset[k], the integrals, as
- * float32 clipped to +-obs_bound. */
-static PyObject *flight_observation(FlightObject *self) {
-    npy_intp n = self->n_obs + (self->error_integral ? 2 : 0);
-    PyArrayObject *obs = (PyArrayObject *)PyArray_SimpleNew(1, &n, NPY_FLOAT32);
-    if (obs == NULL) return NULL;
-    float *o = (float *)PyArray_DATA(obs);
-    const double *off = self->obs_offset + self->k * self->n_obs;
-    const double *x = self->x;
-    float bound = (float)self->obs_bound;
+/* The servo drives of one env at row `row` from the actions a in [-1, 1]: the flap commands,
+ * or the gain loop, which steps the lead filter's memory (rocket_env.env.gain_drive,
+ * tracking_error and rocket_env.lead.LeadFilter). */
+static void row_drive(const Spec *s, const double *x, double *e_prev, double *y_prev,
+                      Py_ssize_t row, const double *a, double *drive) {
+    if (s->gain_mode) {
+        const double *c = s->cmd + 2 * row;
+        double e[2] = {c[0] - x[2], c[1] - x[7]};
+        for (int j = 0; j < 2; j++) {
+            double y = s->b0[j] * e[j] + s->b1[j] * e_prev[j] - s->a1[j] * y_prev[j];
+            e_prev[j] = e[j];
+            y_prev[j] = y;
+            drive[j] = (s->max_gain / 2.0) * (a[j] + 1.0) * y;
+        }
+    } else {
+        drive[0] = s->flap_drive * a[0];
+        drive[1] = s->flap_drive * a[1];
+    }
+}
+
+/* The reward at row `row` (step_reward) and the integrals' increment (integral_increment). */
+static double row_reward(const Spec *s, const double *x, double *integral, Py_ssize_t row) {
+    const double *c = s->cmd + 2 * row;
+    double er = c[0] - x[2], ep = c[1] - x[7];
+    double rf = x[0] / s->lim, pf = x[4] / s->lim;
+    double roll_rel = fabs(er) * s->scale[0], pitch_rel = fabs(ep) * s->scale[1];
+    double roll = s->cap < roll_rel ? s->cap : roll_rel; /* min(rel, cap) */
+    double pitch = s->cap < pitch_rel ? s->cap : pitch_rel;
+    double effort = 0.5 * (rf * rf + pf * pf);
+    double reward = -(s->w_roll * roll + s->w_pitch * pitch) - s->w_effort * effort;
+    if (s->w_band != 0.0) {
+        double inside = (roll_rel < s->band) * 1.0 + (pitch_rel < s->band) * 1.0;
+        reward = reward + s->w_band * 0.5 * inside;
+    }
+    if (s->error_integral) {
+        integral[0] += er * s->int_scale[0];
+        integral[1] += ep * s->int_scale[1];
+    }
+    return reward;
+}
+
+/* The observation at row `row` (rocket_env.env.observe): x @ M + offset (the sums over M's
+ * nonzero entries), the integrals, as float32 clipped to +-obs_bound (NaN stays NaN, as
+ * np.minimum/np.maximum leave it). */
+static void row_observation(const Spec *s, const double *x, const double *integral,
+                            Py_ssize_t row, float *o) {
+    const double *off = s->obs_offset + row * s->n_obs;
+    Py_ssize_t n = s->n_obs + (s->error_integral ? 2 : 0);
+    float bound = (float)s->obs_bound;
     for (Py_ssize_t j = 0; j < n; j++) {
         double v;
-        if (j < self->n_obs) {
+        if (j < s->n_obs) {
             v = 0.0;
-            for (int i = 0; i < NS; i++) v += x[i] * self->obs_matrix[i * self->n_obs + j];
+            for (int n = s->obs_first[j]; n < s->obs_first[j + 1]; n++)
+                v += x[s->obs_state[n]] * s->obs_value[n];
             v += off[j];
         } else {
-            v = self->integral[j - self->n_obs];
+            v = integral[j - s->n_obs];
         }
         float f = (float)v;
-        if (f > bound) f = bound; /* np.minimum, np.maximum (NaN stays NaN) */
+        if (f > bound) f = bound;
         if (f < -bound) f = -bound;
         o[j] = f;
     }
-    return (PyObject *)obs;
 }
 
-/* The info at step k (rocket_env.env.step_info) */
-static PyObject *flight_info(FlightObject *self) {
+/* The info's 10 values at row `row` (rocket_env.env.step_info, INFO_KEYS order). */
+static void row_info(const Spec *s, const double *x, Py_ssize_t row, double *v) {
     const double deg = 180.0 / M_PI;
-    const double *row = self->info_table + self->k * 6;
-    const double *x = self->x;
-    double v[10] = {row[0], row[1],      row[2],      row[3],      x[2] * deg,
-                    x[7] * deg, row[4], row[5], x[0] * deg, x[4] * deg};
-    PyObject *info = PyDict_New();
-    if (info == NULL) return NULL;
+    const double *r = s->info_table + row * 6;
+    v[0] = r[0];
+    v[1] = r[1];
+    v[2] = r[2];
+    v[3] = r[3];
+    v[4] = x[2] * deg;
+    v[5] = x[7] * deg;
+    v[6] = r[4];
+    v[7] = r[5];
+    v[8] = x[0] * deg;
+    v[9] = x[4] * deg;
+}
+
+/* Actions as doubles clipped to [-1, 1] (rocket_env.env.check_actions): a finite float32 or
+ * float64 array of `shape` is read directly; anything else goes through check_actions itself
+ * (which raises, naming the problem, or converts). 0, or -1 with an exception set. */
+static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch, double *a) {
+    PyObject *shape = batch ? Py_BuildValue("(ni)", n, 2) : Py_BuildValue("(i)", 2);
+    if (shape == NULL) return -1;
+    int direct = 0;
+    if (PyArray_Check(action)) {
+        PyArrayObject *arr = (PyArrayObject *)action;
+        int type = PyArray_TYPE(arr);
+        direct = (type == NPY_FLOAT32 || type == NPY_DOUBLE) && PyArray_NDIM(arr) == 1 + batch &&
+                 PyArray_DIM(arr, 0) == (batch ? n : 2) && (!batch || PyArray_DIM(arr, 1) == 2);
+        if (direct) {
+            const char *p = PyArray_BYTES(arr);
+            npy_intp s0 = PyArray_STRIDE(arr, 0), s1 = batch ? PyArray_STRIDE(arr, 1) : 0;
+            for (Py_ssize_t r = 0; r < (batch ? n : 1) && direct; r++)
+                for (int j = 0; j < 2; j++) {
+                    const char *q = batch ? p + r * s0 + j * s1 : p + j * s0;
+                    double v = type == NPY_FLOAT32 ? (double)*(const float *)q : *(const double *)q;
+                    if (!isfinite(v)) {
+                        direct = 0;
+                        break;
+                    }
+                    a[2 * r + j] = v < -1.0 ? -1.0 : (v > 1.0 ? 1.0 : v);
+                }
+        }
+    }
+    if (!direct) {
+        PyObject *checked = PyObject_CallFunctionObjArgs(s->check, action, shape, NULL);
+        Py_DECREF(shape);
+        if (checked == NULL) return -1;
+        memcpy(a, PyArray_DATA((PyArrayObject *)checked), 2 * (batch ? n : 1) * sizeof(double));
+        Py_DECREF(checked);
+        return 0;
+    }
+    Py_DECREF(shape);
+    return 0;
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* Flight: the nominal single env's step                                                    */
+
+typedef struct {
+    PyObject_HEAD
+    Spec spec;
+    PyObject *arrays; /* the env's own buffers below, kept alive */
+    double *x, *e_prev, *y_prev, *integral, *states;
+    Py_ssize_t k, n_steps;
+} FlightObject;
+
+static void Flight_dealloc(FlightObject *self) {
+    spec_clear(&self->spec);
+    Py_XDECREF(self->arrays);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
+    static char *kwlist[] = {"spec", "x", "e_prev", "y_prev", "integral", "states", NULL};
+    PyObject *spec, *x, *ep, *yp, *integ, *states;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOO", kwlist, &PyTuple_Type, &spec, &x,
+                                     &ep, &yp, &integ, &states))
+        return -1;
+    spec_clear(&self->spec);
+    if (spec_parse(&self->spec, spec) < 0) return -1;
+    Py_ssize_t rows = self->spec.rows;
+    npy_intp d9[1] = {NS}, d2[1] = {2}, dst[2] = {rows, NS};
+    self->x = own_data(x, 1, d9, 1, "x");
+    self->e_prev = self->x ? own_data(ep, 1, d2, 1, "e_prev") : NULL;
+    self->y_prev = self->e_prev ? own_data(yp, 1, d2, 1, "y_prev") : NULL;
+    self->integral = self->y_prev ? own_data(integ, 1, d2, 1, "integral") : NULL;
+    self->states = self->integral ? own_data(states, 2, dst, 1, "states") : NULL;
+    if (self->states == NULL) return -1;
+    if (rows < 2 || rows - 1 > self->spec.table->n_periods || self->spec.table->first == NULL) {
+        PyErr_SetString(PyExc_ValueError,
+                        "Flight: the table must hold the flight's periods and their pieces");
+        return -1;
+    }
+    PyObject *keep = PyTuple_Pack(5, x, ep, yp, integ, states);
+    if (keep == NULL) return -1;
+    Py_XSETREF(self->arrays, keep);
+    self->n_steps = rows - 1;
+    self->k = 0;
+    return 0;
+}
+
+static PyObject *Flight_step(FlightObject *self, PyObject *action) {
+    const Spec *s = &self->spec;
+    if (self->k >= self->n_steps) {
+        PyErr_SetString(PyExc_RuntimeError, "step() called after the episode ended; call reset()");
+        return NULL;
+    }
+    double a[2], drive[2], out[NS];
+    if (read_actions(s, action, 1, 0, a) < 0) return NULL;
+    Py_ssize_t k = self->k;
+    double *x = self->x;
+    row_drive(s, x, self->e_prev, self->y_prev, k, a, drive);
+    advance_one(s->table, x, drive, k, s->lim, NULL, out); /* the table holds the pieces */
+    memcpy(x, out, sizeof out);
+    self->k = k = k + 1;
+    memcpy(self->states + k * NS, x, sizeof out);
+    double reward = row_reward(s, x, self->integral, k);
+    npy_intp n = s->n_obs + (s->error_integral ? 2 : 0);
+    PyArrayObject *obs = (PyArrayObject *)PyArray_SimpleNew(1, &n, NPY_FLOAT32);
+    PyObject *info = obs ? PyDict_New() : NULL;
+    if (info == NULL) {
+        Py_XDECREF(obs);
+        return NULL;
+    }
+    row_observation(s, x, self->integral, k, (float *)PyArray_DATA(obs));
+    double v[10];
+    row_info(s, x, k, v);
     for (int i = 0; i < 10; i++) {
         PyObject *f = PyFloat_FromDouble(v[i]);
-        if (f == NULL || PyDict_SetItem(info, PyTuple_GET_ITEM(self->keys, i), f) < 0) {
+        if (f == NULL || PyDict_SetItem(info, PyTuple_GET_ITEM(s->keys, i), f) < 0) {
             Py_XDECREF(f);
+            Py_DECREF(obs);
             Py_DECREF(info);
             return NULL;
         }
         Py_DECREF(f);
     }
-    return info;
-}
-
-/* The action as two doubles, checked and clipped (rocket_env.env.check_actions); anything
- * but a finite (2,) float array goes through check_actions itself, which raises. */
-static int flight_action(FlightObject *self, PyObject *action, double *a) {
-    int fast = 0;
-    if (PyArray_Check(action)) {
-        PyArrayObject *arr = (PyArrayObject *)action;
-        if (PyArray_NDIM(arr) == 1 && PyArray_DIM(arr, 0) == 2) {
-            const char *p = PyArray_BYTES(arr);
-            npy_intp st = PyArray_STRIDE(arr, 0);
-            if (PyArray_TYPE(arr) == NPY_FLOAT32) {
-                a[0] = *(const float *)p;
-                a[1] = *(const float *)(p + st);
-                fast = 1;
-            } else if (PyArray_TYPE(arr) == NPY_DOUBLE) {
-                a[0] = *(const double *)p;
-                a[1] = *(const double *)(p + st);
-                fast = 1;
-            }
-        }
-    }
-    if (!fast || !isfinite(a[0]) || !isfinite(a[1])) {
-        PyObject *checked = PyObject_CallFunctionObjArgs(self->check, action, self->shape, NULL);
-        if (checked == NULL) return -1;
-        const double *c = (const double *)PyArray_DATA((PyArrayObject *)checked);
-        a[0] = c[0];
-        a[1] = c[1];
-        Py_DECREF(checked);
-        return 0;
-    }
-    for (int j = 0; j < 2; j++) a[j] = a[j] < -1.0 ? -1.0 : (a[j] > 1.0 ? 1.0 : a[j]);
-    return 0;
-}
-
-static PyObject *Flight_step(FlightObject *self, PyObject *action) {
-    if (self->k >= self->n_steps) {
-        PyErr_SetString(PyExc_RuntimeError, "step() called after the episode ended; call reset()");
-        return NULL;
-    }
-    double a[2], drive[2];
-    if (flight_action(self, action, a) < 0) return NULL;
-    Py_ssize_t k = self->k;
-    double *x = self->x;
-    if (self->gain_mode) { /* gain_drive(a, LeadFilter.step(tracking_error(x, cmd[k]))) */
-        const double *c = self->cmd + 2 * k;
-        double e[2] = {c[0] - x[2], c[1] - x[7]};
-        for (int j = 0; j < 2; j++) {
-            double y = self->b0[j] * e[j] + self->b1[j] * self->e_prev[j] -
-                       self->a1[j] * self->y_prev[j];
-            self->e_prev[j] = e[j];
-            self->y_prev[j] = y;
-            drive[j] = (self->max_gain / 2.0) * (a[j] + 1.0) * y;
-        }
-    } else {
-        drive[0] = self->flap_drive * a[0];
-        drive[1] = self->flap_drive * a[1];
-    }
-    double out[NS];
-    if (advance_one(self->table, x, drive, k, self->lim, NULL, out)) {
-        PyErr_SetString(PyExc_RuntimeError, "Flight: the table holds no pieces");
-        return NULL;
-    }
-    memcpy(x, out, sizeof out);
-    self->k = k = k + 1;
-    memcpy(self->states + k * NS, x, sizeof out);
-    const double *c = self->cmd + 2 * k;
-    double er = c[0] - x[2], ep = c[1] - x[7];
-    /* step_reward */
-    double rf = x[0] / self->lim, pf = x[4] / self->lim;
-    double roll_rel = fabs(er) * self->scale[0], pitch_rel = fabs(ep) * self->scale[1];
-    double roll = self->cap < roll_rel ? self->cap : roll_rel; /* min(roll_rel, cap) */
-    double pitch = self->cap < pitch_rel ? self->cap : pitch_rel;
-    double effort = 0.5 * (rf * rf + pf * pf);
-    double reward = -(self->w_roll * roll + self->w_pitch * pitch) - self->w_effort * effort;
-    if (self->w_band != 0.0) {
-        double inside = (roll_rel < self->band) * 1.0 + (pitch_rel < self->band) * 1.0;
-        reward = reward + self->w_band * 0.5 * inside;
-    }
-    if (self->error_integral) { /* integral_increment(tracking_error(x, cmd[k])) */
-        self->integral[0] += er * self->int_scale[0];
-        self->integral[1] += ep * self->int_scale[1];
-    }
-    PyObject *obs = flight_observation(self);
-    PyObject *info = obs ? flight_info(self) : NULL;
-    if (info == NULL) {
-        Py_XDECREF(obs);
-        return NULL;
-    }
-    PyObject *res = PyTuple_New(5);
-    if (res == NULL) {
-        Py_DECREF(obs);
-        Py_DECREF(info);
-        return NULL;
-    }
-    PyObject *term = k >= self->n_steps ? Py_True : Py_False;
-    Py_INCREF(term);
-    Py_INCREF(Py_False);
-    PyTuple_SET_ITEM(res, 0, obs);
-    PyTuple_SET_ITEM(res, 1, PyFloat_FromDouble(reward));
-    PyTuple_SET_ITEM(res, 2, term);
-    PyTuple_SET_ITEM(res, 3, Py_False);
-    PyTuple_SET_ITEM(res, 4, info);
-    if (PyTuple_GET_ITEM(res, 1) == NULL) {
-        Py_DECREF(res);
-        return NULL;
-    }
-    return res;
+    return Py_BuildValue("(NdOON)", obs, reward, k >= self->n_steps ? Py_True : Py_False,
+                         Py_False, info);
 }
 
 static PyObject *Flight_get_k(FlightObject *self, void *closure) {
@@ -920,6 +968,225 @@ static PyTypeObject FlightType = {
     .tp_getset = Flight_getset,
 };
 
+/* ---------------------------------------------------------------------------------------- */
+/* Batch: the vector env's step                                                             */
+
+typedef struct {
+    PyObject_HEAD
+    Spec spec;
+    PyObject *arrays;
+    PyObject *pieces; /* callable(i, k, drive) -> state, for a period the table lacks */
+    double *x, *e_prev, *y_prev, *integral;
+    npy_int64 *k, *steps; /* each env's control step, and steps since its reset */
+    const npy_int64 *rows, *periods; /* per env: first row of its tables, first plant period */
+    const npy_int64 *n_steps;        /* per env: its flight's steps (NULL: the spec's) */
+    Py_ssize_t n, max_steps;         /* max_steps < 0: no truncation */
+} BatchObject;
+
+static void Batch_dealloc(BatchObject *self) {
+    spec_clear(&self->spec);
+    Py_XDECREF(self->arrays);
+    Py_XDECREF(self->pieces);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
+    static char *kwlist[] = {"spec", "x", "k", "steps", "e_prev", "y_prev", "integral",
+                             "max_steps", "rows", "periods", "n_steps", "pieces", NULL};
+    PyObject *spec, *x, *k, *steps, *ep, *yp, *integ, *rows = Py_None, *periods = Py_None,
+                                                       *n_steps = Py_None, *pieces = Py_None;
+    Py_ssize_t max_steps;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOOOn|OOOO", kwlist, &PyTuple_Type, &spec,
+                                     &x, &k, &steps, &ep, &yp, &integ, &max_steps, &rows,
+                                     &periods, &n_steps, &pieces))
+        return -1;
+    spec_clear(&self->spec);
+    if (spec_parse(&self->spec, spec) < 0) return -1;
+    npy_intp d9[2] = {-1, NS};
+    self->x = own_data(x, 2, d9, 1, "x");
+    if (self->x == NULL) return -1;
+    Py_ssize_t n = PyArray_DIM((PyArrayObject *)x, 0);
+    npy_intp d2[2] = {n, 2};
+    self->e_prev = own_data(ep, 2, d2, 1, "e_prev");
+    self->y_prev = self->e_prev ? own_data(yp, 2, d2, 1, "y_prev") : NULL;
+    self->integral = self->y_prev ? own_data(integ, 2, d2, 1, "integral") : NULL;
+    if (self->integral == NULL) return -1;
+    PyObject *ints[5] = {k, steps, rows, periods, n_steps};
+    const char *names[5] = {"k", "steps", "rows", "periods", "n_steps"};
+    npy_int64 *data[5] = {NULL, NULL, NULL, NULL, NULL};
+    for (int i = 0; i < 5; i++) {
+        if (ints[i] == Py_None && i > 1) continue;
+        PyArrayObject *a = (PyArrayObject *)ints[i];
+        if (!PyArray_Check(ints[i]) || PyArray_TYPE(a) != NPY_INT64 || PyArray_NDIM(a) != 1 ||
+            PyArray_DIM(a, 0) != n || !PyArray_IS_C_CONTIGUOUS(a) || !PyArray_ISWRITEABLE(a)) {
+            PyErr_Format(PyExc_ValueError, "%s must be a writeable int64 array of shape (n,)",
+                         names[i]);
+            return -1;
+        }
+        data[i] = (npy_int64 *)PyArray_DATA(a);
+    }
+    if (pieces != Py_None && !PyCallable_Check(pieces)) {
+        PyErr_SetString(PyExc_TypeError, "pieces must be callable or None");
+        return -1;
+    }
+    PyObject *keep = PyTuple_Pack(9, x, k, steps, ep, yp, integ, rows, periods, n_steps);
+    if (keep == NULL) return -1;
+    Py_XSETREF(self->arrays, keep);
+    PyObject *callback = pieces == Py_None ? NULL : pieces;
+    Py_XINCREF(callback);
+    Py_XSETREF(self->pieces, callback);
+    self->k = data[0];
+    self->steps = data[1];
+    self->rows = data[2];
+    self->periods = data[3];
+    self->n_steps = data[4];
+    self->max_steps = max_steps;
+    self->n = n;
+    return 0;
+}
+
+/* Row and plant period of env i at its step. */
+static inline Py_ssize_t batch_row(const BatchObject *b, Py_ssize_t i) {
+    return (b->rows ? b->rows[i] : 0) + b->k[i];
+}
+
+/* The observations (n, obs) and the info's 10 columns at every env's step; NULL on error. */
+static PyObject *batch_observe(BatchObject *self, PyArrayObject **obs_out) {
+    const Spec *s = &self->spec;
+    Py_ssize_t n = self->n;
+    npy_intp od[2] = {n, s->n_obs + (s->error_integral ? 2 : 0)}, vd[1] = {n};
+    PyArrayObject *obs = (PyArrayObject *)PyArray_SimpleNew(2, od, NPY_FLOAT32);
+    PyObject *values = obs ? PyTuple_New(10) : NULL;
+    if (values == NULL) goto fail;
+    double *cols[10];
+    for (int j = 0; j < 10; j++) {
+        PyObject *col = PyArray_SimpleNew(1, vd, NPY_DOUBLE);
+        if (col == NULL) goto fail;
+        PyTuple_SET_ITEM(values, j, col);
+        cols[j] = (double *)PyArray_DATA((PyArrayObject *)col);
+    }
+    float *o = (float *)PyArray_DATA(obs);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        Py_ssize_t row = batch_row(self, i);
+        if (row < 0 || row >= s->rows) {
+            PyErr_Format(PyExc_IndexError, "env %zd is past its flight's tables", i);
+            goto fail;
+        }
+        const double *x = self->x + NS * i;
+        row_observation(s, x, self->integral + 2 * i, row, o + i * od[1]);
+        double v[10];
+        row_info(s, x, row, v);
+        for (int j = 0; j < 10; j++) cols[j][i] = v[j];
+    }
+    *obs_out = obs;
+    return values;
+fail:
+    Py_XDECREF(obs);
+    Py_XDECREF(values);
+    return NULL;
+}
+
+static PyObject *Batch_step(BatchObject *self, PyObject *args) {
+    PyObject *actions, *live_o = Py_None;
+    if (!PyArg_ParseTuple(args, "O|O", &actions, &live_o)) return NULL;
+    const Spec *s = &self->spec;
+    Py_ssize_t n = self->n;
+    const npy_bool *live = NULL;
+    if (live_o != Py_None) {
+        PyArrayObject *l = (PyArrayObject *)live_o;
+        if (!PyArray_Check(live_o) || PyArray_TYPE(l) != NPY_BOOL || PyArray_NDIM(l) != 1 ||
+            PyArray_DIM(l, 0) != n || !PyArray_IS_C_CONTIGUOUS(l)) {
+            PyErr_SetString(PyExc_ValueError, "live must be a bool array of shape (n,)");
+            return NULL;
+        }
+        live = (const npy_bool *)PyArray_DATA(l);
+    }
+    double *a = PyMem_Malloc(2 * n * sizeof(double));
+    if (a == NULL) return PyErr_NoMemory();
+    npy_intp dims[1] = {n};
+    PyArrayObject *reward = NULL, *term = NULL, *trunc = NULL, *obs = NULL;
+    PyObject *values = NULL;
+    if (read_actions(s, actions, n, 1, a) < 0) goto fail;
+    reward = (PyArrayObject *)PyArray_ZEROS(1, dims, NPY_DOUBLE, 0);
+    term = reward ? (PyArrayObject *)PyArray_ZEROS(1, dims, NPY_BOOL, 0) : NULL;
+    trunc = term ? (PyArrayObject *)PyArray_ZEROS(1, dims, NPY_BOOL, 0) : NULL;
+    if (trunc == NULL) goto fail;
+    double *rw = (double *)PyArray_DATA(reward);
+    npy_bool *te = (npy_bool *)PyArray_DATA(term), *tr = (npy_bool *)PyArray_DATA(trunc);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (live != NULL && !live[i]) continue;
+        Py_ssize_t row = batch_row(self, i), k = self->k[i];
+        Py_ssize_t period = (self->periods ? self->periods[i] : 0) + k;
+        Py_ssize_t last = self->n_steps ? self->n_steps[i] : s->rows - 1;
+        if (row + 1 >= s->rows || k >= last || period < 0 || period >= s->table->n_periods) {
+            PyErr_Format(PyExc_IndexError, "env %zd at step %zd is past its flight's tables", i, k);
+            goto fail;
+        }
+        double *x = self->x + NS * i, drive[2], out[NS];
+        row_drive(s, x, self->e_prev + 2 * i, self->y_prev + 2 * i, row, a + 2 * i, drive);
+        if (advance_one(s->table, x, drive, period, s->lim, NULL, out)) {
+            if (self->pieces == NULL) {
+                PyErr_SetString(PyExc_RuntimeError, "Batch: a period needs pieces; no callback");
+                goto fail;
+            }
+            PyObject *res = PyObject_CallFunction(self->pieces, "nn(dd)", i, k, drive[0], drive[1]);
+            if (res == NULL) goto fail;
+            npy_intp d9[1] = {NS};
+            double *xr = own_data(res, 1, d9, 0, "pieces' result");
+            if (xr == NULL) {
+                Py_DECREF(res);
+                goto fail;
+            }
+            memcpy(out, xr, sizeof out);
+            Py_DECREF(res);
+        }
+        memcpy(x, out, sizeof out);
+        self->k[i] = k + 1;
+        self->steps[i] += 1;
+        rw[i] = row_reward(s, x, self->integral + 2 * i, row + 1);
+        te[i] = k + 1 >= last;
+        tr[i] = self->max_steps >= 0 && self->steps[i] >= self->max_steps;
+    }
+    values = batch_observe(self, &obs);
+    if (values == NULL) goto fail;
+    PyMem_Free(a);
+    return Py_BuildValue("(NNNNN)", obs, reward, term, trunc, values);
+fail:
+    PyMem_Free(a);
+    Py_XDECREF(reward);
+    Py_XDECREF(term);
+    Py_XDECREF(trunc);
+    return NULL;
+}
+
+static PyObject *Batch_observe(BatchObject *self, PyObject *Py_UNUSED(ignored)) {
+    PyArrayObject *obs = NULL;
+    PyObject *values = batch_observe(self, &obs);
+    if (values == NULL) return NULL;
+    return Py_BuildValue("(NN)", obs, values);
+}
+
+static PyMethodDef Batch_methods[] = {
+    {"step", (PyCFunction)Batch_step, METH_VARARGS,
+     "step(actions, live=None)\n--\n\nOne control period of every env (of the ``live`` ones "
+     "only, a bool mask), then every env's observation and info: ``(obs, reward, terminated, "
+     "truncated, values)``; reward and ends are zero and False for the others."},
+    {"observe", (PyCFunction)Batch_observe, METH_NOARGS,
+     "observe()\n--\n\nThe observations ``(n, obs)`` float32 and the info's 10 values, one "
+     "``(n,)`` array each, at every env's step."},
+    {NULL, NULL, 0, NULL}};
+
+static PyTypeObject BatchType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "rocket_env._kernel.Batch",
+    .tp_doc = PyDoc_STR("The vector env's flights and step (rocket_env.vector builds it)."),
+    .tp_basicsize = sizeof(BatchObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Batch_init,
+    .tp_dealloc = (destructor)Batch_dealloc,
+    .tp_methods = Batch_methods,
+};
+
 static struct PyModuleDef kernel_module = {
     PyModuleDef_HEAD_INIT, "_kernel",
     "The compiled integrator of the plant's control periods and the nominal env's step.", -1,
@@ -927,7 +1194,9 @@ static struct PyModuleDef kernel_module = {
 
 PyMODINIT_FUNC PyInit__kernel(void) {
     import_array();
-    if (PyType_Ready(&TableType) < 0 || PyType_Ready(&FlightType) < 0) return NULL;
+    if (PyType_Ready(&TableType) < 0 || PyType_Ready(&FlightType) < 0 ||
+        PyType_Ready(&BatchType) < 0)
+        return NULL;
     PyObject *m = PyModule_Create(&kernel_module);
     if (m == NULL) return NULL;
     Py_INCREF(&TableType);
@@ -939,6 +1208,12 @@ PyMODINIT_FUNC PyInit__kernel(void) {
     Py_INCREF(&FlightType);
     if (PyModule_AddObject(m, "Flight", (PyObject *)&FlightType) < 0) {
         Py_DECREF(&FlightType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_INCREF(&BatchType);
+    if (PyModule_AddObject(m, "Batch", (PyObject *)&BatchType) < 0) {
+        Py_DECREF(&BatchType);
         Py_DECREF(m);
         return NULL;
     }

@@ -40,26 +40,34 @@ class Flight:
     k: int
     def __init__(
         self,
-        table: Table,
+        spec: tuple[Any, ...],
         x: np.ndarray,
         e_prev: np.ndarray,
         y_prev: np.ndarray,
         integral: np.ndarray,
         states: np.ndarray,
-        cmd: np.ndarray,
-        obs_offset: np.ndarray,
-        obs_matrix: np.ndarray,
-        info_table: np.ndarray,
-        info_keys: tuple[str, ...],
-        check_actions: Callable[[Any, tuple[int, ...]], np.ndarray],
-        limit: float,
-        flap_drive: float,
-        gain_mode: bool,
-        lead: tuple[tuple[float, float], tuple[float, float], tuple[float, float]],
-        max_gain: float,
-        reward: tuple[float, float, float, float, float, float, float, float],
-        integral_scale: tuple[float, float],
-        error_integral: bool,
-        obs_bound: float,
     ) -> None: ...
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]: ...
+
+class Batch:
+    """The vector env's flights and step."""
+
+    def __init__(
+        self,
+        spec: tuple[Any, ...],
+        x: np.ndarray,
+        k: np.ndarray,
+        steps: np.ndarray,
+        e_prev: np.ndarray,
+        y_prev: np.ndarray,
+        integral: np.ndarray,
+        max_steps: int,
+        rows: np.ndarray | None = None,
+        periods: np.ndarray | None = None,
+        n_steps: np.ndarray | None = None,
+        pieces: Callable[[int, int, tuple[float, float]], np.ndarray] | None = None,
+    ) -> None: ...
+    def step(
+        self, actions: Any, live: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, ...]]: ...
+    def observe(self) -> tuple[np.ndarray, tuple[np.ndarray, ...]]: ...

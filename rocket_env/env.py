@@ -289,6 +289,39 @@ def window_metrics(
     return _metrics.flight_metrics(trajectory, windows, flap_limit_deg=flap_limit_deg)
 
 
+def step_spec(
+    table: _kernel.Table,
+    cmd: np.ndarray,
+    obs_offset: np.ndarray,
+    info_table: np.ndarray,
+    env: RocketAttitudeEnv,
+) -> tuple[Any, ...]:
+    """What the compiled step (``rocket_env._kernel.Flight`` and ``Batch``) reads: the plant
+    table and the flight's tabulated rows (``FlightTables``' ``cmd``, ``obs_offset``,
+    ``info_table``, or a vector env's stack of them), with ``env``'s flap limit, action mode,
+    lead filter, reward and observation settings; the same constants and checks as this
+    module's Python step."""
+    lead, w = env._lead, env.reward_weights
+    return (
+        table,
+        cmd,
+        obs_offset,
+        env._obs_matrix,
+        info_table,
+        INFO_KEYS,
+        check_actions,
+        env._limit,
+        env._flap_drive,
+        env.action_mode == "gain",
+        (tuple(lead.b0), tuple(lead.b1), tuple(lead.a1)),
+        MAX_GAIN,
+        (*env._reward_scale, w.roll, w.pitch, w.effort, w.band, REWARD_ERROR_CAP, SETTLING_BAND),
+        tuple(_INTEGRAL_SCALE),
+        env.error_integral,
+        OBS_BOUND,
+    )
+
+
 class FlightMetrics(Mapping[str, dict[str, Any]]):
     """``info["metrics"]`` at an episode's last step: per maneuver window, its
     :meth:`~rocket_env.metrics.WindowMetrics.as_dict` (:func:`window_metrics` of the flight).
@@ -525,11 +558,11 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ``gym.make_vec("RocketAttitude-v0", num_envs=N, vectorization_mode="vector_entry_point")``
     (the default mode of ``make_vec`` for this id) builds ``rocket_env.vector``'s native
-    vector env: the ``N`` states as one ``(N, 9)`` array through the same plant and the same
-    observation, reward and action functions as this env, the same keywords except
+    vector env: the ``N`` states as one ``(N, 9)`` array through this env's own compiled step
+    (``rocket_env._kernel``), the same keywords except
     ``disturbances`` and ``fault`` (refused with ``ValueError``), Gymnasium's ``NEXT_STEP``
     autoreset by default (``autoreset_mode="SameStep"`` on request); with the same seeds it
-    flies the same flights as ``N`` of these envs, to rounding. Its infos hold the per-step
+    flies the same flights as ``N`` of these envs, bit for bit. Its infos hold the per-step
     keys below as arrays, without ``metrics``. ``"sync"`` and ``"async"`` wrap copies of this
     env as usual, and fly the disturbances and faults.
 
@@ -650,36 +683,15 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         # nominal flight; with disturbances or a fault, step() runs in Python around it.
         self._fast = d is None and fault is None
         lead = self._lead
-        self._flight = _kernel.Flight(
+        spec = step_spec(
             tables.table.kernel,
-            self._state,
-            lead.e_prev,
-            lead.y_prev,
-            self._integral,
-            self._states,
             tables.cmd,
             tables.obs_offset,
-            self._obs_matrix,
             tables.info_table,
-            INFO_KEYS,
-            check_actions,
-            self._limit,
-            self._flap_drive,
-            self.action_mode == "gain",
-            (tuple(lead.b0), tuple(lead.b1), tuple(lead.a1)),
-            MAX_GAIN,
-            (
-                *self._reward_scale,
-                self.reward_weights.roll,
-                self.reward_weights.pitch,
-                self.reward_weights.effort,
-                self.reward_weights.band,
-                REWARD_ERROR_CAP,
-                SETTLING_BAND,
-            ),
-            tuple(_INTEGRAL_SCALE),
-            self.error_integral,
-            OBS_BOUND,
+            self,
+        )
+        self._flight = _kernel.Flight(
+            spec, self._state, lead.e_prev, lead.y_prev, self._integral, self._states
         )
         # Disturbances and faults (rocket_env.disturbances); None when off.
         self._wind_fixed: np.ndarray | None = None  # (n_steps, 2) alpha_w, delta_b (rad)

@@ -2,11 +2,10 @@ r"""``RocketAttitude-v0`` as a native vector env: ``num_envs`` flights stepped a
 
 ``gym.make_vec("RocketAttitude-v0", num_envs=N, vectorization_mode="vector_entry_point")``
 builds a :class:`RocketAttitudeVectorEnv`. The states are one ``(N, 9)`` array stepped by the
-same plant code as the single env (``rocket_env.plant.advance_batch``, the composed map of
-each control period, the exact flap-stop split only for states that cross a stop), and the
-observation, reward, action scaling and info come from the same functions of
-``rocket_env.env`` (``observe``, ``step_reward``, ``check_actions``, ``gain_drive``,
-``step_info``): nothing of the single env is copied.
+single env's own compiled step (``rocket_env._kernel``: ``Batch`` runs, env by env, the same
+code as the single env's ``Flight``: action checks and scaling, the gain loop, the plant's
+control period, observation, reward and info), so nothing of the single env is copied and a
+flight is bit for bit the single env's.
 
 Each env is one :class:`~rocket_env.env.RocketAttitudeEnv`: same keywords (``action_mode``,
 ``flight_plan``, ``params`` and its fields, ``reward_weights`` with its settling-band term,
@@ -25,8 +24,8 @@ with ``seed[i]`` for a list. With ``randomize`` on, env ``i`` draws its rockets 
 generator, exactly as a single env reset with that seed and then reset without a seed at each
 later episode (a later ``reset()`` without a seed, or a ``None`` in a list, keeps that env's
 generator, as a single env's does): the vector env flies the same flights as ``N`` single
-envs, to rounding (``tests/test_vector.py`` checks 1e-9 of the state's scale, stops and
-randomized flights included). Without ``randomize`` nothing is drawn.
+envs, bit for bit (``tests/test_vector.py``: states, observations, rewards and infos, stops
+and randomized flights included). Without ``randomize`` nothing is drawn.
 
 **Autoreset.** ``autoreset_mode=AutoresetMode.NEXT_STEP`` (the default, Gymnasium's and
 ``CartPoleVectorEnv``'s): the step after an env's episode ends resets it, ignoring its action,
@@ -82,16 +81,12 @@ import rocket_env._kernel as _kernel
 from rocket_env import plant
 from rocket_env.env import (
     CONTROL_PERIOD_S,
+    INFO_KEYS,
     FlightTables,
     RocketAttitudeEnv,
     check_actions,
     flight_tables,
-    gain_drive,
-    integral_increment,
-    observe,
-    step_info,
-    step_reward,
-    tracking_error,
+    step_spec,
 )
 from rocket_env.fields import check_int
 from rocket_env.lead import LeadFilter
@@ -287,11 +282,6 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._nominal = single._tables
         self._sampler = single._sampler
         self._limit = single._limit
-        self._flap_drive = single._flap_drive
-        self._obs_matrix = single._obs_matrix
-        self._reward_scale = single._reward_scale
-        self._weights = single.reward_weights
-        self._error_integral = single.error_integral
         self._fixed = fixed
         self._stack = (
             _Stack(num_envs, self._nominal)
@@ -308,6 +298,8 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._mask = np.ones(num_envs, dtype=bool)
         self._rows = np.arange(num_envs)
         self._ready = False
+        self._batch: _kernel.Batch | None = None  # the compiled step, made at first use
+        self._batch_table: _kernel.Table | None = None
 
     # --- state a user reads ----------------------------------------------------------------
 
@@ -378,8 +370,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._pending[:] = False
         drawn = self._reset_rows(self._rows)
         self._ready = True
-        idx = self._index(self._k)
-        return self._observe(idx), {**self._info(self._x, idx), **drawn}
+        return self._observe(drawn)
 
     def step(
         self, actions: np.ndarray
@@ -393,128 +384,87 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """
         if not self._ready:
             raise RuntimeError("reset() the vector env first")
-        a = check_actions(actions, (self.num_envs, 2))
-        x, k = self._x, self._k
-        idx = self._index(k)
-        if self.action_mode == "flap":
-            drive = self._flap_drive * a
-        else:
-            drive = gain_drive(a, self._lead.step(tracking_error(x, self._commands(idx))))
         pending = self._pending
-        live = None if not pending.any() else np.flatnonzero(~pending)
-        if live is None:
-            self._x = x = self._advance(x, drive, idx if isinstance(idx, int) else k)
-            self._k = k = k + 1
-            self._steps += 1
-            idx = idx + 1 if isinstance(idx, int) else self._index(k)
-        else:
-            x = x.copy()
-            x[live] = self._advance(x[live], drive[live], k[live], live)
-            k = k.copy()
-            k[live] += 1
-            self._steps[live] += 1
-            self._x, self._k = x, k
-        drawn = {}
-        if live is not None:
+        live, drawn = None, {}
+        if pending.any():  # NEXT_STEP: the envs that ended last step reset now, the rest step
+            check_actions(actions, (self.num_envs, 2))  # bad actions raise before any reset
             drawn = self._reset_rows(np.flatnonzero(pending))
-            x, k = self._x, self._k
-            idx = self._index(k)
-        err = tracking_error(x, self._commands(idx))
-        if self._error_integral:  # the envs that advanced (the others were just reset)
-            if live is None:
-                self._integral += integral_increment(err)
-            else:
-                self._integral[live] += integral_increment(err[live])
-        lim = self._limit
-        i, j = plant.FLAPS
-        reward = step_reward(
-            err[:, 0], err[:, 1], x[:, i] / lim, x[:, j] / lim, self._reward_scale, self._weights
-        )
-        terminated = k >= self._n_steps()
-        truncated = (
-            np.zeros(self.num_envs, dtype=bool)
-            if self.max_episode_steps is None
-            else self._steps >= self.max_episode_steps
-        )
-        if live is not None:
-            reward[pending] = 0.0
-            terminated[pending] = False
-            truncated[pending] = False
+            live = ~pending
+        obs, reward, terminated, truncated, values = self._kernel_batch().step(actions, live)
+        info = self._info(values, drawn)
         done = terminated | truncated
-        obs = self._observe(idx)
-        info = {**self._info(x, idx), **drawn}
         if self.autoreset_mode is AutoresetMode.NEXT_STEP:
             self._pending = done
         elif done.any():
-            final_info = info
-            drawn = self._reset_rows(np.flatnonzero(done))
-            idx = self._index(self._k)
-            info = {**self._info(self._x, idx), **drawn}
-            info["final_obs"], info["_final_obs"] = obs, done
+            final_obs, final_info = obs, info
+            obs, info = self._observe(self._reset_rows(np.flatnonzero(done)))
+            info["final_obs"], info["_final_obs"] = final_obs, done
             info["final_info"], info["_final_info"] = final_info, done
-            obs = self._observe(idx)
         return obs, reward, terminated, truncated, info
 
     # --- internals -----------------------------------------------------------------------
 
-    def _n_steps(self) -> np.ndarray | int:
-        return self._nominal.n_steps if self._stack is None else self._stack.n_steps
-
-    def _index(self, k: np.ndarray) -> Any:
-        """Index of the envs' steps ``k`` into the tables: one step for all envs of a nominal
-        batch in step (the common case: an int, so the tables are read once), else per env.
-        """
-        if self._stack is not None:
-            return self._rows, k
-        k0 = int(k[0])
-        return k0 if (k == k0).all() else k
-
-    def _commands(self, idx: Any) -> np.ndarray:
-        tables = self._nominal if self._stack is None else self._stack
-        cmd: np.ndarray = tables.cmd[idx]
-        return cmd
-
-    def _observe(self, idx: Any) -> np.ndarray:
-        tables = self._nominal if self._stack is None else self._stack
-        integral = self._integral if self._error_integral else None
-        return observe(self._x, tables.obs_offset[idx], self._obs_matrix, integral)
-
-    def _info(self, x: np.ndarray, idx: Any) -> dict[str, Any]:
-        tables = self._nominal if self._stack is None else self._stack
-        row = tables.info_table[idx]
-        i, j = plant.FLAPS
-        values = step_info(x[:, plant.ROLL], x[:, plant.PITCH], x[:, i], x[:, j], row.T)
-        info: dict[str, Any] = {}
-        for key, value in values.items():
-            info[key] = value if np.ndim(value) else np.full(self.num_envs, value)
-            info["_" + key] = self._mask
-        return info
-
-    def _advance(
-        self,
-        x: np.ndarray,
-        drive: np.ndarray,
-        k: int | np.ndarray,
-        rows: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """One control period for the envs ``rows`` (all when None) at their steps ``k`` (an
-        int when all are at the same step of a shared table)."""
-        if self._stack is None:
-            return plant.advance_batch(x, drive, self._nominal.table, k, self._limit)
-        slots = self._rows if rows is None else rows
+    def _kernel_batch(self) -> _kernel.Batch:
+        """The compiled step of every env (``rocket_env._kernel.Batch``) over this vector env's
+        buffers: the nominal flight's tables, or the stack's (remade when the stack grows)."""
         st = self._stack
-        servo = self._nominal.table  # the servo is not randomized: its data are the nominal's
-        period = slots * st.phi.shape[1] + np.broadcast_to(k, slots.shape)  # into the stack
-        out, need = st.kernel(servo).advance(x, drive, period, self._limit)
-        if need is not None:  # the pieces of a period that meets a stop, rebuilt for it
-            substeps = self.single_env.substeps
-            for j in np.flatnonzero(need):
-                slot, kj = int(slots[j]), int(period[j]) % st.phi.shape[1]
-                p, profile = st.params[slot], st.profiles[slot]
-                assert p is not None and profile is not None
-                pieces = plant.period_pieces(p, profile, CONTROL_PERIOD_S, substeps, kj)
-                out[j] = plant.integrate_pieces(x[j], drive[j], pieces, servo, self._limit)
-        return out
+        table = self._nominal.table.kernel if st is None else st.kernel(self._nominal.table)
+        if self._batch is not None and self._batch_table is table:
+            return self._batch
+        lead = self._lead
+        buffers = (self._x, self._k, self._steps, lead.e_prev, lead.y_prev, self._integral)
+        limit = -1 if self.max_episode_steps is None else self.max_episode_steps
+        if st is None:
+            t = self._nominal
+            spec = step_spec(table, t.cmd, t.obs_offset, t.info_table, self.single_env)
+            self._batch = _kernel.Batch(spec, *buffers, limit)
+        else:  # the servo is not randomized: the stack's table has the nominal's
+            rows = st.cmd.shape[1]  # each slot's control samples, n_steps + 1
+            spec = step_spec(
+                table,
+                st.cmd.reshape(-1, 2),
+                st.obs_offset.reshape(-1, st.obs_offset.shape[2]),
+                st.info_table.reshape(-1, st.info_table.shape[2]),
+                self.single_env,
+            )
+            slots = np.arange(self.num_envs, dtype=np.int64)
+            self._batch = _kernel.Batch(
+                spec,
+                *buffers,
+                limit,
+                slots * rows,
+                slots * (rows - 1),
+                st.n_steps,
+                self._stack_pieces,
+            )
+        self._batch_table = table
+        return self._batch
+
+    def _stack_pieces(self, i: int, k: int, drive: tuple[float, float]) -> np.ndarray:
+        """Env ``i``'s period ``k`` piece by piece, its pieces rebuilt for it (the stack keeps
+        only the composed maps): what the compiled step asks for a period that meets a stop."""
+        st = self._stack
+        assert st is not None
+        p, profile = st.params[i], st.profiles[i]
+        assert p is not None and profile is not None
+        pieces = plant.period_pieces(p, profile, CONTROL_PERIOD_S, self.single_env.substeps, k)
+        return plant.integrate_pieces(
+            self._x[i], np.array(drive), pieces, self._nominal.table, self._limit
+        )
+
+    def _observe(self, drawn: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
+        """Every env's observation and info now (with a reset's ``drawn`` entries)."""
+        obs, values = self._kernel_batch().observe()
+        return obs, self._info(values, drawn)
+
+    def _info(self, values: tuple[np.ndarray, ...], drawn: dict[str, Any]) -> dict[str, Any]:
+        """The info's keys with their values (one array each) and masks, and ``drawn``."""
+        info: dict[str, Any] = {}
+        for key, value in zip(INFO_KEYS, values, strict=True):
+            info[key] = value
+            info["_" + key] = self._mask
+        info.update(drawn)
+        return info
 
     def _reset_rows(self, rows: np.ndarray) -> dict[str, Any]:
         """Put the envs ``rows`` on the pad, drawing their rockets if ``randomize`` is on;

@@ -14,6 +14,7 @@ from gymnasium.vector import AutoresetMode
 
 import rocket_env  # noqa: F401
 from rocket_env import FlightProfile, RocketParams, plant
+from rocket_env.env import INFO_KEYS
 from rocket_env.vector import RocketAttitudeVectorEnv
 
 TOL = 1e-9
@@ -51,7 +52,8 @@ def _close(a: np.ndarray, b: np.ndarray) -> bool:
 )
 def test_vector_env_flies_the_flights_of_single_envs(kwargs):
     """NEXT_STEP autoreset over more than two episodes: the vector env and N single envs
-    (reset with seed s + i, then without a seed) give the same trajectories."""
+    (reset with seed s + i, then without a seed) give the same trajectories, observations,
+    rewards and infos, bit for bit."""
     n = 5
     venv = gym.make_vec(
         "RocketAttitude-v0", num_envs=n, vectorization_mode="vector_entry_point", **kwargs
@@ -81,10 +83,11 @@ def test_vector_env_flies_the_flights_of_single_envs(kwargs):
                 o, r, te, tr, one_info = env.step(actions[i])
             done[i] = te or tr
             assert (terminated[i], truncated[i]) == (te, tr)
-            assert abs(reward[i] - r) <= TOL * (1.0 + abs(r))
-            assert _close(x[i], env.unwrapped._x)
-            assert np.allclose(obs[i], o, rtol=1e-5, atol=1e-6)
-            assert info["time_s"][i] == one_info["time_s"]
+            assert reward[i] == r  # the same compiled code: bit for bit
+            np.testing.assert_array_equal(x[i], env.unwrapped._x)
+            np.testing.assert_array_equal(obs[i], o)
+            for key in INFO_KEYS:
+                assert info[key][i] == one_info[key], key
         flaps = np.abs(x[:, list(plant.FLAPS)])
         assert flaps.max() <= venv.unwrapped.single_env.params.flap_limit_rad
         at_stop += int(np.sum(flaps == venv.unwrapped.single_env.params.flap_limit_rad))
@@ -112,11 +115,11 @@ def test_same_step_autoreset_returns_the_final_observation(integral):
             if te or tr:
                 ended += 1
                 assert info["_final_obs"][i]
-                assert np.allclose(info["final_obs"][i], o, rtol=1e-5, atol=1e-6)
+                np.testing.assert_array_equal(info["final_obs"][i], o)
                 o, reset_info = env.reset()
                 assert info["velocity_scale"][i] == reset_info["velocity_scale"]
-            assert np.allclose(obs[i], o, rtol=1e-5, atol=1e-6)
-            assert _close(venv.states[i], env.unwrapped._x)
+            np.testing.assert_array_equal(obs[i], o)
+            np.testing.assert_array_equal(venv.states[i], env.unwrapped._x)
     assert ended == n
 
 
@@ -291,3 +294,24 @@ def test_time_limit_on_the_last_step_reports_terminated_and_truncated():
         _, _, terminated, truncated, _ = venv.step(action[None])
         assert (bool(terminated[0]), bool(truncated[0])) == (te, tr)
     assert te and tr
+
+
+def test_a_bad_action_at_an_autoreset_step_raises_and_changes_nothing():
+    """NEXT_STEP: the step after the episodes end resets them; a non-finite action there
+    raises before any env is reset or stepped, and the next good step goes on as usual."""
+    venv = RocketAttitudeVectorEnv(3, randomize=True)
+    venv.reset(seed=0)
+    good = np.zeros((3, 2), dtype=np.float32)
+    ended = np.zeros(3, dtype=bool)
+    while not ended.all():
+        _, _, terminated, _, _ = venv.step(good)
+        ended |= terminated
+    before, k = venv.states, venv.step_index
+    bad = good.copy()
+    bad[1, 0] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        venv.step(bad)
+    np.testing.assert_array_equal(venv.states, before)
+    np.testing.assert_array_equal(venv.step_index, k)
+    obs, reward, terminated, truncated, info = venv.step(good)
+    assert "velocity_scale" in info and not terminated.any()
