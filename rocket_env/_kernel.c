@@ -94,6 +94,10 @@ static int within_blocks(const double *m, const double *g, Py_ssize_t count, int
 }
 
 static int Table_init(TableObject *self, PyObject *args, PyObject *kwds) {
+    if (self->arrays != NULL) {
+        PyErr_SetString(PyExc_TypeError, "a Table is initialised once");
+        return -1;
+    }
     static char *kwlist[] = {"phi", "gamma", "uniform", "servo", "servo_clear", "c0", "c1",
                              "accel_bound", "first", "h", "a", "piece_phi", "piece_gamma",
                              "gamma_w", NULL};
@@ -124,7 +128,7 @@ static int Table_init(TableObject *self, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_ValueError, "Table: servo needs 1 to 1000 substep maps");
         goto fail;
     }
-    self->gamma_w = NULL;
+    const double *gamma_w = NULL;
     if (gw_o != Py_None) {
         PyArrayObject *gw = TAKE(gw_o, NPY_DOUBLE, 3, t92, "gamma_w");
         if (gw == NULL) goto fail;
@@ -132,10 +136,11 @@ static int Table_init(TableObject *self, PyObject *args, PyObject *kwds) {
             PyErr_SetString(PyExc_ValueError, "Table: gamma_w differs from phi in length");
             goto fail;
         }
-        self->gamma_w = (const double *)PyArray_DATA(gw);
+        gamma_w = (const double *)PyArray_DATA(gw);
     }
-    self->first = NULL;
-    self->n_pieces = 0;
+    const npy_int64 *first_d = NULL;
+    const double *h_d = NULL, *a_d = NULL, *pphi_d = NULL, *pgam_d = NULL;
+    Py_ssize_t n_pieces = 0;
     if (first_o != Py_None) {
         PyArrayObject *first = TAKE(first_o, NPY_INT64, 1, NULL, "first");
         PyArrayObject *h = first ? TAKE(h_o, NPY_DOUBLE, 1, NULL, "h") : NULL;
@@ -155,14 +160,21 @@ static int Table_init(TableObject *self, PyObject *args, PyObject *kwds) {
                             "at most the number of pieces; one entry more than periods)");
             goto fail;
         }
-        self->first = f;
-        self->h = (const double *)PyArray_DATA(h);
-        self->a = (const double *)PyArray_DATA(a);
-        self->piece_phi = (const double *)PyArray_DATA(pphi);
-        self->piece_gamma = (const double *)PyArray_DATA(pgam);
-        self->n_pieces = pieces;
+        first_d = f;
+        h_d = (const double *)PyArray_DATA(h);
+        a_d = (const double *)PyArray_DATA(a);
+        pphi_d = (const double *)PyArray_DATA(pphi);
+        pgam_d = (const double *)PyArray_DATA(pgam);
+        n_pieces = pieces;
     }
 #undef TAKE
+    self->gamma_w = gamma_w;
+    self->first = first_d;
+    self->h = h_d;
+    self->a = a_d;
+    self->piece_phi = pphi_d;
+    self->piece_gamma = pgam_d;
+    self->n_pieces = n_pieces;
     self->phi = (const double *)PyArray_DATA(phi);
     self->gamma = (const double *)PyArray_DATA(gamma);
     self->uniform = (const npy_bool *)PyArray_DATA(uniform);
@@ -510,6 +522,10 @@ static PyObject *Table_advance(TableObject *self, PyObject *args, PyObject *kwds
     double lim;
     if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOd|O", kwlist, &x_o, &d_o, &k_o, &lim, &w_o))
         return NULL;
+    if (self->arrays == NULL) {
+        PyErr_SetString(PyExc_ValueError, "the Table is not initialised");
+        return NULL;
+    }
     PyArrayObject *x = NULL, *d = NULL, *k = NULL, *w = NULL, *out = NULL, *need = NULL;
     x = (PyArrayObject *)PyArray_FROMANY(x_o, NPY_DOUBLE, 2, 2, NPY_ARRAY_IN_ARRAY);
     if (x == NULL) goto done;
@@ -648,12 +664,14 @@ static double *own_data(PyObject *obj, int ndim, const npy_intp *dims, int write
     if (PyArray_Check(obj)) {
         PyArrayObject *a = (PyArrayObject *)obj;
         int ok = PyArray_TYPE(a) == NPY_DOUBLE && PyArray_NDIM(a) == ndim &&
-                 PyArray_IS_C_CONTIGUOUS(a) && (!writeable || PyArray_ISWRITEABLE(a));
+                 PyArray_IS_C_CONTIGUOUS(a) && PyArray_ISBEHAVED_RO(a) &&
+                 (!writeable || PyArray_ISWRITEABLE(a));
         for (int i = 0; ok && i < ndim; i++) ok = dims[i] < 0 || PyArray_DIM(a, i) == dims[i];
         if (ok) return (double *)PyArray_DATA(a);
     }
-    PyErr_Format(PyExc_ValueError, "%s must be a%s C-contiguous float64 array of %d dimension(s) "
-                 "of the flight's sizes", name, writeable ? " writeable" : "", ndim);
+    PyErr_Format(PyExc_ValueError, "%s must be a%s C-contiguous, aligned, native float64 array "
+                 "of %d dimension(s) of the flight's sizes", name, writeable ? " writeable" : "",
+                 ndim);
     return NULL;
 }
 
@@ -668,6 +686,10 @@ static int spec_parse(Spec *s, PyObject *spec) {
                           &rw[3], &rw[4], &rw[5], &rw[6], &rw[7], &s->int_scale[0],
                           &s->int_scale[1], &s->error_integral, &s->obs_bound))
         return -1;
+    if (((TableObject *)table)->arrays == NULL) {
+        PyErr_SetString(PyExc_ValueError, "spec: the Table is not initialised");
+        return -1;
+    }
     if (PyTuple_GET_SIZE(keys) != 10) {
         PyErr_SetString(PyExc_ValueError, "spec: info_keys must hold 10 names");
         return -1;
@@ -811,7 +833,8 @@ static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch
     if (PyArray_Check(action)) {
         PyArrayObject *arr = (PyArrayObject *)action;
         int type = PyArray_TYPE(arr);
-        direct = (type == NPY_FLOAT32 || type == NPY_DOUBLE) && PyArray_NDIM(arr) == 1 + batch &&
+        direct = (type == NPY_FLOAT32 || type == NPY_DOUBLE) && PyArray_ISBEHAVED_RO(arr) &&
+                 PyArray_NDIM(arr) == 1 + batch &&
                  PyArray_DIM(arr, 0) == (batch ? n : 2) && (!batch || PyArray_DIM(arr, 1) == 2);
         if (direct) {
             const char *p = PyArray_BYTES(arr);
@@ -832,7 +855,16 @@ static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch
         PyObject *checked = PyObject_CallFunctionObjArgs(s->check, action, shape, NULL);
         Py_DECREF(shape);
         if (checked == NULL) return -1;
-        memcpy(a, PyArray_DATA((PyArrayObject *)checked), 2 * (batch ? n : 1) * sizeof(double));
+        PyArrayObject *c = (PyArrayObject *)checked;
+        if (!PyArray_Check(checked) || PyArray_TYPE(c) != NPY_DOUBLE ||
+            !PyArray_IS_C_CONTIGUOUS(c) || !PyArray_ISBEHAVED_RO(c) ||
+            PyArray_SIZE(c) != 2 * (batch ? n : 1)) {
+            PyErr_SetString(PyExc_TypeError, "check_actions must return a float64 array of the "
+                                             "actions' shape");
+            Py_DECREF(checked);
+            return -1;
+        }
+        memcpy(a, PyArray_DATA(c), 2 * (batch ? n : 1) * sizeof(double));
         Py_DECREF(checked);
         return 0;
     }
@@ -858,6 +890,10 @@ static void Flight_dealloc(FlightObject *self) {
 }
 
 static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
+    if (self->arrays != NULL) {
+        PyErr_SetString(PyExc_TypeError, "a Flight is initialised once");
+        return -1;
+    }
     static char *kwlist[] = {"spec", "x", "e_prev", "y_prev", "integral", "states", NULL};
     PyObject *spec, *x, *ep, *yp, *integ, *states;
     if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOO", kwlist, &PyTuple_Type, &spec, &x,
@@ -888,6 +924,10 @@ static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
 
 static PyObject *Flight_step(FlightObject *self, PyObject *action) {
     const Spec *s = &self->spec;
+    if (self->arrays == NULL) {
+        PyErr_SetString(PyExc_ValueError, "the Flight is not initialised");
+        return NULL;
+    }
     if (self->k >= self->n_steps) {
         PyErr_SetString(PyExc_RuntimeError, "step() called after the episode ended; call reset()");
         return NULL;
@@ -991,6 +1031,10 @@ static void Batch_dealloc(BatchObject *self) {
 }
 
 static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
+    if (self->arrays != NULL) {
+        PyErr_SetString(PyExc_TypeError, "a Batch is initialised once");
+        return -1;
+    }
     static char *kwlist[] = {"spec", "x", "k", "steps", "e_prev", "y_prev", "integral",
                              "max_steps", "rows", "periods", "n_steps", "pieces", NULL};
     PyObject *spec, *x, *k, *steps, *ep, *yp, *integ, *rows = Py_None, *periods = Py_None,
@@ -1089,6 +1133,10 @@ fail:
 static PyObject *Batch_step(BatchObject *self, PyObject *args) {
     PyObject *actions, *live_o = Py_None;
     if (!PyArg_ParseTuple(args, "O|O", &actions, &live_o)) return NULL;
+    if (self->arrays == NULL) {
+        PyErr_SetString(PyExc_ValueError, "the Batch is not initialised");
+        return NULL;
+    }
     const Spec *s = &self->spec;
     Py_ssize_t n = self->n;
     const npy_bool *live = NULL;
@@ -1101,8 +1149,37 @@ static PyObject *Batch_step(BatchObject *self, PyObject *args) {
         }
         live = (const npy_bool *)PyArray_DATA(l);
     }
+    for (Py_ssize_t i = 0; i < n; i++) { /* every index checked before anything moves */
+        if (live != NULL && !live[i]) continue;
+        Py_ssize_t row = batch_row(self, i), k = self->k[i];
+        Py_ssize_t period = (self->periods ? self->periods[i] : 0) + k;
+        Py_ssize_t last = self->n_steps ? self->n_steps[i] : s->rows - 1;
+        if (k < 0 || row < 0 || row + 1 >= s->rows || k >= last || period < 0 ||
+            period >= s->table->n_periods) {
+            PyErr_Format(PyExc_IndexError, "env %zd at step %zd is past its flight's tables", i, k);
+            return NULL;
+        }
+    }
+    /* A callback (the pieces of a period) may raise part-way: the envs' buffers are then put
+     * back as they were, so a failed step changes nothing. */
+    size_t per_env = (NS + 6) * sizeof(double) + 2 * sizeof(npy_int64);
+    char *backup = NULL;
     double *a = PyMem_Malloc(2 * n * sizeof(double));
     if (a == NULL) return PyErr_NoMemory();
+    if (self->pieces != NULL) {
+        backup = PyMem_Malloc(n * per_env);
+        if (backup == NULL) {
+            PyMem_Free(a);
+            return PyErr_NoMemory();
+        }
+        char *b = backup;
+        memcpy(b, self->x, n * NS * sizeof(double)), b += n * NS * sizeof(double);
+        memcpy(b, self->e_prev, 2 * n * sizeof(double)), b += 2 * n * sizeof(double);
+        memcpy(b, self->y_prev, 2 * n * sizeof(double)), b += 2 * n * sizeof(double);
+        memcpy(b, self->integral, 2 * n * sizeof(double)), b += 2 * n * sizeof(double);
+        memcpy(b, self->k, n * sizeof(npy_int64)), b += n * sizeof(npy_int64);
+        memcpy(b, self->steps, n * sizeof(npy_int64));
+    }
     npy_intp dims[1] = {n};
     PyArrayObject *reward = NULL, *term = NULL, *trunc = NULL, *obs = NULL;
     PyObject *values = NULL;
@@ -1118,10 +1195,6 @@ static PyObject *Batch_step(BatchObject *self, PyObject *args) {
         Py_ssize_t row = batch_row(self, i), k = self->k[i];
         Py_ssize_t period = (self->periods ? self->periods[i] : 0) + k;
         Py_ssize_t last = self->n_steps ? self->n_steps[i] : s->rows - 1;
-        if (row + 1 >= s->rows || k >= last || period < 0 || period >= s->table->n_periods) {
-            PyErr_Format(PyExc_IndexError, "env %zd at step %zd is past its flight's tables", i, k);
-            goto fail;
-        }
         double *x = self->x + NS * i, drive[2], out[NS];
         row_drive(s, x, self->e_prev + 2 * i, self->y_prev + 2 * i, row, a + 2 * i, drive);
         if (advance_one(s->table, x, drive, period, s->lim, NULL, out)) {
@@ -1150,8 +1223,19 @@ static PyObject *Batch_step(BatchObject *self, PyObject *args) {
     values = batch_observe(self, &obs);
     if (values == NULL) goto fail;
     PyMem_Free(a);
+    PyMem_Free(backup);
     return Py_BuildValue("(NNNNN)", obs, reward, term, trunc, values);
 fail:
+    if (backup != NULL) {
+        char *b = backup;
+        memcpy(self->x, b, n * NS * sizeof(double)), b += n * NS * sizeof(double);
+        memcpy(self->e_prev, b, 2 * n * sizeof(double)), b += 2 * n * sizeof(double);
+        memcpy(self->y_prev, b, 2 * n * sizeof(double)), b += 2 * n * sizeof(double);
+        memcpy(self->integral, b, 2 * n * sizeof(double)), b += 2 * n * sizeof(double);
+        memcpy(self->k, b, n * sizeof(npy_int64)), b += n * sizeof(npy_int64);
+        memcpy(self->steps, b, n * sizeof(npy_int64));
+        PyMem_Free(backup);
+    }
     PyMem_Free(a);
     Py_XDECREF(reward);
     Py_XDECREF(term);
@@ -1160,6 +1244,10 @@ fail:
 }
 
 static PyObject *Batch_observe(BatchObject *self, PyObject *Py_UNUSED(ignored)) {
+    if (self->arrays == NULL) {
+        PyErr_SetString(PyExc_ValueError, "the Batch is not initialised");
+        return NULL;
+    }
     PyArrayObject *obs = NULL;
     PyObject *values = batch_observe(self, &obs);
     if (values == NULL) return NULL;

@@ -682,17 +682,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         # The compiled step (rocket_env._kernel.Flight) holds the step counter and steps the
         # nominal flight; with disturbances or a fault, step() runs in Python around it.
         self._fast = d is None and fault is None
-        lead = self._lead
-        spec = step_spec(
-            tables.table.kernel,
-            tables.cmd,
-            tables.obs_offset,
-            tables.info_table,
-            self,
-        )
-        self._flight = _kernel.Flight(
-            spec, self._state, lead.e_prev, lead.y_prev, self._integral, self._states
-        )
+        self._flight = self._compiled_flight()
         # Disturbances and faults (rocket_env.disturbances); None when off.
         self._wind_fixed: np.ndarray | None = None  # (n_steps, 2) alpha_w, delta_b (rad)
         if wind:
@@ -939,6 +929,28 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             altitude_ft=float(self._alt[self._k]),
             velocity_fps=float(self._vel[self._k]),
         )
+
+    def _compiled_flight(self) -> _kernel.Flight:
+        """The compiled step over this env's buffers (state, filter memory, integrals,
+        states), at step 0."""
+        t, lead = self._tables, self._lead
+        spec = step_spec(t.table.kernel, t.cmd, t.obs_offset, t.info_table, self)
+        return _kernel.Flight(
+            spec, self._state, lead.e_prev, lead.y_prev, self._integral, self._states
+        )
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled and copied without the compiled step, which holds pointers to this env's
+        buffers: ``__setstate__`` makes it again over the copy's own, at the same step."""
+        state = self.__dict__.copy()
+        state["_flight"] = self._flight.k
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        k = state.pop("_flight")
+        self.__dict__.update(state)
+        self._flight = self._compiled_flight()
+        self._flight.k = k
 
     # --- what the rocket knows and what a user reads -------------------------------------
 

@@ -459,6 +459,12 @@ class StepTable:
     servo_clear: tuple[float, float, float, float]  # the cheap clearance bound, see below
     gamma_w: np.ndarray | None = None  # (n_periods, 9, 2) disturbance columns, if tabulated
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (and copied) without the compiled view, which is made again on use."""
+        state = self.__dict__.copy()
+        state.pop("kernel", None)
+        return state
+
     @cached_property
     def kernel(self) -> _kernel.Table:
         """These arrays for the compiled integrator (:func:`advance`), made on first use."""

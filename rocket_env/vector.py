@@ -68,7 +68,8 @@ Examples
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+import weakref
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -135,6 +136,11 @@ class _Stack:
         self.n_steps = np.zeros(n, dtype=np.int64)
         self._kernel: _kernel.Table | None = None
 
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_kernel"] = None  # the compiled view, made again on use
+        return state
+
     def kernel(self, servo: plant.StepTable) -> _kernel.Table:
         """The stack's composed maps for the compiled integrator, period ``slot * steps + k``
         (no pieces: it reports the states that need them); ``servo`` holds the servo's data."""
@@ -169,6 +175,22 @@ class _Stack:
             getattr(self, name)[i, : n + 1] = getattr(tables, name)
         self.n_steps[i] = n
         self.params[i], self.profiles[i] = params, tables.profile
+
+
+def _pieces_of(
+    ref: weakref.ref[RocketAttitudeVectorEnv],
+) -> Callable[[int, int, tuple[float, float]], np.ndarray]:
+    """The compiled step's callback for a period's pieces, holding the vector env weakly (a
+    bound method would make a cycle through the compiled step, which the collector cannot
+    see)."""
+
+    def pieces(i: int, k: int, drive: tuple[float, float]) -> np.ndarray:
+        env = ref()
+        if env is None:
+            raise RuntimeError("the vector env is gone")
+        return env._stack_pieces(i, k, drive)
+
+    return pieces
 
 
 class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
@@ -402,6 +424,12 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             info["final_info"], info["_final_info"] = final_info, done
         return obs, reward, terminated, truncated, info
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled and copied without the compiled step (made again on use)."""
+        state = self.__dict__.copy()
+        state["_batch"] = state["_batch_table"] = None
+        return state
+
     # --- internals -----------------------------------------------------------------------
 
     def _kernel_batch(self) -> _kernel.Batch:
@@ -435,7 +463,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 slots * rows,
                 slots * (rows - 1),
                 st.n_steps,
-                self._stack_pieces,
+                _pieces_of(weakref.ref(self)),
             )
         self._batch_table = table
         return self._batch

@@ -13,6 +13,7 @@ import pytest
 import rocket_env._kernel as _kernel
 from rocket_env import FlightProfile, RocketParams, plant
 from rocket_env.env import FlightMetrics, RocketAttitudeEnv
+from rocket_env.vector import RocketAttitudeVectorEnv
 
 LIM = RocketParams().flap_limit_rad
 
@@ -172,3 +173,93 @@ def test_kernel_table_and_advance_name_their_bad_input():
     out, need = maps_only.advance(x, drive, 10, LIM)
     assert need.tolist() == [False, True] and not out[1].any()
     np.testing.assert_array_equal(out[0], plant.advance(x[0], drive[0], table, 10, LIM))
+
+
+def test_byte_swapped_and_strided_actions_are_read_as_their_values():
+    fast, slow = RocketAttitudeEnv(), RocketAttitudeEnv()
+    slow._fast = False
+    fast.reset(seed=0)
+    slow.reset(seed=0)
+    wide = np.array([[0.5, 9.0], [-0.25, 9.0]])
+    for action in (np.array([0.5, -0.25], ">f8"), wide[:, 0], np.array([0.5, -0.25], "<f4")):
+        np.testing.assert_array_equal(fast.step(action)[0], slow.step(action)[0])
+    np.testing.assert_array_equal(fast._x, slow._x)
+
+
+def test_compiled_objects_refuse_a_second_init_and_uninitialised_use():
+    env = RocketAttitudeEnv()
+    with pytest.raises(TypeError, match="initialised once"):
+        env._flight.__init__(("bad",), 1, 2, 3, 4, 5)
+    with pytest.raises(TypeError, match="initialised once"):
+        env._table.kernel.__init__(*[None] * 8)
+    with pytest.raises(ValueError, match="not initialised"):
+        _kernel.Flight.__new__(_kernel.Flight).step(np.zeros(2))
+    with pytest.raises(ValueError, match="not initialised"):
+        _kernel.Batch.__new__(_kernel.Batch).step(np.zeros((1, 2)))
+    with pytest.raises(ValueError, match="not initialised"):
+        _kernel.Table.__new__(_kernel.Table).advance(np.zeros((1, 9)), np.zeros((1, 2)), 0, LIM)
+    env.reset(seed=0)
+    assert env.step(np.zeros(2))[4]["time_s"] == pytest.approx(0.1)
+
+
+def test_an_env_pickles_and_deep_copies_mid_flight_and_flies_on_alone():
+    import copy
+
+    import gymnasium as gym
+
+    env = gym.make("RocketAttitude-v0", action_mode="gain", error_integral=True)
+    env.reset(seed=0)
+    action = np.array([0.2, -0.1], dtype=np.float32)
+    for _ in range(40):
+        env.step(action)
+    twins = [copy.deepcopy(env), pickle.loads(pickle.dumps(env))]
+    assert [t.unwrapped._k for t in twins] == [40, 40]
+    for _ in range(5):
+        want = env.step(action)
+        for twin in twins:
+            got = twin.step(action)
+            np.testing.assert_array_equal(got[0], want[0])
+            assert got[1] == want[1]
+    assert [t.unwrapped._k for t in twins] == [45, 45] and env.unwrapped._k == 45
+    twins[0].reset(seed=3)  # a twin's reset leaves the original where it is
+    assert env.unwrapped._k == 45 and env.unwrapped._x.any()
+    venv = RocketAttitudeVectorEnv(2, randomize=True)
+    venv.reset(seed=1)
+    venv.step(np.zeros((2, 2)))
+    twin = pickle.loads(pickle.dumps(venv))
+    np.testing.assert_array_equal(twin.step(np.ones((2, 2)))[0], venv.step(np.ones((2, 2)))[0])
+
+
+def test_a_randomized_vector_env_is_freed():
+    import gc
+    import weakref
+
+    venv = RocketAttitudeVectorEnv(4, randomize=True)
+    venv.reset(seed=0)
+    venv.step(np.ones((4, 2)))
+    ref = weakref.ref(venv)
+    del venv
+    gc.collect()
+    assert ref() is None
+
+
+def test_a_vector_step_that_fails_part_way_changes_nothing(monkeypatch):
+    """A randomized vector env's period that meets a stop calls back for its pieces; if that
+    raises, every env's state, step, filter memory and integrals stay as they were."""
+    venv = RocketAttitudeVectorEnv(4, randomize=True, action_mode="gain", error_integral=True)
+    venv.reset(seed=0)
+    for _ in range(5):
+        venv.step(np.zeros((4, 2)))
+    before = (venv.states, venv.step_index, venv._lead.e_prev.copy(), venv._integral.copy())
+
+    def broken(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(plant, "period_pieces", broken)
+    with pytest.raises(KeyboardInterrupt):
+        for _ in range(40):  # full gain drives the flaps onto their stops
+            venv.step(np.ones((4, 2)))
+            before = (venv.states, venv.step_index, venv._lead.e_prev.copy(), venv._integral.copy())
+    after = (venv.states, venv.step_index, venv._lead.e_prev, venv._integral)
+    for b, a in zip(before, after, strict=True):
+        np.testing.assert_array_equal(a, b)
