@@ -446,7 +446,7 @@ class StepTable:
 
     h: np.ndarray  # (n_pieces,) piece lengths (s)
     a: np.ndarray  # (n_pieces, 3, 9, 9)
-    piece_phi: np.ndarray  # (n_pieces, 9, 9) each piece's RK4 map (piece_step)
+    piece_phi: np.ndarray  # (n_pieces, 9, 9) each piece's RK4 map
     piece_gamma: np.ndarray  # (n_pieces, 9, 2)
     first: np.ndarray  # (n_periods + 1,)
     phi: np.ndarray  # (n_periods, 9, 9)
