@@ -14,10 +14,11 @@
  * piece, each piece by its RK4 map unless a flap is on or crosses a stop, a crossing found on
  * the piece's cubic Hermite interpolant by bisection and the piece split there.
  *
- * Flight (below) is one flight's env step for the nominal env (no disturbances, no fault):
- * action check and scaling, the gain-mode lead filter, the period, the observation, reward
- * and info, with the same arithmetic as rocket_env.env's observe, step_reward, step_info,
- * gain_drive and rocket_env.lead.LeadFilter.
+ * Flight (below) is one flight's env step for the nominal env (no disturbances, no fault),
+ * Batch the vector env's, env by env through the same row functions: action check and
+ * scaling, the gain-mode lead filter, the period, the observation, reward and info, with the
+ * same arithmetic as rocket_env.env's observe, step_reward, step_info, gain_drive and
+ * rocket_env.lead.LeadFilter (tests/test_kernel.py holds the two to the bit).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
