@@ -595,7 +595,6 @@ static PyObject *Table_advance(TableObject *self, PyObject *args, PyObject *kwds
     Py_XDECREF(d);
     Py_XDECREF(k);
     Py_XDECREF(w);
-    if (self->first != NULL) return (PyObject *)out;
     PyObject *res = Py_BuildValue("(NO)", out, need ? (PyObject *)need : Py_None);
     Py_XDECREF(need);
     return res;
@@ -607,16 +606,16 @@ done:
     Py_XDECREF(d);
     Py_XDECREF(k);
     Py_XDECREF(w);
-    return (PyObject *)out;
+    return NULL;
 }
 
 static PyMethodDef Table_methods[] = {
     {"advance", (PyCFunction)(void (*)(void))Table_advance, METH_VARARGS | METH_KEYWORDS,
      "advance(x, drive, k, limit, disturbance=None)\n--\n\n"
      "Integrate control period ``k`` (an int, or one per state) from the states ``x`` "
-     "``(n, 9)`` with the drives ``(n, 2)`` held; returns the new states. A table built "
-     "without pieces returns ``(states, need)``: ``need`` marks (bool ``(n,)``, or None) the "
-     "states whose period needs pieces, left zero."},
+     "``(n, 9)`` with the drives ``(n, 2)`` held: ``(states, need)``, the new states and "
+     "``need``, None or a bool ``(n,)`` marking the states whose period needs pieces that the "
+     "table does not hold (a table of composed maps only), left zero."},
     {NULL, NULL, 0, NULL}};
 
 static PyTypeObject TableType = {
@@ -828,8 +827,6 @@ static void row_info(const Spec *s, const double *x, Py_ssize_t row, double *v) 
  * float64 array of `shape` is read directly; anything else goes through check_actions itself
  * (which raises, naming the problem, or converts). 0, or -1 with an exception set. */
 static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch, double *a) {
-    PyObject *shape = batch ? Py_BuildValue("(ni)", n, 2) : Py_BuildValue("(i)", 2);
-    if (shape == NULL) return -1;
     int direct = 0;
     if (PyArray_Check(action)) {
         PyArrayObject *arr = (PyArrayObject *)action;
@@ -853,6 +850,8 @@ static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch
         }
     }
     if (!direct) {
+        PyObject *shape = batch ? Py_BuildValue("(ni)", n, 2) : Py_BuildValue("(i)", 2);
+        if (shape == NULL) return -1;
         PyObject *checked = PyObject_CallFunctionObjArgs(s->check, action, shape, NULL);
         Py_DECREF(shape);
         if (checked == NULL) return -1;
@@ -869,7 +868,6 @@ static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch
         Py_DECREF(checked);
         return 0;
     }
-    Py_DECREF(shape);
     return 0;
 }
 

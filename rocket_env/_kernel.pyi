@@ -32,7 +32,7 @@ class Table:
         k: int | np.ndarray,
         limit: float,
         disturbance: np.ndarray | None = None,
-    ) -> Any: ...
+    ) -> tuple[np.ndarray, np.ndarray | None]: ...
 
 class Flight:
     """One flight's state and step for the nominal single env."""

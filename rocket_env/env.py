@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, SupportsFloat
 
@@ -138,10 +138,10 @@ def observation_matrix(limit_rad: float) -> np.ndarray:
 def observe(
     x: np.ndarray, offset: np.ndarray, matrix: np.ndarray, integral: np.ndarray | None = None
 ) -> np.ndarray:
-    """The observation(s) of state(s) ``x`` (``(9,)`` or ``(n, 9)``), float32, clipped to
-    ``±OBS_BOUND``; ``offset`` is ``FlightTables.obs_offset`` at the step(s) ``k``. With
-    ``error_integral`` the errors' integrals (``(2,)`` or ``(n, 2)``, :func:`integral_increment`)
-    follow as the last two entries."""
+    """The observation of state ``x`` (``(9,)``), float32, clipped to ``±OBS_BOUND``;
+    ``offset`` is ``FlightTables.obs_offset`` at the step ``k``. With ``error_integral`` the
+    errors' integrals (``(2,)``, :func:`integral_increment`) follow as the last two entries.
+    The compiled step (``rocket_env._kernel``) does the same arithmetic."""
     values = x @ matrix + offset
     if integral is not None:
         values = np.concatenate([values, integral], axis=-1)
@@ -191,24 +191,20 @@ def integral_increment(error: np.ndarray) -> np.ndarray:
 
 
 def step_reward(
-    roll_error: Any,
-    pitch_error: Any,
-    roll_flap: Any,
-    pitch_flap: Any,
+    roll_error: float,
+    pitch_error: float,
+    roll_flap: float,
+    pitch_flap: float,
     scale: tuple[float, float],
     weights: RewardWeights,
-    minimum: Callable[[Any, Any], Any] = np.minimum,
-) -> Any:
+) -> float:
     """The reward of ``## Rewards`` from a step's end: the tracking errors (rad), the flaps
     as fractions of the limit, ``scale = (1 / S_roll, 1 / S_pitch)`` (:func:`reward_scale`).
-
-    The same arithmetic on floats (the single env, ``minimum=min``) or on arrays of a batch
-    (the vector env, ``minimum=np.minimum``).
-    """
+    The compiled step (``rocket_env._kernel``) does the same arithmetic."""
     roll_rel = abs(roll_error) * scale[0]
     pitch_rel = abs(pitch_error) * scale[1]
-    roll = minimum(roll_rel, REWARD_ERROR_CAP)
-    pitch = minimum(pitch_rel, REWARD_ERROR_CAP)
+    roll = min(roll_rel, REWARD_ERROR_CAP)
+    pitch = min(pitch_rel, REWARD_ERROR_CAP)
     effort = 0.5 * (roll_flap * roll_flap + pitch_flap * pitch_flap)
     reward = -(weights.roll * roll + weights.pitch * pitch) - weights.effort * effort
     if weights.band:  # 1 per channel inside the settling band (a bool times 1.0)
@@ -232,11 +228,11 @@ INFO_KEYS = (
 
 
 def step_info(
-    roll: Any, pitch: Any, roll_flap: Any, pitch_flap: Any, row: Sequence[Any]
+    roll: float, pitch: float, roll_flap: float, pitch_flap: float, row: Sequence[float]
 ) -> dict[str, Any]:
     """The per-step info of ``## Info`` (without ``metrics``) from the state's angles and
-    flaps (rad) and the step's ``FlightTables.info_table`` row: floats for one state, arrays
-    for a batch (``row`` then holds one array per column)."""
+    flaps (rad) and the step's ``FlightTables.info_table`` row (the compiled step does the
+    same)."""
     deg = 180.0 / math.pi
     time_s, alt, vel, qbar, roll_cmd, pitch_cmd = row
     return {
@@ -343,11 +339,14 @@ class FlightMetrics(Mapping[str, dict[str, Any]]):
         self._flight = (time_s, states.copy(), cmd, finished, flap_limit_deg)
         self._values: dict[str, dict[str, Any]] | None = None
 
+    def windows(self) -> dict[str, _metrics.WindowMetrics]:
+        """The metrics as :class:`~rocket_env.metrics.WindowMetrics`, computed now."""
+        time_s, states, cmd, finished, limit = self._flight
+        return window_metrics(trajectory_of(time_s, states, cmd), finished, limit)
+
     def _computed(self) -> dict[str, dict[str, Any]]:
         if self._values is None:
-            time_s, states, cmd, finished, limit = self._flight
-            windows = window_metrics(trajectory_of(time_s, states, cmd), finished, limit)
-            self._values = {name: m.as_dict() for name, m in windows.items()}
+            self._values = {name: m.as_dict() for name, m in self.windows().items()}
         return self._values
 
     def __getitem__(self, window: str) -> dict[str, Any]:
@@ -877,7 +876,6 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             xl[plant.FLAPS[1]] / lim,
             self._reward_scale,
             self.reward_weights,
-            min,
         )
         if self.error_integral:  # the flight computer integrates the error it measures
             self._integral += integral_increment(
@@ -1015,6 +1013,4 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         ``randomize=True``) ends that window at apogee, as long as at least its last second is
         flown: control stops there, so that is all of the maneuver there is to judge.
         """
-        return window_metrics(
-            self.trajectory(), self._k >= self.n_steps, self.params.flap_limit_deg
-        )
+        return self._metrics_info().windows()

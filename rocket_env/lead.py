@@ -54,15 +54,13 @@ class LeadFilter:
         coeffs = np.array([lead.discrete(dt) for lead in leads])  # rows (b0, b1, a1)
         self.b0, self.b1, self.a1 = coeffs[:, 0], coeffs[:, 1], coeffs[:, 2]
         self.batch = tuple(batch)
-        self.reset()
+        self.e_prev = np.zeros((*self.batch, 2))  # the memory: e_{k-1}, y_{k-1}
+        self.y_prev = np.zeros((*self.batch, 2))
 
     def reset(self, rows: np.ndarray | None = None) -> None:
         """Zero the filter's memory (the error was zero before launch); of the batch's
         ``rows`` only (an index or mask) when given. The memory arrays stay the same objects
         (the compiled env step, ``rocket_env._kernel.Flight``, runs the filter in them)."""
-        if not hasattr(self, "e_prev"):
-            self.e_prev = np.zeros((*self.batch, 2))
-            self.y_prev = np.zeros((*self.batch, 2))
         if rows is None:
             self.e_prev[...] = 0.0
             self.y_prev[...] = 0.0

@@ -707,7 +707,7 @@ def advance(
     if x.ndim == 2:
         return advance_batch(x, drive, table, k, limit_rad, disturbance)
     w = None if disturbance is None else disturbance[None]
-    out: np.ndarray = table.kernel.advance(x[None], drive[None], k, limit_rad, w)[0]
+    out: np.ndarray = table.kernel.advance(x[None], drive[None], k, limit_rad, w)[0][0]
     return out
 
 
@@ -722,7 +722,7 @@ def advance_batch(
     """:func:`advance` for a batch of states ``(n, 9)`` sharing one ``table``, all at period
     ``k`` (an int) or each at its own (``k`` of shape ``(n,)``); ``disturbance`` ``(n, 2)``.
     Each state gets exactly what :func:`advance` gives it alone (the same compiled code)."""
-    out: np.ndarray = table.kernel.advance(x, drive, k, limit_rad, disturbance)
+    out: np.ndarray = table.kernel.advance(x, drive, k, limit_rad, disturbance)[0]
     return out
 
 
@@ -752,7 +752,7 @@ def integrate_pieces(
         piece_phi,
         piece_gamma,
     )
-    out: np.ndarray = one.advance(x[None], drive[None], 0, limit_rad)[0]
+    out: np.ndarray = one.advance(x[None], drive[None], 0, limit_rad)[0][0]
     return out
 
 

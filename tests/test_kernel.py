@@ -64,6 +64,7 @@ def test_a_batch_is_each_state_alone_bit_for_bit():
     batch = plant.advance_batch(x, drive, table, k, LIM)
     alone = np.stack([plant.advance(x[i], drive[i], table, int(k[i]), LIM) for i in range(40)])
     np.testing.assert_array_equal(batch, alone)
+    assert table.kernel.advance(x, drive, k, LIM)[1] is None  # the table holds every piece
 
 
 @pytest.mark.parametrize("mode", ["flap", "gain"])
