@@ -27,6 +27,17 @@
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
 
+/* Functions compiled for the machine's vector instructions too, picked when the module loads
+ * (the same arithmetic: no contraction into fused multiply-adds, setup.py). */
+#if defined(__x86_64__) && defined(__linux__) && defined(__has_attribute)
+#if __has_attribute(target_clones)
+#define VECTOR_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#endif
+#endif
+#ifndef VECTOR_CLONES
+#define VECTOR_CLONES
+#endif
+
 #define NS 9           /* states */
 #define NN (NS * NS)   /* entries of A */
 #define MAX_SUBSTEPS 1000
@@ -368,21 +379,44 @@ static void rk4_step(const double *x, const double *drive, const double *stages,
     split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, lim, 0, w, out);
 }
 
-/* phi x + gamma e (+ gamma_w w); `blocked`: only the roll and pitch blocks' entries, the
- * others being zero (the same sums without their zero terms). */
+/* The blocked composed map of lanes 0..m-1: out = phi x + gamma e, only the roll and pitch
+ * blocks' entries, the others being zero (the same sums without their zero terms). Lane l's
+ * state s is at x[s * xs + l], its drive c at e[c * es + l], its result at out[s * os + l]. */
+static inline void map_lanes(const double *phi, const double *gamma, const double *restrict x,
+                             Py_ssize_t xs, const double *restrict e, Py_ssize_t es,
+                             double *restrict out, Py_ssize_t os, Py_ssize_t m) {
+    for (int i = 0; i < 4; i++) { /* roll: states 0..3, drive 0 */
+        const double *row = phi + i * NS;
+        double g = gamma[2 * i];
+        for (Py_ssize_t l = 0; l < m; l++) {
+            double s = 0.0;
+            for (int j = 0; j < 4; j++) s += row[j] * x[j * xs + l];
+            out[i * os + l] = s + g * e[l];
+        }
+    }
+    for (int i = 4; i < NS; i++) { /* pitch: states 4..8, drive 1 */
+        const double *row = phi + i * NS;
+        double g = gamma[2 * i + 1];
+        for (Py_ssize_t l = 0; l < m; l++) {
+            double s = 0.0;
+            for (int j = 4; j < NS; j++) s += row[j] * x[j * xs + l];
+            out[i * os + l] = s + g * e[es + l];
+        }
+    }
+}
+
+/* phi x + gamma e (+ gamma_w w) of one state; `blocked`: the maps do not couple roll and
+ * pitch (map_lanes, then the disturbance's terms, the sums' last). */
 static inline void apply_map(const double *phi, const double *gamma, const double *gw,
                              const double *x, const double *e, const double *w, double *out,
                              int blocked) {
     if (blocked) {
-        for (int i = 0; i < NS; i++) {
-            const double *row = phi + i * NS;
-            int lo = i < 4 ? 0 : 4, hi = i < 4 ? 4 : NS, c = i < 4 ? 0 : 1;
-            double s = 0.0;
-            for (int j = lo; j < hi; j++) s += row[j] * x[j];
-            s += gamma[2 * i + c] * e[c];
-            if (gw != NULL) s += gw[2 * i + 1 - c] * w[1 - c];
-            out[i] = s;
-        }
+        map_lanes(phi, gamma, x, 1, e, 1, out, 1, 1);
+        if (gw != NULL)
+            for (int i = 0; i < NS; i++) {
+                int c = i < 4 ? 0 : 1;
+                out[i] += gw[2 * i + 1 - c] * w[1 - c];
+            }
         return;
     }
     for (int i = 0; i < NS; i++) {
@@ -437,12 +471,18 @@ static void piece_step(const double *x, const double *drive, const double *stage
 /* One control period (plant.advance)                                                       */
 
 /* plant.StepTable's clearance test: flap (d, r) with drive e cannot reach its stop. */
+/* Its cheap bound (the weights hold a rounding allowance far above 1/c0's rounding): 1 when
+ * it proves the flap clear, 0 when it cannot tell. */
+static inline int flap_cheap(const TableObject *t, double d, double r, double e, double lim) {
+    return (fabs(d) < lim) &
+           (t->w_y * fabs(d - e * t->inv_c0) + t->w_r * fabs(r) + t->w_e * fabs(e) <
+            lim * (1.0 - t->mc0));
+}
+
 static int flap_clear(const TableObject *t, double d, double r, double e, double lim) {
     if (fabs(d) >= lim) return 0;
+    if (flap_cheap(t, d, r, e, lim)) return 1;
     double ae = fabs(e);
-    /* the cheap bound (its weights hold a rounding allowance far above 1/c0's rounding) */
-    if (t->w_y * fabs(d - e * t->inv_c0) + t->w_r * fabs(r) + t->w_e * ae < lim * (1.0 - t->mc0))
-        return 1;
     double peak = 0.0, rate = 0.0;
     for (Py_ssize_t j = 0; j < t->substeps; j++) {
         const double *s = t->servo + 6 * j;
@@ -741,86 +781,156 @@ static int spec_parse(Spec *s, PyObject *spec) {
     return 0;
 }
 
-/* The servo drives of one env at row `row` from the actions a in [-1, 1]: the flap commands,
- * or the gain loop, which steps the lead filter's memory (rocket_env.env.gain_drive,
- * tracking_error and rocket_env.lead.LeadFilter). */
-static void row_drive(const Spec *s, const double *x, double *e_prev, double *y_prev,
-                      Py_ssize_t row, const double *a, double *drive) {
-    if (s->gain_mode) {
-        const double *c = s->cmd + 2 * row;
-        double e[2] = {c[0] - x[2], c[1] - x[7]};
-        for (int j = 0; j < 2; j++) {
-            double y = s->b0[j] * e[j] + s->b1[j] * e_prev[j] - s->a1[j] * y_prev[j];
-            e_prev[j] = e[j];
-            y_prev[j] = y;
-            drive[j] = (s->max_gain / 2.0) * (a[j] + 1.0) * y;
-        }
-    } else {
-        drive[0] = s->flap_drive * a[0];
-        drive[1] = s->flap_drive * a[1];
-    }
-}
+/* ---------------------------------------------------------------------------------------- */
+/* The env's arithmetic, lane by lane                                                        */
 
-/* The reward at row `row` (step_reward) and the integrals' increment (integral_increment). */
-static double row_reward(const Spec *s, const double *x, double *integral, Py_ssize_t row) {
+/* Each function below runs lanes 0..m-1 (envs) at one control sample `row`, lane by lane the
+ * same arithmetic: the vector env's lanes, which the compiler steps together where it can,
+ * and the single env (one lane) agree to the bit. Lane l's state s is at x[s * xs + l] (the
+ * vector env's (9, n) buffer, xs = n; a single state, xs = 1), its actions, lead filter
+ * memory and integrals at [2l] and [2l + 1], its drive c at drive[c * ds + l]. */
+
+/* The servo drives from the actions a in [-1, 1]: the flap commands, or the gain loop, which
+ * steps the lead filters' memory (rocket_env.env.gain_drive, tracking_error and
+ * rocket_env.lead.LeadFilter). */
+static inline void drive_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
+                               Py_ssize_t m, Py_ssize_t row, const double *restrict a,
+                               double *restrict e_prev, double *restrict y_prev,
+                               double *restrict drive, Py_ssize_t ds) {
+    if (!s->gain_mode) {
+        for (Py_ssize_t l = 0; l < m; l++) {
+            drive[l] = s->flap_drive * a[2 * l];
+            drive[ds + l] = s->flap_drive * a[2 * l + 1];
+        }
+        return;
+    }
     const double *c = s->cmd + 2 * row;
-    double er = c[0] - x[2], ep = c[1] - x[7];
-    double rf = x[0] / s->lim, pf = x[4] / s->lim;
-    double roll_rel = fabs(er) * s->scale[0], pitch_rel = fabs(ep) * s->scale[1];
-    double roll = s->cap < roll_rel ? s->cap : roll_rel; /* min(rel, cap) */
-    double pitch = s->cap < pitch_rel ? s->cap : pitch_rel;
-    double effort = 0.5 * (rf * rf + pf * pf);
-    double reward = -(s->w_roll * roll + s->w_pitch * pitch) - s->w_effort * effort;
-    if (s->w_band != 0.0) {
-        double inside = (roll_rel < s->band) * 1.0 + (pitch_rel < s->band) * 1.0;
-        reward = reward + s->w_band * 0.5 * inside;
-    }
-    if (s->error_integral) {
-        integral[0] += er * s->int_scale[0];
-        integral[1] += ep * s->int_scale[1];
-    }
-    return reward;
-}
-
-/* The observation at row `row` (rocket_env.env.observe): x @ M + offset (the sums over M's
- * nonzero entries), the integrals, as float32 clipped to +-obs_bound (NaN stays NaN, as
- * np.minimum/np.maximum leave it). */
-static void row_observation(const Spec *s, const double *x, const double *integral,
-                            Py_ssize_t row, float *o) {
-    const double *off = s->obs_offset + row * s->n_obs;
-    Py_ssize_t n = s->n_obs + (s->error_integral ? 2 : 0);
-    float bound = (float)s->obs_bound;
-    for (Py_ssize_t j = 0; j < n; j++) {
-        double v;
-        if (j < s->n_obs) {
-            v = 0.0;
-            for (int n = s->obs_first[j]; n < s->obs_first[j + 1]; n++)
-                v += x[s->obs_state[n]] * s->obs_value[n];
-            v += off[j];
-        } else {
-            v = integral[j - s->n_obs];
+    for (int j = 0; j < 2; j++) {
+        const double *angle = x + (j == 0 ? 2 : 7) * xs; /* roll, pitch */
+        double b0 = s->b0[j], b1 = s->b1[j], a1 = s->a1[j], cj = c[j];
+        for (Py_ssize_t l = 0; l < m; l++) {
+            double e = cj - angle[l];
+            double y = b0 * e + b1 * e_prev[2 * l + j] - a1 * y_prev[2 * l + j];
+            e_prev[2 * l + j] = e;
+            y_prev[2 * l + j] = y;
+            drive[j * ds + l] = (s->max_gain / 2.0) * (a[2 * l + j] + 1.0) * y;
         }
-        float f = (float)v;
-        if (f > bound) f = bound;
-        if (f < -bound) f = -bound;
-        o[j] = f;
     }
 }
 
-/* The info's 10 values at row `row` (rocket_env.env.step_info, INFO_KEYS order). */
-static void row_info(const Spec *s, const double *x, Py_ssize_t row, double *v) {
+/* The rewards (step_reward) and the integrals' increments (integral_increment). */
+static inline void reward_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
+                                Py_ssize_t m, Py_ssize_t row, double *restrict integral,
+                                double *restrict reward) {
+    const double c0 = s->cmd[2 * row], c1 = s->cmd[2 * row + 1], lim = s->lim, cap = s->cap;
+    const double s0 = s->scale[0], s1 = s->scale[1], band = s->band, w_band = s->w_band;
+    const double w_roll = s->w_roll, w_pitch = s->w_pitch, w_effort = s->w_effort;
+    const int banded = w_band != 0.0;
+    for (Py_ssize_t l = 0; l < m; l++) {
+        double er = c0 - x[2 * xs + l], ep = c1 - x[7 * xs + l];
+        double rf = x[l] / lim, pf = x[4 * xs + l] / lim;
+        double roll_rel = fabs(er) * s0, pitch_rel = fabs(ep) * s1;
+        double roll = cap < roll_rel ? cap : roll_rel; /* min(rel, cap) */
+        double pitch = cap < pitch_rel ? cap : pitch_rel;
+        double effort = 0.5 * (rf * rf + pf * pf);
+        double r = -(w_roll * roll + w_pitch * pitch) - w_effort * effort;
+        double inside = (roll_rel < band) * 1.0 + (pitch_rel < band) * 1.0;
+        reward[l] = banded ? r + w_band * 0.5 * inside : r;
+    }
+    if (s->error_integral)
+        for (Py_ssize_t l = 0; l < m; l++) {
+            integral[2 * l] += (c0 - x[2 * xs + l]) * s->int_scale[0];
+            integral[2 * l + 1] += (c1 - x[7 * xs + l]) * s->int_scale[1];
+        }
+}
+
+/* float32 clipped to +-bound (NaN stays NaN, as np.minimum/np.maximum leave it). */
+static inline float clipped(double v, float bound) {
+    float f = (float)v;
+    if (f > bound) f = bound;
+    if (f < -bound) f = -bound;
+    return f;
+}
+
+/* The observations (rocket_env.env.observe), lane l's at o[l * width + j]: x @ M + offset
+ * (the sums over M's nonzero entries), the integrals, as float32 clipped to +-obs_bound.
+ * `acc`: room for m doubles. */
+static inline void observation_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
+                                     Py_ssize_t m, Py_ssize_t row, const double *integral,
+                                     float *restrict o, double *restrict acc) {
+    const double *off = s->obs_offset + row * s->n_obs;
+    Py_ssize_t width = s->n_obs + (s->error_integral ? 2 : 0);
+    float bound = (float)s->obs_bound;
+    for (Py_ssize_t j = 0; j < s->n_obs; j++) {
+        int first = s->obs_first[j], count = s->obs_first[j + 1] - first;
+        double offset = off[j];
+        if (count == 0) { /* an offset only */
+            float f = clipped(0.0 + offset, bound);
+            for (Py_ssize_t l = 0; l < m; l++) o[l * width + j] = f;
+        } else if (count == 1) { /* one state's multiple: every column of the env's matrix */
+            const double *xj = x + s->obs_state[first] * xs;
+            double value = s->obs_value[first];
+            for (Py_ssize_t l = 0; l < m; l++)
+                o[l * width + j] = clipped(0.0 + xj[l] * value + offset, bound);
+        } else {
+            for (Py_ssize_t l = 0; l < m; l++) acc[l] = 0.0;
+            for (int n = first; n < first + count; n++) {
+                const double *xj = x + s->obs_state[n] * xs;
+                double value = s->obs_value[n];
+                for (Py_ssize_t l = 0; l < m; l++) acc[l] += xj[l] * value;
+            }
+            for (Py_ssize_t l = 0; l < m; l++) o[l * width + j] = clipped(acc[l] + offset, bound);
+        }
+    }
+    if (s->error_integral)
+        for (Py_ssize_t l = 0; l < m; l++)
+            for (int c = 0; c < 2; c++)
+                o[l * width + s->n_obs + c] = clipped(integral[2 * l + c], bound);
+}
+
+/* The info's 10 values (rocket_env.env.step_info, INFO_KEYS order), lane l's value j at
+ * cols[j][l]. */
+static inline void info_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
+                              Py_ssize_t m, Py_ssize_t row, double *const *cols) {
+    static const int from_table[6] = {0, 1, 2, 3, 6, 7}; /* value j: info_table column */
+    static const int from_state[4][2] = {{4, 2}, {5, 7}, {8, 0}, {9, 4}}; /* (j, state), deg */
     const double deg = 180.0 / M_PI;
     const double *r = s->info_table + row * 6;
-    v[0] = r[0];
-    v[1] = r[1];
-    v[2] = r[2];
-    v[3] = r[3];
-    v[4] = x[2] * deg;
-    v[5] = x[7] * deg;
-    v[6] = r[4];
-    v[7] = r[5];
-    v[8] = x[0] * deg;
-    v[9] = x[4] * deg;
+    for (int c = 0; c < 6; c++) {
+        double *restrict col = cols[from_table[c]];
+        double v = r[c];
+        for (Py_ssize_t l = 0; l < m; l++) col[l] = v;
+    }
+    for (int c = 0; c < 4; c++) {
+        double *restrict col = cols[from_state[c][0]];
+        const double *xj = x + from_state[c][1] * xs;
+        for (Py_ssize_t l = 0; l < m; l++) col[l] = xj[l] * deg;
+    }
+}
+
+static inline double clip_unit(double v) { return v < -1.0 ? -1.0 : (v > 1.0 ? 1.0 : v); }
+
+/* a[r] = the count values of p (float32, float64) clipped to [-1, 1]; 1 when all are finite. */
+VECTOR_CLONES
+static int read_unit_f32(const void *p, Py_ssize_t count, double *restrict a) {
+    int finite = 1;
+    for (Py_ssize_t r = 0; r < count; r++) {
+        double v = (double)((const float *)p)[r];
+        finite &= v - v == 0.0; /* NaN and +-inf give NaN */
+        a[r] = clip_unit(v);
+    }
+    return finite;
+}
+
+VECTOR_CLONES
+static int read_unit_f64(const void *p, Py_ssize_t count, double *restrict a) {
+    int finite = 1;
+    for (Py_ssize_t r = 0; r < count; r++) {
+        double v = ((const double *)p)[r];
+        finite &= v - v == 0.0;
+        a[r] = clip_unit(v);
+    }
+    return finite;
 }
 
 /* Actions as doubles clipped to [-1, 1] (rocket_env.env.check_actions): a finite float32 or
@@ -834,6 +944,13 @@ static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch
         direct = (type == NPY_FLOAT32 || type == NPY_DOUBLE) && PyArray_ISBEHAVED_RO(arr) &&
                  PyArray_NDIM(arr) == 1 + batch &&
                  PyArray_DIM(arr, 0) == (batch ? n : 2) && (!batch || PyArray_DIM(arr, 1) == 2);
+        if (direct && PyArray_IS_C_CONTIGUOUS(arr)) { /* all 2n values in a row */
+            Py_ssize_t count = 2 * (batch ? n : 1);
+            const void *p = PyArray_DATA(arr);
+            if (type == NPY_FLOAT32 ? read_unit_f32(p, count, a) : read_unit_f64(p, count, a))
+                return 0;
+            direct = 0;
+        }
         if (direct) {
             const char *p = PyArray_BYTES(arr);
             npy_intp s0 = PyArray_STRIDE(arr, 0), s1 = batch ? PyArray_STRIDE(arr, 1) : 0;
@@ -845,7 +962,7 @@ static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch
                         direct = 0;
                         break;
                     }
-                    a[2 * r + j] = v < -1.0 ? -1.0 : (v > 1.0 ? 1.0 : v);
+                    a[2 * r + j] = clip_unit(v);
                 }
         }
     }
@@ -935,12 +1052,13 @@ static PyObject *Flight_step(FlightObject *self, PyObject *action) {
     if (read_actions(s, action, 1, 0, a) < 0) return NULL;
     Py_ssize_t k = self->k;
     double *x = self->x;
-    row_drive(s, x, self->e_prev, self->y_prev, k, a, drive);
+    drive_lanes(s, x, 1, 1, k, a, self->e_prev, self->y_prev, drive, 1);
     advance_one(s->table, x, drive, k, s->lim, NULL, out); /* the table holds the pieces */
     memcpy(x, out, sizeof out);
     self->k = k = k + 1;
     memcpy(self->states + k * NS, x, sizeof out);
-    double reward = row_reward(s, x, self->integral, k);
+    double reward, acc[1];
+    reward_lanes(s, x, 1, 1, k, self->integral, &reward);
     npy_intp n = s->n_obs + (s->error_integral ? 2 : 0);
     PyArrayObject *obs = (PyArrayObject *)PyArray_SimpleNew(1, &n, NPY_FLOAT32);
     PyObject *info = obs ? PyDict_New() : NULL;
@@ -948,9 +1066,10 @@ static PyObject *Flight_step(FlightObject *self, PyObject *action) {
         Py_XDECREF(obs);
         return NULL;
     }
-    row_observation(s, x, self->integral, k, (float *)PyArray_DATA(obs));
-    double v[10];
-    row_info(s, x, k, v);
+    observation_lanes(s, x, 1, 1, k, self->integral, (float *)PyArray_DATA(obs), acc);
+    double v[10], *cols[10];
+    for (int i = 0; i < 10; i++) cols[i] = v + i;
+    info_lanes(s, x, 1, 1, k, cols);
     for (int i = 0; i < 10; i++) {
         PyObject *f = PyFloat_FromDouble(v[i]);
         if (f == NULL || PyDict_SetItem(info, PyTuple_GET_ITEM(s->keys, i), f) < 0) {
@@ -1045,10 +1164,10 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
         return -1;
     spec_clear(&self->spec);
     if (spec_parse(&self->spec, spec) < 0) return -1;
-    npy_intp d9[2] = {-1, NS};
+    npy_intp d9[2] = {NS, -1}; /* state-major: state s of env i at x[s, i] */
     self->x = own_data(x, 2, d9, 1, "x");
     if (self->x == NULL) return -1;
-    Py_ssize_t n = PyArray_DIM((PyArrayObject *)x, 0);
+    Py_ssize_t n = PyArray_DIM((PyArrayObject *)x, 1);
     npy_intp d2[2] = {n, 2};
     self->e_prev = own_data(ep, 2, d2, 1, "e_prev");
     self->y_prev = self->e_prev ? own_data(yp, 2, d2, 1, "y_prev") : NULL;
@@ -1088,12 +1207,42 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
     return 0;
 }
 
-/* Row and plant period of env i at its step. */
+/* Row of env i at its step (its control sample in the spec's tables), and plant period. */
 static inline Py_ssize_t batch_row(const BatchObject *b, Py_ssize_t i) {
     return (b->rows ? b->rows[i] : 0) + b->k[i];
 }
 
+static inline Py_ssize_t batch_period(const BatchObject *b, Py_ssize_t i) {
+    return (b->periods ? b->periods[i] : 0) + b->k[i];
+}
+
+/* The envs are stepped in runs: up to RUN consecutive envs at one row and plant period (all
+ * of them, when the flights are nominal and started together), lane by lane (above). */
+#define RUN 128
+
+/* The length of the run from env i: the envs after it at its row (and, with `period`, its
+ * plant period, all live). */
+static Py_ssize_t run_length(const BatchObject *b, Py_ssize_t i, const npy_bool *live,
+                             int period) {
+    Py_ssize_t end = b->n - i < RUN ? b->n : i + RUN, j = i + 1;
+    const npy_int64 *k = b->k;
+    if (b->rows == NULL && (b->periods == NULL || !period)) { /* the row (and period): k */
+        if (period && live != NULL)
+            while (j < end && k[j] == k[i] && live[j]) j++;
+        else
+            while (j < end && k[j] == k[i]) j++;
+        return j - i;
+    }
+    Py_ssize_t row = batch_row(b, i), p = batch_period(b, i);
+    while (j < end && batch_row(b, j) == row &&
+           (!period || ((live == NULL || live[j]) && batch_period(b, j) == p)))
+        j++;
+    return j - i;
+}
+
+
 /* The observations (n, obs) and the info's 10 columns at every env's step; NULL on error. */
+VECTOR_CLONES
 static PyObject *batch_observe(BatchObject *self, PyArrayObject **obs_out) {
     const Spec *s = &self->spec;
     Py_ssize_t n = self->n;
@@ -1101,7 +1250,7 @@ static PyObject *batch_observe(BatchObject *self, PyArrayObject **obs_out) {
     PyArrayObject *obs = (PyArrayObject *)PyArray_SimpleNew(2, od, NPY_FLOAT32);
     PyObject *values = obs ? PyTuple_New(10) : NULL;
     if (values == NULL) goto fail;
-    double *cols[10];
+    double *cols[10], acc[RUN];
     for (int j = 0; j < 10; j++) {
         PyObject *col = PyArray_SimpleNew(1, vd, NPY_DOUBLE);
         if (col == NULL) goto fail;
@@ -1109,17 +1258,18 @@ static PyObject *batch_observe(BatchObject *self, PyArrayObject **obs_out) {
         cols[j] = (double *)PyArray_DATA((PyArrayObject *)col);
     }
     float *o = (float *)PyArray_DATA(obs);
-    for (Py_ssize_t i = 0; i < n; i++) {
-        Py_ssize_t row = batch_row(self, i);
+    for (Py_ssize_t i = 0; i < n;) {
+        Py_ssize_t row = batch_row(self, i), m = run_length(self, i, NULL, 0);
         if (row < 0 || row >= s->rows) {
             PyErr_Format(PyExc_IndexError, "env %zd is past its flight's tables", i);
             goto fail;
         }
-        const double *x = self->x + NS * i;
-        row_observation(s, x, self->integral + 2 * i, row, o + i * od[1]);
-        double v[10];
-        row_info(s, x, row, v);
-        for (int j = 0; j < 10; j++) cols[j][i] = v[j];
+        const double *x = self->x + i;
+        double *at[10];
+        for (int j = 0; j < 10; j++) at[j] = cols[j] + i;
+        observation_lanes(s, x, n, m, row, self->integral + 2 * i, o + i * od[1], acc);
+        info_lanes(s, x, n, m, row, at);
+        i += m;
     }
     *obs_out = obs;
     return values;
@@ -1127,6 +1277,86 @@ fail:
     Py_XDECREF(obs);
     Py_XDECREF(values);
     return NULL;
+}
+
+/* One control period of the run of m envs from env i (at one row and plant period, all
+ * live): their drives, then, where the table's period is one map, that map in every lane and
+ * the cheap clearance bound; an env the bound does not clear is integrated on its own
+ * (advance_one), or by the pieces callback. Then the rewards and the ends. 0, or -1 with an
+ * exception set (by the callback). */
+VECTOR_CLONES
+static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double *a,
+                     double *rw, npy_bool *te, npy_bool *tr) {
+    const Spec *s = &self->spec;
+    const TableObject *t = s->table;
+    Py_ssize_t n = self->n, row = batch_row(self, i), period = batch_period(self, i);
+    double *x = self->x + i, lim = s->lim;
+    double drive[2 * RUN], out[NS * RUN], other[NS * RUN];
+    unsigned char clear[RUN];
+    drive_lanes(s, x, n, m, row, a, self->e_prev + 2 * i, self->y_prev + 2 * i, drive, RUN);
+    if (t->uniform[period] && t->blocked) {
+        for (Py_ssize_t l = 0; l < m; l++)
+            clear[l] = flap_cheap(t, x[l], x[n + l], drive[l], lim) &
+                       flap_cheap(t, x[4 * n + l], x[5 * n + l], drive[RUN + l], lim);
+        map_lanes(t->phi + period * NN, t->gamma + period * 2 * NS, x, n, drive, RUN, out, RUN,
+                  m);
+    } else if (!t->uniform[period] && t->first != NULL && t->pieces_blocked &&
+               t->first[period + 1] > t->first[period]) {
+        /* piece by piece, each by its map while both flaps stay inside their stops
+         * (piece_step's first path), in every lane; the others on their own below */
+        memset(clear, 1, m);
+        const double *cur = x;
+        Py_ssize_t cs = n;
+        double *nxt = out, *spare = other;
+        for (npy_int64 j = t->first[period]; j < t->first[period + 1]; j++) {
+            for (Py_ssize_t l = 0; l < m; l++)
+                clear[l] &= (fabs(cur[l]) < lim) & (fabs(cur[4 * cs + l]) < lim);
+            map_lanes(t->piece_phi + j * NN, t->piece_gamma + j * 2 * NS, cur, cs, drive, RUN,
+                      nxt, RUN, m);
+            for (Py_ssize_t l = 0; l < m; l++)
+                clear[l] &= (fabs(nxt[l]) <= lim) & (fabs(nxt[4 * RUN + l]) <= lim);
+            cur = nxt, cs = RUN;
+            nxt = spare, spare = (double *)cur;
+        }
+        if (cur != out) memcpy(out, cur, sizeof out);
+    } else {
+        memset(clear, 0, m);
+    }
+    for (Py_ssize_t l = 0; l < m; l++) {
+        if (clear[l]) continue;
+        double xl[NS], dl[2] = {drive[l], drive[RUN + l]}, ol[NS];
+        for (int j = 0; j < NS; j++) xl[j] = x[j * n + l];
+        if (advance_one(t, xl, dl, period, lim, NULL, ol)) {
+            if (self->pieces == NULL) {
+                PyErr_SetString(PyExc_RuntimeError, "Batch: a period needs pieces; no callback");
+                return -1;
+            }
+            PyObject *res = PyObject_CallFunction(self->pieces, "nn(dd)", i + l, self->k[i + l],
+                                                  dl[0], dl[1]);
+            if (res == NULL) return -1;
+            npy_intp d9[1] = {NS};
+            double *xr = own_data(res, 1, d9, 0, "pieces' result");
+            if (xr == NULL) {
+                Py_DECREF(res);
+                return -1;
+            }
+            memcpy(ol, xr, sizeof ol);
+            Py_DECREF(res);
+        }
+        for (int j = 0; j < NS; j++) out[j * RUN + l] = ol[j];
+    }
+    for (int j = 0; j < NS; j++) memcpy(x + j * n, out + j * RUN, m * sizeof(double));
+    reward_lanes(s, x, n, m, row + 1, self->integral + 2 * i, rw);
+    npy_int64 *restrict k = self->k + i, *restrict steps = self->steps + i;
+    const npy_int64 *last = self->n_steps ? self->n_steps + i : NULL, end = s->rows - 1;
+    const npy_int64 max_steps = self->max_steps;
+    for (Py_ssize_t l = 0; l < m; l++) {
+        k[l] += 1;
+        steps[l] += 1;
+        te[l] = k[l] >= (last ? last[l] : end);
+        tr[l] = max_steps >= 0 && steps[l] >= max_steps;
+    }
+    return 0;
 }
 
 static PyObject *Batch_step(BatchObject *self, PyObject *args) {
@@ -1148,10 +1378,18 @@ static PyObject *Batch_step(BatchObject *self, PyObject *args) {
         }
         live = (const npy_bool *)PyArray_DATA(l);
     }
-    for (Py_ssize_t i = 0; i < n; i++) { /* every index checked before anything moves */
+    /* every index checked before anything moves (first the nominal flights' in one sweep) */
+    int checked = 0;
+    if (self->rows == NULL && self->periods == NULL && self->n_steps == NULL) {
+        npy_int64 bad = 0, end = s->rows - 2, top = s->table->n_periods - 1;
+        if (top < end) end = top;
+        for (Py_ssize_t i = 0; i < n; i++)
+            bad |= (live == NULL || live[i]) & ((self->k[i] < 0) | (self->k[i] > end));
+        checked = !bad;
+    }
+    for (Py_ssize_t i = 0; i < n && !checked; i++) {
         if (live != NULL && !live[i]) continue;
-        Py_ssize_t row = batch_row(self, i), k = self->k[i];
-        Py_ssize_t period = (self->periods ? self->periods[i] : 0) + k;
+        Py_ssize_t row = batch_row(self, i), k = self->k[i], period = batch_period(self, i);
         Py_ssize_t last = self->n_steps ? self->n_steps[i] : s->rows - 1;
         if (k < 0 || row < 0 || row + 1 >= s->rows || k >= last || period < 0 ||
             period >= s->table->n_periods) {
@@ -1189,41 +1427,22 @@ static PyObject *Batch_step(BatchObject *self, PyObject *args) {
     if (trunc == NULL) goto fail;
     double *rw = (double *)PyArray_DATA(reward);
     npy_bool *te = (npy_bool *)PyArray_DATA(term), *tr = (npy_bool *)PyArray_DATA(trunc);
-    for (Py_ssize_t i = 0; i < n; i++) {
-        if (live != NULL && !live[i]) continue;
-        Py_ssize_t row = batch_row(self, i), k = self->k[i];
-        Py_ssize_t period = (self->periods ? self->periods[i] : 0) + k;
-        Py_ssize_t last = self->n_steps ? self->n_steps[i] : s->rows - 1;
-        double *x = self->x + NS * i, drive[2], out[NS];
-        row_drive(s, x, self->e_prev + 2 * i, self->y_prev + 2 * i, row, a + 2 * i, drive);
-        if (advance_one(s->table, x, drive, period, s->lim, NULL, out)) {
-            if (self->pieces == NULL) {
-                PyErr_SetString(PyExc_RuntimeError, "Batch: a period needs pieces; no callback");
-                goto fail;
-            }
-            PyObject *res = PyObject_CallFunction(self->pieces, "nn(dd)", i, k, drive[0], drive[1]);
-            if (res == NULL) goto fail;
-            npy_intp d9[1] = {NS};
-            double *xr = own_data(res, 1, d9, 0, "pieces' result");
-            if (xr == NULL) {
-                Py_DECREF(res);
-                goto fail;
-            }
-            memcpy(out, xr, sizeof out);
-            Py_DECREF(res);
+    Py_ssize_t ended = 0;
+    for (Py_ssize_t i = 0; i < n;) {
+        if (live != NULL && !live[i]) {
+            i++;
+            continue;
         }
-        memcpy(x, out, sizeof out);
-        self->k[i] = k + 1;
-        self->steps[i] += 1;
-        rw[i] = row_reward(s, x, self->integral + 2 * i, row + 1);
-        te[i] = k + 1 >= last;
-        tr[i] = self->max_steps >= 0 && self->steps[i] >= self->max_steps;
+        Py_ssize_t m = run_length(self, i, live, 1);
+        if (batch_run(self, i, m, a + 2 * i, rw + i, te + i, tr + i) < 0) goto fail;
+        for (Py_ssize_t l = i; l < i + m; l++) ended += te[l] | tr[l];
+        i += m;
     }
     values = batch_observe(self, &obs);
     if (values == NULL) goto fail;
     PyMem_Free(a);
     PyMem_Free(backup);
-    return Py_BuildValue("(NNNNN)", obs, reward, term, trunc, values);
+    return Py_BuildValue("(NNNNNn)", obs, reward, term, trunc, values, ended);
 fail:
     if (backup != NULL) {
         char *b = backup;
@@ -1257,7 +1476,8 @@ static PyMethodDef Batch_methods[] = {
     {"step", (PyCFunction)Batch_step, METH_VARARGS,
      "step(actions, live=None)\n--\n\nOne control period of every env (of the ``live`` ones "
      "only, a bool mask), then every env's observation and info: ``(obs, reward, terminated, "
-     "truncated, values)``; reward and ends are zero and False for the others."},
+     "truncated, values, ended)``, ``ended`` the number of envs terminated or truncated; "
+     "reward and ends are zero and False for the others."},
     {"observe", (PyCFunction)Batch_observe, METH_NOARGS,
      "observe()\n--\n\nThe observations ``(n, obs)`` float32 and the info's 10 values, one "
      "``(n,)`` array each, at every env's step."},

@@ -312,12 +312,13 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         )
         self._rngs: list[np.random.Generator] = []
         self._lead = LeadFilter(CONTROL_PERIOD_S, batch=(num_envs,))
-        self._x = np.zeros((num_envs, plant.N_STATES))
+        self._x = np.zeros((plant.N_STATES, num_envs))  # state-major: env i's state is [:, i]
         self._integral = np.zeros((num_envs, 2))  # the error integrals (error_integral)
         self._k = np.zeros(num_envs, dtype=np.int64)
         self._steps = np.zeros(num_envs, dtype=np.int64)
-        self._pending = np.zeros(num_envs, dtype=bool)  # NEXT_STEP: reset at the next step
-        self._mask = np.ones(num_envs, dtype=bool)
+        self._pending: np.ndarray | None = None  # NEXT_STEP: the envs to reset at the next step
+        every = np.ones(num_envs, dtype=bool)
+        self._info_masks = {"_" + key: every for key in INFO_KEYS}  # every env has each value
         self._rows = np.arange(num_envs)
         self._ready = False
         self._batch: _kernel.Batch | None = None  # the compiled step, made at first use
@@ -328,7 +329,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     @property
     def states(self) -> np.ndarray:
         """The plant states of every env now, shape ``(num_envs, 9)`` (a copy)."""
-        return self._x.copy()
+        return self._x.T.copy()
 
     @property
     def step_index(self) -> np.ndarray:
@@ -389,7 +390,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                     rng if s is None else seeding.np_random(s)[0]
                     for rng, s in zip(self._rngs, seeds, strict=True)
                 ]
-        self._pending[:] = False
+        self._pending = None
         drawn = self._reset_rows(self._rows)
         self._ready = True
         return self._observe(drawn)
@@ -408,16 +409,16 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             raise RuntimeError("reset() the vector env first")
         pending = self._pending
         live, drawn = None, {}
-        if pending.any():  # NEXT_STEP: the envs that ended last step reset now, the rest step
+        if pending is not None:  # NEXT_STEP: the envs that ended last step reset now, the rest step
             check_actions(actions, (self.num_envs, 2))  # bad actions raise before any reset
             drawn = self._reset_rows(np.flatnonzero(pending))
             live = ~pending
-        obs, reward, terminated, truncated, values = self._kernel_batch().step(actions, live)
+        obs, reward, terminated, truncated, values, ended = self._kernel_batch().step(actions, live)
         info = self._info(values, drawn)
-        done = terminated | truncated
+        done = terminated | truncated if ended else None
         if self.autoreset_mode is AutoresetMode.NEXT_STEP:
             self._pending = done
-        elif done.any():
+        elif done is not None:
             final_obs, final_info = obs, info
             obs, info = self._observe(self._reset_rows(np.flatnonzero(done)))
             info["final_obs"], info["_final_obs"] = final_obs, done
@@ -477,7 +478,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         assert p is not None and profile is not None
         pieces = plant.period_pieces(p, profile, CONTROL_PERIOD_S, self.single_env.substeps, k)
         return plant.integrate_pieces(
-            self._x[i], np.array(drive), pieces, self._nominal.table, self._limit
+            self._x[:, i].copy(), np.array(drive), pieces, self._nominal.table, self._limit
         )
 
     def _observe(self, drawn: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
@@ -487,17 +488,15 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def _info(self, values: tuple[np.ndarray, ...], drawn: dict[str, Any]) -> dict[str, Any]:
         """The info's keys with their values (one array each) and masks, and ``drawn``."""
-        info: dict[str, Any] = {}
-        for key, value in zip(INFO_KEYS, values, strict=True):
-            info[key] = value
-            info["_" + key] = self._mask
+        info: dict[str, Any] = dict(zip(INFO_KEYS, values, strict=True))
+        info.update(self._info_masks)
         info.update(drawn)
         return info
 
     def _reset_rows(self, rows: np.ndarray) -> dict[str, Any]:
         """Put the envs ``rows`` on the pad, drawing their rockets if ``randomize`` is on;
         returns the draw's info entries (``velocity_scale``, ``params``), empty without."""
-        self._x[rows] = 0.0
+        self._x[:, rows] = 0.0
         self._integral[rows] = 0.0
         self._k[rows] = 0
         self._steps[rows] = 0
