@@ -38,6 +38,9 @@
 #define VECTOR_CLONES
 #endif
 
+/* The vector env steps its envs in runs: up to RUN consecutive envs at one row and plant
+ * period (all of them, when the flights are nominal and started together), lane by lane. */
+#define RUN 128
 #define NS 9           /* states */
 #define NN (NS * NS)   /* entries of A */
 #define MAX_SUBSTEPS 1000
@@ -470,35 +473,97 @@ static void piece_step(const double *x, const double *drive, const double *stage
 /* ---------------------------------------------------------------------------------------- */
 /* One control period (plant.advance)                                                       */
 
-/* plant.StepTable's clearance test: flap (d, r) with drive e cannot reach its stop. */
-/* Its cheap bound (the weights hold a rounding allowance far above 1/c0's rounding): 1 when
- * it proves the flap clear, 0 when it cannot tell. */
-static inline int flap_cheap(const TableObject *t, double d, double r, double e, double lim) {
-    return (fabs(d) < lim) &
-           (t->w_y * fabs(d - e * t->inv_c0) + t->w_r * fabs(r) + t->w_e * fabs(e) <
-            lim * (1.0 - t->mc0));
-}
-
-static int flap_clear(const TableObject *t, double d, double r, double e, double lim) {
-    if (fabs(d) >= lim) return 0;
-    if (flap_cheap(t, d, r, e, lim)) return 1;
-    double ae = fabs(e);
-    double peak = 0.0, rate = 0.0;
+/* plant.StepTable's clearance test, lane by lane: clear[l] = 1 when flap (d[l], r[l]) with
+ * drive e[l] cannot reach its stop in the period: its cheap bound (the weights hold a rounding
+ * allowance far above 1/c0's rounding), else the servo's substep ends. 1 when the bound
+ * clears every lane. */
+static inline int flap_clear_lanes(const TableObject *t, const double *restrict d,
+                                    const double *restrict r, const double *restrict e,
+                                    Py_ssize_t m, double lim, unsigned char *restrict clear) {
+    const double w_y = t->w_y, w_r = t->w_r, w_e = t->w_e, inv_c0 = t->inv_c0;
+    const double bound = lim * (1.0 - t->mc0);
+    unsigned char all = 1;
+    for (Py_ssize_t l = 0; l < m; l++) {
+        clear[l] = (fabs(d[l]) < lim) &
+                   (w_y * fabs(d[l] - e[l] * inv_c0) + w_r * fabs(r[l]) + w_e * fabs(e[l]) < bound);
+        all &= clear[l];
+    }
+    if (all) return 1;
+    double peak[RUN], rate[RUN];
+    for (Py_ssize_t l = 0; l < m; l++) peak[l] = rate[l] = 0.0;
     for (Py_ssize_t j = 0; j < t->substeps; j++) {
         const double *s = t->servo + 6 * j;
-        double dd = fabs(s[0] * d + s[1] * r + s[2] * e);
-        double rr = fabs(s[3] * d + s[4] * r + s[5] * e);
-        if (dd > peak) peak = dd;
-        if (rr > rate) rate = rr;
+        for (Py_ssize_t l = 0; l < m; l++) {
+            double dd = fabs(s[0] * d[l] + s[1] * r[l] + s[2] * e[l]);
+            double rr = fabs(s[3] * d[l] + s[4] * r[l] + s[5] * e[l]);
+            peak[l] = dd > peak[l] ? dd : peak[l];
+            rate[l] = rr > rate[l] ? rr : rate[l];
+        }
     }
-    return peak + t->margin * (ae + t->c1 * rate + t->c0 * lim) < lim;
+    const double margin = t->margin, c0 = t->c0, c1 = t->c1;
+    for (Py_ssize_t l = 0; l < m; l++)
+        clear[l] |= (fabs(d[l]) < lim) &
+                    (peak[l] + margin * (fabs(e[l]) + c1 * rate[l] + c0 * lim) < lim);
+    return 0;
 }
 
-/* 1 when flap j sits exactly on its stop at rest, pushed outward (plant's held-still test). */
+/* 1 when flap (d, r) sits exactly on its stop at rest, pushed outward by drive e (plant's
+ * held-still test). */
 static inline int held_still(const TableObject *t, double d, double r, double e, double lim) {
     double accel = -t->c0 * d + e;
     double sign = d > 0.0 ? 1.0 : (d < 0.0 ? -1.0 : 0.0);
-    return fabs(d) == lim && r == 0.0 && sign * accel >= 0.0;
+    return (fabs(d) == lim) & (r == 0.0) & (sign * accel >= 0.0);
+}
+
+/* Period k of a uniform table by its composed map, in lanes 0..m-1 (the layout of map_lanes)
+ * whose flaps are each clear of their stops or held still on one (ok[l] = 1; the others'
+ * `out` is left undefined): a held flap's drive is replaced by c0 delta and the flap put back
+ * on its stop. Unless the table's maps are blocked, and with a disturbance (gw, w), one lane
+ * only: m = xs = os = 1. */
+static inline void period_map_lanes(const TableObject *t, Py_ssize_t k, const double *restrict x,
+                                    Py_ssize_t xs, const double *restrict drive, Py_ssize_t ds,
+                                    Py_ssize_t m, double lim, const double *gw, const double *w,
+                                    double *restrict out, Py_ssize_t os,
+                                    unsigned char *restrict ok) {
+    unsigned char clear[2][RUN], held[2][RUN], any_held = 0;
+    double eff[2 * RUN];
+    int all_clear = 1;
+    for (int c = 0; c < 2; c++) {
+        const double *d = x + FLAPS[c] * xs, *r = d + xs, *e = drive + c * ds;
+        all_clear &= flap_clear_lanes(t, d, r, e, m, lim, clear[c]);
+    }
+    if (!all_clear) /* a flap clear of its stops is not on one */
+        for (int c = 0; c < 2; c++) {
+            const double *d = x + FLAPS[c] * xs, *r = d + xs, *e = drive + c * ds;
+            for (Py_ssize_t l = 0; l < m; l++) {
+                held[c][l] = held_still(t, d[l], r[l], e[l], lim);
+                any_held |= held[c][l];
+                eff[c * RUN + l] = held[c][l] ? t->c0 * d[l] : e[l];
+            }
+        }
+    if (any_held)
+        for (Py_ssize_t l = 0; l < m; l++)
+            ok[l] = (held[0][l] | clear[0][l]) & (held[1][l] | clear[1][l]);
+    else
+        for (Py_ssize_t l = 0; l < m; l++) ok[l] = clear[0][l] & clear[1][l];
+    const double *phi = t->phi + k * NN, *gamma = t->gamma + k * 2 * NS;
+    const double *e = any_held ? eff : drive;
+    Py_ssize_t es = any_held ? RUN : ds;
+    if (!t->blocked || gw != NULL) { /* m = xs = os = 1 */
+        double e1[2] = {e[0], e[es]};
+        apply_map(phi, gamma, gw, x, e1, w, out, t->blocked);
+    } else {
+        map_lanes(phi, gamma, x, xs, e, es, out, os, m);
+    }
+    if (!any_held) return;
+    for (int c = 0; c < 2; c++) {
+        const double *d = x + FLAPS[c] * xs;
+        double *od = out + FLAPS[c] * os, *orate = od + os;
+        for (Py_ssize_t l = 0; l < m; l++) {
+            od[l] = held[c][l] ? d[l] : od[l];
+            orate[l] = held[c][l] ? 0.0 : orate[l];
+        }
+    }
 }
 
 /* Period k from x; 0 when done, 1 when the period needs pieces the table does not hold. */
@@ -506,28 +571,9 @@ static int advance_one(const TableObject *t, const double *x, const double *driv
                        double lim, const double *w, double *out) {
     const double *gw = (w != NULL && t->gamma_w != NULL) ? t->gamma_w + k * 2 * NS : NULL;
     if (t->uniform[k]) {
-        double d0 = x[0], r0 = x[1], d1 = x[4], r1 = x[5];
-        int c0 = flap_clear(t, d0, r0, drive[0], lim), c1 = flap_clear(t, d1, r1, drive[1], lim);
-        if (c0 && c1) {
-            apply_map(t->phi + k * NN, t->gamma + k * 2 * NS, gw, x, drive, w, out, t->blocked);
-            return 0;
-        }
-        if (fabs(d0) == lim || fabs(d1) == lim) {
-            int h0 = held_still(t, d0, r0, drive[0], lim), h1 = held_still(t, d1, r1, drive[1], lim);
-            if ((h0 || c0) && (h1 || c1)) {
-                double eff[2] = {h0 ? t->c0 * d0 : drive[0], h1 ? t->c0 * d1 : drive[1]};
-                apply_map(t->phi + k * NN, t->gamma + k * 2 * NS, gw, x, eff, w, out, t->blocked);
-                if (h0) {
-                    out[0] = x[0];
-                    out[1] = 0.0;
-                }
-                if (h1) {
-                    out[4] = x[4];
-                    out[5] = 0.0;
-                }
-                return 0;
-            }
-        }
+        unsigned char ok;
+        period_map_lanes(t, k, x, 1, drive, 1, 1, lim, gw, w, out, 1, &ok);
+        if (ok) return 0;
     }
     if (t->first == NULL) return 1;
     double cur[NS], nxt[NS];
@@ -1216,10 +1262,6 @@ static inline Py_ssize_t batch_period(const BatchObject *b, Py_ssize_t i) {
     return (b->periods ? b->periods[i] : 0) + b->k[i];
 }
 
-/* The envs are stepped in runs: up to RUN consecutive envs at one row and plant period (all
- * of them, when the flights are nominal and started together), lane by lane (above). */
-#define RUN 128
-
 /* The length of the run from env i: the envs after it at its row (and, with `period`, its
  * plant period, all live). */
 static Py_ssize_t run_length(const BatchObject *b, Py_ssize_t i, const npy_bool *live,
@@ -1295,11 +1337,7 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
     unsigned char clear[RUN];
     drive_lanes(s, x, n, m, row, a, self->e_prev + 2 * i, self->y_prev + 2 * i, drive, RUN);
     if (t->uniform[period] && t->blocked) {
-        for (Py_ssize_t l = 0; l < m; l++)
-            clear[l] = flap_cheap(t, x[l], x[n + l], drive[l], lim) &
-                       flap_cheap(t, x[4 * n + l], x[5 * n + l], drive[RUN + l], lim);
-        map_lanes(t->phi + period * NN, t->gamma + period * 2 * NS, x, n, drive, RUN, out, RUN,
-                  m);
+        period_map_lanes(t, period, x, n, drive, RUN, m, lim, NULL, NULL, out, RUN, clear);
     } else if (!t->uniform[period] && t->first != NULL && t->pieces_blocked &&
                t->first[period + 1] > t->first[period]) {
         /* piece by piece, each by its map while both flaps stay inside their stops

@@ -264,3 +264,63 @@ def test_a_vector_step_that_fails_part_way_changes_nothing(monkeypatch):
     after = (venv.states, venv.step_index, venv._lead.e_prev, venv._integral)
     for b, a in zip(before, after, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"action_mode": "flap"},
+        {"action_mode": "gain"},
+        {"action_mode": "flap", "error_integral": True, "reward_weights": {"band": 0.5}},
+    ],
+    ids=["flap", "gain", "flap-integral-band"],
+)
+def test_a_batch_steps_each_env_as_its_own_flight_bit_for_bit(kwargs):
+    """The vector env's step runs its envs in runs of one row, lane by lane (``Batch``): out
+    of step envs (runs of every length, more envs than a run holds), states on, near and far
+    from the stops, the rail period that goes piece by piece, some envs not live; each env
+    against its own ``Flight`` (the single env's compiled step), to the bit."""
+    from rocket_env.env import INFO_KEYS, step_spec
+
+    env = RocketAttitudeEnv(**kwargs)
+    t = env._tables
+    spec = step_spec(t.table.kernel, t.cmd, t.obs_offset, t.info_table, env)
+    n, rng = 300, np.random.default_rng(11)
+    k = np.repeat(rng.integers(0, 6, 40), rng.integers(1, 16, 40))[:n].astype(np.int64)
+    k = np.concatenate([k, np.full(n - len(k), 2, dtype=np.int64)])
+    x = rng.normal(0.0, 0.02, (plant.N_STATES, n))
+    for i in plant.FLAPS:
+        x[i] = rng.choice([LIM, -LIM, 0.97 * LIM, 0.0], n) * rng.choice([1.0, 0.3], n)
+        x[i + 1] = np.where(np.abs(x[i]) == LIM, 0.0, x[i + 1])
+    memory = [rng.normal(0.0, 0.01, (n, 2)) for _ in range(3)]  # e_prev, y_prev, integral
+    steps = np.zeros(n, dtype=np.int64)
+    batch = _kernel.Batch(spec, x, k, steps, *memory, -1)
+    flights = []
+    for i in range(n):
+        one = [x[:, i].copy(), *(m[i].copy() for m in memory)]
+        flight = _kernel.Flight(spec, *one, np.zeros((t.cmd.shape[0], plant.N_STATES)))
+        flight.k = int(k[i])
+        flights.append((flight, one))
+    live = rng.random(n) < 0.9
+    hit = 0
+    for step in range(6):
+        actions = rng.choice([0.3, 3.0], (n, 2)) * rng.uniform(-1.0, 1.0, (n, 2))  # clipped
+        mask = live if step % 2 else None
+        obs, reward, terminated, truncated, values, ended = batch.step(actions, mask)
+        assert ended == int(np.sum(terminated | truncated))
+        for i, (flight, one) in enumerate(flights):
+            if mask is not None and not mask[i]:
+                assert reward[i] == 0.0 and not terminated[i]
+            else:
+                o, r, te, _, info = flight.step(actions[i])
+                assert reward[i] == r and terminated[i] == te
+                np.testing.assert_array_equal(obs[i], o)
+                for j, key in enumerate(INFO_KEYS):
+                    assert values[j][i] == info[key], key
+            np.testing.assert_array_equal(x[:, i], one[0])
+            for m, mine in zip(memory, one[1:], strict=True):
+                np.testing.assert_array_equal(m[i], mine)
+            assert k[i] == flight.k
+        np.testing.assert_array_equal(obs, batch.observe()[0])
+        hit += int(np.sum(np.abs(x[list(plant.FLAPS)]) == LIM))
+    assert hit > 10  # flaps held on their stops and run onto them
