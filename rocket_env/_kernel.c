@@ -326,13 +326,28 @@ static void split_at_stop(const double *x0, const double *x1, const double *driv
             double d0 = side * xs0[i] - lim, d1 = side * xs1[i] - lim;
             double m0 = side * xs0[i + 1] * span, m1 = side * xs1[i + 1] * span;
             if (d0 < 0.0) {
+                /* bisection, 40 steps (1e-12 of the interval), two at a time: the second
+                 * step's two candidate midpoints evaluated beside the first's */
                 double lo = 0.0, hi = 1.0;
-                for (int it = 0; it < 40; it++) { /* bisection: 1e-12 of the interval */
+                for (int it = 0; it < 20; it++) {
                     double mid = 0.5 * (lo + hi);
-                    if (hermite(mid, d0, m0, d1, m1) < 0.0)
+                    double below = 0.5 * (lo + mid), above = 0.5 * (mid + hi);
+                    double h_mid = hermite(mid, d0, m0, d1, m1);
+                    double h_below = hermite(below, d0, m0, d1, m1);
+                    double h_above = hermite(above, d0, m0, d1, m1);
+                    if (h_mid < 0.0) {
                         lo = mid;
-                    else
+                        if (h_above < 0.0)
+                            lo = above;
+                        else
+                            hi = above;
+                    } else {
                         hi = mid;
+                        if (h_below < 0.0)
+                            lo = below;
+                        else
+                            hi = below;
+                    }
                 }
                 if (hi < tau_hit) tau_hit = hi;
             } else {
@@ -432,42 +447,108 @@ static inline void apply_map(const double *phi, const double *gamma, const doubl
     }
 }
 
+/* plant.piece_step's first path, lane by lane (the layout of map_lanes): the piece's RK4 map
+ * (phi, gamma; `stages` its A at start, middle and end), a flap held still on its stop by its
+ * drive replaced with c0 delta and put back there. code[l] = 0 when that is lane l's piece,
+ * in `out`; 1 when a flap is on its stop, pushed outward but not still (rk4_step integrates
+ * the piece); 2 when the map runs past a stop (split_at_stop splits it at the crossing).
+ * Unless the maps are blocked, one lane only: m = xs = os = 1. */
+static inline void piece_lanes(const double *stages, const double *phi, const double *gamma,
+                               int blocked, const double *restrict x, Py_ssize_t xs,
+                               const double *restrict drive, Py_ssize_t ds, Py_ssize_t m,
+                               double lim, double *restrict out, Py_ssize_t os,
+                               unsigned char *restrict code) {
+    unsigned char held[2][RUN], any_held = 0;
+    double eff[2 * RUN];
+    for (Py_ssize_t l = 0; l < m; l++) code[l] = 0;
+    for (int c = 0; c < 2; c++) {
+        int i = FLAPS[c];
+        const double *d = x + i * xs, *r = d + xs, *e = drive + c * ds;
+        double c0 = -stages[(i + 1) * NS + i], c1 = -stages[(i + 1) * NS + i + 1];
+        for (Py_ssize_t l = 0; l < m; l++) {
+            double side = side_of(d[l]);
+            unsigned char pushed = (fabs(d[l]) >= lim) & (side * r[l] >= 0.0) &
+                                   (side * (-c0 * d[l] + -c1 * r[l] + e[l]) >= 0.0);
+            unsigned char still = (r[l] == 0.0) & (fabs(d[l]) == lim);
+            held[c][l] = pushed & still;
+            code[l] |= pushed & !still;
+            any_held |= held[c][l];
+            eff[c * RUN + l] = held[c][l] ? c0 * d[l] : e[l];
+        }
+    }
+    const double *e = any_held ? eff : drive;
+    Py_ssize_t es = any_held ? RUN : ds;
+    if (!blocked) { /* m = xs = os = 1 */
+        double e1[2] = {e[0], e[es]};
+        apply_map(phi, gamma, NULL, x, e1, NULL, out, 0);
+    } else {
+        map_lanes(phi, gamma, x, xs, e, es, out, os, m);
+    }
+    if (any_held)
+        for (int c = 0; c < 2; c++) {
+            const double *d = x + FLAPS[c] * xs;
+            double *od = out + FLAPS[c] * os, *orate = od + os;
+            for (Py_ssize_t l = 0; l < m; l++) {
+                od[l] = held[c][l] ? d[l] : od[l];
+                orate[l] = held[c][l] ? 0.0 : orate[l];
+            }
+        }
+    for (Py_ssize_t l = 0; l < m; l++)
+        code[l] = code[l] ? code[l] : 2 * !((fabs(out[l]) <= lim) & (fabs(out[4 * os + l]) <= lim));
+}
+
 /* plant.piece_step for one state (no disturbance): the piece's RK4 map unless a flap is on a
  * stop and not still there, or the map's result runs past a stop. */
 static void piece_step(const double *x, const double *drive, const double *stages,
                        const double *phi, const double *gamma, double h, double lim,
                        int blocked, double *out) {
-    int held[2] = {0, 0};
-    double eff[2] = {drive[0], drive[1]};
-    if (fabs(x[0]) >= lim || fabs(x[4]) >= lim) {
-        for (int j = 0; j < 2; j++) {
-            int i = FLAPS[j];
-            double d = x[i], r = x[i + 1];
-            if (fabs(d) < lim) continue;
-            double c0 = -stages[(i + 1) * NS + i], c1 = -stages[(i + 1) * NS + i + 1];
-            double side = side_of(d);
-            if (side * r >= 0.0 && side * (-c0 * d + -c1 * r + drive[j]) >= 0.0) {
-                if (r != 0.0 || fabs(d) != lim) { /* held, but not still: integrate it */
-                    rk4_step(x, drive, stages, h, lim, NULL, out);
-                    return;
-                }
-                held[j] = 1;
-                eff[j] = c0 * d;
-            }
-        }
-    }
     double x_new[NS];
-    apply_map(phi, gamma, NULL, x, eff, NULL, x_new, blocked);
-    for (int j = 0; j < 2; j++)
-        if (held[j]) {
-            x_new[FLAPS[j]] = x[FLAPS[j]];
-            x_new[FLAPS[j] + 1] = 0.0;
-        }
-    if (flaps_inside(x_new, lim)) {
+    unsigned char code;
+    piece_lanes(stages, phi, gamma, blocked, x, 1, drive, 1, 1, lim, x_new, 1, &code);
+    if (code == 0)
         memcpy(out, x_new, sizeof x_new);
-        return;
+    else if (code == 1) /* held, but not still: integrate it */
+        rk4_step(x, drive, stages, h, lim, NULL, out);
+    else
+        split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, lim, 0, NULL, out);
+}
+
+/* Period k of a table with its pieces, piece by piece in lanes 0..m-1 (x at stride xs, the
+ * drives at ds; out at stride RUN, `spare` room for NS * RUN more): each piece by
+ * piece_lanes, and a lane's piece that needs rk4_step or the split by piece_step's own way.
+ * The table's pieces are blocked. */
+VECTOR_CLONES
+static void pieces_lanes(const TableObject *t, Py_ssize_t k, const double *x,
+                                Py_ssize_t xs, const double *drive, Py_ssize_t ds, Py_ssize_t m,
+                                double lim, double *out, double *spare) {
+    unsigned char code[RUN];
+    double *bufs[2] = {out, spare};
+    const double *cur = x;
+    Py_ssize_t cs = xs;
+    int b = 0;
+    for (npy_int64 j = t->first[k]; j < t->first[k + 1]; j++, b ^= 1) {
+        const double *stages = t->a + j * 3 * NN;
+        double *nxt = bufs[b];
+        piece_lanes(stages, t->piece_phi + j * NN, t->piece_gamma + j * 2 * NS, 1, cur, cs, drive,
+                    ds, m, lim, nxt, RUN, code);
+        for (Py_ssize_t l = 0; l < m; l++) {
+            if (code[l] == 0) continue;
+            double xl[NS], xn[NS], ol[NS], dl[2] = {drive[l], drive[ds + l]};
+            for (int s = 0; s < NS; s++) {
+                xl[s] = cur[s * cs + l];
+                xn[s] = nxt[s * RUN + l];
+            }
+            if (code[l] == 1) /* held, but not still: integrate it */
+                rk4_step(xl, dl, stages, t->h[j], lim, NULL, ol);
+            else
+                split_at_stop(xl, xn, dl, stages, 0.0, 1.0, t->h[j], lim, 0, NULL, ol);
+            for (int s = 0; s < NS; s++) nxt[s * RUN + l] = ol[s];
+        }
+        cur = nxt, cs = RUN;
     }
-    split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, lim, 0, NULL, out);
+    if (cur != out)
+        for (int s = 0; s < NS; s++)
+            for (Py_ssize_t l = 0; l < m; l++) out[s * RUN + l] = cur[s * cs + l];
 }
 
 /* ---------------------------------------------------------------------------------------- */
@@ -1334,34 +1415,35 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
     Py_ssize_t n = self->n, row = batch_row(self, i), period = batch_period(self, i);
     double *x = self->x + i, lim = s->lim;
     double drive[2 * RUN], out[NS * RUN], other[NS * RUN];
-    unsigned char clear[RUN];
+    unsigned char done[RUN]; /* lanes whose period is in `out` */
     drive_lanes(s, x, n, m, row, a, self->e_prev + 2 * i, self->y_prev + 2 * i, drive, RUN);
+    int pieces = t->first != NULL && t->pieces_blocked;
     if (t->uniform[period] && t->blocked) {
-        period_map_lanes(t, period, x, n, drive, RUN, m, lim, NULL, NULL, out, RUN, clear);
-    } else if (!t->uniform[period] && t->first != NULL && t->pieces_blocked &&
-               t->first[period + 1] > t->first[period]) {
-        /* piece by piece, each by its map while both flaps stay inside their stops
-         * (piece_step's first path), in every lane; the others on their own below */
-        memset(clear, 1, m);
-        const double *cur = x;
-        Py_ssize_t cs = n;
-        double *nxt = out, *spare = other;
-        for (npy_int64 j = t->first[period]; j < t->first[period + 1]; j++) {
-            for (Py_ssize_t l = 0; l < m; l++)
-                clear[l] &= (fabs(cur[l]) < lim) & (fabs(cur[4 * cs + l]) < lim);
-            map_lanes(t->piece_phi + j * NN, t->piece_gamma + j * 2 * NS, cur, cs, drive, RUN,
-                      nxt, RUN, m);
-            for (Py_ssize_t l = 0; l < m; l++)
-                clear[l] &= (fabs(nxt[l]) <= lim) & (fabs(nxt[4 * RUN + l]) <= lim);
-            cur = nxt, cs = RUN;
-            nxt = spare, spare = (double *)cur;
+        period_map_lanes(t, period, x, n, drive, RUN, m, lim, NULL, NULL, out, RUN, done);
+        Py_ssize_t idx[RUN], q = 0; /* the other lanes, piece by piece */
+        for (Py_ssize_t l = 0; l < m && pieces; l++)
+            if (!done[l]) idx[q++] = l;
+        if (q > 0) {
+            double xq[NS * RUN], dq[2 * RUN], oq[NS * RUN];
+            for (Py_ssize_t p = 0; p < q; p++) {
+                for (int j = 0; j < NS; j++) xq[j * RUN + p] = x[j * n + idx[p]];
+                dq[p] = drive[idx[p]];
+                dq[RUN + p] = drive[RUN + idx[p]];
+            }
+            pieces_lanes(t, period, xq, RUN, dq, RUN, q, lim, oq, other);
+            for (Py_ssize_t p = 0; p < q; p++) {
+                for (int j = 0; j < NS; j++) out[j * RUN + idx[p]] = oq[j * RUN + p];
+                done[idx[p]] = 1;
+            }
         }
-        if (cur != out) memcpy(out, cur, sizeof out);
+    } else if (!t->uniform[period] && pieces) {
+        pieces_lanes(t, period, x, n, drive, RUN, m, lim, out, other);
+        memset(done, 1, m);
     } else {
-        memset(clear, 0, m);
+        memset(done, 0, m);
     }
-    for (Py_ssize_t l = 0; l < m; l++) {
-        if (clear[l]) continue;
+    for (Py_ssize_t l = 0; l < m; l++) { /* the rest on their own */
+        if (done[l]) continue;
         double xl[NS], dl[2] = {drive[l], drive[RUN + l]}, ol[NS];
         for (int j = 0; j < NS; j++) xl[j] = x[j * n + l];
         if (advance_one(t, xl, dl, period, lim, NULL, ol)) {
