@@ -447,6 +447,34 @@ static inline void apply_map(const double *phi, const double *gamma, const doubl
     }
 }
 
+/* The map (phi, gamma; + gamma_w w) of lanes 0..m-1 (the layout of map_lanes), with a held
+ * flap's drive taken from eff (c0 delta; lane l's at eff[c * RUN + l]) and the flap put back
+ * on its stop at rest. Unless the maps are blocked, and with a disturbance, one lane only:
+ * m = xs = os = 1. */
+static inline void held_map_lanes(const double *phi, const double *gamma, const double *gw,
+                                  const double *w, int blocked, const double *restrict x,
+                                  Py_ssize_t xs, const double *drive, Py_ssize_t ds,
+                                  const double *eff, unsigned char (*held)[RUN], int any_held,
+                                  double *restrict out, Py_ssize_t os, Py_ssize_t m) {
+    const double *e = any_held ? eff : drive;
+    Py_ssize_t es = any_held ? RUN : ds;
+    if (!blocked || gw != NULL) {
+        double e1[2] = {e[0], e[es]};
+        apply_map(phi, gamma, gw, x, e1, w, out, blocked);
+    } else {
+        map_lanes(phi, gamma, x, xs, e, es, out, os, m);
+    }
+    if (!any_held) return;
+    for (int c = 0; c < 2; c++) {
+        const double *d = x + FLAPS[c] * xs;
+        double *od = out + FLAPS[c] * os, *orate = od + os;
+        for (Py_ssize_t l = 0; l < m; l++) {
+            od[l] = held[c][l] ? d[l] : od[l];
+            orate[l] = held[c][l] ? 0.0 : orate[l];
+        }
+    }
+}
+
 /* plant.piece_step's first path, lane by lane (the layout of map_lanes): the piece's RK4 map
  * (phi, gamma; `stages` its A at start, middle and end), a flap held still on its stop by its
  * drive replaced with c0 delta and put back there. code[l] = 0 when that is lane l's piece,
@@ -476,23 +504,8 @@ static inline void piece_lanes(const double *stages, const double *phi, const do
             eff[c * RUN + l] = held[c][l] ? c0 * d[l] : e[l];
         }
     }
-    const double *e = any_held ? eff : drive;
-    Py_ssize_t es = any_held ? RUN : ds;
-    if (!blocked) { /* m = xs = os = 1 */
-        double e1[2] = {e[0], e[es]};
-        apply_map(phi, gamma, NULL, x, e1, NULL, out, 0);
-    } else {
-        map_lanes(phi, gamma, x, xs, e, es, out, os, m);
-    }
-    if (any_held)
-        for (int c = 0; c < 2; c++) {
-            const double *d = x + FLAPS[c] * xs;
-            double *od = out + FLAPS[c] * os, *orate = od + os;
-            for (Py_ssize_t l = 0; l < m; l++) {
-                od[l] = held[c][l] ? d[l] : od[l];
-                orate[l] = held[c][l] ? 0.0 : orate[l];
-            }
-        }
+    held_map_lanes(phi, gamma, NULL, NULL, blocked, x, xs, drive, ds, eff, held, any_held, out,
+                   os, m);
     for (Py_ssize_t l = 0; l < m; l++)
         code[l] = code[l] ? code[l] : 2 * !((fabs(out[l]) <= lim) & (fabs(out[4 * os + l]) <= lim));
 }
@@ -627,24 +640,8 @@ static inline void period_map_lanes(const TableObject *t, Py_ssize_t k, const do
             ok[l] = (held[0][l] | clear[0][l]) & (held[1][l] | clear[1][l]);
     else
         for (Py_ssize_t l = 0; l < m; l++) ok[l] = clear[0][l] & clear[1][l];
-    const double *phi = t->phi + k * NN, *gamma = t->gamma + k * 2 * NS;
-    const double *e = any_held ? eff : drive;
-    Py_ssize_t es = any_held ? RUN : ds;
-    if (!t->blocked || gw != NULL) { /* m = xs = os = 1 */
-        double e1[2] = {e[0], e[es]};
-        apply_map(phi, gamma, gw, x, e1, w, out, t->blocked);
-    } else {
-        map_lanes(phi, gamma, x, xs, e, es, out, os, m);
-    }
-    if (!any_held) return;
-    for (int c = 0; c < 2; c++) {
-        const double *d = x + FLAPS[c] * xs;
-        double *od = out + FLAPS[c] * os, *orate = od + os;
-        for (Py_ssize_t l = 0; l < m; l++) {
-            od[l] = held[c][l] ? d[l] : od[l];
-            orate[l] = held[c][l] ? 0.0 : orate[l];
-        }
-    }
+    held_map_lanes(t->phi + k * NN, t->gamma + k * 2 * NS, gw, w, t->blocked, x, xs, drive, ds,
+                   eff, held, any_held, out, os, m);
 }
 
 /* Period k from x; 0 when done, 1 when the period needs pieces the table does not hold. */
