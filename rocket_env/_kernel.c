@@ -15,10 +15,20 @@
  * the piece's cubic Hermite interpolant by bisection and the piece split there.
  *
  * Flight (below) is one flight's env step for the nominal env (no disturbances, no fault),
- * Batch the vector env's, env by env through the same row functions: action check and
- * scaling, the gain-mode lead filter, the period, the observation, reward and info, with the
- * same arithmetic as rocket_env.env's observe, step_reward, step_info, gain_drive and
- * rocket_env.lead.LeadFilter (tests/test_kernel.py holds the two to the bit).
+ * Batch the vector env's: action check and scaling, the gain-mode lead filter, the period,
+ * the observation, reward and info, with the same arithmetic as rocket_env.env's observe,
+ * step_reward, step_info, gain_drive and rocket_env.lead.LeadFilter (tests/test_kernel.py
+ * holds the two to the bit).
+ *
+ * Both run the same lane functions (the *_lanes below). A lane is one env; its state is held
+ * state-major, state s of lane l at x[s * xs + l]: the vector env's (9, n) buffer, or one
+ * state (xs = 1, one lane). The vector env steps its envs in runs of consecutive envs at one
+ * control step, every lane of a run through the same arithmetic, which the compiler turns
+ * into vector instructions (the functions marked VECTOR_CLONES are compiled for AVX-512 and
+ * AVX2 as well, picked when the module loads). Nothing is reordered or fused (setup.py:
+ * -ffp-contract=off), so a lane's result does not depend on the instructions or on its
+ * neighbours, and a vector env's env equals the single env to the bit. A lane whose period
+ * needs a piece integrated or split takes that piece alone, by the same functions.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>

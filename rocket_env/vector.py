@@ -1,11 +1,13 @@
 r"""``RocketAttitude-v0`` as a native vector env: ``num_envs`` flights stepped as arrays.
 
 ``gym.make_vec("RocketAttitude-v0", num_envs=N, vectorization_mode="vector_entry_point")``
-builds a :class:`RocketAttitudeVectorEnv`. The states are one ``(N, 9)`` array stepped by the
-single env's own compiled step (``rocket_env._kernel``: ``Batch`` runs, env by env, the same
-code as the single env's ``Flight``: action checks and scaling, the gain loop, the plant's
-control period, observation, reward and info), so nothing of the single env is copied and a
-flight is bit for bit the single env's.
+builds a :class:`RocketAttitudeVectorEnv`. The states are one ``(9, N)`` array (state-major:
+env ``i``'s state is column ``i``; :attr:`~RocketAttitudeVectorEnv.states` gives them as
+``(N, 9)``) stepped by the single env's own compiled step (``rocket_env._kernel``: ``Batch``
+runs the envs at one control step together, lane by lane, through the same code as the single
+env's ``Flight``: action checks and scaling, the gain loop, the plant's control period,
+observation, reward and info), so nothing of the single env is copied and a flight is bit for
+bit the single env's.
 
 Each env is one :class:`~rocket_env.env.RocketAttitudeEnv`: same keywords (``action_mode``,
 ``flight_plan``, ``params`` and its fields, ``reward_weights`` with its settling-band term,
