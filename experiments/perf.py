@@ -8,14 +8,18 @@ holds on a shared, noisy machine where the absolute numbers do not:
   ``OrderEnforcing``, ``PassiveEnvChecker``) against ``CartPole-v1`` through ``gym.make``;
 - native vector envs through ``gym.make_vec(..., vectorization_mode="vector_entry_point")``
   against Gymnasium's ``CartPoleVectorEnv`` at the same ``num_envs``;
-- with ``--full``: the vector env's cost from 1 to 65,536 envs, the single env's cost against
-  the episode length (a ``TimeLimit`` cut, so resets and end-of-flight metrics weigh more),
-  the share of the env in the wall time of PPO training on ``agents.vecenv.RocketVecEnv``,
-  and the time to evaluate the classical controllers on 1,000 randomized flights.
+- with ``--full``: the vector env's cost against its actions (random ones against the fixed
+  one), from 1 to 65,536 envs, the single env's cost against the episode length (a
+  ``TimeLimit`` cut, so resets and end-of-flight metrics weigh more), the share of the env in
+  the wall time of PPO training on ``agents.vecenv.RocketVecEnv``, and the time to evaluate
+  the classical controllers on 1,000 randomized flights.
 
-Every measurement steps a fixed mid-range action (0.3: away from the flap stops in flap mode,
-gain 13 in gain mode), resetting at episode ends, for a fixed wall time, and keeps the best of
-``repeats`` rounds (the least disturbed by other load). Memory per env (``B/env``) is what
+Unless a row says otherwise, every measurement steps a fixed mid-range action (0.3: away from
+the flap stops in flap mode, gain 13 in gain mode), resetting at episode ends, for a fixed
+wall time, and keeps the best of ``repeats`` rounds (the least disturbed by other load). The
+random actions (``/U`` rows) are uniform in [-1, 1], new for every env at every step (drawn
+before the clock starts, 64 batches used in turn): the flaps then meet their stops often,
+as an untrained policy drives them. Memory per env (``B/env``) is what
 ``tracemalloc`` (which sees NumPy's buffers) finds the env holding once made and reset, plus
 the peak of a step's temporaries, divided by ``num_envs``.
 """
@@ -25,7 +29,8 @@ from __future__ import annotations
 import argparse
 import time
 import tracemalloc
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from itertools import cycle
 from typing import Any
 
 import gymnasium as gym
@@ -34,6 +39,7 @@ import numpy as np
 import rocket_env  # noqa: F401  (registers RocketAttitude-v0)
 
 __all__ = [
+    "action_rows",
     "evaluation_seconds",
     "measure",
     "measure_vector",
@@ -96,20 +102,32 @@ def _vector_action(env_id: str, num_envs: int) -> np.ndarray:
 
 
 def measure_vector(
-    env_id: str, num_envs: int, seconds: float = 1.0, repeats: int = 3, **kwargs: Any
+    env_id: str,
+    num_envs: int,
+    seconds: float = 1.0,
+    repeats: int = 3,
+    random_actions: bool = False,
+    **kwargs: Any,
 ) -> float:
     """Best of ``repeats`` rounds of env-steps per second (steps times ``num_envs``) of the
-    native vector env through ``gym.make_vec``; it resets ended episodes itself."""
+    native vector env through ``gym.make_vec``; it resets ended episodes itself. The action
+    is the fixed one, or with ``random_actions`` uniform in [-1, 1] at every step."""
+    rng = np.random.default_rng(0)
     best = 0.0
     for _ in range(repeats):
         env = _make_vec(env_id, num_envs, **kwargs)
-        action = _vector_action(env_id, num_envs)
+        actions = (
+            [rng.uniform(-1.0, 1.0, (num_envs, 2)).astype(np.float32) for _ in range(64)]
+            if random_actions
+            else [_vector_action(env_id, num_envs)]
+        )
         env.reset(seed=0)
         for _ in range(5):
-            env.step(action)
+            env.step(actions[0])
+        batches = cycle(actions)
 
-        def step(env: gym.vector.VectorEnv = env, action: np.ndarray = action) -> bool:
-            env.step(action)
+        def step(env: gym.vector.VectorEnv = env, batches: Iterator[np.ndarray] = batches) -> bool:
+            env.step(next(batches))
             return False
 
         best = max(best, _best_rate(step, num_envs, seconds))
@@ -164,6 +182,21 @@ def perf_table(
         mem = memory_per_env(ROCKET, num_envs, action_mode=mode)
         vector.append((ROCKET, mode, num_envs, rate, rate / ref_vec, mem))
     return single, vector
+
+
+def action_rows(seconds: float, repeats: int, num_envs: int = 1024) -> list[Row]:
+    """The vector env in both modes, with the fixed action and with random ones (the ``mode``
+    column: mode/action, ``U`` for uniform random), against ``CartPoleVectorEnv`` at the same
+    ``num_envs``."""
+    ref = measure_vector(CARTPOLE, num_envs, seconds, repeats)
+    rows: list[Row] = []
+    for mode in ("flap", "gain"):
+        for label, random_actions in (("0.3", False), ("U", True)):
+            rate = measure_vector(
+                ROCKET, num_envs, seconds, repeats, random_actions, action_mode=mode
+            )
+            rows.append((ROCKET, f"{mode}/{label}", num_envs, rate, rate / ref, float("nan")))
+    return rows
 
 
 def scaling_rows(
@@ -281,6 +314,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         "x CartPole",
     )
     if args.full:
+        _print(
+            "vector env against its actions (mode/action; ratio: CartPoleVectorEnv, same num_envs)",
+            action_rows(args.seconds, args.repeats, args.num_envs),
+            "x CartPole",
+        )
         _print(
             "vector env against num_envs (ratio: CartPoleVectorEnv, same num_envs)",
             scaling_rows(args.seconds, args.repeats),

@@ -253,3 +253,11 @@ def test_train_refuses_bad_training_conditions_naming_the_option(
     assert exc.value.code == 2
     assert re.search(message, capsys.readouterr().err)
     assert not (tmp_path / "run").exists()
+
+
+def test_perf_action_rows_measure_both_modes_with_fixed_and_random_actions():
+    from experiments.perf import action_rows
+
+    rows = action_rows(seconds=0.02, repeats=1, num_envs=4)
+    assert [row[1] for row in rows] == ["flap/0.3", "flap/U", "gain/0.3", "gain/U"]
+    assert all(row[2] == 4 and row[3] > 0 and row[4] > 0 for row in rows)
