@@ -1,22 +1,35 @@
 """Builds the compiled integrator, ``rocket_env._kernel`` (everything else is in
 pyproject.toml; setuptools reads both). NumPy's headers come from the build environment.
 
-``-ffp-contract=off``: no multiply and add is fused, in the functions compiled for vector
-instructions too, so every env's arithmetic is the same wherever it runs (gcc and clang)."""
-
-import sys
+No multiply and add is fused, in the functions compiled for vector instructions too, so every
+env's arithmetic is the same wherever it runs: gcc and clang (MinGW's included) get
+``-ffp-contract=off``; MSVC reads ``#pragma fp_contract(off)`` in the source. ``-O3``: the
+vector env's lane loops are vectorized at that level (some interpreters are built with
+``-O2``)."""
 
 import numpy
 from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
+
+
+class BuildExt(build_ext):
+    """``build_ext`` with the compiler's flags (optimisation, no contraction)."""
+
+    def build_extensions(self) -> None:
+        if self.compiler.compiler_type != "msvc":
+            for ext in self.extensions:
+                ext.extra_compile_args = [*ext.extra_compile_args, "-O3", "-ffp-contract=off"]
+        super().build_extensions()
+
 
 setup(
+    cmdclass={"build_ext": BuildExt},
     ext_modules=[
         Extension(
             "rocket_env._kernel",
             sources=["rocket_env/_kernel.c"],
             include_dirs=[numpy.get_include()],
             define_macros=[("NPY_TARGET_VERSION", "NPY_1_25_API_VERSION")],
-            extra_compile_args=[] if sys.platform == "win32" else ["-ffp-contract=off"],
         )
-    ]
+    ],
 )

@@ -37,9 +37,18 @@
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
 #include <numpy/arrayobject.h>
 
+/* No multiply and add is fused (contracted) anywhere: setup.py gives gcc and clang
+ * -ffp-contract=off, and these say it to the compilers that read them. */
+#if defined(_MSC_VER)
+#pragma fp_contract(off)
+#elif defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#endif
+
 /* Functions compiled for the machine's vector instructions too, picked when the module loads
- * (the same arithmetic: no contraction into fused multiply-adds, setup.py). */
-#if defined(__x86_64__) && defined(__linux__) && defined(__has_attribute)
+ * (the same arithmetic: nothing contracted). glibc's ifunc picks them; elsewhere (musl, other
+ * systems and machines) they are compiled once, for the build's target. */
+#if defined(__x86_64__) && defined(__linux__) && defined(__GLIBC__) && defined(__has_attribute)
 #if __has_attribute(target_clones)
 #define VECTOR_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
 #endif
@@ -51,6 +60,16 @@
 /* The vector env steps its envs in runs: up to RUN consecutive envs at one row and plant
  * period (all of them, when the flights are nominal and started together), lane by lane. */
 #define RUN 128
+/* The lane functions (below) are inlined where they are called, so that each is compiled
+ * for the vector instructions of the clone that calls it. */
+#if defined(__GNUC__)
+#define LANES static inline __attribute__((always_inline))
+#elif defined(_MSC_VER)
+#define LANES static __forceinline
+#else
+#define LANES static inline
+#endif
+
 #define NS 9           /* states */
 #define NN (NS * NS)   /* entries of A */
 #define MAX_SUBSTEPS 1000
@@ -410,7 +429,7 @@ static void rk4_step(const double *x, const double *drive, const double *stages,
 /* The blocked composed map of lanes 0..m-1: out = phi x + gamma e, only the roll and pitch
  * blocks' entries, the others being zero (the same sums without their zero terms). Lane l's
  * state s is at x[s * xs + l], its drive c at e[c * es + l], its result at out[s * os + l]. */
-static inline void map_lanes(const double *phi, const double *gamma, const double *restrict x,
+LANES void map_lanes(const double *phi, const double *gamma, const double *restrict x,
                              Py_ssize_t xs, const double *restrict e, Py_ssize_t es,
                              double *restrict out, Py_ssize_t os, Py_ssize_t m) {
     for (int i = 0; i < 4; i++) { /* roll: states 0..3, drive 0 */
@@ -461,7 +480,7 @@ static inline void apply_map(const double *phi, const double *gamma, const doubl
  * flap's drive taken from eff (c0 delta; lane l's at eff[c * RUN + l]) and the flap put back
  * on its stop at rest. Unless the maps are blocked, and with a disturbance, one lane only:
  * m = xs = os = 1. */
-static inline void held_map_lanes(const double *phi, const double *gamma, const double *gw,
+LANES void held_map_lanes(const double *phi, const double *gamma, const double *gw,
                                   const double *w, int blocked, const double *restrict x,
                                   Py_ssize_t xs, const double *drive, Py_ssize_t ds,
                                   const double *eff, unsigned char (*held)[RUN], int any_held,
@@ -491,7 +510,7 @@ static inline void held_map_lanes(const double *phi, const double *gamma, const 
  * in `out`; 1 when a flap is on its stop, pushed outward but not still (rk4_step integrates
  * the piece); 2 when the map runs past a stop (split_at_stop splits it at the crossing).
  * Unless the maps are blocked, one lane only: m = xs = os = 1. */
-static inline void piece_lanes(const double *stages, const double *phi, const double *gamma,
+LANES void piece_lanes(const double *stages, const double *phi, const double *gamma,
                                int blocked, const double *restrict x, Py_ssize_t xs,
                                const double *restrict drive, Py_ssize_t ds, Py_ssize_t m,
                                double lim, double *restrict out, Py_ssize_t os,
@@ -581,7 +600,7 @@ static void pieces_lanes(const TableObject *t, Py_ssize_t k, const double *x,
  * drive e[l] cannot reach its stop in the period: its cheap bound (the weights hold a rounding
  * allowance far above 1/c0's rounding), else the servo's substep ends. 1 when the bound
  * clears every lane. */
-static inline int flap_clear_lanes(const TableObject *t, const double *restrict d,
+LANES int flap_clear_lanes(const TableObject *t, const double *restrict d,
                                     const double *restrict r, const double *restrict e,
                                     Py_ssize_t m, double lim, unsigned char *restrict clear) {
     const double w_y = t->w_y, w_r = t->w_r, w_e = t->w_e, inv_c0 = t->inv_c0;
@@ -624,7 +643,7 @@ static inline int held_still(const TableObject *t, double d, double r, double e,
  * `out` is left undefined): a held flap's drive is replaced by c0 delta and the flap put back
  * on its stop. Unless the table's maps are blocked, and with a disturbance (gw, w), one lane
  * only: m = xs = os = 1. */
-static inline void period_map_lanes(const TableObject *t, Py_ssize_t k, const double *restrict x,
+LANES void period_map_lanes(const TableObject *t, Py_ssize_t k, const double *restrict x,
                                     Py_ssize_t xs, const double *restrict drive, Py_ssize_t ds,
                                     Py_ssize_t m, double lim, const double *gw, const double *w,
                                     double *restrict out, Py_ssize_t os,
@@ -927,7 +946,7 @@ static int spec_parse(Spec *s, PyObject *spec) {
 /* The servo drives from the actions a in [-1, 1]: the flap commands, or the gain loop, which
  * steps the lead filters' memory (rocket_env.env.gain_drive, tracking_error and
  * rocket_env.lead.LeadFilter). */
-static inline void drive_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
+LANES void drive_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
                                Py_ssize_t m, Py_ssize_t row, const double *restrict a,
                                double *restrict e_prev, double *restrict y_prev,
                                double *restrict drive, Py_ssize_t ds) {
@@ -953,7 +972,7 @@ static inline void drive_lanes(const Spec *s, const double *restrict x, Py_ssize
 }
 
 /* The rewards (step_reward) and the integrals' increments (integral_increment). */
-static inline void reward_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
+LANES void reward_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
                                 Py_ssize_t m, Py_ssize_t row, double *restrict integral,
                                 double *restrict reward) {
     const double c0 = s->cmd[2 * row], c1 = s->cmd[2 * row + 1], lim = s->lim, cap = s->cap;
@@ -989,7 +1008,7 @@ static inline float clipped(double v, float bound) {
 /* The observations (rocket_env.env.observe), lane l's at o[l * width + j]: x @ M + offset
  * (the sums over M's nonzero entries), the integrals, as float32 clipped to +-obs_bound.
  * `acc`: room for m doubles. */
-static inline void observation_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
+LANES void observation_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
                                      Py_ssize_t m, Py_ssize_t row, const double *integral,
                                      float *restrict o, double *restrict acc) {
     const double *off = s->obs_offset + row * s->n_obs;
@@ -1024,7 +1043,7 @@ static inline void observation_lanes(const Spec *s, const double *restrict x, Py
 
 /* The info's 10 values (rocket_env.env.step_info, INFO_KEYS order), lane l's value j at
  * cols[j][l]. */
-static inline void info_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
+LANES void info_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
                               Py_ssize_t m, Py_ssize_t row, double *const *cols) {
     static const int from_table[6] = {0, 1, 2, 3, 6, 7}; /* value j: info_table column */
     static const int from_state[4][2] = {{4, 2}, {5, 7}, {8, 0}, {9, 4}}; /* (j, state), deg */
@@ -1530,7 +1549,7 @@ static PyObject *Batch_step(BatchObject *self, PyObject *args) {
     char *backup = NULL;
     double *a = PyMem_Malloc(2 * n * sizeof(double));
     if (a == NULL) return PyErr_NoMemory();
-    if (self->pieces != NULL) {
+    if (self->pieces != NULL || s->table->first == NULL) { /* a period may need its pieces */
         backup = PyMem_Malloc(n * per_env);
         if (backup == NULL) {
             PyMem_Free(a);
