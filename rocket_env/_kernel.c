@@ -632,10 +632,10 @@ LANES int flap_clear_lanes(const TableObject *t, const double *restrict d,
 
 /* 1 when flap (d, r) sits exactly on its stop at rest, pushed outward by drive e (plant's
  * held-still test). */
-static inline int held_still(const TableObject *t, double d, double r, double e, double lim) {
-    double accel = -t->c0 * d + e;
-    double sign = d > 0.0 ? 1.0 : (d < 0.0 ? -1.0 : 0.0);
-    return (fabs(d) == lim) & (r == 0.0) & (sign * accel >= 0.0);
+static inline int held_still(double c0, double d, double r, double e, double lim) {
+    double accel = -c0 * d + e;
+    /* np.sign(d), which is copysign(1, d) on the stop (|d| = lim > 0) */
+    return (fabs(d) == lim) & (r == 0.0) & (copysign(1.0, d) * accel >= 0.0);
 }
 
 /* Period k of a uniform table by its composed map, in lanes 0..m-1 (the layout of map_lanes)
@@ -657,11 +657,12 @@ LANES void period_map_lanes(const TableObject *t, Py_ssize_t k, const double *re
     }
     if (!all_clear) /* a flap clear of its stops is not on one */
         for (int c = 0; c < 2; c++) {
-            const double *d = x + FLAPS[c] * xs, *r = d + xs, *e = drive + c * ds;
+            const double *d = x + FLAPS[c] * xs, *r = d + xs, *e = drive + c * ds, c0 = t->c0;
             for (Py_ssize_t l = 0; l < m; l++) {
-                held[c][l] = held_still(t, d[l], r[l], e[l], lim);
-                any_held |= held[c][l];
-                eff[c * RUN + l] = held[c][l] ? t->c0 * d[l] : e[l];
+                unsigned char h = held_still(c0, d[l], r[l], e[l], lim);
+                held[c][l] = h;
+                any_held |= h;
+                eff[c * RUN + l] = h ? c0 * d[l] : e[l];
             }
         }
     if (any_held)
