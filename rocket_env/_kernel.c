@@ -283,7 +283,8 @@ static void derivative(const double *x, const double *drive, const double *a, co
     k[1] += drive[0];
     k[5] += drive[1];
     if (w != NULL)
-        for (int c = 0; c < 3; c++) k[DCOL[c][0]] += a[DCOL[c][0] * NS + DCOL[c][1]] * w[DCOL[c][2]];
+        for (int c = 0; c < 3; c++)
+            k[DCOL[c][0]] += a[DCOL[c][0] * NS + DCOL[c][1]] * w[DCOL[c][2]];
     for (int j = 0; j < 2; j++)
         if (held[j]) k[FLAPS[j]] = k[FLAPS[j] + 1] = 0.0;
 }
@@ -430,8 +431,8 @@ static void rk4_step(const double *x, const double *drive, const double *stages,
  * blocks' entries, the others being zero (the same sums without their zero terms). Lane l's
  * state s is at x[s * xs + l], its drive c at e[c * es + l], its result at out[s * os + l]. */
 LANES void map_lanes(const double *phi, const double *gamma, const double *restrict x,
-                             Py_ssize_t xs, const double *restrict e, Py_ssize_t es,
-                             double *restrict out, Py_ssize_t os, Py_ssize_t m) {
+                     Py_ssize_t xs, const double *restrict e, Py_ssize_t es,
+                     double *restrict out, Py_ssize_t os, Py_ssize_t m) {
     for (int i = 0; i < 4; i++) { /* roll: states 0..3, drive 0 */
         const double *row = phi + i * NS;
         double g = gamma[2 * i];
@@ -481,10 +482,10 @@ static inline void apply_map(const double *phi, const double *gamma, const doubl
  * on its stop at rest. Unless the maps are blocked, and with a disturbance, one lane only:
  * m = xs = os = 1. */
 LANES void held_map_lanes(const double *phi, const double *gamma, const double *gw,
-                                  const double *w, int blocked, const double *restrict x,
-                                  Py_ssize_t xs, const double *drive, Py_ssize_t ds,
-                                  const double *eff, unsigned char (*held)[RUN], int any_held,
-                                  double *restrict out, Py_ssize_t os, Py_ssize_t m) {
+                          const double *w, int blocked, const double *restrict x,
+                          Py_ssize_t xs, const double *drive, Py_ssize_t ds,
+                          const double *eff, unsigned char (*held)[RUN], int any_held,
+                          double *restrict out, Py_ssize_t os, Py_ssize_t m) {
     const double *e = any_held ? eff : drive;
     Py_ssize_t es = any_held ? RUN : ds;
     if (!blocked || gw != NULL) {
@@ -511,10 +512,10 @@ LANES void held_map_lanes(const double *phi, const double *gamma, const double *
  * the piece); 2 when the map runs past a stop (split_at_stop splits it at the crossing).
  * Unless the maps are blocked, one lane only: m = xs = os = 1. */
 LANES void piece_lanes(const double *stages, const double *phi, const double *gamma,
-                               int blocked, const double *restrict x, Py_ssize_t xs,
-                               const double *restrict drive, Py_ssize_t ds, Py_ssize_t m,
-                               double lim, double *restrict out, Py_ssize_t os,
-                               unsigned char *restrict code) {
+                       int blocked, const double *restrict x, Py_ssize_t xs,
+                       const double *restrict drive, Py_ssize_t ds, Py_ssize_t m,
+                       double lim, double *restrict out, Py_ssize_t os,
+                       unsigned char *restrict code) {
     unsigned char held[2][RUN], any_held = 0;
     double eff[2 * RUN];
     for (Py_ssize_t l = 0; l < m; l++) code[l] = 0;
@@ -601,8 +602,8 @@ static void pieces_lanes(const TableObject *t, Py_ssize_t k, const double *x,
  * allowance far above 1/c0's rounding), else the servo's substep ends. 1 when the bound
  * clears every lane. */
 LANES int flap_clear_lanes(const TableObject *t, const double *restrict d,
-                                    const double *restrict r, const double *restrict e,
-                                    Py_ssize_t m, double lim, unsigned char *restrict clear) {
+                           const double *restrict r, const double *restrict e,
+                           Py_ssize_t m, double lim, unsigned char *restrict clear) {
     const double w_y = t->w_y, w_r = t->w_r, w_e = t->w_e, inv_c0 = t->inv_c0;
     const double bound = lim * (1.0 - t->mc0);
     unsigned char all = 1;
@@ -644,10 +645,10 @@ static inline int held_still(double c0, double d, double r, double e, double lim
  * on its stop. Unless the table's maps are blocked, and with a disturbance (gw, w), one lane
  * only: m = xs = os = 1. */
 LANES void period_map_lanes(const TableObject *t, Py_ssize_t k, const double *restrict x,
-                                    Py_ssize_t xs, const double *restrict drive, Py_ssize_t ds,
-                                    Py_ssize_t m, double lim, const double *gw, const double *w,
-                                    double *restrict out, Py_ssize_t os,
-                                    unsigned char *restrict ok) {
+                            Py_ssize_t xs, const double *restrict drive, Py_ssize_t ds,
+                            Py_ssize_t m, double lim, const double *gw, const double *w,
+                            double *restrict out, Py_ssize_t os,
+                            unsigned char *restrict ok) {
     unsigned char clear[2][RUN], held[2][RUN], any_held = 0;
     double eff[2 * RUN];
     int all_clear = 1;
@@ -948,9 +949,9 @@ static int spec_parse(Spec *s, PyObject *spec) {
  * steps the lead filters' memory (rocket_env.env.gain_drive, tracking_error and
  * rocket_env.lead.LeadFilter). */
 LANES void drive_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
-                               Py_ssize_t m, Py_ssize_t row, const double *restrict a,
-                               double *restrict e_prev, double *restrict y_prev,
-                               double *restrict drive, Py_ssize_t ds) {
+                       Py_ssize_t m, Py_ssize_t row, const double *restrict a,
+                       double *restrict e_prev, double *restrict y_prev,
+                       double *restrict drive, Py_ssize_t ds) {
     if (!s->gain_mode) {
         for (Py_ssize_t l = 0; l < m; l++) {
             drive[l] = s->flap_drive * a[2 * l];
@@ -974,8 +975,8 @@ LANES void drive_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
 
 /* The rewards (step_reward) and the integrals' increments (integral_increment). */
 LANES void reward_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
-                                Py_ssize_t m, Py_ssize_t row, double *restrict integral,
-                                double *restrict reward) {
+                        Py_ssize_t m, Py_ssize_t row, double *restrict integral,
+                        double *restrict reward) {
     const double c0 = s->cmd[2 * row], c1 = s->cmd[2 * row + 1], lim = s->lim, cap = s->cap;
     const double s0 = s->scale[0], s1 = s->scale[1], band = s->band, w_band = s->w_band;
     const double w_roll = s->w_roll, w_pitch = s->w_pitch, w_effort = s->w_effort;
@@ -1010,8 +1011,8 @@ static inline float clipped(double v, float bound) {
  * (the sums over M's nonzero entries), the integrals, as float32 clipped to +-obs_bound.
  * `acc`: room for m doubles. */
 LANES void observation_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
-                                     Py_ssize_t m, Py_ssize_t row, const double *integral,
-                                     float *restrict o, double *restrict acc) {
+                             Py_ssize_t m, Py_ssize_t row, const double *integral,
+                             float *restrict o, double *restrict acc) {
     const double *off = s->obs_offset + row * s->n_obs;
     Py_ssize_t width = s->n_obs + (s->error_integral ? 2 : 0);
     float bound = (float)s->obs_bound;
@@ -1045,7 +1046,7 @@ LANES void observation_lanes(const Spec *s, const double *restrict x, Py_ssize_t
 /* The info's 10 values (rocket_env.env.step_info, INFO_KEYS order), lane l's value j at
  * cols[j][l]. */
 LANES void info_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
-                              Py_ssize_t m, Py_ssize_t row, double *const *cols) {
+                      Py_ssize_t m, Py_ssize_t row, double *const *cols) {
     static const int from_table[6] = {0, 1, 2, 3, 6, 7}; /* value j: info_table column */
     static const int from_state[4][2] = {{4, 2}, {5, 7}, {8, 0}, {9, 4}}; /* (j, state), deg */
     const double deg = 180.0 / M_PI;
@@ -1430,10 +1431,12 @@ fail:
 }
 
 /* One control period of the run of m envs from env i (at one row and plant period, all
- * live): their drives, then, where the table's period is one map, that map in every lane and
- * the cheap clearance bound; an env the bound does not clear is integrated on its own
- * (advance_one), or by the pieces callback. Then the rewards and the ends. 0, or -1 with an
- * exception set (by the callback). */
+ * live), advance_one's paths lane by lane: their drives; where the table's period is one map,
+ * that map for the lanes whose flaps are clear or held still (period_map_lanes), the other
+ * lanes gathered and integrated piece by piece (pieces_lanes); a period of pieces, piece by
+ * piece in every lane. A lane the table cannot step (a table of maps only, or maps that
+ * couple roll and pitch) goes on its own through advance_one, or the pieces callback. Then
+ * the rewards and the ends. 0, or -1 with an exception set (by the callback). */
 VECTOR_CLONES
 static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double *a,
                      double *rw, npy_bool *te, npy_bool *tr) {
