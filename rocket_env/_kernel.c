@@ -95,6 +95,7 @@ typedef struct {
     Py_ssize_t substeps;
     double w_y, w_r, w_e, mc0, c0, c1, margin, inv_c0;
     int blocked, pieces_blocked; /* the maps do not couple roll and pitch (plant._block_maps) */
+    int stages_blocked;          /* nor the pieces' A */
 } TableObject;
 
 static void Table_dealloc(TableObject *self) {
@@ -123,7 +124,7 @@ static PyArrayObject *as_array(PyObject *obj, int type, int ndim, const npy_intp
     return arr;
 }
 
-/* 1 when every map of `m` (9 x 9 each) and its inputs `g` (9 x 2 each; column 0 the roll
+/* 1 when every map of `m` (9 x 9 each) and its inputs `g` (9 x 2 each, or NULL; column 0 the roll
  * channel's, 1 the pitch channel's, `swap` for the disturbance columns, whose wind enters
  * pitch and bias roll) stays within the roll (states 0-3) and pitch (4-8) blocks. */
 static int within_blocks(const double *m, const double *g, Py_ssize_t count, int swap) {
@@ -132,7 +133,7 @@ static int within_blocks(const double *m, const double *g, Py_ssize_t count, int
             int roll_row = i < 4;
             for (int j = 0; m != NULL && j < NS; j++)
                 if (m[n * NN + i * NS + j] != 0.0 && (j < 4) != roll_row) return 0;
-            if (g[n * 2 * NS + 2 * i + (roll_row != swap ? 1 : 0)] != 0.0) return 0;
+            if (g != NULL && g[n * 2 * NS + 2 * i + (roll_row != swap ? 1 : 0)] != 0.0) return 0;
         }
     return 1;
 }
@@ -238,6 +239,8 @@ static int Table_init(TableObject *self, PyObject *args, PyObject *kwds) {
     self->pieces_blocked =
         self->first != NULL &&
         within_blocks(self->piece_phi, self->piece_gamma, self->n_pieces, 0);
+    self->stages_blocked =
+        self->first != NULL && within_blocks(self->a, NULL, 3 * self->n_pieces, 0);
     PyObject *keep = PyTuple_New(n);
     if (keep == NULL) goto fail;
     for (int i = 0; i < n; i++) PyTuple_SET_ITEM(keep, i, (PyObject *)arr[i]);
@@ -253,11 +256,26 @@ fail:
 
 static inline double side_of(double v) { return copysign(1.0, v); }
 
-static inline void matvec(const double *a, const double *x, double *out) {
+/* out = a x; `blocked`: a's entries outside the roll and pitch blocks are zero, and their
+ * terms are left out (a sum that starts at +0 is never -0, so adding a zero term changes
+ * nothing: the same result). */
+static inline void matvec(const double *a, const double *x, double *out, int blocked) {
+    if (blocked) {
+        for (int i = 0; i < 4; i++) {
+            double s = 0.0;
+            for (int j = 0; j < 4; j++) s += a[i * NS + j] * x[j];
+            out[i] = s;
+        }
+        for (int i = 4; i < NS; i++) {
+            double s = 0.0;
+            for (int j = 4; j < NS; j++) s += a[i * NS + j] * x[j];
+            out[i] = s;
+        }
+        return;
+    }
     for (int i = 0; i < NS; i++) {
-        const double *row = a + i * NS;
         double s = 0.0;
-        for (int j = 0; j < NS; j++) s += row[j] * x[j];
+        for (int j = 0; j < NS; j++) s += a[i * NS + j] * x[j];
         out[i] = s;
     }
 }
@@ -276,10 +294,10 @@ static void held_at_stop(const double *x, const double *drive, const double *a0,
     }
 }
 
-/* plant.derivative */
+/* plant.derivative (`blocked`: matvec's) */
 static void derivative(const double *x, const double *drive, const double *a, const int *held,
-                       const double *w, double *k) {
-    matvec(a, x, k);
+                       const double *w, double *k, int blocked) {
+    matvec(a, x, k, blocked);
     k[1] += drive[0];
     k[5] += drive[1];
     if (w != NULL)
@@ -291,29 +309,39 @@ static void derivative(const double *x, const double *drive, const double *a, co
 
 /* plant._rk4: one RK4 step of length h, A at start a0, middle ah, end a1. */
 static void rk4(const double *x, const double *drive, const double *a0, const double *ah,
-                const double *a1, double h, double lim, const double *w, double *out) {
+                const double *a1, double h, double lim, const double *w, double *out,
+                int blocked) {
     int held[2];
     double k1[NS], k2[NS], k3[NS], k4[NS], y[NS];
     double hh = 0.5 * h;
     held_at_stop(x, drive, a0, lim, held);
-    derivative(x, drive, a0, held, w, k1);
+    derivative(x, drive, a0, held, w, k1, blocked);
     for (int i = 0; i < NS; i++) y[i] = x[i] + hh * k1[i];
-    derivative(y, drive, ah, held, w, k2);
+    derivative(y, drive, ah, held, w, k2, blocked);
     for (int i = 0; i < NS; i++) y[i] = x[i] + hh * k2[i];
-    derivative(y, drive, ah, held, w, k3);
+    derivative(y, drive, ah, held, w, k3, blocked);
     for (int i = 0; i < NS; i++) y[i] = x[i] + h * k3[i];
-    derivative(y, drive, a1, held, w, k4);
+    derivative(y, drive, a1, held, w, k4, blocked);
     double h6 = h / 6.0;
     for (int i = 0; i < NS; i++) out[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
 }
 
-/* plant._a_at: A at fraction tau of the step, the quadratic through start, middle, end. */
-static void a_at(const double *stages, double tau, double *out) {
+/* plant._a_at: A at fraction tau of the step, the quadratic through start, middle, end;
+ * `blocked`: only the entries of the roll and pitch blocks (the only ones matvec reads). */
+static void a_at(const double *stages, double tau, double *out, int blocked) {
     double c0 = 2.0 * (tau - 0.5) * (tau - 1.0);
     double ch = 4.0 * tau * (tau - 1.0);
     double c1 = 2.0 * tau * (tau - 0.5);
     const double *a0 = stages, *ah = stages + NN, *a1 = stages + 2 * NN;
-    for (int i = 0; i < NN; i++) out[i] = c0 * a0[i] - ch * ah[i] + c1 * a1[i];
+    if (!blocked) {
+        for (int j = 0; j < NN; j++) out[j] = c0 * a0[j] - ch * ah[j] + c1 * a1[j];
+        return;
+    }
+    for (int i = 0; i < 4; i++)
+        for (int j = i * NS; j < i * NS + 4; j++) out[j] = c0 * a0[j] - ch * ah[j] + c1 * a1[j];
+    for (int i = 4; i < NS; i++)
+        for (int j = i * NS + 4; j < i * NS + NS; j++)
+            out[j] = c0 * a0[j] - ch * ah[j] + c1 * a1[j];
 }
 
 /* plant._stop_flaps, in place */
@@ -339,11 +367,12 @@ static inline int flaps_inside(const double *x, double lim) {
 }
 
 /* plant._split_at_stop: integrate x0 over fractions [t0, t1] of a step of length h whose
- * unsplit RK4 result is x1, splitting at the first stop crossing; result in out. */
+ * unsplit RK4 result is x1, splitting at the first stop crossing; result in out. `blocked`:
+ * the stages' A is blocked (matvec). */
 static void split_at_stop(const double *x0, const double *x1, const double *drive,
                           const double *stages, double t0, double t1, double h, double lim,
-                          int depth, const double *w, double *out) {
-    double xs0[NS], xs1[NS];
+                          int depth, const double *w, double *out, int blocked) {
+    double xs0[NS], xs1[NS], ma[NN], mb[NN], mc[NN];
     memcpy(xs0, x0, sizeof xs0);
     memcpy(xs1, x1, sizeof xs1);
     for (;;) {
@@ -390,20 +419,20 @@ static void split_at_stop(const double *x0, const double *x1, const double *driv
             stop_flaps(out, lim);
             return;
         }
-        double ma[NN], mb[NN], mc[NN], x_hit[NS], x_end[NS];
+        double x_hit[NS], x_end[NS];
         if (t_hit > t0) {
-            a_at(stages, t0, ma);
-            a_at(stages, 0.5 * (t0 + t_hit), mb);
-            a_at(stages, t_hit, mc);
-            rk4(xs0, drive, ma, mb, mc, (t_hit - t0) * h, lim, w, x_hit);
+            a_at(stages, t0, ma, blocked);
+            a_at(stages, 0.5 * (t0 + t_hit), mb, blocked);
+            a_at(stages, t_hit, mc, blocked);
+            rk4(xs0, drive, ma, mb, mc, (t_hit - t0) * h, lim, w, x_hit, blocked);
         } else {
             memcpy(x_hit, xs0, sizeof x_hit);
         }
         stop_flaps(x_hit, lim);
-        a_at(stages, t_hit, ma);
-        a_at(stages, 0.5 * (t_hit + t1), mb);
-        a_at(stages, t1, mc);
-        rk4(x_hit, drive, ma, mb, mc, (t1 - t_hit) * h, lim, w, x_end);
+        a_at(stages, t_hit, ma, blocked);
+        a_at(stages, 0.5 * (t_hit + t1), mb, blocked);
+        a_at(stages, t1, mc, blocked);
+        rk4(x_hit, drive, ma, mb, mc, (t1 - t_hit) * h, lim, w, x_end, blocked);
         if (flaps_inside(x_end, lim)) {
             memcpy(out, x_end, sizeof x_end);
             return;
@@ -415,16 +444,16 @@ static void split_at_stop(const double *x0, const double *x1, const double *driv
     }
 }
 
-/* plant.rk4_step: one piece with the stop split */
+/* plant.rk4_step: one piece with the stop split (`blocked`: split_at_stop's) */
 static void rk4_step(const double *x, const double *drive, const double *stages, double h,
-                     double lim, const double *w, double *out) {
+                     double lim, const double *w, double *out, int blocked) {
     double x_new[NS];
-    rk4(x, drive, stages, stages + NN, stages + 2 * NN, h, lim, w, x_new);
+    rk4(x, drive, stages, stages + NN, stages + 2 * NN, h, lim, w, x_new, blocked);
     if (flaps_inside(x_new, lim)) {
         memcpy(out, x_new, sizeof x_new);
         return;
     }
-    split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, lim, 0, w, out);
+    split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, lim, 0, w, out, blocked);
 }
 
 /* The blocked composed map of lanes 0..m-1: out = phi x + gamma e, only the roll and pitch
@@ -540,20 +569,22 @@ LANES void piece_lanes(const double *stages, const double *phi, const double *ga
         code[l] = code[l] ? code[l] : 2 * !((fabs(out[l]) <= lim) & (fabs(out[4 * os + l]) <= lim));
 }
 
-/* plant.piece_step for one state (no disturbance): the piece's RK4 map unless a flap is on a
- * stop and not still there, or the map's result runs past a stop. */
-static void piece_step(const double *x, const double *drive, const double *stages,
-                       const double *phi, const double *gamma, double h, double lim,
-                       int blocked, double *out) {
+/* plant.piece_step for one state (no disturbance): piece j of table t by its RK4 map unless
+ * a flap is on a stop and not still there, or the map's result runs past a stop. */
+static void piece_step(const TableObject *t, npy_int64 j, const double *x, const double *drive,
+                       double lim, double *out) {
+    const double *stages = t->a + j * 3 * NN;
     double x_new[NS];
     unsigned char code;
-    piece_lanes(stages, phi, gamma, blocked, x, 1, drive, 1, 1, lim, x_new, 1, &code);
+    piece_lanes(stages, t->piece_phi + j * NN, t->piece_gamma + j * 2 * NS, t->pieces_blocked,
+                x, 1, drive, 1, 1, lim, x_new, 1, &code);
     if (code == 0)
         memcpy(out, x_new, sizeof x_new);
     else if (code == 1) /* held, but not still: integrate it */
-        rk4_step(x, drive, stages, h, lim, NULL, out);
+        rk4_step(x, drive, stages, t->h[j], lim, NULL, out, t->stages_blocked);
     else
-        split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, lim, 0, NULL, out);
+        split_at_stop(x, x_new, drive, stages, 0.0, 1.0, t->h[j], lim, 0, NULL, out,
+                      t->stages_blocked);
 }
 
 /* Period k of a table with its pieces, piece by piece in lanes 0..m-1 (x at stride xs, the
@@ -582,9 +613,10 @@ static void pieces_lanes(const TableObject *t, Py_ssize_t k, const double *x,
                 xn[s] = nxt[s * RUN + l];
             }
             if (code[l] == 1) /* held, but not still: integrate it */
-                rk4_step(xl, dl, stages, t->h[j], lim, NULL, ol);
+                rk4_step(xl, dl, stages, t->h[j], lim, NULL, ol, t->stages_blocked);
             else
-                split_at_stop(xl, xn, dl, stages, 0.0, 1.0, t->h[j], lim, 0, NULL, ol);
+                split_at_stop(xl, xn, dl, stages, 0.0, 1.0, t->h[j], lim, 0, NULL, ol,
+                              t->stages_blocked);
             for (int s = 0; s < NS; s++) nxt[s * RUN + l] = ol[s];
         }
         cur = nxt, cs = RUN;
@@ -688,12 +720,10 @@ static int advance_one(const TableObject *t, const double *x, const double *driv
     double cur[NS], nxt[NS];
     memcpy(cur, x, sizeof cur);
     for (npy_int64 j = t->first[k]; j < t->first[k + 1]; j++) {
-        const double *stages = t->a + j * 3 * NN;
         if (w == NULL)
-            piece_step(cur, drive, stages, t->piece_phi + j * NN, t->piece_gamma + j * 2 * NS,
-                       t->h[j], lim, t->pieces_blocked, nxt);
+            piece_step(t, j, cur, drive, lim, nxt);
         else
-            rk4_step(cur, drive, stages, t->h[j], lim, w, nxt);
+            rk4_step(cur, drive, t->a + j * 3 * NN, t->h[j], lim, w, nxt, t->stages_blocked);
         memcpy(cur, nxt, sizeof cur);
     }
     memcpy(out, cur, sizeof cur);
