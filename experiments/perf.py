@@ -16,7 +16,10 @@ holds on a shared, noisy machine where the absolute numbers do not:
 
 Unless a row says otherwise, every measurement steps a fixed mid-range action (0.3: away from
 the flap stops in flap mode, gain 13 in gain mode), resetting at episode ends, for a fixed
-wall time, and keeps the best of ``repeats`` rounds (the least disturbed by other load). The
+wall time. Each row is measured in ``repeats`` rounds taken in turn with rounds of its
+reference (:func:`paired`), and its ratio is the best round of the row over the best round of
+its reference: the two see the same load, where one reference for a whole table would drift
+from its later rows on a shared machine. A reference row shows the best of all its rounds. The
 random actions (``/U`` rows) are uniform in [-1, 1], new for every env at every step (drawn
 before the clock starts, 64 batches used in turn): the flaps then meet their stops often,
 as an untrained policy drives them. Memory per env (``B/env``) is what
@@ -30,6 +33,7 @@ import argparse
 import time
 import tracemalloc
 from collections.abc import Callable, Iterator, Sequence
+from functools import partial
 from itertools import cycle
 from typing import Any
 
@@ -44,6 +48,7 @@ __all__ = [
     "measure",
     "measure_vector",
     "memory_per_env",
+    "paired",
     "perf_table",
     "ppo_env_share",
 ]
@@ -161,42 +166,101 @@ def memory_per_env(env_id: str, num_envs: int | None = None, **kwargs: Any) -> f
     return peak / (num_envs or 1)
 
 
+def paired(
+    subject: Callable[[], float], reference: Callable[[], float], repeats: int
+) -> tuple[float, float]:
+    """Rounds of ``subject`` and ``reference`` (each a rate measured once) in turn, ``repeats``
+    times: the best of each, ``(subject, reference)``. Taken in turn, the two see the same
+    load on a shared machine, so their ratio holds where one reference for a whole table
+    would drift from its later rows."""
+    best_subject = best_reference = 0.0
+    for _ in range(repeats):
+        best_reference = max(best_reference, reference())
+        best_subject = max(best_subject, subject())
+    return best_subject, best_reference
+
+
+class _Table:
+    """Rows against one reference env: each row's ratio is to the reference measured in turn
+    with it (:func:`paired`); the reference row shows the best of all its rounds."""
+
+    def __init__(self, reference: Callable[[], float], repeats: int) -> None:
+        self.reference, self.repeats = reference, repeats
+        self.rows: list[Row] = []
+        self.best_reference = 0.0
+
+    def add(
+        self,
+        env_id: str,
+        mode: str,
+        n: int,
+        subject: Callable[[], float],
+        mem: float,
+        repeats: int | None = None,
+    ) -> None:
+        """Measure ``subject`` in turn with the reference (``repeats`` rounds, the table's by
+        default) and add its row."""
+        rate, ref = paired(subject, self.reference, repeats or self.repeats)
+        self.best_reference = max(self.best_reference, ref)
+        self.rows.append((env_id, mode, n, rate, rate / ref, mem))
+
+
 def perf_table(
     seconds: float = 1.0, repeats: int = 3, num_envs: int = 1024
 ) -> tuple[list[Row], list[Row]]:
     """The single-env rows and the vector-env rows, each reference first:
     ``(env, mode, num_envs, steps/s, ratio to the reference, bytes per env)``."""
-    reference = measure(CARTPOLE, seconds, repeats)
-    single: list[Row] = [(CARTPOLE, "-", 1, reference, 1.0, memory_per_env(CARTPOLE))]
+    single = _Table(partial(measure, CARTPOLE, seconds, 1), repeats)
     for mode in ("flap", "gain"):
-        rate = measure(ROCKET, seconds, repeats, action_mode=mode)
-        mem = memory_per_env(ROCKET, action_mode=mode)
-        single.append((ROCKET, mode, 1, rate, rate / reference, mem))
-    vector: list[Row] = []
-    ref_vec = measure_vector(CARTPOLE, num_envs, seconds, repeats)
-    vector.append(
-        ("CartPoleVectorEnv", "-", num_envs, ref_vec, 1.0, memory_per_env(CARTPOLE, num_envs))
+        single.add(
+            ROCKET,
+            mode,
+            1,
+            partial(measure, ROCKET, seconds, 1, action_mode=mode),
+            memory_per_env(ROCKET, action_mode=mode),
+        )
+    vector = _Table(partial(measure_vector, CARTPOLE, num_envs, seconds, 1), repeats)
+    for mode in ("flap", "gain"):
+        vector.add(
+            ROCKET,
+            mode,
+            num_envs,
+            partial(measure_vector, ROCKET, num_envs, seconds, 1, action_mode=mode),
+            memory_per_env(ROCKET, num_envs, action_mode=mode),
+        )
+    return (
+        [(CARTPOLE, "-", 1, single.best_reference, 1.0, memory_per_env(CARTPOLE)), *single.rows],
+        [
+            (
+                "CartPoleVectorEnv",
+                "-",
+                num_envs,
+                vector.best_reference,
+                1.0,
+                memory_per_env(CARTPOLE, num_envs),
+            ),
+            *vector.rows,
+        ],
     )
-    for mode in ("flap", "gain"):
-        rate = measure_vector(ROCKET, num_envs, seconds, repeats, action_mode=mode)
-        mem = memory_per_env(ROCKET, num_envs, action_mode=mode)
-        vector.append((ROCKET, mode, num_envs, rate, rate / ref_vec, mem))
-    return single, vector
 
 
 def action_rows(seconds: float, repeats: int, num_envs: int = 1024) -> list[Row]:
     """The vector env in both modes, with the fixed action and with random ones (the ``mode``
     column: mode/action, ``U`` for uniform random), against ``CartPoleVectorEnv`` at the same
     ``num_envs``."""
-    ref = measure_vector(CARTPOLE, num_envs, seconds, repeats)
-    rows: list[Row] = []
+    table = _Table(partial(measure_vector, CARTPOLE, num_envs, seconds, 1), repeats)
     for mode in ("flap", "gain"):
         for label, random_actions in (("0.3", False), ("U", True)):
-            rate = measure_vector(
-                ROCKET, num_envs, seconds, repeats, random_actions, action_mode=mode
+            table.add(
+                ROCKET,
+                f"{mode}/{label}",
+                num_envs,
+                partial(
+                    measure_vector, ROCKET, num_envs, seconds, 1, random_actions, action_mode=mode
+                ),
+                float("nan"),
             )
-            rows.append((ROCKET, f"{mode}/{label}", num_envs, rate, rate / ref, float("nan")))
-    return rows
+    return table.rows
 
 
 def scaling_rows(
@@ -206,13 +270,24 @@ def scaling_rows(
     ratio to ``CartPoleVectorEnv`` at the same ``num_envs``."""
     rows: list[Row] = []
     for n in counts:
-        ref = measure_vector(CARTPOLE, n, seconds, repeats)
-        rate = measure_vector(ROCKET, n, seconds, repeats)
-        rows.append((ROCKET, "flap", n, rate, rate / ref, memory_per_env(ROCKET, n)))
+        table = _Table(partial(measure_vector, CARTPOLE, n, seconds, 1), repeats)
+        table.add(
+            ROCKET,
+            "flap",
+            n,
+            partial(measure_vector, ROCKET, n, seconds, 1),
+            memory_per_env(ROCKET, n),
+        )
         if n <= 256:  # a randomized batch tabulates every env's own rocket at reset
-            rate = measure_vector(ROCKET, n, seconds, 1, randomize=True)
-            mem = memory_per_env(ROCKET, n, randomize=True)
-            rows.append((ROCKET, "flap+rand", n, rate, rate / ref, mem))
+            table.add(
+                ROCKET,
+                "flap+rand",
+                n,
+                partial(measure_vector, ROCKET, n, seconds, 1, randomize=True),
+                memory_per_env(ROCKET, n, randomize=True),
+                repeats=1,
+            )
+        rows += table.rows
     return rows
 
 
@@ -221,13 +296,17 @@ def episode_length_rows(
 ) -> list[Row]:
     """The single env (flap mode, nominal and randomized) with episodes cut at ``lengths``
     steps (150 is the whole flight to apogee), against CartPole-v1 through ``gym.make``."""
-    reference = measure(CARTPOLE, seconds, repeats)
-    rows: list[Row] = []
+    table = _Table(partial(measure, CARTPOLE, seconds, 1), repeats)
     for n in lengths:
         for mode, extra in (("flap", {}), ("flap+rand", {"randomize": True})):
-            rate = measure(ROCKET, seconds, repeats, max_episode_steps=n, **extra)
-            rows.append((ROCKET, mode, n, rate, rate / reference, float("nan")))
-    return rows
+            table.add(
+                ROCKET,
+                mode,
+                n,
+                partial(measure, ROCKET, seconds, 1, max_episode_steps=n, **extra),
+                float("nan"),
+            )
+    return table.rows
 
 
 def ppo_env_share(num_envs: int = 16, total_steps: int = 32_768) -> tuple[float, float]:

@@ -261,3 +261,20 @@ def test_perf_action_rows_measure_both_modes_with_fixed_and_random_actions():
     rows = action_rows(seconds=0.02, repeats=1, num_envs=4)
     assert [row[1] for row in rows] == ["flap/0.3", "flap/U", "gain/0.3", "gain/U"]
     assert all(row[2] == 4 and row[3] > 0 and row[4] > 0 for row in rows)
+
+
+def test_perf_pairs_each_row_with_rounds_of_its_reference_in_turn():
+    from experiments.perf import paired
+
+    calls: list[str] = []
+    subject, reference = iter([1.0, 3.0, 2.0]), iter([5.0, 4.0, 6.0])
+
+    def one(name, rates):
+        def measure():
+            calls.append(name)
+            return next(rates)
+
+        return measure
+
+    assert paired(one("subject", subject), one("reference", reference), 3) == (3.0, 6.0)
+    assert calls == ["reference", "subject"] * 3
