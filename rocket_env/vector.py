@@ -320,6 +320,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._steps = np.zeros(num_envs, dtype=np.int64)
         self._pending: np.ndarray | None = None  # NEXT_STEP: the envs to reset at the next step
         every = np.ones(num_envs, dtype=bool)
+        every.flags.writeable = False  # one mask, in every step's info
         self._info_masks = {"_" + key: every for key in INFO_KEYS}  # every env has each value
         self._rows = np.arange(num_envs)
         self._ready = False
