@@ -1665,7 +1665,9 @@ static PyMethodDef Batch_methods[] = {
 
 static PyTypeObject BatchType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "rocket_env._kernel.Batch",
-    .tp_doc = PyDoc_STR("The vector env's flights and step (rocket_env.vector builds it)."),
+    .tp_doc = PyDoc_STR("The vector env's flights and step (rocket_env.vector builds it): "
+                        "Batch(spec, x, k, steps, e_prev, y_prev, integral, max_steps, rows=None, "
+                        "periods=None, n_steps=None, pieces=None), x state-major (9, n)."),
     .tp_basicsize = sizeof(BatchObject),
     .tp_flags = Py_TPFLAGS_DEFAULT,
     .tp_new = PyType_GenericNew,

@@ -50,7 +50,9 @@ class Flight:
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]: ...
 
 class Batch:
-    """The vector env's flights and step."""
+    """The vector env's flights and step: ``x`` is state-major, ``(9, n)`` (env ``i``'s state
+    is ``x[:, i]``); ``k``, ``steps`` ``(n,)`` int64; ``e_prev``, ``y_prev``, ``integral``
+    ``(n, 2)``. ``step`` returns ``(obs, reward, terminated, truncated, values, ended)``."""
 
     def __init__(
         self,
