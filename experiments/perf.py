@@ -32,7 +32,7 @@ from __future__ import annotations
 import argparse
 import time
 import tracemalloc
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from functools import partial
 from itertools import cycle
 from typing import Any
@@ -58,9 +58,9 @@ CARTPOLE = "CartPole-v1"
 Row = tuple[str, str, int, float, float, float]  # env, mode, num_envs, steps/s, ratio, B/env
 
 
-def _best_rate(step: Callable[[], bool], steps_per_call: int, seconds: float) -> float:
-    """Calls of ``step`` (which returns whether the episode ended) per second, times
-    ``steps_per_call``, over ``seconds`` of wall time."""
+def _rate(step: Callable[[], None], steps_per_call: int, seconds: float) -> float:
+    """Calls of ``step`` per second, times ``steps_per_call``, over ``seconds`` of wall
+    time."""
     n = 0
     start = time.perf_counter()
     deadline = start + seconds
@@ -73,25 +73,20 @@ def _best_rate(step: Callable[[], bool], steps_per_call: int, seconds: float) ->
             return n * steps_per_call / (now - start)
 
 
-def _single_rate(env_id: str, seconds: float, **kwargs: Any) -> float:
+def measure(env_id: str, seconds: float = 1.0, **kwargs: Any) -> float:
+    """Single-env steps per second through ``gym.make``, one round of ``seconds``."""
     env = gym.make(env_id, **kwargs)
     action: Any = 1 if env_id == CARTPOLE else np.full(2, 0.3, dtype=np.float32)
     env.reset(seed=0)
 
-    def step() -> bool:
+    def step() -> None:
         _, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
             env.reset()
-        return bool(terminated or truncated)
 
     for _ in range(200):  # warm up: tables, caches
         step()
-    return _best_rate(step, 1, seconds)
-
-
-def measure(env_id: str, seconds: float = 1.0, repeats: int = 3, **kwargs: Any) -> float:
-    """Best of ``repeats`` rounds of single-env steps per second through ``gym.make``."""
-    return max(_single_rate(env_id, seconds, **kwargs) for _ in range(repeats))
+    return _rate(step, 1, seconds)
 
 
 def _make_vec(env_id: str, num_envs: int, **kwargs: Any) -> gym.vector.VectorEnv:
@@ -110,34 +105,30 @@ def measure_vector(
     env_id: str,
     num_envs: int,
     seconds: float = 1.0,
-    repeats: int = 3,
     random_actions: bool = False,
     **kwargs: Any,
 ) -> float:
-    """Best of ``repeats`` rounds of env-steps per second (steps times ``num_envs``) of the
-    native vector env through ``gym.make_vec``; it resets ended episodes itself. The action
-    is the fixed one, or with ``random_actions`` uniform in [-1, 1] at every step."""
+    """Env-steps per second (steps times ``num_envs``) of the native vector env through
+    ``gym.make_vec``, one round of ``seconds``; it resets ended episodes itself. The action is
+    the fixed one, or with ``random_actions`` uniform in [-1, 1] at every step."""
+    env = _make_vec(env_id, num_envs, **kwargs)
     rng = np.random.default_rng(0)
-    best = 0.0
-    for _ in range(repeats):
-        env = _make_vec(env_id, num_envs, **kwargs)
-        actions = (
-            [rng.uniform(-1.0, 1.0, (num_envs, 2)).astype(np.float32) for _ in range(64)]
-            if random_actions
-            else [_vector_action(env_id, num_envs)]
-        )
-        env.reset(seed=0)
-        for _ in range(5):
-            env.step(actions[0])
-        batches = cycle(actions)
+    actions = (
+        [rng.uniform(-1.0, 1.0, (num_envs, 2)).astype(np.float32) for _ in range(64)]
+        if random_actions
+        else [_vector_action(env_id, num_envs)]
+    )
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(actions[0])
+    batches = cycle(actions)
 
-        def step(env: gym.vector.VectorEnv = env, batches: Iterator[np.ndarray] = batches) -> bool:
-            env.step(next(batches))
-            return False
+    def step() -> None:
+        env.step(next(batches))
 
-        best = max(best, _best_rate(step, num_envs, seconds))
-        env.close()
-    return best
+    rate = _rate(step, num_envs, seconds)
+    env.close()
+    return rate
 
 
 def memory_per_env(env_id: str, num_envs: int | None = None, **kwargs: Any) -> float:
@@ -210,22 +201,22 @@ def perf_table(
 ) -> tuple[list[Row], list[Row]]:
     """The single-env rows and the vector-env rows, each reference first:
     ``(env, mode, num_envs, steps/s, ratio to the reference, bytes per env)``."""
-    single = _Table(partial(measure, CARTPOLE, seconds, 1), repeats)
+    single = _Table(partial(measure, CARTPOLE, seconds), repeats)
     for mode in ("flap", "gain"):
         single.add(
             ROCKET,
             mode,
             1,
-            partial(measure, ROCKET, seconds, 1, action_mode=mode),
+            partial(measure, ROCKET, seconds, action_mode=mode),
             memory_per_env(ROCKET, action_mode=mode),
         )
-    vector = _Table(partial(measure_vector, CARTPOLE, num_envs, seconds, 1), repeats)
+    vector = _Table(partial(measure_vector, CARTPOLE, num_envs, seconds), repeats)
     for mode in ("flap", "gain"):
         vector.add(
             ROCKET,
             mode,
             num_envs,
-            partial(measure_vector, ROCKET, num_envs, seconds, 1, action_mode=mode),
+            partial(measure_vector, ROCKET, num_envs, seconds, action_mode=mode),
             memory_per_env(ROCKET, num_envs, action_mode=mode),
         )
     return (
@@ -248,7 +239,7 @@ def action_rows(seconds: float, repeats: int, num_envs: int = 1024) -> list[Row]
     """The vector env in both modes, with the fixed action and with random ones (the ``mode``
     column: mode/action, ``U`` for uniform random), against ``CartPoleVectorEnv`` at the same
     ``num_envs``."""
-    table = _Table(partial(measure_vector, CARTPOLE, num_envs, seconds, 1), repeats)
+    table = _Table(partial(measure_vector, CARTPOLE, num_envs, seconds), repeats)
     for mode in ("flap", "gain"):
         for label, random_actions in (("0.3", False), ("U", True)):
             table.add(
@@ -256,7 +247,7 @@ def action_rows(seconds: float, repeats: int, num_envs: int = 1024) -> list[Row]
                 f"{mode}/{label}",
                 num_envs,
                 partial(
-                    measure_vector, ROCKET, num_envs, seconds, 1, random_actions, action_mode=mode
+                    measure_vector, ROCKET, num_envs, seconds, random_actions, action_mode=mode
                 ),
                 float("nan"),
             )
@@ -270,12 +261,12 @@ def scaling_rows(
     ratio to ``CartPoleVectorEnv`` at the same ``num_envs``."""
     rows: list[Row] = []
     for n in counts:
-        table = _Table(partial(measure_vector, CARTPOLE, n, seconds, 1), repeats)
+        table = _Table(partial(measure_vector, CARTPOLE, n, seconds), repeats)
         table.add(
             ROCKET,
             "flap",
             n,
-            partial(measure_vector, ROCKET, n, seconds, 1),
+            partial(measure_vector, ROCKET, n, seconds),
             memory_per_env(ROCKET, n),
         )
         if n <= 256:  # a randomized batch tabulates every env's own rocket at reset
@@ -283,7 +274,7 @@ def scaling_rows(
                 ROCKET,
                 "flap+rand",
                 n,
-                partial(measure_vector, ROCKET, n, seconds, 1, randomize=True),
+                partial(measure_vector, ROCKET, n, seconds, randomize=True),
                 memory_per_env(ROCKET, n, randomize=True),
                 repeats=1,
             )
@@ -296,14 +287,14 @@ def episode_length_rows(
 ) -> list[Row]:
     """The single env (flap mode, nominal and randomized) with episodes cut at ``lengths``
     steps (150 is the whole flight to apogee), against CartPole-v1 through ``gym.make``."""
-    table = _Table(partial(measure, CARTPOLE, seconds, 1), repeats)
+    table = _Table(partial(measure, CARTPOLE, seconds), repeats)
     for n in lengths:
         for mode, extra in (("flap", {}), ("flap+rand", {"randomize": True})):
             table.add(
                 ROCKET,
                 mode,
                 n,
-                partial(measure, ROCKET, seconds, 1, max_episode_steps=n, **extra),
+                partial(measure, ROCKET, seconds, max_episode_steps=n, **extra),
                 float("nan"),
             )
     return table.rows

@@ -280,17 +280,21 @@ static inline void matvec(const double *a, const double *x, double *out, int blo
     }
 }
 
+/* 1 when flap (d, r) is on or past its stop and pushed outward: not moving inward, and its
+ * acceleration a_d d + a_r r + e (the servo's row of A) not inward (plant.held_at_stop;
+ * np.sign(d) is copysign(1, d) there, |d| >= lim > 0). */
+static inline int pushed_out(double a_d, double a_r, double d, double r, double e, double lim) {
+    double side = side_of(d);
+    return (fabs(d) >= lim) & (side * r >= 0.0) & (side * (a_d * d + a_r * r + e) >= 0.0);
+}
+
 /* plant.held_at_stop for one state: held[j] for flap j. */
 static void held_at_stop(const double *x, const double *drive, const double *a0, double lim,
                          int *held) {
-    held[0] = held[1] = 0;
-    if (fabs(x[0]) < lim && fabs(x[4]) < lim) return;
     for (int j = 0; j < 2; j++) {
         int i = FLAPS[j];
-        double v = x[i];
-        double side = v > 0.0 ? 1.0 : (v < 0.0 ? -1.0 : 0.0); /* np.sign */
-        double accel = a0[(i + 1) * NS + i] * x[i] + a0[(i + 1) * NS + i + 1] * x[i + 1] + drive[j];
-        held[j] = fabs(v) >= lim && side * x[i + 1] >= 0.0 && side * accel >= 0.0;
+        held[j] = pushed_out(a0[(i + 1) * NS + i], a0[(i + 1) * NS + i + 1], x[i], x[i + 1],
+                             drive[j], lim);
     }
 }
 
@@ -551,11 +555,9 @@ LANES void piece_lanes(const double *stages, const double *phi, const double *ga
     for (int c = 0; c < 2; c++) {
         int i = FLAPS[c];
         const double *d = x + i * xs, *r = d + xs, *e = drive + c * ds;
-        double c0 = -stages[(i + 1) * NS + i], c1 = -stages[(i + 1) * NS + i + 1];
+        double a_d = stages[(i + 1) * NS + i], a_r = stages[(i + 1) * NS + i + 1], c0 = -a_d;
         for (Py_ssize_t l = 0; l < m; l++) {
-            double side = side_of(d[l]);
-            unsigned char pushed = (fabs(d[l]) >= lim) & (side * r[l] >= 0.0) &
-                                   (side * (-c0 * d[l] + -c1 * r[l] + e[l]) >= 0.0);
+            unsigned char pushed = pushed_out(a_d, a_r, d[l], r[l], e[l], lim);
             unsigned char still = (r[l] == 0.0) & (fabs(d[l]) == lim);
             held[c][l] = pushed & still;
             code[l] |= pushed & !still;
@@ -1095,24 +1097,14 @@ LANES void info_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
 
 static inline double clip_unit(double v) { return v < -1.0 ? -1.0 : (v > 1.0 ? 1.0 : v); }
 
-/* a[r] = the count values of p (float32, float64) clipped to [-1, 1]; 1 when all are finite. */
+/* a[r] = the count values of f32 (or, when NULL, f64) clipped to [-1, 1]; 1 when all are
+ * finite. */
 VECTOR_CLONES
-static int read_unit_f32(const void *p, Py_ssize_t count, double *restrict a) {
+static int read_unit(const float *f32, const double *f64, Py_ssize_t count, double *restrict a) {
     int finite = 1;
     for (Py_ssize_t r = 0; r < count; r++) {
-        double v = (double)((const float *)p)[r];
+        double v = f32 != NULL ? (double)f32[r] : f64[r];
         finite &= v - v == 0.0; /* NaN and +-inf give NaN */
-        a[r] = clip_unit(v);
-    }
-    return finite;
-}
-
-VECTOR_CLONES
-static int read_unit_f64(const void *p, Py_ssize_t count, double *restrict a) {
-    int finite = 1;
-    for (Py_ssize_t r = 0; r < count; r++) {
-        double v = ((const double *)p)[r];
-        finite &= v - v == 0.0;
         a[r] = clip_unit(v);
     }
     return finite;
@@ -1131,9 +1123,9 @@ static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch
                  PyArray_DIM(arr, 0) == (batch ? n : 2) && (!batch || PyArray_DIM(arr, 1) == 2);
         if (direct && PyArray_IS_C_CONTIGUOUS(arr)) { /* all 2n values in a row */
             Py_ssize_t count = 2 * (batch ? n : 1);
-            const void *p = PyArray_DATA(arr);
-            if (type == NPY_FLOAT32 ? read_unit_f32(p, count, a) : read_unit_f64(p, count, a))
-                return 0;
+            void *p = PyArray_DATA(arr);
+            int f32 = type == NPY_FLOAT32;
+            if (read_unit(f32 ? p : NULL, f32 ? NULL : p, count, a)) return 0;
             direct = 0;
         }
         if (direct) {
@@ -1539,6 +1531,23 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
     return 0;
 }
 
+/* Copy the envs' buffers (states, lead filter memory, integrals, steps) into `saved`, or with
+ * `restore` back from it. */
+static void batch_buffers(BatchObject *b, char *saved, int restore) {
+    Py_ssize_t n = b->n;
+    void *buffers[6] = {b->x, b->e_prev, b->y_prev, b->integral, b->k, b->steps};
+    size_t sizes[6] = {NS * sizeof(double), 2 * sizeof(double), 2 * sizeof(double),
+                       2 * sizeof(double), sizeof(npy_int64), sizeof(npy_int64)};
+    for (int j = 0; j < 6; j++) {
+        size_t bytes = n * sizes[j];
+        if (restore)
+            memcpy(buffers[j], saved, bytes);
+        else
+            memcpy(saved, buffers[j], bytes);
+        saved += bytes;
+    }
+}
+
 static PyObject *Batch_step(BatchObject *self, PyObject *args) {
     PyObject *actions, *live_o = Py_None;
     if (!PyArg_ParseTuple(args, "O|O", &actions, &live_o)) return NULL;
@@ -1558,7 +1567,9 @@ static PyObject *Batch_step(BatchObject *self, PyObject *args) {
         }
         live = (const npy_bool *)PyArray_DATA(l);
     }
-    /* every index checked before anything moves (first the nominal flights' in one sweep) */
+    /* Every index checked before anything moves. The loop below is the check and names a bad
+     * env; for the nominal flights (k alone gives row and period) one sweep over k first
+     * proves them all in range, which skips it. */
     int checked = 0;
     if (self->rows == NULL && self->periods == NULL && self->n_steps == NULL) {
         npy_int64 bad = 0, end = s->rows - 2, top = s->table->n_periods - 1;
@@ -1579,23 +1590,16 @@ static PyObject *Batch_step(BatchObject *self, PyObject *args) {
     }
     /* A callback (the pieces of a period) may raise part-way: the envs' buffers are then put
      * back as they were, so a failed step changes nothing. */
-    size_t per_env = (NS + 6) * sizeof(double) + 2 * sizeof(npy_int64);
     char *backup = NULL;
     double *a = PyMem_Malloc(2 * n * sizeof(double));
     if (a == NULL) return PyErr_NoMemory();
     if (self->pieces != NULL || s->table->first == NULL) { /* a period may need its pieces */
-        backup = PyMem_Malloc(n * per_env);
+        backup = PyMem_Malloc(n * ((NS + 6) * sizeof(double) + 2 * sizeof(npy_int64)));
         if (backup == NULL) {
             PyMem_Free(a);
             return PyErr_NoMemory();
         }
-        char *b = backup;
-        memcpy(b, self->x, n * NS * sizeof(double)), b += n * NS * sizeof(double);
-        memcpy(b, self->e_prev, 2 * n * sizeof(double)), b += 2 * n * sizeof(double);
-        memcpy(b, self->y_prev, 2 * n * sizeof(double)), b += 2 * n * sizeof(double);
-        memcpy(b, self->integral, 2 * n * sizeof(double)), b += 2 * n * sizeof(double);
-        memcpy(b, self->k, n * sizeof(npy_int64)), b += n * sizeof(npy_int64);
-        memcpy(b, self->steps, n * sizeof(npy_int64));
+        batch_buffers(self, backup, 0);
     }
     npy_intp dims[1] = {n};
     PyArrayObject *reward = NULL, *term = NULL, *trunc = NULL, *obs = NULL;
@@ -1625,13 +1629,7 @@ static PyObject *Batch_step(BatchObject *self, PyObject *args) {
     return Py_BuildValue("(NNNNNn)", obs, reward, term, trunc, values, ended);
 fail:
     if (backup != NULL) {
-        char *b = backup;
-        memcpy(self->x, b, n * NS * sizeof(double)), b += n * NS * sizeof(double);
-        memcpy(self->e_prev, b, 2 * n * sizeof(double)), b += 2 * n * sizeof(double);
-        memcpy(self->y_prev, b, 2 * n * sizeof(double)), b += 2 * n * sizeof(double);
-        memcpy(self->integral, b, 2 * n * sizeof(double)), b += 2 * n * sizeof(double);
-        memcpy(self->k, b, n * sizeof(npy_int64)), b += n * sizeof(npy_int64);
-        memcpy(self->steps, b, n * sizeof(npy_int64));
+        batch_buffers(self, backup, 1);
         PyMem_Free(backup);
     }
     PyMem_Free(a);

@@ -557,7 +557,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ``gym.make_vec("RocketAttitude-v0", num_envs=N, vectorization_mode="vector_entry_point")``
     (the default mode of ``make_vec`` for this id) builds ``rocket_env.vector``'s native
-    vector env: the ``N`` states as one ``(N, 9)`` array through this env's own compiled step
+    vector env: the ``N`` states as one ``(9, N)`` array through this env's own compiled step
     (``rocket_env._kernel``), the same keywords except
     ``disturbances`` and ``fault`` (refused with ``ValueError``), Gymnasium's ``NEXT_STEP``
     autoreset by default (``autoreset_mode="SameStep"`` on request); with the same seeds it

@@ -737,21 +737,18 @@ def integrate_pieces(
     piece_phi, piece_gamma)`` (:func:`period_pieces`), exactly as :func:`advance` integrates a
     period that needs its pieces; ``table`` gives the servo's data."""
     h, a, piece_phi, piece_gamma = pieces
-    one = _kernel.Table(
-        np.zeros((1, N_STATES, N_STATES)),
-        np.zeros((1, N_STATES, 2)),
-        np.zeros(1, dtype=bool),
-        table.servo,
-        table.servo_clear,
-        table.servo_c0,
-        table.servo_c1,
-        table.servo_accel_bound,
-        np.array([0, len(h)]),
-        h,
-        a,
-        piece_phi,
-        piece_gamma,
-    )
+    one = dataclasses.replace(  # a table of that one period: its pieces, no composed map
+        table,
+        h=h,
+        a=a,
+        piece_phi=piece_phi,
+        piece_gamma=piece_gamma,
+        first=np.array([0, len(h)]),
+        phi=np.zeros((1, N_STATES, N_STATES)),
+        gamma=np.zeros((1, N_STATES, 2)),
+        uniform=np.zeros(1, dtype=bool),
+        gamma_w=None,
+    ).kernel
     out: np.ndarray = one.advance(x[None], drive[None], 0, limit_rad)[0][0]
     return out
 
