@@ -40,7 +40,10 @@ def test_batched_evaluation_equals_flights_flown_one_by_one(name):
             a, b = m[window].as_dict(), m_one[window].as_dict()
             assert a.keys() == b.keys()
             for key in a:
-                assert a[key] == pytest.approx(b[key], rel=1e-6, abs=1e-9), (window, key)
+                if b[key] is None:  # not settled: None in both, never a number in one
+                    assert a[key] is None, (window, key)
+                else:
+                    assert a[key] == pytest.approx(b[key], rel=1e-6, abs=1e-9), (window, key)
 
 
 @pytest.mark.parametrize("name", ["pid", "lqr"])
