@@ -88,7 +88,13 @@ EPISODE_STEPS = 150
 CONFIG_FORMAT = "rocket-attitude/train-config/1"
 """The ``format`` tag of a saved ``config.json``."""
 
-RESUMABLE_FIELDS = ("total_timesteps", "progress_bar", "torch_threads", "verbose")
+RESUMABLE_FIELDS = (
+    "total_timesteps",
+    "requested_timesteps",
+    "progress_bar",
+    "torch_threads",
+    "verbose",
+)
 """Fields that a resumed run may change: the budget (to extend a run) and how it is shown
 and run. Everything else must equal the saved config, or the resumed run would not be the
 run the config describes."""
@@ -596,7 +602,11 @@ class TrainConfig(_Section):
     total_timesteps : int
         Training budget (env steps), in [1, 1e9]. For PPO a multiple of
         ``hyperparams.n_steps`` (PPO trains on whole rollouts, so any other budget would be
-        overrun). Default 150 000; :func:`default_config` sets one per algorithm and mode.
+        overrun; :meth:`with_timesteps` rounds any budget up to one). Default 150 000;
+        :func:`default_config` sets one per algorithm and mode.
+    requested_timesteps : int or None
+        The budget asked for, when :meth:`with_timesteps` rounded it up to
+        `total_timesteps`; None when the two are the same. Recorded, not used.
     seed : int
         Seed of the algorithm (torch, numpy, Python) and of the training env, in
         [0, 2**32 - 1]. Default 0.
@@ -623,6 +633,7 @@ class TrainConfig(_Section):
     hyperparams: Hyperparams
     env: EnvConfig = field(default_factory=EnvConfig)
     total_timesteps: int = 150_000
+    requested_timesteps: int | None = None
     seed: int = 0
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint_freq: int = 15_000
@@ -647,6 +658,9 @@ class TrainConfig(_Section):
         if not isinstance(self.eval, EvalConfig):
             raise ValueError(f"{owner}.eval={self.eval!r} is not an EvalConfig")
         check_int("total_timesteps", self.total_timesteps, 1, _MAX_STEPS, owner=owner)
+        if self.requested_timesteps is not None:
+            top = self.total_timesteps
+            check_int("requested_timesteps", self.requested_timesteps, 1, top, owner=owner)
         check_int("seed", self.seed, 0, _MAX_SEED, owner=owner)
         check_int("checkpoint_freq", self.checkpoint_freq, 1, _MAX_STEPS, owner=owner)
         check_int("log_interval", self.log_interval, 1, 10**6, owner=owner)
@@ -658,8 +672,42 @@ class TrainConfig(_Section):
             if self.total_timesteps % n_steps:
                 raise ValueError(
                     f"{owner}.total_timesteps={self.total_timesteps!r} is not a multiple of "
-                    f"hyperparams.n_steps={n_steps} (PPO trains on whole rollouts)"
+                    f"hyperparams.n_steps={n_steps} (PPO trains on whole rollouts; "
+                    "TrainConfig.with_timesteps rounds a budget up to one)"
                 )
+
+    @property
+    def rollout_steps(self) -> int:
+        """Env steps of one rollout: PPO's ``hyperparams.n_steps`` (times its envs, one
+        here); 1 for the off-policy methods, which can stop after any step."""
+        return self.hyperparams.n_steps if isinstance(self.hyperparams, PPOParams) else 1
+
+    def with_timesteps(self, timesteps: int) -> TrainConfig:
+        """Return a copy that trains for `timesteps` env steps, rounded up to whole rollouts.
+
+        SB3's convention: any positive budget is accepted. PPO trains whole rollouts, so its
+        budget becomes the next multiple of :attr:`rollout_steps` (SB3's ``learn`` would
+        overrun to it too); the copy's ``total_timesteps`` is that multiple and its
+        ``requested_timesteps`` the budget asked for, if they differ.
+
+        Raises
+        ------
+        ValueError
+            If `timesteps` is not an integer in [1, 1e9].
+
+        Examples
+        --------
+        >>> cfg = default_config("ppo", "gain").with_timesteps(4_000)
+        >>> cfg.total_timesteps, cfg.requested_timesteps
+        (4500, 4000)
+        """
+        check_int("timesteps", timesteps, 1, _MAX_STEPS, owner="TrainConfig.with_timesteps")
+        rollout = self.rollout_steps
+        rounded = -(-timesteps // rollout) * rollout
+        return self.replace(
+            total_timesteps=rounded,
+            requested_timesteps=None if rounded == timesteps else timesteps,
+        )
 
     @property
     def action_mode(self) -> str:

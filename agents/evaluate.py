@@ -317,8 +317,10 @@ class ModelPolicy:
     Examples
     --------
     >>> import gymnasium as gym
+    >>> import torch
     >>> from stable_baselines3 import PPO
     >>> from baselines import run_episode
+    >>> torch.set_num_threads(1)  # small networks: one thread is fastest (agents.vecenv)
     >>> env = gym.make("RocketAttitude-v0", action_mode="gain")
     >>> policy = ModelPolicy(PPO("MlpPolicy", env, seed=0, device="cpu"), action_mode="gain")
     >>> traj, metrics, infos = run_episode(env, policy, seed=0)

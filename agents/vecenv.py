@@ -9,12 +9,17 @@ observation's value). :class:`RocketVecEnv` gets exactly that from the vector en
 time as ``DummyVecEnv`` does; ``tests/test_vecenv.py`` checks it step for step against
 ``DummyVecEnv`` over ``N`` single envs with the same seeds.
 
-Usage (PPO on 16 flights at once; ``VecMonitor`` adds the ``episode`` infos SB3 logs)::
+Usage (PPO on 16 flights at once; ``VecMonitor`` adds the ``episode`` infos SB3 logs).
+``torch.set_num_threads(1)`` first: the networks are small, and torch's default of one thread
+per core makes every update wait for the other core, which the env and the OS also want, and
+on a loaded 2-core machine that is many times slower than one thread::
 
+    import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor
     from agents.vecenv import RocketVecEnv
 
+    torch.set_num_threads(1)
     env = VecMonitor(RocketVecEnv(16, action_mode="flap", randomize=True))
     env.seed(0)
     model = PPO("MlpPolicy", env, n_steps=128, seed=0).learn(100_000)

@@ -47,6 +47,7 @@ from baselines.records import package_versions, write_json, write_trajectory_csv
 from baselines.registry import CONTROLLERS
 from baselines.rollout import run_episode
 from baselines.schedules import ScheduledGainPolicy
+from experiments.argtypes import int_in
 from rocket_env.disturbances import FAULTS
 from rocket_env.env import CONTROL_PERIOD_S
 from rocket_env.metrics import THESIS_WINDOWS, WindowMetrics
@@ -309,8 +310,6 @@ def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         else:
             config = default_config(args.algo, args.mode)
         changes: dict[str, Any] = {"progress_bar": args.progress_bar}
-        if args.timesteps is not None:
-            changes["total_timesteps"] = args.timesteps
         if args.seed is not None:
             changes["seed"] = args.seed
         env: dict[str, Any] = {}
@@ -323,6 +322,14 @@ def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         if env:
             changes["env"] = env
         config = config.replace(**changes)
+        if args.timesteps is not None:
+            config = config.with_timesteps(args.timesteps)
+            if config.requested_timesteps is not None:
+                print(
+                    f"{config.algo.upper()} trains whole rollouts of {config.rollout_steps:,} "
+                    f"steps: --timesteps {args.timesteps:,} rounded up to "
+                    f"{config.total_timesteps:,} (both recorded in config.json)"
+                )
         out = train(config, args.out, resume=args.resume)
     except (FileExistsError, FileNotFoundError, ValueError, TypeError) as exc:
         parser.error(str(exc))
@@ -373,11 +380,9 @@ def _benchmark(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
 
 
 def _perf(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from experiments.perf import main as perf_main
+    from experiments.perf import run
 
-    argv = ["--seconds", str(args.seconds), "--repeats", str(args.repeats)]
-    argv += ["--num-envs", str(args.num_envs), *(["--full"] if args.full else [])]
-    return perf_main(argv)
+    return run(args)
 
 
 # --- parser -------------------------------------------------------------------------------
@@ -385,8 +390,47 @@ def _perf(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 _Handler = Callable[[argparse.Namespace, argparse.ArgumentParser], int]
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's help ends with its default (argparse's ``(default: ...)``), except
+    flags and options without one."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        if action.default in (None, False) or action.required:
+            return action.help or ""
+        return super()._get_help_string(action) or ""
+
+
+def _budget_help() -> str:
+    """``benchmark --budget``'s help: what each budget trains and flies, and how long."""
+    from experiments.benchmark import BUDGETS
+
+    parts = []
+    for name, b in BUDGETS.items():
+        agents = ", ".join(
+            f"{algo}-{mode} {b.timesteps_of(algo, mode):,}" for algo, mode in b.agents
+        )
+        parts.append(
+            f"{name}: {b.seeds} seed{'s' if b.seeds > 1 else ''} of {agents} steps, "
+            f"{_BUDGET_WALL_TIME[name]}"
+        )
+    return "what to train and fly. " + "; ".join(parts)
+
+
+# Wall time of each budget on this project's 2-core machines (the benchmark's results.json
+# records each run's own wall_time_s; docs/benchmark.md and docs/scaling.md hold real runs).
+_BUDGET_WALL_TIME = {
+    "test": "under a minute on 2 cores",
+    "quick": "about 2 minutes on 2 cores",
+    "standard": "about 45 minutes on 2 cores",
+    "full": "not timed yet, several times standard",
+}
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``rocket-attitude`` argument parser, one subparser per subcommand.
+
+    Every option has help text that shows its default; ranged values are checked by
+    :mod:`experiments.argtypes` when parsed.
 
     Returns
     -------
@@ -394,20 +438,34 @@ def build_parser() -> argparse.ArgumentParser:
         Each subparser stores its handler and itself as the ``handler`` and ``subparser``
         defaults, so that a handler reports a bad value with its own subcommand's usage.
     """
+    from experiments import perf
+
     parser = argparse.ArgumentParser(
         prog="rocket-attitude",
         description="Attitude control of R. E. Jones's thesis rocket (RocketAttitude-v0).",
+        formatter_class=_HelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {rocket_env.__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    sim = sub.add_parser(
+    def add(name: str, handler: _Handler, help: str, description: str) -> argparse.ArgumentParser:
+        sp = sub.add_parser(
+            name, help=help, description=description, formatter_class=_HelpFormatter
+        )
+        sp.set_defaults(handler=handler, subparser=sp)
+        return sp
+
+    def out_option(sp: argparse.ArgumentParser, what: str = "output directory") -> None:
+        sp.add_argument("--out", required=True, metavar="DIR", help=f"{what} (created)")
+
+    seed_type = int_in(0, 2**32 - 1)
+
+    sim = add(
         "simulate",
-        help="fly a classical controller on a flight plan and write metrics, trajectory, plot",
-        description=(
-            "Fly RocketAttitude-v0 with a named classical controller (in the action mode it "
-            "needs) and write metrics.json, trajectory.csv and flight.png into --out."
-        ),
+        _simulate,
+        "fly a classical controller on a flight plan and write metrics, trajectory, plot",
+        "Fly RocketAttitude-v0 with a named classical controller (in the action mode it "
+        "needs) and write metrics.json, trajectory.csv and flight.png into --out.",
     )
     sim.add_argument(
         "--controller",
@@ -424,62 +482,86 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument(
         "--seed",
-        type=int,
+        type=seed_type,
         default=0,
-        help="seed for env.reset (default 0; the flight is deterministic)",
+        help="seed of env.reset (the nominal flight draws nothing, so it is the same for any)",
     )
-    sim.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
-    sim.set_defaults(handler=_simulate, subparser=sim)
+    out_option(sim)
 
-    prof = sub.add_parser(
+    add(
         "profile",
-        help="print the flight profile every second beside Table 3.1",
-        description="Print altitude, velocity and dynamic pressure every second, 0-15 s, "
-        "next to Table 3.1's printed values. Writes no files.",
+        _profile,
+        "print the flight profile every second beside Table 3.1",
+        "Print altitude, velocity and dynamic pressure every second, 0-15 s, next to Table "
+        "3.1's printed values. Writes no files.",
     )
-    prof.set_defaults(handler=_profile, subparser=prof)
 
-    des = sub.add_parser(
+    des = add(
         "design",
-        help="design the gain schedule (the thesis's routine, §5) and write it with its figures",
-        description="For every 0.5 s of the flight, sweep each channel's gain on the frozen "
-        "loop (lead, servo, airframe) at the nominal velocity and +-10 %, pick it by the "
-        "documented cost (baselines.design), and write schedule.csv, schedule.json and the "
-        "figures of thesis §5 into --out.",
+        _design,
+        "design the gain schedule (the thesis's routine, §5) and write it with its figures",
+        "For every 0.5 s of the flight, sweep each channel's gain on the frozen loop (lead, "
+        "servo, airframe) at the nominal velocity and +-10 %, pick it by the documented cost "
+        "(baselines.design), and write schedule.csv, schedule.json and the figures of thesis "
+        "§5 into --out.",
     )
-    des.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
-    des.set_defaults(handler=_design, subparser=des)
+    out_option(des)
 
-    rep = sub.add_parser(
+    rep = add(
         "reproduce",
-        help="regenerate the thesis's figures and check its claims",
-        description="Fly the thesis's schedules and plans, write the figures of its §5 and §6 "
-        "and claims.md / claims.json (each claim beside what this code gives) into --out.",
+        _reproduce,
+        "regenerate the thesis's figures and check its claims",
+        "Fly the thesis's schedules and plans, write the figures of its §5 and §6 and "
+        "claims.md / claims.json (each claim beside what this code gives) into --out.",
     )
-    rep.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
-    rep.set_defaults(handler=_reproduce, subparser=rep)
+    out_option(rep)
 
-    tr = sub.add_parser(
+    tr = add(
         "train",
-        help="train a stable-baselines3 agent (PPO, SAC, TD3) in gain or flap mode",
-        description="Train an agent into --out: model.zip, best_model.zip, checkpoints/, "
-        "TensorBoard logs in tb/, config.json and train_info.json. --resume continues an "
-        "interrupted run from its last checkpoint to the same total budget. --randomize, "
-        "--disturbances and --fault train under randomised rockets, disturbances or a fault "
-        "(domain randomisation); the evaluations during training, `evaluate` and the "
-        "benchmark fly their own flights without them.",
+        _train,
+        "train a stable-baselines3 agent (PPO, SAC, TD3) in gain or flap mode",
+        "Train an agent into --out: model.zip, best_model.zip, checkpoints/, TensorBoard logs "
+        "in tb/, config.json and train_info.json. --resume continues an interrupted run from "
+        "its last checkpoint to the same total budget. --randomize, --disturbances and --fault "
+        "train under randomised rockets, disturbances or a fault (domain randomisation); the "
+        "evaluations during training, `evaluate` and the benchmark fly their own flights "
+        "without them. Training runs torch on one thread (config torch_threads): the networks "
+        "are small, and a second thread mostly fights the env for the second core.",
     )
-    tr.add_argument("--algo", choices=("ppo", "sac", "td3"), default="sac")
-    tr.add_argument("--mode", choices=("gain", "flap"), default="gain")
     tr.add_argument(
-        "--timesteps", type=int, default=None, help="total budget (default: the config's)"
+        "--algo",
+        choices=("ppo", "sac", "td3"),
+        default="sac",
+        help="the stable-baselines3 algorithm (ignored with --config)",
     )
-    tr.add_argument("--seed", type=int, default=None)
+    tr.add_argument(
+        "--mode",
+        choices=("gain", "flap"),
+        default="gain",
+        help="action mode: gain (the agent schedules the thesis loop's K_R, K_P) or flap (the "
+        "agent commands the flaps) (ignored with --config)",
+    )
+    tr.add_argument(
+        "--timesteps",
+        type=int_in(1, 10**9),
+        default=None,
+        metavar="N",
+        help="training budget in env steps, any positive N; PPO rounds it up to whole "
+        "rollouts (a multiple of n_steps), says so and records both in config.json "
+        "(default: the config's, e.g. 100,000 for sac-gain)",
+    )
+    tr.add_argument(
+        "--seed",
+        type=seed_type,
+        default=None,
+        help="seed of the algorithm and the training env (default: the config's, 0)",
+    )
     tr.add_argument(
         "--config",
         default=None,
         metavar="JSON",
-        help="a config.json to train from (as a run writes it)",
+        help="a config.json to train from, as a run writes it (default: the defaults of "
+        "--algo and --mode)",
     )
     tr.add_argument(
         "--randomize",
@@ -500,73 +582,86 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="an actuator fault of the training env",
     )
-    tr.add_argument("--out", required=True, metavar="DIR")
+    out_option(tr, "run directory")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out")
-    tr.add_argument("--progress-bar", action="store_true", help="show a progress bar")
-    tr.set_defaults(handler=_train, subparser=tr)
+    tr.add_argument("--progress-bar", action="store_true", help="show SB3's progress bar")
 
-    ev = sub.add_parser(
+    ev = add(
         "evaluate",
-        help="fly a trained agent and write metrics, trajectory and plot",
-        description="Fly a trained model (deterministic actions) and write metrics.json, "
-        "trajectory.csv and flight.png into --out, as simulate does.",
+        _evaluate,
+        "fly a trained agent and write metrics, trajectory and plot",
+        "Fly a trained model (deterministic actions) and write metrics.json, trajectory.csv "
+        "and flight.png into --out, as simulate does.",
     )
-    ev.add_argument("--model", required=True, metavar="PATH")
-    ev.add_argument("--plan", required=True, choices=list(PLANS))
-    ev.add_argument("--episodes", type=int, default=1)
+    ev.add_argument(
+        "--model", required=True, metavar="PATH", help="a model.zip or best_model.zip of a run"
+    )
+    ev.add_argument(
+        "--plan",
+        required=True,
+        choices=list(PLANS),
+        help="flight plan: stepped (Table 3.1) or ramped (Table 7.1)",
+    )
+    ev.add_argument(
+        "--episodes",
+        type=int_in(1, 10_000),
+        default=1,
+        help="flights to fly; the nominal flight is deterministic, so more than one only "
+        "repeats it unless --randomize",
+    )
     ev.add_argument(
         "--randomize",
         action="store_true",
         help="fly the benchmark's fixed set of randomized flights",
     )
-    ev.add_argument("--seed", type=int, default=0)
-    ev.add_argument("--out", required=True, metavar="DIR")
-    ev.set_defaults(handler=_evaluate, subparser=ev)
+    ev.add_argument("--seed", type=seed_type, default=0, help="seed of the first env.reset")
+    out_option(ev)
 
-    bench = sub.add_parser(
+    bench = add(
         "benchmark",
-        help="train the agents and compare every controller on the same flights",
-        description="Train the budget's agents, fly every controller (thesis-6.1, thesis-7.2, "
-        "designed, PID, LQR, agents) on both plans, nominal, randomized and fault flights, and "
-        "write results.md, results.json and figures into --out. quick (default) takes "
-        "about 2 minutes on 2 cores.",
+        _benchmark,
+        "train the agents and compare every controller on the same flights",
+        "Train the budget's agents, fly every controller (thesis-6.1, thesis-7.2, designed, "
+        "PID, LQR, agents) on both plans, nominal, randomized and fault flights, and write "
+        "results.md, results.json and figures into --out. A rerun into the same --out reuses "
+        "its finished jobs.",
     )
-    bench.add_argument("--budget", choices=("test", "quick", "standard", "full"), default="quick")
+    bench.add_argument(
+        "--budget",
+        choices=("test", "quick", "standard", "full"),
+        default="quick",
+        help=_budget_help(),
+    )
     bench.add_argument(
         "--workers",
-        type=int,
+        type=int_in(1, 1024),
         default=2,
-        help="jobs at a time: local processes, or the CPUs of the local Ray instance (default 2)",
+        help="jobs at a time: local processes, or the CPUs of the local Ray instance",
     )
     bench.add_argument(
         "--backend",
         choices=("local", "ray"),
         default="local",
-        help="run the training and evaluation jobs as local processes (default) or as Ray "
-        'tasks (needs pip install -e ".[ray]"; see docs/scaling.md)',
+        help="run the training and evaluation jobs as local processes or as Ray tasks (needs "
+        'pip install -e ".[ray]"; see docs/scaling.md)',
     )
     bench.add_argument(
         "--address",
         default=None,
         metavar="ADDR",
         help="with --backend ray: the Ray cluster this machine is a node of (auto, or "
-        "HEAD:6379); default a new local Ray instance",
+        "HEAD:6379) (default: a new local Ray instance)",
     )
-    bench.add_argument("--out", required=True, metavar="DIR")
-    bench.set_defaults(handler=_benchmark, subparser=bench)
+    out_option(bench)
 
-    perf = sub.add_parser(
+    pf = add(
         "perf",
-        help="env steps per second against Gymnasium's CartPole-v1 and CartPoleVectorEnv, "
+        _perf,
+        "env steps per second against Gymnasium's CartPole-v1 and CartPoleVectorEnv, "
         "measured in the same run",
+        perf.DESCRIPTION,
     )
-    perf.add_argument("--seconds", type=float, default=1.0)
-    perf.add_argument("--repeats", type=int, default=3)
-    perf.add_argument("--num-envs", type=int, default=1024, help="vector envs compared")
-    perf.add_argument(
-        "--full", action="store_true", help="also num_envs 1-65,536, episode length, PPO share"
-    )
-    perf.set_defaults(handler=_perf, subparser=perf)
+    perf.add_arguments(pf)
     return parser
 
 

@@ -41,6 +41,7 @@ import gymnasium as gym
 import numpy as np
 
 import rocket_env  # noqa: F401  (registers RocketAttitude-v0)
+from experiments.argtypes import float_in, int_in
 
 __all__ = [
     "action_rows",
@@ -363,19 +364,57 @@ def _print(title: str, rows: Sequence[Row], ratio: str) -> None:
     print()
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Print the tables."""
-    parser = argparse.ArgumentParser(prog="rocket-attitude perf", description=__doc__)
-    parser.add_argument("--seconds", type=float, default=1.0, help="wall time per round")
-    parser.add_argument("--repeats", type=int, default=3, help="rounds, best is kept")
-    parser.add_argument("--num-envs", type=int, default=1024, help="vector envs compared")
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``perf``'s options to `parser` (``rocket-attitude perf`` and ``python -m
+    experiments.perf`` share them)."""
+    parser.add_argument(
+        "--seconds",
+        type=float_in(0, 600, low_open=True),
+        default=1.0,
+        help="wall time of each measured round, in (0, 600] s",
+    )
+    parser.add_argument(
+        "--repeats",
+        type=int_in(1, 100),
+        default=3,
+        help="rounds per row, in turn with its reference's; the best round counts",
+    )
+    parser.add_argument(
+        "--num-envs",
+        type=int_in(1, 65_536),
+        default=1024,
+        help="envs of the vector env rows (and of CartPoleVectorEnv, their reference)",
+    )
     parser.add_argument(
         "--full",
         action="store_true",
-        help="also the cost against num_envs (1 to 65,536) and episode length, and the env's "
-        "share of PPO training time",
+        help="also the cost against the actions, num_envs (1 to 65,536) and episode length, "
+        "the env's share of PPO training time and the classical controllers' evaluation time "
+        "(several minutes)",
     )
-    args = parser.parse_args(argv)
+
+
+DESCRIPTION = (
+    "Env steps per second of RocketAttitude-v0 (single env and native vector env) beside "
+    "Gymnasium's CartPole-v1 and CartPoleVectorEnv, measured in the same run, and their "
+    "ratios, which hold on a shared machine where the absolute rates do not. About 30 s by "
+    "default; --full takes several minutes. docs/performance.md explains each row."
+)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Parse `argv` (``python -m experiments.perf``) and print the tables."""
+    parser = argparse.ArgumentParser(
+        prog="python -m experiments.perf",
+        description=DESCRIPTION,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> int:
+    """Print the tables for the options `args` (as :func:`add_arguments` defines them)."""
     single, vector = perf_table(args.seconds, args.repeats, args.num_envs)
     _print("single env, gym.make (ratio: CartPole-v1 via gym.make)", single, "x CartPole")
     _print(

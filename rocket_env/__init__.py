@@ -18,7 +18,14 @@ from __future__ import annotations
 from gymnasium.envs.registration import register, registry
 
 from rocket_env.disturbances import FAULTS, Disturbances, Fault
-from rocket_env.env import CONTROL_PERIOD_S, FlightMetrics, RewardWeights, RocketAttitudeEnv
+from rocket_env.env import (
+    CONTROL_PERIOD_S,
+    FlightMetrics,
+    RewardWeights,
+    RocketAttitudeEnv,
+    action_to_gain,
+    gain_to_action,
+)
 from rocket_env.lead import PITCH_LEAD, ROLL_LEAD, Lead, LeadFilter
 from rocket_env.params import RocketParams
 from rocket_env.plans import RAMPED, STEPPED, FlightPlan, get_plan
@@ -45,7 +52,9 @@ __all__ = [
     "RewardWeights",
     "RocketAttitudeEnv",
     "RocketParams",
+    "action_to_gain",
     "evaluation_flights",
+    "gain_to_action",
     "get_plan",
     "linearize",
     "servo_tf",

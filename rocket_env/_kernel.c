@@ -1097,24 +1097,36 @@ LANES void info_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
 
 static inline double clip_unit(double v) { return v < -1.0 ? -1.0 : (v > 1.0 ? 1.0 : v); }
 
-/* a[r] = the count values of f32 (or, when NULL, f64) clipped to [-1, 1]; 1 when all are
- * finite. */
+/* An action beyond +-FAR_ACTION is far outside the box [-1, 1]: in gain mode, the sign of a
+ * raw gain K passed for a = K / 10 - 1 (rocket_env.env.gain_to_action); warned of once. The
+ * module's FAR_ACTION, which the Python step reads. */
+#define FAR_ACTION 1.5
+#define RAW_GAIN_WARNING                                                                         \
+    "gain-mode action far outside the box [-1, 1]: the env clips it, so K = 10 (a + 1) "        \
+    "flies as K = 20. Pass actions, not raw gains: rocket_env.gain_to_action(K) converts."
+
+/* a[r] = the count values of f32 (or, when NULL, f64) clipped to [-1, 1]. Bit 1 of the result
+ * is set when all are finite, bit 2 when one lies beyond +-FAR_ACTION. */
 VECTOR_CLONES
 static int read_unit(const float *f32, const double *f64, Py_ssize_t count, double *restrict a) {
-    int finite = 1;
+    int finite = 1, far = 0;
     for (Py_ssize_t r = 0; r < count; r++) {
         double v = f32 != NULL ? (double)f32[r] : f64[r];
         finite &= v - v == 0.0; /* NaN and +-inf give NaN */
+        far |= fabs(v) > FAR_ACTION;
         a[r] = clip_unit(v);
     }
-    return finite;
+    return finite | far << 1;
 }
 
-/* Actions as doubles clipped to [-1, 1] (rocket_env.env.check_actions): a finite float32 or
- * float64 array of `shape` is read directly; anything else goes through check_actions itself
- * (which raises, naming the problem, or converts). 0, or -1 with an exception set. */
-static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch, double *a) {
+/* Actions as doubles clipped to [-1, 1] (rocket_env.env.check_actions checks them): a finite
+ * float32 or float64 array of `shape` is read directly; anything else goes through
+ * check_actions itself (which raises, naming the problem, or converts). *far is set when an
+ * action lies beyond +-FAR_ACTION. 0, or -1 with an exception set. */
+static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch, double *a,
+                        int *far) {
     int direct = 0;
+    *far = 0;
     if (PyArray_Check(action)) {
         PyArrayObject *arr = (PyArrayObject *)action;
         int type = PyArray_TYPE(arr);
@@ -1125,7 +1137,9 @@ static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch
             Py_ssize_t count = 2 * (batch ? n : 1);
             void *p = PyArray_DATA(arr);
             int f32 = type == NPY_FLOAT32;
-            if (read_unit(f32 ? p : NULL, f32 ? NULL : p, count, a)) return 0;
+            int got = read_unit(f32 ? p : NULL, f32 ? NULL : p, count, a);
+            *far = got >> 1;
+            if (got & 1) return 0;
             direct = 0;
         }
         if (direct) {
@@ -1139,6 +1153,7 @@ static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch
                         direct = 0;
                         break;
                     }
+                    *far |= fabs(v) > FAR_ACTION;
                     a[2 * r + j] = clip_unit(v);
                 }
         }
@@ -1158,7 +1173,7 @@ static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch
             Py_DECREF(checked);
             return -1;
         }
-        memcpy(a, PyArray_DATA(c), 2 * (batch ? n : 1) * sizeof(double));
+        *far = read_unit(NULL, PyArray_DATA(c), 2 * (batch ? n : 1), a) >> 1; /* finite */
         Py_DECREF(checked);
         return 0;
     }
@@ -1174,6 +1189,7 @@ typedef struct {
     PyObject *arrays; /* the env's own buffers below, kept alive */
     double *x, *e_prev, *y_prev, *integral, *states;
     Py_ssize_t k, n_steps;
+    int warned; /* of a gain-mode action far outside the box */
 } FlightObject;
 
 static void Flight_dealloc(FlightObject *self) {
@@ -1222,11 +1238,17 @@ static PyObject *Flight_step(FlightObject *self, PyObject *action) {
         return NULL;
     }
     if (self->k >= self->n_steps) {
-        PyErr_SetString(PyExc_RuntimeError, "step() called after the episode ended; call reset()");
+        PyErr_SetString(PyExc_RuntimeError, "step() called with no episode running (before "
+                                            "reset() or after the episode ended); call reset()");
         return NULL;
     }
     double a[2], drive[2], out[NS];
-    if (read_actions(s, action, 1, 0, a) < 0) return NULL;
+    int far;
+    if (read_actions(s, action, 1, 0, a, &far) < 0) return NULL;
+    if (far && s->gain_mode && !self->warned) {
+        self->warned = 1;
+        if (PyErr_WarnEx(PyExc_UserWarning, RAW_GAIN_WARNING, 1) < 0) return NULL;
+    }
     Py_ssize_t k = self->k;
     double *x = self->x;
     drive_lanes(s, x, 1, 1, k, a, self->e_prev, self->y_prev, drive, 1);
@@ -1316,6 +1338,7 @@ typedef struct {
     const npy_int64 *rows, *periods; /* per env: first row of its tables, first plant period */
     const npy_int64 *n_steps;        /* per env: its flight's steps (NULL: the spec's) */
     Py_ssize_t n, max_steps;         /* max_steps < 0: no truncation */
+    int warned;                      /* of a gain-mode action far outside the box */
 } BatchObject;
 
 static void Batch_dealloc(BatchObject *self) {
@@ -1604,7 +1627,12 @@ static PyObject *Batch_step(BatchObject *self, PyObject *args) {
     npy_intp dims[1] = {n};
     PyArrayObject *reward = NULL, *term = NULL, *trunc = NULL, *obs = NULL;
     PyObject *values = NULL;
-    if (read_actions(s, actions, n, 1, a) < 0) goto fail;
+    int far;
+    if (read_actions(s, actions, n, 1, a, &far) < 0) goto fail;
+    if (far && s->gain_mode && !self->warned) {
+        self->warned = 1;
+        if (PyErr_WarnEx(PyExc_UserWarning, RAW_GAIN_WARNING, 1) < 0) goto fail;
+    }
     reward = (PyArrayObject *)PyArray_ZEROS(1, dims, NPY_DOUBLE, 0);
     term = reward ? (PyArrayObject *)PyArray_ZEROS(1, dims, NPY_BOOL, 0) : NULL;
     trunc = term ? (PyArrayObject *)PyArray_ZEROS(1, dims, NPY_BOOL, 0) : NULL;
@@ -1695,6 +1723,11 @@ PyMODINIT_FUNC PyInit__kernel(void) {
     Py_INCREF(&FlightType);
     if (PyModule_AddObject(m, "Flight", (PyObject *)&FlightType) < 0) {
         Py_DECREF(&FlightType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    if (PyModule_AddObject(m, "FAR_ACTION", PyFloat_FromDouble(FAR_ACTION)) < 0 ||
+        PyModule_AddStringConstant(m, "RAW_GAIN_WARNING", RAW_GAIN_WARNING) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -73,3 +73,8 @@ class Batch:
         self, actions: Any, live: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, ...], int]: ...
     def observe(self) -> tuple[np.ndarray, tuple[np.ndarray, ...]]: ...
+
+FAR_ACTION: float
+"""An action beyond +-FAR_ACTION is far outside the box [-1, 1] (a raw gain, in gain mode)."""
+RAW_GAIN_WARNING: str
+"""The warning of a gain-mode action beyond +-FAR_ACTION, given once per env."""

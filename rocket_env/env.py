@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
+import numpy.typing as npt
 from gymnasium import spaces
 
 import rocket_env._kernel as _kernel
@@ -32,6 +34,11 @@ from rocket_env.randomization import FlightSampler, RandomizationConfig, env_sam
 
 CONTROL_PERIOD_S = 0.1  # "the refresh rate of the equipment" (thesis §6)
 MAX_GAIN = 20.0  # the thesis's cap on K_R, K_P (§6)
+FAR_ACTION = _kernel.FAR_ACTION  # beyond +-1.5 a gain-mode action is likely a raw gain
+NO_EPISODE = (
+    "step() called with no episode running (before reset() or after the episode ended); "
+    "call reset()"
+)
 OBS_BOUND = 100.0  # observations are clipped to +-100 scale units
 REWARD_ERROR_CAP = 5.0  # a lost channel costs at most 5 maneuver sizes a step
 SETTLING_BAND = 0.05  # DESIGN §6: settled within 5 % of the maneuver's size
@@ -164,8 +171,52 @@ def check_actions(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     finite = all(map(math.isfinite, a.tolist())) if a.ndim == 1 else np.isfinite(a).all()
     if not finite:
         raise ValueError(f"action must be finite, got {a.tolist()}")
-    np.maximum(a, -1.0, out=a)
-    return np.minimum(a, 1.0, out=a)
+    return a
+
+
+def gain_to_action(gain: npt.ArrayLike) -> np.ndarray:
+    """The gain-mode action that flies the gains ``K`` (K_R, K_P): ``a = K / 10 - 1``.
+
+    ``action_mode="gain"`` maps an action ``a`` in ``[-1, 1]`` to ``K = 10 (a + 1)`` in
+    ``[0, 20]`` (the thesis's cap). Vectorised: any shape, e.g. ``(2,)`` or ``(n, 2)``.
+
+    Raises
+    ------
+    ValueError
+        If a gain is not finite or lies outside ``[0, 20]``.
+
+    Examples
+    --------
+    >>> gain_to_action([5.0, 13.0])
+    array([-0.5,  0.3])
+    """
+    k = np.asarray(gain, dtype=np.float64)
+    if not np.all(np.isfinite(k)) or np.any(k < 0.0) or np.any(k > MAX_GAIN):
+        raise ValueError(f"gain must be finite and in [0, {MAX_GAIN:g}], got {k.tolist()}")
+    action: np.ndarray = k / (MAX_GAIN / 2.0) - 1.0
+    return action
+
+
+def action_to_gain(action: npt.ArrayLike) -> np.ndarray:
+    """The gains ``K`` that a gain-mode action flies: ``K = 10 (a + 1)``, the action first
+    clipped to ``[-1, 1]`` as the env's step clips it (so ``a = 5`` flies ``K = 20``).
+    Vectorised: any shape. The inverse of :func:`gain_to_action` on the box.
+
+    Raises
+    ------
+    ValueError
+        If an action is not finite.
+
+    Examples
+    --------
+    >>> action_to_gain([-0.5, 0.3])
+    array([ 5., 13.])
+    """
+    a = np.asarray(action, dtype=np.float64)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"action must be finite, got {a.tolist()}")
+    gain: np.ndarray = (MAX_GAIN / 2.0) * (np.clip(a, -1.0, 1.0) + 1.0)
+    return gain
 
 
 def gain_drive(action: np.ndarray, lead_output: np.ndarray) -> np.ndarray:
@@ -399,12 +450,14 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Action Space
 
     ``Box(-1, 1, (2,), float32)``, scaled inside ``step``. Finite actions outside the box are
-    clipped to it; a non-finite action raises ``ValueError``.
+    clipped to it; a non-finite action raises ``ValueError``. In gain mode an action beyond
+    ±1.5 is warned of once (``UserWarning``): raw gains passed as actions fly as K = 20.
+    :func:`gain_to_action` and :func:`action_to_gain` convert.
 
     | mode (``action_mode``) | index | meaning | scaled to |
     |---|---|---|---|
     | ``"flap"`` (default) | 0, 1 | roll, pitch flap commands | ±10° (the servo settles there) |
-    | ``"gain"`` | 0, 1 | roll, pitch gains K_R, K_P | [0, 20], ``K = 10 (a + 1)`` |
+    | ``"gain"`` | 0, 1 | roll, pitch gains K_R, K_P | [0, 20]: K = 10 (a + 1), a = K/10 - 1 |
 
     In ``"gain"`` mode the env runs the thesis's loop itself: the angle error goes through
     the lead network (roll ``4(s+0.2)/(s+10)``, pitch ``27(s+0.4)/(s+20)``, ZOH at 0.1 s) and
@@ -656,6 +709,8 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._gyro_errors = np.zeros((self.n_steps + 1, 4))
         self._held_drive = np.zeros(2)
         self._stuck = 0.0
+        self._warned = False  # of a gain-mode action far outside the box (the Python step)
+        self._k = self.n_steps  # no episode until reset(): step() raises
 
     # --- set-up, once per parameter set ----------------------------------------------------
 
@@ -850,8 +905,12 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
                 out[4]["metrics"] = self._metrics_info()
             return out
         if self._k >= self.n_steps:
-            raise RuntimeError("step() called after the episode ended; call reset()")
-        a = check_actions(action, (2,))
+            raise RuntimeError(NO_EPISODE)
+        raw = check_actions(action, (2,))
+        if self.action_mode == "gain" and not self._warned and np.any(np.abs(raw) > FAR_ACTION):
+            self._warned = True
+            warnings.warn(_kernel.RAW_GAIN_WARNING, UserWarning, stacklevel=2)
+        a = np.clip(raw, -1.0, 1.0)
         k = self._k
         if self.action_mode == "flap":
             drive = self._flap_drive * a

@@ -278,3 +278,100 @@ def test_perf_pairs_each_row_with_rounds_of_its_reference_in_turn():
 
     assert paired(one("subject", subject), one("reference", reference), 3) == (3.0, 6.0)
     assert calls == ["reference", "subject"] * 3
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["perf", "--seconds", "-1"],
+        ["perf", "--repeats", "0"],
+        ["perf", "--num-envs", "0"],
+        ["perf", "--seconds", "nan"],
+        ["train", "--timesteps", "0", "--out", "x"],
+        ["train", "--timesteps", "1e3", "--out", "x"],
+        ["train", "--seed", "-1", "--out", "x"],
+        ["evaluate", "--model", "m", "--plan", "ramped", "--episodes", "0", "--out", "x"],
+        ["benchmark", "--workers", "0", "--out", "x"],
+    ],
+)
+def test_out_of_range_values_are_one_line_errors(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    message = err.strip().splitlines()[-1]
+    flag = next(
+        a
+        for a in argv
+        if a
+        in (
+            "--seconds",
+            "--repeats",
+            "--num-envs",
+            "--timesteps",
+            "--seed",
+            "--episodes",
+            "--workers",
+        )
+    )
+    assert message.startswith(f"rocket-attitude {argv[0]}: error: argument {flag}: ")
+
+
+def _option_helps(subcommand: str) -> dict[str, str]:
+    """Each option of `subcommand`'s parser and its help text."""
+    from experiments.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    sp = sub.choices[subcommand]
+    return {a.option_strings[-1]: a.help or "" for a in sp._actions if a.option_strings}
+
+
+@pytest.mark.parametrize(
+    "subcommand", ["simulate", "design", "reproduce", "train", "evaluate", "benchmark", "perf"]
+)
+def test_every_option_has_help_and_shows_its_default(subcommand, capsys):
+    for option, text in _option_helps(subcommand).items():
+        assert text.strip(), (subcommand, option)
+    with pytest.raises(SystemExit):
+        main([subcommand, "--help"])
+    out = capsys.readouterr().out
+    if subcommand in ("train", "benchmark", "perf", "evaluate"):
+        assert "(default:" in out
+    if subcommand == "benchmark":
+        for budget in ("test", "quick", "standard", "full"):
+            assert f"{budget}: " in out  # each budget's contents and rough wall time
+    if subcommand == "perf":
+        assert "CartPole" in out.split("options:")[0]  # a description, not just a usage
+
+
+def test_train_timesteps_rounds_up_to_whole_ppo_rollouts(tmp_path, monkeypatch, capsys):
+    import agents.train
+    from agents.config import load_config, save_config
+
+    seen = []
+
+    def fake_train(config, out, resume=False):
+        seen.append(config)
+        save_config(config, Path(out) / "config.json")
+        return Path(out)
+
+    monkeypatch.setattr(agents.train, "train", fake_train)
+    (tmp_path / "ppo").mkdir()
+    assert (
+        main(["train", "--algo", "ppo", "--timesteps", "4000", "--out", str(tmp_path / "ppo")]) == 0
+    )
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == (
+        "PPO trains whole rollouts of 1,500 steps: --timesteps 4,000 rounded up to 4,500 "
+        "(both recorded in config.json)"
+    )
+    saved = load_config(tmp_path / "ppo" / "config.json")
+    assert (saved.total_timesteps, saved.requested_timesteps) == (4500, 4000)
+    (tmp_path / "sac").mkdir()
+    assert (
+        main(["train", "--algo", "sac", "--timesteps", "4001", "--out", str(tmp_path / "sac")]) == 0
+    )
+    assert (seen[-1].total_timesteps, seen[-1].requested_timesteps) == (4001, None)
+    assert "rounded" not in capsys.readouterr().out

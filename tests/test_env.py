@@ -258,3 +258,75 @@ def test_a_flight_that_reaches_apogee_early_ends_its_last_window_there():
     for _ in range(120):
         env.step(np.zeros(2, np.float32))
     assert set(env.unwrapped.flight_metrics()) == {"roll", "pitch_up"}
+
+
+def test_gain_to_action_and_back_is_the_documented_map():
+    gains = np.array([[0.0, 20.0], [5.0, 13.0]])
+    actions = rocket_env.gain_to_action(gains)
+    np.testing.assert_allclose(actions, gains / 10.0 - 1.0)  # K = 10 (a + 1)
+    np.testing.assert_allclose(rocket_env.action_to_gain(actions), gains)
+    # the env clips actions to the box, and action_to_gain says what it then flies
+    np.testing.assert_allclose(rocket_env.action_to_gain([5.0, -3.0]), [20.0, 0.0])
+    for bad in ([-1.0, 5.0], [5.0, 21.0], [np.nan, 5.0]):
+        with pytest.raises(ValueError, match=r"gain must be finite and in \[0, 20\]"):
+            rocket_env.gain_to_action(bad)
+    with pytest.raises(ValueError, match="finite"):
+        rocket_env.action_to_gain([np.inf, 0.0])
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"disturbances": {"gust_deg": 1.0}}])
+def test_gain_mode_flies_the_gain_that_gain_to_action_names(kwargs):
+    """K = 0.25 through gain_to_action flies the thesis loop at K = 0.25: the flaps move half as
+    far as at K = 0.5 (e_a = K Lead(z) e, linear while the flaps are off their stops)."""
+    flaps = {}
+    for k in (0.25, 0.5):
+        env = gym.make("RocketAttitude-v0", action_mode="gain", flight_plan="stepped", **kwargs)
+        env.reset(seed=0)
+        action = rocket_env.gain_to_action([k, k])  # float64: exact enough for rel=1e-9
+        for _ in range(3):  # past the rail
+            *_, info = env.step(action)
+        flaps[k] = info["roll_flap_deg"]
+    assert 0.0 < flaps[0.25] == pytest.approx(flaps[0.5] / 2.0, rel=1e-9)
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"disturbances": {"gust_deg": 1.0}}])
+def test_raw_gains_as_gain_mode_actions_warn_once(kwargs):
+    env = gym.make("RocketAttitude-v0", action_mode="gain", **kwargs)
+    env.reset(seed=0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env.step(np.array([0.3, 1.4], np.float32))  # inside the warning's margin: silent
+        assert not caught
+        env.step(np.array([5.0, 5.0], np.float32))
+        env.step([5.0, 5.0])
+    assert len(caught) == 1 and "gain_to_action" in str(caught[0].message)
+    flap = gym.make("RocketAttitude-v0")  # flap mode clips without a word
+    flap.reset(seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        flap.step(np.array([5.0, 5.0], np.float32))
+
+
+def test_vector_env_warns_of_raw_gains_once():
+    envs = gym.make_vec(
+        "RocketAttitude-v0", num_envs=3, vectorization_mode="vector_entry_point", action_mode="gain"
+    )
+    envs.reset(seed=0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        envs.step(np.full((3, 2), 0.3, np.float32))
+        envs.step(np.full((3, 2), 13.0, np.float32))
+        envs.step(np.full((3, 2), 13.0, np.float32))
+    assert len(caught) == 1 and "gain_to_action" in str(caught[0].message)
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"fault": "weak-pitch-flap"}])
+def test_a_bare_env_stepped_before_reset_raises(kwargs):
+    from rocket_env.env import NO_EPISODE
+
+    env = rocket_env.RocketAttitudeEnv(**kwargs)
+    with pytest.raises(RuntimeError, match=r"before reset\(\)") as exc:
+        env.step(np.zeros(2, np.float32))
+    assert str(exc.value) == NO_EPISODE  # the compiled and the Python step say the same
+    env.reset(seed=0)
+    env.step(np.zeros(2, np.float32))

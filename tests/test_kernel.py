@@ -275,6 +275,7 @@ def test_a_vector_step_that_fails_part_way_changes_nothing(monkeypatch):
     ],
     ids=["flap", "gain", "flap-integral-band"],
 )
+@pytest.mark.filterwarnings("ignore:gain-mode action far outside the box")  # clipping tested
 def test_a_batch_steps_each_env_as_its_own_flight_bit_for_bit(kwargs):
     """The vector env's step runs its envs in runs of one row, lane by lane (``Batch``): out
     of step envs (runs of every length, more envs than a run holds), states on, near and far

@@ -1,0 +1,38 @@
+"""The README's Python snippets run as written (each in a fresh namespace and a scratch
+directory), and its two commands are what ``.ci/run`` runs."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _blocks(language: str) -> list[str]:
+    return re.findall(rf"^```{language}\n(.*?)^```$", README.read_text(), flags=re.S | re.M)
+
+
+# A snippet that flies a thousand flights is a slow check; the others are quick.
+_SNIPPETS = [
+    pytest.param(code, id=f"block{i + 1}", marks=[pytest.mark.slow] if "(1000)" in code else [])
+    for i, code in enumerate(_blocks("python"))
+]
+
+
+@pytest.mark.parametrize("code", _SNIPPETS)
+def test_readme_python_snippet_runs(code, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "README.md", "exec"), {"__name__": "__readme__"})
+    if "print(" in code:
+        assert capsys.readouterr().out.strip()
+
+
+def test_readme_opens_with_the_main_and_the_test_command():
+    main, test = _blocks("bash")[:2]
+    assert main.startswith("pip install torch==2.13.0 && ") and "rocket-attitude benchmark" in main
+    assert test.startswith("pip install torch==2.13.0 && ") and "python -m pytest" in test
+    ci = (README.parent / ".ci" / "run").read_text()
+    assert "readme_block 1" in ci and "readme_block 2" in ci  # run from the README, verbatim
