@@ -271,6 +271,39 @@ def trajectory_of(time_s: np.ndarray, states: np.ndarray, cmd: np.ndarray) -> _m
     )
 
 
+def flight_frame(
+    time_s: np.ndarray,
+    states: np.ndarray,
+    cmd: np.ndarray,
+    *,
+    altitude_ft: float,
+    velocity_fps: float,
+    flap_limit_deg: float,
+    n_steps: int,
+) -> np.ndarray:
+    """The ``render_mode="rgb_array"`` frame of a flight so far (``rocket_env.render``, imported
+    here so that the env imports without matplotlib): its control times, plant states
+    ``(n, 9)`` and commands ``(n, 2)`` (rad) at those times (:func:`trajectory_of`), its
+    altitude and velocity now, its flap limit and its number of steps to apogee (the time
+    axis). The single env and the vector env render through it."""
+    from rocket_env.render import render_frame
+
+    tr = trajectory_of(time_s, states, cmd)
+    return render_frame(
+        tr.time_s,
+        tr.roll_deg,
+        tr.pitch_deg,
+        tr.roll_cmd_deg,
+        tr.pitch_cmd_deg,
+        tr.roll_flap_deg,
+        tr.pitch_flap_deg,
+        flap_limit_deg=flap_limit_deg,
+        t_end_s=n_steps * CONTROL_PERIOD_S,
+        altitude_ft=altitude_ft,
+        velocity_fps=velocity_fps,
+    )
+
+
 def window_metrics(
     trajectory: _metrics.Trajectory, finished: bool, flap_limit_deg: float
 ) -> dict[str, _metrics.WindowMetrics]:
@@ -561,9 +594,10 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     (``rocket_env._kernel``), the same keywords except
     ``disturbances`` and ``fault`` (refused with ``ValueError``), Gymnasium's ``NEXT_STEP``
     autoreset by default (``autoreset_mode="SameStep"`` on request); with the same seeds it
-    flies the same flights as ``N`` of these envs, bit for bit. Its infos hold the per-step
-    keys below as arrays, without ``metrics``. ``"sync"`` and ``"async"`` wrap copies of this
-    env as usual, and fly the disturbances and faults.
+    flies the same flights as ``N`` of these envs, bit for bit. Its infos and ``render()`` are
+    ``SyncVectorEnv``'s of these envs (Gymnasium's batched infos with their masks, a tuple of
+    frames), except that its infos leave out ``metrics``. ``"sync"`` and ``"async"`` wrap
+    copies of this env as usual, and fly the disturbances and faults.
 
     ## Version History
 
@@ -911,21 +945,15 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
-        from rocket_env.render import render_frame
-
-        tr = self.trajectory()
-        return render_frame(
-            tr.time_s,
-            tr.roll_deg,
-            tr.pitch_deg,
-            tr.roll_cmd_deg,
-            tr.pitch_cmd_deg,
-            tr.roll_flap_deg,
-            tr.pitch_flap_deg,
+        k = self._k
+        return flight_frame(
+            self._time[: k + 1],
+            self._states[: k + 1],
+            self._cmd[: k + 1],
+            altitude_ft=float(self._alt[k]),
+            velocity_fps=float(self._vel[k]),
             flap_limit_deg=self.params.flap_limit_deg,
-            t_end_s=self.n_steps * CONTROL_PERIOD_S,
-            altitude_ft=float(self._alt[self._k]),
-            velocity_fps=float(self._vel[self._k]),
+            n_steps=self.n_steps,
         )
 
     def _compiled_flight(self) -> _kernel.Flight:

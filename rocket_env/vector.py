@@ -33,15 +33,36 @@ and randomized flights included). Without ``randomize`` nothing is drawn.
 ``CartPoleVectorEnv``'s): the step after an env's episode ends resets it, ignoring its action,
 and returns its first observation with reward 0 and ``terminated = truncated = False``, its
 info the reset's. ``AutoresetMode.SAME_STEP``: an ending env is reset within the step that
-ends it; the returned observation is the new episode's first, and the info holds
-``final_obs`` and ``final_info`` (with their ``_final_obs`` / ``_final_info`` masks) of the
-ending episode. ``DISABLED`` is not supported.
+ends it; the returned observation is the new episode's first, its info the reset's, and the
+info holds ``final_obs`` and ``final_info`` (with their ``_final_obs`` / ``_final_info``
+masks) of the ending episode. ``DISABLED`` is not supported (``ValueError``).
 
-**Info.** Gymnasium's vector format: each key of the single env's per-step info
-(``rocket_env.env.INFO_KEYS``) as an array of shape ``(N,)`` beside a ``_key`` mask. The vector
-env keeps no trajectories, so its infos have no ``metrics``: score flights with
-``baselines.rollout.evaluate_flights``. With ``randomize`` on, a reset's info also holds
-``velocity_scale`` and ``params`` (the changed fields per env, an object array of dicts).
+**Info.** Exactly what ``SyncVectorEnv`` and ``AsyncVectorEnv`` give for the same single envs
+and seeds (Gymnasium's ``VectorEnv._add_info`` batching; ``tests/test_vector_api.py`` compares
+every return with ``gymnasium.utils.env_checker.data_equivalence``, bit for bit, in both
+autoreset modes and for every kind of flight), except that it has no ``metrics``:
+
+* each key of the single env's per-step info (``rocket_env.env.INFO_KEYS``) as a float64 array
+  of shape ``(N,)`` beside its ``_key`` mask (every env has every key: the masks are all True,
+  one read-only array);
+* with ``randomize`` on, the info of a reset (by ``reset()`` or an autoreset) also holds
+  ``velocity_scale`` (float64, 0.0 for an env not reset) and ``params``, a dict of each drawn
+  field's values (0.0 where an env did not draw it) beside its ``_field`` mask, each with its
+  ``_velocity_scale`` / ``_params`` mask: True for the envs reset;
+* ``SAME_STEP``: ``final_obs`` is an object array holding each ended env's last observation
+  and ``None`` elsewhere; ``final_info`` holds the ``INFO_KEYS`` of that last step, 0.0 where
+  no episode ended, its masks those of the ended envs.
+
+The single env's last info also holds ``metrics`` (so ``SyncVectorEnv``'s infos hold a
+``metrics`` object array); the vector env keeps no trajectories, so its infos leave it out:
+score flights with ``baselines.rollout.evaluate_flights``.
+
+**Rendering.** ``render_mode="rgb_array"`` (the single env's one mode): :meth:`render` gives
+what ``SyncVectorEnv.render`` gives, a tuple of ``N`` frames, env ``i``'s frame the single
+env's picture of its flight so far (``rocket_env.render``, imported at the first
+``render()``), pixel for pixel. With a render mode the vector env keeps every env's states at
+the control samples of its current episode (``(N, n_steps + 1, 9)`` float64); without one,
+``render()`` warns and gives ``N`` ``None`` (as the single envs do).
 
 **Memory.** Without ``randomize`` all envs share one table of the flight (about 4.4 MB,
 once: the composed maps, the pieces' matrices and maps); each env then costs its state, step
@@ -75,7 +96,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
+from gymnasium import logger, spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -88,6 +109,7 @@ from rocket_env.env import (
     FlightTables,
     RocketAttitudeEnv,
     check_actions,
+    flight_frame,
     flight_tables,
     step_spec,
 )
@@ -204,8 +226,8 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         Number of flights, >= 1.
     max_episode_steps : int, optional
         Steps after which an episode is truncated (``make_vec`` passes the registration's 300).
-    render_mode : None
-        The vector env does not render; anything else raises ``ValueError``.
+    render_mode : {None, "rgb_array"}, optional
+        ``"rgb_array"``: :meth:`render` gives each env's frame (see the module docstring).
     autoreset_mode : AutoresetMode or str, optional
         ``NEXT_STEP`` (default) or ``SAME_STEP``.
     params : RocketParams, mapping, or sequence of RocketParams or mappings, optional
@@ -225,11 +247,12 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     TypeError
         For an unknown keyword.
     ValueError
-        For a bad value, a render mode, an autoreset mode other than the two above, or
+        For a bad value, a render mode other than ``"rgb_array"``, an autoreset mode other
+        than the two above, or
         ``disturbances`` or ``fault`` (not supported: use ``vectorization_mode="sync"``).
     """
 
-    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+    metadata = {**RocketAttitudeEnv.metadata, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(
         self,
@@ -245,11 +268,6 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         **kwargs: Any,
     ) -> None:
         check_int("num_envs", num_envs, 1, math.inf)
-        if render_mode is not None:
-            raise ValueError(
-                f"render_mode={render_mode!r}: the vector env does not render; render a single "
-                "env (gym.make('RocketAttitude-v0', render_mode='rgb_array'))"
-            )
         mode = AutoresetMode(autoreset_mode)
         if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
             raise ValueError(
@@ -280,8 +298,9 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                     "field keywords; set the fields in each RocketParams"
                 )
             params = fixed[0]
-        # The single env validates every keyword and holds the nominal rocket's tables.
-        self.single_env = RocketAttitudeEnv(params=params, **kwargs)
+        # The single env validates every keyword (render_mode too) and holds the nominal
+        # rocket's tables.
+        self.single_env = RocketAttitudeEnv(render_mode=render_mode, params=params, **kwargs)
         single = self.single_env
         unsupported = {"disturbances": single.disturbances, "fault": single.fault}
         for name, value in unsupported.items():
@@ -293,7 +312,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 )
         self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         self.num_envs = num_envs
-        self.render_mode = None
+        self.render_mode = render_mode
         self.max_episode_steps = max_episode_steps
         self.autoreset_mode = mode
         self.action_mode = single.action_mode
@@ -326,6 +345,11 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._ready = False
         self._batch: _kernel.Batch | None = None  # the compiled step, made at first use
         self._batch_table: _kernel.Table | None = None
+        # With a render mode: every env's states at the control samples of its episode so far,
+        # (num_envs, steps + 1, 9), grown for a longer flight (the compiled step keeps none).
+        self._trail: np.ndarray | None = None
+        if render_mode is not None:
+            self._trail = np.zeros((num_envs, self._nominal.n_steps + 1, plant.N_STATES))
 
     # --- state a user reads ----------------------------------------------------------------
 
@@ -396,6 +420,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._pending = None
         drawn = self._reset_rows(self._rows)
         self._ready = True
+        self._record()
         return self._observe(drawn)
 
     def step(
@@ -417,16 +442,27 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             drawn = self._reset_rows(np.flatnonzero(pending))
             live = ~pending
         obs, reward, terminated, truncated, values, ended = self._kernel_batch().step(actions, live)
-        info = self._info(values, drawn)
         done = terminated | truncated if ended else None
         if self.autoreset_mode is AutoresetMode.NEXT_STEP:
             self._pending = done
-        elif done is not None:
-            final_obs, final_info = obs, info
+        if self.autoreset_mode is AutoresetMode.SAME_STEP and done is not None:
+            # The ended envs reset now; their last step goes in final_obs and final_info.
+            final = self._final(obs, values, done)
             obs, info = self._observe(self._reset_rows(np.flatnonzero(done)))
-            info["final_obs"], info["_final_obs"] = final_obs, done
-            info["final_info"], info["_final_info"] = final_info, done
+            info.update(final)
+        else:
+            info = self._info(values, drawn)
+        self._record()
         return obs, reward, terminated, truncated, info
+
+    def render(self) -> tuple[np.ndarray | None, ...]:  # type: ignore[override]
+        """Each env's frame, as ``SyncVectorEnv.render`` gives them: a tuple of ``num_envs``
+        single-env frames (``render_mode="rgb_array"``: ``(540, 960, 3)`` uint8, env ``i``'s
+        flight so far, the single env's picture), or of ``None`` without a render mode."""
+        if self._trail is None:
+            logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return (None,) * self.num_envs
+        return tuple(self._frame(i) for i in range(self.num_envs))
 
     def __getstate__(self) -> dict[str, Any]:
         """Pickled and copied without the compiled step (made again on use)."""
@@ -496,6 +532,70 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         info.update(drawn)
         return info
 
+    def _final(
+        self, obs: np.ndarray, values: tuple[np.ndarray, ...], done: np.ndarray
+    ) -> dict[str, Any]:
+        """SAME_STEP: the ending step's entries of the info, as ``SyncVectorEnv`` batches the
+        single envs' (``VectorEnv._add_info``): ``final_obs`` an object array holding the
+        observation of each env that ended and ``None`` elsewhere, ``final_info`` each key's
+        values where an env ended and 0.0 elsewhere; every mask is one read-only copy of
+        ``done`` (as the step's masks are one array: a user's write cannot change another)."""
+        done = done.copy()
+        done.flags.writeable = False
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        for i in np.flatnonzero(done):
+            final_obs[i] = obs[i]
+        final_info: dict[str, Any] = {}
+        for key, value in zip(INFO_KEYS, values, strict=True):
+            final_info[key] = np.where(done, value, 0.0)
+            final_info["_" + key] = done
+        return {
+            "final_obs": final_obs,
+            "_final_obs": done,
+            "final_info": final_info,
+            "_final_info": done,
+        }
+
+    def _drawn_info(
+        self, rows: np.ndarray, scale: np.ndarray, changes: np.ndarray
+    ) -> dict[str, Any]:
+        """The reset's ``params`` and ``velocity_scale`` of the envs ``rows`` (``randomize``),
+        batched by ``VectorEnv._add_info`` as ``SyncVectorEnv`` batches the single envs'
+        infos: ``params`` a dict of each changed field's values and ``_field`` masks, 0.0 and
+        ``False`` where an env did not draw it (or was not reset)."""
+        info: dict[str, Any] = {}
+        for i in rows:
+            one = {"params": changes[i], "velocity_scale": float(scale[i])}
+            info = self._add_info(info, one, int(i))
+        return info
+
+    def _record(self) -> None:
+        """With a render mode: keep each env's state now at its step, for :meth:`render`."""
+        trail = self._trail
+        if trail is None:
+            return
+        k = self._k
+        longest = int(k.max()) + 1
+        if longest > trail.shape[1]:  # a longer flight than any before
+            self._trail = trail = np.pad(trail, [(0, 0), (0, longest - trail.shape[1]), (0, 0)])
+        trail[self._rows, k] = self._x.T
+
+    def _frame(self, i: int) -> np.ndarray:
+        """Env ``i``'s frame: its flight so far, drawn as the single env draws its own."""
+        assert self._trail is not None
+        k = int(self._k[i])
+        time, cmd = self.flight_schedule(i)
+        info = self._nominal.info_table if self._stack is None else self._stack.info_table[i]
+        return flight_frame(
+            time[: k + 1],
+            self._trail[i, : k + 1],
+            cmd[: k + 1],
+            altitude_ft=float(info[k, 1]),
+            velocity_fps=float(info[k, 2]),
+            flap_limit_deg=self.rocket(i).flap_limit_deg,
+            n_steps=len(time) - 1,
+        )
+
     def _reset_rows(self, rows: np.ndarray) -> dict[str, Any]:
         """Put the envs ``rows`` on the pad, drawing their rockets if ``randomize`` is on;
         returns the draw's info entries (``velocity_scale``, ``params``), empty without."""
@@ -525,11 +625,4 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             self._stack.put(int(i), drawn.params, tables)
             scale[i] = drawn.velocity_scale
             changes[i] = dict(drawn.changes)
-        mask = np.zeros(self.num_envs, dtype=bool)
-        mask[rows] = True
-        return {
-            "velocity_scale": scale,
-            "_velocity_scale": mask,
-            "params": changes,
-            "_params": mask,
-        }
+        return self._drawn_info(rows, scale, changes)

@@ -185,8 +185,8 @@ def test_held_flap_period_takes_the_composed_map_and_stays_on_the_stop():
 
 
 def test_unsupported_options_raise_clear_errors():
-    with pytest.raises(ValueError, match="does not render"):
-        RocketAttitudeVectorEnv(2, render_mode="rgb_array")
+    with pytest.raises(ValueError, match="render_mode='human'"):
+        RocketAttitudeVectorEnv(2, render_mode="human")
     with pytest.raises(ValueError, match="autoreset_mode"):
         RocketAttitudeVectorEnv(2, autoreset_mode=AutoresetMode.DISABLED)
     with pytest.raises(TypeError, match="wind"):
