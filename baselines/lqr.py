@@ -132,6 +132,8 @@ __all__ = [
     "LQRPolicy",
     "LQRSchedule",
     "LQRWeights",
+    "TrackingPolicy",
+    "cost_weights",
     "design_lqr_schedule",
 ]
 
@@ -290,9 +292,13 @@ class ChannelSchedule:
         held (column 0) and per rad/s of a ramp (column 1).
     observer : ndarray, shape (n, m, 3)
         Filtered Kalman gain ``M`` on the measurements ``(flap, angle, rate)``.
+    cost_to_go : ndarray, shape (n, m + 1, m + 1)
+        The LQR's cost-to-go matrix ``S`` (``control.dlqr``'s second result): the infinite-
+        horizon cost of the augmented state is ``z' S z``. Model predictive control
+        (:mod:`baselines.mpc`) uses it as its terminal cost.
 
-    ``phi`` and ``gamma`` are the plant at the grid time; ``gain``, ``trim`` and ``observer``
-    are designed on the plant at :attr:`LQRSchedule.design_time_s`.
+    ``phi`` and ``gamma`` are the plant at the grid time; ``gain``, ``trim``, ``observer`` and
+    ``cost_to_go`` are designed on the plant at :attr:`LQRSchedule.design_time_s`.
     """
 
     phi: np.ndarray
@@ -300,6 +306,7 @@ class ChannelSchedule:
     gain: np.ndarray
     trim: np.ndarray
     observer: np.ndarray
+    cost_to_go: np.ndarray
 
     def at(self, times_s: np.ndarray, t: float | np.ndarray) -> ChannelSchedule:
         """The tables linearly interpolated at time `t` (s) on the grid `times_s`.
@@ -424,6 +431,32 @@ def _floored(
     return out
 
 
+def cost_weights(weights: LQRWeights) -> tuple[tuple[np.ndarray, np.ndarray], float]:
+    """The LQR's stage cost from Bryson's rule: the diagonals of ``Q`` of the roll and pitch
+    channels' augmented states (``(m + 1,)``, 1/rad², in :data:`ROLL_STATES` and
+    :data:`PITCH_STATES` order, the error integral last) and ``R`` (1/rad²).
+
+    Examples
+    --------
+    >>> (q_roll, q_pitch), r = cost_weights(LQRWeights())
+    >>> q_roll.shape, q_pitch.shape, round(r, 1)
+    ((5,), (6,), 32.8)
+    """
+    w = weights
+
+    def inv_sq(*deg: float) -> np.ndarray:
+        return 1.0 / np.radians(np.asarray(deg)) ** 2
+
+    q = (  # servo rates unweighted: 1/inf^2 = 0
+        inv_sq(w.flap_deg, np.inf, w.roll_angle_deg, w.roll_rate_deg_s, w.roll_integral_deg_s),
+        inv_sq(
+            w.flap_deg, np.inf, w.alpha_deg, w.pitch_angle_deg, w.pitch_rate_deg_s,
+            w.pitch_integral_deg_s,
+        ),
+    )  # fmt: skip
+    return q, float(inv_sq(w.command_deg)[0])
+
+
 def _discrete_channels(params: RocketParams, t: float) -> list[tuple[np.ndarray, np.ndarray]]:
     """``[(Phi_r, Gamma_r), (Phi_p, Gamma_p)]``: each channel's ZOH model at frozen time `t`,
     the flap command (rad) as input."""
@@ -465,11 +498,12 @@ def augmented(phi: np.ndarray, gamma: np.ndarray, angle: int) -> tuple[np.ndarra
 
 def _lqi_gain(
     phi: np.ndarray, gamma: np.ndarray, angle: int, q: np.ndarray, r: float
-) -> np.ndarray:
-    """``control.dlqr`` gain of the model augmented with the angle-error integral."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """``control.dlqr`` gain and cost-to-go of the model augmented with the angle-error
+    integral."""
     a, b = augmented(phi, gamma, angle)
-    k, _, _ = control.dlqr(a, b, np.diag(q), np.array([[r]]))
-    return np.asarray(k)[0]
+    k, s, _ = control.dlqr(a, b, np.diag(q), np.array([[r]]))
+    return np.asarray(k)[0], np.asarray(s)
 
 
 def _trim(phi: np.ndarray, gamma: np.ndarray, angle: int) -> np.ndarray:
@@ -582,20 +616,10 @@ def _design(
     w = weights
     design_t = _floored(params, profile, grid, w.min_qbar_psf)
 
-    def inv_sq(*deg: float) -> np.ndarray:
-        return 1.0 / np.radians(np.asarray(deg)) ** 2
-
     def sq(*deg: float) -> np.ndarray:
         return np.radians(np.asarray(deg)) ** 2
 
-    r_u = float(inv_sq(w.command_deg)[0])
-    q = (  # servo rates unweighted: 1/inf^2 = 0
-        inv_sq(w.flap_deg, np.inf, w.roll_angle_deg, w.roll_rate_deg_s, w.roll_integral_deg_s),
-        inv_sq(
-            w.flap_deg, np.inf, w.alpha_deg, w.pitch_angle_deg, w.pitch_rate_deg_s,
-            w.pitch_integral_deg_s,
-        ),
-    )  # fmt: skip
+    q, r_u = cost_weights(w)
     qn = (
         sq(w.process_flap_deg, w.process_servo_rate_deg_s, w.process_angle_deg,
            w.process_rate_deg_s),
@@ -617,7 +641,9 @@ def _design(
             tab["phi"].append(models[ch][0])  # prediction: the plant at t itself
             tab["gamma"].append(models[ch][1])
             phi, gamma = models_at[td][ch]  # design: at the floored time
-            tab["gain"].append(_lqi_gain(phi, gamma, _ANGLE[ch], q[ch], r_u))
+            gain, cost_to_go = _lqi_gain(phi, gamma, _ANGLE[ch], q[ch], r_u)
+            tab["gain"].append(gain)
+            tab["cost_to_go"].append(cost_to_go)
             tab["trim"].append(_trim(phi, gamma, _ANGLE[ch]))
             tab["observer"].append(_observer_gain(phi, _MEASURED[ch], qn[ch], rn))
 
@@ -640,12 +666,16 @@ def _design(
     )
 
 
-class LQRPolicy:
-    """The gain-scheduled LQR as a policy for ``RocketAttitude-v0`` in ``action_mode="flap"``.
+class TrackingPolicy:
+    """What every model-based flap controller on the LQR's schedule shares: the observation
+    read, the Kalman estimate, the reference governor, anti-windup and the rail.
 
-    A pure function of the observation history: the policy keeps its own Kalman estimates,
-    error integrals, governed references and last applied commands, and :meth:`reset` clears
-    them. It reads the flight time from the observation (snapped onto the 0.1 s grid, as
+    A subclass supplies the control law, :meth:`_law`, which maps the estimate, the error
+    integrals and the governed references to the flap commands; :class:`LQRPolicy` is the
+    LQR's law, :class:`baselines.mpc.MPCPolicy` the model predictive one. The policy is a
+    pure function of the observation history: it keeps its own Kalman estimates, error
+    integrals, governed references and last applied commands, and :meth:`reset` clears them.
+    It reads the flight time from the observation (snapped onto the 0.1 s grid, as
     :meth:`ScheduledGainPolicy.flight_time` does), never the env's internal state.
 
     Parameters
@@ -671,15 +701,9 @@ class LQRPolicy:
        the measurements, with zero angle of attack and servo rates, and the references at
        the measured angles), and correct them with the measurements.
     3. Advance the governed references; interpolate the tables at the period's midpoint
-       :math:`t_k + T/2`; compute and saturate the LQR commands; integrate the tracking
+       :math:`t_k + T/2`; compute the commands (:meth:`_law`); integrate the tracking
        errors unless a command is saturated and its error would push it further
        (anti-windup).
-
-    Examples
-    --------
-    >>> policy = LQRPolicy()
-    >>> policy(np.zeros(10, dtype=np.float32))  # on the rail at t = 0
-    array([0., 0.], dtype=float32)
     """
 
     action_mode = "flap"
@@ -739,6 +763,27 @@ class LQRPolicy:
     def references(self) -> np.ndarray:
         """The governed roll and pitch references the LQR tracks (rad), as a copy."""
         return np.zeros(2) if self._n is None else self._one(self._ref)
+
+    def _law(
+        self,
+        t: np.ndarray,
+        model: tuple[ChannelSchedule, ChannelSchedule],
+        ref: np.ndarray,
+        ref_rate: np.ndarray,
+        cmd: np.ndarray,
+        angle: np.ndarray,
+        flying: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The flap commands of a batch: ``(u, saturated)``, both ``(n, 2)``.
+
+        Parameters are the flight times ``(n,)`` (s), the tables at the period's midpoint,
+        the governed references and their rates ``(n, 2)`` (rad, rad/s), the commands and
+        the measured angles ``(n, 2)`` (rad) and the flights off the rail ``(n,)``; the
+        estimates and integrals are ``self._x`` and ``self._integral``. ``u`` (rad) must lie
+        within the flap limit; ``saturated`` marks the commands held at a limit (their
+        integrals may only unwind).
+        """
+        raise NotImplementedError
 
     def __call__(self, obs: npt.ArrayLike) -> np.ndarray:
         """The flap action for one observation, or for a batch (one per flight).
@@ -812,20 +857,13 @@ class LQRPolicy:
         ref_rate = np.clip((ref - self._ref) / _T, -self._slew, self._slew)
         self._ref = ref
 
-        u = np.empty((n, 2))
+        u, saturated = self._law(t, model, ref, ref_rate, cmd, angle, ~rail)
         for j in range(2):
-            ch, x = model[j], self._x[j]
-            m = x.shape[1]
-            target = (
-                ch.trim[:, :, 0] * ref[:, j : j + 1] + ch.trim[:, :, 1] * ref_rate[:, j : j + 1]
-            )
-            k_x, k_xi = ch.gain[:, :m], ch.gain[:, m]
-            u_lin = target[:, m] - _dot(k_x, x - target[:, :m]) - k_xi * self._integral[:, j]
-            u[:, j] = np.minimum(np.maximum(u_lin, -lim), lim)
+            k_xi = model[j].gain[:, self._x[j].shape[1]]
             step = _T * (angle[:, j] - ref[:, j])
             # Conditional integration: a saturated command stops the integral from pushing
             # it further; integrating back out of saturation is allowed.
-            free = (u[:, j] == u_lin) | (np.sign(k_xi * step) == np.sign(u_lin))
+            free = ~saturated[:, j] | (np.sign(k_xi * step) == np.sign(u[:, j]))
             self._integral[:, j] += np.where(free, step, 0.0)
         action = np.clip((u / lim).astype(np.float32), -1.0, 1.0)
         action[rail] = 0.0
@@ -838,6 +876,55 @@ class LQRPolicy:
         self._model = model
         self._fresh = rail.copy()
         return action[0] if single else action
+
+    def lqr_commands(
+        self,
+        model: tuple[ChannelSchedule, ChannelSchedule],
+        ref: np.ndarray,
+        ref_rate: np.ndarray,
+    ) -> np.ndarray:
+        """The LQR's unsaturated commands ``(n, 2)`` (rad) from the current estimates and
+        integrals, the tables `model` and the references `ref` and rates `ref_rate`
+        ``(n, 2)``: :math:`N_u r + M_u \\dot r - K_x(\\hat x - x^\\mathrm{ref}) - K_\\xi \\xi`."""
+        u = np.empty((len(ref), 2))
+        for j in range(2):
+            ch, x = model[j], self._x[j]
+            m = x.shape[1]
+            target = (
+                ch.trim[:, :, 0] * ref[:, j : j + 1] + ch.trim[:, :, 1] * ref_rate[:, j : j + 1]
+            )
+            k_x, k_xi = ch.gain[:, :m], ch.gain[:, m]
+            u[:, j] = target[:, m] - _dot(k_x, x - target[:, :m]) - k_xi * self._integral[:, j]
+        return u
+
+
+class LQRPolicy(TrackingPolicy):
+    """The gain-scheduled LQR as a policy for ``RocketAttitude-v0`` in ``action_mode="flap"``.
+
+    The LQR's law saturated at the flap limit, on the estimator, governor and anti-windup of
+    :class:`TrackingPolicy` (see there for the parameters, attributes and one call's steps).
+
+    Examples
+    --------
+    >>> policy = LQRPolicy()
+    >>> policy(np.zeros(10, dtype=np.float32))  # on the rail at t = 0
+    array([0., 0.], dtype=float32)
+    """
+
+    def _law(
+        self,
+        t: np.ndarray,
+        model: tuple[ChannelSchedule, ChannelSchedule],
+        ref: np.ndarray,
+        ref_rate: np.ndarray,
+        cmd: np.ndarray,
+        angle: np.ndarray,
+        flying: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        lim = self.schedule.flap_limit_rad
+        u_lin = self.lqr_commands(model, ref, ref_rate)
+        u = np.minimum(np.maximum(u_lin, -lim), lim)
+        return u, u != u_lin
 
 
 def _matvec(a: np.ndarray, x: np.ndarray) -> np.ndarray:

@@ -51,6 +51,12 @@ def _lqr(params: RocketParams) -> Policy:
     return LQRPolicy(params=params)
 
 
+def _mpc(params: RocketParams) -> Policy:
+    from baselines.mpc import MPCPolicy
+
+    return MPCPolicy(params=params)
+
+
 CONTROLLERS: dict[str, ControllerSpec] = {
     spec.name: spec
     for spec in (
@@ -80,6 +86,12 @@ CONTROLLERS: dict[str, ControllerSpec] = {
             "flap",
             "gain-scheduled LQR with integral action and an observer (baselines.lqr)",
             _lqr,
+        ),
+        ControllerSpec(
+            "mpc",
+            "flap",
+            "linear time-varying MPC with hard flap limits, OSQP (baselines.mpc)",
+            _mpc,
         ),
     )
 }

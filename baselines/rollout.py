@@ -39,9 +39,10 @@ def as_observations(obs: Any) -> tuple[np.ndarray, bool]:
 class Policy(Protocol):
     """Anything that maps an observation to an action.
 
-    A policy may also have ``reset()``, called before each episode, and an ``action_mode``
+    A policy may also have ``reset()``, called before each episode, an ``action_mode``
     attribute (``"flap"`` or ``"gain"``) naming the env action mode its actions are meant
-    for; :func:`run_episode` uses both when present.
+    for, and ``diagnostics()``, a dict of its own record of the episode (e.g. the MPC's
+    solver statuses and fallbacks); :func:`run_episode` uses them when present.
     """
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
@@ -73,7 +74,9 @@ def run_episode(
         ``env.unwrapped.flight_metrics()``: DESIGN.md §6 metrics per window covered.
     infos : list of dict
         The info dict of ``reset`` followed by that of every step, so ``infos[i]`` describes
-        the same instant as sample ``i`` of `trajectory`.
+        the same instant as sample ``i`` of `trajectory`. If the policy has
+        ``diagnostics()``, the last info holds its result at the episode's end under
+        ``"controller"``.
 
     Raises
     ------
@@ -102,6 +105,9 @@ def run_episode(
         obs, _, terminated, truncated, info = env.step(policy(obs))
         infos.append(info)
         done = terminated or truncated
+    diagnostics = getattr(policy, "diagnostics", None)
+    if callable(diagnostics):
+        infos[-1] = {**infos[-1], "controller": diagnostics()}
     return base.trajectory(), base.flight_metrics(), infos
 
 
@@ -137,7 +143,9 @@ def evaluate_flights(
     Returns
     -------
     trajectories : list of rocket_env.metrics.Trajectory
-        Per flight, every control sample from t = 0 to apogee.
+        Per flight, every control sample from t = 0 to apogee. A policy's own record of the
+        flights (``diagnostics()``, e.g. the MPC's fallbacks per flight) stays readable on
+        the policy until its next ``reset()``.
     metrics : list of dict of str to rocket_env.metrics.WindowMetrics
         Per flight, the DESIGN.md §6 metrics per window (``RocketAttitudeEnv.flight_metrics``).
 

@@ -57,7 +57,7 @@ from rocket_env.params import RocketParams
 
 __all__ = ["BUDGETS", "Budget", "Episode", "beats", "run", "summarize"]
 
-CLASSICAL = ("thesis-6.1", "thesis-7.2", "designed", "pid", "lqr")
+CLASSICAL = ("thesis-6.1", "thesis-7.2", "designed", "pid", "lqr", "mpc")
 REFERENCE = "thesis-7.2"  # the thesis's final design, the one to beat
 PLANS = ("ramped", "stepped")
 METRICS = (

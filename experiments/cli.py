@@ -161,6 +161,8 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             if w.name in metrics
         },
         "windows": {name: m.as_dict() for name, m in metrics.items()},
+        # The controller's own record (the MPC's solver statuses and fallbacks), if any.
+        "controller_diagnostics": infos[-1].get("controller"),
         "versions": package_versions(),
     }
     if isinstance(policy, ScheduledGainPolicy):
