@@ -129,7 +129,7 @@ class MPCConfig:
     >>> MPCConfig(horizon=1)
     Traceback (most recent call last):
     ...
-    ValueError: horizon=1 must be an integer in [2, 100] (control periods)
+    ValueError: horizon=1 is outside the allowed range [2, 100] (control periods)
     """
 
     horizon: int = 10
@@ -463,6 +463,9 @@ class MPCPolicy(TrackingPolicy):
         p_values = np.concatenate(
             [np.broadcast_to(self._p_const, (na, self._p_const.size)), *p_var], axis=1
         )[:, lay.p_perm]
+        # OSQP's bindings read a vector's memory as contiguous: a strided row (fancy
+        # indexing along axis 1 returns one) would be read wrong, without an error.
+        p_values, a_values = np.ascontiguousarray(p_values), np.ascontiguousarray(a_values)
         for j, i in enumerate(active.tolist()):
             status, plan = self._solve(i, p_values[j], q_vec[j], a_values[j], lower[j], upper[j])
             self._solves[i] += 1

@@ -8,6 +8,8 @@ holds on a shared, noisy machine where the absolute numbers do not:
   ``OrderEnforcing``, ``PassiveEnvChecker``) against ``CartPole-v1`` through ``gym.make``;
 - native vector envs through ``gym.make_vec(..., vectorization_mode="vector_entry_point")``
   against Gymnasium's ``CartPoleVectorEnv`` at the same ``num_envs``;
+- the flap-mode model-based controllers' step (a policy call: estimate, law, and for the MPC
+  its QP) against the LQR's, each replaying the observations of its own nominal ramped flight;
 - with ``--full``: the vector env's cost against its actions (random ones against the fixed
   one), from 1 to 65,536 envs, the single env's cost against the episode length (a
   ``TimeLimit`` cut, so resets and end-of-flight metrics weigh more), the share of the env in
@@ -44,6 +46,7 @@ import rocket_env  # noqa: F401  (registers RocketAttitude-v0)
 
 __all__ = [
     "action_rows",
+    "controller_steps",
     "evaluation_seconds",
     "measure",
     "measure_vector",
@@ -354,6 +357,47 @@ def evaluation_seconds(n: int = 1000) -> dict[str, float]:
     return out
 
 
+def controller_steps(
+    seconds: float = 1.0, repeats: int = 3, names: Sequence[str] = ("lqr", "mpc")
+) -> list[tuple[str, float, float]]:
+    """Each controller's step, a policy call, in microseconds, and its ratio to the LQR's
+    measured in turn with it (:func:`paired`): ``(name, us/step, ratio)``. Each replays the
+    observations of its own flight on the nominal ramped plan (its own constraints active
+    where they were), resetting at the flight's end."""
+    from baselines.registry import make_controller
+    from baselines.rollout import run_episode
+
+    def rate_of(name: str) -> Callable[[], float]:
+        policy = make_controller(name)
+        env = gym.make(ROCKET, action_mode="flap", flight_plan="ramped")
+        observations = []
+        obs, _ = env.reset(seed=0)
+        run_episode(env, policy, seed=0)
+        obs, _ = env.reset(seed=0)
+        policy.reset()  # type: ignore[attr-defined]
+        done = False
+        while not done:
+            observations.append(obs)
+            obs, _, terminated, truncated, _ = env.step(policy(obs))
+            done = terminated or truncated
+        replay = cycle(enumerate(observations))
+
+        def step() -> None:
+            i, o = next(replay)
+            if i == 0:
+                policy.reset()  # type: ignore[attr-defined]
+            policy(o)
+
+        return lambda: _rate(step, 1, seconds)
+
+    reference = rate_of("lqr")
+    rows = []
+    for name in names:
+        rate, ref = paired(rate_of(name), reference, repeats)
+        rows.append((name, 1e6 / rate, ref / rate))
+    return rows
+
+
 def _print(title: str, rows: Sequence[Row], ratio: str) -> None:
     print(title)
     print(f"{'env':<20} {'mode':<9} {'num_envs':>8} {'steps/s':>13} {ratio:>10} {'B/env':>10}")
@@ -383,6 +427,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         vector,
         "x CartPole",
     )
+    print("controller step, nominal ramped flight (ratio: the LQR's step, measured in turn)")
+    print(f"{'controller':<12} {'us/step':>10} {'x LQR':>8}")
+    for name, us, ratio in controller_steps(args.seconds, args.repeats):
+        print(f"{name:<12} {us:>10,.0f} {ratio:>8.2f}")
+    print()
     if args.full:
         _print(
             "vector env against its actions (mode/action; ratio: CartPoleVectorEnv, same num_envs)",
