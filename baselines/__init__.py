@@ -1,6 +1,7 @@
 """Classical controllers for ``RocketAttitude-v0``: the thesis's gain schedules, the designed
-schedule (the thesis's design routine, :mod:`baselines.design`), PID and gain-scheduled LQR,
-each a policy, all listed by name in :data:`CONTROLLERS`.
+schedule (the thesis's design routine, :mod:`baselines.design`), PID, gain-scheduled LQR and
+model predictive control (:mod:`baselines.mpc`), each a policy, all listed by name in
+:data:`CONTROLLERS`.
 
 The layer sits on :mod:`rocket_env` and under ``agents`` and ``experiments``
 (DESIGN.md §1): it imports the environment, nothing above it.
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 from baselines.io import atomic_open
 from baselines.lqr import LQRPolicy, LQRWeights, design_lqr_schedule
+from baselines.mpc import MPCConfig, MPCPolicy
 from baselines.pid import PIDGains, PIDPolicy
 from baselines.registry import CONTROLLERS, ControllerSpec, make_controller
 from baselines.rollout import Policy, run_episode
@@ -42,6 +44,8 @@ __all__ = [
     "GainSchedule",
     "LQRPolicy",
     "LQRWeights",
+    "MPCConfig",
+    "MPCPolicy",
     "PIDGains",
     "PIDPolicy",
     "Policy",

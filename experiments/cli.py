@@ -529,8 +529,8 @@ def build_parser() -> argparse.ArgumentParser:
         "benchmark",
         help="train the agents and compare every controller on the same flights",
         description="Train the budget's agents, fly every controller (thesis-6.1, thesis-7.2, "
-        "designed, PID, LQR, agents) on both plans, nominal, randomized and fault flights, and "
-        "write results.md, results.json and figures into --out. quick (default) takes "
+        "designed, PID, LQR, MPC, agents) on both plans, nominal, randomized and fault flights, "
+        "and write results.md, results.json and figures into --out. quick (default) takes "
         "about 2 minutes on 2 cores.",
     )
     bench.add_argument("--budget", choices=("test", "quick", "standard", "full"), default="quick")

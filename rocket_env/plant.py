@@ -1029,15 +1029,24 @@ def transfer_functions(
     """Airframe transfer functions at frozen flight time ``t`` (s), servos excluded.
 
     Returns ``(roll_tf, pitch_tf)``: flap deflection (rad) to roll angle (rad), and flap
-    deflection (rad) to pitch angle (rad), as :class:`control.TransferFunction`. With jet damping
-    off (``jet_damping_scale=0``) they equal Appendix D's ``roll_NUM/roll_DEN`` and
-    ``pitch_NUM/pitch_DEN``; with it on, the damping enters the ``s`` terms.
+    deflection (rad) to pitch angle (rad), as :class:`control.TransferFunction`.
+
+    With the default parameters these are *not* Appendix D's during the burn
+    (``t < params.burn_time_s``): jet damping is on (``jet_damping_scale=1``, the project's
+    model; the thesis gives no number) and adds to the ``s`` terms of the denominators.
+    After burnout jet damping is zero and the two agree. Appendix D's ``roll_NUM/roll_DEN``
+    and ``pitch_NUM/pitch_DEN`` at any time are
+    ``transfer_functions(t, RocketParams(jet_damping_scale=0.0))``.
 
     Examples
     --------
     >>> roll, pitch = transfer_functions(3.0)
     >>> roll.den[0][0].size, pitch.den[0][0].size  # second and third order
     (3, 4)
+    >>> from rocket_env.params import RocketParams
+    >>> appendix_d, _ = transfer_functions(3.0, RocketParams(jet_damping_scale=0.0))
+    >>> bool(roll.den[0][0][1] > appendix_d.den[0][0][1])  # jet damping on by default
+    True
     """
     roll, pitch = airframe_models(t, params)
     return (
