@@ -173,7 +173,16 @@ def test_benchmark_runs_end_to_end_at_the_test_budget(tmp_path):
     results = run("test", tmp_path, workers=1)
     on_disk = json.loads((tmp_path / "results.json").read_text())
     assert on_disk["budget"]["name"] == "test"
-    controllers = {"thesis-6.1", "thesis-7.2", "designed", "pid", "lqr", "PPO-gain", "SAC-flap"}
+    controllers = {
+        "thesis-6.1",
+        "thesis-7.2",
+        "designed",
+        "pid",
+        "lqr",
+        "mpc",
+        "PPO-gain",
+        "SAC-flap",
+    }
     assert set(results["summary"]) == controllers
     for plans in results["summary"].values():
         assert set(plans) == {"ramped", "stepped"}
