@@ -218,7 +218,7 @@ def test_benchmark_runs_end_to_end_at_the_test_budget(tmp_path):
     models = sorted((tmp_path / "agents").glob("*/model.zip"))
     written = [m.stat().st_mtime_ns for m in models]
     jobs = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "jobs").iterdir()}
-    assert len(jobs) == 2 + 7 * 2  # two training runs; seven controllers on two plans
+    assert len(jobs) == 2 + 8 * 2  # two training runs; eight controllers on two plans
     again = run("test", tmp_path, workers=1)
     assert [m.stat().st_mtime_ns for m in models] == written
     assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "jobs").iterdir()} == jobs
