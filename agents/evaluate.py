@@ -32,11 +32,10 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 from agents.config import ACTION_MODES, ENV_ID, EnvConfig, load_config
 from agents.train import ALGORITHM_CLASSES, MODEL_META_ATTR, make_env
-from baselines.records import package_versions, write_json, write_trajectory_csv
+from baselines.records import flight_summary, package_versions, write_json, write_trajectory_csv
 from baselines.rollout import run_episode
 from rocket_env.env import CONTROL_PERIOD_S, RocketAttitudeEnv
 from rocket_env.fields import check_choice, check_int
-from rocket_env.metrics import THESIS_WINDOWS
 from rocket_env.params import RocketParams
 from rocket_env.plans import PLANS
 
@@ -427,8 +426,9 @@ def evaluate(
     model_path : str or pathlib.Path
         The model file; its algorithm and env come from the run's ``config.json`` beside it,
         or from the file (:func:`inspect_model`).
-    plan : {"ramped", "stepped"}
-        The flight plan to fly (it may differ from the one trained on).
+    plan : {"ramped", "stepped", "random"}
+        The flight plan to fly (it may differ from the one trained on); ``"random"``: each
+        episode flies the plan its reset draws from its seed (``docs/flight-plans.md``).
     episodes : int
         Episodes to fly, >= 1, reset with seeds ``seed, seed + 1, ...``. On the nominal
         flight every episode is the same.
@@ -447,11 +447,14 @@ def evaluate(
     -------
     dict
         The ``metrics.json`` record: ``model``, ``algo``, ``action_mode``, ``plan``,
-        ``episodes``, ``seed``, ``randomize``, ``env``, ``window_definitions``, ``windows``
-        (first episode, per window ``WindowMetrics.as_dict()``), ``episode_returns``,
-        ``episode_windows`` (every episode), ``episode_params`` (the fields of each
-        episode's rocket that differ from the thesis's; empty on the nominal flight),
-        ``versions``.
+        ``episodes``, ``seed``, ``randomize``, ``env``; of the first episode
+        ``flight_plan`` (the plan flown, ``FlightPlan.as_dict()``), ``lost_control``,
+        ``lost_control_time_s`` (the env's final info), ``window_definitions`` and
+        ``windows`` (per window ``WindowMetrics.as_dict()``); of every episode
+        ``episode_returns``, ``episode_windows``, ``episode_lost_control``,
+        ``episode_lost_control_time_s``, ``episode_flight_plans`` and ``episode_params``
+        (the fields of each episode's rocket that differ from the thesis's; empty on the
+        nominal flight); ``versions``.
 
     Raises
     ------
@@ -465,7 +468,7 @@ def evaluate(
     NotADirectoryError
         If `out_dir` exists and is not a directory.
     """
-    check_choice("plan", plan, PLANS)
+    check_choice("plan", plan, (*PLANS, "random"))
     check_int("episodes", episodes, 1, 10_000)
     check_int("seed", seed, 0, 2**32 - 1 - episodes)  # the episodes' seeds, seed + i, are 32-bit
     out = Path(out_dir)
@@ -477,6 +480,7 @@ def evaluate(
     model, info = _load(model_path, action_mode)
     policy = ModelPolicy(model)
     flights = []
+    plans = []
     facts: dict[str, Any] = {}
     for i, rocket in enumerate(rockets):
         extra = {} if rocket is None else {"params": rocket}
@@ -484,9 +488,10 @@ def evaluate(
         env = RecordEpisodeStatistics(make_env(info.flight_env, plan, **extra))
         try:
             flights.append(run_episode(env, policy, seed=seed + i))
+            base = env.unwrapped
+            assert isinstance(base, RocketAttitudeEnv)
+            plans.append(base.flight_plan)
             if i == 0:  # the flight of trajectory.csv and flight.png
-                base = env.unwrapped
-                assert isinstance(base, RocketAttitudeEnv)
                 facts = {
                     "steps": base.n_steps,
                     "apogee_time_s": base.profile.apogee_time_s,
@@ -514,14 +519,13 @@ def evaluate(
             "config": info.flight_env.to_dict(),
             "trained_on": info.env.to_dict(),
         },
-        "window_definitions": {
-            w.name: {"channel": w.channel, "start_s": w.start_s, "end_s": w.end_s}
-            for w in THESIS_WINDOWS
-            if w.name in metrics
-        },
+        **flight_summary(plans[0], metrics, infos[-1]),
         "windows": {name: m.as_dict() for name, m in metrics.items()},
         "episode_returns": [float(f[2][-1]["episode"]["r"]) for f in flights],
         "episode_windows": [{n: m.as_dict() for n, m in f[1].items()} for f in flights],
+        "episode_lost_control": [bool(f[2][-1]["lost_control"]) for f in flights],
+        "episode_lost_control_time_s": [f[2][-1]["lost_control_time_s"] for f in flights],
+        "episode_flight_plans": [p.as_dict() for p in plans],
         "episode_params": [
             {} if rocket is None else _changed_fields(rocket, RocketParams()) for rocket in rockets
         ],
@@ -538,6 +542,7 @@ def evaluate(
         traj,
         title=f"{info.algo.upper()} agent ({info.action_mode} mode), {plan} flight plan",
         flap_limit_deg=facts["flap_limit_deg"],
+        windows=plans[0].windows,
         metrics=metrics,
         burnout_s=facts["burnout_time_s"],
     )

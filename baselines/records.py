@@ -19,9 +19,16 @@ from typing import Any
 import numpy as np
 
 from baselines.io import atomic_open
-from rocket_env.metrics import Trajectory
+from rocket_env.metrics import Trajectory, WindowMetrics
+from rocket_env.plans import FlightPlan
 
-__all__ = ["TRAJECTORY_COLUMNS", "package_versions", "write_json", "write_trajectory_csv"]
+__all__ = [
+    "TRAJECTORY_COLUMNS",
+    "flight_summary",
+    "package_versions",
+    "write_json",
+    "write_trajectory_csv",
+]
 
 TRAJECTORY_COLUMNS = (
     "time_s",
@@ -36,6 +43,26 @@ TRAJECTORY_COLUMNS = (
     "qbar_psf",
 )
 """Columns of ``trajectory.csv``: degrees, feet, seconds, lbf/ft^2."""
+
+
+def flight_summary(
+    plan: FlightPlan, metrics: Mapping[str, WindowMetrics], final_info: Mapping[str, Any]
+) -> dict[str, Any]:
+    """The entries of ``metrics.json`` that describe one flight beside its ``windows``: the
+    plan flown (``flight_plan``, ``FlightPlan.as_dict()``), whether and when it lost control
+    (``lost_control``, ``lost_control_time_s``, from its last step's info) and the spans of
+    the windows scored (``window_definitions``)."""
+    return {
+        "flight_plan": plan.as_dict(),
+        "lost_control": bool(final_info["lost_control"]),
+        "lost_control_time_s": final_info["lost_control_time_s"],
+        "window_definitions": {
+            w.name: {"channel": w.channel, "start_s": w.start_s, "end_s": w.end_s}
+            for w in plan.windows
+            if w.name in metrics
+        },
+    }
+
 
 # Distributions whose versions a run records beside its results (None when not installed).
 VERSIONED = (

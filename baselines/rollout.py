@@ -12,6 +12,7 @@ from rocket_env import plant
 from rocket_env.env import OBS_NAMES, RocketAttitudeEnv, trajectory_of, window_metrics
 from rocket_env.metrics import Trajectory, WindowMetrics
 from rocket_env.params import RocketParams
+from rocket_env.plans import FlightPlan, RandomPlanConfig
 from rocket_env.vector import RocketAttitudeVectorEnv
 
 __all__ = ["Policy", "as_observations", "evaluate_flights", "run_episode"]
@@ -73,7 +74,9 @@ def run_episode(
         ``env.unwrapped.flight_metrics()``: DESIGN.md §6 metrics per window covered.
     infos : list of dict
         The info dict of ``reset`` followed by that of every step, so ``infos[i]`` describes
-        the same instant as sample ``i`` of `trajectory`.
+        the same instant as sample ``i`` of `trajectory`. The last one holds ``metrics``,
+        ``lost_control`` and ``lost_control_time_s`` (the env's ``## Info``); with
+        ``flight_plan="random"`` the first holds the plan flown (``flight_plan``).
 
     Raises
     ------
@@ -110,7 +113,7 @@ def evaluate_flights(
     flights: Sequence[RocketParams],
     *,
     action_mode: str | None = None,
-    flight_plan: str = "ramped",
+    flight_plan: str | FlightPlan | RandomPlanConfig = "ramped",
     substeps: int = 10,
 ) -> tuple[list[Trajectory], list[dict[str, WindowMetrics]]]:
     """Fly `policy` once on each rocket of `flights`, all at once through the vector env.
@@ -129,8 +132,10 @@ def evaluate_flights(
         The rockets, e.g. ``rocket_env.evaluation_flights(1000)``.
     action_mode : str, optional
         The env's; default the policy's ``action_mode`` (else ``"flap"``).
-    flight_plan : str, optional
-        Default ``"ramped"``.
+    flight_plan : str, FlightPlan or RandomPlanConfig, optional
+        Default ``"ramped"``. With ``"random"`` (or a ``RandomPlanConfig``) flight ``i``
+        flies the plan that ``reset(seed=i)`` of a single env on its rocket draws, scored on
+        that plan's windows.
     substeps : int, optional
         RK4 steps per control period, default 10.
 
@@ -140,6 +145,8 @@ def evaluate_flights(
         Per flight, every control sample from t = 0 to apogee.
     metrics : list of dict of str to rocket_env.metrics.WindowMetrics
         Per flight, the DESIGN.md §6 metrics per window (``RocketAttitudeEnv.flight_metrics``).
+        Whether a flight lost control: ``rocket_env.metrics.lost_control_time(trajectory)``
+        (the env's ``lost_control_time_s``, for the default ``LossBounds``).
 
     Raises
     ------
@@ -176,5 +183,6 @@ def evaluate_flights(
         time_s, cmd = env.flight_schedule(i)
         tr = trajectory_of(time_s, states[: steps[i] + 1, i], cmd)
         trajectories.append(tr)
-        metrics.append(window_metrics(tr, True, p.flap_limit_deg))
+        windows = env.flight_plan(i).windows
+        metrics.append(window_metrics(tr, True, p.flap_limit_deg, windows))
     return trajectories, metrics

@@ -43,13 +43,18 @@ from typing import Any
 import gymnasium as gym
 
 import rocket_env
-from baselines.records import package_versions, write_json, write_trajectory_csv
+from baselines.records import (
+    flight_summary,
+    package_versions,
+    write_json,
+    write_trajectory_csv,
+)
 from baselines.registry import CONTROLLERS
 from baselines.rollout import run_episode
 from baselines.schedules import ScheduledGainPolicy
 from rocket_env.disturbances import FAULTS
 from rocket_env.env import CONTROL_PERIOD_S
-from rocket_env.metrics import THESIS_WINDOWS, WindowMetrics
+from rocket_env.metrics import THESIS_WINDOWS, Window, WindowMetrics
 from rocket_env.params import RocketParams
 from rocket_env.plans import PLANS
 from rocket_env.profile import FlightProfile
@@ -82,9 +87,15 @@ TABLE_3_1: tuple[tuple[float, float, float], ...] = (
 # --- helpers ------------------------------------------------------------------------------
 
 
-def _metrics_table(metrics: Mapping[str, WindowMetrics]) -> str:
+PLAN_CHOICES = (*PLANS, "random")
+"""``--plan``: the thesis's two plans, or one drawn from the seed (``docs/flight-plans.md``)."""
+
+
+def _metrics_table(
+    metrics: Mapping[str, WindowMetrics], windows: Sequence[Window] = THESIS_WINDOWS
+) -> str:
     """One row per window: overshoot, settling, steady-state error, IAE, time at limit."""
-    spans = {w.name: f"{w.start_s:g}-{w.end_s:g} s" for w in THESIS_WINDOWS}
+    spans = {w.name: f"{w.start_s:.1f}-{w.end_s:.1f} s" for w in windows}
     header = (
         ("window", "span", "target", "overshoot", "settling", "ss error", "IAE", "at limit"),
         ("", "", "(deg)", "(deg)", "(s)", "(deg)", "(deg s)", "(s)"),
@@ -103,6 +114,13 @@ def _metrics_table(metrics: Mapping[str, WindowMetrics]) -> str:
         for name, m in metrics.items()
     ]
     return _format_table([*header, *rows], left=2)
+
+
+def _loss_line(record: Mapping[str, Any]) -> str:
+    """Whether the flight of a ``metrics.json`` record lost control, and when."""
+    if record["lost_control"]:
+        return f"lost control at {record['lost_control_time_s']:.1f} s"
+    return "did not lose control"
 
 
 def _format_table(rows: Sequence[Sequence[str]], left: int = 1) -> str:
@@ -134,6 +152,7 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         assert isinstance(base, rocket_env.RocketAttitudeEnv)
         policy = spec.factory(base.params)
         traj, metrics, infos = run_episode(env, policy, seed=args.seed)
+        plan = base.flight_plan  # the plan flown (drawn at the reset with --plan random)
         flap_limit_deg = base.params.flap_limit_deg
         burnout_s = base.profile.burnout_time_s
         apogee_s = base.profile.apogee_time_s
@@ -155,11 +174,7 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             "flap_limit_deg": flap_limit_deg,
         },
         "description": spec.description,
-        "window_definitions": {
-            w.name: {"channel": w.channel, "start_s": w.start_s, "end_s": w.end_s}
-            for w in THESIS_WINDOWS
-            if w.name in metrics
-        },
+        **flight_summary(plan, metrics, infos[-1]),
         "windows": {name: m.as_dict() for name, m in metrics.items()},
         "versions": package_versions(),
     }
@@ -180,13 +195,15 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         traj,
         title=f"{args.controller}: {spec.description}, {args.plan} flight plan",
         flap_limit_deg=flap_limit_deg,
+        windows=plan.windows,
         metrics=metrics,
         burnout_s=burnout_s,
     )
     save_png(fig, out / "flight.png")
 
     print(f"{args.controller} on the {args.plan} plan (seed {args.seed}), {steps} steps")
-    print(_metrics_table(metrics))
+    print(_metrics_table(metrics, plan.windows))
+    print(_loss_line(record))
     print(f"wrote {out / 'metrics.json'}, {out / 'trajectory.csv'}, {out / 'flight.png'}")
     return 0
 
@@ -343,8 +360,10 @@ def _evaluate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     except (FileNotFoundError, ValueError, NotImplementedError) as exc:
         parser.error(str(exc))
     windows = {name: _window_metrics(m) for name, m in record["windows"].items()}
+    spans = [Window(name, **w) for name, w in record["window_definitions"].items()]
     print(f"{args.model} on the {args.plan} plan")
-    print(_metrics_table(windows))
+    print(_metrics_table(windows, spans))
+    print(_loss_line(record))
     print(f"wrote metrics.json, trajectory.csv and flight.png into {args.out}")
     return 0
 
@@ -419,8 +438,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--plan",
         required=True,
-        choices=list(PLANS),
-        help="flight plan: stepped (Table 3.1) or ramped (Table 7.1)",
+        choices=PLAN_CHOICES,
+        help="flight plan: stepped (Table 3.1), ramped (Table 7.1), or random (drawn from "
+        "--seed; docs/flight-plans.md)",
     )
     sim.add_argument(
         "--seed",
@@ -512,7 +532,7 @@ def build_parser() -> argparse.ArgumentParser:
         "trajectory.csv and flight.png into --out, as simulate does.",
     )
     ev.add_argument("--model", required=True, metavar="PATH")
-    ev.add_argument("--plan", required=True, choices=list(PLANS))
+    ev.add_argument("--plan", required=True, choices=PLAN_CHOICES)
     ev.add_argument("--episodes", type=int, default=1)
     ev.add_argument(
         "--randomize",

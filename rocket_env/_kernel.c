@@ -874,7 +874,8 @@ typedef struct {
     double lim, flap_drive, max_gain, obs_bound;
     double b0[2], b1[2], a1[2];
     double scale[2], w_roll, w_pitch, w_effort, w_band, cap, band, int_scale[2];
-    int gain_mode, error_integral;
+    double loss[2]; /* the loss-of-control bounds on |command - angle| (deg), roll and pitch */
+    int gain_mode, error_integral, terminate_on_loss;
 } Spec;
 
 static void spec_clear(Spec *s) {
@@ -906,12 +907,13 @@ static double *own_data(PyObject *obj, int ndim, const npy_intp *dims, int write
 static int spec_parse(Spec *s, PyObject *spec) {
     PyObject *table, *cmd, *off, *mat, *info, *keys, *check;
     double rw[8];
-    if (!PyArg_ParseTuple(spec, "O!OOOOO!Oddp((dd)(dd)(dd))d(dddddddd)(dd)pd;spec", &TableType,
-                          &table, &cmd, &off, &mat, &info, &PyTuple_Type, &keys, &check, &s->lim,
-                          &s->flap_drive, &s->gain_mode, &s->b0[0], &s->b0[1], &s->b1[0],
-                          &s->b1[1], &s->a1[0], &s->a1[1], &s->max_gain, &rw[0], &rw[1], &rw[2],
-                          &rw[3], &rw[4], &rw[5], &rw[6], &rw[7], &s->int_scale[0],
-                          &s->int_scale[1], &s->error_integral, &s->obs_bound))
+    if (!PyArg_ParseTuple(spec, "O!OOOOO!Oddp((dd)(dd)(dd))d(dddddddd)(dd)pd(dd)p;spec",
+                          &TableType, &table, &cmd, &off, &mat, &info, &PyTuple_Type, &keys,
+                          &check, &s->lim, &s->flap_drive, &s->gain_mode, &s->b0[0], &s->b0[1],
+                          &s->b1[0], &s->b1[1], &s->a1[0], &s->a1[1], &s->max_gain, &rw[0],
+                          &rw[1], &rw[2], &rw[3], &rw[4], &rw[5], &rw[6], &rw[7],
+                          &s->int_scale[0], &s->int_scale[1], &s->error_integral, &s->obs_bound,
+                          &s->loss[0], &s->loss[1], &s->terminate_on_loss))
         return -1;
     if (((TableObject *)table)->arrays == NULL) {
         PyErr_SetString(PyExc_ValueError, "spec: the Table is not initialised");
@@ -1095,6 +1097,17 @@ LANES void info_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
     }
 }
 
+/* Whether each lane has lost control at control sample `row`: |command - angle| (deg) past
+ * its channel's bound (rocket_env.env.out_of_bounds, on the info's values). */
+LANES void lost_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs, Py_ssize_t m,
+                      Py_ssize_t row, unsigned char *restrict lost) {
+    const double deg = 180.0 / M_PI;
+    const double *r = s->info_table + row * 6;
+    const double c0 = r[4], c1 = r[5], b0 = s->loss[0], b1 = s->loss[1];
+    for (Py_ssize_t l = 0; l < m; l++)
+        lost[l] = (fabs(c0 - x[2 * xs + l] * deg) > b0) | (fabs(c1 - x[7 * xs + l] * deg) > b1);
+}
+
 static inline double clip_unit(double v) { return v < -1.0 ? -1.0 : (v > 1.0 ? 1.0 : v); }
 
 /* a[r] = the count values of f32 (or, when NULL, f64) clipped to [-1, 1]; 1 when all are
@@ -1174,6 +1187,7 @@ typedef struct {
     PyObject *arrays; /* the env's own buffers below, kept alive */
     double *x, *e_prev, *y_prev, *integral, *states;
     Py_ssize_t k, n_steps;
+    Py_ssize_t lost; /* the first step at which control was lost, -1 while it is not */
 } FlightObject;
 
 static void Flight_dealloc(FlightObject *self) {
@@ -1212,6 +1226,7 @@ static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
     Py_XSETREF(self->arrays, keep);
     self->n_steps = rows - 1;
     self->k = 0;
+    self->lost = -1;
     return 0;
 }
 
@@ -1221,7 +1236,7 @@ static PyObject *Flight_step(FlightObject *self, PyObject *action) {
         PyErr_SetString(PyExc_ValueError, "the Flight is not initialised");
         return NULL;
     }
-    if (self->k >= self->n_steps) {
+    if (self->k >= self->n_steps || (s->terminate_on_loss && self->lost >= 0)) {
         PyErr_SetString(PyExc_RuntimeError, "step() called after the episode ended; call reset()");
         return NULL;
     }
@@ -1236,6 +1251,10 @@ static PyObject *Flight_step(FlightObject *self, PyObject *action) {
     memcpy(self->states + k * NS, x, sizeof out);
     double reward, acc[1];
     reward_lanes(s, x, 1, 1, k, self->integral, &reward);
+    unsigned char lost;
+    lost_lanes(s, x, 1, 1, k, &lost);
+    if (lost && self->lost < 0) self->lost = k;
+    int terminated = k >= self->n_steps || (lost && s->terminate_on_loss);
     npy_intp n = s->n_obs + (s->error_integral ? 2 : 0);
     PyArrayObject *obs = (PyArrayObject *)PyArray_SimpleNew(1, &n, NPY_FLOAT32);
     PyObject *info = obs ? PyDict_New() : NULL;
@@ -1257,8 +1276,8 @@ static PyObject *Flight_step(FlightObject *self, PyObject *action) {
         }
         Py_DECREF(f);
     }
-    return Py_BuildValue("(NdOON)", obs, reward, k >= self->n_steps ? Py_True : Py_False,
-                         Py_False, info);
+    return Py_BuildValue("(NdOON)", obs, reward, terminated ? Py_True : Py_False, Py_False,
+                         info);
 }
 
 static PyObject *Flight_get_k(FlightObject *self, void *closure) {
@@ -1280,8 +1299,29 @@ static int Flight_set_k(FlightObject *self, PyObject *value, void *closure) {
     return 0;
 }
 
+static PyObject *Flight_get_lost(FlightObject *self, void *closure) {
+    return PyLong_FromSsize_t(self->lost);
+}
+
+static int Flight_set_lost(FlightObject *self, PyObject *value, void *closure) {
+    if (value == NULL) {
+        PyErr_SetString(PyExc_AttributeError, "lost cannot be deleted");
+        return -1;
+    }
+    Py_ssize_t lost = PyNumber_AsSsize_t(value, PyExc_OverflowError);
+    if (lost == -1 && PyErr_Occurred()) return -1;
+    if (lost < -1 || lost > self->n_steps) {
+        PyErr_Format(PyExc_ValueError, "lost=%zd outside -1..%zd", lost, self->n_steps);
+        return -1;
+    }
+    self->lost = lost;
+    return 0;
+}
+
 static PyGetSetDef Flight_getset[] = {
     {"k", (getter)Flight_get_k, (setter)Flight_set_k, "the control step reached", NULL},
+    {"lost", (getter)Flight_get_lost, (setter)Flight_set_lost,
+     "the first step at which control was lost, -1 while it is not", NULL},
     {NULL, NULL, NULL, NULL, NULL}};
 
 static PyMethodDef Flight_methods[] = {
@@ -1313,6 +1353,7 @@ typedef struct {
     PyObject *pieces; /* callable(i, k, drive) -> state, for a period the table lacks */
     double *x, *e_prev, *y_prev, *integral;
     npy_int64 *k, *steps; /* each env's control step, and steps since its reset */
+    npy_int64 *lost;      /* per env: the first step it lost control at, -1 (NULL: not kept) */
     const npy_int64 *rows, *periods; /* per env: first row of its tables, first plant period */
     const npy_int64 *n_steps;        /* per env: its flight's steps (NULL: the spec's) */
     Py_ssize_t n, max_steps;         /* max_steps < 0: no truncation */
@@ -1330,14 +1371,16 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_TypeError, "a Batch is initialised once");
         return -1;
     }
-    static char *kwlist[] = {"spec", "x", "k", "steps", "e_prev", "y_prev", "integral",
-                             "max_steps", "rows", "periods", "n_steps", "pieces", NULL};
+    static char *kwlist[] = {"spec",      "x",    "k",       "steps",   "e_prev", "y_prev",
+                             "integral",  "max_steps", "rows", "periods", "n_steps",
+                             "pieces",    "lost", NULL};
     PyObject *spec, *x, *k, *steps, *ep, *yp, *integ, *rows = Py_None, *periods = Py_None,
-                                                       *n_steps = Py_None, *pieces = Py_None;
+                                                       *n_steps = Py_None, *pieces = Py_None,
+                                                       *lost = Py_None;
     Py_ssize_t max_steps;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOOOn|OOOO", kwlist, &PyTuple_Type, &spec,
-                                     &x, &k, &steps, &ep, &yp, &integ, &max_steps, &rows,
-                                     &periods, &n_steps, &pieces))
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOOOn|OOOOO", kwlist, &PyTuple_Type,
+                                     &spec, &x, &k, &steps, &ep, &yp, &integ, &max_steps, &rows,
+                                     &periods, &n_steps, &pieces, &lost))
         return -1;
     spec_clear(&self->spec);
     if (spec_parse(&self->spec, spec) < 0) return -1;
@@ -1350,10 +1393,10 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
     self->y_prev = self->e_prev ? own_data(yp, 2, d2, 1, "y_prev") : NULL;
     self->integral = self->y_prev ? own_data(integ, 2, d2, 1, "integral") : NULL;
     if (self->integral == NULL) return -1;
-    PyObject *ints[5] = {k, steps, rows, periods, n_steps};
-    const char *names[5] = {"k", "steps", "rows", "periods", "n_steps"};
-    npy_int64 *data[5] = {NULL, NULL, NULL, NULL, NULL};
-    for (int i = 0; i < 5; i++) {
+    PyObject *ints[6] = {k, steps, rows, periods, n_steps, lost};
+    const char *names[6] = {"k", "steps", "rows", "periods", "n_steps", "lost"};
+    npy_int64 *data[6] = {NULL, NULL, NULL, NULL, NULL, NULL};
+    for (int i = 0; i < 6; i++) {
         if (ints[i] == Py_None && i > 1) continue;
         PyArrayObject *a = (PyArrayObject *)ints[i];
         if (!PyArray_Check(ints[i]) || PyArray_TYPE(a) != NPY_INT64 || PyArray_NDIM(a) != 1 ||
@@ -1368,7 +1411,7 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_TypeError, "pieces must be callable or None");
         return -1;
     }
-    PyObject *keep = PyTuple_Pack(9, x, k, steps, ep, yp, integ, rows, periods, n_steps);
+    PyObject *keep = PyTuple_Pack(10, x, k, steps, ep, yp, integ, rows, periods, n_steps, lost);
     if (keep == NULL) return -1;
     Py_XSETREF(self->arrays, keep);
     PyObject *callback = pieces == Py_None ? NULL : pieces;
@@ -1379,6 +1422,7 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
     self->rows = data[2];
     self->periods = data[3];
     self->n_steps = data[4];
+    self->lost = data[5];
     self->max_steps = max_steps;
     self->n = n;
     return 0;
@@ -1519,26 +1563,33 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
     }
     for (int j = 0; j < NS; j++) memcpy(x + j * n, out + j * RUN, m * sizeof(double));
     reward_lanes(s, x, n, m, row + 1, self->integral + 2 * i, rw);
+    unsigned char lost[RUN];
+    lost_lanes(s, x, n, m, row + 1, lost);
     npy_int64 *restrict k = self->k + i, *restrict steps = self->steps + i;
+    npy_int64 *restrict first = self->lost ? self->lost + i : NULL;
     const npy_int64 *last = self->n_steps ? self->n_steps + i : NULL, end = s->rows - 1;
     const npy_int64 max_steps = self->max_steps;
+    const int stop = s->terminate_on_loss;
     for (Py_ssize_t l = 0; l < m; l++) {
         k[l] += 1;
         steps[l] += 1;
-        te[l] = k[l] >= (last ? last[l] : end);
+        if (first && lost[l] && first[l] < 0) first[l] = k[l];
+        te[l] = k[l] >= (last ? last[l] : end) || (stop && lost[l]);
         tr[l] = max_steps >= 0 && steps[l] >= max_steps;
     }
     return 0;
 }
 
-/* Copy the envs' buffers (states, lead filter memory, integrals, steps) into `saved`, or with
- * `restore` back from it. */
+/* Copy the envs' buffers (states, lead filter memory, integrals, steps, lost steps) into
+ * `saved`, or with `restore` back from it. */
 static void batch_buffers(BatchObject *b, char *saved, int restore) {
     Py_ssize_t n = b->n;
-    void *buffers[6] = {b->x, b->e_prev, b->y_prev, b->integral, b->k, b->steps};
-    size_t sizes[6] = {NS * sizeof(double), 2 * sizeof(double), 2 * sizeof(double),
-                       2 * sizeof(double), sizeof(npy_int64), sizeof(npy_int64)};
-    for (int j = 0; j < 6; j++) {
+    void *buffers[7] = {b->x, b->e_prev, b->y_prev, b->integral, b->k, b->steps, b->lost};
+    size_t sizes[7] = {NS * sizeof(double), 2 * sizeof(double), 2 * sizeof(double),
+                       2 * sizeof(double), sizeof(npy_int64), sizeof(npy_int64),
+                       sizeof(npy_int64)};
+    for (int j = 0; j < 7; j++) {
+        if (buffers[j] == NULL) continue; /* lost: not kept */
         size_t bytes = n * sizes[j];
         if (restore)
             memcpy(buffers[j], saved, bytes);
@@ -1594,7 +1645,7 @@ static PyObject *Batch_step(BatchObject *self, PyObject *args) {
     double *a = PyMem_Malloc(2 * n * sizeof(double));
     if (a == NULL) return PyErr_NoMemory();
     if (self->pieces != NULL || s->table->first == NULL) { /* a period may need its pieces */
-        backup = PyMem_Malloc(n * ((NS + 6) * sizeof(double) + 2 * sizeof(npy_int64)));
+        backup = PyMem_Malloc(n * ((NS + 6) * sizeof(double) + 3 * sizeof(npy_int64)));
         if (backup == NULL) {
             PyMem_Free(a);
             return PyErr_NoMemory();

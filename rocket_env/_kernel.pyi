@@ -38,6 +38,7 @@ class Flight:
     """One flight's state and step for the nominal single env."""
 
     k: int
+    lost: int  # the first step at which control was lost, -1 while it is not
     def __init__(
         self,
         spec: tuple[Any, ...],
@@ -52,7 +53,9 @@ class Flight:
 class Batch:
     """The vector env's flights and step: ``x`` is state-major, ``(9, n)`` (env ``i``'s state
     is ``x[:, i]``); ``k``, ``steps`` ``(n,)`` int64; ``e_prev``, ``y_prev``, ``integral``
-    ``(n, 2)``. ``step`` returns ``(obs, reward, terminated, truncated, values, ended)``."""
+    ``(n, 2)``; ``lost`` ``(n,)`` int64, each env's first step out of the loss bounds (-1:
+    none; set -1 at a reset). ``step`` returns
+    ``(obs, reward, terminated, truncated, values, ended)``."""
 
     def __init__(
         self,
@@ -68,6 +71,7 @@ class Batch:
         periods: np.ndarray | None = None,
         n_steps: np.ndarray | None = None,
         pieces: Callable[[int, int, tuple[float, float]], np.ndarray] | None = None,
+        lost: np.ndarray | None = None,
     ) -> None: ...
     def step(
         self, actions: Any, live: np.ndarray | None = None

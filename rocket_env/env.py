@@ -25,12 +25,12 @@ from rocket_env.disturbances import (
 )
 from rocket_env.fields import check_choice, check_flag, check_int, check_number
 from rocket_env.lead import LeadFilter
-from rocket_env.params import RocketParams, field_names
-from rocket_env.plans import FlightPlan, get_plan
+from rocket_env.metrics import LossBounds
+from rocket_env.params import CONTROL_PERIOD_S, RocketParams, field_names
+from rocket_env.plans import FlightPlan, RandomPlanConfig, get_plan, random_plan
 from rocket_env.profile import FlightProfile
 from rocket_env.randomization import FlightSampler, RandomizationConfig, env_sampler
 
-CONTROL_PERIOD_S = 0.1  # "the refresh rate of the equipment" (thesis §6)
 MAX_GAIN = 20.0  # the thesis's cap on K_R, K_P (§6)
 OBS_BOUND = 100.0  # observations are clipped to +-100 scale units
 REWARD_ERROR_CAP = 5.0  # a lost channel costs at most 5 maneuver sizes a step
@@ -98,18 +98,16 @@ def flight_tables(
         disturbance_inputs=disturbance_inputs,
     )
     t_ctrl = np.arange(n_steps + 1) * CONTROL_PERIOD_S
-    roll_cmd, pitch_cmd = plan.commands(t_ctrl)
-    cmd = np.radians(np.stack([roll_cmd, pitch_cmd], axis=-1))
     qbar = profile.dynamic_pressure(t_ctrl, params)
     s = OBS_SCALES
     offset = np.zeros((n_steps + 1, len(OBS_NAMES)))
-    offset[:, 0] = offset[:, 6] = cmd[:, 0] / s["roll_error"]
-    offset[:, 1] = offset[:, 7] = cmd[:, 1] / s["pitch_error"]
     offset[:, 8] = t_ctrl / s["time"]
     offset[:, 9] = qbar / s["qbar"]
     alt, vel = profile.altitude(t_ctrl), profile.velocity(t_ctrl)
-    deg = 180.0 / math.pi
-    info = np.stack([t_ctrl, alt, vel, qbar, cmd[:, 0] * deg, cmd[:, 1] * deg], axis=1)
+    zeros = np.zeros_like(t_ctrl)
+    info = np.stack([t_ctrl, alt, vel, qbar, zeros, zeros], axis=1)
+    cmd = np.zeros((n_steps + 1, 2))
+    plan_columns(plan, t_ctrl, cmd, offset, info)
     return FlightTables(
         profile=profile,
         n_steps=n_steps,
@@ -119,6 +117,34 @@ def flight_tables(
         obs_offset=offset,
         info_table=info,
     )
+
+
+def plan_columns(
+    plan: FlightPlan, time: np.ndarray, cmd: np.ndarray, obs_offset: np.ndarray, info: np.ndarray
+) -> None:
+    """Write the plan's part of a flight's tables in place, at the control times ``time``:
+    the commands ``cmd`` (rad), the observation offsets' error and command columns, the info
+    table's command columns (deg). The rest of the tables does not depend on the plan."""
+    roll_cmd, pitch_cmd = plan.commands(time)
+    cmd[:] = np.radians(np.stack([roll_cmd, pitch_cmd], axis=-1))
+    s = OBS_SCALES
+    obs_offset[:, 0] = obs_offset[:, 6] = cmd[:, 0] / s["roll_error"]
+    obs_offset[:, 1] = obs_offset[:, 7] = cmd[:, 1] / s["pitch_error"]
+    deg = 180.0 / math.pi
+    info[:, 4] = cmd[:, 0] * deg
+    info[:, 5] = cmd[:, 1] * deg
+
+
+def with_plan(tables: FlightTables, plan: FlightPlan) -> FlightTables:
+    """``tables`` flying ``plan`` instead: new command rows over the same rocket's (shared)
+    plant table and profile, without integrating anything again."""
+    cmd, offset, info = (
+        np.empty_like(tables.cmd),
+        tables.obs_offset.copy(),
+        tables.info_table.copy(),
+    )
+    plan_columns(plan, tables.time, cmd, offset, info)
+    return dataclasses.replace(tables, cmd=cmd, obs_offset=offset, info_table=info)
 
 
 def observation_matrix(limit_rad: float) -> np.ndarray:
@@ -249,6 +275,26 @@ def step_info(
     }
 
 
+def out_of_bounds(info: Mapping[str, Any], bounds: LossBounds) -> bool:
+    """Whether the flight has lost control at a step, from its info (:func:`step_info`):
+    ``|command - angle|`` (deg) past the roll or the pitch bound (``## Episode End``;
+    ``rocket_env.metrics.lost_control_time`` over a trajectory). The compiled step does the
+    same arithmetic."""
+    roll = abs(info["roll_cmd_deg"] - info["roll_deg"]) > bounds.roll_deg
+    return roll or abs(info["pitch_cmd_deg"] - info["pitch_deg"]) > bounds.pitch_deg
+
+
+def loss_info(lost_step: int) -> dict[str, Any]:
+    """The final info's ``lost_control`` and ``lost_control_time_s`` (the control time of
+    sample ``k``, as the tables have it) from the step at which control was lost (-1:
+    never)."""
+    lost = lost_step >= 0
+    return {
+        "lost_control": lost,
+        "lost_control_time_s": lost_step * CONTROL_PERIOD_S if lost else None,
+    }
+
+
 def reward_scale(plan: FlightPlan) -> tuple[float, float]:
     """``(1 / S_roll, 1 / S_pitch)`` (1/rad): the plan's maneuver sizes of ``## Rewards``."""
     roll_size, pitch_size = plan.maneuver_sizes_deg
@@ -272,17 +318,21 @@ def trajectory_of(time_s: np.ndarray, states: np.ndarray, cmd: np.ndarray) -> _m
 
 
 def window_metrics(
-    trajectory: _metrics.Trajectory, finished: bool, flap_limit_deg: float
+    trajectory: _metrics.Trajectory,
+    finished: bool,
+    flap_limit_deg: float,
+    windows: Sequence[_metrics.Window],
 ) -> dict[str, _metrics.WindowMetrics]:
-    """DESIGN §6 metrics of a flight so far (see :meth:`RocketAttitudeEnv.flight_metrics`)."""
+    """The metrics of a flight so far on the ``windows`` of its plan (``FlightPlan.windows``),
+    those it covers (see :meth:`RocketAttitudeEnv.flight_metrics`)."""
     t_end = float(trajectory.time_s[-1])
-    windows = []
-    for w in _metrics.THESIS_WINDOWS:
+    covered = []
+    for w in windows:
         if w.end_s <= t_end + 1e-9:
-            windows.append(w)
+            covered.append(w)
         elif finished and w.start_s + 1.0 <= t_end - 1e-9:
-            windows.append(dataclasses.replace(w, end_s=t_end))
-    return _metrics.flight_metrics(trajectory, windows, flap_limit_deg=flap_limit_deg)
+            covered.append(dataclasses.replace(w, end_s=t_end))
+    return _metrics.flight_metrics(trajectory, covered, flap_limit_deg=flap_limit_deg)
 
 
 def step_spec(
@@ -295,8 +345,8 @@ def step_spec(
     """What the compiled step (``rocket_env._kernel.Flight`` and ``Batch``) reads: the plant
     table and the flight's tabulated rows (``FlightTables``' ``cmd``, ``obs_offset``,
     ``info_table``, or a vector env's stack of them), with ``env``'s flap limit, action mode,
-    lead filter, reward and observation settings; the same constants and checks as this
-    module's Python step."""
+    lead filter, reward, observation and loss-of-control settings; the same constants and
+    checks as this module's Python step."""
     lead, w = env._lead, env.reward_weights
     return (
         table,
@@ -315,11 +365,13 @@ def step_spec(
         tuple(_INTEGRAL_SCALE),
         env.error_integral,
         OBS_BOUND,
+        (env.loss_bounds.roll_deg, env.loss_bounds.pitch_deg),
+        env.terminate_on_loss,
     )
 
 
 class FlightMetrics(Mapping[str, dict[str, Any]]):
-    """``info["metrics"]`` at an episode's last step: per maneuver window, its
+    """``info["metrics"]`` at an episode's last step: per maneuver window of the plan, its
     :meth:`~rocket_env.metrics.WindowMetrics.as_dict` (:func:`window_metrics` of the flight).
 
     A read-only mapping that computes the metrics when it is first read, not at the step: a
@@ -335,14 +387,15 @@ class FlightMetrics(Mapping[str, dict[str, Any]]):
         cmd: np.ndarray,
         finished: bool,
         flap_limit_deg: float,
+        windows: Sequence[_metrics.Window],
     ) -> None:
-        self._flight = (time_s, states.copy(), cmd, finished, flap_limit_deg)
+        self._flight = (time_s, states.copy(), cmd, finished, flap_limit_deg, tuple(windows))
         self._values: dict[str, dict[str, Any]] | None = None
 
     def windows(self) -> dict[str, _metrics.WindowMetrics]:
         """The metrics as :class:`~rocket_env.metrics.WindowMetrics`, computed now."""
-        time_s, states, cmd, finished, limit = self._flight
-        return window_metrics(trajectory_of(time_s, states, cmd), finished, limit)
+        time_s, states, cmd, finished, limit, windows = self._flight
+        return window_metrics(trajectory_of(time_s, states, cmd), finished, limit, windows)
 
     def _computed(self) -> dict[str, dict[str, Any]]:
         if self._values is None:
@@ -605,7 +658,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         render_mode: str | None = None,
         *,
         action_mode: str = "flap",
-        flight_plan: str | FlightPlan | Any = "ramped",
+        flight_plan: str | FlightPlan | RandomPlanConfig | Any = "ramped",
         params: RocketParams | Mapping[str, Any] | None = None,
         reward_weights: RewardWeights | Mapping[str, float] | None = None,
         substeps: int = 10,
@@ -613,6 +666,8 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         error_integral: bool = False,
         disturbances: Disturbances | Mapping[str, Any] | None = None,
         fault: str | Fault | Mapping[str, Any] | None = None,
+        loss_bounds: LossBounds | Mapping[str, float] | None = None,
+        terminate_on_loss: bool = False,
         **overrides: Any,
     ) -> None:
         unknown = sorted(set(overrides) - set(field_names()))
@@ -624,6 +679,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         check_choice("action_mode", action_mode, ("flap", "gain"))
         check_int("substeps", substeps, 1, 1000)
         check_flag("error_integral", error_integral)
+        check_flag("terminate_on_loss", terminate_on_loss)
         if params is None:
             params = RocketParams()
         elif isinstance(params, Mapping):
@@ -633,7 +689,20 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self.params: RocketParams = params.replace(**overrides) if overrides else params
         self.nominal_params: RocketParams = self.params  # randomised flights scatter around it
         self._sampler: FlightSampler | None = env_sampler(randomize, self.nominal_params)
-        self.plan: FlightPlan = get_plan(flight_plan)
+        # A random plan is drawn at every reset; until the first, the first plan of seed 0.
+        self._plan_config: RandomPlanConfig | None = None
+        if isinstance(flight_plan, RandomPlanConfig) or (
+            isinstance(flight_plan, str) and flight_plan == "random"
+        ):
+            self._plan_config = (
+                flight_plan if isinstance(flight_plan, RandomPlanConfig) else RandomPlanConfig()
+            )
+            flight_plan = random_plan(np.random.default_rng(0), self._plan_config)
+        self.flight_plan: FlightPlan = get_plan(flight_plan)
+        if isinstance(loss_bounds, Mapping):
+            loss_bounds = LossBounds(**loss_bounds)
+        self.loss_bounds: LossBounds = loss_bounds or LossBounds()
+        self.terminate_on_loss = terminate_on_loss
         self.reward_weights = reward_weights or RewardWeights()
         self.action_mode = action_mode
         self.render_mode = render_mode
@@ -664,24 +733,20 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         p = self.params
         d, fault = self.disturbances, self.fault
         wind = d is not None and d.any_wind
-        self._tables = tables = flight_tables(p, self.plan, self.substeps, disturbance_inputs=wind)
+        tables = flight_tables(p, self.flight_plan, self.substeps, disturbance_inputs=wind)
         self.profile = tables.profile
         self.n_steps = tables.n_steps
         self._table = tables.table
-        self._cmd = tables.cmd
         self._time = t_ctrl = tables.time
         self._alt, self._vel = tables.info_table[:, 1], tables.info_table[:, 2]
         self._limit = p.flap_limit_rad
         self._flap_drive = p.servo_stiffness_per_s2 * self._limit  # e_a holding a flap at limit
         self._obs_matrix = observation_matrix(self._limit)
-        self._reward_scale = reward_scale(self.plan)
-        self._info_rows = tables.info_table.tolist()  # floats: the info reads a row a step
-        self._cmd_rows = tables.cmd.tolist()
         self._states = np.zeros((self.n_steps + 1, plant.N_STATES))
         # The compiled step (rocket_env._kernel.Flight) holds the step counter and steps the
         # nominal flight; with disturbances or a fault, step() runs in Python around it.
         self._fast = d is None and fault is None
-        self._flight = self._compiled_flight()
+        self._use_tables(tables)
         # Disturbances and faults (rocket_env.disturbances); None when off.
         self._wind_fixed: np.ndarray | None = None  # (n_steps, 2) alpha_w, delta_b (rad)
         if wind:
@@ -723,6 +788,21 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
                     disturbance_inputs=wind,
                     servo_speed=speed,
                 )
+
+    def _use_tables(self, tables: FlightTables) -> None:
+        """Fly ``tables`` (this rocket's, for ``flight_plan``): the plan's rows, and the
+        compiled step over them."""
+        self._tables = tables
+        self._cmd = tables.cmd
+        self._reward_scale = reward_scale(self.flight_plan)
+        self._info_rows = tables.info_table.tolist()  # floats: the info reads a row a step
+        self._cmd_rows = tables.cmd.tolist()
+        self._flight = self._compiled_flight()
+
+    @property
+    def plan(self) -> FlightPlan:
+        """The plan flown, :attr:`flight_plan` (the same object, under its older name)."""
+        return self.flight_plan
 
     def _reset_disturbances(self) -> None:
         """Draw this flight's turbulence and gyro noise (through ``self.np_random``, always the
@@ -817,18 +897,26 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Put the rocket on the pad at ignition, drawing a new rocket if ``randomize`` is on.
-        ``options`` is not used yet and must be None or empty."""
+        """Put the rocket on the pad at ignition, drawing a new rocket if ``randomize`` is on,
+        then a new plan if ``flight_plan`` is random (in that order, through
+        ``self.np_random``). ``options`` is not used yet and must be None or empty."""
         super().reset(seed=seed)
         if options:
             raise TypeError(f"reset got unknown option(s): {', '.join(sorted(options))}")
         drawn = None
+        rebuild = False
         if self._sampler is not None:
             drawn = self._sampler.sample(self.np_random)
-            if drawn.params != self.params:
-                self.params = drawn.params
-                self._build_tables()
+            rebuild = drawn.params != self.params
+            self.params = drawn.params
+        if self._plan_config is not None:
+            self.flight_plan = random_plan(self.np_random, self._plan_config)
+        if rebuild:
+            self._build_tables()
+        elif self._plan_config is not None:
+            self._use_tables(with_plan(self._tables, self.flight_plan))
         self._k = 0
+        self._flight.lost = -1
         self._x = 0.0
         self._states[:] = 0.0
         self._integral[:] = 0.0
@@ -838,6 +926,8 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         if drawn is not None:
             info["params"] = dict(drawn.changes)
             info["velocity_scale"] = drawn.velocity_scale
+        if self._plan_config is not None:
+            info["flight_plan"] = self.flight_plan.as_dict()
         return self._observation(), info
 
     def step(
@@ -848,8 +938,9 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             out = self._flight.step(action)
             if out[2]:
                 out[4]["metrics"] = self._metrics_info()
+                out[4].update(loss_info(self._flight.lost))
             return out
-        if self._k >= self.n_steps:
+        if self._k >= self.n_steps or (self.terminate_on_loss and self._flight.lost >= 0):
             raise RuntimeError("step() called after the episode ended; call reset()")
         a = check_actions(action, (2,))
         k = self._k
@@ -881,10 +972,14 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             self._integral += integral_increment(
                 tracking_error(self._measured_state(), self._cmd[k])
             )
-        terminated = k >= self.n_steps
         info = self._info()
+        lost = out_of_bounds(info, self.loss_bounds)
+        if lost and self._flight.lost < 0:
+            self._flight.lost = k
+        terminated = k >= self.n_steps or (lost and self.terminate_on_loss)
         if terminated:
             info["metrics"] = self._metrics_info()
+            info.update(loss_info(self._flight.lost))
         return self._observation(), float(reward), terminated, False, info
 
     def _advance_disturbed(self, drive: np.ndarray, k: int) -> np.ndarray:
@@ -941,14 +1036,14 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         """Pickled and copied without the compiled step, which holds pointers to this env's
         buffers: ``__setstate__`` makes it again over the copy's own, at the same step."""
         state = self.__dict__.copy()
-        state["_flight"] = self._flight.k
+        state["_flight"] = (self._flight.k, self._flight.lost)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        k = state.pop("_flight")
+        k, lost = state.pop("_flight")
         self.__dict__.update(state)
         self._flight = self._compiled_flight()
-        self._flight.k = k
+        self._flight.k, self._flight.lost = k, lost
 
     # --- what the rocket knows and what a user reads -------------------------------------
 
@@ -1004,10 +1099,12 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             self._cmd[:n],
             self._k >= self.n_steps,
             self.params.flap_limit_deg,
+            self.flight_plan.windows,
         )
 
     def flight_metrics(self) -> dict[str, _metrics.WindowMetrics]:
-        """DESIGN §6 metrics of the flight so far, for every window it covers.
+        """The metrics of the flight so far, for every window of its plan it covers
+        (``flight_plan.windows``; the thesis's for its two plans).
 
         A flight that reaches apogee before a window's end (a slower rocket of
         ``randomize=True``) ends that window at apogee, as long as at least its last second is

@@ -32,12 +32,16 @@ import numpy as np
 import numpy.typing as npt
 from scipy.integrate import trapezoid
 
+from rocket_env.fields import ranged, validate_ranges
+
 __all__ = [
     "THESIS_WINDOWS",
+    "LossBounds",
     "Trajectory",
     "Window",
     "WindowMetrics",
     "flight_metrics",
+    "lost_control_time",
     "window_metrics",
 ]
 
@@ -436,3 +440,69 @@ def flight_metrics(
         )
         for w in windows
     }
+
+
+# --- loss of control ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LossBounds:
+    """The attitude errors past which a flight has left the model's validity: lost.
+
+    A flight loses control at the first control sample after ignition where
+    ``|command - angle|`` exceeds its channel's bound (``docs/flight-plans.md`` gives the
+    reasons for the defaults).
+
+    Parameters
+    ----------
+    roll_deg : float
+        Roll bound (deg), in (0, 3600]; default 360. The roll equation has no term in the
+        roll angle (the airframe is axisymmetric), so no small-angle limit applies: the bound
+        says when the loop has run away, a whole turn off its command, twice the largest roll
+        maneuver of a drawn plan.
+    pitch_deg : float
+        Pitch bound (deg), in (0, 90]; default 20. The short-period model is linear in the
+        angle of attack and the pitch angle, about vertical flight: past about 20 deg its
+        aerodynamics (constant ``Cz_alpha``, ``Cm_alpha``) and the vertical flight profile no
+        longer describe the rocket.
+
+    Raises
+    ------
+    ValueError
+        If a bound is outside its range (the message names it).
+    """
+
+    roll_deg: float = ranged(360.0, "deg", 0.0, 3600.0, "roll error bound", low_open=True)
+    pitch_deg: float = ranged(20.0, "deg", 0.0, 90.0, "pitch error bound", low_open=True)
+
+    def __post_init__(self) -> None:
+        try:
+            validate_ranges(self)
+        except ValueError as exc:
+            raise ValueError(f"LossBounds.{exc}") from None
+
+
+def lost_control_time(traj: Trajectory, bounds: LossBounds | None = None) -> float | None:
+    """When a flight lost control: the time (s) of its first sample after the first where
+    ``|command - angle|`` exceeds the bound of :class:`LossBounds` in roll or pitch, else None.
+
+    The env checks the same inequality at every step, on its info's degrees
+    (``rocket_env.env.out_of_bounds``), so this gives the env's ``lost_control_time_s`` from
+    its trajectory.
+
+    Examples
+    --------
+    >>> t = np.arange(0.0, 1.05, 0.1)
+    >>> pitch = 30.0 * t  # deg: diverging
+    >>> zeros = np.zeros_like(t)
+    >>> traj = Trajectory(t, zeros, pitch, zeros, zeros, zeros, zeros)
+    >>> round(lost_control_time(traj), 1)
+    0.7
+    """
+    b = LossBounds() if bounds is None else bounds
+    out = (np.abs(traj.roll_cmd_deg - traj.roll_deg) > b.roll_deg) | (
+        np.abs(traj.pitch_cmd_deg - traj.pitch_deg) > b.pitch_deg
+    )
+    out[:1] = False  # on the pad at ignition: not flown yet
+    lost = np.flatnonzero(out)
+    return float(traj.time_s[lost[0]]) if lost.size else None

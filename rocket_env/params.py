@@ -22,6 +22,10 @@ from typing import Any
 
 from rocket_env.fields import ranged, replace_fields, validate_ranges
 
+CONTROL_PERIOD_S = 0.1
+"""The flight computer's control period (s), "the refresh rate of the equipment" (thesis §6):
+the command is held between samples, and a flight plan is sampled at ``k * CONTROL_PERIOD_S``."""
+
 
 @dataclass(frozen=True)
 class RocketParams:

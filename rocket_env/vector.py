@@ -89,11 +89,13 @@ from rocket_env.env import (
     RocketAttitudeEnv,
     check_actions,
     flight_tables,
+    plan_columns,
     step_spec,
 )
 from rocket_env.fields import check_int
 from rocket_env.lead import LeadFilter
 from rocket_env.params import RocketParams, field_names
+from rocket_env.plans import FlightPlan, random_plan
 from rocket_env.profile import FlightProfile
 
 __all__ = ["RocketAttitudeVectorEnv"]
@@ -115,28 +117,39 @@ def _as_params(p: object, n: int) -> RocketParams:
 
 
 class _Stack:
-    """The per-env tables of a randomized batch, stacked so that a step gathers them.
+    """The per-env tables of a batch of different flights, stacked so that a step gathers
+    them.
 
-    Slot ``i`` holds env ``i``'s rocket; arrays grow along the step axis when a longer flight
-    arrives. Only the composed maps are kept, not the pieces' matrices (2.9 MB a flight): a
-    state that needs the pieces gets its period's rebuilt (``plant.period_pieces``, bit for
-    bit the single env's).
+    Slot ``i`` holds env ``i``'s rocket (with ``rockets``: randomized or one rocket per env)
+    and its plan's rows; arrays grow along the step axis when a longer flight arrives. Only
+    the composed maps are kept, not the pieces' matrices (2.9 MB a flight): a state that needs
+    the pieces gets its period's rebuilt (``plant.period_pieces``, bit for bit the single
+    env's). Without ``rockets`` (random plans for the nominal rocket) every slot flies the
+    nominal rocket of ``tables``, whose plant table the envs share, and holds only its plan's
+    rows.
     """
 
     _ARRAYS = ("phi", "gamma", "uniform", "obs_offset", "cmd", "info_table")
 
-    def __init__(self, n: int, tables: FlightTables) -> None:
+    def __init__(self, n: int, tables: FlightTables, *, rockets: bool = True) -> None:
+        self.rockets = rockets
         self.params: list[RocketParams | None] = [None] * n
         self.profiles: list[FlightProfile | None] = [None] * n
+        self.plans: list[FlightPlan | None] = [None] * n
         s = tables.n_steps
-        self.phi = np.zeros((n, s, plant.N_STATES, plant.N_STATES))
-        self.gamma = np.zeros((n, s, plant.N_STATES, 2))
-        self.uniform = np.zeros((n, s), dtype=bool)
+        held = s if rockets else 0  # the plant's periods: the nominal table's without rockets
+        self.phi = np.zeros((n, held, plant.N_STATES, plant.N_STATES))
+        self.gamma = np.zeros((n, held, plant.N_STATES, 2))
+        self.uniform = np.zeros((n, held), dtype=bool)
         self.obs_offset = np.zeros((n, s + 1, tables.obs_offset.shape[1]))
         self.cmd = np.zeros((n, s + 1, 2))
         self.info_table = np.zeros((n, s + 1, tables.info_table.shape[1]))
         self.n_steps = np.zeros(n, dtype=np.int64)
         self._kernel: _kernel.Table | None = None
+        if not rockets:
+            for name in ("obs_offset", "cmd", "info_table"):
+                getattr(self, name)[:] = getattr(tables, name)
+            self.n_steps[:] = s
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -162,7 +175,7 @@ class _Stack:
     def put(self, i: int, params: RocketParams, tables: FlightTables) -> None:
         """Slot ``i`` flies ``params`` (tabulated as ``tables``)."""
         n = tables.n_steps
-        extra = n - self.phi.shape[1]
+        extra = n - self.cmd.shape[1] + 1
         if extra > 0:
             for name in self._ARRAYS:
                 old = getattr(self, name)
@@ -177,6 +190,14 @@ class _Stack:
             getattr(self, name)[i, : n + 1] = getattr(tables, name)
         self.n_steps[i] = n
         self.params[i], self.profiles[i] = params, tables.profile
+
+    def put_plan(self, i: int, plan: FlightPlan) -> None:
+        """Slot ``i`` flies ``plan``: its rows written in place (``rocket_env.env.plan_columns``,
+        as the single env's ``with_plan``), over the slot's rocket."""
+        n = int(self.n_steps[i]) + 1
+        rows = self.cmd[i, :n], self.obs_offset[i, :n], self.info_table[i, :n]
+        plan_columns(plan, self.info_table[i, :n, 0], *rows)
+        self.plans[i] = plan
 
 
 def _pieces_of(
@@ -305,19 +326,23 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
         self._nominal = single._tables
         self._sampler = single._sampler
+        self._plan_config = single._plan_config
         self._limit = single._limit
         self._fixed = fixed
-        self._stack = (
-            _Stack(num_envs, self._nominal)
-            if self._sampler is not None or fixed is not None
-            else None
-        )
+        rockets = self._sampler is not None or fixed is not None
+        self._stack: _Stack | None = None
+        if rockets or self._plan_config is not None:
+            self._stack = _Stack(num_envs, self._nominal, rockets=rockets)
+            if not rockets:  # every env flies the nominal rocket
+                self._stack.params[:] = [single.nominal_params] * num_envs
+                self._stack.profiles[:] = [self._nominal.profile] * num_envs
         self._rngs: list[np.random.Generator] = []
         self._lead = LeadFilter(CONTROL_PERIOD_S, batch=(num_envs,))
         self._x = np.zeros((plant.N_STATES, num_envs))  # state-major: env i's state is [:, i]
         self._integral = np.zeros((num_envs, 2))  # the error integrals (error_integral)
         self._k = np.zeros(num_envs, dtype=np.int64)
         self._steps = np.zeros(num_envs, dtype=np.int64)
+        self._lost = np.full(num_envs, -1, dtype=np.int64)  # the step each lost control at
         self._pending: np.ndarray | None = None  # NEXT_STEP: the envs to reset at the next step
         every = np.ones(num_envs, dtype=bool)
         every.flags.writeable = False  # one mask, in every step's info
@@ -346,6 +371,17 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             return self._nominal.time, self._nominal.cmd
         n = int(self._stack.n_steps[i])
         return self._stack.info_table[i, : n + 1, 0], self._stack.cmd[i, : n + 1]
+
+    def flight_plan(self, i: int) -> FlightPlan:
+        """The flight plan env ``i`` flies in its current episode (drawn at its reset with
+        ``flight_plan="random"``)."""
+        if self._plan_config is None:
+            return self.single_env.flight_plan
+        assert self._stack is not None
+        plan = self._stack.plans[i]
+        if plan is None:
+            raise RuntimeError("reset() the vector env first")
+        return plan
 
     def rocket(self, i: int) -> RocketParams:
         """The rocket env ``i`` flies in its current episode."""
@@ -383,7 +419,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         else:
             super().reset(seed=seed)
             seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
-        if self._sampler is not None:
+        if self._sampler is not None or self._plan_config is not None:
             # A seed restarts that env's generator; None keeps it, as a single env's reset
             # does (a generator from OS entropy only for an env that has none yet).
             if not self._rngs:
@@ -418,6 +454,11 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             live = ~pending
         obs, reward, terminated, truncated, values, ended = self._kernel_batch().step(actions, live)
         info = self._info(values, drawn)
+        if ended and terminated.any():  # the single env's final info: lost control or not
+            lost = self._lost
+            info["lost_control"], info["_lost_control"] = lost >= 0, terminated
+            time = np.where(lost >= 0, lost * CONTROL_PERIOD_S, np.nan)
+            info["lost_control_time_s"], info["_lost_control_time_s"] = time, terminated
         done = terminated | truncated if ended else None
         if self.autoreset_mode is AutoresetMode.NEXT_STEP:
             self._pending = done
@@ -440,7 +481,10 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """The compiled step of every env (``rocket_env._kernel.Batch``) over this vector env's
         buffers: the nominal flight's tables, or the stack's (remade when the stack grows)."""
         st = self._stack
-        table = self._nominal.table.kernel if st is None else st.kernel(self._nominal.table)
+        shared = st is None or not st.rockets  # one rocket: the nominal's plant table
+        table = self._nominal.table.kernel
+        if st is not None and st.rockets:
+            table = st.kernel(self._nominal.table)
         if self._batch is not None and self._batch_table is table:
             return self._batch
         lead = self._lead
@@ -449,7 +493,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if st is None:
             t = self._nominal
             spec = step_spec(table, t.cmd, t.obs_offset, t.info_table, self.single_env)
-            self._batch = _kernel.Batch(spec, *buffers, limit)
+            self._batch = _kernel.Batch(spec, *buffers, limit, lost=self._lost)
         else:  # the servo is not randomized: the stack's table has the nominal's
             rows = st.cmd.shape[1]  # each slot's control samples, n_steps + 1
             spec = step_spec(
@@ -460,14 +504,11 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 self.single_env,
             )
             slots = np.arange(self.num_envs, dtype=np.int64)
+            # Random plans alone: the nominal table's periods (with its pieces) for every env.
+            periods = None if shared else slots * (rows - 1)
+            pieces = None if shared else _pieces_of(weakref.ref(self))
             self._batch = _kernel.Batch(
-                spec,
-                *buffers,
-                limit,
-                slots * rows,
-                slots * (rows - 1),
-                st.n_steps,
-                _pieces_of(weakref.ref(self)),
+                spec, *buffers, limit, slots * rows, periods, st.n_steps, pieces, lost=self._lost
             )
         self._batch_table = table
         return self._batch
@@ -497,39 +538,42 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         return info
 
     def _reset_rows(self, rows: np.ndarray) -> dict[str, Any]:
-        """Put the envs ``rows`` on the pad, drawing their rockets if ``randomize`` is on;
-        returns the draw's info entries (``velocity_scale``, ``params``), empty without."""
+        """Put the envs ``rows`` on the pad, drawing each one's rocket if ``randomize`` is on,
+        then its plan if ``flight_plan`` is random (from its generator, as a single env's
+        reset); returns the draws' info entries (``velocity_scale``, ``params``,
+        ``flight_plan``), empty without."""
         self._x[:, rows] = 0.0
         self._integral[rows] = 0.0
         self._k[rows] = 0
         self._steps[rows] = 0
+        self._lost[rows] = -1
         self._lead.reset(rows)
-        single = self.single_env
-        if self._fixed is not None:  # one rocket per env: tabulated at its first reset
-            assert self._stack is not None
-            for i in rows:
-                p = self._fixed[i]
-                if self._stack.params[i] is not p:
-                    self._stack.put(int(i), p, flight_tables(p, single.plan, single.substeps))
+        single, st = self.single_env, self._stack
+        if st is None:
             return {}
-        if self._sampler is None:
-            return {}
-        assert self._stack is not None
-        scale = np.ones(self.num_envs)
-        changes = np.empty(self.num_envs, dtype=object)
-        for i in rows:
-            drawn = self._sampler.sample(self._rngs[i])
-            tables = self._nominal
-            if drawn.params != single.nominal_params:
-                tables = flight_tables(drawn.params, single.plan, single.substeps)
-            self._stack.put(int(i), drawn.params, tables)
-            scale[i] = drawn.velocity_scale
-            changes[i] = dict(drawn.changes)
         mask = np.zeros(self.num_envs, dtype=bool)
         mask[rows] = True
-        return {
-            "velocity_scale": scale,
-            "_velocity_scale": mask,
-            "params": changes,
-            "_params": mask,
-        }
+        out: dict[str, Any] = {}
+        if self._sampler is not None:
+            out["velocity_scale"], out["_velocity_scale"] = np.ones(self.num_envs), mask
+            out["params"], out["_params"] = np.empty(self.num_envs, dtype=object), mask
+        if self._plan_config is not None:
+            out["flight_plan"], out["_flight_plan"] = np.empty(self.num_envs, dtype=object), mask
+        for i in rows.tolist():
+            if self._fixed is not None:  # one rocket per env: tabulated at its first reset
+                p = self._fixed[i]
+                if st.params[i] is not p:
+                    st.put(i, p, flight_tables(p, single.plan, single.substeps))
+            elif self._sampler is not None:
+                drawn = self._sampler.sample(self._rngs[i])
+                tables = self._nominal
+                if drawn.params != single.nominal_params:
+                    tables = flight_tables(drawn.params, single.plan, single.substeps)
+                st.put(i, drawn.params, tables)
+                out["velocity_scale"][i] = drawn.velocity_scale
+                out["params"][i] = dict(drawn.changes)
+            if self._plan_config is not None:
+                plan = random_plan(self._rngs[i], self._plan_config)
+                st.put_plan(i, plan)
+                out["flight_plan"][i] = plan.as_dict()
+        return out
