@@ -172,7 +172,10 @@ def evaluate_flights(
     if callable(reset):
         reset()
     obs, _ = env.reset(seed=0)
-    steps = np.array([len(env.flight_schedule(i)[0]) - 1 for i in range(n)])
+    # Each flight's schedule and plan now: a flight that ends first is reset (a new plan).
+    schedules = [env.flight_schedule(i) for i in range(n)]
+    plans = [env.flight_plan(i) for i in range(n)]
+    steps = np.array([len(time_s) - 1 for time_s, _ in schedules])
     states = np.zeros((int(steps.max()) + 1, n, plant.N_STATES))
     for k in range(1, int(steps.max()) + 1):
         obs, *_ = env.step(policy(obs))
@@ -180,9 +183,8 @@ def evaluate_flights(
         states[k, flying] = env.states[flying]
     trajectories, metrics = [], []
     for i, p in enumerate(flights):
-        time_s, cmd = env.flight_schedule(i)
+        time_s, cmd = schedules[i]
         tr = trajectory_of(time_s, states[: steps[i] + 1, i], cmd)
         trajectories.append(tr)
-        windows = env.flight_plan(i).windows
-        metrics.append(window_metrics(tr, True, p.flap_limit_deg, windows))
+        metrics.append(window_metrics(tr, True, p.flap_limit_deg, plans[i].windows))
     return trajectories, metrics

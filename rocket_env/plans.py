@@ -299,13 +299,13 @@ class RandomPlanConfig:
     """
 
     min_maneuvers: int = 2
-    max_maneuvers: int = 4
+    max_maneuvers: int = 3
     earliest_start_s: float = ranged(0.5, "s", 0.0, 20.0, "earliest maneuver start")
-    latest_start_s: float = ranged(10.0, "s", 0.0, 20.0, "latest maneuver start")
+    latest_start_s: float = ranged(8.5, "s", 0.0, 20.0, "latest maneuver start")
     end_s: float = ranged(15.0, "s", 0.1, 30.0, "end of the last window")
-    min_window_s: float = ranged(3.0, "s", 1.1, 30.0, "shortest window")
+    min_window_s: float = ranged(4.0, "s", 1.1, 30.0, "shortest window")
     roll_min_deg: float = ranged(30.0, "deg", 1.0, 360.0, "smallest roll maneuver")
-    roll_max_deg: float = ranged(180.0, "deg", 1.0, 360.0, "largest roll maneuver")
+    roll_max_deg: float = ranged(120.0, "deg", 1.0, 360.0, "largest roll maneuver")
     roll_limit_deg: float = ranged(360.0, "deg", 1.0, 720.0, "largest |roll command|")
     pitch_min_deg: float = ranged(2.0, "deg", 0.1, 15.0, "smallest pitch maneuver")
     pitch_max_deg: float = ranged(10.0, "deg", 0.1, 15.0, "largest pitch maneuver")

@@ -366,11 +366,12 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def flight_schedule(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Env ``i``'s current flight: its control times ``(n + 1,)`` (s) and commands
-        ``(n + 1, 2)`` (rad), ``n`` its number of steps to apogee."""
+        ``(n + 1, 2)`` (rad), ``n`` its number of steps to apogee (copies: a reset rewrites
+        the tables of a random plan in place)."""
         if self._stack is None:
-            return self._nominal.time, self._nominal.cmd
+            return self._nominal.time.copy(), self._nominal.cmd.copy()
         n = int(self._stack.n_steps[i])
-        return self._stack.info_table[i, : n + 1, 0], self._stack.cmd[i, : n + 1]
+        return self._stack.info_table[i, : n + 1, 0].copy(), self._stack.cmd[i, : n + 1].copy()
 
     def flight_plan(self, i: int) -> FlightPlan:
         """The flight plan env ``i`` flies in its current episode (drawn at its reset with

@@ -50,6 +50,43 @@ def test_metrics_json(simulated):
     assert 5.0 < roll["overshoot_deg"] < 60.0  # thesis Fig. 6.4: about 30 deg
     for dist in ("rocket-attitude", "numpy", "gymnasium", "python"):
         assert record["versions"][dist]
+    assert record["lost_control"] is False and record["lost_control_time_s"] is None
+    assert record["flight_plan"]["name"] == "ramped"
+    assert record["window_definitions"]["pitch_up"] == {
+        "channel": "pitch",
+        "start_s": 5.0,
+        "end_s": 10.0,
+    }
+
+
+def test_simulate_a_random_plan_writes_the_plan_its_windows_and_the_loss(tmp_path, capsys):
+    """--plan random flies the plan that reset(seed) draws, scored on its windows; a schedule
+    whose sampled pitch loop is unstable during the burn may lose control: its time is the
+    trajectory's first sample out of the bounds."""
+    import numpy as np
+
+    from rocket_env.plans import random_plan
+
+    argv = ["simulate", "--controller", "thesis-7.2", "--plan", "random", "--seed", "2"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
+    record = json.loads((tmp_path / "metrics.json").read_text())
+    plan = random_plan(np.random.default_rng(2))
+    assert record["flight_plan"] == plan.as_dict()
+    assert list(record["window_definitions"]) == [w.name for w in plan.windows]
+    assert list(record["windows"]) == [w.name for w in plan.windows]
+    with (tmp_path / "trajectory.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    out = [
+        float(r["time_s"])
+        for r in rows[1:]
+        if abs(float(r["pitch_cmd_deg"]) - float(r["pitch_deg"])) > 20.0
+        or abs(float(r["roll_cmd_deg"]) - float(r["roll_deg"])) > 360.0
+    ]
+    assert record["lost_control"] == bool(out)
+    if out:
+        assert record["lost_control_time_s"] == pytest.approx(out[0], abs=1e-6)
+    text = capsys.readouterr().out
+    assert "lost control" in text or "did not lose control" in text
 
 
 def test_trajectory_csv(simulated):

@@ -25,13 +25,20 @@ POLICIES = {
 }
 
 
+@pytest.mark.parametrize("plan", ["ramped", "random"])
 @pytest.mark.parametrize("name", sorted(POLICIES))
-def test_batched_evaluation_equals_flights_flown_one_by_one(name):
-    trajectories, metrics = evaluate_flights(POLICIES[name](), FLIGHTS)
-    for p, tr, m in zip(FLIGHTS, trajectories, metrics, strict=True):
+def test_batched_evaluation_equals_flights_flown_one_by_one(name, plan):
+    """With ``flight_plan="random"`` flight i flies the plan of ``reset(seed=i)``, on its
+    windows."""
+    trajectories, metrics = evaluate_flights(POLICIES[name](), FLIGHTS, flight_plan=plan)
+    for i, (p, tr, m) in enumerate(zip(FLIGHTS, trajectories, metrics, strict=True)):
         policy = POLICIES[name]()
-        env = gym.make("RocketAttitude-v0", params=p, action_mode=policy.action_mode)
-        tr_one, m_one, _ = run_episode(env, policy)
+        env = gym.make(
+            "RocketAttitude-v0", params=p, action_mode=policy.action_mode, flight_plan=plan
+        )
+        tr_one, m_one, infos = run_episode(env, policy, seed=i)
+        np.testing.assert_array_equal(tr.roll_cmd_deg, tr_one.roll_cmd_deg)
+        np.testing.assert_array_equal(tr.pitch_cmd_deg, tr_one.pitch_cmd_deg)
         np.testing.assert_array_equal(tr.time_s, tr_one.time_s)
         np.testing.assert_allclose(tr.roll_deg, tr_one.roll_deg, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(tr.pitch_deg, tr_one.pitch_deg, rtol=1e-9, atol=1e-9)

@@ -40,6 +40,8 @@ def _close(a: np.ndarray, b: np.ndarray) -> bool:
         {"action_mode": "gain", "randomize": True, "flight_plan": "stepped"},
         {"action_mode": "flap", "error_integral": True, "reward_weights": {"band": 0.5}},
         {"action_mode": "gain", "randomize": True, "error_integral": True},
+        {"action_mode": "gain", "flight_plan": "random"},
+        {"action_mode": "flap", "randomize": True, "flight_plan": "random"},
     ],
     ids=[
         "flap-fast-servo",
@@ -48,6 +50,8 @@ def _close(a: np.ndarray, b: np.ndarray) -> bool:
         "gain-randomized-stepped",
         "flap-integral-band",
         "gain-randomized-integral",
+        "gain-random-plans",
+        "flap-randomized-random-plans",
     ],
 )
 def test_vector_env_flies_the_flights_of_single_envs(kwargs):
@@ -65,6 +69,8 @@ def test_vector_env_flies_the_flights_of_single_envs(kwargs):
     if kwargs.get("randomize"):
         scales = [i["velocity_scale"] for _, i in single_obs]
         np.testing.assert_array_equal(info["velocity_scale"], scales)
+    if kwargs.get("flight_plan") == "random":  # each env's plan, drawn from seed s + i
+        assert list(info["flight_plan"]) == [i["flight_plan"] for _, i in single_obs]
     rng = np.random.default_rng(5)
     done = [False] * n
     at_stop = 0
@@ -79,6 +85,10 @@ def test_vector_env_flies_the_flights_of_single_envs(kwargs):
                 o, one_info = env.reset()
                 r, te, tr = 0.0, False, False
                 episodes += 1
+                if "flight_plan" in one_info:
+                    assert info["_flight_plan"][i]
+                    assert info["flight_plan"][i] == one_info["flight_plan"]
+                    assert venv.unwrapped.flight_plan(i) == env.unwrapped.flight_plan
             else:
                 o, r, te, tr, one_info = env.step(actions[i])
             done[i] = te or tr
@@ -88,6 +98,8 @@ def test_vector_env_flies_the_flights_of_single_envs(kwargs):
             np.testing.assert_array_equal(obs[i], o)
             for key in INFO_KEYS:
                 assert info[key][i] == one_info[key], key
+            if te:  # the final info's loss fields, beside the single env's
+                assert info["lost_control"][i] == one_info["lost_control"]
         flaps = np.abs(x[:, list(plant.FLAPS)])
         assert flaps.max() <= venv.unwrapped.single_env.params.flap_limit_rad
         at_stop += int(np.sum(flaps == venv.unwrapped.single_env.params.flap_limit_rad))
