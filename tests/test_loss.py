@@ -96,14 +96,14 @@ def test_terminate_on_loss_ends_the_episode_there(fast):
     env.reset(seed=0)
     ref.reset(seed=0)
     a = np.array([0.0, 1.0], dtype=np.float32)
-    for k in range(1, ref.n_steps + 1):
+    for _ in range(ref.n_steps):
         _, r, terminated, truncated, info = env.step(a)
         ref.step(a)
         if terminated:
             break
     expected = _first_out(ref.trajectory(), 360.0, 20.0)
     assert terminated and not truncated
-    assert info["time_s"] == pytest.approx(expected, abs=1e-12) and k < ref.n_steps
+    assert info["time_s"] == pytest.approx(expected, abs=1e-12) and expected < 15.0
     assert info["lost_control"] and info["lost_control_time_s"] == info["time_s"]
     flown = {w.name for w in THESIS_WINDOWS if w.end_s <= expected + 1e-9}
     assert set(info["metrics"]) == flown  # the windows flown before the loss

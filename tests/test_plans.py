@@ -120,7 +120,8 @@ def test_same_seed_same_plan_in_another_process():
     """The plan depends only on the generator's seed: a fresh interpreter draws the same."""
     code = (
         "import json, numpy as np; from rocket_env.plans import random_plan; "
-        "print(json.dumps([random_plan(np.random.default_rng(s)).as_dict() for s in (0, 7, 2**31)]))"
+        "rng = np.random.default_rng; "
+        "print(json.dumps([random_plan(rng(s)).as_dict() for s in (0, 7, 2**31)]))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     there = json.loads(out.stdout)
