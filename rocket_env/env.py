@@ -575,16 +575,25 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     apogee. The registered ``TimeLimit`` (300 steps) only guards against a parameter set that
     flies much longer; it ``truncates``.
 
+    **Loss of control.** A flight is lost at the first control sample after ignition where
+    ``|command − angle|`` passes its channel's bound (``loss_bounds``, a ``LossBounds``):
+    20° in pitch, where the linear short-period model about vertical flight stops holding,
+    and 360° in roll, a pure rotation about the axis whose bound says the loop has run away
+    (``docs/flight-plans.md`` gives the reasons). By default a lost flight flies on to
+    apogee; with ``terminate_on_loss=True`` the episode is ``terminated`` at that sample.
+
     ## Info
 
     Every step: ``time_s``, ``altitude_ft``, ``velocity_fps``, ``qbar_psf``, ``roll_deg``,
     ``pitch_deg``, ``roll_cmd_deg``, ``pitch_cmd_deg``, ``roll_flap_deg``,
-    ``pitch_flap_deg``. At the last step also ``metrics``: per maneuver window (roll 0-5 s,
-    pitch-up 5-10 s, pitch-return 10-15 s) the overshoot, settling time, steady-state error,
-    IAE, time at the flap limit and effort of ``rocket_env.metrics``, as a read-only
-    ``FlightMetrics`` mapping that computes them when first read (``dict()`` it for JSON).
-    With ``randomize`` on, the reset's info also holds ``params`` and ``velocity_scale``
-    (``## Starting State``).
+    ``pitch_flap_deg``. At the last step also ``metrics``: per maneuver window of the plan
+    (``flight_plan.windows``; for the thesis plans roll 0-5 s, pitch-up 5-10 s, pitch-return
+    10-15 s) the overshoot, settling time, steady-state error, IAE, time at the flap limit and
+    effort of ``rocket_env.metrics``, as a read-only ``FlightMetrics`` mapping that computes
+    them when first read (``dict()`` it for JSON); and beside it ``lost_control`` (bool) and
+    ``lost_control_time_s`` (s, or None; ``## Episode End``). With ``randomize`` on, the
+    reset's info also holds ``params`` and ``velocity_scale`` (``## Starting State``); with
+    ``flight_plan="random"``, ``flight_plan``, the plan drawn (``FlightPlan.as_dict()``).
 
     ## Arguments
 
@@ -592,7 +601,8 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     |---|---|---|
     | ``render_mode`` | ``None`` | ``"rgb_array"``: attitude picture and strip charts |
     | ``action_mode`` | ``"flap"`` | ``"flap"`` or ``"gain"`` (above) |
-    | ``flight_plan`` | ``"ramped"`` | ``"stepped"``, a ``FlightPlan``, rows ``(t, roll, pitch)`` |
+    | ``flight_plan`` | ``"ramped"`` | ``"stepped"``, ``"random"``, a ``RandomPlanConfig``, a |
+    | | | ``FlightPlan`` or rows ``(t, roll, pitch)``; ``"random"``: a new plan each reset |
     | ``params`` | ``RocketParams()`` | the rocket; each field may also be a keyword |
     | ``reward_weights`` | ``RewardWeights()`` | or a mapping of its fields |
     | ``substeps`` | 10 | RK4 steps per 0.1 s control period |
@@ -600,6 +610,16 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``error_integral`` | ``False`` | append the errors' integrals to the observation (above) |
     | ``disturbances`` | ``None`` | a ``Disturbances`` or a mapping (see its section) |
     | ``fault`` | ``None`` | a fault's name, a ``Fault`` or a mapping (same section) |
+    | ``loss_bounds`` | ``LossBounds()`` | roll 360°, pitch 20° (``## Episode End``) or a mapping |
+    | ``terminate_on_loss`` | ``False`` | end the episode when control is lost |
+
+    ``flight_plan="random"`` draws the plan at every reset through ``self.np_random`` (after
+    the rocket, with ``randomize``), from ``RandomPlanConfig()``'s ranges or the given
+    config's (``rocket_env.plans.random_plan``; ``docs/flight-plans.md``): 2 or 3 roll and
+    pitch maneuvers, steps or ramps, of 30-120° in roll and 2-10° in pitch, starting from
+    0.5 s (after the rail) to 8.5 s, each window at least 4 s long, scored on the plan's own
+    windows. The plan flown is ``flight_plan`` (``plan`` is the same object); before the
+    first reset it is the plan of seed 0.
 
     ``randomize`` also takes a mapping of ``RandomizationConfig`` fields (over its defaults),
     ``disturbances`` of ``Disturbances`` fields.
@@ -614,15 +634,19 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     (``rocket_env._kernel``), the same keywords except
     ``disturbances`` and ``fault`` (refused with ``ValueError``), Gymnasium's ``NEXT_STEP``
     autoreset by default (``autoreset_mode="SameStep"`` on request); with the same seeds it
-    flies the same flights as ``N`` of these envs, bit for bit. Its infos hold the per-step
-    keys below as arrays, without ``metrics``. ``"sync"`` and ``"async"`` wrap copies of this
+    flies the same flights as ``N`` of these envs, bit for bit, random plans included (one
+    per env). Its infos hold the per-step keys below as arrays, without ``metrics``, and
+    ``lost_control``, ``lost_control_time_s`` (NaN when not lost) for the envs that
+    terminate. ``"sync"`` and ``"async"`` wrap copies of this
     env as usual, and fly the disturbances and faults.
 
     ## Version History
 
     * v0: the thesis rocket, both action modes, stepped and ramped plans; randomised flights
-      (``randomize``, issue 6); disturbances, sensor errors and actuator faults
-      (``disturbances``, ``fault``, issue 6); the native vector env (issue 5).
+      (``randomize``); disturbances, sensor errors and actuator faults
+      (``disturbances``, ``fault``); the native vector env; random flight plans
+      (``flight_plan="random"``) and loss of control (``loss_bounds``,
+      ``terminate_on_loss``).
 
     Examples
     --------
@@ -649,6 +673,13 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     >>> obs, info = env.reset(seed=0)
     >>> env.unwrapped.fault.onset_s
     3.17
+    >>> env = gym.make("RocketAttitude-v0", flight_plan="random", terminate_on_loss=True)
+    >>> obs, info = env.reset(seed=0)
+    >>> info["flight_plan"] == env.unwrapped.flight_plan.as_dict()
+    True
+    >>> obs, reward, terminated, truncated, info = env.step([0.0, 1.0])  # pitch flap hard over
+    >>> "lost_control" in info  # only at the last step
+    False
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}

@@ -13,7 +13,7 @@ Examples
 >>> plan = random_plan(np.random.default_rng(3))
 >>> plan == random_plan(np.random.default_rng(3))
 True
->>> all(w.end_s - w.start_s >= 3.0 - 1e-9 for w in plan.windows)
+>>> all(w.end_s - w.start_s >= 4.0 - 1e-9 for w in plan.windows)
 True
 """
 
@@ -252,22 +252,23 @@ class RandomPlanConfig:
     Parameters
     ----------
     min_maneuvers, max_maneuvers : int
-        Range of ``n`` (uniform), 1 to 8. Defaults 2 and 4. A plan of 2 or more holds both
+        Range of ``n`` (uniform), 1 to 8. Defaults 2 and 3. A plan of 2 or more holds both
         channels.
     earliest_start_s, latest_start_s : float
         Range of the maneuvers' starts (s). Defaults 0.5 s (after the thesis rocket leaves its
-        rail at 0.30 s: a command on the rail is held unanswered) and 10 s (the thesis's last
-        maneuver; later the dynamic pressure, and with it the flaps' authority, is too low
-        to settle a maneuver before apogee).
+        rail at 0.30 s: a command on the rail is held unanswered) and 8.5 s (later the dynamic
+        pressure, and with it the flaps' authority, is too low for the classical controllers
+        to settle a large roll maneuver before apogee).
     end_s : float
         End of the last window (s), default 15 s (the thesis's windows' end, the last control
         sample before apogee).
     min_window_s : float
-        Shortest window (s), default 3 s: long enough for a good controller to settle a
+        Shortest window (s), default 4 s: long enough for a good controller to settle a
         maneuver and hold it for the steady-state error's last second.
     roll_min_deg, roll_max_deg : float
         Range of a roll maneuver's size |change of command| (deg), uniform; defaults 30 and
-        180 (the thesis's 90 deg and beyond, up to a half turn). The sign is drawn too.
+        120 (the thesis's 90 deg and beyond, as far as a good controller settles in a
+        window). The sign is drawn too.
     roll_limit_deg : float
         Largest |roll command| (deg), default 360: a maneuver that would pass it turns the
         other way.

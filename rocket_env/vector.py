@@ -11,9 +11,12 @@ bit the single env's.
 
 Each env is one :class:`~rocket_env.env.RocketAttitudeEnv`: same keywords (``action_mode``,
 ``flight_plan``, ``params`` and its fields, ``reward_weights`` with its settling-band term,
-``substeps``, ``randomize``, ``error_integral``), same spaces per env (``(12,)``
-observations with ``error_integral``), same episode end (``terminated`` at the last control
-sample before apogee, ``truncated`` after ``max_episode_steps``, 300 from the registration).
+``substeps``, ``randomize``, ``error_integral``, ``loss_bounds``, ``terminate_on_loss``),
+same spaces per env (``(12,)`` observations with ``error_integral``), same episode end
+(``terminated`` at the last control sample before apogee, or when control is lost with
+``terminate_on_loss``; ``truncated`` after ``max_episode_steps``, 300 from the registration).
+With ``flight_plan="random"`` each env draws its own plan at each of its resets
+(:meth:`~RocketAttitudeVectorEnv.flight_plan` gives env ``i``'s).
 
 **Not supported:** the single env's ``disturbances`` and ``fault`` (wind, gyro errors and
 delay, servo rate limit and deadband, fin mixing, actuator faults). Asking for either (with
@@ -23,11 +26,12 @@ single env.
 
 **Seeding.** ``reset(seed=s)`` seeds env ``i`` with ``s + i`` (as ``SyncVectorEnv`` does), or
 with ``seed[i]`` for a list. With ``randomize`` on, env ``i`` draws its rockets from its own
-generator, exactly as a single env reset with that seed and then reset without a seed at each
-later episode (a later ``reset()`` without a seed, or a ``None`` in a list, keeps that env's
-generator, as a single env's does): the vector env flies the same flights as ``N`` single
-envs, bit for bit (``tests/test_vector.py``: states, observations, rewards and infos, stops
-and randomized flights included). Without ``randomize`` nothing is drawn.
+generator (and with ``flight_plan="random"`` its plans, after its rocket), exactly as a
+single env reset with that seed and then reset without a seed at each later episode (a later
+``reset()`` without a seed, or a ``None`` in a list, keeps that env's generator, as a single
+env's does): the vector env flies the same flights as ``N`` single envs, bit for bit
+(``tests/test_vector.py``: states, observations, rewards and infos, stops, randomized flights
+and random plans included). Without ``randomize`` or random plans nothing is drawn.
 
 **Autoreset.** ``autoreset_mode=AutoresetMode.NEXT_STEP`` (the default, Gymnasium's and
 ``CartPoleVectorEnv``'s): the step after an env's episode ends resets it, ignoring its action,
@@ -40,8 +44,11 @@ ending episode. ``DISABLED`` is not supported.
 **Info.** Gymnasium's vector format: each key of the single env's per-step info
 (``rocket_env.env.INFO_KEYS``) as an array of shape ``(N,)`` beside a ``_key`` mask. The vector
 env keeps no trajectories, so its infos have no ``metrics``: score flights with
-``baselines.rollout.evaluate_flights``. With ``randomize`` on, a reset's info also holds
-``velocity_scale`` and ``params`` (the changed fields per env, an object array of dicts).
+``baselines.rollout.evaluate_flights``. At the step an env terminates, the info holds its
+``lost_control`` (bool) and ``lost_control_time_s`` (NaN when not lost), masked to the envs
+that terminate. With ``randomize`` on, a reset's info also holds ``velocity_scale`` and
+``params`` (the changed fields per env, an object array of dicts); with
+``flight_plan="random"``, ``flight_plan`` (each env's ``FlightPlan.as_dict()``, likewise).
 
 **Memory.** Without ``randomize`` all envs share one table of the flight (about 4.4 MB,
 once: the composed maps, the pieces' matrices and maps); each env then costs its state, step
