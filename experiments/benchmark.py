@@ -19,10 +19,11 @@
 
 The jobs run on a backend (:mod:`experiments.grid`): local processes, two at a time on the
 machine's two cores (default), or Ray tasks on a local instance or a cluster
-(``--backend ray [--address ADDR]``, :mod:`experiments.ray_backend`, ``docs/scaling.md``).
-Each finished job's result is kept in ``DIR/jobs/`` and a rerun skips it; a failing job is
-retried, and one that keeps failing stops the run with its name and error. The same seeds give
-the same tables on either backend.
+(``--backend ray [--address ADDR] [--ray-storage URI]``, :mod:`experiments.ray_backend`,
+``docs/scaling.md``; no node needs ``DIR``: the models travel with the jobs). Each finished
+job's result is kept in ``DIR/jobs/`` and a rerun skips it; a failing job is retried (each
+retry listed in ``results.json``'s ``retried``), and one that keeps failing stops the run with
+its name and error. The same seeds give the same tables on either backend.
 
 Statistics: a metric's mean over the episodes of a controller (seeds × flights) with a 95 %
 confidence interval from Student's t (``scipy.stats.t``). Settling time is averaged over the
@@ -50,7 +51,8 @@ import scipy.stats
 import rocket_env  # noqa: F401  (registers RocketAttitude-v0)
 from baselines import CONTROLLERS, atomic_open, make_controller, run_episode
 from baselines.records import package_versions
-from experiments.grid import Backend, Job, LocalBackend, make_backend, run_jobs
+from experiments.backends import LocalBackend, make_backend
+from experiments.grid import Backend, Job, run_jobs
 from rocket_env.fields import check_choice
 from rocket_env.metrics import THESIS_WINDOWS, Trajectory
 from rocket_env.params import RocketParams
@@ -136,10 +138,10 @@ def _agent_name(algo: str, mode: str) -> str:
     return f"{algo.upper()}-{mode}"
 
 
-def _train_one(config_dict: dict[str, Any], run_dir: str) -> dict[str, Any]:
+def _train_one(config_dict: dict[str, Any], run_dir: str, root: str) -> dict[str, Any]:
     """One training job (a worker process or a Ray task): train, or resume, the agent of the
     config ``config_dict`` (``TrainConfig.to_dict``, as its job's spec holds it) into
-    ``run_dir``; returns its cost."""
+    ``root/run_dir`` (its output, :mod:`experiments.grid`); returns its cost."""
     import torch
 
     from agents.config import TrainConfig
@@ -148,7 +150,7 @@ def _train_one(config_dict: dict[str, Any], run_dir: str) -> dict[str, Any]:
     torch.set_num_threads(1)  # one CPU per job, and the same arithmetic on every backend
     config = TrainConfig.from_dict(config_dict)
     timesteps = config.total_timesteps
-    path = Path(run_dir)
+    path = Path(root) / run_dir
     # A run interrupted before its job finished (its result file written) resumes here.
     resume = (path / "config.json").exists()
     start = time.perf_counter()
@@ -171,7 +173,6 @@ def train_agents(
     from agents.config import default_config
 
     backend = backend if backend is not None else LocalBackend(workers)
-    root = out.resolve()  # workers (Ray tasks on other nodes) need absolute paths
     keys = [
         (algo, mode, seed, budget.timesteps_of(algo, mode))
         for algo, mode in budget.agents
@@ -185,20 +186,21 @@ def train_agents(
         Job(
             f"train-{_run_name(algo, mode, seed)}",
             _train_one,
-            (config, str(root / "agents" / _run_name(algo, mode, seed))),
+            (config, _run_dir(algo, mode, seed)),
             # The job trains the config its spec holds: a changed default reruns the job
             # (whose run directory then refuses to resume with a config that differs).
             {"algo": algo, "mode": mode, "seed": seed, "timesteps": steps, "config": config},
+            output=_run_dir(algo, mode, seed),
         )
         for (algo, mode, seed, steps), config in zip(keys, configs, strict=True)
     ]
-    results = run_jobs(jobs, backend, out / "jobs")
+    results = run_jobs(jobs, backend, out)
     return [
         {
             "algo": algo,
             "mode": mode,
             "seed": seed,
-            "run_dir": str(out / "agents" / _run_name(algo, mode, seed)),
+            "run_dir": str(out / _run_dir(algo, mode, seed)),
             "wall_time_s": r["wall_time_s"],
             "env_steps": r["env_steps"],
         }
@@ -208,6 +210,11 @@ def train_agents(
 
 def _run_name(algo: str, mode: str, seed: int) -> str:
     return f"{algo}-{mode}-seed{seed}"
+
+
+def _run_dir(algo: str, mode: str, seed: int) -> str:
+    """A training run's folder, relative to the benchmark's output directory."""
+    return f"agents/{_run_name(algo, mode, seed)}"
 
 
 # --- flying -------------------------------------------------------------------------------
@@ -257,10 +264,11 @@ def _fly_one(
     env_kwargs: Mapping[str, Any],
     model: str | None,
     set_of_flights: Sequence[Flight],
+    root: str,
 ) -> dict[str, Any]:
-    """One evaluation job: a controller (a trained ``model`` if given) in the env of
-    ``env_kwargs`` on every flight of one plan; returns the episodes and, for the figure, the
-    nominal ramped trajectory."""
+    """One evaluation job: a controller (a trained ``model`` if given, its path relative to
+    ``root``, the job's input) in the env of ``env_kwargs`` on every flight of one plan;
+    returns the episodes and, for the figure, the nominal ramped trajectory."""
     if model is None:
         policy: Any = make_controller(name)
     else:
@@ -269,7 +277,8 @@ def _fly_one(
         from agents.evaluate import ModelPolicy, load_model
 
         torch.set_num_threads(1)  # as in training: one CPU per job
-        policy = ModelPolicy(load_model(Path(model), action_mode=env_kwargs["action_mode"]))
+        path = Path(root) / model
+        policy = ModelPolicy(load_model(path, action_mode=env_kwargs["action_mode"]))
     episodes = []
     trajectory = None
     for flight, params, fault in set_of_flights:
@@ -327,35 +336,40 @@ def fly_all(
     backend = backend if backend is not None else LocalBackend()
     set_of_flights = flights(budget)
     flights_id = _flights_id(set_of_flights)
-    # (name, seed, env keywords, model file): the agents' env is the one they trained on,
-    # training conditions left out.
-    controllers: list[tuple[str, int | None, dict[str, Any], Path | None]] = [
+    # (name, seed, env keywords, training run's folder relative to out): the agents' env is
+    # the one they trained on, training conditions left out.
+    controllers: list[tuple[str, int | None, dict[str, Any], str | None]] = [
         (name, None, {"action_mode": CONTROLLERS[name].action_mode}, None) for name in CLASSICAL
     ]
     for r in runs:
-        model = (Path(r["run_dir"]) / "model.zip").resolve()
-        name = _agent_name(r["algo"], r["mode"])
-        controllers.append((name, r["seed"], _model_env_kwargs(model, r["mode"]), model))
-    jobs = [
-        Job(
-            f"fly-{name}{'' if seed is None else f'-seed{seed}'}-{plan}",
-            _fly_one,
-            (name, seed, plan, env_kwargs, None if model is None else str(model), set_of_flights),
-            {
-                "controller": name,
-                "seed": seed,
-                "plan": plan,
-                "env": env_kwargs,
-                "flights": flights_id,
-                "model_sha256": None if model is None else _sha256(model),
-            },
-        )
-        for name, seed, env_kwargs, model in controllers
-        for plan in PLANS
-    ]
+        trained = _run_dir(r["algo"], r["mode"], r["seed"])
+        env_kwargs = _model_env_kwargs(out / trained / "model.zip", r["mode"])
+        controllers.append((_agent_name(r["algo"], r["mode"]), r["seed"], env_kwargs, trained))
+    jobs: list[Job] = []
+    for name, seed, env_kwargs, run_dir in controllers:
+        # An agent's job reads its model and its run's config (which load_model checks).
+        model = None if run_dir is None else f"{run_dir}/model.zip"
+        inputs = () if run_dir is None else (f"{run_dir}/model.zip", f"{run_dir}/config.json")
+        jobs += [
+            Job(
+                f"fly-{name}{'' if seed is None else f'-seed{seed}'}-{plan}",
+                _fly_one,
+                (name, seed, plan, env_kwargs, model, set_of_flights),
+                {
+                    "controller": name,
+                    "seed": seed,
+                    "plan": plan,
+                    "env": env_kwargs,
+                    "flights": flights_id,
+                    "model_sha256": None if model is None else _sha256(out / model),
+                },
+                inputs=inputs,
+            )
+            for plan in PLANS
+        ]
     episodes: list[Episode] = []
     nominal: dict[str, Trajectory] = {}
-    for job, result in zip(jobs, run_jobs(jobs, backend, out / "jobs"), strict=True):
+    for job, result in zip(jobs, run_jobs(jobs, backend, out), strict=True):
         episodes += [Episode(**e) for e in result["episodes"]]
         if result["nominal_trajectory"] is not None:
             nominal[job.spec["controller"]] = Trajectory(**result["nominal_trajectory"])
@@ -564,6 +578,7 @@ def run(
     workers: int = 2,
     backend: str = "local",
     address: str | None = None,
+    storage: str | None = None,
 ) -> dict[str, Any]:
     """Run the benchmark at ``budget`` into ``out_dir`` and return ``results.json``'s content.
 
@@ -581,20 +596,24 @@ def run(
         tasks (:mod:`experiments.ray_backend`, the ``ray`` extra). Same seeds, same results.
     address : str, optional
         Ray only: the cluster to run on; default a new local Ray instance.
+    storage : str, optional
+        Ray only: where the jobs' files travel, a local path or a ``pyarrow.fs`` URI; default
+        Ray's object store. Either way no node needs the output directory.
 
     Raises
     ------
     ValueError
-        If ``budget`` or ``backend`` is unknown.
+        If ``budget`` or ``backend`` is unknown, or ``storage`` cannot be opened.
     gymnasium.error.DependencyNotInstalled
-        If ``backend="ray"`` and Ray is not installed.
+        If ``backend="ray"`` and Ray (or, for ``storage``, pyarrow) is not installed.
     experiments.grid.GridError
         If jobs failed on every retry (naming them); the finished ones are kept on disk.
     """
     if isinstance(budget, str):
         check_choice("budget", budget, sorted(BUDGETS))
         budget = BUDGETS[budget]
-    grid = make_backend(backend, workers=workers, address=address)  # before any file is made
+    # Made before any file is: a missing Ray or a bad storage URI stops the run first.
+    grid = make_backend(backend, workers=workers, address=address, storage=storage)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
@@ -618,6 +637,8 @@ def run(
         "beats_thesis_7_2": beat,
         "training_cost_per_seed": cost,
         "training_runs": runs,
+        # Every failed attempt that ran again (a job that raised, a lost worker or node).
+        "retried": [asdict(r) for r in grid.retried],
         "episodes": [asdict(e) for e in episodes],
         "wall_time_s": time.perf_counter() - start,
         "versions": package_versions(),

@@ -357,7 +357,12 @@ def _benchmark(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
 
     try:
         results = run(
-            args.budget, args.out, workers=args.workers, backend=args.backend, address=args.address
+            args.budget,
+            args.out,
+            workers=args.workers,
+            backend=args.backend,
+            address=args.address,
+            storage=args.ray_storage,
         )
     except (DependencyNotInstalled, ValueError) as exc:
         parser.error(str(exc))
@@ -365,6 +370,9 @@ def _benchmark(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 1
     print((Path(args.out) / "results.md").read_text())
+    retried = results["retried"]
+    print(f"{len(retried)} failed attempt{'s' * (len(retried) != 1)} retried", end="")
+    print("".join(f"\n  {r['name']} (attempt {r['attempt']}): {r['error']}" for r in retried))
     print(
         f"benchmark ({args.budget}) took {results['wall_time_s']:.0f} s; "
         f"results.md, results.json and figures in {args.out}"
@@ -551,6 +559,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ADDR",
         help="with --backend ray: the Ray cluster this machine is a node of (auto, or "
         "HEAD:6379); default a new local Ray instance",
+    )
+    bench.add_argument(
+        "--ray-storage",
+        default=None,
+        metavar="URI",
+        help="with --backend ray: send the jobs' models through this file system (a local "
+        "path, s3://bucket/prefix, anything pyarrow.fs opens) instead of Ray's object store; "
+        "either way no node needs --out",
     )
     bench.add_argument("--out", required=True, metavar="DIR")
     bench.set_defaults(handler=_benchmark, subparser=bench)

@@ -1,57 +1,89 @@
 """The benchmark's grid: independent jobs, run by a backend, each finished result kept on disk.
 
 A benchmark is a grid (algorithms × action modes × seeds, then controllers × plans × flights).
-Each cell is a :class:`Job`: a top-level function, its arguments, and a *spec*, the JSON
-description of what it computes. :func:`run_jobs` hands the jobs that are not finished yet to
-a backend, and writes each result as it arrives to ``<store>/<job name>.json`` (atomically,
+Each cell is a :class:`Job`: a top-level function, its arguments, a *spec* (the JSON
+description of what it computes) and the files it reads and writes, named relative to the
+run directory. :func:`run_jobs` hands the jobs that are not finished yet to a backend and
+writes each result, as it arrives, to ``<run directory>/jobs/<job name>.json`` (atomically,
 :func:`baselines.io.atomic_open`), beside its spec:
 
 - a rerun skips every job whose file holds a result for the same spec; a changed spec (more
   timesteps, other flights, a retrained model) runs the job again;
 - a job that raises, or whose worker process or node dies, is retried up to ``retries``
-  more times; one that still fails is reported by :class:`GridError`, naming the job and its
-  error, after every other job has finished and been saved. A row is never silently missing.
+  more times, and every retry is counted (:attr:`Backend.retried`); one that still fails is
+  reported by :class:`GridError`, naming the job and its error, after every other job has
+  finished and been saved. A row is never silently missing.
 
-Two backends run the jobs, one CPU each:
+This module is the interface; the backends live beside it and import it:
+:class:`experiments.backends.LocalBackend` (plain processes on this machine, the default) and
+:class:`experiments.ray_backend.RayBackend` (Ray tasks, on a local instance or a cluster;
+the ``ray`` extra). :func:`experiments.backends.make_backend` makes either by name.
 
-- :class:`LocalBackend` (the default): plain processes on this machine
-  (:class:`concurrent.futures.ProcessPoolExecutor`), no Ray needed;
-- :class:`experiments.ray_backend.RayBackend`: Ray tasks on a local Ray instance or a
-  cluster (the ``ray`` extra).
+A job's files
+-------------
+A job sees the run directory as a folder ``root``, the last argument of its call
+``fn(*args, root)``: its :attr:`Job.inputs` are there, and so is the current content of
+its :attr:`Job.output` directory (a training run to resume), and it writes only under
+``root/<output>``. The local backend passes the run directory itself. A backend whose jobs
+run where the run directory is not (another node, no shared file system) passes a fresh
+folder there, ships the files in, and brings the output directory's new content back; then
+:func:`run_jobs` puts it in place (:func:`install_output`: all of it, replacing the old, or
+nothing) before the job's result file is written. Either way the run directory ends up with
+the same files.
 
 Results come back in the order of the jobs, whatever order they finish in, and pass through
-their JSON file either way, so a first run, a rerun and either backend give the same values.
+their JSON file, so a first run, a rerun and either backend give the same values.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import shutil
+import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any, Protocol
 
 from baselines.io import atomic_open
-from rocket_env.fields import check_choice, check_int
 
 __all__ = [
-    "BACKENDS",
     "RETRIES",
+    "Attempts",
     "Backend",
+    "Done",
+    "Files",
     "GridError",
     "Job",
     "JobFailure",
-    "LocalBackend",
-    "make_backend",
+    "Retry",
+    "describe_error",
+    "install_output",
+    "read_tree",
     "run_jobs",
+    "write_tree",
 ]
 
-BACKENDS = ("local", "ray")
 RETRIES = 2  # attempts after the first: a job runs at most three times
 MAX_RETRIES = 100  # a bound for the retries a backend accepts
 _FORMAT = 1  # version of the job-result files
+
+Files = Mapping[str, bytes]
+"""Files by their path relative to the run directory (``/``-separated), with their bytes."""
+
+
+def _relative(kind: str, path: str) -> str:
+    """`path` checked to be a plain relative path inside the run directory."""
+    pure = PurePosixPath(path)
+    if not path or pure.is_absolute() or ".." in pure.parts or str(pure) != path or "\\" in path:
+        raise ValueError(
+            f"{kind} {path!r} must be a relative, normalised '/'-separated path inside the run "
+            "directory"
+        )
+    return path
 
 
 @dataclass(frozen=True)
@@ -63,19 +95,38 @@ class Job:
     name : str
         Unique within a grid, and a file name: ``train-ppo-gain-seed0``, ``fly-lqr-ramped``.
     fn : callable
-        A module-level function (processes and Ray pickle it by reference) that returns a
-        JSON-serialisable dict.
+        A module-level function (processes and Ray pickle it by reference), called as
+        ``fn(*args, root)`` (``root``: the run directory as the job sees it, a str), that
+        returns a JSON-serialisable dict.
     args : tuple
-        Positional arguments of `fn`.
+        Positional arguments of `fn`, before ``root``.
     spec : mapping
         JSON-serialisable description of what the job computes. A stored result is reused
         only for an equal spec.
+    inputs : tuple of str, optional
+        Files the job reads, relative to the run directory (``agents/ppo-gain-seed0/model.zip``).
+    output : str, optional
+        The directory, relative to the run directory, that the job writes
+        (``agents/ppo-gain-seed0``): its whole content is the job's files.
+
+    Raises
+    ------
+    ValueError
+        If an input or the output is not a relative path inside the run directory.
     """
 
     name: str
     fn: Callable[..., dict[str, Any]]
     args: tuple[Any, ...]
     spec: Mapping[str, Any]
+    inputs: tuple[str, ...] = ()
+    output: str | None = None
+
+    def __post_init__(self) -> None:
+        for path in self.inputs:
+            _relative("input", path)
+        if self.output is not None:
+            _relative("output", self.output)
 
 
 @dataclass(frozen=True)
@@ -84,6 +135,15 @@ class JobFailure:
 
     name: str
     attempts: int
+    error: str
+
+
+@dataclass(frozen=True)
+class Retry:
+    """A failed attempt that was run again: the job, the attempt (1 for the first) and why."""
+
+    name: str
+    attempt: int
     error: str
 
 
@@ -104,21 +164,69 @@ class GridError(RuntimeError):
         super().__init__("\n".join(lines))
 
 
+Done = Callable[[int, dict[str, Any], Files | None], None]
+"""``done(i, result, files)``: job ``i`` finished with `result`; `files` is the new content
+of its output directory, or None if the job wrote it in place (the backend's jobs see the run
+directory itself)."""
+
+
 class Backend(Protocol):
-    """Runs jobs, one CPU each, retrying failures; see :class:`LocalBackend`."""
+    """Runs jobs, one CPU each, retrying failures; see :class:`experiments.backends.LocalBackend`.
+
+    Attributes
+    ----------
+    name : str
+        ``"local"`` or ``"ray"``, written into each result file.
+    retried : list of Retry
+        Every failed attempt the backend ran again, over its life (one benchmark run).
+    """
 
     name: str
+    retried: list[Retry]
 
-    def execute(
-        self, jobs: Sequence[Job], done: Callable[[int, dict[str, Any]], None]
-    ) -> list[JobFailure]:
-        """Run `jobs`; call ``done(i, result)`` in this process as job ``i`` finishes, and
-        return the jobs that failed on every attempt."""
+    def execute(self, jobs: Sequence[Job], root: Path, done: Done) -> list[JobFailure]:
+        """Run `jobs` of the run directory `root`; call :data:`Done` in this process as each
+        finishes, and return the jobs that failed on every attempt."""
         ...
 
     def close(self) -> None:
         """Release what the backend holds (a Ray connection) once the grid is done."""
         ...
+
+
+class Attempts:
+    """Each job's attempts, for a backend: whether a failure is retried, and the final failures.
+
+    Parameters
+    ----------
+    jobs : sequence of Job
+        The jobs being run.
+    retries : int
+        Attempts after the first.
+    retried : list of Retry
+        The backend's record of retries, appended to.
+    """
+
+    def __init__(self, jobs: Sequence[Job], retries: int, retried: list[Retry]):
+        self.jobs = jobs
+        self.retries = retries
+        self.retried = retried
+        self.counts = [0] * len(jobs)
+        self.failures: dict[int, JobFailure] = {}
+
+    def failed(self, i: int, error: str) -> bool:
+        """Count a failed attempt of job `i`; True if it is to run again."""
+        self.counts[i] += 1
+        name = self.jobs[i].name
+        if self.counts[i] > self.retries:
+            self.failures[i] = JobFailure(name, self.counts[i], error)
+            return False
+        self.retried.append(Retry(name, self.counts[i], error))
+        return True
+
+    def final(self) -> list[JobFailure]:
+        """The jobs that failed on every attempt, in job order."""
+        return [self.failures[i] for i in sorted(self.failures)]
 
 
 def describe_error(exc: BaseException) -> str:
@@ -127,113 +235,72 @@ def describe_error(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {lines[-1] if lines else ''}".rstrip(": ")
 
 
-class LocalBackend:
-    """Jobs in processes on this machine, ``workers`` at a time.
-
-    Jobs run in rounds: every pending job is submitted to a fresh
-    :class:`~concurrent.futures.ProcessPoolExecutor`; the ones that raised, or were lost
-    with a worker process that died (``BrokenProcessPool``), go to the next round, at most
-    `retries` times. With ``workers <= 1`` the jobs run one after another in this process.
-
-    Parameters
-    ----------
-    workers : int, optional
-        Processes at a time. Default 2, the cores of the machines this project targets.
-    retries : int, optional
-        Attempts after the first. Default :data:`RETRIES`.
-    """
-
-    name = "local"
-
-    def __init__(self, workers: int = 2, retries: int = RETRIES):
-        check_int("retries", retries, 0, MAX_RETRIES)
-        self.workers = workers
-        self.retries = retries
-
-    def execute(
-        self, jobs: Sequence[Job], done: Callable[[int, dict[str, Any]], None]
-    ) -> list[JobFailure]:
-        """Run `jobs`; see :meth:`Backend.execute`."""
-        attempts = [0] * len(jobs)
-        failures: dict[int, JobFailure] = {}
-        pending = list(range(len(jobs)))
-        while pending:
-            errors = self._round(jobs, pending, done)
-            for i in pending:
-                attempts[i] += 1
-            pending = [i for i in errors if attempts[i] <= self.retries]
-            failures.update(
-                (i, JobFailure(jobs[i].name, attempts[i], error))
-                for i, error in errors.items()
-                if attempts[i] > self.retries
-            )
-        return [failures[i] for i in sorted(failures)]
-
-    def close(self) -> None:
-        """Nothing to release: each round's processes end with the round."""
-
-    def _round(
-        self,
-        jobs: Sequence[Job],
-        indices: Sequence[int],
-        done: Callable[[int, dict[str, Any]], None],
-    ) -> dict[int, str]:
-        errors: dict[int, str] = {}
-        if self.workers <= 1:
-            for i in indices:
-                try:
-                    result = jobs[i].fn(*jobs[i].args)
-                except Exception as exc:
-                    errors[i] = describe_error(exc)
-                else:
-                    done(i, result)
-            return errors
-        with ProcessPoolExecutor(max_workers=min(self.workers, len(indices))) as pool:
-            futures = {pool.submit(jobs[i].fn, *jobs[i].args): i for i in indices}
-            for future in as_completed(futures):
-                i = futures[future]
-                try:
-                    result = future.result()
-                except Exception as exc:  # the job's own error, or BrokenProcessPool
-                    errors[i] = describe_error(exc)
-                else:
-                    done(i, result)
-        return errors
+# --- files --------------------------------------------------------------------------------
 
 
-def make_backend(
-    name: str, workers: int = 2, address: str | None = None, retries: int = RETRIES
-) -> Backend:
-    """The backend called `name` (one of :data:`BACKENDS`).
+def read_tree(root: Path, folder: str) -> dict[str, bytes]:
+    """Every file under ``root/folder`` (none if it does not exist), keyed by its path
+    relative to `root`."""
+    base = root / folder
+    if not base.is_dir():
+        return {}
+    return {
+        p.relative_to(root).as_posix(): p.read_bytes()
+        for p in sorted(base.rglob("*"))
+        if p.is_file()
+    }
 
-    Parameters
-    ----------
-    name : {"local", "ray"}
-        ``"ray"`` needs the ``ray`` extra.
-    workers : int, optional
-        Local processes, or the CPUs of the local Ray instance started when `address` is
-        None. Default 2.
-    address : str, optional
-        Ray only: the cluster to connect to (``"auto"``, ``"HEAD:6379"``); default a new
-        local Ray instance.
-    retries : int, optional
-        Attempts after a job's first. Default :data:`RETRIES`.
+
+def write_tree(root: Path, files: Files) -> None:
+    """Write `files` under `root` (a scratch folder: not atomically)."""
+    for rel, data in files.items():
+        path = root / _relative("file", rel)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(data)
+
+
+def install_output(root: Path, output: str, files: Files) -> None:
+    """Make ``root/output`` hold exactly `files`, or leave it as it was.
+
+    The files are written into a new folder beside it, synced, and the folder then takes the
+    output's place by renames (the old one is moved aside and removed), so no reader sees a
+    mixture of old and new files.
 
     Raises
     ------
     ValueError
-        If `name` is not a backend, or `address` is given for the local backend.
-    gymnasium.error.DependencyNotInstalled
-        If `name` is ``"ray"`` and Ray is not installed, with the command that installs it.
+        If a file is not inside `output`.
     """
-    check_choice("backend", name, BACKENDS)
-    if name == "local":
-        if address is not None:
-            raise ValueError(f"address={address!r} is for the ray backend, not the local one")
-        return LocalBackend(workers, retries)
-    from experiments.ray_backend import RayBackend
+    prefix = _relative("output", output) + "/"
+    outside = sorted(rel for rel in files if not _relative("file", rel).startswith(prefix))
+    if outside:
+        raise ValueError(f"files {outside} are outside the job's output {output!r}")
+    target = root / output
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.new-"))
+    try:
+        for rel, data in files.items():
+            path = staging / rel[len(prefix) :]
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with open(path, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+        os.chmod(staging, 0o755)  # mkdtemp's 0700 is not what a plain mkdir gives
+        old = None
+        if target.exists():
+            old = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.old-"))
+            os.replace(target, old / target.name)
+        os.replace(staging, target)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            shutil.rmtree(staging)
+        raise
+    if old is not None:
+        shutil.rmtree(old)
 
-    return RayBackend(address=address, workers=workers, retries=retries)
+
+# --- the grid -----------------------------------------------------------------------------
 
 
 def _normal(spec: Mapping[str, Any]) -> Any:
@@ -258,7 +325,7 @@ def _load(path: Path, job: Job) -> dict[str, Any] | None:
     return result
 
 
-def run_jobs(jobs: Sequence[Job], backend: Backend, store: str | Path) -> list[dict[str, Any]]:
+def run_jobs(jobs: Sequence[Job], backend: Backend, root: str | Path) -> list[dict[str, Any]]:
     """Run the unfinished `jobs` on `backend` and return every job's result, in job order.
 
     Parameters
@@ -266,9 +333,11 @@ def run_jobs(jobs: Sequence[Job], backend: Backend, store: str | Path) -> list[d
     jobs : sequence of Job
         The grid; names must be unique.
     backend : Backend
-        :class:`LocalBackend` or :class:`experiments.ray_backend.RayBackend`.
-    store : str or path
-        Directory of the result files (created), one ``<name>.json`` per job.
+        :class:`experiments.backends.LocalBackend` or
+        :class:`experiments.ray_backend.RayBackend`.
+    root : str or path
+        The run directory (created): the jobs' files are named relative to it, and each
+        job's result is kept in ``root/jobs/<name>.json``.
 
     Returns
     -------
@@ -286,15 +355,22 @@ def run_jobs(jobs: Sequence[Job], backend: Backend, store: str | Path) -> list[d
     if len(set(names)) != len(names):
         dupes = sorted({n for n in names if names.count(n) > 1})
         raise ValueError(f"job names must be unique, repeated: {dupes}")
-    folder = Path(store)
-    folder.mkdir(parents=True, exist_ok=True)
-    results = [_load(folder / f"{job.name}.json", job) for job in jobs]
+    folder = Path(root).resolve()  # the jobs may run in other processes, elsewhere
+    store = folder / "jobs"
+    store.mkdir(parents=True, exist_ok=True)
+    results = [_load(store / f"{job.name}.json", job) for job in jobs]
     todo = [i for i, r in enumerate(results) if r is None]
     if not todo:
         return [r for r in results if r is not None]
 
-    def done(k: int, result: dict[str, Any]) -> None:
+    def done(k: int, result: dict[str, Any], files: Files | None) -> None:
         job = jobs[todo[k]]
+        if files is not None:
+            if job.output is None:
+                if files:
+                    raise ValueError(f"job {job.name} has no output but returned files")
+            else:
+                install_output(folder, job.output, files)
         record = {
             "format": _FORMAT,
             "job": job.name,
@@ -304,13 +380,14 @@ def run_jobs(jobs: Sequence[Job], backend: Backend, store: str | Path) -> list[d
             "result": result,
         }
         text = json.dumps(record, indent=1, allow_nan=False)
-        with atomic_open(folder / f"{job.name}.json") as fh:
+        # Written last: a result file means its job's files are in place.
+        with atomic_open(store / f"{job.name}.json") as fh:
             fh.write(text + "\n")
         results[todo[k]] = json.loads(text)["result"]
 
-    failures = backend.execute([jobs[i] for i in todo], done)
+    failures = backend.execute([jobs[i] for i in todo], folder, done)
     if failures:
-        raise GridError(failures, folder, len(jobs))
+        raise GridError(failures, store, len(jobs))
     missing = [jobs[i].name for i, r in enumerate(results) if r is None]
     if missing:  # a backend that neither finished nor reported a job
         raise RuntimeError(f"backend {backend.name} returned no result for {missing}")

@@ -117,11 +117,11 @@ def test_budgets_are_valid_and_whole_ppo_rollouts():
 
 def test_training_jobs_train_each_agent_for_its_own_budget(tmp_path, monkeypatch):
     import experiments.benchmark as benchmark
-    from experiments.grid import LocalBackend
+    from experiments.backends import LocalBackend
 
     calls = []
 
-    def fake_training(config, run_dir):  # what the job would train
+    def fake_training(config, run_dir, root):  # what the job would train
         calls.append((config["algo"], config["env"]["action_mode"], config["total_timesteps"]))
         return {"wall_time_s": 0.0, "env_steps": config["total_timesteps"]}
 
@@ -144,11 +144,11 @@ def test_a_changed_training_config_reruns_the_job_and_the_same_one_is_skipped(
     the job, a changed default runs it again."""
     import agents.config
     import experiments.benchmark as benchmark
-    from experiments.grid import LocalBackend
+    from experiments.backends import LocalBackend
 
     calls = []
 
-    def fake_training(config, run_dir):
+    def fake_training(config, run_dir, root):
         calls.append(config)
         return {"wall_time_s": 0.0, "env_steps": config["total_timesteps"]}
 

@@ -1,6 +1,8 @@
 """The Ray backend on a local Ray instance, on the loopback interface only: retries of a job
-that raises or whose worker dies, a job that keeps failing named, and the benchmark's tables
-equal to the local backend's for the same seeds."""
+that raises or whose worker dies, counted; a job that keeps failing named; the jobs' files
+through the object store and through a storage URI, the same as the local backend's; and the
+benchmark's tables equal to the local backend's for the same seeds. (A lost node of a
+multi-node cluster: tests/test_ray_cluster.py.)"""
 
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ ray = pytest.importorskip("ray")
 
 import grid_jobs  # noqa: E402
 
+from experiments.backends import LocalBackend  # noqa: E402
 from experiments.grid import GridError, Job, run_jobs  # noqa: E402
 from experiments.ray_backend import RayBackend  # noqa: E402
 
@@ -49,12 +52,14 @@ def test_ray_retries_a_job_that_raises_and_one_whose_worker_dies(local_ray, tmp_
     jobs = [_job(f, x, log) for x, f in enumerate((grid_jobs.flaky, grid_jobs.dies_once))]
     jobs.append(_job(grid_jobs.square, 2, log))
     backend = RayBackend(retries=1)
-    results = run_jobs(jobs, backend, tmp_path / "jobs")
+    results = run_jobs(jobs, backend, tmp_path)
     backend.close()
     assert ray.is_initialized()  # the caller's instance is left running
     assert results == [{"x": 0}, {"x": 1}, {"x": 2, "square": 4}]
     calls = grid_jobs.calls(log)
     assert calls.count("flaky 0") == 2 and calls.count("dies 1") == 2
+    retried = sorted((r.name, r.attempt, r.error.split(":")[0]) for r in backend.retried)
+    assert retried == [("dies_once-1", 1, "WorkerCrashedError"), ("flaky-0", 1, "RuntimeError")]
     assert json.loads((tmp_path / "jobs" / "flaky-0.json").read_text())["backend"] == "ray"
 
 
@@ -62,9 +67,73 @@ def test_ray_names_a_job_that_always_fails_and_keeps_the_others(local_ray, tmp_p
     log = tmp_path / "calls.log"
     jobs = [_job(grid_jobs.square, 1, log), _job(grid_jobs.broken, 2, log)]
     with pytest.raises(GridError, match="broken-2 failed after 2 attempts: ValueError: job 2"):
-        run_jobs(jobs, RayBackend(retries=1), tmp_path / "jobs")
+        run_jobs(jobs, RayBackend(retries=1), tmp_path)
     assert grid_jobs.calls(log).count("broken 2") == 2
     assert [p.name for p in (tmp_path / "jobs").iterdir()] == ["square-1.json"]
+
+
+def _files(root):
+    """Every file of a run directory, job records aside, with its bytes."""
+    return {
+        p.relative_to(root).as_posix(): p.read_bytes()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and p.parent != root / "jobs"
+    }
+
+
+def _records(root):
+    """The job records' specs and results (the backend and the time left out)."""
+    records = [json.loads(p.read_text()) for p in sorted((root / "jobs").iterdir())]
+    return [(r["job"], r["spec"], r["result"]) for r in records]
+
+
+def test_the_object_store_and_a_storage_uri_write_the_local_backends_files(local_ray, tmp_path):
+    log = tmp_path / "calls.log"
+    writers = [
+        Job(f"w{x}", grid_jobs.writes, (x, str(log)), {"x": x}, output=f"out/{x}") for x in (1, 2)
+    ]
+    readers = [
+        Job(f"r{x}", grid_jobs.reads, (x, str(log)), {"x": x}, inputs=(f"out/{x}/square.txt",))
+        for x in (1, 2)
+    ]
+    storage = tmp_path / "storage"
+    backends = {
+        "local": LocalBackend(1),
+        "object-store": RayBackend(),
+        "shared-storage": RayBackend(storage=str(storage)),
+    }
+    results = {}
+    for name, backend in backends.items():
+        root = tmp_path / name
+        # An output's current content goes to its job (a training run resumes from it).
+        (root / "out" / "1").mkdir(parents=True)
+        (root / "out" / "1" / "earlier.txt").write_text("from an interrupted run\n")
+        results[name] = run_jobs(writers, backend, root) + run_jobs(readers, backend, root)
+    expected = [{"x": 1}, {"x": 2}, {"x": 1, "read": 1}, {"x": 2, "read": 4}]
+    assert all(r == expected for r in results.values()), results
+    local = _files(tmp_path / "local")
+    assert sorted(local) == [
+        "out/1/earlier.txt",
+        "out/1/square.txt",
+        "out/1/sub/bytes.bin",
+        "out/2/square.txt",
+        "out/2/sub/bytes.bin",
+    ]
+    for name in ("object-store", "shared-storage"):
+        assert _files(tmp_path / name) == local, name
+        assert _records(tmp_path / name) == _records(tmp_path / "local"), name
+    # The Ray jobs never saw the run directory: each ran in a fresh folder of its own.
+    roots = [line.split()[2] for line in grid_jobs.calls(log)]
+    assert roots[:4] == [str((tmp_path / "local").resolve())] * 4
+    assert len(set(roots[4:])) == 8 and not any(r.startswith(str(tmp_path)) for r in roots[4:])
+    # With storage the files went through it, at their paths in the run directory.
+    assert (storage / "out" / "2" / "square.txt").read_text() == "4\n"
+    assert (storage / "out" / "1" / "earlier.txt").exists()
+
+
+def test_a_storage_that_cannot_be_opened_is_named():
+    with pytest.raises(ValueError, match="storage='nowhere://x' is neither a local path nor"):
+        RayBackend(storage="nowhere://x")
 
 
 def _without_wall_times(md: str) -> str:
@@ -79,8 +148,17 @@ def test_the_benchmark_on_ray_gives_the_local_backends_tables(local_ray, tmp_pat
 
     local = run("test", tmp_path / "local", workers=1)
     on_ray = run("test", tmp_path / "ray", backend="ray")
+    stored = run("test", tmp_path / "stored", backend="ray", storage=str(tmp_path / "storage"))
     for key in ("summary", "beats_thesis_7_2", "episodes"):
         assert on_ray[key] == local[key], key
+        assert stored[key] == local[key], key
+    assert on_ray["retried"] == [] and stored["retried"] == []
+    models = sorted(p.relative_to(tmp_path / "ray") for p in (tmp_path / "ray").rglob("*.zip"))
+    assert len(models) >= 4  # each run's model and best model, and its checkpoints
+    for model in models:  # the models came back from the nodes, the same as on local disk
+        ray_bytes = (tmp_path / "ray" / model).read_bytes()
+        assert ray_bytes == (tmp_path / "stored" / model).read_bytes(), model
+        assert (tmp_path / "storage" / model).read_bytes() == ray_bytes, model
     assert [r["env_steps"] for r in on_ray["training_runs"]] == [1500, 1600]
     md_local = (tmp_path / "local" / "results.md").read_text()
     md_ray = (tmp_path / "ray" / "results.md").read_text()
