@@ -9,6 +9,7 @@ passing anything. Each job's last argument is ``root``, the run directory as it 
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
@@ -24,6 +25,21 @@ def _log(log: str, line: str) -> None:
 def calls(log: Path) -> list[str]:
     """The calls logged so far, one line each."""
     return log.read_text(encoding="utf-8").splitlines() if log.exists() else []
+
+
+def files(root: Path) -> dict[str, bytes]:
+    """Every file of a run directory, its job records aside, with its bytes."""
+    return {
+        p.relative_to(root).as_posix(): p.read_bytes()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and p.parent != root / "jobs"
+    }
+
+
+def records(root: Path) -> list[tuple[str, Any, Any]]:
+    """A run directory's job records: name, spec and result (not the backend nor the time)."""
+    found = [json.loads(p.read_text()) for p in sorted((root / "jobs").iterdir())]
+    return [(r["job"], r["spec"], r["result"]) for r in found]
 
 
 def square(x: int, log: str, root: str) -> dict[str, Any]:
@@ -91,5 +107,5 @@ def slow(x: int, seconds: float, log: str, root: str) -> dict[str, Any]:
     out = Path(root) / "out" / str(x)
     out.mkdir(parents=True, exist_ok=True)
     (out / "square.txt").write_text(f"{x * x}\n")
-    _log(log, f"end {x}")
+    _log(log, f"end {x} {_node()}")
     return {"x": x, "square": x * x}

@@ -72,21 +72,6 @@ def test_ray_names_a_job_that_always_fails_and_keeps_the_others(local_ray, tmp_p
     assert [p.name for p in (tmp_path / "jobs").iterdir()] == ["square-1.json"]
 
 
-def _files(root):
-    """Every file of a run directory, job records aside, with its bytes."""
-    return {
-        p.relative_to(root).as_posix(): p.read_bytes()
-        for p in sorted(root.rglob("*"))
-        if p.is_file() and p.parent != root / "jobs"
-    }
-
-
-def _records(root):
-    """The job records' specs and results (the backend and the time left out)."""
-    records = [json.loads(p.read_text()) for p in sorted((root / "jobs").iterdir())]
-    return [(r["job"], r["spec"], r["result"]) for r in records]
-
-
 def test_the_object_store_and_a_storage_uri_write_the_local_backends_files(local_ray, tmp_path):
     log = tmp_path / "calls.log"
     writers = [
@@ -111,7 +96,7 @@ def test_the_object_store_and_a_storage_uri_write_the_local_backends_files(local
         results[name] = run_jobs(writers, backend, root) + run_jobs(readers, backend, root)
     expected = [{"x": 1}, {"x": 2}, {"x": 1, "read": 1}, {"x": 2, "read": 4}]
     assert all(r == expected for r in results.values()), results
-    local = _files(tmp_path / "local")
+    local = grid_jobs.files(tmp_path / "local")
     assert sorted(local) == [
         "out/1/earlier.txt",
         "out/1/square.txt",
@@ -120,8 +105,8 @@ def test_the_object_store_and_a_storage_uri_write_the_local_backends_files(local
         "out/2/sub/bytes.bin",
     ]
     for name in ("object-store", "shared-storage"):
-        assert _files(tmp_path / name) == local, name
-        assert _records(tmp_path / name) == _records(tmp_path / "local"), name
+        assert grid_jobs.files(tmp_path / name) == local, name
+        assert grid_jobs.records(tmp_path / name) == grid_jobs.records(tmp_path / "local"), name
     # The Ray jobs never saw the run directory: each ran in a fresh folder of its own.
     roots = [line.split()[2] for line in grid_jobs.calls(log)]
     assert roots[:4] == [str((tmp_path / "local").resolve())] * 4
