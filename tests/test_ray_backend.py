@@ -21,7 +21,7 @@ import grid_jobs  # noqa: E402
 
 from experiments.backends import LocalBackend  # noqa: E402
 from experiments.grid import GridError, Job, run_jobs  # noqa: E402
-from experiments.ray_backend import RayBackend  # noqa: E402
+from experiments.ray_backend import RayBackend, project_runtime_env  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -114,6 +114,28 @@ def test_the_object_store_and_a_storage_uri_write_the_local_backends_files(local
     # With storage the files went through it, at their paths in the run directory.
     assert (storage / "out" / "2" / "square.txt").read_text() == "4\n"
     assert (storage / "out" / "1" / "earlier.txt").exists()
+
+
+def test_the_runtime_env_ships_the_four_packages_with_the_compiled_kernel(monkeypatch):
+    import importlib.util
+    from pathlib import Path
+
+    import rocket_env
+
+    env = project_runtime_env()
+    folders = [Path(f) for f in env["py_modules"]]
+    assert [f.name for f in folders] == ["rocket_env", "baselines", "agents", "experiments"]
+    assert folders[0] == Path(rocket_env.__file__).resolve().parent
+    assert list(folders[0].glob("_kernel*.so")) or list(folders[0].glob("_kernel*.pyd"))
+    assert all((f / "__init__.py").is_file() for f in folders)
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name == "rocket_env._kernel" else real(name, *a),
+    )
+    with pytest.raises(RuntimeError, match=r"rocket_env/_kernel is not built.*pip install -e \."):
+        project_runtime_env()
 
 
 def test_a_storage_that_cannot_be_opened_is_named():
