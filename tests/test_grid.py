@@ -166,6 +166,23 @@ def test_the_ray_backend_without_ray_says_how_to_install_it(tmp_path, monkeypatc
     assert not (tmp_path / "out").exists() and not (tmp_path / "o").exists()
 
 
+def test_the_cli_prints_the_retried_attempts(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("stable_baselines3")
+    import experiments.benchmark
+    from experiments.cli import main
+
+    def retried_run(budget, out, **kwargs):
+        (tmp_path / "o").mkdir()
+        (tmp_path / "o" / "results.md").write_text("# tables\n")
+        lost = {"name": "train-ppo-gain-seed0", "attempt": 1, "error": "NodeDiedError: x"}
+        return {"wall_time_s": 1.0, "retried": [lost]}
+
+    monkeypatch.setattr(experiments.benchmark, "run", retried_run)
+    assert main(["benchmark", "--budget", "test", "--out", str(tmp_path / "o")]) == 0
+    out = capsys.readouterr().out
+    assert "1 failed attempt retried\n  train-ppo-gain-seed0 (attempt 1): NodeDiedError: x" in out
+
+
 def test_the_cli_reports_failed_jobs_and_exits_1(tmp_path, monkeypatch, capsys):
     pytest.importorskip("stable_baselines3")
     import experiments.benchmark
