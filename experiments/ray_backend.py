@@ -376,8 +376,9 @@ def local_cluster(nodes: int) -> Iterator[Any]:
     """A multi-node Ray cluster on this machine, for tests and measurements of node loss.
 
     A head node without CPUs (the driver's node: no job runs there) and `nodes` worker nodes
-    of one CPU each, every node with its own temp dir, all on 127.0.0.1 only; token
-    authentication is off (nothing but this machine reaches the loopback interface).
+    of one CPU each, every node with its own temp dir, all on 127.0.0.1 only (it sets
+    ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``, and refuses to start if ray was imported without
+    it); token authentication is off (nothing but this machine reaches the loopback interface).
     ``RAY_TMPDIR`` points into the cluster's folder while it runs, so the address file that
     :class:`ray.cluster_utils.Cluster` writes does not redirect other Ray users of the machine.
 
@@ -386,6 +387,11 @@ def local_cluster(nodes: int) -> Iterator[Any]:
     nodes : int
         Worker nodes, 1 to 16.
 
+    Raises
+    ------
+    RuntimeError
+        If ray would not stay on the loopback interface.
+
     Yields
     ------
     ray.cluster_utils.Cluster
@@ -393,7 +399,15 @@ def local_cluster(nodes: int) -> Iterator[Any]:
         kills a worker node (``sorted(cluster.worker_nodes, key=...)`` to pick one).
     """
     check_int("nodes", nodes, 1, 16)
-    import_ray()
+    # Without it (read when ray is imported) the driver turns the head's 127.0.0.1 into the
+    # machine's network address and connects there.
+    os.environ[_LOOPBACK_ENV] = "0"
+    ray = import_ray()
+    if ray.util.get_node_ip_address() != LOOPBACK:
+        raise RuntimeError(
+            f"ray was imported before {_LOOPBACK_ENV}=0 was set, so it would leave the loopback "
+            f"interface; set it before importing ray (or call local_cluster first)"
+        )
     from ray.cluster_utils import Cluster
 
     # A short path: Ray's Unix sockets live under each node's temp dir (at most 107 bytes).
@@ -409,6 +423,8 @@ def local_cluster(nodes: int) -> Iterator[Any]:
             enable_token_auth=False,
         )
         try:
+            if not str(cluster.address).startswith(f"{LOOPBACK}:"):
+                raise RuntimeError(f"the cluster's head is at {cluster.address}, not on loopback")
             for k in range(nodes):
                 cluster.add_node(
                     node_ip_address=LOOPBACK, num_cpus=1, temp_dir=str(base / f"node{k + 1}")
