@@ -729,7 +729,7 @@ def test_a_robust_model_is_flown_on_the_asked_flights_not_its_training_ones(robu
     env_kwargs = _model_env_kwargs(out / "model.zip", "gain")
     assert not {"randomize", "disturbances", "fault"} & set(env_kwargs)
     flights = [("nominal", RocketParams(), None), ("fault-weak", RocketParams(), "weak-pitch-flap")]
-    result = _fly_one("sac-gain", 0, "ramped", env_kwargs, str(out / "model.zip"), flights)
+    result = _fly_one("sac-gain", 0, "ramped", env_kwargs, "model.zip", flights, str(out))
     by_flight = {e["flight"]: e["metrics"] for e in result["episodes"]}
     assert by_flight["nominal"] == nominal
     weak = gym.make("RocketAttitude-v0", action_mode="gain", fault="weak-pitch-flap")
