@@ -1,8 +1,9 @@
 """stable-baselines3 callbacks of a training run: flight metrics, evaluation, checkpoints.
 
 * :class:`WindowMetricsCallback` logs, for every finished training flight, the DESIGN.md §6
-  metrics of each maneuver window (``info["metrics"]`` at the episode's last step) and, once,
-  the run's hyperparameters (TensorBoard HParams).
+  metrics of each maneuver window (``info["metrics"]`` at the episode's last step: the single
+  env's, or the one :class:`agents.vecenv.RocketVecEnv` computes from the flight it recorded
+  with ``flight_metrics=True``) and, once, the run's hyperparameters (TensorBoard HParams).
 * :class:`FlightEvalCallback` is SB3's ``EvalCallback`` on the nominal flight: it also logs
   the evaluated flight's window metrics, keeps the best model with an atomic write, keeps
   the evaluation history in a JSON file, evaluates at rollout boundaries and once more at
@@ -278,7 +279,8 @@ class RunCheckpointCallback(CheckpointCallback):
     Parameters
     ----------
     save_freq : int
-        Env steps between checkpoints (not callback calls as in SB3: the run has one env).
+        Env steps between checkpoints, counted over all the run's envs (not callback calls
+        as in SB3).
     save_path : str
         Folder of the checkpoints (created).
     name_prefix : str, optional

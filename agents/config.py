@@ -600,9 +600,10 @@ class TrainConfig(_Section):
         The env trained on; the evaluations fly its nominal flight, ``env.flight()``
         (without the training conditions ``randomize``, ``disturbances``, ``fault``).
     total_timesteps : int
-        Training budget (env steps), in [1, 1e9]. For PPO a multiple of
-        ``hyperparams.n_steps`` (PPO trains on whole rollouts, so any other budget would be
-        overrun; :meth:`with_timesteps` rounds any budget up to one). Default 150 000;
+        Training budget (env steps), in [1, 1e9], a multiple of :attr:`rollout_steps`: for
+        PPO of ``hyperparams.n_steps × n_envs`` (PPO trains on whole rollouts, so any other
+        budget would be overrun), otherwise of ``n_envs``; :meth:`with_timesteps` rounds any
+        budget up to one. Default 150 000;
         :func:`default_config` sets one per algorithm and mode.
     requested_timesteps : int or None
         The budget asked for, when :meth:`with_timesteps` rounded it up to
@@ -610,6 +611,12 @@ class TrainConfig(_Section):
     seed : int
         Seed of the algorithm (torch, numpy, Python) and of the training env, in
         [0, 2**32 - 1]. Default 0.
+    n_envs : int
+        Training flights stepped together, in [1, 4096]: the native vector env
+        (``agents.vecenv.RocketVecEnv``, one array step for all of them; env ``i`` seeded
+        ``seed + i``), or, for ``disturbances`` or a ``fault``, which it does not model, SB3's
+        ``DummyVecEnv`` of as many single envs. PPO's rollout is then ``n_steps × n_envs``
+        env steps. Default 1.
     eval : EvalConfig
         Periodic evaluation.
     checkpoint_freq : int
@@ -635,6 +642,7 @@ class TrainConfig(_Section):
     total_timesteps: int = 150_000
     requested_timesteps: int | None = None
     seed: int = 0
+    n_envs: int = 1
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint_freq: int = 15_000
     log_interval: int = 1
@@ -662,27 +670,36 @@ class TrainConfig(_Section):
             top = self.total_timesteps
             check_int("requested_timesteps", self.requested_timesteps, 1, top, owner=owner)
         check_int("seed", self.seed, 0, _MAX_SEED, owner=owner)
+        check_int("n_envs", self.n_envs, 1, 4096, owner=owner)
         check_int("checkpoint_freq", self.checkpoint_freq, 1, _MAX_STEPS, owner=owner)
         check_int("log_interval", self.log_interval, 1, 10**6, owner=owner)
         check_flag("progress_bar", self.progress_bar, owner=owner)
         check_int("torch_threads", self.torch_threads, 1, 64, owner=owner)
         check_int("verbose", self.verbose, 0, 2, owner=owner)
-        if isinstance(self.hyperparams, PPOParams):
-            n_steps = self.hyperparams.n_steps
-            if self.total_timesteps % n_steps:
-                raise ValueError(
-                    f"{owner}.total_timesteps={self.total_timesteps!r} is not a multiple of "
-                    f"hyperparams.n_steps={n_steps} (PPO trains on whole rollouts; "
-                    "TrainConfig.with_timesteps rounds a budget up to one)"
-                )
+        rollout = self.rollout_steps
+        if self.total_timesteps % rollout:
+            raise ValueError(
+                f"{owner}.total_timesteps={self.total_timesteps!r} is not a multiple of "
+                f"{self._rollout_text} (TrainConfig.with_timesteps rounds a budget up to one)"
+            )
 
     @property
     def rollout_steps(self) -> int:
-        """Env steps of one rollout: PPO's ``hyperparams.n_steps`` (times its envs, one
-        here); 1 for the off-policy methods, which can stop after any step."""
-        return self.hyperparams.n_steps if isinstance(self.hyperparams, PPOParams) else 1
+        """Env steps of one rollout: PPO's ``hyperparams.n_steps × n_envs``; ``n_envs`` for
+        the off-policy methods, which can stop after any step of their envs."""
+        return _rollout_steps(self.hyperparams, self.n_envs)
 
-    def with_timesteps(self, timesteps: int) -> TrainConfig:
+    @property
+    def _rollout_text(self) -> str:
+        """What :attr:`rollout_steps` is, for messages."""
+        if isinstance(self.hyperparams, PPOParams):
+            return (
+                f"hyperparams.n_steps × n_envs = {self.hyperparams.n_steps} × {self.n_envs} = "
+                f"{self.rollout_steps} (PPO trains on whole rollouts)"
+            )
+        return f"n_envs={self.n_envs} (each step steps every env)"
+
+    def with_timesteps(self, timesteps: int, *, n_envs: int | None = None) -> TrainConfig:
         """Return a copy that trains for `timesteps` env steps, rounded up to whole rollouts.
 
         SB3's convention: any positive budget is accepted. PPO trains whole rollouts, so its
@@ -690,21 +707,34 @@ class TrainConfig(_Section):
         overrun to it too); the copy's ``total_timesteps`` is that multiple and its
         ``requested_timesteps`` the budget asked for, if they differ.
 
+        Parameters
+        ----------
+        timesteps : int
+            The budget, in [1, 1e9].
+        n_envs : int, optional
+            Also change :attr:`n_envs` (the rollout is then that of the new ``n_envs``).
+
         Raises
         ------
         ValueError
-            If `timesteps` is not an integer in [1, 1e9].
+            If `timesteps` is not an integer in [1, 1e9], or `n_envs` not allowed.
 
         Examples
         --------
         >>> cfg = default_config("ppo", "gain").with_timesteps(4_000)
         >>> cfg.total_timesteps, cfg.requested_timesteps
         (4500, 4000)
+        >>> cfg = default_config("ppo", "gain").with_timesteps(4_000, n_envs=4)
+        >>> cfg.rollout_steps, cfg.total_timesteps
+        (6000, 6000)
         """
         check_int("timesteps", timesteps, 1, _MAX_STEPS, owner="TrainConfig.with_timesteps")
-        rollout = self.rollout_steps
+        n = self.n_envs if n_envs is None else n_envs
+        check_int("n_envs", n, 1, 4096, owner="TrainConfig.with_timesteps")
+        rollout = _rollout_steps(self.hyperparams, n)
         rounded = -(-timesteps // rollout) * rollout
         return self.replace(
+            n_envs=n,
             total_timesteps=rounded,
             requested_timesteps=None if rounded == timesteps else timesteps,
         )
@@ -800,6 +830,13 @@ class TrainConfig(_Section):
                 value = "none"
             out[key] = value
         return out
+
+
+def _rollout_steps(hyperparams: Hyperparams, n_envs: int) -> int:
+    """:attr:`TrainConfig.rollout_steps` of `hyperparams` on `n_envs` envs."""
+    if isinstance(hyperparams, PPOParams):
+        return hyperparams.n_steps * n_envs
+    return n_envs
 
 
 def _flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

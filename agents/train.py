@@ -1,5 +1,10 @@
 """Train PPO, SAC or TD3 (stable-baselines3, CPU) on ``RocketAttitude-v0``.
 
+The training flights are ``config.n_envs`` envs of the native vector env
+(:class:`agents.vecenv.RocketVecEnv`, stepped as one array), whose infos carry each finished
+flight's window metrics for the TensorBoard logs; an env with disturbances or a fault, which
+the native vector env does not model, trains on SB3's ``DummyVecEnv`` of single envs.
+
 :func:`train` runs one :class:`~agents.config.TrainConfig` into a run directory:
 
 =======================  ===============================================================
@@ -30,6 +35,7 @@ import datetime
 import json
 import os
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +49,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.utils import LinearSchedule
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor
 
 import rocket_env  # noqa: F401 -- registers RocketAttitude-v0
 from agents.callbacks import (
@@ -65,6 +71,7 @@ from agents.config import (
     load_config,
     save_config,
 )
+from agents.vecenv import RocketVecEnv
 from baselines.io import atomic_open
 from baselines.records import package_versions
 
@@ -107,13 +114,27 @@ def make_env(env: EnvConfig, plan: str | None = None, **extra: Any) -> gym.Env[A
     return gym.make(ENV_ID, **env.make_kwargs(plan), **extra)
 
 
-def _vec_env(env: EnvConfig, seed: int) -> DummyVecEnv:
-    vec = DummyVecEnv([lambda: Monitor(make_env(env))])
+def _vec_env(env: EnvConfig, seed: int, n_envs: int = 1) -> DummyVecEnv:
+    """``n_envs`` single envs in SB3's ``DummyVecEnv``, each in a ``Monitor`` (which sums an
+    episode's return in float64, where ``VecMonitor`` sums SB3's float32 rewards)."""
+    vec = DummyVecEnv([lambda: Monitor(make_env(env)) for _ in range(n_envs)])
     vec.seed(seed)
     return vec
 
 
-def _new_model(config: TrainConfig, env: DummyVecEnv, tb_dir: Path) -> BaseAlgorithm:
+def _train_vec_env(env: EnvConfig, n_envs: int, seed: int) -> VecEnv:
+    """The training envs: ``n_envs`` flights of the native vector env (its infos carry each
+    flight's window metrics, for :class:`~agents.callbacks.WindowMetricsCallback`), or, for
+    the disturbances and faults it does not model, a ``DummyVecEnv`` of single envs; env
+    ``i`` is seeded ``seed + i`` either way."""
+    if env.disturbances is not None or env.fault is not None:
+        return _vec_env(env, seed, n_envs)
+    vec = VecMonitor(RocketVecEnv(n_envs, flight_metrics=True, **env.make_kwargs()))
+    vec.seed(seed)
+    return vec
+
+
+def _new_model(config: TrainConfig, env: VecEnv, tb_dir: Path) -> BaseAlgorithm:
     hp = config.hyperparams
     common: dict[str, Any] = {
         "env": env,
@@ -224,7 +245,7 @@ def _resume_point(config: TrainConfig, ckpt_dir: Path) -> tuple[int, Path, Path 
 def _load_checkpoint(
     config: TrainConfig,
     point: tuple[int, Path, Path | None],
-    env: DummyVecEnv,
+    env: VecEnv,
     tb_dir: Path,
 ) -> BaseAlgorithm:
     steps, model_path, buffer = point
@@ -296,6 +317,7 @@ class _TrainInfo:
             "finished": finished,
             "device": "cpu",
             "torch_threads": self.config.torch_threads,
+            "n_envs": self.config.n_envs,
             "sessions": self.sessions,
             "versions": package_versions(),
         }
@@ -377,7 +399,7 @@ def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = F
 
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.torch_threads)
-    train_env = _vec_env(config.env, config.seed)
+    train_env = _train_vec_env(config.env, config.n_envs, config.seed)
     # The evaluations fly the fixed, seeded nominal flight without the training conditions
     # (randomize, disturbances, fault: EnvConfig.flight), so best_model.zip is chosen
     # reproducibly, on the same flight for every run (EvalConfig).
@@ -424,14 +446,19 @@ def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = F
                     ),
                 ]
             )
-            model.learn(
-                total_timesteps=remaining,
-                callback=callbacks,
-                log_interval=config.log_interval,
-                tb_log_name=TB_RUN_NAME,
-                reset_num_timesteps=point is None,
-                progress_bar=config.progress_bar,
-            )
+            with warnings.catch_warnings():
+                # EvalCallback warns that the evaluation env (one Monitor'ed single env, for
+                # the flight's own metrics and a float64 return) is not of the training
+                # env's type (the native vector env); that is by design.
+                warnings.filterwarnings("ignore", "Training and eval env are not of the same type")
+                model.learn(
+                    total_timesteps=remaining,
+                    callback=callbacks,
+                    log_interval=config.log_interval,
+                    tb_log_name=TB_RUN_NAME,
+                    reset_num_timesteps=point is None,
+                    progress_bar=config.progress_bar,
+                )
         save_model_atomic(model, out / "model.zip")
         if not (out / "best_model.zip").exists():
             # Only when resuming a finished run whose best model was deleted: no evaluation

@@ -24,15 +24,19 @@ on a loaded 2-core machine that is many times slower than one thread::
     env.seed(0)
     model = PPO("MlpPolicy", env, n_steps=128, seed=0).learn(100_000)
 
-The infos carry only what SB3 reads (the keys above); the env's per-step keys and
-``metrics`` are not built, which is most of what a step of ``DummyVecEnv`` costs. Flight
-metrics of a trained policy come from ``agents.evaluate`` or
-``baselines.rollout.evaluate_flights``. ``agents.train`` itself still trains on one env
-(``DummyVecEnv``): its per-flight TensorBoard metrics read each episode's ``metrics`` info.
+The infos carry only what SB3 reads (the keys above); the env's per-step keys are not
+built, which is most of what a step of ``DummyVecEnv`` costs. With ``flight_metrics=True``
+(what ``agents.train`` asks for) the adapter also records each flight from the vector env's
+per-step info arrays (time, angles, commands, flaps: the single env's own values) and puts
+the finished flight's DESIGN.md §6 window metrics into ``infos[i]["metrics"]`` at its last
+step, as the single env does (a dict of ``WindowMetrics.as_dict()`` per window, computed by
+the single env's ``rocket_env.env.window_metrics``), so that
+``agents.callbacks.WindowMetricsCallback`` logs them unchanged.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Sequence
 from typing import Any
 
@@ -40,9 +44,15 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
+from rocket_env.env import window_metrics
+from rocket_env.metrics import Trajectory
 from rocket_env.vector import RocketAttitudeVectorEnv
 
 __all__ = ["RocketVecEnv"]
+
+# A flight's Trajectory fields, which are also the names of the vector env's per-step info keys
+# that hold them.
+_TRAJECTORY_KEYS = tuple(f.name for f in dataclasses.fields(Trajectory))
 
 
 class RocketVecEnv(VecEnv):
@@ -54,6 +64,9 @@ class RocketVecEnv(VecEnv):
         Number of flights, >= 1.
     max_episode_steps : int, optional
         The time limit (``TimeLimit.truncated``); default 300, the registration's.
+    flight_metrics : bool, optional
+        Record every flight and give its window metrics in ``infos[i]["metrics"]`` at its
+        last step (see the module docstring). Default False.
     **kwargs
         Keywords of ``RocketAttitude-v0`` (``action_mode``, ``flight_plan``, ``randomize``,
         ``error_integral``, ``reward_weights``...: ``agents.config.EnvConfig.make_kwargs``),
@@ -65,7 +78,14 @@ class RocketVecEnv(VecEnv):
         For keywords the env rejects (see ``RocketAttitudeVectorEnv``).
     """
 
-    def __init__(self, num_envs: int, max_episode_steps: int = 300, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        num_envs: int,
+        max_episode_steps: int = 300,
+        *,
+        flight_metrics: bool = False,
+        **kwargs: Any,
+    ) -> None:
         self.venv = RocketAttitudeVectorEnv(
             num_envs,
             max_episode_steps=max_episode_steps,
@@ -73,6 +93,9 @@ class RocketVecEnv(VecEnv):
             **kwargs,
         )
         self._actions: np.ndarray | None = None
+        self.flight_metrics = bool(flight_metrics)
+        # Each env's flight so far: rows of _TRAJECTORY_KEYS, one per control sample.
+        self._flights: list[list[np.ndarray]] = [[] for _ in range(num_envs)]
         super().__init__(
             num_envs, self.venv.single_observation_space, self.venv.single_action_space
         )
@@ -81,9 +104,12 @@ class RocketVecEnv(VecEnv):
         """Reset every flight with the seeds of :meth:`seed` (then forgotten), as SB3 does."""
         if any(self._options):
             raise TypeError("RocketVecEnv.reset takes no options")
-        obs, _ = self.venv.reset(seed=list(self._seeds))
+        obs, info = self.venv.reset(seed=list(self._seeds))
         self._reset_seeds()
         self._reset_options()
+        if self.flight_metrics:
+            rows = self._rows_of(info)
+            self._flights = [[rows[i]] for i in range(self.num_envs)]
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -98,10 +124,42 @@ class RocketVecEnv(VecEnv):
         self._actions = None
         done = terminated | truncated
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if self.flight_metrics:
+            self._record(info, done, terminated, infos)
         for i in np.flatnonzero(done):
             infos[i]["terminal_observation"] = info["final_obs"][i]
             infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
         return obs, reward.astype(np.float32), done, infos
+
+    @staticmethod
+    def _rows_of(info: dict[str, Any]) -> np.ndarray:
+        """The info's trajectory values, one row per env ``(N, 7)``."""
+        return np.stack([np.asarray(info[k], dtype=np.float64) for k in _TRAJECTORY_KEYS], 1)
+
+    def _record(
+        self,
+        info: dict[str, Any],
+        done: np.ndarray,
+        terminated: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """Append this step's sample to each flight; score the flights that reached apogee
+        (their last sample is in ``final_info``, the info's own values are the new
+        episode's)."""
+        rows = self._rows_of(info)
+        ended = np.flatnonzero(done)
+        last = self._rows_of(info["final_info"]) if ended.size else rows
+        limit = float(self.venv.single_env.params.flap_limit_deg)
+        for i in range(self.num_envs):
+            if not done[i]:
+                self._flights[i].append(rows[i])
+                continue
+            if terminated[i]:  # as the single env: a flight cut by the time limit has none
+                self._flights[i].append(last[i])
+                trajectory = Trajectory(*np.stack(self._flights[i], axis=1))
+                metrics = window_metrics(trajectory, True, limit)
+                infos[i]["metrics"] = {name: m.as_dict() for name, m in metrics.items()}
+            self._flights[i] = [rows[i]]
 
     def close(self) -> None:
         """Nothing to release (no subprocesses)."""

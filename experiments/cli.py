@@ -322,12 +322,14 @@ def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         if env:
             changes["env"] = env
         config = config.replace(**changes)
-        if args.timesteps is not None:
-            config = config.with_timesteps(args.timesteps)
+        if args.timesteps is not None or args.n_envs is not None:
+            timesteps = config.total_timesteps if args.timesteps is None else args.timesteps
+            config = config.with_timesteps(timesteps, n_envs=args.n_envs)
             if config.requested_timesteps is not None:
                 print(
                     f"{config.algo.upper()} trains whole rollouts of {config.rollout_steps:,} "
-                    f"steps: --timesteps {args.timesteps:,} rounded up to "
+                    f"steps: {'the budget' if args.timesteps is None else '--timesteps'} "
+                    f"{timesteps:,} rounded up to "
                     f"{config.total_timesteps:,} (both recorded in config.json)"
                 )
         out = train(config, args.out, resume=args.resume)
@@ -555,6 +557,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=seed_type,
         default=None,
         help="seed of the algorithm and the training env (default: the config's, 0)",
+    )
+    tr.add_argument(
+        "--n-envs",
+        type=int_in(1, 4096),
+        default=None,
+        metavar="N",
+        help="training flights stepped together in the native vector env; PPO's rollout is "
+        "n_steps × N, and the budget is rounded up to whole rollouts (default: the config's, 1)",
     )
     tr.add_argument(
         "--config",

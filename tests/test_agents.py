@@ -288,6 +288,26 @@ def test_tensorboard_events_hold_window_metrics_and_hparams(runs, algo, mode):
     assert b"hyperparams.gamma" in hparams["_hparams_/session_start_info"]
 
 
+def test_ppo_on_several_native_envs_rounds_rollouts_and_logs_their_flights(tmp_path):
+    """n_envs=2: a PPO rollout is 150 × 2 = 300 steps, so checkpoints and evaluations fall at
+    300 and 600; every training flight's window metrics reach TensorBoard (the native vector
+    env computes them), and train_info records the envs."""
+    config = tiny("ppo", "flap", total=4 * EPISODE_STEPS, n_envs=2)
+    assert config.rollout_steps == 2 * EPISODE_STEPS
+    out = train(config, tmp_path)
+    ckpts = sorted(p.name for p in (out / "checkpoints").iterdir())
+    assert ckpts == ["model_300_steps.zip", "model_600_steps.zip"]
+    assert [h["num_timesteps"] for h in _history(out)] == [300, 600]
+    acc = _scalars(out / "tb" / "run_1")
+    for window in WINDOWS:
+        assert len(acc.Scalars(f"rollout/{window}/overshoot_deg")) == 2  # one per rollout
+    info = json.loads((out / "train_info.json").read_text())
+    assert info["n_envs"] == 2 and info["env_steps"] == 4 * EPISODE_STEPS
+    with pytest.raises(ValueError, match=r"n_steps × n_envs = 150 × 2 = 300"):
+        config.replace(total_timesteps=450)
+    assert config.with_timesteps(450).total_timesteps == 600
+
+
 def test_a_run_is_reproducible_from_its_seed(runs, tmp_path):
     import torch
 

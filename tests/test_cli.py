@@ -375,3 +375,27 @@ def test_train_timesteps_rounds_up_to_whole_ppo_rollouts(tmp_path, monkeypatch, 
     )
     assert (seen[-1].total_timesteps, seen[-1].requested_timesteps) == (4001, None)
     assert "rounded" not in capsys.readouterr().out
+
+
+def test_train_n_envs_sets_the_envs_and_rounds_to_their_rollouts(tmp_path, monkeypatch, capsys):
+    """--n-envs 3: PPO's rollout is 1,500 × 3 = 4,500 steps; --timesteps 5,000 becomes 9,000,
+    and without --timesteps the default budget (900,000 for ppo-flap) is rounded too."""
+    import agents.train
+
+    seen = []
+    monkeypatch.setattr(
+        agents.train, "train", lambda config, out, resume=False: seen.append(config)
+    )
+    argv = ["train", "--algo", "ppo", "--mode", "flap", "--n-envs", "3"]
+    assert main([*argv, "--timesteps", "5000", "--out", str(tmp_path / "a")]) == 0
+    assert (seen[-1].n_envs, seen[-1].total_timesteps, seen[-1].requested_timesteps) == (
+        3,
+        9000,
+        5000,
+    )
+    assert (
+        "rollouts of 4,500 steps: --timesteps 5,000 rounded up to 9,000" in capsys.readouterr().out
+    )
+    assert main([*argv[:-1], "7", "--out", str(tmp_path / "b")]) == 0
+    assert seen[-1].n_envs == 7 and seen[-1].total_timesteps == 903_000  # 86 × 10,500
+    assert "the budget 900,000 rounded up to 903,000" in capsys.readouterr().out

@@ -115,3 +115,43 @@ def test_ppo_learns_on_the_native_vector_env():
     model.learn(24_000)
     after = _mean_return(model)
     assert after > before + 150.0, (before, after)
+
+
+@pytest.mark.parametrize("max_steps", [300, 120], ids=["apogee", "time-limit"])
+def test_flight_metrics_are_the_single_envs(max_steps):
+    """flight_metrics=True: each finished flight's infos["metrics"] equals the single env's
+    info["metrics"] (DummyVecEnv of gym.make envs) on the same randomized flights and
+    actions; a flight cut by the time limit has none, in both."""
+    n = 2
+    kwargs = {"action_mode": "flap", "randomize": True}
+    ours = RocketVecEnv(n, max_episode_steps=max_steps, flight_metrics=True, **kwargs)
+    ref = DummyVecEnv(
+        [
+            lambda: gym.make("RocketAttitude-v0", max_episode_steps=max_steps, **kwargs)
+            for _ in range(n)
+        ]
+    )
+    ours.seed(3)
+    ref.seed(3)
+    ours.reset()
+    ref.reset()
+    rng = np.random.default_rng(1)
+    compared = 0
+    for _ in range(320):
+        actions = rng.uniform(-0.3, 0.3, (n, 2)).astype(np.float32)
+        _, _, done, infos = ours.step(actions)
+        _, _, _, infos_r = ref.step(actions)
+        for i in range(n):
+            assert ("metrics" in infos[i]) == ("metrics" in infos_r[i])
+            if "metrics" in infos[i]:
+                expected = dict(infos_r[i]["metrics"])
+                assert infos[i]["metrics"].keys() == expected.keys()
+                for window, m in expected.items():
+                    for key, value in m.items():
+                        got = infos[i]["metrics"][window][key]
+                        if isinstance(value, float):
+                            np.testing.assert_allclose(got, value, rtol=1e-9, atol=1e-9)
+                        else:
+                            assert got == value, (window, key)
+                compared += 1
+    assert compared >= (2 * n if max_steps > 200 else 0)
