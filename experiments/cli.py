@@ -162,6 +162,8 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             if w.name in metrics
         },
         "windows": {name: m.as_dict() for name, m in metrics.items()},
+        # The controller's own record (the MPC's solver statuses and fallbacks), if any.
+        "controller_diagnostics": infos[-1].get("controller"),
         "versions": package_versions(),
     }
     if isinstance(policy, ScheduledGainPolicy):
@@ -632,7 +634,7 @@ def build_parser() -> argparse.ArgumentParser:
         _benchmark,
         "train the agents and compare every controller on the same flights",
         "Train the budget's agents, fly every controller (thesis-6.1, thesis-7.2, designed, "
-        "PID, LQR, agents) on both plans, nominal, randomized and fault flights, and write "
+        "PID, LQR, MPC, agents) on both plans, nominal, randomized and fault flights, and write "
         "results.md, results.json and figures into --out. A rerun into the same --out reuses "
         "its finished jobs.",
     )
