@@ -62,7 +62,9 @@ from rocket_env.plans import PLANS
 __all__ = [
     "ACTION_MODES",
     "ALGORITHMS",
+    "CMAParams",
     "CONFIG_FORMAT",
+    "SB3_ALGORITHMS",
     "ENV_ID",
     "EPISODE_STEPS",
     "RESUMABLE_FIELDS",
@@ -79,7 +81,13 @@ __all__ = [
 ]
 
 ENV_ID = "RocketAttitude-v0"
-ALGORITHMS = ("ppo", "sac", "td3")
+SB3_ALGORITHMS = ("ppo", "sac", "td3")
+"""The stable-baselines3 algorithms (:mod:`agents.train`)."""
+ALGORITHMS = (*SB3_ALGORITHMS, "cma")
+"""Every agent: the SB3 algorithms and CMA-ES (:mod:`agents.es`)."""
+ES_POLICIES = ("linear", "scheduled", "mlp")
+SCHEDULE_VARIABLES = ("time", "qbar")
+COUPLINGS = ("decoupled", "full")
 ACTION_MODES = ("flap", "gain")
 LR_SCHEDULES = ("constant", "linear")
 EPISODE_STEPS = 150
@@ -107,15 +115,17 @@ _DEFAULT_WEIGHTS = RewardWeights()
 # --- checks -------------------------------------------------------------------------------
 
 
-def _net_arch(owner: str, value: Any) -> None:
+def _net_arch(
+    owner: str, value: Any, name: str = "net_arch", layers: int = 8, widest: int = 4096
+) -> None:
     if (
         not isinstance(value, tuple)
-        or not 1 <= len(value) <= 8
-        or not all(is_int(v) and 1 <= v <= 4096 for v in value)
+        or not 1 <= len(value) <= layers
+        or not all(is_int(v) and 1 <= v <= widest for v in value)
     ):
         raise ValueError(
-            f"{owner}.net_arch={value!r} is not a tuple of 1 to 8 layer widths, "
-            "each an integer in [1, 4096]"
+            f"{owner}.{name}={value!r} is not a tuple of 1 to {layers} layer widths, "
+            f"each an integer in [1, {widest}]"
         )
 
 
@@ -577,12 +587,96 @@ class TD3Params(_Section):
         check_number("action_noise_sigma", self.action_noise_sigma, 0.0, 1.0, owner=owner)
 
 
-Hyperparams = PPOParams | SACParams | TD3Params
+@dataclass(frozen=True)
+class CMAParams(_Section):
+    """Hyperparameters of CMA-ES over a policy's weights (:mod:`agents.es`, ``cmaes.CMA``).
+
+    Each generation flies the whole population on every training flight (the nominal rocket
+    and `train_rockets` randomized ones, each on every plan of `plans`) as one native
+    vector-env batch per plan, and scores each candidate by how far it is from beating the
+    thesis's Table 7.2 controller on those flights (``docs/learners.md``).
+
+    Parameters
+    ----------
+    policy : {"linear", "scheduled", "mlp"}
+        ``"linear"``: each action is a clipped affine function of the observation;
+        ``"scheduled"``: the same with its weights interpolated linearly between `knots`
+        values over `schedule_on`; ``"mlp"``: a small torch MLP (tanh hidden layers,
+        `hidden`) of the whole observation. In gain mode the action is the gain pair, so
+        the policy maps the observation to the gains. Default ``"linear"``.
+    coupling : {"decoupled", "full"}
+        Linear and scheduled policies: ``"decoupled"``, each action sees its own channel's
+        observations (error, rate, flap, command, error integral) and the shared ones (time,
+        dynamic pressure); ``"full"``, all of them. Ignored by ``"mlp"``. Default
+        ``"decoupled"``.
+    schedule_on : {"time", "qbar"}
+        The scheduled policy's variable: flight time (``obs[8]``, 0 to 15 s) or dynamic
+        pressure (``obs[9]``, in 350 lbf/ft^2). Default ``"qbar"``.
+    knots : int
+        Knots of the scheduled policy, evenly spaced over [0, 1] of the scaled variable, in
+        [2, 16]. Default 3.
+    hidden : tuple of int
+        Hidden layer widths of the MLP, 1 to 4 layers of 1 to 256. Default ``(8,)``.
+    population : int
+        Candidates per generation, in [4, 1024]. Default 12.
+    sigma : float
+        Initial step size of the search (weights are in action units per observation unit),
+        in (0, 100]. Default 0.5.
+    train_rockets : int
+        Randomized training rockets besides the nominal one, in [0, 256], drawn once per run
+        from the env's default ranges with the run's seed (a stream of its own, disjoint from
+        the validation and evaluation flights). Default 7.
+    plans : tuple of str
+        The training flight plans. Default ``("ramped", "stepped")``, both thesis plans.
+    validation_rockets : int
+        Validation flights per plan, in [1, 1000]: the validation set on which
+        ``best_model.zip`` is chosen. Default 16.
+    """
+
+    policy: str = "linear"
+    coupling: str = "decoupled"
+    schedule_on: str = "qbar"
+    knots: int = 3
+    hidden: tuple[int, ...] = (8,)
+    population: int = 12
+    sigma: float = 0.5
+    train_rockets: int = 7
+    plans: tuple[str, ...] = ("ramped", "stepped")
+    validation_rockets: int = 16
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        check_choice("policy", self.policy, ES_POLICIES, owner=owner)
+        check_choice("coupling", self.coupling, COUPLINGS, owner=owner)
+        check_choice("schedule_on", self.schedule_on, SCHEDULE_VARIABLES, owner=owner)
+        check_int("knots", self.knots, 2, 16, owner=owner)
+        _net_arch(owner, self.hidden, "hidden", 4, 256)
+        check_int("population", self.population, 4, 1024, owner=owner)
+        check_number("sigma", self.sigma, 0.0, 100.0, low_open=True, owner=owner)
+        check_int("train_rockets", self.train_rockets, 0, 256, owner=owner)
+        if (
+            not isinstance(self.plans, tuple)
+            or not self.plans
+            or len(set(self.plans)) != len(self.plans)
+        ):
+            raise ValueError(f"{owner}.plans={self.plans!r} is not a tuple of distinct plans")
+        for plan in self.plans:
+            check_choice("plans", plan, PLANS, owner=owner)
+        check_int("validation_rockets", self.validation_rockets, 1, 1000, owner=owner)
+
+    @property
+    def flights(self) -> int:
+        """Training flights of one candidate per generation: rockets × plans."""
+        return (1 + self.train_rockets) * len(self.plans)
+
+
+Hyperparams = PPOParams | SACParams | TD3Params | CMAParams
 """Any of the algorithms' hyperparameter sections."""
-_HYPERPARAMS: dict[str, type[PPOParams] | type[SACParams] | type[TD3Params]] = {
+_HYPERPARAMS: dict[str, type[PPOParams] | type[SACParams] | type[TD3Params] | type[CMAParams]] = {
     "ppo": PPOParams,
     "sac": SACParams,
     "td3": TD3Params,
+    "cma": CMAParams,
 }
 
 
@@ -592,9 +686,9 @@ class TrainConfig(_Section):
 
     Parameters
     ----------
-    algo : {"ppo", "sac", "td3"}
-        The stable-baselines3 algorithm.
-    hyperparams : PPOParams, SACParams or TD3Params
+    algo : {"ppo", "sac", "td3", "cma"}
+        The stable-baselines3 algorithm, or CMA-ES (:mod:`agents.es`).
+    hyperparams : PPOParams, SACParams, TD3Params or CMAParams
         The algorithm's hyperparameters; their type must match `algo`.
     env : EnvConfig
         The env trained on; the evaluations fly its nominal flight, ``env.flight()``
@@ -676,6 +770,13 @@ class TrainConfig(_Section):
         check_flag("progress_bar", self.progress_bar, owner=owner)
         check_int("torch_threads", self.torch_threads, 1, 64, owner=owner)
         check_int("verbose", self.verbose, 0, 2, owner=owner)
+        hp = self.hyperparams
+        if isinstance(hp, CMAParams) and self.env.randomize != (hp.train_rockets > 0):
+            raise ValueError(
+                f"{owner}: CMA-ES trains on randomized rockets exactly when env.randomize: "
+                f"env.randomize={self.env.randomize!r} needs hyperparams.train_rockets "
+                f"{'> 0' if self.env.randomize else '= 0'}, got {hp.train_rockets}"
+            )
         rollout = self.rollout_steps
         if self.total_timesteps % rollout:
             raise ValueError(
@@ -686,16 +787,25 @@ class TrainConfig(_Section):
     @property
     def rollout_steps(self) -> int:
         """Env steps of one rollout: PPO's ``hyperparams.n_steps × n_envs``; ``n_envs`` for
-        the off-policy methods, which can stop after any step of their envs."""
+        the off-policy methods, which can stop after any step of their envs; for CMA-ES a
+        generation, ``population × flights × 150`` (each flight counted as the nominal
+        flight's 150 steps, whatever its rocket's)."""
         return _rollout_steps(self.hyperparams, self.n_envs)
 
     @property
     def _rollout_text(self) -> str:
         """What :attr:`rollout_steps` is, for messages."""
-        if isinstance(self.hyperparams, PPOParams):
+        hp = self.hyperparams
+        if isinstance(hp, PPOParams):
             return (
-                f"hyperparams.n_steps × n_envs = {self.hyperparams.n_steps} × {self.n_envs} = "
+                f"hyperparams.n_steps × n_envs = {hp.n_steps} × {self.n_envs} = "
                 f"{self.rollout_steps} (PPO trains on whole rollouts)"
+            )
+        if isinstance(hp, CMAParams):
+            return (
+                f"a generation, population × flights × {EPISODE_STEPS} = {hp.population} × "
+                f"{hp.flights} × {EPISODE_STEPS} = {self.rollout_steps} (CMA-ES flies whole "
+                "generations)"
             )
         return f"n_envs={self.n_envs} (each step steps every env)"
 
@@ -836,6 +946,8 @@ def _rollout_steps(hyperparams: Hyperparams, n_envs: int) -> int:
     """:attr:`TrainConfig.rollout_steps` of `hyperparams` on `n_envs` envs."""
     if isinstance(hyperparams, PPOParams):
         return hyperparams.n_steps * n_envs
+    if isinstance(hyperparams, CMAParams):
+        return hyperparams.population * hyperparams.flights * EPISODE_STEPS
     return n_envs
 
 
@@ -863,6 +975,9 @@ _DEFAULT_BUDGET: dict[tuple[str, str], int] = {
     ("sac", "flap"): 300_000,
     ("td3", "gain"): 100_000,
     ("td3", "flap"): 300_000,
+    # CMA-ES: 60 generations of 12 candidates on 16 flights (docs/learners.md).
+    ("cma", "gain"): 60 * 12 * 16 * EPISODE_STEPS,
+    ("cma", "flap"): 60 * 12 * 16 * EPISODE_STEPS,
 }
 
 
@@ -876,7 +991,7 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
 
     Parameters
     ----------
-    algo : {"ppo", "sac", "td3"}
+    algo : {"ppo", "sac", "td3", "cma"}
         The algorithm.
     action_mode : {"gain", "flap"}, optional
         The env's action mode. Default ``"gain"``.
@@ -897,13 +1012,37 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
     """
     check_choice("algo", algo, ALGORITHMS, owner="default_config")
     check_choice("action_mode", action_mode, ACTION_MODES, owner="default_config")
+    hyperparams = _HYPERPARAMS[algo]()
+    es = isinstance(hyperparams, CMAParams)
+    # CMA-ES trains on randomized rockets (CMAParams.train_rockets); a generation is its
+    # rollout, and it validates every 5 generations and checkpoints every 10.
+    generation = _rollout_steps(hyperparams, 1)
     base = TrainConfig(
         algo=algo,
-        hyperparams=_HYPERPARAMS[algo](),
+        hyperparams=hyperparams,
         # A flap policy needs the error integrals for integral action (docs/benchmark.md).
-        env=EnvConfig(action_mode=action_mode, error_integral=action_mode == "flap"),
+        env=EnvConfig(action_mode=action_mode, error_integral=action_mode == "flap", randomize=es),
         total_timesteps=_DEFAULT_BUDGET[algo, action_mode],
+        **(
+            {"eval": EvalConfig(freq=5 * generation), "checkpoint_freq": 10 * generation}
+            if es
+            else {}
+        ),
     )
+    if not changes:
+        return base
+    if es and isinstance(changes.get("hyperparams"), Mapping):
+        # A changed generation keeps the budget in generations (rounded up to whole ones).
+        hp = base.hyperparams.replace(**changes.pop("hyperparams"))
+        gens = base.total_timesteps // generation
+        scaled = _rollout_steps(hp, 1)
+        base = dataclasses.replace(
+            base,
+            hyperparams=hp,
+            total_timesteps=gens * scaled,
+            eval=EvalConfig(freq=5 * scaled),
+            checkpoint_freq=10 * scaled,
+        )
     return base.replace(**changes) if changes else base
 
 

@@ -163,6 +163,7 @@ def _new_model(config: TrainConfig, env: VecEnv, tb_dir: Path) -> BaseAlgorithm:
             policy_kwargs={"net_arch": list(hp.net_arch), "log_std_init": hp.log_std_init},
             **common,
         )
+    assert isinstance(hp, (SACParams, TD3Params)), "CMA-ES trains in agents.es"
     # The replay-buffer settings SAC and TD3 share.
     off_policy: dict[str, Any] = {
         "learning_rate": hp.learning_rate,
@@ -301,6 +302,7 @@ class _TrainInfo:
             "versions": package_versions(),
         }
         self.sessions.append(self.session)
+        self.extra: dict[str, Any] = {}  # further entries of the record (ES: flown_steps)
 
     def update(self, num_timesteps: int, finished: bool = False) -> None:
         self.session["end_timesteps"] = int(num_timesteps)
@@ -320,6 +322,7 @@ class _TrainInfo:
             "n_envs": self.config.n_envs,
             "sessions": self.sessions,
             "versions": package_versions(),
+            **self.extra,
         }
         with atomic_open(self.path) as f:
             json.dump(record, f, indent=2, allow_nan=False)
@@ -377,6 +380,10 @@ def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = F
     """
     if not isinstance(config, TrainConfig):
         raise TypeError(f"config must be a TrainConfig, got {type(config).__name__}")
+    if config.algo == "cma":  # evolution strategies: their own loop, the same run directory
+        from agents import es
+
+        return es.train(config, out_dir, resume=resume)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"out_dir {out} exists and is not a directory")

@@ -1,0 +1,883 @@
+"""Evolution strategies: CMA-ES over a policy's weights, each generation one vector-env batch.
+
+``rocket-attitude train --algo cma`` (:func:`train`) searches the weights of a small policy
+(:class:`~agents.config.CMAParams`: linear, scheduled linear or a torch MLP, in flap or gain
+mode) with the CMA-ES of the ``cmaes`` library. Every generation flies the whole population
+on every training flight at once: per plan one ``RocketAttitudeVectorEnv`` of
+``population × rockets`` envs (env ``p · R + r`` flies candidate ``p`` on rocket ``r``),
+stepped as one array, each candidate's actions computed for all its flights in one call.
+
+The objective (lower is better) asks each candidate to beat the thesis's Table 7.2
+controller (``thesis-7.2``, flown once on the same flights): per flight and window,
+the hinge of how much worse than thesis-7.2 it is on overshoot, settling time and
+steady-state error, with a small margin, plus a small share of its IAE
+(``docs/learners.md`` gives the formula). The window metrics of the objective are computed
+for the whole batch at once (:func:`batch_window_metrics`, the definitions of
+``rocket_env.metrics.window_metrics``, which ``tests/test_es.py`` checks it against).
+
+The run directory is that of the SB3 agents (:mod:`agents.train`):
+
+=======================  ===============================================================
+file                     content
+=======================  ===============================================================
+``config.json``          the config (``algo="cma"``), its format tag and the versions
+``model.zip``            the search's final mean (the format of :func:`save_model`)
+``best_model.zip``       the mean that beat thesis-7.2 on the most validation flights
+                         (ties: the lower validation objective)
+``evaluations.json``     every validation: steps, generation, flights beaten, objective
+``checkpoints/``         ``model_{steps}_steps.zip`` and ``es_state_{steps}_steps.pkl``
+                         (the CMA state, pickled, and the run's counters)
+``tb/run_1/``            TensorBoard scalars (``torch.utils.tensorboard``)
+``train_info.json``      env steps, wall time and versions of each session of the run
+=======================  ===============================================================
+
+A step count is in the budget's unit: a generation counts ``population × flights × 150``
+steps (each flight as long as the nominal flight); ``train_info.json`` also records the
+steps actually flown (``flown_steps``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import pickle
+import time
+import zipfile
+import zlib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from cmaes import CMA
+from gymnasium import spaces
+
+from agents.config import CMAParams, EnvConfig, TrainConfig, save_config
+from baselines.io import atomic_open
+from baselines.registry import make_controller
+from rocket_env import plant
+from rocket_env.env import CONTROL_PERIOD_S, OBS_NAMES, window_metrics
+from rocket_env.metrics import THESIS_WINDOWS, Trajectory, WindowMetrics
+from rocket_env.params import RocketParams
+from rocket_env.randomization import FlightSampler
+from rocket_env.vector import RocketAttitudeVectorEnv
+
+__all__ = [
+    "ESModel",
+    "MODEL_FORMAT",
+    "REFERENCE",
+    "VALIDATION_STREAM",
+    "batch_window_metrics",
+    "beats",
+    "load_model",
+    "make_family",
+    "save_model",
+    "train",
+    "training_rockets",
+    "validation_rockets",
+]
+
+MODEL_FORMAT = "rocket-attitude/es-model/1"
+"""The ``format`` tag of an ES model file's ``model.json`` entry."""
+REFERENCE = "thesis-7.2"
+"""The controller the objective and the validation compare with."""
+TRAINING_STREAM = 7
+"""Spawn key of the training rockets' stream: ``SeedSequence(seed, spawn_key=(7,))``."""
+VALIDATION_STREAM = 8
+"""Spawn key of the validation rockets' stream, ``SeedSequence(0, spawn_key=(8,))``: the same
+set for every run, disjoint from the training rockets and from
+``rocket_env.evaluation_flights`` (spawn key 6)."""
+
+_META = "model.json"
+_WEIGHTS = "weights.npy"
+_CHECKPOINT_PREFIX = "model"
+_STATE_PREFIX = "es_state"
+_TB_RUN = "run_1"
+
+# The objective's margins (fractions of the maneuver's size; seconds) and weights.
+_MARGIN_OVERSHOOT = 0.02
+_MARGIN_ERROR = 0.01
+_MARGIN_SETTLING_S = 0.1
+_NOT_SETTLED_EXTRA_S = 1.0  # a window that does not settle counts as its length plus this
+_VIOLATION_CAP = 10.0  # per term: a lost flight costs a bounded amount
+_IAE_WEIGHT = 1e-3
+_TOL = 1e-9
+
+# Observation indices (rocket_env.env.OBS_NAMES, then the error integrals).
+_CHANNEL_FEATURES = (
+    ("roll_error", "roll_rate", "roll_flap", "roll_cmd"),
+    ("pitch_error", "pitch_rate", "pitch_flap", "pitch_cmd"),
+)
+_SHARED_FEATURES = ("time", "qbar")
+_INTEGRALS = (10, 11)
+
+
+# --- policies -----------------------------------------------------------------------------
+
+
+class _Family:
+    """A policy family: how a weight vector maps a batch of observations to actions."""
+
+    n_params: int
+
+    def initial(self, seed: int) -> np.ndarray:
+        """The search's initial mean."""
+        raise NotImplementedError
+
+    def act(self, weights: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """Actions ``(P, F, 2)`` in [-1, 1] of candidates ``(P, n)`` on observations
+        ``(P, F, d)``."""
+        raise NotImplementedError
+
+
+class _AffineFamily(_Family):
+    """Linear (one knot) or scheduled linear (weights interpolated between knots)."""
+
+    def __init__(self, hp: CMAParams, obs_dim: int) -> None:
+        index = {name: i for i, name in enumerate(OBS_NAMES)}
+        if hp.coupling == "full":
+            feats = [list(range(obs_dim))] * 2
+        else:
+            feats = []
+            for c, names in enumerate(_CHANNEL_FEATURES):
+                f = [index[n] for n in (*names, *_SHARED_FEATURES)]
+                if obs_dim > len(OBS_NAMES):  # the error integrals (error_integral=True)
+                    f.append(_INTEGRALS[c])
+                feats.append(f)
+        self.features = [np.array(f) for f in feats]
+        self.offsets = np.cumsum([0] + [len(f) + 1 for f in feats])
+        self.knots = 1 if hp.policy == "linear" else hp.knots
+        self.schedule = index["time" if hp.schedule_on == "time" else "qbar"]
+        self.n_params = self.knots * int(self.offsets[-1])
+
+    def initial(self, seed: int) -> np.ndarray:
+        return np.zeros(self.n_params)
+
+    def act(self, weights: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        p = weights.shape[0]
+        per_knot = weights.reshape(p, self.knots, -1)
+        if self.knots == 1:
+            eff = np.broadcast_to(per_knot, (p, obs.shape[1], per_knot.shape[2]))
+        else:  # hat functions over the scaled schedule variable, clipped to [0, 1]
+            s = np.clip(obs[..., self.schedule], 0.0, 1.0) * (self.knots - 1)
+            lo = np.minimum(np.floor(s).astype(np.int64), self.knots - 2)
+            frac = (s - lo)[..., None]
+            lo_w = np.take_along_axis(per_knot[:, None], lo[..., None, None], axis=2)[..., 0, :]
+            hi_w = np.take_along_axis(per_knot[:, None], lo[..., None, None] + 1, axis=2)[..., 0, :]
+            eff = (1.0 - frac) * lo_w + frac * hi_w
+        out = np.empty((*obs.shape[:2], 2))
+        for c, f in enumerate(self.features):
+            w = eff[..., self.offsets[c] : self.offsets[c + 1]]
+            out[..., c] = np.einsum("pfj,pfj->pf", w[..., :-1], obs[..., f]) + w[..., -1]
+        clipped: np.ndarray = np.clip(out, -1.0, 1.0)
+        return clipped
+
+
+class _MLPFamily(_Family):
+    """A torch MLP (tanh hidden layers) of the whole observation, output clipped to [-1, 1];
+    a population is evaluated in one call (``torch.func.vmap`` over the candidates)."""
+
+    def __init__(self, hp: CMAParams, obs_dim: int) -> None:
+        layers: list[torch.nn.Module] = []
+        width = obs_dim
+        for h in hp.hidden:
+            layers += [torch.nn.Linear(width, h, dtype=torch.float64), torch.nn.Tanh()]
+            width = h
+        layers.append(torch.nn.Linear(width, 2, dtype=torch.float64))
+        self.net = torch.nn.Sequential(*layers)
+        self.shapes = {name: p.shape for name, p in self.net.named_parameters()}
+        self.n_params = sum(p.numel() for p in self.net.parameters())
+
+    def initial(self, seed: int) -> np.ndarray:
+        # torch's default initialisation from the run's seed, the output layer at zero (the
+        # first policy commands nothing); torch's global generator is left as it was.
+        with torch.random.fork_rng():
+            torch.manual_seed(seed)
+            for module in self.net.modules():
+                if isinstance(module, torch.nn.Linear):
+                    module.reset_parameters()
+        last = self.net[-1]
+        assert isinstance(last, torch.nn.Linear)
+        with torch.no_grad():
+            last.weight.zero_()
+            last.bias.zero_()
+        vector = torch.nn.utils.parameters_to_vector(self.net.parameters())
+        return vector.detach().numpy().copy()
+
+    def act(self, weights: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        flat = torch.from_numpy(np.ascontiguousarray(weights, dtype=np.float64))
+        params: dict[str, torch.Tensor] = {}
+        start = 0
+        for name, shape in self.shapes.items():
+            size = math.prod(shape)
+            params[name] = flat[:, start : start + size].reshape(-1, *shape)
+            start += size
+
+        def one(p: dict[str, torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+            out: torch.Tensor = torch.func.functional_call(self.net, p, (x,))
+            return out
+
+        with torch.no_grad():
+            z = torch.func.vmap(one)(params, torch.from_numpy(np.asarray(obs, np.float64)))
+        clipped: np.ndarray = np.clip(z.numpy(), -1.0, 1.0)
+        return clipped
+
+
+def make_family(hp: CMAParams, obs_dim: int) -> _Family:
+    """The policy family of `hp` on observations of `obs_dim` numbers (10, or 12 with the
+    error integrals)."""
+    return _MLPFamily(hp, obs_dim) if hp.policy == "mlp" else _AffineFamily(hp, obs_dim)
+
+
+# --- the model ----------------------------------------------------------------------------
+
+
+class ESModel:
+    """A trained ES policy: its family, weights and env, with SB3's ``predict`` interface, so
+    that :class:`agents.evaluate.ModelPolicy` flies it like an SB3 model.
+
+    Parameters
+    ----------
+    hyperparams : CMAParams
+        The search's config (the policy's family).
+    env : EnvConfig
+        The env it was trained on.
+    weights : numpy.ndarray
+        The policy's weights ``(n_params,)``.
+    num_timesteps : int, optional
+        Budget steps of the search that produced it.
+
+    Raises
+    ------
+    ValueError
+        If `weights` is not a finite vector of the family's size.
+    """
+
+    def __init__(
+        self, hyperparams: CMAParams, env: EnvConfig, weights: np.ndarray, num_timesteps: int = 0
+    ) -> None:
+        self.hyperparams = hyperparams
+        self.env = env
+        obs_dim = len(OBS_NAMES) + (2 if env.error_integral else 0)
+        self.family = make_family(hyperparams, obs_dim)
+        w = np.asarray(weights, dtype=np.float64)
+        if w.shape != (self.family.n_params,) or not np.all(np.isfinite(w)):
+            raise ValueError(
+                f"weights must be {self.family.n_params} finite numbers for a "
+                f"{hyperparams.policy} policy on {obs_dim} observations, got shape {w.shape}"
+            )
+        self.weights = w
+        self.num_timesteps = int(num_timesteps)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        from agents.train import MODEL_META_ATTR  # the SB3 models' attribute, for ModelPolicy
+
+        setattr(
+            self,
+            MODEL_META_ATTR,
+            {"algo": "cma", "env_id": "RocketAttitude-v0", "env": env.to_dict()},
+        )
+
+    def predict(
+        self, observation: np.ndarray, deterministic: bool = True
+    ) -> tuple[np.ndarray, None]:
+        """The action for one observation ``(d,)`` or a batch ``(n, d)`` (SB3's signature;
+        the policy is deterministic either way)."""
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        batch = obs[None, None] if single else obs[None]
+        action = self.family.act(self.weights[None], batch)[0].astype(np.float32)
+        return (action[0] if single else action), None
+
+
+def save_model(model: ESModel, path: str | os.PathLike[str]) -> None:
+    """Write `model` atomically as a zip: ``model.json`` (format, algorithm, env, search
+    config, size) and ``weights.npy``."""
+    meta = {
+        "format": MODEL_FORMAT,
+        "algo": "cma",
+        "env_id": "RocketAttitude-v0",
+        "env": model.env.to_dict(),
+        "hyperparams": model.hyperparams.to_dict(),
+        "n_params": model.family.n_params,
+        "num_timesteps": model.num_timesteps,
+    }
+    with atomic_open(path, "wb") as f, zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr(_META, json.dumps(meta, indent=2))
+        with z.open(_WEIGHTS, "w") as w:
+            np.save(w, model.weights, allow_pickle=False)
+
+
+def is_es_file(path: Path) -> bool:
+    """Whether `path` is a zip with an ES model's ``model.json`` entry."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            return _META in z.namelist()
+    except (zipfile.BadZipFile, OSError):
+        return False
+
+
+def read_meta(path: Path) -> dict[str, Any]:
+    """The checked ``model.json`` of the ES model file at `path`.
+
+    Raises
+    ------
+    ValueError
+        If the file is corrupt (CRC, JSON) or not an ES model of this format.
+    """
+    try:
+        with zipfile.ZipFile(path) as z:
+            damaged = z.testzip()
+            if damaged is not None:
+                raise ValueError(f"model file {path} is corrupt: entry {damaged!r} fails its CRC")
+            meta = json.loads(z.read(_META).decode("utf-8"))
+    except (zipfile.BadZipFile, zlib.error, EOFError, KeyError) as exc:
+        raise ValueError(f"model file {path} is not a readable ES model: {exc}") from exc
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"model file {path} is corrupt: its {_META} is not JSON") from exc
+    if not isinstance(meta, dict) or meta.get("format") != MODEL_FORMAT:
+        raise ValueError(f"model file {path} is not a {MODEL_FORMAT} file")
+    if meta.get("algo") != "cma":
+        raise ValueError(f"model file {path} says algo={meta.get('algo')!r}, not 'cma'")
+    return meta
+
+
+def load_model(path: str | os.PathLike[str]) -> ESModel:
+    """Load an ES model written by :func:`save_model`.
+
+    Raises
+    ------
+    FileNotFoundError
+        If `path` does not exist.
+    ValueError
+        If it is corrupt, of another format, or its weights do not fit its policy.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"model file {p} does not exist")
+    meta = read_meta(p)
+    try:
+        hp = CMAParams.from_dict(meta["hyperparams"])
+        env = EnvConfig.from_dict(meta["env"])
+        with zipfile.ZipFile(p) as z, z.open(_WEIGHTS) as f:
+            weights = np.load(f, allow_pickle=False)
+        return ESModel(hp, env, weights, int(meta.get("num_timesteps", 0)))
+    except (KeyError, TypeError, ValueError, OSError) as exc:
+        raise ValueError(f"model file {p} holds an invalid ES model: {exc}") from exc
+
+
+# --- flights ------------------------------------------------------------------------------
+
+
+def training_rockets(n: int, seed: int) -> list[RocketParams]:
+    """The nominal rocket and `n` randomized ones of a run of seed `seed` (the env's default
+    ranges; stream ``SeedSequence(seed, spawn_key=(TRAINING_STREAM,))``)."""
+    return [RocketParams(), *_draw(n, np.random.SeedSequence(seed, spawn_key=(TRAINING_STREAM,)))]
+
+
+def validation_rockets(n: int) -> list[RocketParams]:
+    """The validation set: `n` randomized rockets of the stream
+    ``SeedSequence(0, spawn_key=(VALIDATION_STREAM,))``, the same for every run."""
+    return _draw(n, np.random.SeedSequence(0, spawn_key=(VALIDATION_STREAM,)))
+
+
+def _draw(n: int, seq: np.random.SeedSequence) -> list[RocketParams]:
+    sampler = FlightSampler()
+    rng = np.random.Generator(np.random.PCG64(seq))
+    return [sampler.sample(rng).params for _ in range(n)]
+
+
+_KEYS = ("time_s", "roll_deg", "pitch_deg", "roll_cmd_deg", "pitch_cmd_deg")
+_FLAPS = ("roll_flap_deg", "pitch_flap_deg")
+
+
+@dataclass
+class _Flown:
+    """A batch's flights: samples ``(N, K + 1)`` of each recorded key, steps ``(N,)``."""
+
+    data: dict[str, np.ndarray]
+    steps: np.ndarray
+
+    def trajectory(self, i: int) -> Trajectory:
+        n = int(self.steps[i]) + 1
+        return Trajectory(*(self.data[k][i, :n] for k in (*_KEYS, *_FLAPS)))
+
+
+class _SharedPiecesVectorEnv(RocketAttitudeVectorEnv):
+    """The native vector env whose envs of one rocket share the pieces of its periods that
+    meet a flap stop. The vector env rebuilds a period's pieces for every env that asks
+    (``_stack_pieces``); here the population's copies of a rocket ask for the same pieces,
+    which depend only on the rocket and the period, so each is built once. The flights are
+    bit for bit the vector env's."""
+
+    def _stack_pieces(self, i: int, k: int, drive: tuple[float, float]) -> np.ndarray:
+        st = self._stack
+        assert st is not None
+        p, profile = st.params[i], st.profiles[i]
+        assert p is not None and profile is not None
+        cache: dict[tuple[int, int], Any] = self.__dict__.setdefault("_pieces_cache", {})
+        key = (id(p), k)  # the rockets are the batch's own objects, alive as long as it is
+        pieces = cache.get(key)
+        if pieces is None:
+            substeps = self.single_env.substeps
+            pieces = cache[key] = plant.period_pieces(p, profile, CONTROL_PERIOD_S, substeps, k)
+        return plant.integrate_pieces(
+            self._x[:, i].copy(), np.array(drive), pieces, self._nominal.table, self._limit
+        )
+
+
+class _Batch:
+    """``copies × len(rockets)`` flights of one plan as one native vector env."""
+
+    def __init__(
+        self, rockets: Sequence[RocketParams], plan: str, copies: int, env: Mapping[str, Any]
+    ) -> None:
+        self.rockets = list(rockets)
+        self.copies = copies
+        self.env = _SharedPiecesVectorEnv(
+            copies * len(self.rockets),
+            params=self.rockets * copies,
+            flight_plan=plan,
+            max_episode_steps=None,
+            **env,
+        )
+
+    def fly(self, policy: Callable[[np.ndarray], np.ndarray]) -> _Flown:
+        """Fly every env to apogee; ``policy`` maps ``(copies, rockets, d)`` observations to
+        ``(copies, rockets, 2)`` actions."""
+        env, shape = self.env, (self.copies, len(self.rockets))
+        obs, info = env.reset(seed=0)
+        n = env.num_envs
+        steps = np.array([len(env.flight_schedule(i)[0]) - 1 for i in range(n)])
+        top = int(steps.max())
+        data = {k: np.zeros((n, top + 1)) for k in (*_KEYS, *_FLAPS)}
+        for k in data:
+            data[k][:, 0] = info[k]
+        for step in range(1, top + 1):
+            actions = policy(obs.astype(np.float64).reshape(*shape, -1)).reshape(n, 2)
+            obs, _, _, _, info = env.step(actions.astype(np.float32))
+            flying = steps >= step
+            for k in data:
+                data[k][flying, step] = np.asarray(info[k])[flying]
+        return _Flown(data, steps)
+
+
+# --- metrics and objective ----------------------------------------------------------------
+
+
+def batch_window_metrics(
+    time_s: np.ndarray, angle: np.ndarray, cmd: np.ndarray, steps: np.ndarray, window: Any
+) -> dict[str, np.ndarray]:
+    """A window's metrics for a batch of flights at once, by the definitions of
+    ``rocket_env.metrics.window_metrics`` (with the window ended at apogee for a flight that
+    ends inside it, as ``RocketAttitudeEnv.flight_metrics`` does).
+
+    Parameters
+    ----------
+    time_s : numpy.ndarray
+        ``(K + 1,)`` control times (s), shared by the flights.
+    angle, cmd : numpy.ndarray
+        ``(N, K + 1)`` the window channel's angle and command (deg).
+    steps : numpy.ndarray
+        ``(N,)`` each flight's last sample index (samples after it are ignored).
+    window : rocket_env.metrics.Window
+        The window.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        ``(N,)`` each: ``overshoot_deg``, ``settling_time_s`` (``inf`` when not settled),
+        ``steady_state_error_deg``, ``iae_deg_s``, ``size_deg`` and ``present`` (whether the
+        flight covers the window: at least its last second is flown).
+    """
+    n = angle.shape[0]
+    rows = np.arange(n)
+    t_end = time_s[steps]
+    end = np.minimum(window.end_s, t_end)
+    present = (window.end_s <= t_end + _TOL) | (window.start_s + 1.0 <= t_end - _TOL)
+    first = int(np.searchsorted(time_s, window.start_s - _TOL))
+    stop = np.searchsorted(time_s, end - _TOL)  # exclusive
+    stop = np.maximum(stop, first + 2)
+    k = np.arange(time_s.size)
+    mask = (k >= first) & (k < stop[:, None])
+    last = stop - 1
+    target = cmd[rows, last]
+    c0 = cmd[:, first - 1] if first > 0 else np.zeros(n)
+    size = np.abs(target - c0)
+    direction = np.sign(target - c0)
+    err = angle - target[:, None]
+    past = np.where(mask, direction[:, None] * err, -np.inf)
+    overshoot = np.where(size < _TOL, 0.0, np.maximum(0.0, past.max(axis=1)))
+    band = np.where(size < _TOL, 0.5, 0.05 * size)
+    outside = mask & (np.abs(err) >= band[:, None])
+    last_out = np.where(outside.any(axis=1), np.where(outside, k, -1).max(axis=1), first - 1)
+    settled = last_out < last
+    after = np.minimum(last_out + 1, time_s.size - 1)
+    settling = np.where(settled, time_s[after] - window.start_s, np.inf)
+    tail = mask & (time_s >= end[:, None] - 1.0 - _TOL)
+    gap = np.where(tail, cmd - angle, 0.0)
+    ss = np.abs(gap.sum(axis=1) / np.maximum(tail.sum(axis=1), 1))
+    absolute = np.where(mask, np.abs(cmd - angle), 0.0)
+    dt = np.diff(time_s)
+    pair = mask[:, 1:] & mask[:, :-1]
+    iae = np.sum(np.where(pair, 0.5 * (absolute[:, 1:] + absolute[:, :-1]) * dt, 0.0), axis=1)
+    return {
+        "overshoot_deg": overshoot,
+        "settling_time_s": settling,
+        "steady_state_error_deg": ss,
+        "iae_deg_s": iae,
+        "size_deg": size,
+        "present": present,
+    }
+
+
+def _window_arrays(flown: _Flown) -> dict[str, np.ndarray]:
+    """Every thesis window's batch metrics, stacked ``(N, W)``."""
+    time_s = flown.data["time_s"][int(np.argmax(flown.steps))]
+    per = []
+    for w in THESIS_WINDOWS:
+        angle = flown.data[f"{w.channel}_deg"]
+        cmd = flown.data[f"{w.channel}_cmd_deg"]
+        per.append(batch_window_metrics(time_s, angle, cmd, flown.steps, w))
+    return {key: np.stack([m[key] for m in per], axis=1) for key in per[0]}
+
+
+def _objective(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Per flight ``(..., F)``: how far each flight is from beating the reference, plus a
+    small share of its IAE (see ``docs/learners.md``)."""
+    size = np.maximum(ref["size_deg"], 1.0)
+    length = np.array([w.end_s - w.start_s for w in THESIS_WINDOWS])
+    ts = np.where(
+        np.isinf(cand["settling_time_s"]), length + _NOT_SETTLED_EXTRA_S, cand["settling_time_s"]
+    )
+    terms = (
+        (cand["overshoot_deg"] - ref["overshoot_deg"] + _MARGIN_OVERSHOOT * size) / size,
+        (ts - ref["settling_time_s"] + _MARGIN_SETTLING_S) / length,
+        (cand["steady_state_error_deg"] - ref["steady_state_error_deg"] + _MARGIN_ERROR * size)
+        / size,
+    )
+    hinge = sum(np.minimum(np.maximum(t, 0.0), _VIOLATION_CAP) for t in terms)
+    iae = np.minimum(cand["iae_deg_s"] / (size * length), _VIOLATION_CAP)
+    total = np.where(ref["present"], hinge + _IAE_WEIGHT * iae, 0.0)
+    out: np.ndarray = total.sum(axis=-1)
+    return out
+
+
+def _beaten(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Per flight: no worse than the reference in every window it covers (no margin)."""
+    ok = (
+        (cand["overshoot_deg"] <= ref["overshoot_deg"] + _TOL)
+        & (cand["settling_time_s"] <= ref["settling_time_s"] + _TOL)
+        & (cand["steady_state_error_deg"] <= ref["steady_state_error_deg"] + _TOL)
+    )
+    out: np.ndarray = np.all(ok | ~ref["present"], axis=-1)
+    return out
+
+
+def beats(a: Mapping[str, WindowMetrics], b: Mapping[str, WindowMetrics]) -> bool:
+    """``a`` is no worse than ``b`` on overshoot, settling time and steady-state error in
+    every window both cover ("not settled" is worse than any settling time): the
+    benchmark's rule (``docs/learners.md``), on ``rocket_env.metrics`` results."""
+
+    def settle(m: WindowMetrics) -> float:
+        return m.settling_time_s if m.settled else math.inf
+
+    shared = set(a) & set(b)
+    return bool(shared) and all(
+        a[w].overshoot_deg <= b[w].overshoot_deg + _TOL
+        and settle(a[w]) <= settle(b[w]) + _TOL
+        and a[w].steady_state_error_deg <= b[w].steady_state_error_deg + _TOL
+        for w in shared
+    )
+
+
+def _exact(flown: _Flown, i: int, limit: float) -> dict[str, WindowMetrics]:
+    return window_metrics(flown.trajectory(i), True, limit)
+
+
+# --- the search ---------------------------------------------------------------------------
+
+
+class _Problem:
+    """The training and validation flights of a run, with thesis-7.2's results on them."""
+
+    def __init__(self, config: TrainConfig) -> None:
+        hp = config.hyperparams
+        assert isinstance(hp, CMAParams)
+        self.hp = hp
+        env = config.env.flight().make_kwargs()
+        del env["flight_plan"]
+        self.env_kwargs = env
+        self.family = make_family(hp, len(OBS_NAMES) + (2 if config.env.error_integral else 0))
+        rockets = training_rockets(hp.train_rockets, config.seed)
+        valid = validation_rockets(hp.validation_rockets)
+        self.limit = rockets[0].flap_limit_deg
+        self.train = {p: _Batch(rockets, p, hp.population, env) for p in hp.plans}
+        self.valid = {p: _Batch(valid, p, 1, env) for p in hp.plans}
+        reference = make_controller(REFERENCE)
+        gain = {**env, "action_mode": "gain", "error_integral": False}
+
+        def ref_policy(obs: np.ndarray) -> np.ndarray:
+            return np.asarray(reference(obs.reshape(-1, obs.shape[-1]))).reshape(*obs.shape[:-1], 2)
+
+        self.train_ref: dict[str, dict[str, np.ndarray]] = {}
+        self.valid_ref: dict[str, tuple[dict[str, np.ndarray], list[dict[str, WindowMetrics]]]] = {}
+        for plan in hp.plans:
+            self.train_ref[plan] = _window_arrays(_Batch(rockets, plan, 1, gain).fly(ref_policy))
+            flown = _Batch(valid, plan, 1, gain).fly(ref_policy)
+            exact = [_exact(flown, i, self.limit) for i in range(len(valid))]
+            self.valid_ref[plan] = (_window_arrays(flown), exact)
+        self.flown_steps = 0
+
+    def _policy(self, weights: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+        return lambda obs: self.family.act(weights, obs)
+
+    def scores(self, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Objective ``(P,)`` of each candidate on the training flights, and the share of
+        them it beats thesis-7.2 on ``(P,)``."""
+        total = np.zeros(weights.shape[0])
+        beaten = np.zeros(weights.shape[0])
+        for plan, batch in self.train.items():
+            flown = batch.fly(self._policy(weights))
+            self.flown_steps += int(flown.steps.sum())
+            m = {
+                k: v.reshape(batch.copies, len(batch.rockets), -1)
+                for k, v in _window_arrays(flown).items()
+            }
+            ref = self.train_ref[plan]
+            total += _objective(m, ref).mean(axis=1)
+            beaten += _beaten(m, ref).mean(axis=1)
+        return total / len(self.train), beaten / len(self.train)
+
+    def validate(self, weights: np.ndarray) -> dict[str, Any]:
+        """The policy `weights` on the validation flights: flights beaten (exact metrics,
+        ``rocket_env.metrics``), the objective, and its mean window metrics per plan."""
+        beaten = flights = 0
+        objective = 0.0
+        windows: dict[str, dict[str, dict[str, float]]] = {}
+        for plan, batch in self.valid.items():
+            flown = batch.fly(self._policy(weights[None]))
+            ref_arrays, ref_exact = self.valid_ref[plan]
+            objective += float(_objective(_window_arrays(flown), ref_arrays).mean())
+            exact = [_exact(flown, i, self.limit) for i in range(len(batch.rockets))]
+            beaten += sum(beats(m, r) for m, r in zip(exact, ref_exact, strict=True))
+            flights += len(exact)
+            windows[plan] = {
+                w.name: {
+                    key: float(np.mean([getattr(m[w.name], key) for m in exact if w.name in m]))
+                    for key in ("overshoot_deg", "steady_state_error_deg", "iae_deg_s")
+                }
+                | {"settled": float(np.mean([m[w.name].settled for m in exact if w.name in m]))}
+                for w in THESIS_WINDOWS
+            }
+        return {
+            "beaten": beaten,
+            "flights": flights,
+            "beaten_fraction": beaten / flights,
+            "objective": objective / len(self.valid),
+            "windows": windows,
+        }
+
+
+# --- the run ------------------------------------------------------------------------------
+
+_STATE_FORMAT = "rocket-attitude/es-state/1"
+
+
+def _state_path(ckpt_dir: Path, steps: int) -> Path:
+    return ckpt_dir / f"{_STATE_PREFIX}_{steps}_steps.pkl"
+
+
+def _newest_state(config: TrainConfig, ckpt_dir: Path) -> dict[str, Any] | None:
+    """The newest checkpoint's state, checked, or None if there is none."""
+    found = sorted(
+        (int(p.name[len(_STATE_PREFIX) + 1 : -len("_steps.pkl")]), p)
+        for p in ckpt_dir.glob(f"{_STATE_PREFIX}_*_steps.pkl")
+        if p.name[len(_STATE_PREFIX) + 1 : -len("_steps.pkl")].isdigit()
+    )
+    if not found:
+        return None
+    steps, path = found[-1]
+    try:
+        with path.open("rb") as f:
+            state = pickle.load(f)
+    except Exception as exc:  # a torn or foreign pickle: name the file
+        raise ValueError(f"cannot resume from {path}: {type(exc).__name__}: {exc}") from exc
+    if not isinstance(state, dict) or state.get("format") != _STATE_FORMAT:
+        raise ValueError(f"cannot resume from {path}: it is not a {_STATE_FORMAT} file")
+    if state["steps"] != steps:
+        raise ValueError(f"checkpoint {path} holds {state['steps']} steps, its name says {steps}")
+    if steps > config.total_timesteps:
+        raise ValueError(
+            f"cannot resume with total_timesteps={config.total_timesteps}: the run already "
+            f"has a checkpoint at {steps} steps ({path}); the budget can only grow"
+        )
+    state["path"] = path
+    return state
+
+
+def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = False) -> Path:
+    """Run the CMA-ES search of `config` (``algo="cma"``) into `out_dir` (see the module's
+    table of files); :func:`agents.train.train` calls this for ``"cma"``.
+
+    Parameters
+    ----------
+    config : TrainConfig
+        The run; ``config.hyperparams`` is a :class:`~agents.config.CMAParams`.
+    out_dir : str or os.PathLike
+        Run directory (created). It must not hold a run already, unless `resume`.
+    resume : bool, optional
+        Continue the run in `out_dir` from its newest checkpoint (the CMA state, the
+        generation, the best validation so far) to ``config.total_timesteps``. The resumed
+        search is the uninterrupted one: the same candidates, the same model.
+
+    Returns
+    -------
+    pathlib.Path
+        The run directory.
+
+    Raises
+    ------
+    FileExistsError, FileNotFoundError, ValueError
+        As :func:`agents.train.train`; also ValueError for a training env with
+        disturbances or a fault (the native vector env does not model them).
+    """
+    from torch.utils.tensorboard import SummaryWriter
+
+    from agents.train import _check_resumable, _read_history, _TrainInfo
+
+    hp = config.hyperparams
+    if not isinstance(hp, CMAParams):
+        raise TypeError(f"agents.es.train needs algo='cma', got algo={config.algo!r}")
+    if config.env.disturbances is not None or config.env.fault is not None:
+        raise ValueError(
+            "CMA-ES flies its generations in the native vector env, which models no "
+            "disturbances or faults: train without them (or with an SB3 algorithm)"
+        )
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"out_dir {out} exists and is not a directory")
+    config_path, ckpt_dir, history_path = (
+        out / "config.json",
+        out / "checkpoints",
+        out / "evaluations.json",
+    )
+    state: dict[str, Any] | None = None
+    if resume:
+        _check_resumable(config, out)
+        state = _newest_state(config, ckpt_dir)
+    elif config_path.exists():
+        raise FileExistsError(
+            f"{out} already holds a run ({config_path.name}); pass resume=True to "
+            "continue it, or choose another out_dir"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt_dir.mkdir(exist_ok=True)
+    save_config(config, config_path)
+
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(config.torch_threads)
+    try:
+        problem = _Problem(config)
+        if state is None:
+            optimizer = CMA(
+                mean=problem.family.initial(config.seed),
+                sigma=hp.sigma,
+                population_size=hp.population,
+                seed=config.seed,
+            )
+            steps = generation = 0
+            best: tuple[int, float] | None = None
+            history: list[dict[str, Any]] = []
+        else:
+            optimizer = state["optimizer"]
+            steps, generation, best = state["steps"], state["generation"], state["best"]
+            problem.flown_steps = state["flown_steps"]
+            history = _read_history(history_path)
+        info = _TrainInfo(
+            out / "train_info.json",
+            config,
+            None if state is None else str(Path(state["path"]).relative_to(out)),
+            steps,
+        )
+        info.extra["flown_steps"] = problem.flown_steps
+        info.update(steps)
+        writer = SummaryWriter(str(out / "tb" / _TB_RUN), purge_step=steps if state else None)
+
+        def model_now() -> ESModel:
+            return ESModel(hp, config.env, np.asarray(optimizer.mean), steps)
+
+        def validate() -> None:
+            nonlocal best
+            v = problem.validate(np.asarray(optimizer.mean))
+            key = (int(v["beaten"]), -float(v["objective"]))
+            new_best = best is None or key > best
+            if new_best:
+                best = key
+                save_model(model_now(), out / "best_model.zip")
+            history.append(
+                {"num_timesteps": steps, "generation": generation, **v, "new_best": new_best}
+            )
+            with atomic_open(history_path) as f:
+                json.dump({"evaluations": history}, f, indent=2, allow_nan=False)
+                f.write("\n")
+            writer.add_scalar("eval/beaten_fraction", v["beaten_fraction"], steps)
+            writer.add_scalar("eval/objective", v["objective"], steps)
+            for plan, per in v["windows"].items():
+                for window, metrics in per.items():
+                    for key_, value in metrics.items():
+                        writer.add_scalar(f"eval/{plan}/{window}/{key_}", value, steps)
+
+        def checkpoint() -> None:
+            save_model(model_now(), ckpt_dir / f"{_CHECKPOINT_PREFIX}_{steps}_steps.zip")
+            record = {
+                "format": _STATE_FORMAT,
+                "optimizer": optimizer,
+                "steps": steps,
+                "generation": generation,
+                "best": best,
+                "flown_steps": problem.flown_steps,
+            }
+            with atomic_open(_state_path(ckpt_dir, steps), "wb") as f:
+                pickle.dump(record, f)
+            info.extra["flown_steps"] = problem.flown_steps
+            info.update(steps)
+
+        if state is None:
+            writer.add_text("config", json.dumps(config.to_dict(), indent=2), 0)
+            validate()  # the initial policy: the baseline of the search's progress
+        rollout = config.rollout_steps
+        next_eval = (steps // config.eval.freq + 1) * config.eval.freq
+        next_ckpt = (steps // config.checkpoint_freq + 1) * config.checkpoint_freq
+        while steps < config.total_timesteps:
+            t0 = time.perf_counter()
+            candidates = np.stack([optimizer.ask() for _ in range(hp.population)])
+            objective, beaten = problem.scores(candidates)
+            optimizer.tell(list(zip(candidates, objective.tolist(), strict=True)))
+            generation += 1
+            steps += rollout
+            best_i = int(np.argmin(objective))
+            writer.add_scalar("train/objective_best", float(objective[best_i]), steps)
+            writer.add_scalar("train/objective_mean", float(objective.mean()), steps)
+            writer.add_scalar("train/beaten_fraction_best", float(beaten[best_i]), steps)
+            writer.add_scalar("train/sigma", float(getattr(optimizer, "_sigma", math.nan)), steps)
+            writer.add_scalar("time/generation_s", time.perf_counter() - t0, steps)
+            done = steps >= config.total_timesteps
+            if steps >= next_eval or done:
+                validate()
+                next_eval = (steps // config.eval.freq + 1) * config.eval.freq
+            if steps >= next_ckpt or done:
+                checkpoint()
+                next_ckpt = (steps // config.checkpoint_freq + 1) * config.checkpoint_freq
+        writer.close()
+        save_model(model_now(), out / "model.zip")
+        if not (out / "best_model.zip").exists():
+            save_model(model_now(), out / "best_model.zip")
+        info.extra["flown_steps"] = problem.flown_steps
+        info.update(steps, finished=True)
+    finally:
+        torch.set_num_threads(previous_threads)
+    return out
