@@ -621,7 +621,7 @@ class CMAParams(_Section):
         Candidates per generation, in [4, 1024]. Default 12.
     sigma : float
         Initial step size of the search (weights are in action units per observation unit),
-        in (0, 100]. Default 0.5.
+        in (0, 100]. Default 1.
     train_rockets : int
         Randomized training rockets besides the nominal one, in [0, 256], drawn once per run
         from the env's default ranges with the run's seed (a stream of its own, disjoint from
@@ -639,7 +639,7 @@ class CMAParams(_Section):
     knots: int = 3
     hidden: tuple[int, ...] = (8,)
     population: int = 12
-    sigma: float = 0.5
+    sigma: float = 1.0
     train_rockets: int = 7
     plans: tuple[str, ...] = ("ramped", "stepped")
     validation_rockets: int = 16
@@ -975,9 +975,9 @@ _DEFAULT_BUDGET: dict[tuple[str, str], int] = {
     ("sac", "flap"): 300_000,
     ("td3", "gain"): 100_000,
     ("td3", "flap"): 300_000,
-    # CMA-ES: 60 generations of 12 candidates on 16 flights (docs/learners.md).
-    ("cma", "gain"): 60 * 12 * 16 * EPISODE_STEPS,
-    ("cma", "flap"): 60 * 12 * 16 * EPISODE_STEPS,
+    # CMA-ES: 120 generations of 12 candidates on 16 flights (docs/learners.md).
+    ("cma", "gain"): 120 * 12 * 16 * EPISODE_STEPS,
+    ("cma", "flap"): 120 * 12 * 16 * EPISODE_STEPS,
 }
 
 
@@ -1023,23 +1023,21 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
         # A flap policy needs the error integrals for integral action (docs/benchmark.md).
         env=EnvConfig(action_mode=action_mode, error_integral=action_mode == "flap", randomize=es),
         total_timesteps=_DEFAULT_BUDGET[algo, action_mode],
-        **(
-            {"eval": EvalConfig(freq=5 * generation), "checkpoint_freq": 10 * generation}
-            if es
-            else {}
-        ),
+        eval=EvalConfig(freq=5 * generation) if es else EvalConfig(),
+        checkpoint_freq=10 * generation if es else TrainConfig.checkpoint_freq,
     )
     if not changes:
         return base
     if es and isinstance(changes.get("hyperparams"), Mapping):
-        # A changed generation keeps the budget in generations (rounded up to whole ones).
+        # A changed generation keeps the budget, validations and checkpoints in generations.
         hp = base.hyperparams.replace(**changes.pop("hyperparams"))
-        gens = base.total_timesteps // generation
+        env = changes.pop("env", {})
         scaled = _rollout_steps(hp, 1)
         base = dataclasses.replace(
             base,
             hyperparams=hp,
-            total_timesteps=gens * scaled,
+            env=base.env.replace(**env) if isinstance(env, Mapping) else env,
+            total_timesteps=base.total_timesteps // generation * scaled,
             eval=EvalConfig(freq=5 * scaled),
             checkpoint_freq=10 * scaled,
         )

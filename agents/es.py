@@ -59,7 +59,7 @@ from agents.config import CMAParams, EnvConfig, TrainConfig, save_config
 from baselines.io import atomic_open
 from baselines.registry import make_controller
 from rocket_env import plant
-from rocket_env.env import CONTROL_PERIOD_S, OBS_NAMES, window_metrics
+from rocket_env.env import CONTROL_PERIOD_S, OBS_BOUND, OBS_NAMES, window_metrics
 from rocket_env.metrics import THESIS_WINDOWS, Trajectory, WindowMetrics
 from rocket_env.params import RocketParams
 from rocket_env.randomization import FlightSampler
@@ -104,6 +104,7 @@ _MARGIN_SETTLING_S = 0.1
 _NOT_SETTLED_EXTRA_S = 1.0  # a window that does not settle counts as its length plus this
 _VIOLATION_CAP = 10.0  # per term: a lost flight costs a bounded amount
 _IAE_WEIGHT = 1e-3
+_SCALE = 1.0  # violations in units of the maneuver's size
 _TOL = 1e-9
 
 # Observation indices (rocket_env.env.OBS_NAMES, then the error integrals).
@@ -271,7 +272,7 @@ class ESModel:
             )
         self.weights = w
         self.num_timesteps = int(num_timesteps)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (obs_dim,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         from agents.train import MODEL_META_ATTR  # the SB3 models' attribute, for ModelPolicy
 
@@ -548,7 +549,7 @@ def _window_arrays(flown: _Flown) -> dict[str, np.ndarray]:
 def _objective(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]) -> np.ndarray:
     """Per flight ``(..., F)``: how far each flight is from beating the reference, plus a
     small share of its IAE (see ``docs/learners.md``)."""
-    size = np.maximum(ref["size_deg"], 1.0)
+    size = _SCALE * np.maximum(ref["size_deg"], 1.0)
     length = np.array([w.end_s - w.start_s for w in THESIS_WINDOWS])
     ts = np.where(
         np.isinf(cand["settling_time_s"]), length + _NOT_SETTLED_EXTRA_S, cand["settling_time_s"]
@@ -562,7 +563,10 @@ def _objective(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]) ->
     hinge = sum(np.minimum(np.maximum(t, 0.0), _VIOLATION_CAP) for t in terms)
     iae = np.minimum(cand["iae_deg_s"] / (size * length), _VIOLATION_CAP)
     total = np.where(ref["present"], hinge + _IAE_WEIGHT * iae, 0.0)
-    out: np.ndarray = total.sum(axis=-1)
+    # CMA-ES ranks candidates, so the count of flights not beaten (with the margins) may
+    # lead: the hinges only order candidates that fail as many flights.
+    failed = np.any(ref["present"] & (hinge > 0.0), axis=-1)
+    out: np.ndarray = failed + total.sum(axis=-1)
     return out
 
 
@@ -601,6 +605,20 @@ def _exact(flown: _Flown, i: int, limit: float) -> dict[str, WindowMetrics]:
 # --- the search ---------------------------------------------------------------------------
 
 
+def _reference(
+    env: Mapping[str, Any],
+) -> tuple[dict[str, Any], Callable[[np.ndarray], np.ndarray]]:
+    """The env keywords and the batched policy ``(C, R, d) -> (C, R, 2)`` of thesis-7.2 (a
+    gain schedule: gain mode, the plain observation) beside an agent's env keywords."""
+    reference = make_controller(REFERENCE)
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        flat = np.asarray(reference(obs.reshape(-1, obs.shape[-1])))
+        return flat.reshape(*obs.shape[:-1], 2)
+
+    return {**env, "action_mode": "gain", "error_integral": False}, policy
+
+
 class _Problem:
     """The training and validation flights of a run, with thesis-7.2's results on them."""
 
@@ -617,11 +635,7 @@ class _Problem:
         self.limit = rockets[0].flap_limit_deg
         self.train = {p: _Batch(rockets, p, hp.population, env) for p in hp.plans}
         self.valid = {p: _Batch(valid, p, 1, env) for p in hp.plans}
-        reference = make_controller(REFERENCE)
-        gain = {**env, "action_mode": "gain", "error_integral": False}
-
-        def ref_policy(obs: np.ndarray) -> np.ndarray:
-            return np.asarray(reference(obs.reshape(-1, obs.shape[-1]))).reshape(*obs.shape[:-1], 2)
+        gain, ref_policy = _reference(env)
 
         self.train_ref: dict[str, dict[str, np.ndarray]] = {}
         self.valid_ref: dict[str, tuple[dict[str, np.ndarray], list[dict[str, WindowMetrics]]]] = {}
@@ -794,6 +808,8 @@ def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = F
             history: list[dict[str, Any]] = []
         else:
             optimizer = state["optimizer"]
+            optimizer._rng.set_state(state["rng_state"])
+            optimizer._C = state["covariance"]
             steps, generation, best = state["steps"], state["generation"], state["best"]
             problem.flown_steps = state["flown_steps"]
             history = _read_history(history_path)
@@ -836,6 +852,11 @@ def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = F
             record = {
                 "format": _STATE_FORMAT,
                 "optimizer": optimizer,
+                # cmaes pickles a CMA without its random generator (a fresh one on load) and
+                # with its covariance's upper triangle only (which rounding had left not quite
+                # symmetric): both kept here, so that a resumed search is the run's, bit for bit.
+                "rng_state": optimizer._rng.get_state(),
+                "covariance": optimizer._C.copy(),
                 "steps": steps,
                 "generation": generation,
                 "best": best,
@@ -880,4 +901,38 @@ def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = F
         info.update(steps, finished=True)
     finally:
         torch.set_num_threads(previous_threads)
+    return out
+
+
+def beaten_flights(
+    model_path: str | os.PathLike[str], n: int = 32, plans: Sequence[str] = ("ramped", "stepped")
+) -> dict[str, dict[str, int]]:
+    """On how many flights the model at `model_path` beats thesis-7.2, per plan: the nominal
+    flight and the benchmark's randomized set ``rocket_env.evaluation_flights(n)`` (exact
+    metrics, ``rocket_env.metrics``; the rule of :func:`beats`), both flown in batches.
+
+    Returns
+    -------
+    dict
+        ``{plan: {"nominal": 0 or 1, "randomized": k, "randomized_flights": n}}``.
+    """
+    from rocket_env.randomization import evaluation_flights
+
+    model = load_model(model_path)
+    env = model.env.flight().make_kwargs()
+    del env["flight_plan"]
+    gain, ref_policy = _reference(env)
+    out: dict[str, dict[str, int]] = {}
+    for plan in plans:
+        counts = {}
+        for name, rockets in (("nominal", [RocketParams()]), ("randomized", evaluation_flights(n))):
+            mine = _Batch(rockets, plan, 1, env).fly(
+                lambda o: model.family.act(model.weights[None], o)
+            )
+            ref = _Batch(rockets, plan, 1, gain).fly(ref_policy)
+            limit = rockets[0].flap_limit_deg
+            counts[name] = sum(
+                beats(_exact(mine, i, limit), _exact(ref, i, limit)) for i in range(len(rockets))
+            )
+        out[plan] = {**counts, "randomized_flights": n}
     return out

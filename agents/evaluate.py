@@ -30,6 +30,7 @@ import numpy as np
 from gymnasium.wrappers import RecordEpisodeStatistics
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from agents import es
 from agents.config import ACTION_MODES, ENV_ID, EnvConfig, load_config
 from agents.train import ALGORITHM_CLASSES, MODEL_META_ATTR, make_env
 from baselines.records import package_versions, write_json, write_trajectory_csv
@@ -40,7 +41,11 @@ from rocket_env.metrics import THESIS_WINDOWS
 from rocket_env.params import RocketParams
 from rocket_env.plans import PLANS
 
+Model = BaseAlgorithm | es.ESModel
+"""A trained model: a stable-baselines3 algorithm or an ES policy (:class:`agents.es.ESModel`)."""
+
 __all__ = [
+    "Model",
     "ModelInfo",
     "ModelPolicy",
     "evaluate",
@@ -60,7 +65,7 @@ class ModelInfo:
     ----------
     path : pathlib.Path
         The model file.
-    algo : {"ppo", "sac", "td3"}
+    algo : {"ppo", "sac", "td3", "cma"}
         Its algorithm.
     env : EnvConfig
         The env it was trained on (its action mode is ``env.action_mode``).
@@ -168,10 +173,15 @@ def inspect_model(path: str | Path, *, action_mode: str | None = None) -> ModelI
         raise FileNotFoundError(f"model file {p} does not exist")
     if action_mode is not None:
         check_choice("action_mode", action_mode, ACTION_MODES)
-    data = _read_zip_data(p)
-    algo = _algo_of(p, data)
+    meta: Any
+    if es.is_es_file(p):  # an ES model (agents.es): its own zip format
+        meta = es.read_meta(p)
+        algo = "cma"
+    else:
+        data = _read_zip_data(p)
+        algo = _algo_of(p, data)
+        meta = data.get(MODEL_META_ATTR)
     env: EnvConfig | None = None
-    meta = data.get(MODEL_META_ATTR)
     if isinstance(meta, Mapping):
         if meta.get("algo") != algo:
             raise ValueError(
@@ -211,7 +221,7 @@ def inspect_model(path: str | Path, *, action_mode: str | None = None) -> ModelI
     return ModelInfo(path=p, algo=algo, env=env, config_path=config_path)
 
 
-def load_model(path: str | Path, *, action_mode: str | None = None) -> BaseAlgorithm:
+def load_model(path: str | Path, *, action_mode: str | None = None) -> Model:
     """Load a trained model for prediction on the CPU, after :func:`inspect_model`'s checks.
 
     The loaded model carries :data:`~agents.train.MODEL_META_ATTR` (algorithm and env), so
@@ -226,8 +236,9 @@ def load_model(path: str | Path, *, action_mode: str | None = None) -> BaseAlgor
 
     Returns
     -------
-    stable_baselines3.common.base_class.BaseAlgorithm
-        The PPO, SAC or TD3 model (without a replay buffer or env).
+    Model
+        The PPO, SAC or TD3 model (without a replay buffer or env), or the ES policy
+        (:class:`agents.es.ESModel`) of a CMA-ES run.
 
     Raises
     ------
@@ -240,14 +251,14 @@ def load_model(path: str | Path, *, action_mode: str | None = None) -> BaseAlgor
     return _load(path, action_mode)[0]
 
 
-def model_env_config(model: BaseAlgorithm, *, training: bool = False) -> EnvConfig:
+def model_env_config(model: Model, *, training: bool = False) -> EnvConfig:
     """The env to fly a model from :func:`load_model` (or :func:`agents.train.train`) in:
     ``agents.train.make_env(model_env_config(model), plan)`` has the action mode and the
     observation the model expects (``error_integral``, for one).
 
     Parameters
     ----------
-    model : stable_baselines3.common.base_class.BaseAlgorithm
+    model : Model
         The model.
     training : bool, optional
         Return the env it was trained on, training conditions (``randomize``,
@@ -267,11 +278,16 @@ def model_env_config(model: BaseAlgorithm, *, training: bool = False) -> EnvConf
     return env if training else env.flight()
 
 
-def _load(path: str | Path, action_mode: str | None) -> tuple[BaseAlgorithm, ModelInfo]:
+def _load(path: str | Path, action_mode: str | None) -> tuple[Model, ModelInfo]:
     info = inspect_model(path, action_mode=action_mode)
-    cls = ALGORITHM_CLASSES[info.algo]
+    model: Model
     try:
-        model = cls.load(info.path, device="cpu")
+        if info.algo == "cma":
+            model = es.load_model(info.path)
+            if model.env != info.env:
+                raise ValueError(f"it was trained on {model.env}, its run says {info.env}")
+        else:
+            model = ALGORITHM_CLASSES[info.algo].load(info.path, device="cpu")
     except Exception as exc:  # SB3 raises many kinds; name the file and keep the cause
         raise ValueError(
             f"model file {info.path} could not be loaded as a {info.algo.upper()} model: "
@@ -301,7 +317,7 @@ class ModelPolicy:
 
     Parameters
     ----------
-    model : stable_baselines3.common.base_class.BaseAlgorithm
+    model : Model
         The model (from :func:`load_model`, or one being trained).
     action_mode : {"gain", "flap"}, optional
         The env action mode its actions are for. Default: the one the model carries
@@ -329,7 +345,7 @@ class ModelPolicy:
     """
 
     def __init__(
-        self, model: BaseAlgorithm, action_mode: str | None = None, deterministic: bool = True
+        self, model: Model, action_mode: str | None = None, deterministic: bool = True
     ) -> None:
         meta = getattr(model, MODEL_META_ATTR, None)
         own: str | None = None

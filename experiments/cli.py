@@ -310,7 +310,8 @@ def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         if args.config is not None:
             config = load_config(args.config)
         else:
-            config = default_config(args.algo, args.mode)
+            mode = args.mode or ("flap" if args.algo == "cma" else "gain")
+            config = default_config(args.algo, mode)
         changes: dict[str, Any] = {"progress_bar": args.progress_bar}
         if args.seed is not None:
             changes["seed"] = args.seed
@@ -523,7 +524,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr = add(
         "train",
         _train,
-        "train a stable-baselines3 agent (PPO, SAC, TD3) in gain or flap mode",
+        "train an agent (PPO, SAC, TD3, or CMA-ES) in gain or flap mode",
         "Train an agent into --out: model.zip, best_model.zip, checkpoints/, TensorBoard logs "
         "in tb/, config.json and train_info.json. --resume continues an interrupted run from "
         "its last checkpoint to the same total budget. --randomize, --disturbances and --fault "
@@ -534,16 +535,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument(
         "--algo",
-        choices=("ppo", "sac", "td3"),
+        choices=("ppo", "sac", "td3", "cma"),
         default="sac",
-        help="the stable-baselines3 algorithm (ignored with --config)",
+        help="the stable-baselines3 algorithm, or cma: CMA-ES over a small policy's weights "
+        "(docs/learners.md) (ignored with --config)",
     )
     tr.add_argument(
         "--mode",
         choices=("gain", "flap"),
-        default="gain",
+        default=None,
         help="action mode: gain (the agent schedules the thesis loop's K_R, K_P) or flap (the "
-        "agent commands the flaps) (ignored with --config)",
+        "agent commands the flaps) (default: gain, flap for cma; ignored with --config)",
     )
     tr.add_argument(
         "--timesteps",

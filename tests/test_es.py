@@ -1,0 +1,224 @@
+"""agents.es: the CMA-ES agent's batch metrics, policies, runs, files and resumption."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+pytest.importorskip("cmaes")
+pytest.importorskip("tensorboard")
+
+from agents import es  # noqa: E402
+from agents.config import CMAParams, EnvConfig, default_config  # noqa: E402
+from agents.evaluate import ModelPolicy, evaluate, inspect_model, load_model  # noqa: E402
+from agents.train import train  # noqa: E402
+from rocket_env.env import window_metrics  # noqa: E402
+from rocket_env.metrics import THESIS_WINDOWS  # noqa: E402
+
+TINY = {"population": 6, "train_rockets": 1, "validation_rockets": 2, "sigma": 0.5}
+
+
+def tiny(generations: int, mode: str = "flap", **hp) -> object:
+    """A search of `generations` generations of 6 candidates on 2 rockets × 2 plans,
+    validated and checkpointed every generation."""
+    config = default_config("cma", mode, hyperparams={**TINY, **hp})
+    g = config.rollout_steps
+    return config.replace(total_timesteps=generations * g, eval={"freq": g}, checkpoint_freq=g)
+
+
+def _history(out):
+    return json.loads((out / "evaluations.json").read_text())["evaluations"]
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    config = tiny(6)
+    return config, train(config, tmp_path_factory.mktemp("cma"))
+
+
+def test_batch_window_metrics_are_rocket_env_metrics():
+    """The objective's batch metrics against rocket_env.metrics.window_metrics (python-control's
+    step_info) on flights of random linear policies, randomized rockets, both plans."""
+    hp = CMAParams(train_rockets=0)
+    family = es.make_family(hp, 12)
+    rng = np.random.default_rng(0)
+    rockets = es.validation_rockets(3)
+    env = EnvConfig(action_mode="flap", error_integral=True).make_kwargs()
+    del env["flight_plan"]
+    compared = 0
+    for plan in ("ramped", "stepped"):
+        batch = es._Batch(rockets, plan, 4, env)
+        weights = rng.normal(0.0, 1.5, (4, family.n_params))
+        flown = batch.fly(lambda obs, w=weights: family.act(w, obs))
+        arrays = es._window_arrays(flown)
+        for i in range(batch.env.num_envs):
+            exact = window_metrics(flown.trajectory(i), True, 10.0)
+            for j, w in enumerate(THESIS_WINDOWS):
+                m = exact[w.name]
+                assert arrays["overshoot_deg"][i, j] == pytest.approx(m.overshoot_deg, abs=1e-9)
+                assert arrays["steady_state_error_deg"][i, j] == pytest.approx(
+                    m.steady_state_error_deg, abs=1e-9
+                )
+                assert arrays["iae_deg_s"][i, j] == pytest.approx(m.iae_deg_s, rel=1e-9)
+                ts = arrays["settling_time_s"][i, j]
+                assert np.isinf(ts) == (not m.settled)
+                if m.settled:
+                    assert ts == pytest.approx(m.settling_time_s, abs=1e-9)
+                compared += 1
+    assert compared == 2 * 12 * 3
+
+
+@pytest.mark.parametrize("policy", ["linear", "scheduled", "mlp"])
+@pytest.mark.parametrize("coupling", ["decoupled", "full"])
+def test_policies_act_in_the_box_and_predict_like_the_batch(policy, coupling):
+    hp = CMAParams(policy=policy, coupling=coupling, train_rockets=0, knots=4, hidden=(5, 3))
+    family = es.make_family(hp, 12)
+    expected = {
+        ("linear", "decoupled"): 16,
+        ("linear", "full"): 26,
+        ("scheduled", "decoupled"): 64,
+        ("scheduled", "full"): 104,
+    }.get((policy, coupling), 12 * 5 + 5 + 5 * 3 + 3 + 3 * 2 + 2)
+    assert family.n_params == expected
+    rng = np.random.default_rng(1)
+    weights = rng.normal(0, 2, (3, family.n_params))
+    obs = rng.normal(0, 1, (3, 5, 12))
+    actions = family.act(weights, obs)
+    assert actions.shape == (3, 5, 2) and np.all(np.abs(actions) <= 1.0)
+    assert np.any(np.abs(actions) < 1.0)  # not every action clipped
+    model = es.ESModel(hp, EnvConfig(action_mode="flap", error_integral=True), weights[1])
+    batch, _ = model.predict(obs[1])
+    single, _ = model.predict(obs[1, 2])
+    np.testing.assert_allclose(batch, actions[1].astype(np.float32))
+    np.testing.assert_array_equal(single, batch[2])
+
+
+def test_scheduled_weights_interpolate_between_knots():
+    """Knots at qbar/350 = 0, 0.5, 1; a roll-error weight of 0, 1, 0 gives at obs qbar 0.25
+    half the error, at 0.5 all of it (a hand-computed check of the hat functions)."""
+    hp = CMAParams(policy="scheduled", knots=3, train_rockets=0)
+    family = es.make_family(hp, 10)
+    weights = np.zeros((1, family.n_params))
+    per_knot = family.n_params // 3
+    weights[0, per_knot + 0] = 1.0  # knot 1, roll channel, first feature (roll_error)
+    obs = np.zeros((1, 3, 10))
+    obs[0, :, 0] = 0.8
+    obs[0, :, 9] = [0.25, 0.5, 1.0]
+    np.testing.assert_allclose(family.act(weights, obs)[0, :, 0], [0.4, 0.8, 0.0])
+
+
+def test_a_short_run_improves_its_objective_and_writes_its_files(run, tmp_path):
+    config, out = run
+    for name in ("config.json", "model.zip", "best_model.zip", "train_info.json"):
+        assert (out / name).is_file(), name
+    g = config.rollout_steps
+    names = sorted(p.name for p in (out / "checkpoints").iterdir())
+    assert names == sorted(
+        [f"model_{k * g}_steps.zip" for k in range(1, 7)]
+        + [f"es_state_{k * g}_steps.pkl" for k in range(1, 7)]
+    )
+    history = _history(out)
+    assert [h["generation"] for h in history] == list(range(7))  # the initial mean first
+    # The training objective: the generation's best falls below the first generation's.
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(out / "tb" / "run_1"))
+    acc.Reload()
+    best_per_generation = [e.value for e in acc.Scalars("train/objective_best")]
+    assert min(best_per_generation[1:]) < best_per_generation[0], best_per_generation
+    best = max(history, key=lambda h: (h["beaten"], -h["objective"]))
+    assert best["new_best"]
+    info = json.loads((out / "train_info.json").read_text())
+    assert info["finished"] and info["env_steps"] == 6 * g and info["flown_steps"] > 0
+    tags = set(acc.Tags()["scalars"])
+    assert {
+        "train/objective_best",
+        "eval/beaten_fraction",
+        "eval/ramped/roll/overshoot_deg",
+    } <= tags
+    assert len(acc.Scalars("train/objective_best")) == 6
+    assert not list(out.rglob("*.tmp"))
+
+    # evaluate and the benchmark load it like any agent; its flight is the validation's kind
+    record = evaluate(out / "best_model.zip", "stepped", 1, tmp_path / "ev")
+    assert record["algo"] == "cma" and record["action_mode"] == "flap"
+    assert inspect_model(out / "model.zip").algo == "cma"
+    policy = ModelPolicy(load_model(out / "model.zip", action_mode="flap"))
+    assert policy(np.zeros(12, np.float32)).shape == (2,)
+
+
+def test_a_rerun_and_a_resumed_run_give_the_same_model(run, tmp_path):
+    config, out = run
+    final = es.load_model(out / "model.zip").weights
+    again = train(config, tmp_path / "again")
+    np.testing.assert_array_equal(es.load_model(again / "model.zip").weights, final)
+    assert _history(again) == _history(out)
+    # Interrupted after 4 generations, resumed to 6: the same search.
+    short = config.replace(total_timesteps=4 * config.rollout_steps)
+    part = train(short, tmp_path / "part")
+    with pytest.raises(FileExistsError):
+        train(config, part)
+    with pytest.raises(ValueError, match="only total_timesteps"):
+        train(config.replace(hyperparams={"sigma": 0.7}), part, resume=True)
+    resumed = train(config, part, resume=True)
+    np.testing.assert_array_equal(es.load_model(resumed / "model.zip").weights, final)
+    assert _history(resumed) == _history(out)
+    info = json.loads((resumed / "train_info.json").read_text())
+    g = config.rollout_steps
+    assert [s["end_timesteps"] for s in info["sessions"]] == [4 * g, 6 * g]
+    other = train(config.replace(seed=1), tmp_path / "seed1")
+    assert not np.array_equal(es.load_model(other / "model.zip").weights, final)
+
+
+def test_corrupt_and_mismatched_model_files_are_clear_errors(run, tmp_path):
+    _, out = run
+    data = (out / "model.zip").read_bytes()
+    torn = tmp_path / "torn" / "model.zip"
+    torn.parent.mkdir()
+    torn.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="torn/model.zip"):
+        load_model(torn, action_mode="flap")
+    wrong = tmp_path / "wrong" / "model.zip"
+    wrong.parent.mkdir()
+    with zipfile.ZipFile(out / "model.zip") as src, zipfile.ZipFile(wrong, "w") as dst:
+        meta = json.loads(src.read("model.json"))
+        meta["hyperparams"]["policy"] = "mlp"  # weights of a linear policy
+        dst.writestr("model.json", json.dumps(meta))
+        dst.writestr("weights.npy", src.read("weights.npy"))
+    with pytest.raises(ValueError, match="invalid ES model: weights must be"):
+        load_model(wrong, action_mode="flap")
+    with pytest.raises(ValueError, match="trained in action_mode='flap', not 'gain'"):
+        load_model(out / "model.zip", action_mode="gain")
+    with pytest.raises(FileNotFoundError):
+        es.load_model(tmp_path / "none.zip")
+
+
+def test_gain_mode_mlp_trains_and_flies(tmp_path):
+    """One generation of an MLP in gain mode: the policy maps the observation to the gains."""
+    config = tiny(1, "gain", policy="mlp", hidden=(4,), plans=("ramped",))
+    out = train(config, tmp_path)
+    model = es.load_model(out / "model.zip")
+    assert model.family.n_params == 10 * 4 + 4 + 4 * 2 + 2
+    record = evaluate(out / "model.zip", "ramped", 1, tmp_path / "ev")
+    assert record["action_mode"] == "gain"
+
+
+def test_cma_config_checks():
+    with pytest.raises(ValueError, match="CMAParams.policy='tree'"):
+        CMAParams(policy="tree")
+    with pytest.raises(ValueError, match="CMAParams.hidden=.*1 to 4 layer widths"):
+        CMAParams(hidden=(8, 8, 8, 8, 8))
+    with pytest.raises(ValueError, match="train_rockets > 0"):
+        default_config("cma", "flap", hyperparams={"train_rockets": 0})
+    with pytest.raises(ValueError, match="a generation"):
+        default_config("cma", "flap").replace(total_timesteps=1000)
+    config = default_config(
+        "cma", "flap", env={"randomize": False}, hyperparams={"train_rockets": 0}
+    )
+    assert config.hyperparams.flights == 2
+    assert config.with_timesteps(1).total_timesteps == config.rollout_steps
+    with pytest.raises(ValueError, match="disturbances or faults"):
+        train(default_config("cma", "flap", env={"fault": "stuck-roll-flap"}), "/nonexistent/x")
