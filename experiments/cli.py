@@ -43,14 +43,19 @@ from typing import Any
 import gymnasium as gym
 
 import rocket_env
-from baselines.records import package_versions, write_json, write_trajectory_csv
+from baselines.records import (
+    flight_summary,
+    package_versions,
+    write_json,
+    write_trajectory_csv,
+)
 from baselines.registry import CONTROLLERS
 from baselines.rollout import run_episode
 from baselines.schedules import ScheduledGainPolicy
 from experiments.argtypes import int_in
 from rocket_env.disturbances import FAULTS
 from rocket_env.env import CONTROL_PERIOD_S
-from rocket_env.metrics import THESIS_WINDOWS, WindowMetrics
+from rocket_env.metrics import THESIS_WINDOWS, Window, WindowMetrics
 from rocket_env.params import RocketParams
 from rocket_env.plans import PLANS
 from rocket_env.profile import FlightProfile
@@ -83,9 +88,15 @@ TABLE_3_1: tuple[tuple[float, float, float], ...] = (
 # --- helpers ------------------------------------------------------------------------------
 
 
-def _metrics_table(metrics: Mapping[str, WindowMetrics]) -> str:
+PLAN_CHOICES = (*PLANS, "random")
+"""``--plan``: the thesis's two plans, or one drawn from the seed (``docs/flight-plans.md``)."""
+
+
+def _metrics_table(
+    metrics: Mapping[str, WindowMetrics], windows: Sequence[Window] = THESIS_WINDOWS
+) -> str:
     """One row per window: overshoot, settling, steady-state error, IAE, time at limit."""
-    spans = {w.name: f"{w.start_s:g}-{w.end_s:g} s" for w in THESIS_WINDOWS}
+    spans = {w.name: f"{w.start_s:.1f}-{w.end_s:.1f} s" for w in windows}
     header = (
         ("window", "span", "target", "overshoot", "settling", "ss error", "IAE", "at limit"),
         ("", "", "(deg)", "(deg)", "(s)", "(deg)", "(deg s)", "(s)"),
@@ -104,6 +115,13 @@ def _metrics_table(metrics: Mapping[str, WindowMetrics]) -> str:
         for name, m in metrics.items()
     ]
     return _format_table([*header, *rows], left=2)
+
+
+def _loss_line(record: Mapping[str, Any]) -> str:
+    """Whether the flight of a ``metrics.json`` record lost control, and when."""
+    if record["lost_control"]:
+        return f"lost control at {record['lost_control_time_s']:.1f} s"
+    return "did not lose control"
 
 
 def _format_table(rows: Sequence[Sequence[str]], left: int = 1) -> str:
@@ -135,6 +153,7 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         assert isinstance(base, rocket_env.RocketAttitudeEnv)
         policy = spec.factory(base.params)
         traj, metrics, infos = run_episode(env, policy, seed=args.seed)
+        plan = base.flight_plan  # the plan flown (drawn at the reset with --plan random)
         flap_limit_deg = base.params.flap_limit_deg
         burnout_s = base.profile.burnout_time_s
         apogee_s = base.profile.apogee_time_s
@@ -156,11 +175,7 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             "flap_limit_deg": flap_limit_deg,
         },
         "description": spec.description,
-        "window_definitions": {
-            w.name: {"channel": w.channel, "start_s": w.start_s, "end_s": w.end_s}
-            for w in THESIS_WINDOWS
-            if w.name in metrics
-        },
+        **flight_summary(plan, metrics, infos[-1]),
         "windows": {name: m.as_dict() for name, m in metrics.items()},
         # The controller's own record (the MPC's solver statuses and fallbacks), if any.
         "controller_diagnostics": infos[-1].get("controller"),
@@ -183,13 +198,15 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         traj,
         title=f"{args.controller}: {spec.description}, {args.plan} flight plan",
         flap_limit_deg=flap_limit_deg,
+        windows=plan.windows,
         metrics=metrics,
         burnout_s=burnout_s,
     )
     save_png(fig, out / "flight.png")
 
     print(f"{args.controller} on the {args.plan} plan (seed {args.seed}), {steps} steps")
-    print(_metrics_table(metrics))
+    print(_metrics_table(metrics, plan.windows))
+    print(_loss_line(record))
     print(f"wrote {out / 'metrics.json'}, {out / 'trajectory.csv'}, {out / 'flight.png'}")
     return 0
 
@@ -355,8 +372,10 @@ def _evaluate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     except (FileNotFoundError, ValueError, NotImplementedError) as exc:
         parser.error(str(exc))
     windows = {name: _window_metrics(m) for name, m in record["windows"].items()}
+    spans = [Window(name, **w) for name, w in record["window_definitions"].items()]
     print(f"{args.model} on the {args.plan} plan")
-    print(_metrics_table(windows))
+    print(_metrics_table(windows, spans))
+    print(_loss_line(record))
     print(f"wrote metrics.json, trajectory.csv and flight.png into {args.out}")
     return 0
 
@@ -482,8 +501,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--plan",
         required=True,
-        choices=list(PLANS),
-        help="flight plan: stepped (Table 3.1) or ramped (Table 7.1)",
+        choices=PLAN_CHOICES,
+        help="flight plan: stepped (Table 3.1), ramped (Table 7.1), or random (drawn from "
+        "--seed; docs/flight-plans.md)",
     )
     sim.add_argument(
         "--seed",
@@ -613,15 +633,16 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--plan",
         required=True,
-        choices=list(PLANS),
-        help="flight plan: stepped (Table 3.1) or ramped (Table 7.1)",
+        choices=PLAN_CHOICES,
+        help="flight plan: stepped (Table 3.1), ramped (Table 7.1), or random (a plan per "
+        "episode, drawn from the episode's seed; docs/flight-plans.md)",
     )
     ev.add_argument(
         "--episodes",
         type=int_in(1, 10_000),
         default=1,
         help="flights to fly; the nominal flight is deterministic, so more than one only "
-        "repeats it unless --randomize",
+        "repeats it unless --randomize or --plan random",
     )
     ev.add_argument(
         "--randomize",

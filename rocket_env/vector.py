@@ -11,9 +11,12 @@ bit the single env's.
 
 Each env is one :class:`~rocket_env.env.RocketAttitudeEnv`: same keywords (``action_mode``,
 ``flight_plan``, ``params`` and its fields, ``reward_weights`` with its settling-band term,
-``substeps``, ``randomize``, ``error_integral``), same spaces per env (``(12,)``
-observations with ``error_integral``), same episode end (``terminated`` at the last control
-sample before apogee, ``truncated`` after ``max_episode_steps``, 300 from the registration).
+``substeps``, ``randomize``, ``error_integral``, ``loss_bounds``, ``terminate_on_loss``),
+same spaces per env (``(12,)`` observations with ``error_integral``), same episode end
+(``terminated`` at the last control sample before apogee, or when control is lost with
+``terminate_on_loss``; ``truncated`` after ``max_episode_steps``, 300 from the registration).
+With ``flight_plan="random"`` each env draws its own plan at each of its resets
+(:meth:`~RocketAttitudeVectorEnv.flight_plan` gives env ``i``'s).
 
 **Not supported:** the single env's ``disturbances`` and ``fault`` (wind, gyro errors and
 delay, servo rate limit and deadband, fin mixing, actuator faults). Asking for either (with
@@ -23,11 +26,12 @@ single env.
 
 **Seeding.** ``reset(seed=s)`` seeds env ``i`` with ``s + i`` (as ``SyncVectorEnv`` does), or
 with ``seed[i]`` for a list. With ``randomize`` on, env ``i`` draws its rockets from its own
-generator, exactly as a single env reset with that seed and then reset without a seed at each
-later episode (a later ``reset()`` without a seed, or a ``None`` in a list, keeps that env's
-generator, as a single env's does): the vector env flies the same flights as ``N`` single
-envs, bit for bit (``tests/test_vector.py``: states, observations, rewards and infos, stops
-and randomized flights included). Without ``randomize`` nothing is drawn.
+generator (and with ``flight_plan="random"`` its plans, after its rocket), exactly as a
+single env reset with that seed and then reset without a seed at each later episode (a later
+``reset()`` without a seed, or a ``None`` in a list, keeps that env's generator, as a single
+env's does): the vector env flies the same flights as ``N`` single envs, bit for bit
+(``tests/test_vector.py``: states, observations, rewards and infos, stops, randomized flights
+and random plans included). Without ``randomize`` or random plans nothing is drawn.
 
 **Autoreset.** ``autoreset_mode=AutoresetMode.NEXT_STEP`` (the default, Gymnasium's and
 ``CartPoleVectorEnv``'s): the step after an env's episode ends resets it, ignoring its action,
@@ -49,6 +53,11 @@ autoreset modes and for every kind of flight), except that it has no ``metrics``
   ``velocity_scale`` (float64, 0.0 for an env not reset) and ``params``, a dict of each drawn
   field's values (0.0 where an env did not draw it) beside its ``_field`` mask, each with its
   ``_velocity_scale`` / ``_params`` mask: True for the envs reset;
+* with ``flight_plan="random"``, the info of a reset also holds ``flight_plan``: each reset
+  env's ``FlightPlan.as_dict()``, batched likewise;
+* at the step an env terminates, ``lost_control`` (bool) and ``lost_control_time_s`` (an
+  object array: the time, or ``None`` when control was not lost), masked to the envs that
+  terminate, as the single env's last info holds them;
 * ``SAME_STEP``: ``final_obs`` is an object array holding each ended env's last observation
   and ``None`` elsewhere; ``final_info`` holds the ``INFO_KEYS`` of that last step, 0.0 where
   no episode ended, its masks those of the ended envs.
@@ -111,11 +120,14 @@ from rocket_env.env import (
     check_actions,
     flight_frame,
     flight_tables,
+    loss_info,
+    plan_columns,
     step_spec,
 )
 from rocket_env.fields import check_int
 from rocket_env.lead import LeadFilter
 from rocket_env.params import RocketParams, field_names
+from rocket_env.plans import FlightPlan, random_plan
 from rocket_env.profile import FlightProfile
 
 __all__ = ["RocketAttitudeVectorEnv"]
@@ -137,28 +149,39 @@ def _as_params(p: object, n: int) -> RocketParams:
 
 
 class _Stack:
-    """The per-env tables of a randomized batch, stacked so that a step gathers them.
+    """The per-env tables of a batch of different flights, stacked so that a step gathers
+    them.
 
-    Slot ``i`` holds env ``i``'s rocket; arrays grow along the step axis when a longer flight
-    arrives. Only the composed maps are kept, not the pieces' matrices (2.9 MB a flight): a
-    state that needs the pieces gets its period's rebuilt (``plant.period_pieces``, bit for
-    bit the single env's).
+    Slot ``i`` holds env ``i``'s rocket (with ``rockets``: randomized or one rocket per env)
+    and its plan's rows; arrays grow along the step axis when a longer flight arrives. Only
+    the composed maps are kept, not the pieces' matrices (2.9 MB a flight): a state that needs
+    the pieces gets its period's rebuilt (``plant.period_pieces``, bit for bit the single
+    env's). Without ``rockets`` (random plans for the nominal rocket) every slot flies the
+    nominal rocket of ``tables``, whose plant table the envs share, and holds only its plan's
+    rows.
     """
 
     _ARRAYS = ("phi", "gamma", "uniform", "obs_offset", "cmd", "info_table")
 
-    def __init__(self, n: int, tables: FlightTables) -> None:
+    def __init__(self, n: int, tables: FlightTables, *, rockets: bool = True) -> None:
+        self.rockets = rockets
         self.params: list[RocketParams | None] = [None] * n
         self.profiles: list[FlightProfile | None] = [None] * n
+        self.plans: list[FlightPlan | None] = [None] * n
         s = tables.n_steps
-        self.phi = np.zeros((n, s, plant.N_STATES, plant.N_STATES))
-        self.gamma = np.zeros((n, s, plant.N_STATES, 2))
-        self.uniform = np.zeros((n, s), dtype=bool)
+        held = s if rockets else 0  # the plant's periods: the nominal table's without rockets
+        self.phi = np.zeros((n, held, plant.N_STATES, plant.N_STATES))
+        self.gamma = np.zeros((n, held, plant.N_STATES, 2))
+        self.uniform = np.zeros((n, held), dtype=bool)
         self.obs_offset = np.zeros((n, s + 1, tables.obs_offset.shape[1]))
         self.cmd = np.zeros((n, s + 1, 2))
         self.info_table = np.zeros((n, s + 1, tables.info_table.shape[1]))
         self.n_steps = np.zeros(n, dtype=np.int64)
         self._kernel: _kernel.Table | None = None
+        if not rockets:
+            for name in ("obs_offset", "cmd", "info_table"):
+                getattr(self, name)[:] = getattr(tables, name)
+            self.n_steps[:] = s
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -184,7 +207,7 @@ class _Stack:
     def put(self, i: int, params: RocketParams, tables: FlightTables) -> None:
         """Slot ``i`` flies ``params`` (tabulated as ``tables``)."""
         n = tables.n_steps
-        extra = n - self.phi.shape[1]
+        extra = n - self.cmd.shape[1] + 1
         if extra > 0:
             for name in self._ARRAYS:
                 old = getattr(self, name)
@@ -199,6 +222,14 @@ class _Stack:
             getattr(self, name)[i, : n + 1] = getattr(tables, name)
         self.n_steps[i] = n
         self.params[i], self.profiles[i] = params, tables.profile
+
+    def put_plan(self, i: int, plan: FlightPlan) -> None:
+        """Slot ``i`` flies ``plan``: its rows written in place (``rocket_env.env.plan_columns``,
+        as the single env's ``with_plan``), over the slot's rocket."""
+        n = int(self.n_steps[i]) + 1
+        rows = self.cmd[i, :n], self.obs_offset[i, :n], self.info_table[i, :n]
+        plan_columns(plan, self.info_table[i, :n, 0], *rows)
+        self.plans[i] = plan
 
 
 def _pieces_of(
@@ -324,19 +355,23 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
         self._nominal = single._tables
         self._sampler = single._sampler
+        self._plan_config = single._plan_config
         self._limit = single._limit
         self._fixed = fixed
-        self._stack = (
-            _Stack(num_envs, self._nominal)
-            if self._sampler is not None or fixed is not None
-            else None
-        )
+        rockets = self._sampler is not None or fixed is not None
+        self._stack: _Stack | None = None
+        if rockets or self._plan_config is not None:
+            self._stack = _Stack(num_envs, self._nominal, rockets=rockets)
+            if not rockets:  # every env flies the nominal rocket
+                self._stack.params[:] = [single.nominal_params] * num_envs
+                self._stack.profiles[:] = [self._nominal.profile] * num_envs
         self._rngs: list[np.random.Generator] = []
         self._lead = LeadFilter(CONTROL_PERIOD_S, batch=(num_envs,))
         self._x = np.zeros((plant.N_STATES, num_envs))  # state-major: env i's state is [:, i]
         self._integral = np.zeros((num_envs, 2))  # the error integrals (error_integral)
         self._k = np.zeros(num_envs, dtype=np.int64)
         self._steps = np.zeros(num_envs, dtype=np.int64)
+        self._lost = np.full(num_envs, -1, dtype=np.int64)  # the step each lost control at
         self._pending: np.ndarray | None = None  # NEXT_STEP: the envs to reset at the next step
         every = np.ones(num_envs, dtype=bool)
         every.flags.writeable = False  # one mask, in every step's info
@@ -365,11 +400,23 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def flight_schedule(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Env ``i``'s current flight: its control times ``(n + 1,)`` (s) and commands
-        ``(n + 1, 2)`` (rad), ``n`` its number of steps to apogee."""
+        ``(n + 1, 2)`` (rad), ``n`` its number of steps to apogee (copies: a reset rewrites
+        the tables of a random plan in place)."""
         if self._stack is None:
-            return self._nominal.time, self._nominal.cmd
+            return self._nominal.time.copy(), self._nominal.cmd.copy()
         n = int(self._stack.n_steps[i])
-        return self._stack.info_table[i, : n + 1, 0], self._stack.cmd[i, : n + 1]
+        return self._stack.info_table[i, : n + 1, 0].copy(), self._stack.cmd[i, : n + 1].copy()
+
+    def flight_plan(self, i: int) -> FlightPlan:
+        """The flight plan env ``i`` flies in its current episode (drawn at its reset with
+        ``flight_plan="random"``)."""
+        if self._plan_config is None:
+            return self.single_env.flight_plan
+        assert self._stack is not None
+        plan = self._stack.plans[i]
+        if plan is None:
+            raise RuntimeError("reset() the vector env first")
+        return plan
 
     def rocket(self, i: int) -> RocketParams:
         """The rocket env ``i`` flies in its current episode."""
@@ -407,7 +454,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         else:
             super().reset(seed=seed)
             seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
-        if self._sampler is not None:
+        if self._sampler is not None or self._plan_config is not None:
             # A seed restarts that env's generator; None keeps it, as a single env's reset
             # does (a generator from OS entropy only for an env that has none yet).
             if not self._rngs:
@@ -442,16 +489,18 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             drawn = self._reset_rows(np.flatnonzero(pending))
             live = ~pending
         obs, reward, terminated, truncated, values, ended = self._kernel_batch().step(actions, live)
+        lost = self._lost_info(terminated) if ended else {}
         done = terminated | truncated if ended else None
         if self.autoreset_mode is AutoresetMode.NEXT_STEP:
             self._pending = done
         if self.autoreset_mode is AutoresetMode.SAME_STEP and done is not None:
             # The ended envs reset now; their last step goes in final_obs and final_info.
-            final = self._final(obs, values, done)
+            final = self._final(obs, values, done, lost)
             obs, info = self._observe(self._reset_rows(np.flatnonzero(done)))
             info.update(final)
         else:
             info = self._info(values, drawn)
+            info.update(lost)
         self._record()
         return obs, reward, terminated, truncated, info
 
@@ -476,7 +525,10 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """The compiled step of every env (``rocket_env._kernel.Batch``) over this vector env's
         buffers: the nominal flight's tables, or the stack's (remade when the stack grows)."""
         st = self._stack
-        table = self._nominal.table.kernel if st is None else st.kernel(self._nominal.table)
+        shared = st is None or not st.rockets  # one rocket: the nominal's plant table
+        table = self._nominal.table.kernel
+        if st is not None and st.rockets:
+            table = st.kernel(self._nominal.table)
         if self._batch is not None and self._batch_table is table:
             return self._batch
         lead = self._lead
@@ -485,7 +537,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if st is None:
             t = self._nominal
             spec = step_spec(table, t.cmd, t.obs_offset, t.info_table, self.single_env)
-            self._batch = _kernel.Batch(spec, *buffers, limit)
+            self._batch = _kernel.Batch(spec, *buffers, limit, lost=self._lost)
         else:  # the servo is not randomized: the stack's table has the nominal's
             rows = st.cmd.shape[1]  # each slot's control samples, n_steps + 1
             spec = step_spec(
@@ -496,14 +548,11 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 self.single_env,
             )
             slots = np.arange(self.num_envs, dtype=np.int64)
+            # Random plans alone: the nominal table's periods (with its pieces) for every env.
+            periods = None if shared else slots * (rows - 1)
+            pieces = None if shared else _pieces_of(weakref.ref(self))
             self._batch = _kernel.Batch(
-                spec,
-                *buffers,
-                limit,
-                slots * rows,
-                slots * (rows - 1),
-                st.n_steps,
-                _pieces_of(weakref.ref(self)),
+                spec, *buffers, limit, slots * rows, periods, st.n_steps, pieces, lost=self._lost
             )
         self._batch_table = table
         return self._batch
@@ -533,13 +582,18 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         return info
 
     def _final(
-        self, obs: np.ndarray, values: tuple[np.ndarray, ...], done: np.ndarray
+        self,
+        obs: np.ndarray,
+        values: tuple[np.ndarray, ...],
+        done: np.ndarray,
+        lost: dict[str, Any],
     ) -> dict[str, Any]:
         """SAME_STEP: the ending step's entries of the info, as ``SyncVectorEnv`` batches the
         single envs' (``VectorEnv._add_info``): ``final_obs`` an object array holding the
         observation of each env that ended and ``None`` elsewhere, ``final_info`` each key's
-        values where an env ended and 0.0 elsewhere; every mask is one read-only copy of
-        ``done`` (as the step's masks are one array: a user's write cannot change another)."""
+        values where an env ended and 0.0 elsewhere, and the terminated envs' ``lost``
+        entries (:meth:`_lost_info`); every mask of the keys is one read-only copy of ``done``
+        (as the step's masks are one array: a user's write cannot change another)."""
         done = done.copy()
         done.flags.writeable = False
         final_obs = np.full(self.num_envs, None, dtype=object)
@@ -549,6 +603,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         for key, value in zip(INFO_KEYS, values, strict=True):
             final_info[key] = np.where(done, value, 0.0)
             final_info["_" + key] = done
+        final_info.update(lost)
         return {
             "final_obs": final_obs,
             "_final_obs": done,
@@ -556,18 +611,22 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             "_final_info": done,
         }
 
-    def _drawn_info(
-        self, rows: np.ndarray, scale: np.ndarray, changes: np.ndarray
-    ) -> dict[str, Any]:
-        """The reset's ``params`` and ``velocity_scale`` of the envs ``rows`` (``randomize``),
-        batched by ``VectorEnv._add_info`` as ``SyncVectorEnv`` batches the single envs'
-        infos: ``params`` a dict of each changed field's values and ``_field`` masks, 0.0 and
-        ``False`` where an env did not draw it (or was not reset)."""
+    def _batched_info(self, infos: Mapping[int, Mapping[str, Any]]) -> dict[str, Any]:
+        """Single envs' info entries (env index: entries) batched by ``VectorEnv._add_info``,
+        as ``SyncVectorEnv`` batches its envs' infos: e.g. a reset's ``params`` a dict of each
+        changed field's values and ``_field`` masks, 0.0 and ``False`` where an env did not
+        draw it (or was not reset)."""
         info: dict[str, Any] = {}
-        for i in rows:
-            one = {"params": changes[i], "velocity_scale": float(scale[i])}
-            info = self._add_info(info, one, int(i))
+        for i, one in infos.items():
+            info = self._add_info(info, dict(one), i)
         return info
+
+    def _lost_info(self, terminated: np.ndarray) -> dict[str, Any]:
+        """The single envs' last-step ``lost_control`` entries (``env.loss_info``) of the envs
+        that terminated, batched; empty when none did."""
+        return self._batched_info(
+            {i: loss_info(int(self._lost[i])) for i in np.flatnonzero(terminated).tolist()}
+        )
 
     def _record(self) -> None:
         """With a render mode: keep each env's state now at its step, for :meth:`render`."""
@@ -597,32 +656,38 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         )
 
     def _reset_rows(self, rows: np.ndarray) -> dict[str, Any]:
-        """Put the envs ``rows`` on the pad, drawing their rockets if ``randomize`` is on;
-        returns the draw's info entries (``velocity_scale``, ``params``), empty without."""
+        """Put the envs ``rows`` on the pad, drawing each one's rocket if ``randomize`` is on,
+        then its plan if ``flight_plan`` is random (from its generator, as a single env's
+        reset); returns the draws' info entries (``velocity_scale``, ``params``,
+        ``flight_plan``), empty without."""
         self._x[:, rows] = 0.0
         self._integral[rows] = 0.0
         self._k[rows] = 0
         self._steps[rows] = 0
+        self._lost[rows] = -1
         self._lead.reset(rows)
-        single = self.single_env
-        if self._fixed is not None:  # one rocket per env: tabulated at its first reset
-            assert self._stack is not None
-            for i in rows:
+        single, st = self.single_env, self._stack
+        if st is None:
+            return {}
+        draws: dict[int, dict[str, Any]] = {}  # env: what its single env's reset info adds
+        for i in rows.tolist():
+            one: dict[str, Any] = {}
+            if self._fixed is not None:  # one rocket per env: tabulated at its first reset
                 p = self._fixed[i]
-                if self._stack.params[i] is not p:
-                    self._stack.put(int(i), p, flight_tables(p, single.plan, single.substeps))
-            return {}
-        if self._sampler is None:
-            return {}
-        assert self._stack is not None
-        scale = np.ones(self.num_envs)
-        changes = np.empty(self.num_envs, dtype=object)
-        for i in rows:
-            drawn = self._sampler.sample(self._rngs[i])
-            tables = self._nominal
-            if drawn.params != single.nominal_params:
-                tables = flight_tables(drawn.params, single.plan, single.substeps)
-            self._stack.put(int(i), drawn.params, tables)
-            scale[i] = drawn.velocity_scale
-            changes[i] = dict(drawn.changes)
-        return self._drawn_info(rows, scale, changes)
+                if st.params[i] is not p:
+                    st.put(i, p, flight_tables(p, single.plan, single.substeps))
+            elif self._sampler is not None:
+                drawn = self._sampler.sample(self._rngs[i])
+                tables = self._nominal
+                if drawn.params != single.nominal_params:
+                    tables = flight_tables(drawn.params, single.plan, single.substeps)
+                st.put(i, drawn.params, tables)
+                one["params"] = dict(drawn.changes)
+                one["velocity_scale"] = drawn.velocity_scale
+            if self._plan_config is not None:
+                plan = random_plan(self._rngs[i], self._plan_config)
+                st.put_plan(i, plan)
+                one["flight_plan"] = plan.as_dict()
+            if one:
+                draws[i] = one
+        return self._batched_info(draws)
