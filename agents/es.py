@@ -599,7 +599,7 @@ def beats(a: Mapping[str, WindowMetrics], b: Mapping[str, WindowMetrics]) -> boo
 
 
 def _exact(flown: _Flown, i: int, limit: float) -> dict[str, WindowMetrics]:
-    return window_metrics(flown.trajectory(i), True, limit)
+    return window_metrics(flown.trajectory(i), True, limit, THESIS_WINDOWS)
 
 
 # --- the search ---------------------------------------------------------------------------

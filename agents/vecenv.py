@@ -46,6 +46,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from rocket_env.env import window_metrics
 from rocket_env.metrics import Trajectory
+from rocket_env.plans import FlightPlan
 from rocket_env.vector import RocketAttitudeVectorEnv
 
 __all__ = ["RocketVecEnv"]
@@ -96,6 +97,7 @@ class RocketVecEnv(VecEnv):
         self.flight_metrics = bool(flight_metrics)
         # Each env's flight so far: rows of _TRAJECTORY_KEYS, one per control sample.
         self._flights: list[list[np.ndarray]] = [[] for _ in range(num_envs)]
+        self._plans: list[FlightPlan] = []  # each env's plan this episode (its windows)
         super().__init__(
             num_envs, self.venv.single_observation_space, self.venv.single_action_space
         )
@@ -110,6 +112,7 @@ class RocketVecEnv(VecEnv):
         if self.flight_metrics:
             rows = self._rows_of(info)
             self._flights = [[rows[i]] for i in range(self.num_envs)]
+            self._plans = [self.venv.flight_plan(i) for i in range(self.num_envs)]
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -157,9 +160,10 @@ class RocketVecEnv(VecEnv):
             if terminated[i]:  # as the single env: a flight cut by the time limit has none
                 self._flights[i].append(last[i])
                 trajectory = Trajectory(*np.stack(self._flights[i], axis=1))
-                metrics = window_metrics(trajectory, True, limit)
+                metrics = window_metrics(trajectory, True, limit, self._plans[i].windows)
                 infos[i]["metrics"] = {name: m.as_dict() for name, m in metrics.items()}
             self._flights[i] = [rows[i]]
+            self._plans[i] = self.venv.flight_plan(i)  # the new episode's (a random plan's)
 
     def close(self) -> None:
         """Nothing to release (no subprocesses)."""

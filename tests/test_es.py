@@ -55,7 +55,7 @@ def test_batch_window_metrics_are_rocket_env_metrics():
         flown = batch.fly(lambda obs, w=weights: family.act(w, obs))
         arrays = es._window_arrays(flown)
         for i in range(batch.env.num_envs):
-            exact = window_metrics(flown.trajectory(i), True, 10.0)
+            exact = window_metrics(flown.trajectory(i), True, 10.0, THESIS_WINDOWS)
             for j, w in enumerate(THESIS_WINDOWS):
                 m = exact[w.name]
                 assert arrays["overshoot_deg"][i, j] == pytest.approx(m.overshoot_deg, abs=1e-9)
