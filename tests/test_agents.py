@@ -22,8 +22,8 @@ import rocket_env  # noqa: E402,F401 -- registers RocketAttitude-v0
 from agents import callbacks as agent_callbacks  # noqa: E402
 from agents.config import (  # noqa: E402
     ACTION_MODES,
-    ALGORITHMS,
     EPISODE_STEPS,
+    SB3_ALGORITHMS,
     EnvConfig,
     PPOParams,
     SACParams,
@@ -39,7 +39,7 @@ from baselines.records import TRAJECTORY_COLUMNS  # noqa: E402
 from rocket_env import Disturbances, RocketParams  # noqa: E402
 
 WINDOWS = ("roll", "pitch_up", "pitch_return")
-COMBOS = [(algo, mode) for algo in ALGORITHMS for mode in ACTION_MODES]
+COMBOS = [(algo, mode) for algo in SB3_ALGORITHMS for mode in ACTION_MODES]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 TINY_STEPS = 2 * EPISODE_STEPS
 
