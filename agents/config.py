@@ -62,7 +62,9 @@ from rocket_env.plans import PLANS
 __all__ = [
     "ACTION_MODES",
     "ALGORITHMS",
+    "CMAParams",
     "CONFIG_FORMAT",
+    "SB3_ALGORITHMS",
     "ENV_ID",
     "EPISODE_STEPS",
     "RESUMABLE_FIELDS",
@@ -79,7 +81,13 @@ __all__ = [
 ]
 
 ENV_ID = "RocketAttitude-v0"
-ALGORITHMS = ("ppo", "sac", "td3")
+SB3_ALGORITHMS = ("ppo", "sac", "td3")
+"""The stable-baselines3 algorithms (:mod:`agents.train`)."""
+ALGORITHMS = (*SB3_ALGORITHMS, "cma")
+"""Every agent: the SB3 algorithms and CMA-ES (:mod:`agents.es`)."""
+ES_POLICIES = ("linear", "scheduled", "mlp")
+SCHEDULE_VARIABLES = ("time", "qbar")
+COUPLINGS = ("decoupled", "full")
 ACTION_MODES = ("flap", "gain")
 LR_SCHEDULES = ("constant", "linear")
 EPISODE_STEPS = 150
@@ -107,15 +115,17 @@ _DEFAULT_WEIGHTS = RewardWeights()
 # --- checks -------------------------------------------------------------------------------
 
 
-def _net_arch(owner: str, value: Any) -> None:
+def _net_arch(
+    owner: str, value: Any, name: str = "net_arch", layers: int = 8, widest: int = 4096
+) -> None:
     if (
         not isinstance(value, tuple)
-        or not 1 <= len(value) <= 8
-        or not all(is_int(v) and 1 <= v <= 4096 for v in value)
+        or not 1 <= len(value) <= layers
+        or not all(is_int(v) and 1 <= v <= widest for v in value)
     ):
         raise ValueError(
-            f"{owner}.net_arch={value!r} is not a tuple of 1 to 8 layer widths, "
-            "each an integer in [1, 4096]"
+            f"{owner}.{name}={value!r} is not a tuple of 1 to {layers} layer widths, "
+            f"each an integer in [1, {widest}]"
         )
 
 
@@ -577,12 +587,96 @@ class TD3Params(_Section):
         check_number("action_noise_sigma", self.action_noise_sigma, 0.0, 1.0, owner=owner)
 
 
-Hyperparams = PPOParams | SACParams | TD3Params
+@dataclass(frozen=True)
+class CMAParams(_Section):
+    """Hyperparameters of CMA-ES over a policy's weights (:mod:`agents.es`, ``cmaes.CMA``).
+
+    Each generation flies the whole population on every training flight (the nominal rocket
+    and `train_rockets` randomized ones, each on every plan of `plans`) as one native
+    vector-env batch per plan, and scores each candidate by how far it is from beating the
+    thesis's Table 7.2 controller on those flights (``docs/learners.md``).
+
+    Parameters
+    ----------
+    policy : {"linear", "scheduled", "mlp"}
+        ``"linear"``: each action is a clipped affine function of the observation;
+        ``"scheduled"``: the same with its weights interpolated linearly between `knots`
+        values over `schedule_on`; ``"mlp"``: a small torch MLP (tanh hidden layers,
+        `hidden`) of the whole observation. In gain mode the action is the gain pair, so
+        the policy maps the observation to the gains. Default ``"linear"``.
+    coupling : {"decoupled", "full"}
+        Linear and scheduled policies: ``"decoupled"``, each action sees its own channel's
+        observations (error, rate, flap, command, error integral) and the shared ones (time,
+        dynamic pressure); ``"full"``, all of them. Ignored by ``"mlp"``. Default
+        ``"decoupled"``.
+    schedule_on : {"time", "qbar"}
+        The scheduled policy's variable: flight time (``obs[8]``, 0 to 15 s) or dynamic
+        pressure (``obs[9]``, in 350 lbf/ft^2). Default ``"qbar"``.
+    knots : int
+        Knots of the scheduled policy, evenly spaced over [0, 1] of the scaled variable, in
+        [2, 16]. Default 3.
+    hidden : tuple of int
+        Hidden layer widths of the MLP, 1 to 4 layers of 1 to 256. Default ``(8,)``.
+    population : int
+        Candidates per generation, in [4, 1024]. Default 12.
+    sigma : float
+        Initial step size of the search (weights are in action units per observation unit),
+        in (0, 100]. Default 1.
+    train_rockets : int
+        Randomized training rockets besides the nominal one, in [0, 256], drawn once per run
+        from the env's default ranges with the run's seed (a stream of its own, disjoint from
+        the validation and evaluation flights). Default 7.
+    plans : tuple of str
+        The training flight plans. Default ``("ramped", "stepped")``, both thesis plans.
+    validation_rockets : int
+        Validation flights per plan, in [1, 1000]: the validation set on which
+        ``best_model.zip`` is chosen. Default 16.
+    """
+
+    policy: str = "linear"
+    coupling: str = "decoupled"
+    schedule_on: str = "qbar"
+    knots: int = 3
+    hidden: tuple[int, ...] = (8,)
+    population: int = 12
+    sigma: float = 1.0
+    train_rockets: int = 7
+    plans: tuple[str, ...] = ("ramped", "stepped")
+    validation_rockets: int = 16
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        check_choice("policy", self.policy, ES_POLICIES, owner=owner)
+        check_choice("coupling", self.coupling, COUPLINGS, owner=owner)
+        check_choice("schedule_on", self.schedule_on, SCHEDULE_VARIABLES, owner=owner)
+        check_int("knots", self.knots, 2, 16, owner=owner)
+        _net_arch(owner, self.hidden, "hidden", 4, 256)
+        check_int("population", self.population, 4, 1024, owner=owner)
+        check_number("sigma", self.sigma, 0.0, 100.0, low_open=True, owner=owner)
+        check_int("train_rockets", self.train_rockets, 0, 256, owner=owner)
+        if (
+            not isinstance(self.plans, tuple)
+            or not self.plans
+            or len(set(self.plans)) != len(self.plans)
+        ):
+            raise ValueError(f"{owner}.plans={self.plans!r} is not a tuple of distinct plans")
+        for plan in self.plans:
+            check_choice("plans", plan, PLANS, owner=owner)
+        check_int("validation_rockets", self.validation_rockets, 1, 1000, owner=owner)
+
+    @property
+    def flights(self) -> int:
+        """Training flights of one candidate per generation: rockets × plans."""
+        return (1 + self.train_rockets) * len(self.plans)
+
+
+Hyperparams = PPOParams | SACParams | TD3Params | CMAParams
 """Any of the algorithms' hyperparameter sections."""
-_HYPERPARAMS: dict[str, type[PPOParams] | type[SACParams] | type[TD3Params]] = {
+_HYPERPARAMS: dict[str, type[PPOParams] | type[SACParams] | type[TD3Params] | type[CMAParams]] = {
     "ppo": PPOParams,
     "sac": SACParams,
     "td3": TD3Params,
+    "cma": CMAParams,
 }
 
 
@@ -592,17 +686,18 @@ class TrainConfig(_Section):
 
     Parameters
     ----------
-    algo : {"ppo", "sac", "td3"}
-        The stable-baselines3 algorithm.
-    hyperparams : PPOParams, SACParams or TD3Params
+    algo : {"ppo", "sac", "td3", "cma"}
+        The stable-baselines3 algorithm, or CMA-ES (:mod:`agents.es`).
+    hyperparams : PPOParams, SACParams, TD3Params or CMAParams
         The algorithm's hyperparameters; their type must match `algo`.
     env : EnvConfig
         The env trained on; the evaluations fly its nominal flight, ``env.flight()``
         (without the training conditions ``randomize``, ``disturbances``, ``fault``).
     total_timesteps : int
-        Training budget (env steps), in [1, 1e9]. For PPO a multiple of
-        ``hyperparams.n_steps`` (PPO trains on whole rollouts, so any other budget would be
-        overrun; :meth:`with_timesteps` rounds any budget up to one). Default 150 000;
+        Training budget (env steps), in [1, 1e9], a multiple of :attr:`rollout_steps`: for
+        PPO of ``hyperparams.n_steps × n_envs`` (PPO trains on whole rollouts, so any other
+        budget would be overrun), otherwise of ``n_envs``; :meth:`with_timesteps` rounds any
+        budget up to one. Default 150 000;
         :func:`default_config` sets one per algorithm and mode.
     requested_timesteps : int or None
         The budget asked for, when :meth:`with_timesteps` rounded it up to
@@ -610,6 +705,12 @@ class TrainConfig(_Section):
     seed : int
         Seed of the algorithm (torch, numpy, Python) and of the training env, in
         [0, 2**32 - 1]. Default 0.
+    n_envs : int
+        Training flights stepped together, in [1, 4096]: the native vector env
+        (``agents.vecenv.RocketVecEnv``, one array step for all of them; env ``i`` seeded
+        ``seed + i``), or, for ``disturbances`` or a ``fault``, which it does not model, SB3's
+        ``DummyVecEnv`` of as many single envs. PPO's rollout is then ``n_steps × n_envs``
+        env steps. Default 1.
     eval : EvalConfig
         Periodic evaluation.
     checkpoint_freq : int
@@ -635,6 +736,7 @@ class TrainConfig(_Section):
     total_timesteps: int = 150_000
     requested_timesteps: int | None = None
     seed: int = 0
+    n_envs: int = 1
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint_freq: int = 15_000
     log_interval: int = 1
@@ -662,27 +764,52 @@ class TrainConfig(_Section):
             top = self.total_timesteps
             check_int("requested_timesteps", self.requested_timesteps, 1, top, owner=owner)
         check_int("seed", self.seed, 0, _MAX_SEED, owner=owner)
+        check_int("n_envs", self.n_envs, 1, 4096, owner=owner)
         check_int("checkpoint_freq", self.checkpoint_freq, 1, _MAX_STEPS, owner=owner)
         check_int("log_interval", self.log_interval, 1, 10**6, owner=owner)
         check_flag("progress_bar", self.progress_bar, owner=owner)
         check_int("torch_threads", self.torch_threads, 1, 64, owner=owner)
         check_int("verbose", self.verbose, 0, 2, owner=owner)
-        if isinstance(self.hyperparams, PPOParams):
-            n_steps = self.hyperparams.n_steps
-            if self.total_timesteps % n_steps:
-                raise ValueError(
-                    f"{owner}.total_timesteps={self.total_timesteps!r} is not a multiple of "
-                    f"hyperparams.n_steps={n_steps} (PPO trains on whole rollouts; "
-                    "TrainConfig.with_timesteps rounds a budget up to one)"
-                )
+        hp = self.hyperparams
+        if isinstance(hp, CMAParams) and self.env.randomize != (hp.train_rockets > 0):
+            raise ValueError(
+                f"{owner}: CMA-ES trains on randomized rockets exactly when env.randomize: "
+                f"env.randomize={self.env.randomize!r} needs hyperparams.train_rockets "
+                f"{'> 0' if self.env.randomize else '= 0'}, got {hp.train_rockets}"
+            )
+        rollout = self.rollout_steps
+        if self.total_timesteps % rollout:
+            raise ValueError(
+                f"{owner}.total_timesteps={self.total_timesteps!r} is not a multiple of "
+                f"{self._rollout_text} (TrainConfig.with_timesteps rounds a budget up to one)"
+            )
 
     @property
     def rollout_steps(self) -> int:
-        """Env steps of one rollout: PPO's ``hyperparams.n_steps`` (times its envs, one
-        here); 1 for the off-policy methods, which can stop after any step."""
-        return self.hyperparams.n_steps if isinstance(self.hyperparams, PPOParams) else 1
+        """Env steps of one rollout: PPO's ``hyperparams.n_steps × n_envs``; ``n_envs`` for
+        the off-policy methods, which can stop after any step of their envs; for CMA-ES a
+        generation, ``population × flights × 150`` (each flight counted as the nominal
+        flight's 150 steps, whatever its rocket's)."""
+        return _rollout_steps(self.hyperparams, self.n_envs)
 
-    def with_timesteps(self, timesteps: int) -> TrainConfig:
+    @property
+    def _rollout_text(self) -> str:
+        """What :attr:`rollout_steps` is, for messages."""
+        hp = self.hyperparams
+        if isinstance(hp, PPOParams):
+            return (
+                f"hyperparams.n_steps × n_envs = {hp.n_steps} × {self.n_envs} = "
+                f"{self.rollout_steps} (PPO trains on whole rollouts)"
+            )
+        if isinstance(hp, CMAParams):
+            return (
+                f"a generation, population × flights × {EPISODE_STEPS} = {hp.population} × "
+                f"{hp.flights} × {EPISODE_STEPS} = {self.rollout_steps} (CMA-ES flies whole "
+                "generations)"
+            )
+        return f"n_envs={self.n_envs} (each step steps every env)"
+
+    def with_timesteps(self, timesteps: int, *, n_envs: int | None = None) -> TrainConfig:
         """Return a copy that trains for `timesteps` env steps, rounded up to whole rollouts.
 
         SB3's convention: any positive budget is accepted. PPO trains whole rollouts, so its
@@ -690,21 +817,34 @@ class TrainConfig(_Section):
         overrun to it too); the copy's ``total_timesteps`` is that multiple and its
         ``requested_timesteps`` the budget asked for, if they differ.
 
+        Parameters
+        ----------
+        timesteps : int
+            The budget, in [1, 1e9].
+        n_envs : int, optional
+            Also change :attr:`n_envs` (the rollout is then that of the new ``n_envs``).
+
         Raises
         ------
         ValueError
-            If `timesteps` is not an integer in [1, 1e9].
+            If `timesteps` is not an integer in [1, 1e9], or `n_envs` not allowed.
 
         Examples
         --------
         >>> cfg = default_config("ppo", "gain").with_timesteps(4_000)
         >>> cfg.total_timesteps, cfg.requested_timesteps
         (4500, 4000)
+        >>> cfg = default_config("ppo", "gain").with_timesteps(4_000, n_envs=4)
+        >>> cfg.rollout_steps, cfg.total_timesteps
+        (6000, 6000)
         """
         check_int("timesteps", timesteps, 1, _MAX_STEPS, owner="TrainConfig.with_timesteps")
-        rollout = self.rollout_steps
+        n = self.n_envs if n_envs is None else n_envs
+        check_int("n_envs", n, 1, 4096, owner="TrainConfig.with_timesteps")
+        rollout = _rollout_steps(self.hyperparams, n)
         rounded = -(-timesteps // rollout) * rollout
         return self.replace(
+            n_envs=n,
             total_timesteps=rounded,
             requested_timesteps=None if rounded == timesteps else timesteps,
         )
@@ -802,6 +942,15 @@ class TrainConfig(_Section):
         return out
 
 
+def _rollout_steps(hyperparams: Hyperparams, n_envs: int) -> int:
+    """:attr:`TrainConfig.rollout_steps` of `hyperparams` on `n_envs` envs."""
+    if isinstance(hyperparams, PPOParams):
+        return hyperparams.n_steps * n_envs
+    if isinstance(hyperparams, CMAParams):
+        return hyperparams.population * hyperparams.flights * EPISODE_STEPS
+    return n_envs
+
+
 def _flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in data.items():
@@ -826,6 +975,9 @@ _DEFAULT_BUDGET: dict[tuple[str, str], int] = {
     ("sac", "flap"): 300_000,
     ("td3", "gain"): 100_000,
     ("td3", "flap"): 300_000,
+    # CMA-ES: 120 generations of 12 candidates on 16 flights (docs/learners.md).
+    ("cma", "gain"): 120 * 12 * 16 * EPISODE_STEPS,
+    ("cma", "flap"): 120 * 12 * 16 * EPISODE_STEPS,
 }
 
 
@@ -839,7 +991,7 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
 
     Parameters
     ----------
-    algo : {"ppo", "sac", "td3"}
+    algo : {"ppo", "sac", "td3", "cma"}
         The algorithm.
     action_mode : {"gain", "flap"}, optional
         The env's action mode. Default ``"gain"``.
@@ -860,13 +1012,35 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
     """
     check_choice("algo", algo, ALGORITHMS, owner="default_config")
     check_choice("action_mode", action_mode, ACTION_MODES, owner="default_config")
+    hyperparams = _HYPERPARAMS[algo]()
+    es = isinstance(hyperparams, CMAParams)
+    # CMA-ES trains on randomized rockets (CMAParams.train_rockets); a generation is its
+    # rollout, and it validates every 5 generations and checkpoints every 10.
+    generation = _rollout_steps(hyperparams, 1)
     base = TrainConfig(
         algo=algo,
-        hyperparams=_HYPERPARAMS[algo](),
+        hyperparams=hyperparams,
         # A flap policy needs the error integrals for integral action (docs/benchmark.md).
-        env=EnvConfig(action_mode=action_mode, error_integral=action_mode == "flap"),
+        env=EnvConfig(action_mode=action_mode, error_integral=action_mode == "flap", randomize=es),
         total_timesteps=_DEFAULT_BUDGET[algo, action_mode],
+        eval=EvalConfig(freq=5 * generation) if es else EvalConfig(),
+        checkpoint_freq=10 * generation if es else TrainConfig.checkpoint_freq,
     )
+    if not changes:
+        return base
+    if es and isinstance(changes.get("hyperparams"), Mapping):
+        # A changed generation keeps the budget, validations and checkpoints in generations.
+        hp = base.hyperparams.replace(**changes.pop("hyperparams"))
+        env = changes.pop("env", {})
+        scaled = _rollout_steps(hp, 1)
+        base = dataclasses.replace(
+            base,
+            hyperparams=hp,
+            env=base.env.replace(**env) if isinstance(env, Mapping) else env,
+            total_timesteps=base.total_timesteps // generation * scaled,
+            eval=EvalConfig(freq=5 * scaled),
+            checkpoint_freq=10 * scaled,
+        )
     return base.replace(**changes) if changes else base
 
 

@@ -327,7 +327,8 @@ def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         if args.config is not None:
             config = load_config(args.config)
         else:
-            config = default_config(args.algo, args.mode)
+            mode = args.mode or ("flap" if args.algo == "cma" else "gain")
+            config = default_config(args.algo, mode)
         changes: dict[str, Any] = {"progress_bar": args.progress_bar}
         if args.seed is not None:
             changes["seed"] = args.seed
@@ -341,12 +342,14 @@ def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         if env:
             changes["env"] = env
         config = config.replace(**changes)
-        if args.timesteps is not None:
-            config = config.with_timesteps(args.timesteps)
+        if args.timesteps is not None or args.n_envs is not None:
+            timesteps = config.total_timesteps if args.timesteps is None else args.timesteps
+            config = config.with_timesteps(timesteps, n_envs=args.n_envs)
             if config.requested_timesteps is not None:
                 print(
                     f"{config.algo.upper()} trains whole rollouts of {config.rollout_steps:,} "
-                    f"steps: --timesteps {args.timesteps:,} rounded up to "
+                    f"steps: {'the budget' if args.timesteps is None else '--timesteps'} "
+                    f"{timesteps:,} rounded up to "
                     f"{config.total_timesteps:,} (both recorded in config.json)"
                 )
         out = train(config, args.out, resume=args.resume)
@@ -549,7 +552,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr = add(
         "train",
         _train,
-        "train a stable-baselines3 agent (PPO, SAC, TD3) in gain or flap mode",
+        "train an agent (PPO, SAC, TD3, or CMA-ES) in gain or flap mode",
         "Train an agent into --out: model.zip, best_model.zip, checkpoints/, TensorBoard logs "
         "in tb/, config.json and train_info.json. --resume continues an interrupted run from "
         "its last checkpoint to the same total budget. --randomize, --disturbances and --fault "
@@ -560,16 +563,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument(
         "--algo",
-        choices=("ppo", "sac", "td3"),
+        choices=("ppo", "sac", "td3", "cma"),
         default="sac",
-        help="the stable-baselines3 algorithm (ignored with --config)",
+        help="the stable-baselines3 algorithm, or cma: CMA-ES over a small policy's weights "
+        "(docs/learners.md) (ignored with --config)",
     )
     tr.add_argument(
         "--mode",
         choices=("gain", "flap"),
-        default="gain",
+        default=None,
         help="action mode: gain (the agent schedules the thesis loop's K_R, K_P) or flap (the "
-        "agent commands the flaps) (ignored with --config)",
+        "agent commands the flaps) (default: gain, flap for cma; ignored with --config)",
     )
     tr.add_argument(
         "--timesteps",
@@ -585,6 +589,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=seed_type,
         default=None,
         help="seed of the algorithm and the training env (default: the config's, 0)",
+    )
+    tr.add_argument(
+        "--n-envs",
+        type=int_in(1, 4096),
+        default=None,
+        metavar="N",
+        help="training flights stepped together in the native vector env; PPO's rollout is "
+        "n_steps × N, and the budget is rounded up to whole rollouts (default: the config's, 1)",
     )
     tr.add_argument(
         "--config",
