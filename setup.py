@@ -5,7 +5,9 @@ No multiply and add is fused, in the functions compiled for vector instructions 
 env's arithmetic is the same wherever it runs: gcc and clang (MinGW's included) get
 ``-ffp-contract=off``; MSVC reads ``#pragma fp_contract(off)`` in the source. ``-O3``: the
 vector env's lane loops are vectorized at that level (some interpreters are built with
-``-O2``)."""
+``-O2``). ``-fno-trapping-math`` (clang's default): nothing reads the floating-point
+exception flags, so a lane loop's comparisons and selects may be evaluated for every lane,
+which lets gcc vectorize them for AVX2 as well as AVX-512; it changes no result."""
 
 import numpy
 from setuptools import Extension, setup
@@ -18,7 +20,12 @@ class BuildExt(build_ext):
     def build_extensions(self) -> None:
         if self.compiler.compiler_type != "msvc":
             for ext in self.extensions:
-                ext.extra_compile_args = [*ext.extra_compile_args, "-O3", "-ffp-contract=off"]
+                ext.extra_compile_args = [
+                    *ext.extra_compile_args,
+                    "-O3",
+                    "-ffp-contract=off",
+                    "-fno-trapping-math",
+                ]
         super().build_extensions()
 
 

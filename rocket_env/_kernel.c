@@ -902,6 +902,570 @@ static double *own_data(PyObject *obj, int ndim, const npy_intp *dims, int write
     return NULL;
 }
 
+/* ---------------------------------------------------------------------------------------- */
+/* Rockets flown once: the flight profile and the periods integrated directly               */
+
+/* A randomized rocket is flown for one episode: tabulating its periods' maps costs several
+ * times what integrating each period once does, so its periods are integrated directly,
+ * piece by piece by plant.rk4_step's arithmetic (the stop split included), with A evaluated
+ * at each piece's stages from the rocket's constants and flight profile. The evaluation is
+ * plant.coefficients and plant.system_matrices operation for operation (np.interp's formula
+ * for the velocity), so the A here is theirs to the bit (tests/test_kernel.py). The profile
+ * is rocket_env.profile's Appendix A integrator, here for every lane at once. */
+
+/* The constants of a lane (rocket_env.profile.lane_constants names them), in this order. */
+enum {
+    R_HR, R_QR, R_S, R_D, R_GSIN, R_BURN, R_TOTAL, R_FUEL, R_IXX, R_DIXX, R_IYY, R_DIYY,
+    R_JR, R_JP, R_CLD, R_CLP, R_CZA, R_CZD, R_CMA, R_CMD, R_CMQ, R_CMAD, R_RAIL, R_C0, R_C1,
+    N_CONSTS
+};
+/* Entries of A that vary with the flight, in a stage's entry order (E_*), as (row, col). */
+enum { E_23, E_30, E_33, E_64, E_66, E_67, E_68, E_78, E_84, E_86, E_87, E_88, N_ENTRIES };
+static const int ENTRY_AT[N_ENTRIES][2] = {{2, 3}, {3, 0}, {3, 3}, {6, 4}, {6, 6}, {6, 7},
+                                           {6, 8}, {7, 8}, {8, 4}, {8, 6}, {8, 7}, {8, 8}};
+#define MAX_PIECE_EDGES (MAX_SUBSTEPS + 3)
+
+typedef struct {
+    PyObject_HEAD
+    PyObject *arrays;          /* consts, vel, slope, n_grid: kept alive, read in place */
+    const double *c;           /* (N_CONSTS, n): constant q of lane l at c[q * n + l] */
+    const double *vel, *slope; /* (N, n): the profile's velocity and its slopes, lane-major */
+    const npy_int64 *n_grid;   /* (n,): samples of each lane's profile */
+    Py_ssize_t n, rows, row0;  /* vel's row r holds the profile's sample row0 + r */
+    double period, dt;
+    Py_ssize_t substeps;
+} RocketsObject;
+
+static void Rockets_dealloc(RocketsObject *self) {
+    Py_XDECREF(self->arrays);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int Rockets_init(RocketsObject *self, PyObject *args, PyObject *kwds) {
+    if (self->arrays != NULL) {
+        PyErr_SetString(PyExc_TypeError, "a Rockets is initialised once");
+        return -1;
+    }
+    static char *kwlist[] = {"consts", "vel", "slope", "n_grid", "period", "substeps", "dt",
+                             NULL};
+    PyObject *c_o, *v_o, *s_o, *g_o;
+    double period, dt;
+    Py_ssize_t substeps;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOdnd", kwlist, &c_o, &v_o, &s_o, &g_o,
+                                     &period, &substeps, &dt))
+        return -1;
+    npy_intp dc[2] = {N_CONSTS, -1};
+    self->c = own_data(c_o, 2, dc, 0, "consts");
+    if (self->c == NULL) return -1;
+    Py_ssize_t n = PyArray_DIM((PyArrayObject *)c_o, 1);
+    npy_intp dv[2] = {-1, n};
+    self->vel = own_data(v_o, 2, dv, 0, "vel");
+    self->slope = self->vel ? own_data(s_o, 2, dv, 0, "slope") : NULL;
+    if (self->slope == NULL) return -1;
+    Py_ssize_t rows = PyArray_DIM((PyArrayObject *)v_o, 0);
+    PyArrayObject *g = (PyArrayObject *)g_o;
+    if (!PyArray_Check(g_o) || PyArray_TYPE(g) != NPY_INT64 || PyArray_NDIM(g) != 1 ||
+        PyArray_DIM(g, 0) != n || !PyArray_IS_C_CONTIGUOUS(g) ||
+        PyArray_DIM((PyArrayObject *)s_o, 0) != rows) {
+        PyErr_SetString(PyExc_ValueError, "Rockets: n_grid must be int64 (n,), slope as vel");
+        return -1;
+    }
+    if (substeps < 1 || substeps > MAX_SUBSTEPS || !(period > 0.0) || !(dt > 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "Rockets: 1 to 1000 substeps, period and dt > 0");
+        return -1;
+    }
+    self->n_grid = (const npy_int64 *)PyArray_DATA(g);
+    for (Py_ssize_t l = 0; l < n; l++)
+        if (self->n_grid[l] > rows) {
+            PyErr_SetString(PyExc_ValueError, "Rockets: n_grid past the profile's rows");
+            return -1;
+        }
+    self->arrays = PyTuple_Pack(4, c_o, v_o, s_o, g_o);
+    if (self->arrays == NULL) return -1;
+    self->n = n;
+    self->rows = rows;
+    self->row0 = 0;
+    self->period = period;
+    self->substeps = substeps;
+    self->dt = dt;
+    return 0;
+}
+
+/* The index j of np.interp's interval for t on the grid dt * i: dt * j <= t < dt * (j + 1)
+ * (binary_search_with_guess, for an increasing grid), -1 below it. */
+static inline Py_ssize_t grid_index(double t, double dt) {
+    if (!(t >= 0.0)) return -1;
+    Py_ssize_t j = (Py_ssize_t)(t / dt);
+    while (j > 0 && (double)j * dt > t) j--;
+    while ((double)(j + 1) * dt <= t) j++;
+    return j;
+}
+
+/* The edges of period k of a lane whose rail exit and burnout are `jumps` (plant._layout):
+ * the substep grid, with a jump strictly inside the period (1e-9 s) inserted; their count. */
+static Py_ssize_t piece_edges(double period, Py_ssize_t substeps, Py_ssize_t k,
+                              const double jumps[2], double *edges) {
+    for (Py_ssize_t j = 0; j <= substeps; j++)
+        edges[j] = (double)k * period + period * (double)j / (double)substeps;
+    Py_ssize_t count = substeps + 1;
+    double lo = edges[0] + 1e-9, hi = edges[substeps] - 1e-9;
+    for (int q = 0; q < 2; q++) {
+        double jump = jumps[q];
+        if (!(jump > lo && jump < hi)) continue;
+        Py_ssize_t at = 0;
+        while (at < count && edges[at] < jump) at++;
+        if (at < count && edges[at] == jump) continue; /* np.unique */
+        memmove(edges + at + 1, edges + at, (count - at) * sizeof(double));
+        edges[at] = jump;
+        count++;
+    }
+    return count;
+}
+
+/* A's varying entries at time t for lanes 0..m-1 of `r` from lane l0 (their grid interval j,
+ * its time tj = dt * j), lane l's entry e at out[e * RUN + l]: plant.coefficients, then
+ * plant.system_matrices, the same operations in the same order. */
+LANES void stage_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m, double t,
+                       Py_ssize_t j, double tj, double *restrict out) {
+    const Py_ssize_t n = r->n;
+    const double *c = r->c + l0;
+    const double *v = r->vel + l0 - r->row0 * n, *sl = r->slope + l0 - r->row0 * n;
+    const npy_int64 *len = r->n_grid + l0;
+    double speed[RUN];
+    /* np.maximum(np.interp(t, time_s, velocity_fps), 0.0): inside every lane's profile (as
+     * a flight's periods are) without branches, lane by lane otherwise */
+    int inside = j >= 0 && tj != t;
+    for (Py_ssize_t l = 0; l < m && inside; l++) inside &= j < len[l] - 1;
+    if (inside) {
+        const double *vj = v + j * n, *sj = sl + j * n, dt = t - tj;
+        for (Py_ssize_t l = 0; l < m; l++) speed[l] = sj[l] * dt + vj[l];
+    } else {
+        for (Py_ssize_t l = 0; l < m; l++) {
+            Py_ssize_t last = (Py_ssize_t)len[l] - 1;
+            if (j < 0)
+                speed[l] = v[l];
+            else if (j >= last)
+                speed[l] = v[last * n + l];
+            else if (tj == t)
+                speed[l] = v[j * n + l];
+            else
+                speed[l] = sl[j * n + l] * (t - tj) + v[j * n + l];
+        }
+    }
+    for (Py_ssize_t l = 0; l < m; l++) {
+        double u = speed[l] > 0.0 ? speed[l] : 0.0;
+        double hr = c[R_HR * n + l], qr = c[R_QR * n + l], s = c[R_S * n + l], d = c[R_D * n + l];
+        double qsd = hr * u * u * s * d;
+        double half_rho_u_s = hr * u * s;
+        double quarter = qr * u * s * d * d;
+        double frac = t / c[R_BURN * n + l];
+        frac = frac < 0.0 ? 0.0 : (frac > 1.0 ? 1.0 : frac);
+        double mass = c[R_TOTAL * n + l] - c[R_FUEL * n + l] * frac;
+        double ixx = c[R_IXX * n + l] + c[R_DIXX * n + l] * frac;
+        double iyy = c[R_IYY * n + l] + c[R_DIYY * n + l] * frac;
+        double burning = t < c[R_BURN * n + l] ? 1.0 : 0.0;
+        double j_roll = c[R_JR * n + l] * burning, j_pitch = c[R_JP * n + l] * burning;
+        double l_delta = qsd * c[R_CLD * n + l] / ixx;
+        double l_p = (quarter * c[R_CLP * n + l] - j_roll) / ixx;
+        double z_alpha = half_rho_u_s * c[R_CZA * n + l] / mass;
+        double z_delta = half_rho_u_s * c[R_CZD * n + l] / mass;
+        double g_theta = c[R_GSIN * n + l] / (u > 1.0 ? u : 1.0); /* MIN_AIRSPEED_FPS */
+        double m_alpha = qsd * c[R_CMA * n + l] / iyy;
+        double m_delta = qsd * c[R_CMD * n + l] / iyy;
+        double m_q = (quarter * c[R_CMQ * n + l] - j_pitch) / iyy;
+        double m_ad = quarter * c[R_CMAD * n + l] / iyy;
+        double f = t >= c[R_RAIL * n + l] ? 1.0 : 0.0;
+        out[E_23 * RUN + l] = f;
+        out[E_30 * RUN + l] = f * l_delta;
+        out[E_33 * RUN + l] = f * l_p;
+        out[E_64 * RUN + l] = f * z_delta;
+        out[E_66 * RUN + l] = f * z_alpha;
+        out[E_67 * RUN + l] = -f * g_theta;
+        out[E_68 * RUN + l] = f;
+        out[E_78 * RUN + l] = f;
+        out[E_84 * RUN + l] = f * (m_delta + m_ad * z_delta);
+        out[E_86 * RUN + l] = f * (m_alpha + m_ad * z_alpha);
+        out[E_87 * RUN + l] = -f * m_ad * g_theta;
+        out[E_88 * RUN + l] = f * (m_q + m_ad);
+    }
+}
+
+/* A of lane l's stage (entries e at s[e * RUN + l]) as a dense 9 x 9 matrix. */
+static void stage_matrix(const double *s, Py_ssize_t l, double c0, double c1, double *a) {
+    memset(a, 0, NN * sizeof(double));
+    for (int c = 0; c < 2; c++) { /* the servo rows: delta'' = e - c1 delta' - c0 delta */
+        int i = FLAPS[c];
+        a[i * NS + i + 1] = 1.0;
+        a[(i + 1) * NS + i] = -c0;
+        a[(i + 1) * NS + i + 1] = -c1;
+    }
+    for (int e = 0; e < N_ENTRIES; e++) a[ENTRY_AT[e][0] * NS + ENTRY_AT[e][1]] = s[e * RUN + l];
+}
+
+/* x' = A x + B e of lanes 0..m-1 (plant.derivative; A's nonzero entries only: the servo's
+ * c0, c1 and the stage's entries s), y at stride ys, drives at ds, k at stride RUN; a held
+ * flap's deflection and rate frozen. */
+LANES void derivative_lanes(const double *restrict s, double c0, double c1,
+                            const double *restrict y, Py_ssize_t ys,
+                            const double *restrict e, Py_ssize_t ds,
+                            const double (*restrict held)[RUN], double *restrict k,
+                            Py_ssize_t m) {
+    for (Py_ssize_t l = 0; l < m; l++) {
+        double y0 = y[l], y1 = y[ys + l], y3 = y[3 * ys + l], y4 = y[4 * ys + l];
+        double y5 = y[5 * ys + l], y6 = y[6 * ys + l], y7 = y[7 * ys + l], y8 = y[8 * ys + l];
+        double k0 = y1, k1 = (-c0 * y0 + -c1 * y1) + e[l];
+        double k4 = y5, k5 = (-c0 * y4 + -c1 * y5) + e[ds + l];
+        k[l] = held[0][l] != 0.0 ? 0.0 : k0;
+        k[RUN + l] = held[0][l] != 0.0 ? 0.0 : k1;
+        k[2 * RUN + l] = s[E_23 * RUN + l] * y3;
+        k[3 * RUN + l] = s[E_30 * RUN + l] * y0 + s[E_33 * RUN + l] * y3;
+        k[4 * RUN + l] = held[1][l] != 0.0 ? 0.0 : k4;
+        k[5 * RUN + l] = held[1][l] != 0.0 ? 0.0 : k5;
+        k[6 * RUN + l] = s[E_64 * RUN + l] * y4 + s[E_66 * RUN + l] * y6 +
+                         s[E_67 * RUN + l] * y7 + s[E_68 * RUN + l] * y8;
+        k[7 * RUN + l] = s[E_78 * RUN + l] * y8;
+        k[8 * RUN + l] = s[E_84 * RUN + l] * y4 + s[E_86 * RUN + l] * y6 +
+                         s[E_87 * RUN + l] * y7 + s[E_88 * RUN + l] * y8;
+    }
+}
+
+/* Period k of lanes 0..m-1 of `r` from lane l0, integrated directly over the pieces between
+ * `edges` (count of them; every lane's), x at stride xs, drives at ds, the result at stride
+ * RUN in out: each piece by plant.rk4_step's arithmetic, lane by lane (held flaps decided at
+ * the piece's start; a lane whose piece runs past a stop split at it, alone). */
+LANES void direct_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
+                        const double *edges, Py_ssize_t count, const double *x, Py_ssize_t xs,
+                        const double *drive, Py_ssize_t ds, double lim, double *restrict out) {
+    double st[3][N_ENTRIES * RUN], k1[NS * RUN], k2[NS * RUN], k3[NS * RUN], k4[NS * RUN];
+    double y[NS * RUN], held[2][RUN]; /* held: 1 for a flap held on its stop, else 0 */
+    const double c0 = r->c[R_C0 * r->n + l0], c1 = r->c[R_C1 * r->n + l0];
+    const double eps = 1e-9 * r->period;
+    for (int s = 0; s < NS; s++)
+        for (Py_ssize_t l = 0; l < m; l++) out[s * RUN + l] = x[s * xs + l];
+    for (Py_ssize_t p = 0; p + 1 < count; p++) {
+        double t0 = edges[p], t1 = edges[p + 1], h = t1 - t0;
+        double ts[3] = {t0 + eps, 0.5 * (t0 + t1), t1 - eps};
+        for (int q = 0; q < 3; q++) {
+            Py_ssize_t j = grid_index(ts[q], r->dt);
+            stage_lanes(r, l0, m, ts[q], j, (double)j * r->dt, st[q]);
+        }
+        for (int c = 0; c < 2; c++) {
+            const double *d = out + FLAPS[c] * RUN, *rt = d + RUN, *e = drive + c * ds;
+            for (Py_ssize_t l = 0; l < m; l++)
+                held[c][l] = pushed_out(-c0, -c1, d[l], rt[l], e[l], lim) ? 1.0 : 0.0;
+        }
+        double hh = 0.5 * h, h6 = h / 6.0;
+        derivative_lanes(st[0], c0, c1, out, RUN, drive, ds, (const double(*)[RUN])held, k1, m);
+        for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
+            for (Py_ssize_t l = 0; l < m; l++) y[i + l] = out[i + l] + hh * k1[i + l];
+        derivative_lanes(st[1], c0, c1, y, RUN, drive, ds, (const double(*)[RUN])held, k2, m);
+        for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
+            for (Py_ssize_t l = 0; l < m; l++) y[i + l] = out[i + l] + hh * k2[i + l];
+        derivative_lanes(st[1], c0, c1, y, RUN, drive, ds, (const double(*)[RUN])held, k3, m);
+        for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
+            for (Py_ssize_t l = 0; l < m; l++) y[i + l] = out[i + l] + h * k3[i + l];
+        derivative_lanes(st[2], c0, c1, y, RUN, drive, ds, (const double(*)[RUN])held, k4, m);
+        for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
+            for (Py_ssize_t l = 0; l < m; l++)
+                y[i + l] = out[i + l] +
+                           h6 * (k1[i + l] + 2.0 * k2[i + l] + 2.0 * k3[i + l] + k4[i + l]);
+        for (Py_ssize_t l = 0; l < m; l++) {
+            if ((fabs(y[l]) <= lim) & (fabs(y[4 * RUN + l]) <= lim)) {
+                for (int s = 0; s < NS; s++) out[s * RUN + l] = y[s * RUN + l];
+                continue;
+            }
+            double stages[3 * NN], xl[NS], xn[NS], ol[NS], dl[2] = {drive[l], drive[ds + l]};
+            for (int q = 0; q < 3; q++) stage_matrix(st[q], l, c0, c1, stages + q * NN);
+            for (int s = 0; s < NS; s++) {
+                xl[s] = out[s * RUN + l];
+                xn[s] = y[s * RUN + l];
+            }
+            split_at_stop(xl, xn, dl, stages, 0.0, 1.0, h, lim, 0, NULL, ol, 1);
+            for (int s = 0; s < NS; s++) out[s * RUN + l] = ol[s];
+        }
+    }
+}
+
+/* Lane l's rail exit and burnout, the jumps its periods are split at. */
+static inline void lane_jumps(const RocketsObject *r, Py_ssize_t l, double jumps[2]) {
+    jumps[0] = r->c[R_RAIL * r->n + l];
+    jumps[1] = r->c[R_BURN * r->n + l];
+}
+
+/* Period k of the m lanes from l0, all at it: the lanes whose period holds no jump together,
+ * the others alone (their own edges); x at stride xs, drives at ds, out at stride RUN. */
+VECTOR_CLONES
+static void direct_period(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m, Py_ssize_t k,
+                          const double *x, Py_ssize_t xs, const double *drive, Py_ssize_t ds,
+                          double lim, double *out) {
+    double edges[MAX_PIECE_EDGES], jumps[2];
+    Py_ssize_t count = 0;
+    for (Py_ssize_t i = 0; i < m;) {
+        Py_ssize_t j = i;
+        for (; j < m; j++) {
+            lane_jumps(r, l0 + j, jumps);
+            count = piece_edges(r->period, r->substeps, k, jumps, edges);
+            if (count != r->substeps + 1) break;
+        }
+        if (j > i) { /* lanes i..j-1: the plain substep grid */
+            double none[2] = {-1.0, -1.0};
+            Py_ssize_t plain = piece_edges(r->period, r->substeps, k, none, edges);
+            direct_lanes(r, l0 + i, j - i, edges, plain, x + i, xs, drive + i, ds, lim, out + i);
+        }
+        if (j < m) { /* lane j alone, split at its jump */
+            lane_jumps(r, l0 + j, jumps);
+            count = piece_edges(r->period, r->substeps, k, jumps, edges);
+            direct_lanes(r, l0 + j, 1, edges, count, x + j, xs, drive + j, ds, lim, out + j);
+            j++;
+        }
+        i = j;
+    }
+}
+
+static PyObject *Rockets_stages(RocketsObject *self, PyObject *args) {
+    Py_ssize_t l, k;
+    if (!PyArg_ParseTuple(args, "nn", &l, &k)) return NULL;
+    if (self->arrays == NULL || l < 0 || l >= self->n || k < 0) {
+        PyErr_SetString(PyExc_IndexError, "stages: lane or period out of range");
+        return NULL;
+    }
+    double edges[MAX_PIECE_EDGES], jumps[2], st[N_ENTRIES * RUN];
+    lane_jumps(self, l, jumps);
+    Py_ssize_t count = piece_edges(self->period, self->substeps, k, jumps, edges);
+    npy_intp dh[1] = {count - 1}, da[4] = {count - 1, 3, NS, NS};
+    PyArrayObject *h = (PyArrayObject *)PyArray_SimpleNew(1, dh, NPY_DOUBLE);
+    PyArrayObject *a = h ? (PyArrayObject *)PyArray_SimpleNew(4, da, NPY_DOUBLE) : NULL;
+    if (a == NULL) {
+        Py_XDECREF(h);
+        return NULL;
+    }
+    double *hd = (double *)PyArray_DATA(h), *ad = (double *)PyArray_DATA(a);
+    const double eps = 1e-9 * self->period;
+    double c0 = self->c[R_C0 * self->n + l], c1 = self->c[R_C1 * self->n + l];
+    for (Py_ssize_t p = 0; p + 1 < count; p++) {
+        double t0 = edges[p], t1 = edges[p + 1];
+        double ts[3] = {t0 + eps, 0.5 * (t0 + t1), t1 - eps};
+        hd[p] = t1 - t0;
+        for (int q = 0; q < 3; q++) {
+            Py_ssize_t j = grid_index(ts[q], self->dt);
+            stage_lanes(self, l, 1, ts[q], j, (double)j * self->dt, st);
+            stage_matrix(st, 0, c0, c1, ad + (p * 3 + q) * NN);
+        }
+    }
+    return Py_BuildValue("(NN)", h, a);
+}
+
+static PyObject *Rockets_advance(RocketsObject *self, PyObject *args) {
+    Py_ssize_t l0, k;
+    PyObject *x_o, *d_o;
+    double lim;
+    if (!PyArg_ParseTuple(args, "nnOOd", &l0, &k, &x_o, &d_o, &lim)) return NULL;
+    PyArrayObject *x = (PyArrayObject *)PyArray_FROMANY(x_o, NPY_DOUBLE, 2, 2, NPY_ARRAY_IN_ARRAY);
+    PyArrayObject *d = x ? (PyArrayObject *)PyArray_FROMANY(d_o, NPY_DOUBLE, 2, 2,
+                                                            NPY_ARRAY_IN_ARRAY)
+                         : NULL;
+    PyArrayObject *out = NULL;
+    if (d == NULL) goto done;
+    Py_ssize_t m = PyArray_DIM(x, 1);
+    if (PyArray_DIM(x, 0) != NS || PyArray_DIM(d, 0) != 2 || PyArray_DIM(d, 1) != m ||
+        m > RUN || l0 < 0 || l0 + m > self->n || k < 0) {
+        PyErr_SetString(PyExc_ValueError, "advance: x (9, m), drive (2, m), m <= 128 lanes "
+                                          "from lane l0");
+        goto done;
+    }
+    npy_intp dims[2] = {NS, m};
+    out = (PyArrayObject *)PyArray_SimpleNew(2, dims, NPY_DOUBLE);
+    if (out == NULL) goto done;
+    double buf[NS * RUN];
+    direct_period(self, l0, m, k, PyArray_DATA(x), m, PyArray_DATA(d), m, lim, buf);
+    for (int s = 0; s < NS; s++)
+        memcpy((double *)PyArray_DATA(out) + s * m, buf + s * RUN, m * sizeof(double));
+done:
+    Py_XDECREF(x);
+    Py_XDECREF(d);
+    return (PyObject *)out;
+}
+
+static PyMethodDef Rockets_methods[] = {
+    {"stages", (PyCFunction)Rockets_stages, METH_VARARGS,
+     "stages(lane, k)\n--\n\nPeriod ``k``'s pieces of lane ``lane``: ``(h, a)``, their lengths "
+     "``(p,)`` and A at their start, middle and end ``(p, 3, 9, 9)`` (plant._layout's)."},
+    {"advance", (PyCFunction)Rockets_advance, METH_VARARGS,
+     "advance(l0, k, x, drive, limit)\n--\n\nPeriod ``k`` of lanes ``l0`` to ``l0 + m - 1`` "
+     "from the states ``x`` ``(9, m)`` with the drives ``(2, m)`` held, integrated directly: "
+     "the new states ``(9, m)``."},
+    {NULL, NULL, 0, NULL}};
+
+static PyTypeObject RocketsType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "rocket_env._kernel.Rockets",
+    .tp_doc = PyDoc_STR("Rockets flown directly, one per lane: their constants (N_CONSTS, n) "
+                        "and flight profiles (the velocity and its slopes, (N, n)), read in "
+                        "place (rocket_env.profile builds them)."),
+    .tp_basicsize = sizeof(RocketsObject),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Rockets_init,
+    .tp_dealloc = (destructor)Rockets_dealloc,
+    .tp_methods = Rockets_methods,
+};
+
+/* rocket_env.profile's Appendix A integrator for G lanes at once: consts (G, 9) rows
+ * (thrust, total mass, burnout mass, g, rho / 2, S, CD, rail length, burn steps), returns
+ * (n_grid (G,), altitude (N, G), velocity (N, G), apogee (G,), rail_exit (G,)), n_grid -1 for
+ * a lane that does not reach apogee within n_max steps. */
+VECTOR_CLONES
+static int profile_lanes(const double *cs, Py_ssize_t g, double dt, Py_ssize_t n_max,
+                         double **alt_p, double **vel_p, Py_ssize_t *cap_p, npy_int64 *n_grid) {
+    Py_ssize_t cap = *cap_p;
+    double *alt = *alt_p, *vel = *vel_p;
+    /* each lane's constants in a row of its own (lanes contiguous: the loop vectorizes) */
+    double h[RUN], v[RUN], step[RUN], thrust[RUN], total[RUN], burnout[RUN], grav[RUN];
+    double half_rho[RUN], s[RUN], cd[RUN], nbd[RUN], nb1[RUN];
+    npy_int64 active[RUN];
+    Py_ssize_t live = g, last_burn = 0;
+    for (Py_ssize_t l = 0; l < g; l++) {
+        const double *c = cs + 9 * l;
+        thrust[l] = c[0], total[l] = c[1], burnout[l] = c[2], grav[l] = c[3];
+        half_rho[l] = c[4], s[l] = c[5], cd[l] = c[6], nbd[l] = c[8];
+        nb1[l] = c[8] - 1.0;
+        Py_ssize_t nb = (Py_ssize_t)c[8];
+        if (nb > last_burn) last_burn = nb;
+        h[l] = v[l] = 0.0;
+        alt[l] = alt[g + l] = vel[l] = vel[g + l] = 0.0;
+        active[l] = 1;
+        n_grid[l] = -1;
+        step[l] = nb > 1 ? (c[2] - c[1]) / nb1[l] : 0.0; /* np.linspace's step */
+    }
+    for (Py_ssize_t i = 1; i < n_max && live > 0; i++) {
+        if (i + 2 > cap) {
+            Py_ssize_t grown = 2 * cap;
+            double *a2 = PyMem_Realloc(alt, grown * g * sizeof(double));
+            if (a2 == NULL) return -1;
+            *alt_p = alt = a2;
+            double *v2 = PyMem_Realloc(vel, grown * g * sizeof(double));
+            if (v2 == NULL) return -1;
+            *vel_p = vel = v2;
+            *cap_p = cap = grown;
+        }
+        double *alt_i = alt + (i + 1) * g, *vel_i = vel + (i + 1) * g;
+        const double id = (double)i, im1 = (double)(i - 1);
+        const int burning_any = i <= last_burn;
+        for (Py_ssize_t l = 0; l < g; l++) {
+            double m = burnout[l], push_thrust = 0.0;
+            if (burning_any) { /* linspace(total, burnout, nb)[i - 1], thrust on */
+                double y = step[l] == 0.0 ? im1 / nb1[l] * (burnout[l] - total[l]) + total[l]
+                                          : im1 * step[l] + total[l];
+                int on = id <= nbd[l];
+                y = id == nbd[l] && nbd[l] > 1.0 ? burnout[l] : y;
+                m = on ? y : burnout[l];
+                push_thrust = on ? thrust[l] : 0.0;
+            }
+            double vv = v[l], gl = grav[l], hr = half_rho[l], sl = s[l], cl = cd[l];
+            double push = push_thrust / m;
+            double k1v = -gl - hr * vv * vv * sl * cl / m + push;
+            double v2 = vv + dt * k1v / 2;
+            double k2v = -gl - hr * v2 * v2 * sl * cl / m + push;
+            double v3 = vv + dt * k2v / 2;
+            double k3v = -gl - hr * v3 * v3 * sl * cl / m + push;
+            double v4 = vv + dt * k3v;
+            double k4v = -gl - hr * v4 * v4 * sl * cl / m + push;
+            double hn = h[l] + dt * (vv + 2 * v2 + 2 * v3 + v4) / 6;
+            double vn = vv + dt * (k1v + 2 * k2v + 2 * k3v + k4v) / 6;
+            npy_int64 on = active[l];
+            h[l] = on ? hn : h[l];
+            v[l] = on ? vn : vv;
+            alt_i[l] = on ? hn : 0.0;
+            vel_i[l] = on ? vn : 0.0;
+            npy_int64 ends = on & (vn < 0.0);
+            n_grid[l] = ends ? (npy_int64)(i + 2) : n_grid[l];
+            active[l] = on & !ends;
+        }
+        live = 0;
+        for (Py_ssize_t l = 0; l < g; l++) live += active[l];
+    }
+    return 0;
+}
+
+static PyObject *kernel_profiles(PyObject *Py_UNUSED(module), PyObject *args) {
+    PyObject *c_o;
+    double dt;
+    Py_ssize_t n_max;
+    if (!PyArg_ParseTuple(args, "Odn", &c_o, &dt, &n_max)) return NULL;
+    npy_intp dc[2] = {-1, 9};
+    const double *cs = own_data(c_o, 2, dc, 0, "consts");
+    if (cs == NULL) return NULL;
+    Py_ssize_t g = PyArray_DIM((PyArrayObject *)c_o, 0);
+    if (g < 1 || g > RUN || n_max < 2) {
+        PyErr_SetString(PyExc_ValueError, "profiles: 1 to 128 lanes, n_max >= 2");
+        return NULL;
+    }
+    Py_ssize_t cap = 2048;
+    double *alt = PyMem_Malloc(cap * g * sizeof(double));
+    double *vel = PyMem_Malloc(cap * g * sizeof(double));
+    npy_intp dg[1] = {g};
+    PyArrayObject *ng = (PyArrayObject *)PyArray_SimpleNew(1, dg, NPY_INT64);
+    PyArrayObject *alt_a = NULL, *vel_a = NULL, *apo = NULL, *rail = NULL;
+    if (alt == NULL || vel == NULL || ng == NULL) goto fail;
+    npy_int64 *n_grid = (npy_int64 *)PyArray_DATA(ng);
+    if (profile_lanes(cs, g, dt, n_max, &alt, &vel, &cap, n_grid) < 0) goto fail;
+    Py_ssize_t rows = 2;
+    for (Py_ssize_t l = 0; l < g; l++)
+        if (n_grid[l] > rows) rows = n_grid[l];
+    npy_intp dr[2] = {rows, g};
+    alt_a = (PyArrayObject *)PyArray_SimpleNew(2, dr, NPY_DOUBLE);
+    vel_a = alt_a ? (PyArrayObject *)PyArray_SimpleNew(2, dr, NPY_DOUBLE) : NULL;
+    apo = vel_a ? (PyArrayObject *)PyArray_SimpleNew(1, dg, NPY_DOUBLE) : NULL;
+    rail = apo ? (PyArrayObject *)PyArray_SimpleNew(1, dg, NPY_DOUBLE) : NULL;
+    if (rail == NULL) goto fail;
+    memcpy(PyArray_DATA(alt_a), alt, rows * g * sizeof(double));
+    memcpy(PyArray_DATA(vel_a), vel, rows * g * sizeof(double));
+    double *ap = (double *)PyArray_DATA(apo), *re = (double *)PyArray_DATA(rail);
+    for (Py_ssize_t l = 0; l < g; l++) {
+        Py_ssize_t len = n_grid[l];
+        ap[l] = re[l] = 0.0;
+        if (len < 0) continue;
+        /* apogee: time[-2] + dt * v0 / (v0 - v1) */
+        double v0 = vel[(len - 2) * g + l], v1 = vel[(len - 1) * g + l];
+        ap[l] = dt * (double)(len - 2) + dt * v0 / (v0 - v1);
+        /* np.interp(rail, altitude[1:], time[1:]) if rail > 0 else 0 */
+        double x = cs[9 * l + 7];
+        if (!(x > 0.0)) continue;
+        Py_ssize_t lo = 1, hi = len - 1; /* altitude[lo..hi], increasing */
+        if (x < alt[lo * g + l]) {
+            re[l] = dt * (double)lo;
+        } else if (x >= alt[hi * g + l]) {
+            re[l] = dt * (double)hi;
+        } else {
+            while (hi - lo > 1) { /* alt[lo] <= x < alt[hi] */
+                Py_ssize_t mid = (lo + hi) / 2;
+                if (alt[mid * g + l] <= x)
+                    lo = mid;
+                else
+                    hi = mid;
+            }
+            double xl = alt[lo * g + l], xh = alt[hi * g + l];
+            double tl = dt * (double)lo, th = dt * (double)hi;
+            if (xl == x) {
+                re[l] = tl;
+            } else {
+                double slope = (th - tl) / (xh - xl);
+                re[l] = slope * (x - xl) + tl;
+            }
+        }
+    }
+    PyMem_Free(alt);
+    PyMem_Free(vel);
+    return Py_BuildValue("(NNNNN)", ng, alt_a, vel_a, apo, rail);
+fail:
+    PyMem_Free(alt);
+    PyMem_Free(vel);
+    Py_XDECREF(ng);
+    Py_XDECREF(alt_a);
+    Py_XDECREF(vel_a);
+    Py_XDECREF(apo);
+    return NULL;
+}
+
 /* Parse the spec tuple (rocket_env.env.step_spec builds it). */
 static int spec_parse(Spec *s, PyObject *spec) {
     PyObject *table, *cmd, *off, *mat, *info, *keys, *check;
@@ -1174,11 +1738,13 @@ typedef struct {
     PyObject *arrays; /* the env's own buffers below, kept alive */
     double *x, *e_prev, *y_prev, *integral, *states;
     Py_ssize_t k, n_steps;
+    RocketsObject *rockets; /* or NULL: the spec's table */
 } FlightObject;
 
 static void Flight_dealloc(FlightObject *self) {
     spec_clear(&self->spec);
     Py_XDECREF(self->arrays);
+    Py_XDECREF(self->rockets);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -1187,11 +1753,19 @@ static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_TypeError, "a Flight is initialised once");
         return -1;
     }
-    static char *kwlist[] = {"spec", "x", "e_prev", "y_prev", "integral", "states", NULL};
-    PyObject *spec, *x, *ep, *yp, *integ, *states;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOO", kwlist, &PyTuple_Type, &spec, &x,
-                                     &ep, &yp, &integ, &states))
+    static char *kwlist[] = {"spec", "x", "e_prev", "y_prev", "integral", "states", "rockets",
+                             NULL};
+    PyObject *spec, *x, *ep, *yp, *integ, *states, *rockets = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOO|O", kwlist, &PyTuple_Type, &spec, &x,
+                                     &ep, &yp, &integ, &states, &rockets))
         return -1;
+    if (rockets != Py_None &&
+        (!PyObject_TypeCheck(rockets, &RocketsType) ||
+         ((RocketsObject *)rockets)->arrays == NULL || ((RocketsObject *)rockets)->n != 1)) {
+        PyErr_SetString(PyExc_ValueError, "Flight: rockets must be an initialised Rockets of "
+                                          "one lane, or None");
+        return -1;
+    }
     spec_clear(&self->spec);
     if (spec_parse(&self->spec, spec) < 0) return -1;
     Py_ssize_t rows = self->spec.rows;
@@ -1202,7 +1776,8 @@ static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
     self->integral = self->y_prev ? own_data(integ, 1, d2, 1, "integral") : NULL;
     self->states = self->integral ? own_data(states, 2, dst, 1, "states") : NULL;
     if (self->states == NULL) return -1;
-    if (rows < 2 || rows - 1 > self->spec.table->n_periods || self->spec.table->first == NULL) {
+    if (rows < 2 || (rockets == Py_None && (rows - 1 > self->spec.table->n_periods ||
+                                             self->spec.table->first == NULL))) {
         PyErr_SetString(PyExc_ValueError,
                         "Flight: the table must hold the flight's periods and their pieces");
         return -1;
@@ -1210,6 +1785,9 @@ static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
     PyObject *keep = PyTuple_Pack(5, x, ep, yp, integ, states);
     if (keep == NULL) return -1;
     Py_XSETREF(self->arrays, keep);
+    RocketsObject *r = rockets == Py_None ? NULL : (RocketsObject *)rockets;
+    Py_XINCREF(r);
+    Py_XSETREF(self->rockets, r);
     self->n_steps = rows - 1;
     self->k = 0;
     return 0;
@@ -1230,7 +1808,13 @@ static PyObject *Flight_step(FlightObject *self, PyObject *action) {
     Py_ssize_t k = self->k;
     double *x = self->x;
     drive_lanes(s, x, 1, 1, k, a, self->e_prev, self->y_prev, drive, 1);
-    advance_one(s->table, x, drive, k, s->lim, NULL, out); /* the table holds the pieces */
+    if (self->rockets != NULL) { /* integrated directly, as a vector env's lane */
+        double buf[NS * RUN];
+        direct_period(self->rockets, 0, 1, k, x, 1, drive, 1, s->lim, buf);
+        for (int j = 0; j < NS; j++) out[j] = buf[j * RUN];
+    } else {
+        advance_one(s->table, x, drive, k, s->lim, NULL, out); /* the table holds the pieces */
+    }
     memcpy(x, out, sizeof out);
     self->k = k = k + 1;
     memcpy(self->states + k * NS, x, sizeof out);
@@ -1316,12 +1900,15 @@ typedef struct {
     const npy_int64 *rows, *periods; /* per env: first row of its tables, first plant period */
     const npy_int64 *n_steps;        /* per env: its flight's steps (NULL: the spec's) */
     Py_ssize_t n, max_steps;         /* max_steps < 0: no truncation */
+    RocketsObject *rockets; /* or NULL; env i is its lane i when direct[i], else the table's */
+    const npy_bool *direct;
 } BatchObject;
 
 static void Batch_dealloc(BatchObject *self) {
     spec_clear(&self->spec);
     Py_XDECREF(self->arrays);
     Py_XDECREF(self->pieces);
+    Py_XDECREF(self->rockets);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -1331,13 +1918,15 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
         return -1;
     }
     static char *kwlist[] = {"spec", "x", "k", "steps", "e_prev", "y_prev", "integral",
-                             "max_steps", "rows", "periods", "n_steps", "pieces", NULL};
+                             "max_steps", "rows", "periods", "n_steps", "pieces", "rockets",
+                             "direct", NULL};
     PyObject *spec, *x, *k, *steps, *ep, *yp, *integ, *rows = Py_None, *periods = Py_None,
-                                                       *n_steps = Py_None, *pieces = Py_None;
+                                                       *n_steps = Py_None, *pieces = Py_None,
+                                                       *rockets = Py_None, *direct = Py_None;
     Py_ssize_t max_steps;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOOOn|OOOO", kwlist, &PyTuple_Type, &spec,
-                                     &x, &k, &steps, &ep, &yp, &integ, &max_steps, &rows,
-                                     &periods, &n_steps, &pieces))
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOOOn|OOOOOO", kwlist, &PyTuple_Type,
+                                     &spec, &x, &k, &steps, &ep, &yp, &integ, &max_steps, &rows,
+                                     &periods, &n_steps, &pieces, &rockets, &direct))
         return -1;
     spec_clear(&self->spec);
     if (spec_parse(&self->spec, spec) < 0) return -1;
@@ -1368,8 +1957,26 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_TypeError, "pieces must be callable or None");
         return -1;
     }
-    PyObject *keep = PyTuple_Pack(9, x, k, steps, ep, yp, integ, rows, periods, n_steps);
+    const npy_bool *direct_d = NULL;
+    if (rockets != Py_None) {
+        PyArrayObject *dm = (PyArrayObject *)direct;
+        if (!PyObject_TypeCheck(rockets, &RocketsType) ||
+            ((RocketsObject *)rockets)->arrays == NULL || ((RocketsObject *)rockets)->n != n ||
+            !PyArray_Check(direct) || PyArray_TYPE(dm) != NPY_BOOL || PyArray_NDIM(dm) != 1 ||
+            PyArray_DIM(dm, 0) != n || !PyArray_IS_C_CONTIGUOUS(dm) || data[2] == NULL ||
+            data[4] == NULL) {
+            PyErr_SetString(PyExc_ValueError, "rockets must be a Rockets of n lanes, with direct "
+                                              "a bool array (n,), rows and n_steps");
+            return -1;
+        }
+        direct_d = (const npy_bool *)PyArray_DATA(dm);
+    }
+    PyObject *keep = PyTuple_Pack(10, x, k, steps, ep, yp, integ, rows, periods, n_steps, direct);
     if (keep == NULL) return -1;
+    RocketsObject *r = rockets == Py_None ? NULL : (RocketsObject *)rockets;
+    Py_XINCREF(r);
+    Py_XSETREF(self->rockets, r);
+    self->direct = direct_d;
     Py_XSETREF(self->arrays, keep);
     PyObject *callback = pieces == Py_None ? NULL : pieces;
     Py_XINCREF(callback);
@@ -1531,6 +2138,108 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
     return 0;
 }
 
+/* The lanes `lanes` (m of them, at period k) of `r` gathered into `g`, lane j of g being
+ * lane lanes[j] of r: their constants, and the profile rows the period's stages read (its
+ * grid intervals, one more each side), into `buf` (room for (N_CONSTS + 2 * span) * m). */
+static void gather_lanes(const RocketsObject *r, const Py_ssize_t *lanes, Py_ssize_t m,
+                         Py_ssize_t k, Py_ssize_t span, double *buf, npy_int64 *n_grid,
+                         RocketsObject *g) {
+    Py_ssize_t lo = grid_index((double)k * r->period, r->dt) - 1;
+    if (lo < 0) lo = 0;
+    Py_ssize_t hi = lo + span < r->rows ? lo + span : r->rows;
+    double *c = buf, *vel = c + N_CONSTS * m, *slope = vel + span * m;
+    for (int q = 0; q < N_CONSTS; q++)
+        for (Py_ssize_t j = 0; j < m; j++) c[q * m + j] = r->c[q * r->n + lanes[j]];
+    for (Py_ssize_t row = lo; row < hi; row++)
+        for (Py_ssize_t j = 0; j < m; j++) {
+            vel[(row - lo) * m + j] = r->vel[row * r->n + lanes[j]];
+            slope[(row - lo) * m + j] = r->slope[row * r->n + lanes[j]];
+        }
+    for (Py_ssize_t j = 0; j < m; j++) n_grid[j] = r->n_grid[lanes[j]];
+    *g = *r;
+    g->arrays = NULL;
+    g->c = c, g->vel = vel, g->slope = slope, g->n_grid = n_grid;
+    g->n = m, g->rows = hi - lo, g->row0 = lo;
+}
+
+/* One control period of every live env of a batch with rockets flown directly: the envs
+ * whose rockets are flown directly (direct[i]) in runs of envs at one control step, gathered
+ * (gather_lanes), their periods by direct_period (each lane what it is alone); the others,
+ * env by env, by the table. The drives, rewards and ends env by env (each env has its own
+ * rows). 0, or -1 with MemoryError set. */
+VECTOR_CLONES
+static int batch_direct(BatchObject *self, const double *a, const npy_bool *live, double *rw,
+                        npy_bool *te, npy_bool *tr) {
+    const Spec *s = &self->spec;
+    const TableObject *t = s->table;
+    const RocketsObject *r = self->rockets;
+    Py_ssize_t n = self->n, kmax = 0, count = 0;
+    double lim = s->lim;
+    npy_int64 *k = self->k, *steps = self->steps;
+    const npy_int64 max_steps = self->max_steps;
+    for (Py_ssize_t i = 0; i < n; i++)
+        if ((live == NULL || live[i]) && self->direct[i] && k[i] > kmax) kmax = k[i];
+    /* the rows a period's stages read: its grid intervals and one more each side */
+    Py_ssize_t span = (Py_ssize_t)(r->period / r->dt) + 4;
+    Py_ssize_t *order = PyMem_Malloc((n + kmax + 2) * sizeof(Py_ssize_t));
+    double *drive = PyMem_Malloc(2 * n * sizeof(double));
+    double *buf = PyMem_Malloc((N_CONSTS + 2 * span) * RUN * sizeof(double));
+    if (order == NULL || drive == NULL || buf == NULL) {
+        PyMem_Free(order);
+        PyMem_Free(drive);
+        PyMem_Free(buf);
+        PyErr_NoMemory();
+        return -1;
+    }
+    Py_ssize_t *first = order + n; /* counting sort of the direct envs by step */
+    memset(first, 0, (kmax + 2) * sizeof(Py_ssize_t));
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (live != NULL && !live[i]) continue;
+        drive_lanes(s, self->x + i, n, 1, batch_row(self, i), a + 2 * i, self->e_prev + 2 * i,
+                    self->y_prev + 2 * i, drive + i, n);
+        if (self->direct[i]) first[k[i] + 1]++, count++;
+    }
+    for (Py_ssize_t q = 0; q <= kmax; q++) first[q + 1] += first[q];
+    for (Py_ssize_t i = 0; i < n; i++)
+        if ((live == NULL || live[i]) && self->direct[i]) order[first[k[i]]++] = i;
+    double xg[NS * RUN], dg[2 * RUN], out[NS * RUN];
+    npy_int64 n_grid[RUN];
+    RocketsObject g;
+    for (Py_ssize_t p = 0; p < count;) { /* envs at one step, up to RUN at a time */
+        Py_ssize_t m = 1, kk = k[order[p]];
+        while (p + m < count && m < RUN && k[order[p + m]] == kk) m++;
+        const Py_ssize_t *lanes = order + p;
+        for (Py_ssize_t j = 0; j < m; j++) {
+            for (int q = 0; q < NS; q++) xg[q * RUN + j] = self->x[q * n + lanes[j]];
+            dg[j] = drive[lanes[j]];
+            dg[RUN + j] = drive[n + lanes[j]];
+        }
+        gather_lanes(r, lanes, m, kk, span, buf, n_grid, &g);
+        direct_period(&g, 0, m, kk, xg, RUN, dg, RUN, lim, out);
+        for (Py_ssize_t j = 0; j < m; j++)
+            for (int q = 0; q < NS; q++) self->x[q * n + lanes[j]] = out[q * RUN + j];
+        p += m;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if ((live != NULL && !live[i])) continue;
+        if (!self->direct[i]) { /* by the table, which holds the pieces */
+            double xl[NS], dl[2] = {drive[i], drive[n + i]}, ol[NS];
+            for (int j = 0; j < NS; j++) xl[j] = self->x[j * n + i];
+            advance_one(t, xl, dl, batch_period(self, i), lim, NULL, ol);
+            for (int j = 0; j < NS; j++) self->x[j * n + i] = ol[j];
+        }
+        reward_lanes(s, self->x + i, n, 1, batch_row(self, i) + 1, self->integral + 2 * i, rw + i);
+        k[i] += 1;
+        steps[i] += 1;
+        te[i] = k[i] >= self->n_steps[i];
+        tr[i] = max_steps >= 0 && steps[i] >= max_steps;
+    }
+    PyMem_Free(order);
+    PyMem_Free(drive);
+    PyMem_Free(buf);
+    return 0;
+}
+
 /* Copy the envs' buffers (states, lead filter memory, integrals, steps) into `saved`, or with
  * `restore` back from it. */
 static void batch_buffers(BatchObject *b, char *saved, int restore) {
@@ -1582,8 +2291,9 @@ static PyObject *Batch_step(BatchObject *self, PyObject *args) {
         if (live != NULL && !live[i]) continue;
         Py_ssize_t row = batch_row(self, i), k = self->k[i], period = batch_period(self, i);
         Py_ssize_t last = self->n_steps ? self->n_steps[i] : s->rows - 1;
-        if (k < 0 || row < 0 || row + 1 >= s->rows || k >= last || period < 0 ||
-            period >= s->table->n_periods) {
+        int direct = self->direct != NULL && self->direct[i]; /* its rocket's own steps */
+        if (k < 0 || row < 0 || row + 1 >= s->rows || k >= last ||
+            (!direct && (period < 0 || period >= s->table->n_periods))) {
             PyErr_Format(PyExc_IndexError, "env %zd at step %zd is past its flight's tables", i, k);
             return NULL;
         }
@@ -1612,7 +2322,11 @@ static PyObject *Batch_step(BatchObject *self, PyObject *args) {
     double *rw = (double *)PyArray_DATA(reward);
     npy_bool *te = (npy_bool *)PyArray_DATA(term), *tr = (npy_bool *)PyArray_DATA(trunc);
     Py_ssize_t ended = 0;
-    for (Py_ssize_t i = 0; i < n;) {
+    if (self->rockets != NULL) {
+        if (batch_direct(self, a, live, rw, te, tr) < 0) goto fail;
+        for (Py_ssize_t l = 0; l < n; l++) ended += te[l] | tr[l];
+    }
+    for (Py_ssize_t i = 0; i < n && self->rockets == NULL;) {
         if (live != NULL && !live[i]) {
             i++;
             continue;
@@ -1674,15 +2388,22 @@ static PyTypeObject BatchType = {
     .tp_methods = Batch_methods,
 };
 
+static PyMethodDef kernel_functions[] = {
+    {"profiles", (PyCFunction)kernel_profiles, METH_VARARGS,
+     "profiles(consts, dt, n_max)\n--\n\nAppendix A's flight profile of up to 128 rockets at "
+     "once (rocket_env.profile.FlightProfile.from_params, rocket_env.profile.profile_lanes): "
+     "``(n_grid, altitude, velocity, apogee, rail_exit)``."},
+    {NULL, NULL, 0, NULL}};
+
 static struct PyModuleDef kernel_module = {
     PyModuleDef_HEAD_INIT, "_kernel",
     "The compiled integrator of the plant's control periods and the nominal env's step.", -1,
-    NULL};
+    kernel_functions};
 
 PyMODINIT_FUNC PyInit__kernel(void) {
     import_array();
     if (PyType_Ready(&TableType) < 0 || PyType_Ready(&FlightType) < 0 ||
-        PyType_Ready(&BatchType) < 0)
+        PyType_Ready(&BatchType) < 0 || PyType_Ready(&RocketsType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&kernel_module);
     if (m == NULL) return NULL;
@@ -1701,6 +2422,12 @@ PyMODINIT_FUNC PyInit__kernel(void) {
     Py_INCREF(&BatchType);
     if (PyModule_AddObject(m, "Batch", (PyObject *)&BatchType) < 0) {
         Py_DECREF(&BatchType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_INCREF(&RocketsType);
+    if (PyModule_AddObject(m, "Rockets", (PyObject *)&RocketsType) < 0) {
+        Py_DECREF(&RocketsType);
         Py_DECREF(m);
         return NULL;
     }

@@ -46,6 +46,7 @@ class Flight:
         y_prev: np.ndarray,
         integral: np.ndarray,
         states: np.ndarray,
+        rockets: Rockets | None = None,
     ) -> None: ...
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]: ...
 
@@ -68,8 +69,34 @@ class Batch:
         periods: np.ndarray | None = None,
         n_steps: np.ndarray | None = None,
         pieces: Callable[[int, int, tuple[float, float]], np.ndarray] | None = None,
+        rockets: Rockets | None = None,
+        direct: np.ndarray | None = None,
     ) -> None: ...
     def step(
         self, actions: Any, live: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, ...], int]: ...
     def observe(self) -> tuple[np.ndarray, tuple[np.ndarray, ...]]: ...
+
+class Rockets:
+    """Rockets flown directly, one per lane: ``consts`` ``(N_CONSTS, n)``
+    (``plant.lane_constants``, one column a lane), the profiles' velocity and its slopes
+    ``(N, n)`` and their samples ``n_grid`` ``(n,)`` int64, read in place."""
+
+    def __init__(
+        self,
+        consts: np.ndarray,
+        vel: np.ndarray,
+        slope: np.ndarray,
+        n_grid: np.ndarray,
+        period: float,
+        substeps: int,
+        dt: float,
+    ) -> None: ...
+    def stages(self, lane: int, k: int) -> tuple[np.ndarray, np.ndarray]: ...
+    def advance(
+        self, l0: int, k: int, x: np.ndarray, drive: np.ndarray, limit: float
+    ) -> np.ndarray: ...
+
+def profiles(
+    consts: np.ndarray, dt: float, n_max: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...

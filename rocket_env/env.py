@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -27,7 +28,7 @@ from rocket_env.fields import check_choice, check_flag, check_int, check_number
 from rocket_env.lead import LeadFilter
 from rocket_env.params import RocketParams, field_names
 from rocket_env.plans import FlightPlan, get_plan
-from rocket_env.profile import FlightProfile
+from rocket_env.profile import FlightProfile, ProfileLanes, profile_lanes
 from rocket_env.randomization import FlightSampler, RandomizationConfig, env_sampler
 
 CONTROL_PERIOD_S = 0.1  # "the refresh rate of the equipment" (thesis §6)
@@ -88,7 +89,7 @@ def flight_tables(
     """Integrate the profile of ``params`` and tabulate everything a step reads
     (``disturbance_inputs``: the step table's disturbance columns too, ``plant.step_table``)."""
     profile = FlightProfile.cached(params)
-    n_steps = max(1, math.floor(profile.apogee_time_s / CONTROL_PERIOD_S + 1e-9))
+    n_steps = flight_steps(profile.apogee_time_s)
     table = plant.step_table(
         params,
         profile,
@@ -97,19 +98,9 @@ def flight_tables(
         substeps,
         disturbance_inputs=disturbance_inputs,
     )
-    t_ctrl = np.arange(n_steps + 1) * CONTROL_PERIOD_S
-    roll_cmd, pitch_cmd = plan.commands(t_ctrl)
-    cmd = np.radians(np.stack([roll_cmd, pitch_cmd], axis=-1))
-    qbar = profile.dynamic_pressure(t_ctrl, params)
-    s = OBS_SCALES
-    offset = np.zeros((n_steps + 1, len(OBS_NAMES)))
-    offset[:, 0] = offset[:, 6] = cmd[:, 0] / s["roll_error"]
-    offset[:, 1] = offset[:, 7] = cmd[:, 1] / s["pitch_error"]
-    offset[:, 8] = t_ctrl / s["time"]
-    offset[:, 9] = qbar / s["qbar"]
+    t_ctrl, cmd = control_samples(plan, n_steps)
     alt, vel = profile.altitude(t_ctrl), profile.velocity(t_ctrl)
-    deg = 180.0 / math.pi
-    info = np.stack([t_ctrl, alt, vel, qbar, cmd[:, 0] * deg, cmd[:, 1] * deg], axis=1)
+    offset, info = flight_rows(t_ctrl, cmd, alt, vel, params.air_density_slug_ft3)
     return FlightTables(
         profile=profile,
         n_steps=n_steps,
@@ -118,6 +109,122 @@ def flight_tables(
         time=t_ctrl,
         obs_offset=offset,
         info_table=info,
+    )
+
+
+def flight_steps(apogee_time_s: float) -> int:
+    """The control steps of a flight: to the last control sample before apogee."""
+    return max(1, math.floor(apogee_time_s / CONTROL_PERIOD_S + 1e-9))
+
+
+def control_samples(plan: FlightPlan, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """The control times ``(n + 1,)`` (s) and the plan's commands there ``(n + 1, 2)``
+    (rad)."""
+    t_ctrl = np.arange(n_steps + 1) * CONTROL_PERIOD_S
+    roll_cmd, pitch_cmd = plan.commands(t_ctrl)
+    return t_ctrl, np.radians(np.stack([roll_cmd, pitch_cmd], axis=-1))
+
+
+def flight_rows(
+    t_ctrl: np.ndarray, cmd: np.ndarray, alt: Any, vel: Any, rho: Any
+) -> tuple[np.ndarray, np.ndarray]:
+    """``FlightTables.obs_offset`` and ``info_table`` from the control times and commands and
+    the altitude and velocity there: of one flight (``alt``, ``vel`` ``(n + 1,)``, ``rho`` a
+    float) or of several (``(lanes, n + 1)``, ``rho`` ``(lanes, 1)``), the same operations."""
+    qbar = 0.5 * rho * vel * vel  # FlightProfile.dynamic_pressure
+    lanes = np.shape(alt)[:-1]
+    s = OBS_SCALES
+    offset = np.zeros((*lanes, len(t_ctrl), len(OBS_NAMES)))
+    offset[..., 0] = offset[..., 6] = cmd[:, 0] / s["roll_error"]
+    offset[..., 1] = offset[..., 7] = cmd[:, 1] / s["pitch_error"]
+    offset[..., 8] = t_ctrl / s["time"]
+    offset[..., 9] = qbar / s["qbar"]
+    deg = 180.0 / math.pi
+    columns = (t_ctrl, alt, vel, qbar, cmd[:, 0] * deg, cmd[:, 1] * deg)
+    info = np.stack(np.broadcast_arrays(*columns), axis=-1)
+    return offset, info
+
+
+@dataclass(frozen=True, eq=False)
+class DirectFlights:
+    """Rockets flown once (``randomize``), tabulated together: what the compiled step reads to
+    integrate their periods directly (``rocket_env._kernel.Rockets``, lane ``l`` rocket
+    ``l``), and their rows as ``FlightTables`` holds them, up to the longest flight's
+    ``n = max(n_steps)`` (a lane's rows past its own end are not read).
+
+    A period flown once costs less integrated directly than its composed map costs to
+    tabulate, so nothing is tabulated per period: ``docs/performance.md`` has the
+    measurements.
+    """
+
+    params: tuple[RocketParams, ...]
+    profiles: ProfileLanes
+    n_steps: np.ndarray  # (lanes,) int64
+    consts: np.ndarray  # (plant constants, lanes): plant.lane_constants, one column a lane
+    slope: np.ndarray  # (N, lanes): the profile's velocity slopes, np.interp's
+    time: np.ndarray  # (n + 1,) control times (s)
+    cmd: np.ndarray  # (n + 1, 2) the plan's commands (rad)
+    obs_offset: np.ndarray  # (lanes, n + 1, 10)
+    info_table: np.ndarray  # (lanes, n + 1, 6)
+    substeps: int
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (and copied) without the compiled view, made again on use."""
+        state = self.__dict__.copy()
+        state.pop("rockets", None)
+        return state
+
+    @functools.cached_property
+    def rockets(self) -> _kernel.Rockets:
+        """These rockets for the compiled step, made on first use."""
+        return _kernel.Rockets(
+            self.consts,
+            self.profiles.velocity_fps,
+            self.slope,
+            self.profiles.n_grid,
+            CONTROL_PERIOD_S,
+            self.substeps,
+            self.profiles.dt,
+        )
+
+
+def direct_flights(
+    params: Sequence[RocketParams], plan: FlightPlan, substeps: int
+) -> DirectFlights:
+    """Integrate the profiles of ``params`` together (``rocket_env.profile.profile_lanes``)
+    and tabulate the rest of what a step reads of each, the same for one rocket as for many
+    (a rocket's rows and constants do not depend on the others)."""
+    profiles = profile_lanes(params)
+    n_steps = np.array([flight_steps(t) for t in profiles.apogee_time_s.tolist()])
+    t_ctrl, cmd = control_samples(plan, int(n_steps.max()))
+    grid = profiles.dt * np.arange(profiles.velocity_fps.shape[0])
+    alt = np.empty((len(params), len(t_ctrl)))
+    vel = np.empty_like(alt)
+    for lane, n in enumerate(profiles.n_grid.tolist()):  # FlightProfile.altitude, .velocity
+        alt[lane] = np.interp(t_ctrl, grid[:n], profiles.altitude_ft[:n, lane])
+        vel[lane] = np.interp(t_ctrl, grid[:n], profiles.velocity_fps[:n, lane])
+    np.maximum(vel, 0.0, out=vel)
+    rho = np.array([[p.air_density_slug_ft3] for p in params])
+    offset, info = flight_rows(t_ctrl, cmd, alt, vel, rho)
+    consts = np.array(
+        [
+            plant.lane_constants(p, rail)
+            for p, rail in zip(params, profiles.rail_exit_time_s.tolist(), strict=True)
+        ]
+    ).T.copy()
+    slope = np.zeros_like(profiles.velocity_fps)  # np.interp's slopes: dy / dx
+    slope[:-1] = np.diff(profiles.velocity_fps, axis=0) / np.diff(grid)[:, None]
+    return DirectFlights(
+        params=tuple(params),
+        profiles=profiles,
+        n_steps=n_steps,
+        consts=consts,
+        slope=slope,
+        time=t_ctrl,
+        cmd=cmd,
+        obs_offset=offset,
+        info_table=info,
+        substeps=substeps,
     )
 
 
@@ -650,7 +757,12 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._integral = np.zeros(2)
         self._lead = LeadFilter(CONTROL_PERIOD_S)
         self._state = np.zeros(plant.N_STATES)  # the buffer behind _x, stepped in place
+        # The compiled step (rocket_env._kernel.Flight) holds the step counter and steps the
+        # flight without disturbances or a fault; with them, step() runs in Python around it.
+        self._fast = self.disturbances is None and self.fault is None
+        self._direct: DirectFlights | None = None  # a randomized rocket's, flown directly
         self._build_tables()
+        self._nominal_tables: FlightTables = self._tables
         self._wind: np.ndarray | None = None
         self._meas: np.ndarray | None = None
         self._gyro_errors = np.zeros((self.n_steps + 1, 4))
@@ -659,29 +771,51 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # --- set-up, once per parameter set ----------------------------------------------------
 
+    def _take_rows(
+        self, n_steps: int, cmd: np.ndarray, obs_offset: np.ndarray, info_table: np.ndarray
+    ) -> None:
+        """Fly a flight of ``n_steps`` with these rows (``FlightTables``'): the step's buffers
+        and the compiled step over them."""
+        self.n_steps = n_steps
+        self._cmd = cmd
+        self._obs_offset = obs_offset
+        self._info_table = info_table
+        self._time = info_table[:, 0]
+        self._alt, self._vel = info_table[:, 1], info_table[:, 2]
+        self._info_rows = info_table.tolist()  # floats: the info reads a row a step
+        self._cmd_rows = cmd.tolist()
+        self._states = np.zeros((n_steps + 1, plant.N_STATES))
+        self._flight = self._compiled_flight()
+
+    def _fly_directly(self) -> None:
+        """Fly ``params`` with its periods integrated directly (a randomized rocket, flown
+        once: ``DirectFlights``), as a vector env's lane."""
+        self._direct = flights = direct_flights([self.params], self.plan, self.substeps)
+        self.profile = flights.profiles.profile(0)
+        n = int(flights.n_steps[0])
+        self._take_rows(
+            n, flights.cmd[: n + 1], flights.obs_offset[0, : n + 1], flights.info_table[0, : n + 1]
+        )
+
     def _build_tables(self) -> None:
         """Integrate the profile and tabulate everything the step reads."""
         p = self.params
         d, fault = self.disturbances, self.fault
         wind = d is not None and d.any_wind
-        self._tables = tables = flight_tables(p, self.plan, self.substeps, disturbance_inputs=wind)
+        self._direct = None
+        if p is self.nominal_params and hasattr(self, "_nominal_tables"):
+            tables = self._nominal_tables  # tabulated once
+        else:
+            tables = flight_tables(p, self.plan, self.substeps, disturbance_inputs=wind)
+        self._tables: FlightTables = tables
         self.profile = tables.profile
-        self.n_steps = tables.n_steps
         self._table = tables.table
-        self._cmd = tables.cmd
-        self._time = t_ctrl = tables.time
-        self._alt, self._vel = tables.info_table[:, 1], tables.info_table[:, 2]
         self._limit = p.flap_limit_rad
         self._flap_drive = p.servo_stiffness_per_s2 * self._limit  # e_a holding a flap at limit
         self._obs_matrix = observation_matrix(self._limit)
         self._reward_scale = reward_scale(self.plan)
-        self._info_rows = tables.info_table.tolist()  # floats: the info reads a row a step
-        self._cmd_rows = tables.cmd.tolist()
-        self._states = np.zeros((self.n_steps + 1, plant.N_STATES))
-        # The compiled step (rocket_env._kernel.Flight) holds the step counter and steps the
-        # nominal flight; with disturbances or a fault, step() runs in Python around it.
-        self._fast = d is None and fault is None
-        self._flight = self._compiled_flight()
+        self._take_rows(tables.n_steps, tables.cmd, tables.obs_offset, tables.info_table)
+        t_ctrl = self._time
         # Disturbances and faults (rocket_env.disturbances); None when off.
         self._wind_fixed: np.ndarray | None = None  # (n_steps, 2) alpha_w, delta_b (rad)
         if wind:
@@ -827,7 +961,10 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             drawn = self._sampler.sample(self.np_random)
             if drawn.params != self.params:
                 self.params = drawn.params
-                self._build_tables()
+                if self._fast and drawn.changes:  # flown once: its periods directly
+                    self._fly_directly()
+                else:
+                    self._build_tables()
         self._k = 0
         self._x = 0.0
         self._states[:] = 0.0
@@ -931,10 +1068,12 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     def _compiled_flight(self) -> _kernel.Flight:
         """The compiled step over this env's buffers (state, filter memory, integrals,
         states), at step 0."""
-        t, lead = self._tables, self._lead
-        spec = step_spec(t.table.kernel, t.cmd, t.obs_offset, t.info_table, self)
+        lead = self._lead
+        table = self._tables.table.kernel  # a flight flown directly does not read it
+        spec = step_spec(table, self._cmd, self._obs_offset, self._info_table, self)
+        rockets = None if self._direct is None else self._direct.rockets
         return _kernel.Flight(
-            spec, self._state, lead.e_prev, lead.y_prev, self._integral, self._states
+            spec, self._state, lead.e_prev, lead.y_prev, self._integral, self._states, rockets
         )
 
     def __getstate__(self) -> dict[str, Any]:
@@ -976,9 +1115,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         state as measured (:meth:`_measured_state`), the error integrals if asked for."""
         integral = self._integral if self.error_integral else None
         k = self._k
-        return observe(
-            self._measured_state(), self._tables.obs_offset[k], self._obs_matrix, integral
-        )
+        return observe(self._measured_state(), self._obs_offset[k], self._obs_matrix, integral)
 
     def _info(self) -> dict[str, Any]:
         xl = self._x.tolist()

@@ -99,6 +99,7 @@ _SAFE = 1.0 + 1e-9  # relative allowance for rounding in the cheap clearance bou
 # delta_b (index 1) as delta_r does in the roll moment.
 DISTURBANCE_COLUMNS = ((6, 6, 0), (8, 6, 0), (3, 0, 1))
 N_DISTURBANCES = 2
+N_LANE_CONSTANTS = 25  # the constants of lane_constants
 
 
 @dataclass(frozen=True)
@@ -174,6 +175,42 @@ def coefficients(
         m_q=(quarter_rho_u_s_d2 * p.cm_q - j_pitch) / iyy,
         m_alphadot=quarter_rho_u_s_d2 * p.cm_alphadot / iyy,
         free=(t >= profile.rail_exit_time_s).astype(float),
+    )
+
+
+def lane_constants(params: RocketParams, rail_exit_s: float) -> tuple[float, ...]:
+    """What :func:`coefficients` and :func:`system_matrices` read of a rocket, each computed as
+    they compute it, in the order of ``rocket_env._kernel``'s constants (``R_*``): the compiled
+    integrator's direct periods evaluate ``A`` from these and the flight profile with the same
+    operations, to the bit (``tests/test_kernel.py``). ``rail_exit_s`` is the profile's."""
+    p = params
+    rho = p.air_density_slug_ft3
+    return (
+        0.5 * rho,
+        0.25 * rho,
+        p.reference_area_ft2,
+        p.diameter_ft,
+        p.gravity_ft_s2 * math.sin(math.radians(p.initial_pitch_deg)),
+        p.burn_time_s,
+        p.total_mass_slug,
+        p.fuel_mass_slug,
+        p.ixx_initial_slug_ft2,
+        p.ixx_final_slug_ft2 - p.ixx_initial_slug_ft2,
+        p.iyy_initial_slug_ft2,
+        p.iyy_final_slug_ft2 - p.iyy_initial_slug_ft2,
+        p.jet_damping_roll,
+        p.jet_damping_pitch,
+        p.cl_delta,
+        p.cl_p,
+        p.cz_alpha,
+        p.cz_delta,
+        p.cm_alpha,
+        p.cm_delta,
+        p.cm_q,
+        p.cm_alphadot,
+        rail_exit_s,
+        p.servo_stiffness_per_s2,
+        p.servo_damping_per_s,
     )
 
 

@@ -16,10 +16,12 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+import rocket_env._kernel as _kernel
 from rocket_env.params import RocketParams
 
 PROFILE_DT_S = 0.01  # Appendix A's integration step (s)
@@ -53,7 +55,8 @@ class FlightProfile:
 
     @classmethod
     def from_params(cls, params: RocketParams, dt: float = PROFILE_DT_S) -> FlightProfile:
-        """Integrate the vertical flight of Appendix A for ``params``.
+        """Integrate the vertical flight of Appendix A for ``params`` (:func:`profile_lanes`
+        with one lane).
 
         Raises
         ------
@@ -61,68 +64,7 @@ class FlightProfile:
             If the thrust does not lift the rocket off the pad, or the flight does not reach
             apogee within ``MAX_FLIGHT_S``.
         """
-        p = params
-        rho, g, s, cd = (
-            p.air_density_slug_ft3,
-            p.gravity_ft_s2,
-            p.reference_area_ft2,
-            p.drag_coefficient,
-        )
-        if p.thrust_lbf <= p.total_mass_slug * g:
-            raise ValueError(
-                f"thrust_lbf={p.thrust_lbf!r} does not lift the rocket: the lift-off weight is "
-                f"{p.total_mass_slug * g:.1f} lbf"
-            )
-        n_burn = math.floor(p.burn_time_s / dt + 1e-9)  # Appendix A: floor(Ttime/dt)
-        # Python floats, not NumPy scalars: the same IEEE arithmetic, several times faster.
-        burn_mass = np.linspace(p.total_mass_slug, p.burnout_mass_slug, n_burn).tolist()
-        n_max = math.ceil(MAX_FLIGHT_S / dt)
-        h, v = 0.0, 0.0
-        alt, vel = [0.0, 0.0], [0.0, 0.0]  # t = 0 (on the pad) and Appendix A's t(1) = dt
-        half_rho = 0.5 * rho
-
-        for i in range(1, n_max):  # Appendix A's step i + 1 uses m(i), T(i) (1-based)
-            if i <= n_burn:
-                m, thrust = burn_mass[i - 1], p.thrust_lbf
-            else:
-                m, thrust = p.burnout_mass_slug, 0.0
-            # a(v) = -g - qbar S CD / m + T / m, written out four times (the RK4 stages):
-            # a function call per stage costs more than the arithmetic.
-            push = thrust / m
-            k1v = -g - half_rho * v * v * s * cd / m + push
-            v2 = v + dt * k1v / 2
-            k2v = -g - half_rho * v2 * v2 * s * cd / m + push
-            v3 = v + dt * k2v / 2
-            k3v = -g - half_rho * v3 * v3 * s * cd / m + push
-            v4 = v + dt * k3v
-            k4v = -g - half_rho * v4 * v4 * s * cd / m + push
-            h += dt * (v + 2 * v2 + 2 * v3 + v4) / 6
-            v += dt * (k1v + 2 * k2v + 2 * k3v + k4v) / 6
-            alt.append(h)
-            vel.append(v)
-            if v < 0.0:
-                break
-        else:
-            raise ValueError(f"the flight does not reach apogee within {MAX_FLIGHT_S} s")
-        time = dt * np.arange(len(alt))
-        altitude, velocity = np.asarray(alt), np.asarray(vel)
-        for array in (time, altitude, velocity):
-            array.flags.writeable = False  # shared by every user of a cached profile
-        v0, v1 = velocity[-2], velocity[-1]
-        apogee = float(time[-2] + dt * v0 / (v0 - v1))
-        rail_exit = (
-            float(np.interp(p.rail_length_ft, altitude[1:], time[1:]))
-            if p.rail_length_ft > 0.0
-            else 0.0
-        )
-        return cls(
-            time_s=time,
-            altitude_ft=altitude,
-            velocity_fps=velocity,
-            apogee_time_s=apogee,
-            burnout_time_s=p.burn_time_s,
-            rail_exit_time_s=rail_exit,
-        )
+        return profile_lanes([params], dt).profile(0)
 
     @classmethod
     def cached(cls, params: RocketParams) -> FlightProfile:
@@ -141,6 +83,119 @@ class FlightProfile:
         """Dynamic pressure qbar = rho U^2 / 2 (lbf/ft^2) at flight time ``t``."""
         u = self.velocity(t)
         return 0.5 * params.air_density_slug_ft3 * u * u
+
+
+def profile_constants(params: RocketParams, dt: float = PROFILE_DT_S) -> tuple[float, ...]:
+    """What Appendix A's integrator reads of ``params``, in the compiled integrator's order:
+    thrust, lift-off and burnout mass, g, rho / 2, S, CD, rail length and the burn's steps.
+
+    Raises
+    ------
+    ValueError
+        If the thrust does not lift the rocket off the pad.
+    """
+    p = params
+    if p.thrust_lbf <= p.total_mass_slug * p.gravity_ft_s2:
+        raise ValueError(
+            f"thrust_lbf={p.thrust_lbf!r} does not lift the rocket: the lift-off weight is "
+            f"{p.total_mass_slug * p.gravity_ft_s2:.1f} lbf"
+        )
+    n_burn = math.floor(p.burn_time_s / dt + 1e-9)  # Appendix A: floor(Ttime/dt)
+    return (
+        p.thrust_lbf,
+        p.total_mass_slug,
+        p.burnout_mass_slug,
+        p.gravity_ft_s2,
+        0.5 * p.air_density_slug_ft3,
+        p.reference_area_ft2,
+        p.drag_coefficient,
+        p.rail_length_ft,
+        float(n_burn),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class ProfileLanes:
+    """The flight profiles of several rockets, integrated together (:func:`profile_lanes`).
+
+    Lane ``l``'s profile is column ``l``: its first ``n_grid[l]`` samples of ``altitude_ft``
+    and ``velocity_fps`` (shape ``(N, lanes)``, ``N = max(n_grid)``; the rest is zero) on
+    the grid ``dt * i``, as :class:`FlightProfile` holds them.
+    """
+
+    dt: float
+    burnout_time_s: np.ndarray  # (lanes,)
+    n_grid: np.ndarray  # (lanes,) int64
+    altitude_ft: np.ndarray  # (N, lanes)
+    velocity_fps: np.ndarray  # (N, lanes)
+    apogee_time_s: np.ndarray  # (lanes,)
+    rail_exit_time_s: np.ndarray  # (lanes,)
+
+    def profile(self, lane: int) -> FlightProfile:
+        """Lane ``lane`` as a :class:`FlightProfile`."""
+        n = int(self.n_grid[lane])
+        time = self.dt * np.arange(n)
+        altitude = self.altitude_ft[:n, lane].copy()
+        velocity = self.velocity_fps[:n, lane].copy()
+        for array in (time, altitude, velocity):
+            array.flags.writeable = False  # shared by every user of a cached profile
+        return FlightProfile(
+            time_s=time,
+            altitude_ft=altitude,
+            velocity_fps=velocity,
+            apogee_time_s=float(self.apogee_time_s[lane]),
+            burnout_time_s=float(self.burnout_time_s[lane]),
+            rail_exit_time_s=float(self.rail_exit_time_s[lane]),
+        )
+
+
+_LANES = 128  # the compiled integrator's lanes per call
+
+
+def profile_lanes(params: Sequence[RocketParams], dt: float = PROFILE_DT_S) -> ProfileLanes:
+    """Appendix A's integration (see the module docstring) of every rocket of ``params`` at
+    once, one lane each, in the compiled integrator (``rocket_env._kernel.profiles``): RK4 at
+    ``dt`` with the mass from ``linspace(m_total, m_burnout, floor(burn / dt))``, stopped at
+    the first sample past apogee, the apogee interpolated linearly between the last two
+    samples and the rail exit by ``np.interp`` on the altitude. The same operations as
+    Appendix A's script in the same order: a lane's profile is the same, to the bit, whatever
+    the other lanes (``tests/test_profile.py`` holds it against a Python integrator).
+
+    Raises
+    ------
+    ValueError
+        If a rocket does not lift off the pad, or does not reach apogee within
+        ``MAX_FLIGHT_S``.
+    """
+    consts = np.array([profile_constants(p, dt) for p in params], dtype=np.float64)
+    n_max = math.ceil(MAX_FLIGHT_S / dt)
+    parts = [
+        _kernel.profiles(np.ascontiguousarray(consts[i : i + _LANES]), dt, n_max)
+        for i in range(0, len(consts), _LANES)
+    ]
+    n_grid = np.concatenate([part[0] for part in parts])
+    if np.any(n_grid < 0):
+        raise ValueError(f"the flight does not reach apogee within {MAX_FLIGHT_S} s")
+    rows = int(n_grid.max())
+
+    def stacked(j: int) -> np.ndarray:
+        out = np.zeros((rows, len(consts)))
+        col = 0
+        for part in parts:
+            block = part[j]
+            out[: block.shape[0], col : col + block.shape[1]] = block
+            col += block.shape[1]
+        return out
+
+    return ProfileLanes(
+        dt=dt,
+        burnout_time_s=np.array([p.burn_time_s for p in params], dtype=np.float64),
+        n_grid=n_grid,
+        altitude_ft=stacked(1),
+        velocity_fps=stacked(2),
+        apogee_time_s=np.concatenate([part[3] for part in parts]),
+        rail_exit_time_s=np.concatenate([part[4] for part in parts]),
+    )
 
 
 @functools.lru_cache(maxsize=256)

@@ -78,7 +78,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -324,7 +324,7 @@ class FlightSampler:
         total = p.fuel_mass_slug + p.burnout_mass_slug * factor
         return _clip("total_mass_slug", total)
 
-    def thrust_for_velocity(self, scale: float) -> float:
+    def thrust_for_velocity(self, scale: Any) -> Any:
         """The thrust (lbf) that gives the nominal rocket ``scale`` times its velocity at 3 s,
         ``scale`` in ``[1 - w, 1 + w]``: the parabola through the three thrusts found by root
         finding at ``1 - w``, 1 and ``1 + w`` (within 5e-6 of the velocity ratio at w = 0.1,
@@ -338,27 +338,80 @@ class FlightSampler:
         return mid + x * (slope + x * curvature)
 
     def sample(self, rng: np.random.Generator) -> DrawnFlight:
-        """Draw one rocket with ``rng`` (always ``len(range_names())`` uniforms)."""
+        """Draw one rocket with ``rng`` (always ``len(range_names())`` uniforms):
+        :meth:`sample_lanes` with one generator."""
+        return self.sample_lanes([rng])[0]
+
+    def sample_lanes(self, rngs: Sequence[np.random.Generator]) -> list[DrawnFlight]:
+        """Draw one rocket with each generator of ``rngs`` (a vector env's envs, each with its
+        own): each draws its uniforms, and the rockets are computed from them together, the
+        same operations for one as for many, so a rocket is the same whichever envs draw
+        beside it."""
         names = range_names()
-        u = rng.uniform(-1.0, 1.0, size=len(names))
-        factor = {
-            name: 1.0 + getattr(self.config, name) * float(x)
-            for name, x in zip(names, u, strict=True)
-        }
+        u = np.array([rng.uniform(-1.0, 1.0, size=len(names)) for rng in rngs])
+        factor = 1.0 + self._widths * u.reshape(len(rngs), len(names))  # (lanes, ranges)
+        fields, nominal, low, high, of_range = self._drawn_fields
         p = self.nominal
-        changes: dict[str, float] = {}
-        for key, fields in _SCALED_FIELDS.items():
-            if factor[key] != 1.0:
-                for name in fields:
-                    changes[name] = _clip(name, getattr(p, name) * factor[key])
-        if factor["mass"] != 1.0:
-            changes["total_mass_slug"] = self._total_mass(factor["mass"])
-        scale = factor["velocity"]
-        if self._thrust_nodes is not None and scale != 1.0:
-            changes["thrust_lbf"] = _clip("thrust_lbf", self.thrust_for_velocity(scale))
-        changes = {k: v for k, v in changes.items() if v != getattr(p, k)}
-        params = p.replace(**changes) if changes else p
-        return DrawnFlight(params=params, velocity_scale=scale, changes=changes)
+        f = factor[:, of_range]  # each drawn field's factor
+        values = np.minimum(np.maximum(nominal * f, low), high)  # _clip of nominal * factor
+        mass = names.index("mass")
+        values[:, -2] = np.minimum(
+            np.maximum(p.fuel_mass_slug + p.burnout_mass_slug * factor[:, mass], low[-2]), high[-2]
+        )
+        scale = factor[:, names.index("velocity")]
+        if self._thrust_nodes is not None:
+            values[:, -1] = np.minimum(
+                np.maximum(self.thrust_for_velocity(scale), low[-1]), high[-1]
+            )
+        else:
+            f[:, -1] = 1.0
+        values = np.where(f != 1.0, values, nominal)  # a factor of 1 keeps the nominal value
+        changed = values != nominal
+        out = []
+        for row, mask, s in zip(values.tolist(), changed.tolist(), scale.tolist(), strict=True):
+            changes = {name: v for name, v, c in zip(fields, row, mask, strict=True) if c}
+            out.append(DrawnFlight(params=_drawn(p, changes), velocity_scale=s, changes=changes))
+        return out
+
+    @functools.cached_property
+    def _widths(self) -> np.ndarray:
+        return np.array([getattr(self.config, name) for name in range_names()])
+
+    @functools.cached_property
+    def _drawn_fields(self) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The drawn fields in the order of a draw's changes (the scaled ones, the lift-off
+        mass, the thrust), their nominal values, ranges and the range that draws each."""
+        names = range_names()
+        fields: list[str] = []
+        of_range: list[int] = []
+        for key, scaled in _SCALED_FIELDS.items():
+            fields += scaled
+            of_range += [names.index(key)] * len(scaled)
+        fields += ["total_mass_slug", "thrust_lbf"]
+        of_range += [names.index("mass"), names.index("velocity")]
+        ranges = np.array([_FIELD_RANGES[name] for name in fields])
+        nominal = np.array([getattr(self.nominal, name) for name in fields])
+        return fields, nominal, ranges[:, 0], ranges[:, 1], np.array(of_range)
+
+
+def _clip_lanes(name: str, values: np.ndarray) -> np.ndarray:
+    """:func:`_clip` of every lane's value (the same minimum and maximum)."""
+    low, high = _FIELD_RANGES[name]
+    clipped: np.ndarray = np.minimum(np.maximum(values, low), high)
+    return clipped
+
+
+def _drawn(nominal: RocketParams, changes: dict[str, float]) -> RocketParams:
+    """``nominal.replace(**changes)`` for a draw, without its range checks: every drawn
+    value is clipped into its field's range, and the lift-off mass stays above the fuel's (it
+    is the fuel plus a positive dry mass), so the checks cannot fail; they cost more than the
+    rest of a draw."""
+    if not changes:
+        return nominal
+    params = object.__new__(RocketParams)
+    params.__dict__.update(nominal.__dict__)
+    params.__dict__.update(changes)
+    return params
 
 
 def evaluation_flights(

@@ -85,9 +85,11 @@ from rocket_env import plant
 from rocket_env.env import (
     CONTROL_PERIOD_S,
     INFO_KEYS,
+    DirectFlights,
     FlightTables,
     RocketAttitudeEnv,
     check_actions,
+    direct_flights,
     flight_tables,
     step_spec,
 )
@@ -177,6 +179,87 @@ class _Stack:
             getattr(self, name)[i, : n + 1] = getattr(tables, name)
         self.n_steps[i] = n
         self.params[i], self.profiles[i] = params, tables.profile
+
+
+class _Lanes:
+    """The randomized batch's rockets, env ``i`` in slot (lane) ``i``, flown directly
+    (``rocket_env.env.DirectFlights``) or, for a draw of the nominal rocket, by the nominal
+    table, as the single env flies them. Arrays grow when a longer flight arrives; the
+    compiled view is made again then."""
+
+    def __init__(self, n: int, tables: FlightTables) -> None:
+        self.params: list[RocketParams | None] = [None] * n
+        rows = tables.n_steps + 1
+        self.obs_offset = np.zeros((n, rows, tables.obs_offset.shape[1]))
+        self.cmd = np.zeros((n, rows, 2))
+        self.info_table = np.zeros((n, rows, tables.info_table.shape[1]))
+        self.n_steps = np.zeros(n, dtype=np.int64)
+        self.direct = np.zeros(n, dtype=bool)
+        self.consts = np.zeros((plant.N_LANE_CONSTANTS, n))
+        self.vel = np.zeros((2, n))
+        self.slope = np.zeros((2, n))
+        self.n_grid = np.zeros(n, dtype=np.int64)
+        self.dt = tables.profile.time_s[1]
+        self._rockets: _kernel.Rockets | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_rockets"] = None  # the compiled view, made again on use
+        return state
+
+    def rockets(self, substeps: int) -> _kernel.Rockets:
+        """The slots' rockets for the compiled step (remade when the arrays grow)."""
+        if self._rockets is None:
+            self._rockets = _kernel.Rockets(
+                self.consts, self.vel, self.slope, self.n_grid, CONTROL_PERIOD_S, substeps, self.dt
+            )
+        return self._rockets
+
+    def _grow(self, names: tuple[str, ...], axis: int, size: int) -> None:
+        for name in names:
+            old = getattr(self, name)
+            if old.shape[axis] < size:
+                pad = [(0, 0)] * old.ndim
+                pad[axis] = (0, size - old.shape[axis])
+                setattr(self, name, np.pad(old, pad))
+                self._rockets = None
+
+    def put_rows(self, i: np.ndarray, n_steps: np.ndarray, rows: tuple[np.ndarray, ...]) -> None:
+        """Slots ``i`` fly flights of ``n_steps`` with these rows (``cmd``, ``obs_offset``,
+        ``info_table``: ``(rows, 2)`` shared, then ``(len(i), rows, ...)``)."""
+        cmd, obs_offset, info_table = rows
+        self._grow(("obs_offset", "cmd", "info_table"), 1, cmd.shape[0])
+        width = cmd.shape[0]
+        self.cmd[i, :width] = cmd
+        self.obs_offset[i, :width] = obs_offset
+        self.info_table[i, :width] = info_table
+        self.n_steps[i] = n_steps
+
+    def put(self, i: np.ndarray, flights: DirectFlights) -> None:
+        """Slots ``i`` fly ``flights``' rockets (lane ``j`` in slot ``i[j]``), directly."""
+        self.put_rows(i, flights.n_steps, (flights.cmd, flights.obs_offset, flights.info_table))
+        vel = flights.profiles.velocity_fps
+        self._grow(("vel", "slope"), 0, vel.shape[0])
+        self.vel[: vel.shape[0], i] = vel  # rows past a lane's profile are not read
+        self.slope[: vel.shape[0], i] = flights.slope
+        self.n_grid[i] = flights.profiles.n_grid
+        self.consts[:, i] = flights.consts
+        self.direct[i] = True
+        for slot, p in zip(i.tolist(), flights.params, strict=True):
+            self.params[slot] = p
+
+    def put_nominal(self, i: np.ndarray, params: RocketParams, tables: FlightTables) -> None:
+        """Slots ``i`` fly the nominal rocket by its table."""
+        n = len(i)
+        rows = (
+            tables.cmd,
+            np.broadcast_to(tables.obs_offset, (n, *tables.obs_offset.shape)),
+            np.broadcast_to(tables.info_table, (n, *tables.info_table.shape)),
+        )
+        self.put_rows(i, np.full(n, tables.n_steps), rows)
+        self.direct[i] = False
+        for slot in i.tolist():
+            self.params[slot] = params
 
 
 def _pieces_of(
@@ -307,11 +390,8 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._sampler = single._sampler
         self._limit = single._limit
         self._fixed = fixed
-        self._stack = (
-            _Stack(num_envs, self._nominal)
-            if self._sampler is not None or fixed is not None
-            else None
-        )
+        self._stack = _Stack(num_envs, self._nominal) if fixed is not None else None
+        self._lanes = _Lanes(num_envs, self._nominal) if self._sampler is not None else None
         self._rngs: list[np.random.Generator] = []
         self._lead = LeadFilter(CONTROL_PERIOD_S, batch=(num_envs,))
         self._x = np.zeros((plant.N_STATES, num_envs))  # state-major: env i's state is [:, i]
@@ -325,7 +405,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._rows = np.arange(num_envs)
         self._ready = False
         self._batch: _kernel.Batch | None = None  # the compiled step, made at first use
-        self._batch_table: _kernel.Table | None = None
+        self._batch_table: _kernel.Table | _kernel.Rockets | None = None
 
     # --- state a user reads ----------------------------------------------------------------
 
@@ -342,16 +422,18 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def flight_schedule(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Env ``i``'s current flight: its control times ``(n + 1,)`` (s) and commands
         ``(n + 1, 2)`` (rad), ``n`` its number of steps to apogee."""
-        if self._stack is None:
+        st = self._stack if self._lanes is None else self._lanes
+        if st is None:
             return self._nominal.time, self._nominal.cmd
-        n = int(self._stack.n_steps[i])
-        return self._stack.info_table[i, : n + 1, 0], self._stack.cmd[i, : n + 1]
+        n = int(st.n_steps[i])
+        return st.info_table[i, : n + 1, 0], st.cmd[i, : n + 1]
 
     def rocket(self, i: int) -> RocketParams:
         """The rocket env ``i`` flies in its current episode."""
-        if self._stack is None:
+        st = self._stack if self._lanes is None else self._lanes
+        if st is None:
             return self.single_env.nominal_params
-        p = self._stack.params[i]
+        p = st.params[i]
         if p is None:
             raise RuntimeError("reset() the vector env first")
         return p
@@ -439,37 +521,39 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def _kernel_batch(self) -> _kernel.Batch:
         """The compiled step of every env (``rocket_env._kernel.Batch``) over this vector env's
         buffers: the nominal flight's tables, or the stack's (remade when the stack grows)."""
-        st = self._stack
+        st, lanes = self._stack, self._lanes
         table = self._nominal.table.kernel if st is None else st.kernel(self._nominal.table)
-        if self._batch is not None and self._batch_table is table:
+        rockets = None if lanes is None else lanes.rockets(self.single_env.substeps)
+        key = table if rockets is None else rockets
+        if self._batch is not None and self._batch_table is key:
             return self._batch
         lead = self._lead
         buffers = (self._x, self._k, self._steps, lead.e_prev, lead.y_prev, self._integral)
         limit = -1 if self.max_episode_steps is None else self.max_episode_steps
-        if st is None:
+        if st is None and lanes is None:
             t = self._nominal
             spec = step_spec(table, t.cmd, t.obs_offset, t.info_table, self.single_env)
             self._batch = _kernel.Batch(spec, *buffers, limit)
-        else:  # the servo is not randomized: the stack's table has the nominal's
-            rows = st.cmd.shape[1]  # each slot's control samples, n_steps + 1
+        else:
+            held = lanes if lanes is not None else st
+            assert held is not None
+            rows = held.cmd.shape[1]  # each slot's control samples, n_steps + 1
             spec = step_spec(
                 table,
-                st.cmd.reshape(-1, 2),
-                st.obs_offset.reshape(-1, st.obs_offset.shape[2]),
-                st.info_table.reshape(-1, st.info_table.shape[2]),
+                held.cmd.reshape(-1, 2),
+                held.obs_offset.reshape(-1, held.obs_offset.shape[2]),
+                held.info_table.reshape(-1, held.info_table.shape[2]),
                 self.single_env,
             )
             slots = np.arange(self.num_envs, dtype=np.int64)
-            self._batch = _kernel.Batch(
-                spec,
-                *buffers,
-                limit,
-                slots * rows,
-                slots * (rows - 1),
-                st.n_steps,
-                _pieces_of(weakref.ref(self)),
-            )
-        self._batch_table = table
+            extra: tuple[Any, ...]
+            if lanes is not None:  # directly, or by the nominal table (its periods from 0)
+                extra = (np.zeros_like(slots), lanes.n_steps, None, rockets, lanes.direct)
+            else:  # the servo is not randomized: the stack's table has the nominal's
+                assert st is not None
+                extra = (slots * (rows - 1), st.n_steps, _pieces_of(weakref.ref(self)))
+            self._batch = _kernel.Batch(spec, *buffers, limit, slots * rows, *extra)
+        self._batch_table = key
         return self._batch
 
     def _stack_pieces(self, i: int, k: int, drive: tuple[float, float]) -> np.ndarray:
@@ -514,17 +598,25 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             return {}
         if self._sampler is None:
             return {}
-        assert self._stack is not None
+        lanes = self._lanes
+        assert lanes is not None
         scale = np.ones(self.num_envs)
         changes = np.empty(self.num_envs, dtype=object)
-        for i in rows:
-            drawn = self._sampler.sample(self._rngs[i])
-            tables = self._nominal
-            if drawn.params != single.nominal_params:
-                tables = flight_tables(drawn.params, single.plan, single.substeps)
-            self._stack.put(int(i), drawn.params, tables)
-            scale[i] = drawn.velocity_scale
-            changes[i] = dict(drawn.changes)
+        # Each env draws from its own generator; the drawn rockets are tabulated together.
+        drawn = self._sampler.sample_lanes([self._rngs[i] for i in rows])
+        varied = np.array([bool(d.changes) for d in drawn], dtype=bool)
+        if varied.any():
+            flights = direct_flights(
+                [d.params for d, v in zip(drawn, varied, strict=True) if v],
+                single.plan,
+                single.substeps,
+            )
+            lanes.put(rows[varied], flights)
+        if not varied.all():
+            lanes.put_nominal(rows[~varied], single.nominal_params, self._nominal)
+        for i, d in zip(rows.tolist(), drawn, strict=True):
+            scale[i] = d.velocity_scale
+            changes[i] = dict(d.changes)
         mask = np.zeros(self.num_envs, dtype=bool)
         mask[rows] = True
         return {

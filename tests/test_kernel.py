@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import rocket_env._kernel as _kernel
-from rocket_env import FlightProfile, RocketParams, plant
+from rocket_env import FlightProfile, RocketParams, evaluation_flights, plant
 from rocket_env.env import FlightMetrics, RocketAttitudeEnv
 from rocket_env.vector import RocketAttitudeVectorEnv
 
@@ -245,9 +245,12 @@ def test_a_randomized_vector_env_is_freed():
 
 
 def test_a_vector_step_that_fails_part_way_changes_nothing(monkeypatch):
-    """A randomized vector env's period that meets a stop calls back for its pieces; if that
-    raises, every env's state, step, filter memory and integrals stay as they were."""
-    venv = RocketAttitudeVectorEnv(4, randomize=True, action_mode="gain", error_integral=True)
+    """A vector env of per-env rockets calls back for the pieces of a period that meets a stop
+    (it keeps only the composed maps); if that raises, every env's state, step, filter memory
+    and integrals stay as they were."""
+    venv = RocketAttitudeVectorEnv(
+        4, params=evaluation_flights(4), action_mode="gain", error_integral=True
+    )
     venv.reset(seed=0)
     for _ in range(5):
         venv.step(np.zeros((4, 2)))

@@ -85,7 +85,12 @@ def test_reset_info_and_the_flown_rocket_agree():
     for name, value in info["params"].items():
         assert getattr(base.params, name) == value != getattr(NOMINAL, name)
     assert base.params == NOMINAL.replace(**info["params"])
-    assert base.profile is FlightProfile.cached(base.params)  # the tables were rebuilt
+    # the flight was tabulated for the drawn rocket: its profile, to the bit
+    profile = FlightProfile.from_params(base.params)
+    np.testing.assert_array_equal(base.profile.velocity_fps, profile.velocity_fps)
+    np.testing.assert_array_equal(base.profile.altitude_ft, profile.altitude_ft)
+    assert base.profile.apogee_time_s == profile.apogee_time_s
+    assert base.profile.rail_exit_time_s == profile.rail_exit_time_s
     # the env draws with its np_random, through the shared sampler
     expected = FlightSampler().sample(seeding.np_random(4)[0])
     assert expected.params == base.params and expected.velocity_scale == info["velocity_scale"]
@@ -100,13 +105,16 @@ def test_same_seed_same_flight_bit_for_bit():
     assert np.array_equal(obs_a, obs_b) and np.array_equal(rew_a, rew_b)
     # unseeded resets continue the seeded stream identically
     assert a.reset()[1]["params"] == b.reset()[1]["params"]
-    # and a drawn rocket, flown as params= without randomising, is the same flight
+    # and a drawn rocket, flown as params= without randomising, is the same flight: to
+    # rounding, its periods by their composed maps where the randomized flight integrates
+    # them directly (the same RK4 pieces, multiplied out in another order)
     c = gym.make(
         "RocketAttitude-v0", params=NOMINAL.replace(**info_a["params"]), action_mode="gain"
     )
     obs_c, rew_c, info_c = _flight(c, 11)
     assert "params" not in info_c
-    assert np.array_equal(obs_a, obs_c) and np.array_equal(rew_a, rew_c)
+    np.testing.assert_allclose(obs_c, obs_a, rtol=1e-6, atol=1e-6)  # float32 observations
+    np.testing.assert_allclose(rew_c, rew_a, rtol=1e-10, atol=1e-12)
 
 
 _FRESH = """
