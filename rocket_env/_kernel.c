@@ -931,7 +931,8 @@ typedef struct {
     const double *c;           /* (N_CONSTS, n): constant q of lane l at c[q * n + l] */
     const double *vel, *slope; /* (N, n): the profile's velocity and its slopes, lane-major */
     const npy_int64 *n_grid;   /* (n,): samples of each lane's profile */
-    Py_ssize_t n, rows, row0;  /* vel's row r holds the profile's sample row0 + r */
+    Py_ssize_t n, rows;
+    const npy_int64 *row0; /* or NULL: lane l's row r of vel holds its sample row0[l] + r */
     double period, dt;
     Py_ssize_t substeps;
 } RocketsObject;
@@ -984,7 +985,7 @@ static int Rockets_init(RocketsObject *self, PyObject *args, PyObject *kwds) {
     if (self->arrays == NULL) return -1;
     self->n = n;
     self->rows = rows;
-    self->row0 = 0;
+    self->row0 = NULL;
     self->period = period;
     self->substeps = substeps;
     self->dt = dt;
@@ -1025,24 +1026,34 @@ static Py_ssize_t piece_edges(double period, Py_ssize_t substeps, Py_ssize_t k,
 /* A's varying entries at time t for lanes 0..m-1 of `r` from lane l0 (their grid interval j,
  * its time tj = dt * j), lane l's entry e at out[e * RUN + l]: plant.coefficients, then
  * plant.system_matrices, the same operations in the same order. */
-LANES void stage_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m, double t,
-                       Py_ssize_t j, double tj, double *restrict out) {
+LANES void stage_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
+                       const double *restrict ts, const Py_ssize_t *restrict js,
+                       const double *restrict tjs, double *restrict out) {
     const Py_ssize_t n = r->n;
     const double *c = r->c + l0;
-    const double *v = r->vel + l0 - r->row0 * n, *sl = r->slope + l0 - r->row0 * n;
+    const double *v = r->vel + l0, *sl = r->slope + l0;
+    const npy_int64 *row0 = r->row0 != NULL ? r->row0 + l0 : NULL;
     const npy_int64 *len = r->n_grid + l0;
     double speed[RUN];
-    /* np.maximum(np.interp(t, time_s, velocity_fps), 0.0): inside every lane's profile (as
-     * a flight's periods are) without branches, lane by lane otherwise */
-    int inside = j >= 0 && tj != t;
-    for (Py_ssize_t l = 0; l < m && inside; l++) inside &= j < len[l] - 1;
+    /* np.maximum(np.interp(t, time_s, velocity_fps), 0.0) at lane l's time ts[l], in grid
+     * interval js[l]: inside every lane's profile (as a flight's periods are) and at one
+     * interval without branches, lane by lane otherwise */
+    Py_ssize_t rel = js[0] - (row0 ? row0[0] : 0); /* the lanes' row in vel */
+    int inside = 1;
+    for (Py_ssize_t l = 0; l < m && inside; l++)
+        inside &= (js[l] >= 0) & (js[l] - (row0 ? row0[l] : 0) == rel) & (js[l] < len[l] - 1) &
+                  (ts[l] != tjs[l]);
     if (inside) {
-        const double *vj = v + j * n, *sj = sl + j * n, dt = t - tj;
-        for (Py_ssize_t l = 0; l < m; l++) speed[l] = sj[l] * dt + vj[l];
+        const double *vj = v + rel * n, *sj = sl + rel * n;
+        for (Py_ssize_t l = 0; l < m; l++) speed[l] = sj[l] * (ts[l] - tjs[l]) + vj[l];
     } else {
         for (Py_ssize_t l = 0; l < m; l++) {
-            Py_ssize_t last = (Py_ssize_t)len[l] - 1;
-            if (j < 0)
+            Py_ssize_t off = row0 ? row0[l] : 0, last = (Py_ssize_t)len[l] - 1 - off;
+            double t = ts[l], tj = tjs[l];
+            Py_ssize_t j = js[l] - off;
+            /* a gathered lane holds the rows its period reads (never past its end) */
+            last = last < r->rows - 1 ? last : r->rows - 1;
+            if (js[l] < 0)
                 speed[l] = v[l];
             else if (j >= last)
                 speed[l] = v[last * n + l];
@@ -1053,6 +1064,7 @@ LANES void stage_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m, doub
         }
     }
     for (Py_ssize_t l = 0; l < m; l++) {
+        double t = ts[l];
         double u = speed[l] > 0.0 ? speed[l] : 0.0;
         double hr = c[R_HR * n + l], qr = c[R_QR * n + l], s = c[R_S * n + l], d = c[R_D * n + l];
         double qsd = hr * u * u * s * d;
@@ -1142,33 +1154,44 @@ LANES void direct_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
     const double eps = 1e-9 * r->period;
     for (int s = 0; s < NS; s++)
         for (Py_ssize_t l = 0; l < m; l++) out[s * RUN + l] = x[s * xs + l];
+    double ts[3][RUN], tjs[3][RUN], hs[RUN];
+    Py_ssize_t js[3][RUN];
     for (Py_ssize_t p = 0; p + 1 < count; p++) {
-        double t0 = edges[p], t1 = edges[p + 1], h = t1 - t0;
-        double ts[3] = {t0 + eps, 0.5 * (t0 + t1), t1 - eps};
+        for (Py_ssize_t l = 0; l < m; l++) { /* lane l's piece p: edges[p * RUN + l] on */
+            double t0 = edges[p * RUN + l], t1 = edges[(p + 1) * RUN + l];
+            hs[l] = t1 - t0;
+            ts[0][l] = t0 + eps;
+            ts[1][l] = 0.5 * (t0 + t1);
+            ts[2][l] = t1 - eps;
+        }
         for (int q = 0; q < 3; q++) {
-            Py_ssize_t j = grid_index(ts[q], r->dt);
-            stage_lanes(r, l0, m, ts[q], j, (double)j * r->dt, st[q]);
+            for (Py_ssize_t l = 0; l < m; l++) {
+                js[q][l] = grid_index(ts[q][l], r->dt);
+                tjs[q][l] = (double)js[q][l] * r->dt; /* the grid's time there */
+            }
+            stage_lanes(r, l0, m, ts[q], js[q], tjs[q], st[q]);
         }
         for (int c = 0; c < 2; c++) {
             const double *d = out + FLAPS[c] * RUN, *rt = d + RUN, *e = drive + c * ds;
             for (Py_ssize_t l = 0; l < m; l++)
                 held[c][l] = pushed_out(-c0, -c1, d[l], rt[l], e[l], lim) ? 1.0 : 0.0;
         }
-        double hh = 0.5 * h, h6 = h / 6.0;
+        double hh[RUN], h6[RUN];
+        for (Py_ssize_t l = 0; l < m; l++) hh[l] = 0.5 * hs[l], h6[l] = hs[l] / 6.0;
         derivative_lanes(st[0], c0, c1, out, RUN, drive, ds, (const double(*)[RUN])held, k1, m);
         for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
-            for (Py_ssize_t l = 0; l < m; l++) y[i + l] = out[i + l] + hh * k1[i + l];
+            for (Py_ssize_t l = 0; l < m; l++) y[i + l] = out[i + l] + hh[l] * k1[i + l];
         derivative_lanes(st[1], c0, c1, y, RUN, drive, ds, (const double(*)[RUN])held, k2, m);
         for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
-            for (Py_ssize_t l = 0; l < m; l++) y[i + l] = out[i + l] + hh * k2[i + l];
+            for (Py_ssize_t l = 0; l < m; l++) y[i + l] = out[i + l] + hh[l] * k2[i + l];
         derivative_lanes(st[1], c0, c1, y, RUN, drive, ds, (const double(*)[RUN])held, k3, m);
         for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
-            for (Py_ssize_t l = 0; l < m; l++) y[i + l] = out[i + l] + h * k3[i + l];
+            for (Py_ssize_t l = 0; l < m; l++) y[i + l] = out[i + l] + hs[l] * k3[i + l];
         derivative_lanes(st[2], c0, c1, y, RUN, drive, ds, (const double(*)[RUN])held, k4, m);
         for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
             for (Py_ssize_t l = 0; l < m; l++)
                 y[i + l] = out[i + l] +
-                           h6 * (k1[i + l] + 2.0 * k2[i + l] + 2.0 * k3[i + l] + k4[i + l]);
+                           h6[l] * (k1[i + l] + 2.0 * k2[i + l] + 2.0 * k3[i + l] + k4[i + l]);
         for (Py_ssize_t l = 0; l < m; l++) {
             if ((fabs(y[l]) <= lim) & (fabs(y[4 * RUN + l]) <= lim)) {
                 for (int s = 0; s < NS; s++) out[s * RUN + l] = y[s * RUN + l];
@@ -1180,7 +1203,7 @@ LANES void direct_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
                 xl[s] = out[s * RUN + l];
                 xn[s] = y[s * RUN + l];
             }
-            split_at_stop(xl, xn, dl, stages, 0.0, 1.0, h, lim, 0, NULL, ol, 1);
+            split_at_stop(xl, xn, dl, stages, 0.0, 1.0, hs[l], lim, 0, NULL, ol, 1);
             for (int s = 0; s < NS; s++) out[s * RUN + l] = ol[s];
         }
     }
@@ -1192,30 +1215,30 @@ static inline void lane_jumps(const RocketsObject *r, Py_ssize_t l, double jumps
     jumps[1] = r->c[R_BURN * r->n + l];
 }
 
-/* Period k of the m lanes from l0, all at it: the lanes whose period holds no jump together,
- * the others alone (their own edges); x at stride xs, drives at ds, out at stride RUN. */
+/* Period ks[l] of lane l0 + l, for the m lanes from l0: the lanes whose period holds no jump
+ * together (each on its own period's substep grid), the others alone (their own edges); x at
+ * stride xs, drives at ds, out at stride RUN. */
 VECTOR_CLONES
-static void direct_period(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m, Py_ssize_t k,
-                          const double *x, Py_ssize_t xs, const double *drive, Py_ssize_t ds,
-                          double lim, double *out) {
-    double edges[MAX_PIECE_EDGES], jumps[2];
-    Py_ssize_t count = 0;
+static void direct_period(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
+                          const npy_int64 *ks, const double *x, Py_ssize_t xs,
+                          const double *drive, Py_ssize_t ds, double lim, double *out) {
+    double edges[MAX_PIECE_EDGES], jumps[2], grid[(MAX_SUBSTEPS + 1) * RUN];
+    const Py_ssize_t plain = r->substeps + 1;
     for (Py_ssize_t i = 0; i < m;) {
         Py_ssize_t j = i;
         for (; j < m; j++) {
             lane_jumps(r, l0 + j, jumps);
-            count = piece_edges(r->period, r->substeps, k, jumps, edges);
-            if (count != r->substeps + 1) break;
+            Py_ssize_t count = piece_edges(r->period, r->substeps, ks[j], jumps, edges);
+            if (count != plain) break;
+            for (Py_ssize_t p = 0; p < plain; p++) grid[p * RUN + j - i] = edges[p];
         }
-        if (j > i) { /* lanes i..j-1: the plain substep grid */
-            double none[2] = {-1.0, -1.0};
-            Py_ssize_t plain = piece_edges(r->period, r->substeps, k, none, edges);
-            direct_lanes(r, l0 + i, j - i, edges, plain, x + i, xs, drive + i, ds, lim, out + i);
-        }
+        if (j > i) /* lanes i..j-1: each on its plain substep grid */
+            direct_lanes(r, l0 + i, j - i, grid, plain, x + i, xs, drive + i, ds, lim, out + i);
         if (j < m) { /* lane j alone, split at its jump */
             lane_jumps(r, l0 + j, jumps);
-            count = piece_edges(r->period, r->substeps, k, jumps, edges);
-            direct_lanes(r, l0 + j, 1, edges, count, x + j, xs, drive + j, ds, lim, out + j);
+            Py_ssize_t count = piece_edges(r->period, r->substeps, ks[j], jumps, edges);
+            for (Py_ssize_t p = 0; p < count; p++) grid[p * RUN] = edges[p];
+            direct_lanes(r, l0 + j, 1, grid, count, x + j, xs, drive + j, ds, lim, out + j);
             j++;
         }
         i = j;
@@ -1248,7 +1271,8 @@ static PyObject *Rockets_stages(RocketsObject *self, PyObject *args) {
         hd[p] = t1 - t0;
         for (int q = 0; q < 3; q++) {
             Py_ssize_t j = grid_index(ts[q], self->dt);
-            stage_lanes(self, l, 1, ts[q], j, (double)j * self->dt, st);
+            double tj = (double)j * self->dt;
+            stage_lanes(self, l, 1, ts + q, &j, &tj, st);
             stage_matrix(st, 0, c0, c1, ad + (p * 3 + q) * NN);
         }
     }
@@ -1277,7 +1301,9 @@ static PyObject *Rockets_advance(RocketsObject *self, PyObject *args) {
     out = (PyArrayObject *)PyArray_SimpleNew(2, dims, NPY_DOUBLE);
     if (out == NULL) goto done;
     double buf[NS * RUN];
-    direct_period(self, l0, m, k, PyArray_DATA(x), m, PyArray_DATA(d), m, lim, buf);
+    npy_int64 ks[RUN];
+    for (Py_ssize_t l = 0; l < m; l++) ks[l] = k;
+    direct_period(self, l0, m, ks, PyArray_DATA(x), m, PyArray_DATA(d), m, lim, buf);
     for (int s = 0; s < NS; s++)
         memcpy((double *)PyArray_DATA(out) + s * m, buf + s * RUN, m * sizeof(double));
 done:
@@ -1810,7 +1836,8 @@ static PyObject *Flight_step(FlightObject *self, PyObject *action) {
     drive_lanes(s, x, 1, 1, k, a, self->e_prev, self->y_prev, drive, 1);
     if (self->rockets != NULL) { /* integrated directly, as a vector env's lane */
         double buf[NS * RUN];
-        direct_period(self->rockets, 0, 1, k, x, 1, drive, 1, s->lim, buf);
+        npy_int64 ks[1] = {k};
+        direct_period(self->rockets, 0, 1, ks, x, 1, drive, 1, s->lim, buf);
         for (int j = 0; j < NS; j++) out[j] = buf[j * RUN];
     } else {
         advance_one(s->table, x, drive, k, s->lim, NULL, out); /* the table holds the pieces */
@@ -2138,33 +2165,39 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
     return 0;
 }
 
-/* The lanes `lanes` (m of them, at period k) of `r` gathered into `g`, lane j of g being
- * lane lanes[j] of r: their constants, and the profile rows the period's stages read (its
- * grid intervals, one more each side), into `buf` (room for (N_CONSTS + 2 * span) * m). */
+/* The lanes `lanes` (m of them, lane j at period ks[j]) of `r` gathered into `g`, lane j of
+ * g being lane lanes[j] of r: their constants, and the profile rows each one's period reads
+ * (its grid intervals, one more each side: `span` rows from row0[j]) into `buf` (room for
+ * (N_CONSTS + 2 * span) * m). */
 static void gather_lanes(const RocketsObject *r, const Py_ssize_t *lanes, Py_ssize_t m,
-                         Py_ssize_t k, Py_ssize_t span, double *buf, npy_int64 *n_grid,
-                         RocketsObject *g) {
-    Py_ssize_t lo = grid_index((double)k * r->period, r->dt) - 1;
-    if (lo < 0) lo = 0;
-    Py_ssize_t hi = lo + span < r->rows ? lo + span : r->rows;
+                         const npy_int64 *ks, Py_ssize_t span, double *buf, npy_int64 *n_grid,
+                         npy_int64 *row0, RocketsObject *g) {
     double *c = buf, *vel = c + N_CONSTS * m, *slope = vel + span * m;
     for (int q = 0; q < N_CONSTS; q++)
         for (Py_ssize_t j = 0; j < m; j++) c[q * m + j] = r->c[q * r->n + lanes[j]];
-    for (Py_ssize_t row = lo; row < hi; row++)
-        for (Py_ssize_t j = 0; j < m; j++) {
+    for (Py_ssize_t j = 0; j < m; j++) {
+        Py_ssize_t lo = grid_index((double)ks[j] * r->period, r->dt) - 1;
+        lo = lo < 0 ? 0 : lo;
+        Py_ssize_t hi = lo + span < r->rows ? lo + span : r->rows;
+        for (Py_ssize_t row = lo; row < hi; row++) {
             vel[(row - lo) * m + j] = r->vel[row * r->n + lanes[j]];
             slope[(row - lo) * m + j] = r->slope[row * r->n + lanes[j]];
         }
-    for (Py_ssize_t j = 0; j < m; j++) n_grid[j] = r->n_grid[lanes[j]];
+        for (Py_ssize_t row = hi; row < lo + span; row++)
+            vel[(row - lo) * m + j] = slope[(row - lo) * m + j] = 0.0;
+        n_grid[j] = r->n_grid[lanes[j]];
+        row0[j] = lo;
+    }
     *g = *r;
     g->arrays = NULL;
-    g->c = c, g->vel = vel, g->slope = slope, g->n_grid = n_grid;
-    g->n = m, g->rows = hi - lo, g->row0 = lo;
+    g->c = c, g->vel = vel, g->slope = slope, g->n_grid = n_grid, g->row0 = row0;
+    g->n = m, g->rows = span;
 }
 
 /* One control period of every live env of a batch with rockets flown directly: the envs
- * whose rockets are flown directly (direct[i]) in runs of envs at one control step, gathered
- * (gather_lanes), their periods by direct_period (each lane what it is alone); the others,
+ * whose rockets are flown directly (direct[i]) in runs of RUN in the order of their steps,
+ * gathered (gather_lanes), their periods by direct_period (each lane what it is alone); the
+ * others,
  * env by env, by the table. The drives, rewards and ends env by env (each env has its own
  * rows). 0, or -1 with MemoryError set. */
 VECTOR_CLONES
@@ -2203,19 +2236,19 @@ static int batch_direct(BatchObject *self, const double *a, const npy_bool *live
     for (Py_ssize_t i = 0; i < n; i++)
         if ((live == NULL || live[i]) && self->direct[i]) order[first[k[i]]++] = i;
     double xg[NS * RUN], dg[2 * RUN], out[NS * RUN];
-    npy_int64 n_grid[RUN];
+    npy_int64 n_grid[RUN], row0[RUN], ks[RUN];
     RocketsObject g;
-    for (Py_ssize_t p = 0; p < count;) { /* envs at one step, up to RUN at a time */
-        Py_ssize_t m = 1, kk = k[order[p]];
-        while (p + m < count && m < RUN && k[order[p + m]] == kk) m++;
+    for (Py_ssize_t p = 0; p < count;) { /* up to RUN envs, in the order of their steps */
+        Py_ssize_t m = count - p < RUN ? count - p : RUN;
         const Py_ssize_t *lanes = order + p;
         for (Py_ssize_t j = 0; j < m; j++) {
             for (int q = 0; q < NS; q++) xg[q * RUN + j] = self->x[q * n + lanes[j]];
             dg[j] = drive[lanes[j]];
             dg[RUN + j] = drive[n + lanes[j]];
+            ks[j] = k[lanes[j]];
         }
-        gather_lanes(r, lanes, m, kk, span, buf, n_grid, &g);
-        direct_period(&g, 0, m, kk, xg, RUN, dg, RUN, lim, out);
+        gather_lanes(r, lanes, m, ks, span, buf, n_grid, row0, &g);
+        direct_period(&g, 0, m, ks, xg, RUN, dg, RUN, lim, out);
         for (Py_ssize_t j = 0; j < m; j++)
             for (int q = 0; q < NS; q++) self->x[q * n + lanes[j]] = out[q * RUN + j];
         p += m;
