@@ -9,7 +9,8 @@ holds on a shared, noisy machine where the absolute numbers do not:
 - native vector envs through ``gym.make_vec(..., vectorization_mode="vector_entry_point")``
   against Gymnasium's ``CartPoleVectorEnv`` at the same ``num_envs``;
 - with ``--full``: the vector env's cost against its actions (random ones against the fixed
-  one), from 1 to 65,536 envs, the single env's cost against the episode length (a
+  one; randomized rockets with random actions), with one rocket per env against the nominal
+  flight, from 1 to 65,536 envs, the single env's cost against the episode length (a
   ``TimeLimit`` cut, so resets and end-of-flight metrics weigh more), the share of the env in
   the wall time of PPO training on ``agents.vecenv.RocketVecEnv``, and the time to evaluate
   the classical controllers on 1,000 randomized flights.
@@ -49,6 +50,7 @@ __all__ = [
     "measure_vector",
     "memory_per_env",
     "paired",
+    "per_env_rows",
     "perf_table",
     "ppo_env_share",
 ]
@@ -237,8 +239,9 @@ def perf_table(
 
 def action_rows(seconds: float, repeats: int, num_envs: int = 1024) -> list[Row]:
     """The vector env in both modes, with the fixed action and with random ones (the ``mode``
-    column: mode/action, ``U`` for uniform random), against ``CartPoleVectorEnv`` at the same
-    ``num_envs``."""
+    column: mode/action, ``U`` for uniform random), and randomized (``rand/U``, flap mode: a new
+    rocket for every env at every episode, reset as they end), against ``CartPoleVectorEnv``
+    at the same ``num_envs``."""
     table = _Table(partial(measure_vector, CARTPOLE, num_envs, seconds), repeats)
     for mode in ("flap", "gain"):
         for label, random_actions in (("0.3", False), ("U", True)):
@@ -251,7 +254,33 @@ def action_rows(seconds: float, repeats: int, num_envs: int = 1024) -> list[Row]
                 ),
                 float("nan"),
             )
+    table.add(
+        ROCKET,
+        "rand/U",
+        num_envs,
+        partial(measure_vector, ROCKET, num_envs, seconds, True, randomize=True),
+        float("nan"),
+    )
     return table.rows
+
+
+def per_env_rows(seconds: float, num_envs: int = 1024) -> list[Row]:
+    """The vector env with one rocket per env (``params=evaluation_flights(num_envs)``, flown
+    at every episode) against the nominal vector env at the same ``num_envs``, flap mode, the
+    fixed action; one round (each round makes the env, and its first reset tabulates every
+    rocket)."""
+    from rocket_env import evaluation_flights
+
+    flights = evaluation_flights(num_envs)
+    table = _Table(partial(measure_vector, ROCKET, num_envs, seconds), 1)
+    table.add(
+        ROCKET,
+        "flap/per",
+        num_envs,
+        partial(measure_vector, ROCKET, num_envs, seconds, params=flights),
+        float("nan"),
+    )
+    return [(ROCKET, "flap", num_envs, table.best_reference, 1.0, float("nan")), *table.rows]
 
 
 def scaling_rows(
@@ -388,6 +417,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             "vector env against its actions (mode/action; ratio: CartPoleVectorEnv, same num_envs)",
             action_rows(args.seconds, args.repeats, args.num_envs),
             "x CartPole",
+        )
+        _print(
+            "vector env with one rocket per env (ratio: the nominal vector env, same num_envs)",
+            per_env_rows(args.seconds, args.num_envs),
+            "x nominal",
         )
         _print(
             "vector env against num_envs (ratio: CartPoleVectorEnv, same num_envs)",
