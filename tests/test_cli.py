@@ -259,8 +259,16 @@ def test_perf_action_rows_measure_both_modes_with_fixed_and_random_actions():
     from experiments.perf import action_rows
 
     rows = action_rows(seconds=0.02, repeats=1, num_envs=4)
-    assert [row[1] for row in rows] == ["flap/0.3", "flap/U", "gain/0.3", "gain/U"]
+    assert [row[1] for row in rows] == ["flap/0.3", "flap/U", "gain/0.3", "gain/U", "rand/U"]
     assert all(row[2] == 4 and row[3] > 0 and row[4] > 0 for row in rows)
+
+
+def test_perf_per_env_rows_measure_one_rocket_per_env_against_the_nominal():
+    from experiments.perf import per_env_rows
+
+    reference, row = per_env_rows(seconds=0.02, num_envs=3)
+    assert reference[1:3] == ("flap", 3) and reference[4] == 1.0
+    assert row[1:3] == ("flap/per", 3) and row[3] > 0 and row[4] == row[3] / reference[3]
 
 
 def test_perf_pairs_each_row_with_rounds_of_its_reference_in_turn():
