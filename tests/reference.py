@@ -169,3 +169,40 @@ def reference_flight(
                 x = _interval(params, profile, x, drive, t0, t1, lim, w, rate_limit)
         out[k + 1] = x
     return out
+
+
+def appendix_a_profile(params: RocketParams, dt: float = 0.01) -> tuple[np.ndarray, ...]:
+    """Appendix A's vertical flight in plain Python floats (its MATLAB script line for line:
+    RK4 at ``dt``, the mass from ``linspace`` one sample per step, stopped once the velocity
+    turns negative): ``(altitude, velocity, apogee, rail_exit)``, the oracle of the compiled
+    integrator (``rocket_env.profile.profile_lanes``)."""
+    p = params
+    g, s, cd = p.gravity_ft_s2, p.reference_area_ft2, p.drag_coefficient
+    half_rho = 0.5 * p.air_density_slug_ft3
+    n_burn = int(np.floor(p.burn_time_s / dt + 1e-9))
+    burn_mass = np.linspace(p.total_mass_slug, p.burnout_mass_slug, n_burn).tolist()
+    h = v = 0.0
+    alt, vel = [0.0, 0.0], [0.0, 0.0]
+    for i in range(1, 30000):
+        m, thrust = (burn_mass[i - 1], p.thrust_lbf) if i <= n_burn else (p.burnout_mass_slug, 0.0)
+
+        def accel(u: float, m: float = m, thrust: float = thrust) -> float:
+            return -g - half_rho * u * u * s * cd / m + thrust / m
+
+        k1 = accel(v)
+        v2 = v + dt * k1 / 2
+        k2 = accel(v2)
+        v3 = v + dt * k2 / 2
+        k3 = accel(v3)
+        v4 = v + dt * k3
+        k4 = accel(v4)
+        h += dt * (v + 2 * v2 + 2 * v3 + v4) / 6
+        v += dt * (k1 + 2 * k2 + 2 * k3 + k4) / 6
+        alt.append(h)
+        vel.append(v)
+        if v < 0.0:
+            break
+    time = dt * np.arange(len(alt))
+    apogee = time[-2] + dt * vel[-2] / (vel[-2] - vel[-1])
+    rail = np.interp(p.rail_length_ft, alt[1:], time[1:]) if p.rail_length_ft > 0 else 0.0
+    return np.array(alt), np.array(vel), float(apogee), float(rail)

@@ -12,7 +12,7 @@ import pytest
 
 import rocket_env._kernel as _kernel
 from rocket_env import FlightProfile, RocketParams, evaluation_flights, plant
-from rocket_env.env import FlightMetrics, RocketAttitudeEnv
+from rocket_env.env import DirectFlights, FlightMetrics, RocketAttitudeEnv, direct_flights
 from rocket_env.vector import RocketAttitudeVectorEnv
 
 LIM = RocketParams().flap_limit_rad
@@ -327,3 +327,98 @@ def test_a_batch_steps_each_env_as_its_own_flight_bit_for_bit(kwargs):
         np.testing.assert_array_equal(obs, batch.observe()[0])
         hit += int(np.sum(np.abs(x[list(plant.FLAPS)]) == LIM))
     assert hit > 10  # flaps held on their stops and run onto them
+
+
+# --- rockets flown directly (randomized flights) ---------------------------------------------
+
+
+def _rockets(n: int) -> tuple[list[RocketParams], DirectFlights]:
+    from rocket_env.plans import get_plan
+
+    flights = evaluation_flights(n, seed=4) + [RocketParams(burn_time_s=3.175)]
+    return flights, direct_flights(flights, get_plan("ramped"), 10)
+
+
+def test_profiles_of_many_rockets_are_appendix_a_bit_for_bit():
+    """The compiled integrator, many lanes at once and one alone, against Appendix A's script
+    in plain Python floats (tests/reference.py), every sample and the apogee and rail exit."""
+    from reference import appendix_a_profile
+
+    from rocket_env.profile import profile_lanes
+
+    flights = [*evaluation_flights(20, seed=1), RocketParams(rail_length_ft=0.0)]
+    lanes = profile_lanes(flights)
+    for i, p in enumerate(flights):
+        alt, vel, apogee, rail = appendix_a_profile(p)
+        for profile in (lanes.profile(i), FlightProfile.from_params(p)):
+            np.testing.assert_array_equal(profile.altitude_ft, alt)
+            np.testing.assert_array_equal(profile.velocity_fps, vel)
+            assert (profile.apogee_time_s, profile.rail_exit_time_s) == (apogee, rail)
+
+
+def test_direct_stages_are_the_plants_equations_bit_for_bit():
+    """The compiled evaluation of A at every piece's stages (its constants and profile) is
+    plant._layout's, itself plant.coefficients and plant.system_matrices: every period of the
+    flights, the rail exit's and burnout's split ones included."""
+    flights, direct = _rockets(6)
+    split = 0
+    for lane, p in enumerate(flights):
+        profile = FlightProfile.from_params(p)
+        for k in range(int(direct.n_steps[lane])):
+            _, h, a, _ = plant._layout(p, profile, 0.1, 10, np.array([k]))
+            h_c, a_c = direct.rockets.stages(lane, k)
+            np.testing.assert_array_equal(h_c, h)
+            np.testing.assert_array_equal(a_c, a)
+            split += len(h) > 10
+    assert split >= len(flights)  # each flight's burnout period at least
+
+
+def test_direct_periods_match_rk4_step_and_are_lane_independent():
+    """Lanes at one period, on, near and far from the stops: each lane against plant.rk4_step
+    over its pieces (the reference of a piece), and a lane alone equals the lane in a batch,
+    bit for bit; the stop holds exactly."""
+    flights, direct = _rockets(40)
+    rng = np.random.default_rng(3)
+    m = len(flights)
+    on_stop = 0
+    for k in (0, 3, 31, 60, 140):
+        x = rng.normal(0.0, 0.02, (plant.N_STATES, m))
+        for i in plant.FLAPS:
+            x[i] = rng.choice([LIM, -LIM, 0.9 * LIM, 0.0], m)
+        drive = rng.choice([0.5, 3.0], (1, m)) * rng.uniform(-40.0, 40.0, (2, m)) * LIM
+        together = direct.rockets.advance(0, k, x, drive, LIM)
+        for lane in range(m):
+            alone = direct.rockets.advance(
+                lane, k, x[:, lane : lane + 1], drive[:, lane : lane + 1], LIM
+            )
+            np.testing.assert_array_equal(alone[:, 0], together[:, lane])
+            h, a = direct.rockets.stages(lane, k)
+            want = x[:, lane].copy()
+            for j in range(len(h)):
+                want = plant.rk4_step(
+                    want, drive[:, lane], a[j, 0], a[j, 1], a[j, 2], float(h[j]), LIM
+                )
+            np.testing.assert_allclose(together[:, lane], want, rtol=1e-10, atol=1e-13)
+        assert np.abs(together[list(plant.FLAPS)]).max() <= LIM
+        on_stop += int(np.sum(np.abs(together[list(plant.FLAPS)]) == LIM))
+    assert on_stop > 20
+
+
+def test_a_randomized_flight_matches_the_reference():
+    """A randomized rocket, its periods integrated directly, against the 1 ms reference
+    integrator: the accuracy tolerances of tests/test_accuracy.py (0.1 deg roll, 0.05 deg
+    pitch), random flap actions driving the flaps onto their stops."""
+    from reference import reference_flight
+
+    env = RocketAttitudeEnv(randomize=True)
+    env.reset(seed=8)
+    assert env._direct is not None  # flown directly
+    rng = np.random.default_rng(7)
+    actions = rng.uniform(-1, 1, (env.n_steps, 2))
+    actions[::3] = np.sign(actions[::3])
+    for a in actions:
+        env.step(a)
+    tr = env.trajectory()
+    cmd = np.radians(np.stack([tr.roll_cmd_deg, tr.pitch_cmd_deg], -1))
+    err = np.degrees(np.abs(env.states - reference_flight(env.params, cmd, actions, "flap")))
+    assert err[:, 2].max() < 0.1 and err[:, 7].max() < 0.05

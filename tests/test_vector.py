@@ -315,3 +315,34 @@ def test_a_bad_action_at_an_autoreset_step_raises_and_changes_nothing():
     np.testing.assert_array_equal(venv.step_index, k)
     obs, reward, terminated, truncated, info = venv.step(good)
     assert "velocity_scale" in info and not terminated.any()
+
+
+def test_per_env_rockets_fly_the_flights_of_single_envs():
+    """One rocket per env (params=[...], flown at every episode): the vector env and a single
+    env per rocket give the same states, observations and rewards, bit for bit, over more than
+    one episode, the flaps on their stops."""
+    flights = rocket_env.evaluation_flights(3, seed=2)
+    venv = RocketAttitudeVectorEnv(3, params=flights)
+    singles = [gym.make("RocketAttitude-v0", params=p) for p in flights]
+    venv.reset(seed=0)
+    for env in singles:
+        env.reset(seed=0)
+    rng = np.random.default_rng(9)
+    done = [False] * 3
+    episodes = 0
+    for step in range(170):
+        if step % 4 == 0:
+            actions = _actions(rng, 3)
+        obs, reward, terminated, truncated, _ = venv.step(actions)
+        for i, env in enumerate(singles):
+            if done[i]:
+                o, _ = env.reset()
+                r, done[i] = 0.0, False
+                episodes += 1
+            else:
+                o, r, te, tr, _ = env.step(actions[i])
+                done[i] = te or tr
+            assert reward[i] == r
+            np.testing.assert_array_equal(obs[i], o)
+            np.testing.assert_array_equal(venv.states[i], env.unwrapped._x)
+    assert episodes == 3  # every env flew to apogee and started again
