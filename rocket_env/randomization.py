@@ -4,8 +4,10 @@ r"""Randomised flights: a new rocket at every ``reset``, and a fixed set of eval
 the env's nominal :class:`~rocket_env.params.RocketParams` (the thesis's by default), through
 the env's ``self.np_random`` only. Every draw is a plain :class:`RocketParams`: the flight
 profile is integrated from it as for any other rocket, so a drawn flight can be flown again,
-without randomising, with ``gym.make(..., params=p)``, and :func:`evaluation_flights` hands
-out the benchmark's fixed set of them.
+without randomising, with ``gym.make(..., params=p)`` (the same flight to rounding: a
+randomized rocket, flown once, has its periods integrated directly, a fixed one by its
+composed maps, the same RK4 pieces multiplied out in another order; ``docs/performance.md``),
+and :func:`evaluation_flights` hands out the benchmark's fixed set of them.
 
 Each range is a relative half-width ``w`` of :class:`RandomizationConfig`: the drawn value is
 ``nominal * (1 + w u)`` with ``u`` uniform on ``[-1, 1]`` (uniform, as in the dynamics

@@ -47,10 +47,13 @@ env keeps no trajectories, so its infos have no ``metrics``: score flights with
 once: the composed maps, the pieces' matrices and maps); each env then costs its state, step
 counter and filter memory plus its share of a step's temporary arrays, under 1 kB per env at
 65,536 envs (``rocket-attitude perf`` measures it; ``docs/performance.md``). With
-``randomize`` (or one rocket per env, ``params=[...]``) each env holds its own rocket's
-composed maps and tabulated commands, about 140 kB per env for a 150-step flight, and tabulating
-a rocket at a reset takes 6 to 10 ms (the profile's integration and the period maps); a state
-that meets a stop then has its period's pieces rebuilt for it (bit for bit the single env's).
+``randomize`` each env holds its rocket's constants, flight profile (its velocity and the
+velocity's slopes, about 25 kB) and tabulated commands (about 20 kB for a 150-step flight):
+a rocket flown once has its periods integrated directly (``rocket_env.env.DirectFlights``),
+and the rockets drawn at one step are tabulated together. With one rocket per env
+(``params=[...]``, flown at every episode) each env holds its rocket's composed maps and
+commands, about 140 kB per env, tabulated at its first reset; a state that meets a stop then
+has its period's pieces rebuilt for it (bit for bit the single env's).
 
 Examples
 --------
@@ -117,7 +120,8 @@ def _as_params(p: object, n: int) -> RocketParams:
 
 
 class _Stack:
-    """The per-env tables of a randomized batch, stacked so that a step gathers them.
+    """The per-env tables of a batch of one rocket per env, stacked so that a step gathers
+    them.
 
     Slot ``i`` holds env ``i``'s rocket; arrays grow along the step axis when a longer flight
     arrives. Only the composed maps are kept, not the pieces' matrices (2.9 MB a flight): a
