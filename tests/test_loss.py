@@ -139,12 +139,15 @@ def test_compiled_and_python_steps_report_the_same_loss_on_random_plans():
     assert lost == 2
 
 
-@pytest.mark.parametrize("plan", ["stepped", "random"])
-def test_vector_env_reports_the_single_envs_loss(plan):
+@pytest.mark.parametrize(
+    ("plan", "randomize"), [("stepped", False), ("random", False), ("random", True)]
+)
+def test_vector_env_reports_the_single_envs_loss(plan, randomize):
     """terminate_on_loss in the vector env: the same ends and final loss fields as single
-    envs seeded s + i, episode after episode (NEXT_STEP autoreset)."""
+    envs seeded s + i, episode after episode (NEXT_STEP autoreset); with randomize, rockets
+    flown directly in both."""
     n = 4
-    kw = {"flight_plan": plan, "terminate_on_loss": True}
+    kw = {"flight_plan": plan, "terminate_on_loss": True, "randomize": randomize}
     venv = RocketAttitudeVectorEnv(n, **kw)
     singles = [RocketAttitudeEnv(**kw) for _ in range(n)]
     venv.reset(seed=30)
@@ -173,3 +176,26 @@ def test_vector_env_reports_the_single_envs_loss(plan):
                 assert (None if np.isnan(t) else t) == one["lost_control_time_s"]
             np.testing.assert_array_equal(venv.states[i], env._x)
     assert ended >= n
+
+
+def test_a_randomized_rocket_flown_directly_loses_control_where_its_trajectory_does():
+    """The loss check on the direct path (randomize: the rocket's periods integrated, no
+    tables), single env: the first sample out of bounds of its own trajectory, found by a
+    plain loop, ends the flight with terminate_on_loss."""
+    env = RocketAttitudeEnv(flight_plan="stepped", randomize=True, terminate_on_loss=True)
+    keep = RocketAttitudeEnv(flight_plan="stepped", randomize=True)
+    for seed in range(2):
+        env.reset(seed=seed)
+        keep.reset(seed=seed)
+        assert env._direct is not None and keep._direct is not None  # flown directly
+        a = np.array([0.0, 1.0], dtype=np.float32)
+        for _ in range(keep.n_steps):
+            keep.step(a)
+        expected = _first_out(keep.trajectory(), 360.0, 20.0)
+        assert expected is not None and expected < 15.0
+        while True:
+            _, _, terminated, _, info = env.step(a)
+            if terminated:
+                break
+        assert info["time_s"] == pytest.approx(expected, abs=1e-12)
+        assert info["lost_control"] and info["lost_control_time_s"] == info["time_s"]

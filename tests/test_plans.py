@@ -25,6 +25,7 @@ from rocket_env.plans import (
     get_plan,
     random_plan,
 )
+from rocket_env.vector import RocketAttitudeVectorEnv
 
 T = 0.1  # the control period (s): the env samples the commands at k * T
 
@@ -239,3 +240,30 @@ def test_env_takes_a_config_and_rejects_an_unknown_plan_name():
         FlightPlan((0.0,), (0.0,), (0.0,), windows=(THESIS_WINDOWS[0], THESIS_WINDOWS[0]))
     with pytest.raises(ValueError, match=r"reward_sizes_deg\[1\]=0\.0"):
         FlightPlan((0.0,), (0.0,), (0.0,), reward_sizes_deg=(1.0, 0.0))
+
+
+def test_a_randomized_rocket_flown_directly_flies_the_plan_drawn_with_it():
+    """randomize with random plans: the rocket flown directly (its periods integrated, no
+    tables) follows the plan drawn at that reset, the plan's own commands at every step, in
+    the single env and in each env of the vector env."""
+    env = RocketAttitudeEnv(flight_plan="random", randomize=True)
+    names = set()
+    for seed in range(3):
+        _, info = env.reset(seed=seed)
+        assert info["params"] and env._direct is not None  # flown directly
+        plan = env.flight_plan
+        assert info["flight_plan"] == plan.as_dict()
+        names.add(json.dumps(plan.as_dict(), sort_keys=True))
+        for k in range(1, env.n_steps + 1):
+            one = env.step(np.zeros(2, np.float32))[4]
+            roll, pitch = plan.commands(np.array([k * T]))
+            assert one["roll_cmd_deg"] == pytest.approx(roll[0], abs=1e-9)
+            assert one["pitch_cmd_deg"] == pytest.approx(pitch[0], abs=1e-9)
+    assert len(names) > 1  # a new plan at each reset
+    venv = RocketAttitudeVectorEnv(3, flight_plan="random", randomize=True)
+    venv.reset(seed=7)
+    assert venv._lanes is not None and venv._lanes.direct.all()
+    for i in range(3):
+        time, cmd = venv.flight_schedule(i)
+        roll, pitch = venv.flight_plan(i).commands(time)
+        np.testing.assert_allclose(np.degrees(cmd), np.stack([roll, pitch], axis=1), atol=1e-9)
