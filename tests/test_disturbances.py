@@ -507,7 +507,9 @@ def _check_flight(opts, actions, mode, seed):
     assert np.isfinite(env.states).all()
     assert np.abs(env.states[:, [0, 4]]).max() <= LIM * (1 + 1e-12)
     for key, value in info.items():
-        if key != "metrics":
+        if key == "lost_control_time_s":  # None while control is kept, else a flight time
+            assert value is None or 0.0 < value <= info["time_s"], value
+        elif key != "metrics":
             assert math.isfinite(value), key
     for window in info["metrics"].values():
         for key, value in window.items():
