@@ -178,13 +178,13 @@ class _Stack(_Rows):
     """The per-env tables of a batch of different flights, stacked so that a step gathers
     them.
 
-    Slot ``i`` holds env ``i``'s rocket (with ``rockets``: randomized or one rocket per env)
+    Slot ``i`` holds env ``i``'s rocket (with ``rockets``: one rocket per env, ``params=[...]``)
     and its plan's rows; arrays grow along the step axis when a longer flight arrives. Only
     the composed maps are kept, not the pieces' matrices (2.9 MB a flight): a state that needs
     the pieces gets its period's rebuilt (``plant.period_pieces``, bit for bit the single
     env's). Without ``rockets`` (random plans for the nominal rocket) every slot flies the
     nominal rocket of ``tables``, whose plant table the envs share, and holds only its plan's
-    rows.
+    rows. Randomized rockets are held by ``_Lanes`` instead.
     """
 
     _ARRAYS = ("phi", "gamma", "uniform", "obs_offset", "cmd", "info_table")
