@@ -77,10 +77,13 @@ the control samples of its current episode (``(N, n_steps + 1, 9)`` float64); wi
 once: the composed maps, the pieces' matrices and maps); each env then costs its state, step
 counter and filter memory plus its share of a step's temporary arrays, under 1 kB per env at
 65,536 envs (``rocket-attitude perf`` measures it; ``docs/performance.md``). With
-``randomize`` (or one rocket per env, ``params=[...]``) each env holds its own rocket's
-composed maps and tabulated commands, about 140 kB per env for a 150-step flight, and tabulating
-a rocket at a reset takes 6 to 10 ms (the profile's integration and the period maps); a state
-that meets a stop then has its period's pieces rebuilt for it (bit for bit the single env's).
+``randomize`` each env holds its rocket's constants, flight profile (its velocity and the
+velocity's slopes, about 25 kB) and tabulated commands (about 20 kB for a 150-step flight):
+a rocket flown once has its periods integrated directly (``rocket_env.env.DirectFlights``),
+and the rockets drawn at one step are tabulated together. With one rocket per env
+(``params=[...]``, flown at every episode) each env holds its rocket's composed maps and
+commands, about 140 kB per env, tabulated at its first reset; a state that meets a stop then
+has its period's pieces rebuilt for it (bit for bit the single env's).
 
 Examples
 --------
@@ -115,9 +118,11 @@ from rocket_env import plant
 from rocket_env.env import (
     CONTROL_PERIOD_S,
     INFO_KEYS,
+    DirectFlights,
     FlightTables,
     RocketAttitudeEnv,
     check_actions,
+    direct_flights,
     flight_frame,
     flight_tables,
     loss_info,
@@ -148,17 +153,38 @@ def _as_params(p: object, n: int) -> RocketParams:
     raise ValueError(f"params[{n}] is a {type(p).__name__}, not a RocketParams or a mapping")
 
 
-class _Stack:
+class _Rows:
+    """Each env's rows of its flight, env ``i`` in slot ``i``: ``cmd`` ``(n, rows, 2)``,
+    ``obs_offset``, ``info_table`` (``FlightTables``', one a slot), its steps ``n_steps`` and
+    the plan it flies (``plans``, set by :meth:`put_plan`)."""
+
+    cmd: np.ndarray
+    obs_offset: np.ndarray
+    info_table: np.ndarray
+    n_steps: np.ndarray
+    params: list[RocketParams | None]
+    plans: list[FlightPlan | None]
+
+    def put_plan(self, i: int, plan: FlightPlan) -> None:
+        """Slot ``i`` flies ``plan``: its rows written in place (``rocket_env.env.plan_columns``,
+        as the single env's ``with_plan``), over the slot's rocket."""
+        n = int(self.n_steps[i]) + 1
+        rows = self.cmd[i, :n], self.obs_offset[i, :n], self.info_table[i, :n]
+        plan_columns(plan, self.info_table[i, :n, 0], *rows)
+        self.plans[i] = plan
+
+
+class _Stack(_Rows):
     """The per-env tables of a batch of different flights, stacked so that a step gathers
     them.
 
-    Slot ``i`` holds env ``i``'s rocket (with ``rockets``: randomized or one rocket per env)
+    Slot ``i`` holds env ``i``'s rocket (with ``rockets``: one rocket per env, ``params=[...]``)
     and its plan's rows; arrays grow along the step axis when a longer flight arrives. Only
     the composed maps are kept, not the pieces' matrices (2.9 MB a flight): a state that needs
     the pieces gets its period's rebuilt (``plant.period_pieces``, bit for bit the single
     env's). Without ``rockets`` (random plans for the nominal rocket) every slot flies the
     nominal rocket of ``tables``, whose plant table the envs share, and holds only its plan's
-    rows.
+    rows. Randomized rockets are held by ``_Lanes`` instead.
     """
 
     _ARRAYS = ("phi", "gamma", "uniform", "obs_offset", "cmd", "info_table")
@@ -223,13 +249,87 @@ class _Stack:
         self.n_steps[i] = n
         self.params[i], self.profiles[i] = params, tables.profile
 
-    def put_plan(self, i: int, plan: FlightPlan) -> None:
-        """Slot ``i`` flies ``plan``: its rows written in place (``rocket_env.env.plan_columns``,
-        as the single env's ``with_plan``), over the slot's rocket."""
-        n = int(self.n_steps[i]) + 1
-        rows = self.cmd[i, :n], self.obs_offset[i, :n], self.info_table[i, :n]
-        plan_columns(plan, self.info_table[i, :n, 0], *rows)
-        self.plans[i] = plan
+
+class _Lanes(_Rows):
+    """The randomized batch's rockets, env ``i`` in slot (lane) ``i``, flown directly
+    (``rocket_env.env.DirectFlights``) or, for a draw of the nominal rocket, by the nominal
+    table, as the single env flies them. Arrays grow when a longer flight arrives; the
+    compiled view is made again then."""
+
+    def __init__(self, n: int, tables: FlightTables) -> None:
+        self.params: list[RocketParams | None] = [None] * n
+        self.plans: list[FlightPlan | None] = [None] * n
+        rows = tables.n_steps + 1
+        self.obs_offset = np.zeros((n, rows, tables.obs_offset.shape[1]))
+        self.cmd = np.zeros((n, rows, 2))
+        self.info_table = np.zeros((n, rows, tables.info_table.shape[1]))
+        self.n_steps = np.zeros(n, dtype=np.int64)
+        self.direct = np.zeros(n, dtype=bool)
+        self.consts = np.zeros((plant.N_LANE_CONSTANTS, n))
+        self.vel = np.zeros((2, n))
+        self.slope = np.zeros((2, n))
+        self.n_grid = np.zeros(n, dtype=np.int64)
+        self.dt = tables.profile.time_s[1]
+        self._rockets: _kernel.Rockets | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_rockets"] = None  # the compiled view, made again on use
+        return state
+
+    def rockets(self, substeps: int) -> _kernel.Rockets:
+        """The slots' rockets for the compiled step (remade when the arrays grow)."""
+        if self._rockets is None:
+            self._rockets = _kernel.Rockets(
+                self.consts, self.vel, self.slope, self.n_grid, CONTROL_PERIOD_S, substeps, self.dt
+            )
+        return self._rockets
+
+    def _grow(self, names: tuple[str, ...], axis: int, size: int) -> None:
+        for name in names:
+            old = getattr(self, name)
+            if old.shape[axis] < size:
+                pad = [(0, 0)] * old.ndim
+                pad[axis] = (0, size - old.shape[axis])
+                setattr(self, name, np.pad(old, pad))
+                self._rockets = None
+
+    def put_rows(self, i: np.ndarray, n_steps: np.ndarray, rows: tuple[np.ndarray, ...]) -> None:
+        """Slots ``i`` fly flights of ``n_steps`` with these rows (``cmd``, ``obs_offset``,
+        ``info_table``: ``(rows, 2)`` shared, then ``(len(i), rows, ...)``)."""
+        cmd, obs_offset, info_table = rows
+        self._grow(("obs_offset", "cmd", "info_table"), 1, cmd.shape[0])
+        width = cmd.shape[0]
+        self.cmd[i, :width] = cmd
+        self.obs_offset[i, :width] = obs_offset
+        self.info_table[i, :width] = info_table
+        self.n_steps[i] = n_steps
+
+    def put(self, i: np.ndarray, flights: DirectFlights) -> None:
+        """Slots ``i`` fly ``flights``' rockets (lane ``j`` in slot ``i[j]``), directly."""
+        self.put_rows(i, flights.n_steps, (flights.cmd, flights.obs_offset, flights.info_table))
+        vel = flights.profiles.velocity_fps
+        self._grow(("vel", "slope"), 0, vel.shape[0])
+        self.vel[: vel.shape[0], i] = vel  # rows past a lane's profile are not read
+        self.slope[: vel.shape[0], i] = flights.slope
+        self.n_grid[i] = flights.profiles.n_grid
+        self.consts[:, i] = flights.consts
+        self.direct[i] = True
+        for slot, p in zip(i.tolist(), flights.params, strict=True):
+            self.params[slot] = p
+
+    def put_nominal(self, i: np.ndarray, params: RocketParams, tables: FlightTables) -> None:
+        """Slots ``i`` fly the nominal rocket by its table."""
+        n = len(i)
+        rows = (
+            tables.cmd,
+            np.broadcast_to(tables.obs_offset, (n, *tables.obs_offset.shape)),
+            np.broadcast_to(tables.info_table, (n, *tables.info_table.shape)),
+        )
+        self.put_rows(i, np.full(n, tables.n_steps), rows)
+        self.direct[i] = False
+        for slot in i.tolist():
+            self.params[slot] = params
 
 
 def _pieces_of(
@@ -358,13 +458,14 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._plan_config = single._plan_config
         self._limit = single._limit
         self._fixed = fixed
-        rockets = self._sampler is not None or fixed is not None
+        rockets = self._fixed is not None  # one rocket per env, tabulated
         self._stack: _Stack | None = None
-        if rockets or self._plan_config is not None:
+        if rockets or (self._plan_config is not None and self._sampler is None):
             self._stack = _Stack(num_envs, self._nominal, rockets=rockets)
             if not rockets:  # every env flies the nominal rocket
                 self._stack.params[:] = [single.nominal_params] * num_envs
                 self._stack.profiles[:] = [self._nominal.profile] * num_envs
+        self._lanes = _Lanes(num_envs, self._nominal) if self._sampler is not None else None
         self._rngs: list[np.random.Generator] = []
         self._lead = LeadFilter(CONTROL_PERIOD_S, batch=(num_envs,))
         self._x = np.zeros((plant.N_STATES, num_envs))  # state-major: env i's state is [:, i]
@@ -379,7 +480,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._rows = np.arange(num_envs)
         self._ready = False
         self._batch: _kernel.Batch | None = None  # the compiled step, made at first use
-        self._batch_table: _kernel.Table | None = None
+        self._batch_table: _kernel.Table | _kernel.Rockets | None = None
         # With a render mode: every env's states at the control samples of its episode so far,
         # (num_envs, steps + 1, 9), grown for a longer flight (the compiled step keeps none).
         self._trail: np.ndarray | None = None
@@ -402,27 +503,35 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """Env ``i``'s current flight: its control times ``(n + 1,)`` (s) and commands
         ``(n + 1, 2)`` (rad), ``n`` its number of steps to apogee (copies: a reset rewrites
         the tables of a random plan in place)."""
-        if self._stack is None:
+        held = self._held()
+        if held is None:
             return self._nominal.time.copy(), self._nominal.cmd.copy()
-        n = int(self._stack.n_steps[i])
-        return self._stack.info_table[i, : n + 1, 0].copy(), self._stack.cmd[i, : n + 1].copy()
+        n = int(held.n_steps[i])
+        return held.info_table[i, : n + 1, 0].copy(), held.cmd[i, : n + 1].copy()
 
     def flight_plan(self, i: int) -> FlightPlan:
         """The flight plan env ``i`` flies in its current episode (drawn at its reset with
         ``flight_plan="random"``)."""
         if self._plan_config is None:
             return self.single_env.flight_plan
-        assert self._stack is not None
-        plan = self._stack.plans[i]
+        held = self._held()
+        assert held is not None
+        plan = held.plans[i]
         if plan is None:
             raise RuntimeError("reset() the vector env first")
         return plan
 
+    def _held(self) -> _Stack | _Lanes | None:
+        """What holds the envs' own rows: the randomized rockets', else the stack's, else
+        None (every env flies the nominal flight)."""
+        return self._lanes if self._lanes is not None else self._stack
+
     def rocket(self, i: int) -> RocketParams:
         """The rocket env ``i`` flies in its current episode."""
-        if self._stack is None:
+        held = self._held()
+        if held is None:
             return self.single_env.nominal_params
-        p = self._stack.params[i]
+        p = held.params[i]
         if p is None:
             raise RuntimeError("reset() the vector env first")
         return p
@@ -524,37 +633,56 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def _kernel_batch(self) -> _kernel.Batch:
         """The compiled step of every env (``rocket_env._kernel.Batch``) over this vector env's
         buffers: the nominal flight's tables, or the stack's (remade when the stack grows)."""
-        st = self._stack
+        st, lanes = self._stack, self._lanes
         shared = st is None or not st.rockets  # one rocket: the nominal's plant table
         table = self._nominal.table.kernel
         if st is not None and st.rockets:
             table = st.kernel(self._nominal.table)
-        if self._batch is not None and self._batch_table is table:
+        rockets = None if lanes is None else lanes.rockets(self.single_env.substeps)
+        key = table if rockets is None else rockets
+        if self._batch is not None and self._batch_table is key:
             return self._batch
         lead = self._lead
         buffers = (self._x, self._k, self._steps, lead.e_prev, lead.y_prev, self._integral)
         limit = -1 if self.max_episode_steps is None else self.max_episode_steps
-        if st is None:
+        if st is None and lanes is None:
             t = self._nominal
             spec = step_spec(table, t.cmd, t.obs_offset, t.info_table, self.single_env)
             self._batch = _kernel.Batch(spec, *buffers, limit, lost=self._lost)
-        else:  # the servo is not randomized: the stack's table has the nominal's
-            rows = st.cmd.shape[1]  # each slot's control samples, n_steps + 1
+        else:
+            held = self._held()
+            assert held is not None
+            rows = held.cmd.shape[1]  # each slot's control samples, n_steps + 1
             spec = step_spec(
                 table,
-                st.cmd.reshape(-1, 2),
-                st.obs_offset.reshape(-1, st.obs_offset.shape[2]),
-                st.info_table.reshape(-1, st.info_table.shape[2]),
+                held.cmd.reshape(-1, 2),
+                held.obs_offset.reshape(-1, held.obs_offset.shape[2]),
+                held.info_table.reshape(-1, held.info_table.shape[2]),
                 self.single_env,
             )
             slots = np.arange(self.num_envs, dtype=np.int64)
-            # Random plans alone: the nominal table's periods (with its pieces) for every env.
-            periods = None if shared else slots * (rows - 1)
-            pieces = None if shared else _pieces_of(weakref.ref(self))
+            extra: dict[str, Any]
+            periods: np.ndarray | None
+            if lanes is not None:  # directly, or by the nominal table (its periods from 0)
+                periods, pieces = np.zeros_like(slots), None
+                extra = {"rockets": rockets, "direct": lanes.direct}
+            else:  # the servo is not randomized: the stack's table has the nominal's
+                # Random plans alone: the nominal table's periods (with its pieces) for every env.
+                periods = None if shared else slots * (rows - 1)
+                pieces = None if shared else _pieces_of(weakref.ref(self))
+                extra = {}
             self._batch = _kernel.Batch(
-                spec, *buffers, limit, slots * rows, periods, st.n_steps, pieces, lost=self._lost
+                spec,
+                *buffers,
+                limit,
+                slots * rows,
+                periods,
+                held.n_steps,
+                pieces,
+                lost=self._lost,
+                **extra,
             )
-        self._batch_table = table
+        self._batch_table = key
         return self._batch
 
     def _stack_pieces(self, i: int, k: int, drive: tuple[float, float]) -> np.ndarray:
@@ -644,7 +772,8 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         assert self._trail is not None
         k = int(self._k[i])
         time, cmd = self.flight_schedule(i)
-        info = self._nominal.info_table if self._stack is None else self._stack.info_table[i]
+        held = self._held()
+        info = self._nominal.info_table if held is None else held.info_table[i]
         return flight_frame(
             time[: k + 1],
             self._trail[i, : k + 1],
@@ -666,28 +795,37 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._steps[rows] = 0
         self._lost[rows] = -1
         self._lead.reset(rows)
-        single, st = self.single_env, self._stack
-        if st is None:
+        single, st, lanes = self.single_env, self._stack, self._lanes
+        held = self._held()
+        if held is None:
             return {}
-        draws: dict[int, dict[str, Any]] = {}  # env: what its single env's reset info adds
+        draws: dict[int, dict[str, Any]] = {i: {} for i in rows.tolist()}  # as a single env's
+        if lanes is not None:
+            assert self._sampler is not None
+            # Each env draws from its own generator; the drawn rockets are tabulated together
+            # (with the plan's rows rewritten below when the plans are random).
+            drawn = self._sampler.sample_lanes([self._rngs[i] for i in rows])
+            varied = np.array([bool(d.changes) for d in drawn], dtype=bool)
+            if varied.any():
+                flights = direct_flights(
+                    [d.params for d, v in zip(drawn, varied, strict=True) if v],
+                    single.plan,
+                    single.substeps,
+                )
+                lanes.put(rows[varied], flights)
+            if not varied.all():
+                lanes.put_nominal(rows[~varied], single.nominal_params, self._nominal)
+            for i, d in zip(rows.tolist(), drawn, strict=True):
+                draws[i]["params"] = dict(d.changes)
+                draws[i]["velocity_scale"] = d.velocity_scale
         for i in rows.tolist():
-            one: dict[str, Any] = {}
             if self._fixed is not None:  # one rocket per env: tabulated at its first reset
+                assert st is not None
                 p = self._fixed[i]
                 if st.params[i] is not p:
                     st.put(i, p, flight_tables(p, single.plan, single.substeps))
-            elif self._sampler is not None:
-                drawn = self._sampler.sample(self._rngs[i])
-                tables = self._nominal
-                if drawn.params != single.nominal_params:
-                    tables = flight_tables(drawn.params, single.plan, single.substeps)
-                st.put(i, drawn.params, tables)
-                one["params"] = dict(drawn.changes)
-                one["velocity_scale"] = drawn.velocity_scale
-            if self._plan_config is not None:
+            if self._plan_config is not None:  # drawn after the rocket, from its generator
                 plan = random_plan(self._rngs[i], self._plan_config)
-                st.put_plan(i, plan)
-                one["flight_plan"] = plan.as_dict()
-            if one:
-                draws[i] = one
-        return self._batched_info(draws)
+                held.put_plan(i, plan)
+                draws[i]["flight_plan"] = plan.as_dict()
+        return self._batched_info({i: one for i, one in draws.items() if one})
