@@ -41,6 +41,7 @@ import contextlib
 import json
 import os
 import shutil
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -342,7 +343,8 @@ def run_jobs(jobs: Sequence[Job], backend: Backend, root: str | Path) -> list[di
     Returns
     -------
     list of dict
-        Each job's result as read back from its file.
+        Each job's result as read back from its file. Jobs whose results are stored already
+        are not run again; a line on stderr says how many are reused.
 
     Raises
     ------
@@ -360,6 +362,11 @@ def run_jobs(jobs: Sequence[Job], backend: Backend, root: str | Path) -> list[di
     store.mkdir(parents=True, exist_ok=True)
     results = [_load(store / f"{job.name}.json", job) for job in jobs]
     todo = [i for i, r in enumerate(results) if r is None]
+    if len(todo) < len(jobs):  # a rerun into the same directory: say what it does not redo
+        print(
+            f"reusing {len(jobs) - len(todo)} of {len(jobs)} finished jobs in {store}",
+            file=sys.stderr,
+        )
     if not todo:
         return [r for r in results if r is not None]
 

@@ -20,11 +20,12 @@ def _job(fn, x, log, **spec):
 
 
 @pytest.mark.parametrize("workers", [1, 2])
-def test_results_come_in_job_order_and_a_rerun_skips_finished_jobs(tmp_path, workers):
+def test_results_come_in_job_order_and_a_rerun_skips_finished_jobs(tmp_path, workers, capsys):
     log = tmp_path / "calls.log"
     jobs = [_job(grid_jobs.square, x, log) for x in (3, 1, 2)]
     store = tmp_path / "jobs"
     first = run_jobs(jobs, LocalBackend(workers), tmp_path)
+    assert "reusing" not in capsys.readouterr().err  # a first run reuses nothing
     assert first == [{"x": 3, "square": 9}, {"x": 1, "square": 1}, {"x": 2, "square": 4}]
     assert sorted(grid_jobs.calls(log)) == ["square 1", "square 2", "square 3"]
     record = json.loads((store / "square-1.json").read_text())
@@ -32,11 +33,13 @@ def test_results_come_in_job_order_and_a_rerun_skips_finished_jobs(tmp_path, wor
 
     assert run_jobs(jobs, LocalBackend(workers), tmp_path) == first
     assert len(grid_jobs.calls(log)) == 3  # nothing ran again
+    assert capsys.readouterr().err == f"reusing 3 of 3 finished jobs in {store.resolve()}\n"
 
     # A changed spec makes its job stale: only that one runs again.
     jobs[1] = _job(grid_jobs.square, 1, log, flights="other")
     assert run_jobs(jobs, LocalBackend(workers), tmp_path) == first
     assert grid_jobs.calls(log)[3:] == ["square 1"]
+    assert "reusing 2 of 3 finished jobs" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("workers", [1, 2])
