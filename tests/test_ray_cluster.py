@@ -75,13 +75,15 @@ def test_a_grid_survives_a_worker_node_lost_in_its_middle(tmp_path, monkeypatch)
         cluster.remove_node(nodes[victim], allow_graceful=False)
         thread.join(timeout=300)
         assert not thread.is_alive()
-        alive = {n["NodeID"]: n["Alive"] for n in ray.nodes()}
+        # Ray may not have marked the node dead yet (its health checks take seconds): its
+        # processes are gone, which is what the grid had to live through.
+        victim_gone = not nodes[victim].any_processes_alive()
         addresses = {n["NodeManagerAddress"] for n in ray.nodes()}
         backend.close()
     if "error" in outcome:
         raise outcome["error"]
 
-    assert alive[victim] is False and sum(alive.values()) == 2  # the head and one worker
+    assert victim_gone
     assert addresses == {"127.0.0.1"}
     # The grid finished with the local backend's results, files and records.
     assert outcome["results"] == local
