@@ -252,19 +252,20 @@ def read_tree(root: Path, folder: str) -> dict[str, bytes]:
 
 
 def write_tree(root: Path, files: Files) -> None:
-    """Write `files` under `root` (a scratch folder: not atomically)."""
+    """Write `files` under `root`, each atomically (:func:`baselines.io.atomic_open`)."""
     for rel, data in files.items():
         path = root / _relative("file", rel)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(data)
+        with atomic_open(path, "wb") as fh:
+            fh.write(data)
 
 
 def install_output(root: Path, output: str, files: Files) -> None:
     """Make ``root/output`` hold exactly `files`, or leave it as it was.
 
-    The files are written into a new folder beside it, synced, and the folder then takes the
-    output's place by renames (the old one is moved aside and removed), so no reader sees a
-    mixture of old and new files.
+    The files are written into a new folder beside it (each synced, :func:`write_tree`), and
+    the folder then takes the output's place by renames (the old one is moved aside and
+    removed), so no reader sees a mixture of old and new files.
 
     Raises
     ------
@@ -279,13 +280,7 @@ def install_output(root: Path, output: str, files: Files) -> None:
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.new-"))
     try:
-        for rel, data in files.items():
-            path = staging / rel[len(prefix) :]
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with open(path, "wb") as fh:
-                fh.write(data)
-                fh.flush()
-                os.fsync(fh.fileno())
+        write_tree(staging, {rel[len(prefix) :]: data for rel, data in files.items()})
         os.chmod(staging, 0o755)  # mkdtemp's 0700 is not what a plain mkdir gives
         old = None
         if target.exists():
