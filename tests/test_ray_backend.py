@@ -160,12 +160,18 @@ def test_the_benchmark_on_ray_gives_the_local_backends_tables(local_ray, tmp_pat
         assert on_ray[key] == local[key], key
         assert stored[key] == local[key], key
     assert on_ray["retried"] == [] and stored["retried"] == []
-    models = sorted(p.relative_to(tmp_path / "ray") for p in (tmp_path / "ray").rglob("*.zip"))
-    assert len(models) >= 4  # each run's model and best model, and its checkpoints
-    for model in models:  # the models came back from the nodes, the same as on local disk
-        ray_bytes = (tmp_path / "ray" / model).read_bytes()
-        assert ray_bytes == (tmp_path / "stored" / model).read_bytes(), model
-        assert (tmp_path / "storage" / model).read_bytes() == ray_bytes, model
+
+    def models(root):  # each run's model and best model, and its checkpoints
+        return sorted(p.relative_to(root) for p in (root / "agents").rglob("*.zip"))
+
+    # The same files came back from the nodes as the local run wrote (SB3's zips hold the time
+    # they were written, so two runs' bytes differ), and those of the storage's run are the
+    # storage's bytes.
+    assert len(models(tmp_path / "local")) >= 4
+    assert models(tmp_path / "ray") == models(tmp_path / "stored") == models(tmp_path / "local")
+    for model in models(tmp_path / "stored"):
+        stored_bytes = (tmp_path / "stored" / model).read_bytes()
+        assert (tmp_path / "storage" / model).read_bytes() == stored_bytes, model
     assert [r["env_steps"] for r in on_ray["training_runs"]] == [1500, 1600]
     md_local = (tmp_path / "local" / "results.md").read_text()
     md_ray = (tmp_path / "ray" / "results.md").read_text()
