@@ -308,8 +308,8 @@ def save_model(model: ESModel, path: str | os.PathLike[str]) -> None:
     }
     with atomic_open(path, "wb") as f, zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr(_META, json.dumps(meta, indent=2))
-        with z.open(_WEIGHTS, "w") as w:
-            np.save(w, model.weights, allow_pickle=False)
+        with z.open(_WEIGHTS, "w") as w:  # an entry of the atomically written zip
+            np.lib.format.write_array(w, model.weights, allow_pickle=False)  # as np.save
 
 
 def is_es_file(path: Path) -> bool:
