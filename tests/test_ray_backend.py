@@ -20,6 +20,7 @@ ray = pytest.importorskip("ray")
 import grid_jobs  # noqa: E402
 
 from experiments.backends import LocalBackend  # noqa: E402
+from experiments.benchmark import CLASSICAL, PLANS  # noqa: E402
 from experiments.grid import GridError, Job, run_jobs  # noqa: E402
 from experiments.ray_backend import RayBackend, project_runtime_env  # noqa: E402
 
@@ -178,5 +179,6 @@ def test_the_benchmark_on_ray_gives_the_local_backends_tables(local_ray, tmp_pat
     assert "| PPO-gain |" in md_ray and _without_wall_times(md_ray) == _without_wall_times(md_local)
     assert md_ray != _without_wall_times(md_ray)  # the blanking did replace the times
     records = [json.loads(p.read_text()) for p in (tmp_path / "ray" / "jobs").glob("*.json")]
-    assert len(records) == 2 + 2 * 7  # two training runs; 7 controllers x 2 plans
+    # two training runs; the classical controllers and the two agents, each on both plans
+    assert len(records) == 2 + len(PLANS) * (len(CLASSICAL) + 2)
     assert {r["backend"] for r in records} == {"ray"}
