@@ -452,7 +452,7 @@ def _budget_help() -> str:
 # records each run's own wall_time_s; docs/benchmark.md and docs/scaling.md hold real runs).
 _BUDGET_WALL_TIME = {
     "test": "under a minute on 2 cores",
-    "quick": "about 2 minutes on 2 cores",
+    "quick": "a few minutes on 2 cores",
     "standard": "about 45 minutes on 2 cores",
     "full": "not timed yet, several times standard",
 }
