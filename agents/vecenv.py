@@ -28,10 +28,11 @@ The infos carry only what SB3 reads (the keys above); the env's per-step keys ar
 built, which is most of what a step of ``DummyVecEnv`` costs. With ``flight_metrics=True``
 (what ``agents.train`` asks for) the adapter also records each flight from the vector env's
 per-step info arrays (time, angles, commands, flaps: the single env's own values) and puts
-the finished flight's DESIGN.md §6 window metrics into ``infos[i]["metrics"]`` at its last
-step, as the single env does (a dict of ``WindowMetrics.as_dict()`` per window, computed by
-the single env's ``rocket_env.env.window_metrics``), so that
-``agents.callbacks.WindowMetricsCallback`` logs them unchanged.
+the finished flight's window metrics (their windows: docs/flight-plans.md) into
+``infos[i]["metrics"]`` at its last step, as the single env does (a dict of
+``WindowMetrics.as_dict()`` per window, computed by the single env's
+``rocket_env.env.window_metrics``), so that ``agents.callbacks.WindowMetricsCallback`` logs
+them unchanged.
 """
 
 from __future__ import annotations
