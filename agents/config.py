@@ -61,6 +61,7 @@ from rocket_env.fields import (
 )
 from rocket_env.io import atomic_open
 from rocket_env.plans import PLANS
+from rocket_env.plant import MAX_SUBSTEPS
 from rocket_env.records import package_versions
 
 __all__ = [
@@ -183,7 +184,7 @@ class EnvConfig(Section):
 
     action_mode: str = chosen("gain", ACTION_MODES, "what the actions set: gains or flaps")
     plan: str = chosen("ramped", (*PLANS, "random"), "the flight plan trained on")
-    substeps: int = ranged(10, None, 1, 1000, "RK4 steps per control period", integer=True)
+    substeps: int = ranged(10, None, 1, MAX_SUBSTEPS, "RK4 steps per control period", integer=True)
     reward_roll: float = _reward_weight(_DEFAULT_WEIGHTS.roll, "roll error weight")
     reward_pitch: float = _reward_weight(_DEFAULT_WEIGHTS.pitch, "pitch error weight")
     reward_effort: float = _reward_weight(_DEFAULT_WEIGHTS.effort, "control effort weight")

@@ -14,11 +14,10 @@
  * piece, each piece by its RK4 map unless a flap is on or crosses a stop, a crossing found on
  * the piece's cubic Hermite interpolant by bisection and the piece split there.
  *
- * Flight (below) is one flight's env step for the nominal env (no disturbances, no fault),
- * Batch the vector env's: action check and scaling, the gain-mode lead filter, the period,
- * the observation, reward and info, with the same arithmetic as rocket_env.env's observe,
- * step_reward, step_info, gain_drive and rocket_env.lead.LeadFilter (tests/test_kernel.py
- * holds the two to the bit).
+ * Flight (below) is one flight's env step, Batch the vector env's: action check and scaling,
+ * the gain-mode lead filter, the period, the observation, reward and info, with the same
+ * arithmetic as the step's Python oracle, tests/python_step.py (tests/test_kernel.py holds
+ * the two to the bit). Both read their settings by name (rocket_env.specs).
  *
  * Both run the same lane functions (the *_lanes below). A lane is one env; its state is held
  * state-major, state s of lane l at x[s * xs + l]: the vector env's (9, n) buffer, or one
@@ -1501,18 +1500,118 @@ fail:
     return NULL;
 }
 
-/* Parse the spec tuple (rocket_env.env.step_spec builds it). */
-static int spec_parse(Spec *s, PyObject *spec) {
-    PyObject *table, *cmd, *off, *mat, *info, *keys, *check;
-    double rw[8];
-    if (!PyArg_ParseTuple(spec, "O!OOOOO!Oddp((dd)(dd)(dd))d(dddddddd)(dd)pd(dd)p;spec",
-                          &TableType, &table, &cmd, &off, &mat, &info, &PyTuple_Type, &keys,
-                          &check, &s->lim, &s->flap_drive, &s->gain_mode, &s->b0[0], &s->b0[1],
-                          &s->b1[0], &s->b1[1], &s->a1[0], &s->a1[1], &s->max_gain, &rw[0],
-                          &rw[1], &rw[2], &rw[3], &rw[4], &rw[5], &rw[6], &rw[7],
-                          &s->int_scale[0], &s->int_scale[1], &s->error_integral, &s->obs_bound,
-                          &s->loss[0], &s->loss[1], &s->terminate_on_loss))
+/* Specs by name: a step spec (rocket_env.specs.StepSpec) and a disturbed spec
+ * (rocket_env.specs.DisturbedSpec) are dicts of named entries, each key known. */
+
+/* 0 if every key of the dict `spec` is one of `keys` (and `spec` is a dict), else -1 with
+ * TypeError naming `what` and the key. */
+static int spec_keys(PyObject *spec, const char *what, const char *const *keys) {
+    if (!PyDict_Check(spec)) {
+        PyErr_Format(PyExc_TypeError, "%s must be a dict", what);
         return -1;
+    }
+    PyObject *key, *value;
+    Py_ssize_t pos = 0;
+    while (PyDict_Next(spec, &pos, &key, &value)) {
+        int known = 0;
+        const char *name = PyUnicode_Check(key) ? PyUnicode_AsUTF8(key) : NULL;
+        for (int j = 0; name != NULL && keys[j] != NULL && !known; j++)
+            known = strcmp(name, keys[j]) == 0;
+        if (!known) {
+            PyErr_Format(PyExc_TypeError, "%s: unknown key %R", what, key);
+            return -1;
+        }
+    }
+    for (int j = 0; keys[j] != NULL; j++)
+        if (PyDict_GetItemString(spec, keys[j]) == NULL) {
+            PyErr_Format(PyExc_ValueError, "%s: the spec has no '%s'", what, keys[j]);
+            return -1;
+        }
+    return 0;
+}
+
+/* The entry `key` of a spec whose keys spec_keys checked (a borrowed reference). */
+static PyObject *spec_item(PyObject *spec, const char *key) {
+    return PyDict_GetItemString(spec, key);
+}
+
+/* The float entry `key`; 0, or -1 with an exception naming it. */
+static int spec_double(PyObject *spec, const char *key, double *out) {
+    *out = PyFloat_AsDouble(spec_item(spec, key));
+    if (*out == -1.0 && PyErr_Occurred()) {
+        PyErr_Clear();
+        PyErr_Format(PyExc_TypeError, "spec: '%s' must be a float", key);
+        return -1;
+    }
+    return 0;
+}
+
+/* The entry `key`, a pair of floats (roll, pitch); 0, or -1 with an exception naming it. */
+static int spec_pair(PyObject *spec, const char *key, double out[2]) {
+    PyObject *v = spec_item(spec, key);
+    if (!PyTuple_Check(v) || !PyArg_ParseTuple(v, "dd", &out[0], &out[1])) {
+        PyErr_Clear();
+        PyErr_Format(PyExc_TypeError, "spec: '%s' must be a tuple of two floats", key);
+        return -1;
+    }
+    return 0;
+}
+
+/* The truth of entry `key`; 0, or -1 with an exception. */
+static int spec_flag(PyObject *spec, const char *key, int *out) {
+    *out = PyObject_IsTrue(spec_item(spec, key));
+    return *out < 0 ? -1 : 0;
+}
+
+static const char *const STEP_KEYS[] = {
+    "table",          "cmd",          "obs_offset",     "obs_matrix",    "info_table",
+    "info_keys",      "check_actions", "flap_limit",    "flap_drive",    "gain_mode",
+    "lead_b0",        "lead_b1",      "lead_a1",        "max_gain",      "reward_scale",
+    "reward_weights", "reward_error_cap", "settling_band", "integral_scale", "error_integral",
+    "obs_bound",      "loss_bounds",  "terminate_on_loss", NULL};
+
+/* Parse a step spec (rocket_env.specs.StepSpec, every key of STEP_KEYS). */
+static int spec_parse(Spec *s, PyObject *spec) {
+    if (spec_keys(spec, "spec", STEP_KEYS) < 0) return -1;
+    PyObject *table = spec_item(spec, "table"), *cmd = spec_item(spec, "cmd");
+    PyObject *off = spec_item(spec, "obs_offset"), *mat = spec_item(spec, "obs_matrix");
+    PyObject *info = spec_item(spec, "info_table"), *keys = spec_item(spec, "info_keys");
+    PyObject *check = spec_item(spec, "check_actions");
+    double w[4];
+    PyObject *weights = spec_item(spec, "reward_weights");
+    if (!PyObject_TypeCheck(table, &TableType)) {
+        PyErr_SetString(PyExc_TypeError, "spec: 'table' must be a Table");
+        return -1;
+    }
+    if (!PyTuple_Check(keys)) {
+        PyErr_SetString(PyExc_TypeError, "spec: 'info_keys' must be a tuple");
+        return -1;
+    }
+    if (!PyTuple_Check(weights) ||
+        !PyArg_ParseTuple(weights, "dddd", &w[0], &w[1], &w[2], &w[3])) {
+        PyErr_Clear();
+        PyErr_SetString(PyExc_TypeError, "spec: 'reward_weights' must be (roll, pitch, effort, "
+                                         "band)");
+        return -1;
+    }
+    if (spec_double(spec, "flap_limit", &s->lim) < 0 ||
+        spec_double(spec, "flap_drive", &s->flap_drive) < 0 ||
+        spec_flag(spec, "gain_mode", &s->gain_mode) < 0 ||
+        spec_pair(spec, "lead_b0", s->b0) < 0 || spec_pair(spec, "lead_b1", s->b1) < 0 ||
+        spec_pair(spec, "lead_a1", s->a1) < 0 || spec_double(spec, "max_gain", &s->max_gain) < 0 ||
+        spec_pair(spec, "reward_scale", s->scale) < 0 ||
+        spec_double(spec, "reward_error_cap", &s->cap) < 0 ||
+        spec_double(spec, "settling_band", &s->band) < 0 ||
+        spec_pair(spec, "integral_scale", s->int_scale) < 0 ||
+        spec_flag(spec, "error_integral", &s->error_integral) < 0 ||
+        spec_double(spec, "obs_bound", &s->obs_bound) < 0 ||
+        spec_pair(spec, "loss_bounds", s->loss) < 0 ||
+        spec_flag(spec, "terminate_on_loss", &s->terminate_on_loss) < 0)
+        return -1;
+    s->w_roll = w[0];
+    s->w_pitch = w[1];
+    s->w_effort = w[2];
+    s->w_band = w[3];
     if (((TableObject *)table)->arrays == NULL) {
         PyErr_SetString(PyExc_ValueError, "spec: the Table is not initialised");
         return -1;
@@ -1550,14 +1649,6 @@ static int spec_parse(Spec *s, PyObject *spec) {
     }
     s->obs_first[s->n_obs] = nz;
     s->rows = rows;
-    s->scale[0] = rw[0];
-    s->scale[1] = rw[1];
-    s->w_roll = rw[2];
-    s->w_pitch = rw[3];
-    s->w_effort = rw[4];
-    s->w_band = rw[5];
-    s->cap = rw[6];
-    s->band = rw[7];
     s->refs = PyTuple_Pack(5, table, cmd, off, mat, info);
     if (s->refs == NULL) return -1;
     s->table = (TableObject *)table;
@@ -1578,7 +1669,7 @@ static int spec_parse(Spec *s, PyObject *spec) {
  * memory and integrals at [2l] and [2l + 1], its drive c at drive[c * ds + l]. */
 
 /* The servo drives from the actions a in [-1, 1]: the flap commands, or the gain loop, which
- * steps the lead filters' memory (rocket_env.env.gain_drive, tracking_error and
+ * steps the lead filters' memory (tests/python_step.py: gain_drive, tracking_error and
  * rocket_env.lead.LeadFilter). */
 LANES void drive_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
                        Py_ssize_t m, Py_ssize_t row, const double *restrict a,
@@ -1697,7 +1788,7 @@ LANES void info_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs,
 }
 
 /* Whether each lane has lost control at control sample `row`: |command - angle| (deg) past
- * its channel's bound (rocket_env.env.out_of_bounds, on the info's values). */
+ * its channel's bound (tests/python_step.py: out_of_bounds, on the info's values). */
 LANES void lost_lanes(const Spec *s, const double *restrict x, Py_ssize_t xs, Py_ssize_t m,
                       Py_ssize_t row, unsigned char *restrict lost) {
     const double deg = 180.0 / M_PI;
@@ -1711,7 +1802,7 @@ static inline double clip_unit(double v) { return v < -1.0 ? -1.0 : (v > 1.0 ? 1
 
 /* An action beyond +-FAR_ACTION is far outside the box [-1, 1]: in gain mode, the sign of a
  * raw gain K passed for a = K / 10 - 1 (rocket_env.env.gain_to_action); warned of once. The
- * module's FAR_ACTION, which the Python step reads. */
+ * module's FAR_ACTION, which rocket_env.env reads. */
 #define FAR_ACTION 1.5
 #define RAW_GAIN_WARNING                                                                         \
     "gain-mode action far outside the box [-1, 1]: the env clips it, so K = 10 (a + 1) "        \
@@ -1797,7 +1888,7 @@ static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch
 
 /* A disturbed flight (rocket_env.env's ## Disturbances and faults) steps as the plain one,
  * with: the drive computed from the state as measured (gyro errors, delay); the drives the
- * servos get changed by fin mixing, the deadband and the fault (rocket_env.env's _actuate);
+ * servos get changed by fin mixing, the deadband and the fault (tests/python_step.py: _actuate);
  * the period integrated with the wind held over it, by the fault's own table from its onset,
  * or with the servo rate limit (plant.advance_rate_limited, called back); a stuck flap put
  * back where it stuck; the measurement at the step's end; the observations and the error
@@ -1849,21 +1940,10 @@ static const char *const DIST_KEYS[] = {
     "normals",     "turbulence",  "drift",            "meas",       "held_drive",
     "stuck",       NULL};
 
-/* The value of `key` in the spec dict (a borrowed reference), or NULL with ValueError. */
-static PyObject *dist_item(PyObject *spec, const char *key) {
-    PyObject *v = PyDict_GetItemString(spec, key);
-    if (v == NULL) PyErr_Format(PyExc_ValueError, "disturbed: the spec has no '%s'", key);
-    return v;
-}
-
 /* An optional float64 array of the spec (None: NULL, *ok stays 1). */
 static double *dist_array(PyObject *spec, const char *key, int ndim, const npy_intp *dims,
                           int writeable, int *ok) {
-    PyObject *v = dist_item(spec, key);
-    if (v == NULL) {
-        *ok = 0;
-        return NULL;
-    }
+    PyObject *v = spec_item(spec, key);
     if (v == Py_None) return NULL;
     double *p = own_data(v, ndim, dims, writeable, key);
     if (p == NULL) *ok = 0;
@@ -1875,32 +1955,14 @@ static double *dist_array(PyObject *spec, const char *key, int ndim, const npy_i
 static int dist_parse(Dist *d, PyObject *spec, Py_ssize_t n) {
     dist_clear(d);
     if (spec == Py_None) return 0;
-    if (!PyDict_Check(spec)) {
-        PyErr_SetString(PyExc_TypeError, "disturbed must be a dict or None");
-        return -1;
-    }
-    PyObject *key, *value;
-    Py_ssize_t pos = 0;
-    while (PyDict_Next(spec, &pos, &key, &value)) {
-        int known = 0;
-        const char *name = PyUnicode_Check(key) ? PyUnicode_AsUTF8(key) : NULL;
-        for (int j = 0; name != NULL && DIST_KEYS[j] != NULL && !known; j++)
-            known = strcmp(name, DIST_KEYS[j]) == 0;
-        if (!known) {
-            PyErr_Format(PyExc_TypeError, "disturbed: unknown key %R", key);
-            return -1;
-        }
-    }
-    PyObject *delay = dist_item(spec, "delay_steps"), *mixing = dist_item(spec, "fin_mixing");
-    PyObject *band = dist_item(spec, "deadband"), *rate = dist_item(spec, "rate_limit");
-    PyObject *cb = dist_item(spec, "rate_limited"), *fault = dist_item(spec, "fault");
-    PyObject *index = dist_item(spec, "fault_index"), *step = dist_item(spec, "fault_step");
-    PyObject *gain = dist_item(spec, "slow_gain"), *c0 = dist_item(spec, "c0");
-    PyObject *table = dist_item(spec, "fault_table"), *model = dist_item(spec, "turbulence_model");
-    PyObject *gyro = dist_item(spec, "gyro"), *period = dist_item(spec, "period");
-    if (!delay || !mixing || !band || !rate || !cb || !fault || !index || !step || !gain || !c0 ||
-        !table || !model || !gyro || !period)
-        return -1;
+    if (spec_keys(spec, "disturbed", DIST_KEYS) < 0) return -1;
+    PyObject *delay = spec_item(spec, "delay_steps"), *mixing = spec_item(spec, "fin_mixing");
+    PyObject *band = spec_item(spec, "deadband"), *rate = spec_item(spec, "rate_limit");
+    PyObject *cb = spec_item(spec, "rate_limited"), *fault = spec_item(spec, "fault");
+    PyObject *index = spec_item(spec, "fault_index"), *step = spec_item(spec, "fault_step");
+    PyObject *gain = spec_item(spec, "slow_gain"), *c0 = spec_item(spec, "c0");
+    PyObject *table = spec_item(spec, "fault_table"), *model = spec_item(spec, "turbulence_model");
+    PyObject *gyro = spec_item(spec, "gyro"), *period = spec_item(spec, "period");
     d->turbulent = model != Py_None;
     if (d->turbulent && !PyArg_ParseTuple(model, "dd;turbulence_model: (phi, root)", &d->phi,
                                           &d->root))
@@ -2049,7 +2111,7 @@ static inline void measure(const Dist *d, Py_ssize_t i, Py_ssize_t k, double t, 
     }
 }
 
-/* rocket_env.env's _actuate for env i at step k, in place: the drives the servos get (fin
+/* tests/python_step.py's _actuate for env i at step k, in place: the drives the servos get (fin
  * mixing, deadband, the fault; drive c at drive[c * ds]); a flap that sticks now (k the
  * onset) has its angle kept and its rate zeroed in x (at stride xs). */
 static void actuate(const Dist *d, Py_ssize_t i, Py_ssize_t k, double flap_drive, double *x,
@@ -2142,7 +2204,7 @@ static inline void dist_stuck(const Dist *d, Py_ssize_t i, Py_ssize_t k, double 
 }
 
 /* Env i's period from step k (plant period p of `table`) with the drives from its flight
- * computer (rocket_env.env's _advance_disturbed): x (9) updated in place. 0, or -1 with an
+ * computer (tests/python_step.py: _advance_disturbed): x (9) updated in place. 0, or -1 with an
  * exception set (by the rate limit's callback). */
 static int disturbed_advance(const Dist *d, const TableObject *table, Py_ssize_t i,
                              Py_ssize_t k, Py_ssize_t p, double lim, double flap_drive,
@@ -2218,7 +2280,7 @@ static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
     static char *kwlist[] = {"spec", "x", "e_prev", "y_prev", "integral", "states", "rockets",
                              "disturbed", NULL};
     PyObject *spec, *x, *ep, *yp, *integ, *states, *rockets = Py_None, *disturbed = Py_None;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOO|OO", kwlist, &PyTuple_Type, &spec, &x,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOO|OO", kwlist, &spec, &x,
                                      &ep, &yp, &integ, &states, &rockets, &disturbed))
         return -1;
     if (rockets != Py_None &&
@@ -2443,7 +2505,7 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
                                                        *lost = Py_None, *rockets = Py_None,
                                                        *direct = Py_None, *disturbed = Py_None;
     Py_ssize_t max_steps;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOOOn|OOOOOOOO", kwlist, &PyTuple_Type,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOn|OOOOOOOO", kwlist,
                                      &spec, &x, &k, &steps, &ep, &yp, &integ, &max_steps, &rows,
                                      &periods, &n_steps, &pieces, &lost, &rockets, &direct,
                                      &disturbed))
@@ -2999,6 +3061,22 @@ static struct PyModuleDef kernel_module = {
     "The compiled integrator of the plant's control periods and the nominal env's step.", -1,
     kernel_functions};
 
+/* A tuple of the names of a NULL-terminated key list (a new reference, or NULL). */
+static PyObject *key_tuple(const char *const *keys) {
+    Py_ssize_t n = 0;
+    while (keys[n] != NULL) n++;
+    PyObject *t = PyTuple_New(n);
+    for (Py_ssize_t j = 0; t != NULL && j < n; j++) {
+        PyObject *name = PyUnicode_FromString(keys[j]);
+        if (name == NULL) {
+            Py_CLEAR(t);
+            break;
+        }
+        PyTuple_SET_ITEM(t, j, name);
+    }
+    return t;
+}
+
 PyMODINIT_FUNC PyInit__kernel(void) {
     import_array();
     if (PyType_Ready(&TableType) < 0 || PyType_Ready(&FlightType) < 0 ||
@@ -3025,7 +3103,12 @@ PyMODINIT_FUNC PyInit__kernel(void) {
         return NULL;
     }
     if (PyModule_AddObject(m, "FAR_ACTION", PyFloat_FromDouble(FAR_ACTION)) < 0 ||
-        PyModule_AddStringConstant(m, "RAW_GAIN_WARNING", RAW_GAIN_WARNING) < 0) {
+        PyModule_AddStringConstant(m, "RAW_GAIN_WARNING", RAW_GAIN_WARNING) < 0 ||
+        PyModule_AddIntConstant(m, "MAX_SUBSTEPS", MAX_SUBSTEPS) < 0 ||
+        PyModule_AddIntConstant(m, "N_CONSTS", N_CONSTS) < 0 ||
+        PyModule_AddObject(m, "STOP_MARGIN_FACTOR", PyFloat_FromDouble(STOP_MARGIN_FACTOR)) < 0 ||
+        PyModule_AddObject(m, "STEP_KEYS", key_tuple(STEP_KEYS)) < 0 ||
+        PyModule_AddObject(m, "DIST_KEYS", key_tuple(DIST_KEYS)) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -5,6 +5,8 @@ from typing import Any
 
 import numpy as np
 
+from rocket_env.specs import DisturbedSpec, StepSpec
+
 class Table:
     """A ``plant.StepTable``'s arrays for the compiled integrator."""
 
@@ -35,21 +37,21 @@ class Table:
     ) -> tuple[np.ndarray, np.ndarray | None]: ...
 
 class Flight:
-    """One flight's state and step for the single env; ``disturbed`` is
-    ``rocket_env.env.disturbed_spec``'s dict (its disturbances and fault, by name) or None."""
+    """One flight's state and step for the single env: ``spec`` and ``disturbed`` (its
+    disturbances and fault, or None) are ``rocket_env.specs``' named specs."""
 
     k: int
     lost: int  # the first step at which control was lost, -1 while it is not
     def __init__(
         self,
-        spec: tuple[Any, ...],
+        spec: StepSpec,
         x: np.ndarray,
         e_prev: np.ndarray,
         y_prev: np.ndarray,
         integral: np.ndarray,
         states: np.ndarray,
         rockets: Rockets | None = None,
-        disturbed: dict[str, Any] | None = None,
+        disturbed: DisturbedSpec | None = None,
     ) -> None: ...
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]: ...
 
@@ -64,7 +66,7 @@ class Batch:
 
     def __init__(
         self,
-        spec: tuple[Any, ...],
+        spec: StepSpec,
         x: np.ndarray,
         k: np.ndarray,
         steps: np.ndarray,
@@ -79,7 +81,7 @@ class Batch:
         lost: np.ndarray | None = None,
         rockets: Rockets | None = None,
         direct: np.ndarray | None = None,
-        disturbed: dict[str, Any] | None = None,
+        disturbed: DisturbedSpec | None = None,
     ) -> None: ...
     def step(
         self, actions: Any, live: np.ndarray | None = None
@@ -92,6 +94,16 @@ FAR_ACTION: float
 """An action beyond +-FAR_ACTION is far outside the box [-1, 1] (a raw gain, in gain mode)."""
 RAW_GAIN_WARNING: str
 """The warning of a gain-mode action beyond +-FAR_ACTION, given once per env."""
+MAX_SUBSTEPS: int
+"""The most RK4 substeps a control period may take (the env's ``substeps`` bound)."""
+N_CONSTS: int
+"""The constants of a lane (``plant.lane_constants``)."""
+STOP_MARGIN_FACTOR: float
+"""The safety factor on the between-substep excursion bound of the flap-stop test."""
+STEP_KEYS: tuple[str, ...]
+"""The keys of a step spec (``rocket_env.specs.StepSpec``), every one required."""
+DIST_KEYS: tuple[str, ...]
+"""The keys of a disturbed spec (``rocket_env.specs.DisturbedSpec``), every one required."""
 
 class Rockets:
     """Rockets flown directly, one per lane: ``consts`` ``(N_CONSTS, n)``

@@ -336,11 +336,11 @@ class FlightDisturbances:
     errors from them step by step (``turbulence`` ``(n_envs,)``, the turbulence at the
     current step; ``drift`` ``(n_envs, 2)``, the gyros' summed rate errors less their bias),
     the same arithmetic as :meth:`wind_of` and :meth:`gyro_of`, which make a whole flight's at
-    once (the Python step's, the tests' oracle). ``meas`` ``(n_envs, n + 1, 4)``: what the
-    gyros gave at each control sample (roll and pitch angle, roll and pitch rate; None
-    without sensor errors); ``held`` ``(n_envs, 2)``: the drives the deadband holds;
-    ``stuck`` ``(n_envs,)``: a stuck flap's angle (rad). ``time``: the control times (s),
-    ``period`` the control period (s).
+    once (for the step's Python oracle, ``tests/python_step.py``). ``meas``
+    ``(n_envs, n + 1, 4)``: what the gyros gave at each control sample (roll and pitch angle,
+    roll and pitch rate; None without sensor errors); ``held`` ``(n_envs, 2)``: the drives the
+    deadband holds; ``stuck`` ``(n_envs,)``: a stuck flap's angle (rad). ``time``: the control
+    times (s), ``period`` the control period (s).
     """
 
     def __init__(

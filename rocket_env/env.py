@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, SupportsFloat
@@ -32,6 +31,7 @@ from rocket_env.params import CONTROL_PERIOD_S, RocketParams, field_names
 from rocket_env.plans import FlightPlan, RandomPlanConfig, get_plan, random_plan
 from rocket_env.profile import FlightProfile, ProfileLanes, profile_lanes
 from rocket_env.randomization import FlightSampler, RandomizationConfig, env_sampler
+from rocket_env.specs import DisturbedSpec, StepSpec
 
 MAX_GAIN = 20.0  # the thesis's cap on K_R, K_P (§6)
 FAR_ACTION = _kernel.FAR_ACTION  # beyond +-1.5 a gain-mode action is likely a raw gain
@@ -286,7 +286,7 @@ def observe(
 ) -> np.ndarray:
     """The observation of state ``x`` (``(9,)``), float32, clipped to ``±OBS_BOUND``;
     ``offset`` is ``FlightTables.obs_offset`` at the step ``k``. With ``error_integral`` the
-    errors' integrals (``(2,)``, :func:`integral_increment`) follow as the last two entries.
+    errors' integrals (``(2,)``, ``T e / S`` summed per period) follow as the last two entries.
     The compiled step (``rocket_env._kernel``) does the same arithmetic."""
     values = x @ matrix + offset
     if integral is not None:
@@ -362,49 +362,7 @@ def action_to_gain(action: npt.ArrayLike) -> np.ndarray:
     return gain
 
 
-def gain_drive(action: np.ndarray, lead_output: np.ndarray) -> np.ndarray:
-    """The servo drive of ``action_mode="gain"``: ``e_a = K Lead(z)(cmd - angle)`` with
-    ``K = 10 (a + 1)``, for actions in ``[-1, 1]`` (one ``(2,)`` or a batch ``(n, 2)``)."""
-    drive: np.ndarray = (MAX_GAIN / 2.0) * (action + 1.0) * lead_output
-    return drive
-
-
-def tracking_error(x: np.ndarray, cmd: np.ndarray) -> np.ndarray:
-    """Command minus angle, roll and pitch (rad), for one state or a batch."""
-    return cmd - x[..., (plant.ROLL, plant.PITCH)]
-
-
 _INTEGRAL_SCALE = CONTROL_PERIOD_S / np.array([OBS_SCALES["roll_error"], OBS_SCALES["pitch_error"]])
-
-
-def integral_increment(error: np.ndarray) -> np.ndarray:
-    """One control period's share of the ``error_integral`` observations, ``T e / S`` (see
-    ``## Observation Space``), from the errors ``e`` (rad, ``(2,)`` or ``(n, 2)``)."""
-    increment: np.ndarray = error * _INTEGRAL_SCALE
-    return increment
-
-
-def step_reward(
-    roll_error: float,
-    pitch_error: float,
-    roll_flap: float,
-    pitch_flap: float,
-    scale: tuple[float, float],
-    weights: RewardWeights,
-) -> float:
-    """The reward of ``## Rewards`` from a step's end: the tracking errors (rad), the flaps
-    as fractions of the limit, ``scale = (1 / S_roll, 1 / S_pitch)`` (:func:`reward_scale`).
-    The compiled step (``rocket_env._kernel``) does the same arithmetic."""
-    roll_rel = abs(roll_error) * scale[0]
-    pitch_rel = abs(pitch_error) * scale[1]
-    roll = min(roll_rel, REWARD_ERROR_CAP)
-    pitch = min(pitch_rel, REWARD_ERROR_CAP)
-    effort = 0.5 * (roll_flap * roll_flap + pitch_flap * pitch_flap)
-    reward = -(weights.roll * roll + weights.pitch * pitch) - weights.effort * effort
-    if weights.band:  # 1 per channel inside the settling band (a bool times 1.0)
-        inside = (roll_rel < SETTLING_BAND) * 1.0 + (pitch_rel < SETTLING_BAND) * 1.0
-        reward = reward + weights.band * 0.5 * inside
-    return reward
 
 
 INFO_KEYS = (
@@ -441,15 +399,6 @@ def step_info(
         "roll_flap_deg": roll_flap * deg,
         "pitch_flap_deg": pitch_flap * deg,
     }
-
-
-def out_of_bounds(info: Mapping[str, Any], bounds: LossBounds) -> bool:
-    """Whether the flight has lost control at a step, from its info (:func:`step_info`):
-    ``|command - angle|`` (deg) past the roll or the pitch bound (``## Episode End``;
-    ``rocket_env.metrics.lost_control_time`` over a trajectory). The compiled step does the
-    same arithmetic."""
-    roll = abs(info["roll_cmd_deg"] - info["roll_deg"]) > bounds.roll_deg
-    return roll or abs(info["pitch_cmd_deg"] - info["pitch_deg"]) > bounds.pitch_deg
 
 
 def loss_info(lost_step: int) -> dict[str, Any]:
@@ -600,32 +549,38 @@ def step_spec(
     obs_offset: np.ndarray,
     info_table: np.ndarray,
     env: RocketAttitudeEnv,
-) -> tuple[Any, ...]:
+) -> StepSpec:
     """What the compiled step (``rocket_env._kernel.Flight`` and ``Batch``) reads: the plant
     table and the flight's tabulated rows (``FlightTables``' ``cmd``, ``obs_offset``,
     ``info_table``, or a vector env's stack of them), with ``env``'s flap limit, action mode,
-    lead filter, reward, observation and loss-of-control settings; the same constants and
-    checks as this module's Python step."""
+    lead filter, reward, observation and loss-of-control settings, by name
+    (:class:`~rocket_env.specs.StepSpec`)."""
     lead, w = env._lead, env.reward_weights
-    return (
-        table,
-        cmd,
-        obs_offset,
-        env._obs_matrix,
-        info_table,
-        INFO_KEYS,
-        check_actions,
-        env._limit,
-        env._flap_drive,
-        env.action_mode == "gain",
-        (tuple(lead.b0), tuple(lead.b1), tuple(lead.a1)),
-        MAX_GAIN,
-        (*env._reward_scale, w.roll, w.pitch, w.effort, w.band, REWARD_ERROR_CAP, SETTLING_BAND),
-        tuple(_INTEGRAL_SCALE),
-        env.error_integral,
-        OBS_BOUND,
-        (env.loss_bounds.roll_deg, env.loss_bounds.pitch_deg),
-        env.terminate_on_loss,
+    b0, b1, a1 = (tuple(float(v) for v in c) for c in (lead.b0, lead.b1, lead.a1))
+    return StepSpec(
+        table=table,
+        cmd=cmd,
+        obs_offset=obs_offset,
+        obs_matrix=env._obs_matrix,
+        info_table=info_table,
+        info_keys=INFO_KEYS,
+        check_actions=check_actions,
+        flap_limit=env._limit,
+        flap_drive=env._flap_drive,
+        gain_mode=env.action_mode == "gain",
+        lead_b0=(b0[0], b0[1]),
+        lead_b1=(b1[0], b1[1]),
+        lead_a1=(a1[0], a1[1]),
+        max_gain=MAX_GAIN,
+        reward_scale=env._reward_scale,
+        reward_weights=(w.roll, w.pitch, w.effort, w.band),
+        reward_error_cap=REWARD_ERROR_CAP,
+        settling_band=SETTLING_BAND,
+        integral_scale=(float(_INTEGRAL_SCALE[0]), float(_INTEGRAL_SCALE[1])),
+        error_integral=env.error_integral,
+        obs_bound=OBS_BOUND,
+        loss_bounds=(env.loss_bounds.roll_deg, env.loss_bounds.pitch_deg),
+        terminate_on_loss=env.terminate_on_loss,
     )
 
 
@@ -638,43 +593,44 @@ def disturbed_spec(
     *,
     fault_kernel: _kernel.Table | None,
     rate_limited: Callable[..., np.ndarray] | None,
-) -> dict[str, Any] | None:
+) -> DisturbedSpec | None:
     """What the compiled step reads of a flight's disturbances and fault, by name (``None``
     when there are none): the options (``rocket_env.disturbances``), the control step
     ``fault_step`` from which the fault acts, the fault's own table (``fault_kernel``, of
     :func:`fault_table`; a vector env's stack of them), the rate-limited servo's period
     (``rate_limited(i, k, x, drive, faulted, w)``, e.g. :func:`rate_limited_period`; needed
-    with a rate limit) and the per-env arrays of ``runtime``; the same constants as this
-    module's Python step (:meth:`RocketAttitudeEnv._actuate`,
-    :meth:`RocketAttitudeEnv._advance_disturbed`)."""
+    with a rate limit) and the per-env arrays of ``runtime`` (``tests/python_step.py`` is
+    the step's Python oracle)."""
     if disturbances is None and fault is None:
         return None
     d = disturbances or Disturbances()
     c0 = params.servo_stiffness_per_s2
     rate = rate_limit_rad(d)
-    return {
-        "delay_steps": d.delay_steps,
-        "fin_mixing": d.fin_mixing,
-        "deadband": c0 * math.radians(d.servo_deadband_deg) if d.servo_deadband_deg else None,
-        "rate_limit": rate,
-        "rate_limited": rate_limited if rate else None,
-        "fault": None if fault is None else fault.kind,
-        "fault_index": 0 if fault is None else fault.index,
-        "fault_step": fault_step,
-        "slow_gain": 1.0 if fault is None else fault.factor**2,
-        "c0": c0,
-        "fault_table": fault_kernel,
-        "fixed_wind": runtime.fixed_wind,
-        "turbulence_model": runtime.turbulence_model,
-        "gyro": None if runtime.meas is None else (*runtime.bias.tolist(), runtime.noise),
-        "period": runtime.period,
-        "normals": runtime.normals,
-        "turbulence": runtime.turbulence,
-        "drift": runtime.drift,
-        "meas": runtime.meas,
-        "held_drive": runtime.held,
-        "stuck": runtime.stuck,
-    }
+    return DisturbedSpec(
+        delay_steps=d.delay_steps,
+        fin_mixing=d.fin_mixing,
+        deadband=c0 * math.radians(d.servo_deadband_deg) if d.servo_deadband_deg else None,
+        rate_limit=rate,
+        rate_limited=rate_limited if rate else None,
+        fault=None if fault is None else fault.kind,
+        fault_index=0 if fault is None else fault.index,
+        fault_step=fault_step,
+        slow_gain=1.0 if fault is None else fault.factor**2,
+        c0=c0,
+        fault_table=fault_kernel,
+        fixed_wind=runtime.fixed_wind,
+        turbulence_model=runtime.turbulence_model,
+        gyro=None
+        if runtime.meas is None
+        else (float(runtime.bias[0]), float(runtime.bias[1]), runtime.noise),
+        period=runtime.period,
+        normals=runtime.normals,
+        turbulence=runtime.turbulence,
+        drift=runtime.drift,
+        meas=runtime.meas,
+        held_drive=runtime.held,
+        stuck=runtime.stuck,
+    )
 
 
 def rate_limited_period(
@@ -978,7 +934,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             )
         check_choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
         check_choice("action_mode", action_mode, ("flap", "gain"))
-        check_int("substeps", substeps, 1, 1000)
+        check_int("substeps", substeps, 1, plant.MAX_SUBSTEPS)
         check_flag("error_integral", error_integral)
         check_flag("terminate_on_loss", terminate_on_loss)
         if params is None:
@@ -1021,13 +977,11 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._lead = LeadFilter(CONTROL_PERIOD_S)
         self._state = np.zeros(plant.N_STATES)  # the buffer behind _x, stepped in place
         # The compiled step (rocket_env._kernel.Flight) holds the step counter and steps every
-        # flight; False: step() runs the Python step instead, the tests' oracle of it.
-        self._fast = True
+        # flight (its Python oracle is tests/python_step.py).
         self._disturbed = self.disturbances is not None or self.fault is not None
         self._direct: DirectFlights | None = None  # a randomized rocket's, flown directly
         self._build_tables()
         self._nominal_tables: FlightTables = self._tables
-        self._warned = False  # of a gain-mode action far outside the box (the Python step)
         self._k = self.n_steps  # no episode until reset(): step() raises
 
     # --- set-up, once per parameter set ----------------------------------------------------
@@ -1045,7 +999,6 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._time = info_table[:, 0]
         self._alt, self._vel = info_table[:, 1], info_table[:, 2]
         self._info_rows = info_table.tolist()  # floats: the info reads a row a step
-        self._cmd_rows = cmd.tolist()
         self._states = np.zeros((n_steps + 1, plant.N_STATES))
         self._flight = self._compiled_flight()
 
@@ -1079,7 +1032,6 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         # Disturbances and faults (rocket_env.disturbances): their runtime's arrays, the
         # fault's table; set before the compiled step is made over them (_use_tables).
         self._dist = FlightDisturbances(d, 1, tables.time, CONTROL_PERIOD_S)
-        self._realized: tuple[np.ndarray | None, np.ndarray | None] | None = None
         self._fault_k = fault_onset_step(fault, tables.n_steps)
         self._fault_table: plant.StepTable | None = fault_table(
             fault, p, self.profile, tables.n_steps, self.substeps, wind
@@ -1102,52 +1054,12 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         same numbers of them), zero the actuators' memories and take the first measurement
         (``FlightDisturbances.reset``)."""
         self._dist.reset([0], [self.np_random])
-        self._realized = None
-
-    def _realization(self) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """This flight's wind inputs ``(n_steps, 2)`` (rad; None without wind) and gyro
-        errors ``(n_steps + 1, 4)`` (None without sensor errors), made whole from its draws
-        (``FlightDisturbances.wind_of``, ``gyro_of``) once a flight: what the Python step
-        reads, where the compiled step makes them as it goes."""
-        if self._realized is None:
-            self._realized = (self._dist.wind_of(0), self._dist.gyro_of(0))
-        return self._realized
-
-    @property
-    def _wind(self) -> np.ndarray | None:
-        """This flight's wind inputs (:meth:`_realization`)."""
-        return self._realization()[0]
-
-    @property
-    def _gyro_errors(self) -> np.ndarray | None:
-        """This flight's gyro errors (:meth:`_realization`)."""
-        return self._realization()[1]
 
     @property
     def _meas(self) -> np.ndarray | None:
         """What the gyros gave at each step so far ``(n_steps + 1, 4)``, None without sensor
         errors."""
         return None if self._dist.meas is None else self._dist.meas[0]
-
-    @property
-    def _held_drive(self) -> np.ndarray:
-        """The drives the deadband holds ``(2,)``."""
-        return self._dist.held[0]
-
-    @property
-    def _stuck(self) -> float:
-        """A stuck flap's angle (rad)."""
-        return float(self._dist.stuck[0])
-
-    @_stuck.setter
-    def _stuck(self, value: float) -> None:
-        self._dist.stuck[0] = value
-
-    def _measure(self, k: int) -> None:
-        """Record what the gyros give at step ``k``: (roll, pitch, roll rate, pitch rate)."""
-        gyro = self._gyro_errors
-        assert self._meas is not None and gyro is not None
-        self._meas[k] = self._x[[plant.ROLL, plant.PITCH, 3, 8]] + gyro[k]
 
     def _sensed(self) -> tuple[float, float, float, float]:
         """The measured roll, pitch (rad) and their rates (rad/s) the flight computer has now:
@@ -1167,39 +1079,6 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         x = self._x.copy()
         x[[plant.ROLL, plant.PITCH, 3, 8]] = self._sensed()
         return x
-
-    def _actuate(self, drive: np.ndarray, k: int) -> np.ndarray:
-        """The drives the servos get: fin mixing, deadband and the fault applied."""
-        d, c0 = self.disturbances, self.params.servo_stiffness_per_s2
-        fault = self.fault if self.fault is not None and k >= self._fault_k else None
-        stuck = fault.index if fault is not None and fault.kind == "stuck" else None
-        if stuck is not None:
-            if k == self._fault_k:  # frozen: rate zeroed, held by c0 delta
-                flap = plant.FLAPS[stuck]
-                self._stuck = float(self._x[flap])
-                self._x = self._x.copy()
-                self._x[flap + 1] = 0.0
-            drive = drive.copy()
-            drive[stuck] = c0 * self._stuck
-        if d is not None and d.fin_mixing:  # the diamond |e_r| + |e_p| <= c0 lim
-            # Pitch first; a stuck flap's channel holds its share of the fins first.
-            first = 1 if stuck is None else stuck
-            lead = float(np.clip(drive[first], -self._flap_drive, self._flap_drive))
-            room = max(self._flap_drive - abs(lead), 0.0)
-            drive = drive.copy()
-            drive[first] = lead
-            drive[1 - first] = float(np.clip(drive[1 - first], -room, room))
-        if d is not None and d.servo_deadband_deg:
-            moved = np.abs(drive - self._held_drive) > c0 * math.radians(d.servo_deadband_deg)
-            self._held_drive[:] = np.where(moved, drive, self._held_drive)
-            drive = self._held_drive.copy()
-        if fault is not None:
-            drive = drive.copy()
-            if stuck is not None:
-                drive[stuck] = c0 * self._stuck
-            elif fault.kind == "slow":
-                drive[fault.index] *= fault.factor**2  # the DC gain kept: e_a scaled as c0 is
-        return drive
 
     # --- Gymnasium API ----------------------------------------------------------------------
 
@@ -1248,77 +1127,11 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self, action: np.ndarray
     ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         """Hold the action for one 0.1 s control period and advance the flight."""
-        if self._fast:  # the compiled step (the same arithmetic as the Python step below)
-            out = self._flight.step(action)
-            if out[2]:
-                out[4]["metrics"] = self._metrics_info()
-                out[4].update(loss_info(self._flight.lost))
-            return out
-        if self._k >= self.n_steps or (self.terminate_on_loss and self._flight.lost >= 0):
-            raise RuntimeError(NO_EPISODE)
-        raw = check_actions(action, (2,))
-        if self.action_mode == "gain" and not self._warned and np.any(np.abs(raw) > FAR_ACTION):
-            self._warned = True
-            warnings.warn(_kernel.RAW_GAIN_WARNING, UserWarning, stacklevel=2)
-        a = np.clip(raw, -1.0, 1.0)
-        k = self._k
-        if self.action_mode == "flap":
-            drive = self._flap_drive * a
-        else:
-            error = tracking_error(self._measured_state(), self._cmd[k])
-            drive = gain_drive(a, self._lead.step(error))
-        if self.disturbances is None and self.fault is None:
-            self._x = x = plant.advance(self._x, drive, self._table, k, self._limit)
-        else:
-            self._x = x = self._advance_disturbed(drive, k)
-        self._k = k = k + 1
-        self._states[k] = x
-        if self._meas is not None:
-            self._measure(k)
-        xl = x.tolist()
-        lim = self._limit
-        roll_cmd, pitch_cmd = self._cmd_rows[k]
-        reward = step_reward(
-            roll_cmd - xl[plant.ROLL],
-            pitch_cmd - xl[plant.PITCH],
-            xl[plant.FLAPS[0]] / lim,
-            xl[plant.FLAPS[1]] / lim,
-            self._reward_scale,
-            self.reward_weights,
-        )
-        if self.error_integral:  # the flight computer integrates the error it measures
-            self._integral += integral_increment(
-                tracking_error(self._measured_state(), self._cmd[k])
-            )
-        info = self._info()
-        lost = out_of_bounds(info, self.loss_bounds)
-        if lost and self._flight.lost < 0:
-            self._flight.lost = k
-        terminated = k >= self.n_steps or (lost and self.terminate_on_loss)
-        if terminated:
-            info["metrics"] = self._metrics_info()
-            info.update(loss_info(self._flight.lost))
-        return self._observation(), float(reward), terminated, False, info
-
-    def _advance_disturbed(self, drive: np.ndarray, k: int) -> np.ndarray:
-        """One control period with the disturbances and the fault (``_actuate``, then the
-        plant with the wind inputs, the fault's table and the servo rate limit)."""
-        drive = self._actuate(drive, k)
-        d, fault = self.disturbances, self.fault
-        table = self._table
-        if self._fault_table is not None and k >= self._fault_k:
-            table = self._fault_table
-        wind = self._wind
-        w = None if wind is None else wind[k]
-        rate = rate_limit_rad(d)
-        if rate:
-            x = plant.advance_rate_limited(self._x, drive, table, k, self._limit, rate, w)
-        else:
-            x = plant.advance(self._x, drive, table, k, self._limit, w)
-        if fault is not None and fault.kind == "stuck" and k >= self._fault_k:
-            flap = plant.FLAPS[fault.index]  # exactly where it stuck (the map's round-off off)
-            x[flap], x[flap + 1] = self._stuck, 0.0
-        return x
+        out = self._flight.step(action)  # the compiled step (rocket_env._kernel)
+        if out[2]:
+            out[4]["metrics"] = self._metrics_info()
+            out[4].update(loss_info(self._flight.lost))
+        return out
 
     def render(self) -> np.ndarray | None:  # type: ignore[override]
         """An RGB frame (``render_mode="rgb_array"``): the attitude and the strip charts."""

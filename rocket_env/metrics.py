@@ -496,8 +496,8 @@ def lost_control_time(traj: Trajectory, bounds: LossBounds | None = None) -> flo
     ``|command - angle|`` exceeds the bound of :class:`LossBounds` in roll or pitch, else None.
 
     The env checks the same inequality at every step, on its info's degrees
-    (``rocket_env.env.out_of_bounds``), so this gives the env's ``lost_control_time_s`` from
-    its trajectory.
+    (``tests/python_step.py`` writes the step out), so this gives the env's
+    ``lost_control_time_s`` from its trajectory.
 
     Examples
     --------

@@ -98,14 +98,17 @@ STATE_NAMES = (
 ROLL, PITCH = 2, 7  # indices of the two attitude angles
 FLAPS = (0, 4)  # indices of the two flap deflections
 MIN_AIRSPEED_FPS = 1.0  # floor on U in the g/U gravity term only
-STOP_MARGIN_FACTOR = 8.0  # safety factor on the between-substep excursion bound (advance)
+# The compiled step's constants, from one place (rocket_env/_kernel.c): the safety factor on
+# the between-substep excursion bound (advance) and the most substeps a period may take.
+STOP_MARGIN_FACTOR = _kernel.STOP_MARGIN_FACTOR
+MAX_SUBSTEPS = _kernel.MAX_SUBSTEPS
 _SAFE = 1.0 + 1e-9  # relative allowance for rounding in the cheap clearance bound
 # Disturbance inputs: (row of x', column of A, index in the disturbance vector). The wind
 # angle alpha_w (index 0) enters as alpha does in the aerodynamic rows; the roll-flap bias
 # delta_b (index 1) as delta_r does in the roll moment.
 DISTURBANCE_COLUMNS = ((6, 6, 0), (8, 6, 0), (3, 0, 1))
 N_DISTURBANCES = 2
-N_LANE_CONSTANTS = 25  # the constants of lane_constants
+N_LANE_CONSTANTS = _kernel.N_CONSTS  # the constants of lane_constants
 
 
 @dataclass(frozen=True)

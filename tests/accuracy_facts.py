@@ -45,7 +45,7 @@ def _accuracy(
     d = env.disturbances
     rate = np.radians(d.servo_rate_limit_dps) if d and d.servo_rate_limit_dps else np.inf
     ref = reference.reference_flight(
-        env.params, cmd, actions, mode, wind=env._wind, rate_limit=float(rate)
+        env.params, cmd, actions, mode, wind=env._dist.wind_of(0), rate_limit=float(rate)
     )
     err = np.degrees(np.abs(env.states - ref))
     return float(err[:, plant.ROLL].max()), float(err[:, plant.PITCH].max())

@@ -186,7 +186,7 @@ def test_turbulence_discretisation_and_statistics():
     series = []
     for seed in range(200):
         env.reset(seed=seed)
-        series.append(env._wind[:, 0].copy())
+        series.append(env._dist.wind_of(0)[:, 0].copy())
     s = np.array(series)
     n_eff = s.size * (1 - phi) / (1 + phi)  # effective sample size of an AR(1) series
     assert s.var() == pytest.approx(rms**2, rel=5 * math.sqrt(2 / n_eff))
@@ -224,9 +224,9 @@ def test_gyro_noise_is_white_with_its_deviation_and_integrates_to_a_random_walk(
     rate_err, walk = [], []
     for seed in range(40):
         env.reset(seed=seed)
-        rate_err.append(env._gyro_errors[:, 2:])
-        walk.append(env._gyro_errors[-1, :2])
-        e = env._gyro_errors
+        rate_err.append(env._dist.gyro_of(0)[:, 2:])
+        walk.append(env._dist.gyro_of(0)[-1, :2])
+        e = env._dist.gyro_of(0)
         np.testing.assert_allclose(e[1:, :2], T * np.cumsum(e[:-1, 2:], axis=0), atol=1e-15)
     r = np.concatenate(rate_err)
     assert r.std() == pytest.approx(sigma, rel=5 / math.sqrt(2 * r.size))

@@ -1,12 +1,13 @@
 """The compiled step of disturbed and faulted flights (``rocket_env._kernel``, through
-``rocket_env.env.disturbed_spec``) against the env's Python step, its oracle: the same flights
-period by period, bit for bit, for every kind of disturbance and fault, in both action modes;
-and the bad input it gets."""
+``rocket_env.env.disturbed_spec``) against the step's Python oracle (``tests/python_step.py``):
+the same flights period by period, bit for bit, for every kind of disturbance and fault, in
+both action modes; and the bad input it gets."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from python_step import python_env
 
 import rocket_env._kernel as _kernel
 from rocket_env import RocketParams, evaluation_flights
@@ -69,8 +70,7 @@ def _fly_both(kwargs, seed, rng, counts, metrics):
     """One flight of the compiled env and of the Python step, the same random actions (held
     for 2 to 5 periods, a third of them bang-bang: on and across the stops); every return and
     the state equal at every period (and with ``metrics`` the last info's metrics)."""
-    fast, slow = RocketAttitudeEnv(**kwargs), RocketAttitudeEnv(**kwargs)
-    slow._fast = False
+    fast, slow = RocketAttitudeEnv(**kwargs), python_env(RocketAttitudeEnv(**kwargs))
     a, b = fast.reset(seed=seed), slow.reset(seed=seed)
     np.testing.assert_array_equal(a[0], b[0])
     action = np.zeros(2)

@@ -1,6 +1,6 @@
 """The compiled integrator and env step (``rocket_env._kernel``) against their references:
-``plant.rk4_step`` piece by piece for a control period, the env's Python step for the
-compiled step; and the errors its bad input gets."""
+``plant.rk4_step`` piece by piece for a control period, the step's Python oracle
+(``tests/python_step.py``) for the compiled step; and the errors its bad input gets."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import pickle
 
 import numpy as np
 import pytest
+from python_step import python_env
 
 import rocket_env._kernel as _kernel
 from rocket_env import FlightProfile, RocketParams, evaluation_flights, plant
@@ -70,14 +71,11 @@ def test_a_batch_is_each_state_alone_bit_for_bit():
 @pytest.mark.parametrize("mode", ["flap", "gain"])
 @pytest.mark.parametrize("integral", [False, True], ids=["", "integral"])
 def test_compiled_env_step_is_the_python_step_bit_for_bit(mode, integral):
-    """The nominal env's compiled step against the env's Python step (the path of flights
-    with disturbances or a fault) on the same flight: observations, rewards (band term on),
-    infos, ends, states and metrics identical; actions as float32, float64, lists and out of
-    the box."""
+    """The nominal env's compiled step against the step's Python oracle on the same flight:
+    observations, rewards (band term on), infos, ends, states and metrics identical; actions as
+    float32, float64, lists and out of the box."""
     kw = {"action_mode": mode, "error_integral": integral, "reward_weights": {"band": 0.5}}
-    fast, slow = RocketAttitudeEnv(**kw), RocketAttitudeEnv(**kw)
-    assert fast._fast
-    slow._fast = False
+    fast, slow = RocketAttitudeEnv(**kw), python_env(RocketAttitudeEnv(**kw))
     rng = np.random.default_rng(0)
     for seed in (1, 2):
         a0, _ = fast.reset(seed=seed)
@@ -177,8 +175,7 @@ def test_kernel_table_and_advance_name_their_bad_input():
 
 
 def test_byte_swapped_and_strided_actions_are_read_as_their_values():
-    fast, slow = RocketAttitudeEnv(), RocketAttitudeEnv()
-    slow._fast = False
+    fast, slow = RocketAttitudeEnv(), python_env(RocketAttitudeEnv())
     fast.reset(seed=0)
     slow.reset(seed=0)
     wide = np.array([[0.5, 9.0], [-0.25, 9.0]])
@@ -423,3 +420,58 @@ def test_a_randomized_flight_matches_the_reference():
     cmd = np.radians(np.stack([tr.roll_cmd_deg, tr.pitch_cmd_deg], -1))
     err = np.degrees(np.abs(env.states - reference_flight(env.params, cmd, actions, "flap")))
     assert err[:, 2].max() < 0.1 and err[:, 7].max() < 0.05
+
+
+def test_the_compiled_steps_specs_are_read_by_the_names_of_their_typed_classes():
+    """The C side's key lists are the fields of ``rocket_env.specs``' classes, every key
+    required: a misspelt, extra or missing entry is an error that names it, not a value read
+    from the wrong place."""
+    from typing import get_type_hints
+
+    from rocket_env.env import disturbed_spec, step_spec
+    from rocket_env.specs import DisturbedSpec, StepSpec
+
+    assert tuple(get_type_hints(StepSpec)) == _kernel.STEP_KEYS
+    assert tuple(get_type_hints(DisturbedSpec)) == _kernel.DIST_KEYS
+    env = RocketAttitudeEnv(disturbances={"turbulence_deg": 1.0}, fault="stuck-roll-flap")
+    env.reset(seed=0)
+    spec = step_spec(env._table.kernel, env._cmd, env._obs_offset, env._info_table, env)
+    assert set(spec) == set(_kernel.STEP_KEYS)
+    buffers = (env._state, env._lead.e_prev, env._lead.y_prev, env._integral, env._states)
+    _kernel.Flight(spec, *buffers)  # the spec as built flies
+    with pytest.raises(TypeError, match="unknown key 'flap_limt'"):
+        _kernel.Flight({**spec, "flap_limt": 1.0}, *buffers)
+    for key in ("flap_limit", "lead_a1", "terminate_on_loss"):
+        with pytest.raises(ValueError, match=f"spec: the spec has no '{key}'"):
+            _kernel.Flight({k: v for k, v in spec.items() if k != key}, *buffers)
+    with pytest.raises(TypeError, match="'loss_bounds' must be a tuple of two floats"):
+        _kernel.Flight({**spec, "loss_bounds": (1.0,)}, *buffers)
+    with pytest.raises(TypeError, match="'obs_bound' must be a float"):
+        _kernel.Flight({**spec, "obs_bound": "100"}, *buffers)
+    with pytest.raises(TypeError, match="spec must be a dict"):
+        _kernel.Flight(tuple(spec.values()), *buffers)
+    fault = env._fault_table
+    disturbed = disturbed_spec(
+        env.disturbances,
+        env.fault,
+        env._fault_k,
+        env.params,
+        env._dist,
+        fault_kernel=None if fault is None else fault.kernel,
+        rate_limited=None,
+    )
+    assert disturbed is not None and set(disturbed) == set(_kernel.DIST_KEYS)
+    with pytest.raises(ValueError, match="disturbed: the spec has no 'normals'"):
+        _kernel.Flight(
+            spec, *buffers, disturbed={k: v for k, v in disturbed.items() if k != "normals"}
+        )
+
+
+def test_constants_known_to_both_sides_come_from_the_compiled_step():
+    assert plant.MAX_SUBSTEPS == _kernel.MAX_SUBSTEPS == 1000
+    assert (
+        plant.N_LANE_CONSTANTS == _kernel.N_CONSTS == len(plant.lane_constants(RocketParams(), 0.3))
+    )
+    assert plant.STOP_MARGIN_FACTOR == _kernel.STOP_MARGIN_FACTOR
+    with pytest.raises(ValueError, match="substeps"):
+        RocketAttitudeEnv(substeps=plant.MAX_SUBSTEPS + 1)

@@ -8,6 +8,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from python_step import python_env
 
 import rocket_env  # noqa: F401
 from baselines import make_controller
@@ -88,10 +89,11 @@ def test_bounds_are_a_documented_parameter():
 
 @pytest.mark.parametrize("fast", [True, False], ids=["compiled", "python"])
 def test_terminate_on_loss_ends_the_episode_there(fast):
-    """The compiled step and the Python step (the path of disturbances and faults) end the
-    flight at the same step, the first out of bounds, with the same final info."""
+    """The compiled step and its Python oracle (``tests/python_step.py``) end the flight at the same
+    step, the first out of bounds, with the same final info."""
     env = RocketAttitudeEnv(flight_plan="stepped", terminate_on_loss=True)
-    env._fast = fast
+    if not fast:
+        python_env(env)
     ref = RocketAttitudeEnv(flight_plan="stepped")
     env.reset(seed=0)
     ref.reset(seed=0)
@@ -119,8 +121,7 @@ def test_compiled_and_python_steps_report_the_same_loss_on_random_plans():
     lost = 0
     for seed in range(4):
         fast = RocketAttitudeEnv(flight_plan="random", terminate_on_loss=True)
-        slow = RocketAttitudeEnv(flight_plan="random", terminate_on_loss=True)
-        slow._fast = False
+        slow = python_env(RocketAttitudeEnv(flight_plan="random", terminate_on_loss=True))
         policy = make_controller("lqr") if seed % 2 else Held((0.0, 0.5))
         getattr(policy, "reset", lambda: None)()
         obs, _ = fast.reset(seed=seed)
