@@ -60,8 +60,8 @@ from rocket_env.fields import (
     validate_ranges,
 )
 from rocket_env.io import atomic_open
+from rocket_env.periods import MAX_SUBSTEPS
 from rocket_env.plans import PLANS
-from rocket_env.plant import MAX_SUBSTEPS
 from rocket_env.records import package_versions
 
 __all__ = [

@@ -70,7 +70,8 @@ from agents.es_flights import (
 from agents.es_policies import make_family
 from agents.hyperparams import CMAParams
 from baselines.registry import make_controller
-from rocket_env.env import OBS_BOUND, OBS_NAMES
+from rocket_env.env import OBS_BOUND
+from rocket_env.flights import OBS_NAMES
 from rocket_env.io import atomic_open
 from rocket_env.metrics import (
     THESIS_WINDOWS,

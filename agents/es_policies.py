@@ -11,11 +11,11 @@ import numpy as np
 import torch
 
 from agents.hyperparams import CMAParams
-from rocket_env.env import OBS_NAMES
+from rocket_env.flights import OBS_NAMES
 
 __all__ = ["make_family"]
 
-# Observation indices (rocket_env.env.OBS_NAMES, then the error integrals).
+# Observation indices (rocket_env.flights.OBS_NAMES, then the error integrals).
 _CHANNEL_FEATURES = (
     ("roll_error", "roll_rate", "roll_flap", "roll_cmd"),
     ("pitch_error", "pitch_rate", "pitch_flap", "pitch_cmd"),

@@ -132,7 +132,7 @@ from baselines.lqr_design import (
 )
 from baselines.rollout import as_observations
 from baselines.schedules import ScheduledGainPolicy
-from rocket_env.env import OBS_NAMES, OBS_SCALES
+from rocket_env.flights import OBS_NAMES, OBS_SCALES
 from rocket_env.params import RocketParams
 
 __all__ = ["LQRPolicy", "TrackingPolicy"]

@@ -18,8 +18,8 @@ import numpy.typing as npt
 
 from rocket_env.env import CONTROL_PERIOD_S
 from rocket_env.fields import ranged, validate_ranges
+from rocket_env.linear import linearize
 from rocket_env.params import RocketParams
-from rocket_env.plant import linearize
 from rocket_env.profile import FlightProfile
 
 __all__ = [

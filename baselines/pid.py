@@ -10,7 +10,7 @@ The control law
 ---------------
 At each control sample, per channel, with the error :math:`e` (deg, command − angle), the gyro
 rate :math:`r` (deg/s) and the dynamic pressure :math:`\bar q` (lbf/ft²) decoded from the
-observation (``rocket_env.env.OBS_NAMES``, ``OBS_SCALES``):
+observation (``rocket_env.flights.OBS_NAMES``, ``OBS_SCALES``):
 
 .. math::
 
@@ -150,8 +150,9 @@ import numpy as np
 import numpy.typing as npt
 
 from baselines.rollout import as_observations
-from rocket_env.env import CONTROL_PERIOD_S, OBS_NAMES, OBS_SCALES
+from rocket_env.env import CONTROL_PERIOD_S
 from rocket_env.fields import check_choice, ranged, replace_fields, validate_ranges
+from rocket_env.flights import OBS_NAMES, OBS_SCALES
 from rocket_env.params import RocketParams
 
 __all__ = ["CHANNELS", "PIDGains", "PIDPolicy"]

@@ -9,7 +9,8 @@ import gymnasium as gym
 import numpy as np
 
 from rocket_env import plant
-from rocket_env.env import OBS_NAMES, RocketAttitudeEnv, trajectory_of, window_metrics
+from rocket_env.env import RocketAttitudeEnv, trajectory_of, window_metrics
+from rocket_env.flights import OBS_NAMES
 from rocket_env.metrics import Trajectory, WindowMetrics
 from rocket_env.params import RocketParams
 from rocket_env.plans import FlightPlan, RandomPlanConfig

@@ -54,8 +54,9 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from rocket_env.env import CONTROL_PERIOD_S, MAX_GAIN, OBS_NAMES, OBS_SCALES
+from rocket_env.env import CONTROL_PERIOD_S, MAX_GAIN
 from rocket_env.fields import check_choice
+from rocket_env.flights import OBS_NAMES, OBS_SCALES
 from rocket_env.io import atomic_open
 
 __all__ = [

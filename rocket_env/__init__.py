@@ -27,9 +27,9 @@ from rocket_env.env import (
     gain_to_action,
 )
 from rocket_env.lead import PITCH_LEAD, ROLL_LEAD, Lead, LeadFilter
+from rocket_env.linear import airframe_models, linearize, servo_tf, transfer_functions
 from rocket_env.params import RocketParams
 from rocket_env.plans import RAMPED, STEPPED, FlightPlan, get_plan
-from rocket_env.plant import airframe_models, linearize, servo_tf, transfer_functions
 from rocket_env.profile import FlightProfile
 from rocket_env.randomization import RandomizationConfig, evaluation_flights
 

@@ -1,13 +1,13 @@
 /* rocket_env._kernel: the compiled integration of a control period and the env's step.
  *
- * This is the one integrator of the plant's control periods (rocket_env.plant.advance and
+ * This is the one integrator of the plant's control periods (rocket_env.periods.advance and
  * advance_batch, the single env, the vector env): it applies the tables that
- * rocket_env.plant.step_table builds from the equations (plant.system_matrices); it holds no
+ * rocket_env.periods.step_table builds from the equations (plant.system_matrices); it holds no
  * model of its own. Its arithmetic follows plant.rk4_step (the reference form of one RK4
  * piece with the exact flap-stop split, kept in Python for the tests) operation for
  * operation, except the order of the matrix-vector sums, so the two agree to rounding.
  *
- * A control period k of a Table is integrated in one of three ways (plant.advance's
+ * A control period k of a Table is integrated in one of three ways (periods.advance's
  * docstring): the composed map when neither flap can reach a stop (a cheap bound from the
  * servo's own maps, then the substep ends); the composed map with a held flap's drive
  * replaced by c0 delta when a flap sits still on its stop pushed outward; else piece by
@@ -72,7 +72,7 @@
 #define NS 9           /* states */
 #define NN (NS * NS)   /* entries of A */
 #define MAX_SUBSTEPS 1000
-#define STOP_MARGIN_FACTOR 8.0 /* plant.STOP_MARGIN_FACTOR */
+#define STOP_MARGIN_FACTOR 8.0 /* periods.STOP_MARGIN_FACTOR */
 
 static const int FLAPS[2] = {0, 4};
 /* plant.DISTURBANCE_COLUMNS: (row of x', column of A, index in w) */
@@ -93,7 +93,7 @@ typedef struct {
     const double *servo; /* (substeps, 2, 3) */
     Py_ssize_t substeps;
     double w_y, w_r, w_e, mc0, c0, c1, margin, inv_c0;
-    int blocked, pieces_blocked; /* the maps do not couple roll and pitch (plant._block_maps) */
+    int blocked, pieces_blocked; /* the maps do not couple roll and pitch (periods._block_maps) */
     int stages_blocked;          /* nor the pieces' A */
 } TableObject;
 
@@ -329,7 +329,7 @@ static void rk4(const double *x, const double *drive, const double *a0, const do
     for (int i = 0; i < NS; i++) out[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
 }
 
-/* plant._a_at: A at fraction tau of the step, the quadratic through start, middle, end;
+/* plant.stage_matrix: A at fraction tau of the step, the quadratic through start, middle, end;
  * `blocked`: only the entries of the roll and pitch blocks (the only ones matvec reads). */
 static void a_at(const double *stages, double tau, double *out, int blocked) {
     double c0 = 2.0 * (tau - 0.5) * (tau - 1.0);
@@ -636,9 +636,9 @@ static void pieces_lanes(const TableObject *t, Py_ssize_t k, const double *x,
 }
 
 /* ---------------------------------------------------------------------------------------- */
-/* One control period (plant.advance)                                                       */
+/* One control period (periods.advance)                                                       */
 
-/* plant.StepTable's clearance test, lane by lane: clear[l] = 1 when flap (d[l], r[l]) with
+/* periods.StepTable's clearance test, lane by lane: clear[l] = 1 when flap (d[l], r[l]) with
  * drive e[l] cannot reach its stop in the period: its cheap bound (the weights hold a rounding
  * allowance far above 1/c0's rounding), else the servo's substep ends. 1 when the bound
  * clears every lane. */
@@ -855,7 +855,7 @@ static PyMethodDef Table_methods[] = {
 static PyTypeObject TableType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "rocket_env._kernel.Table",
     .tp_doc = PyDoc_STR("A StepTable's arrays for the compiled integrator "
-                        "(rocket_env.plant.StepTable.kernel builds it)."),
+                        "(rocket_env.periods.StepTable.kernel builds it)."),
     .tp_basicsize = sizeof(TableObject),
     .tp_flags = Py_TPFLAGS_DEFAULT,
     .tp_new = PyType_GenericNew,
@@ -1010,7 +1010,7 @@ static inline Py_ssize_t grid_index(double t, double dt) {
     return j;
 }
 
-/* The edges of period k of a lane whose rail exit and burnout are `jumps` (plant._layout):
+/* The edges of period k of a lane whose rail exit and burnout are `jumps` (periods._layout):
  * the substep grid, with a jump strictly inside the period (1e-9 s) inserted; their count. */
 static Py_ssize_t piece_edges(double period, Py_ssize_t substeps, Py_ssize_t k,
                               const double jumps[2], double *edges) {
@@ -1323,7 +1323,7 @@ done:
 static PyMethodDef Rockets_methods[] = {
     {"stages", (PyCFunction)Rockets_stages, METH_VARARGS,
      "stages(lane, k)\n--\n\nPeriod ``k``'s pieces of lane ``lane``: ``(h, a)``, their lengths "
-     "``(p,)`` and A at their start, middle and end ``(p, 3, 9, 9)`` (plant._layout's)."},
+     "``(p,)`` and A at their start, middle and end ``(p, 3, 9, 9)`` (periods._layout's)."},
     {"advance", (PyCFunction)Rockets_advance, METH_VARARGS,
      "advance(l0, k, x, drive, limit)\n--\n\nPeriod ``k`` of lanes ``l0`` to ``l0 + m - 1`` "
      "from the states ``x`` ``(9, m)`` with the drives ``(2, m)`` held, integrated directly: "
@@ -1890,7 +1890,7 @@ static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch
  * with: the drive computed from the state as measured (gyro errors, delay); the drives the
  * servos get changed by fin mixing, the deadband and the fault (tests/python_step.py: _actuate);
  * the period integrated with the wind held over it, by the fault's own table from its onset,
- * or with the servo rate limit (plant.advance_rate_limited, called back); a stuck flap put
+ * or with the servo rate limit (rate_limit.advance_rate_limited, called back); a stuck flap put
  * back where it stuck; the measurement at the step's end; the observations and the error
  * integrals from the measured state, the reward, info and loss from the true one. One env at
  * a time (its lane functions with one lane), the single env's and the vector env's alike,

@@ -8,7 +8,7 @@ import numpy as np
 from rocket_env.specs import DisturbedSpec, StepSpec
 
 class Table:
-    """A ``plant.StepTable``'s arrays for the compiled integrator."""
+    """A ``periods.StepTable``'s arrays for the compiled integrator."""
 
     def __init__(
         self,

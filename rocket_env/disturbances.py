@@ -46,7 +46,7 @@ periods earlier (held at the pad's values for the first ``d``). The reward, the 
 ``info`` use the true state.
 
 **Servos.** The rate limit holds a flap's rate at the limit as the stop holds its
-deflection (``rocket_env.plant.servo_path``): a period in which a servo meets its rate limit
+deflection (``rocket_env.rate_limit.servo_path``): a period in which a servo meets its rate limit
 integrates the servos exactly and splits the airframe's pieces at the servo's events; a
 period in which neither servo meets a limit is the plain linear one and takes the composed
 map as without the option. The deadband keeps a servo's command unless the new one
@@ -88,13 +88,14 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.linalg
 
+from rocket_env import periods, rate_limit
 from rocket_env.fields import (
     check_choice,
     check_flag,
@@ -104,6 +105,12 @@ from rocket_env.fields import (
     replace_fields,
     validate_ranges,
 )
+from rocket_env.params import CONTROL_PERIOD_S, RocketParams
+from rocket_env.specs import DisturbedSpec
+
+if TYPE_CHECKING:
+    import rocket_env._kernel as _kernel
+    from rocket_env.profile import FlightProfile
 
 __all__ = [
     "FAULTS",
@@ -327,7 +334,7 @@ def turbulence_model(rms: float, correlation_time: float, period: float) -> tupl
 class FlightDisturbances:
     """The disturbance runtime of ``n_envs`` flights of ``len(time) - 1`` control steps each
     (the single env's one, a vector env's envs): the per-env arrays that the compiled step
-    (``rocket_env._kernel``, through ``rocket_env.env.disturbed_spec``) reads and writes in
+    (``rocket_env._kernel``, through :func:`disturbed_spec`) reads and writes in
     place, and their draws at a reset.
 
     A reset draws each flight's standard normals (``normals`` ``(n_envs, 3 (n + 1))``: the
@@ -464,3 +471,130 @@ class FlightDisturbances:
         angle_error = self.bias * self.time[:, None]
         angle_error[1:] += self.period * np.cumsum(rate_error[:-1] - self.bias, axis=0)
         return np.concatenate([angle_error, rate_error], axis=1)
+
+
+# --- what the compiled step reads of a flight's disturbances and fault -------------------
+
+
+def fault_onset_step(fault: Fault | None, n_steps: int) -> int:
+    """The control step from which ``fault`` acts (``n_steps + 1``, never, without one)."""
+    if fault is None:
+        return n_steps + 1
+    return math.ceil(fault.onset_s / CONTROL_PERIOD_S - 1e-9)
+
+
+def faulted_rocket(
+    fault: Fault, params: RocketParams
+) -> tuple[RocketParams, tuple[float, float] | None]:
+    """The rocket a weak or slow ``fault`` flies from its onset: ``params`` with a weak flap's
+    control derivatives scaled, and a slow servo's speeds (``plant.system_matrices``'
+    ``servo_speed``, None for the nominal servos)."""
+    if fault.kind == "weak":
+        if fault.channel == "roll":
+            return params.replace(cl_delta=params.cl_delta * fault.factor), None
+        return (
+            params.replace(
+                cm_delta=params.cm_delta * fault.factor, cz_delta=params.cz_delta * fault.factor
+            ),
+            None,
+        )
+    if fault.kind == "slow":
+        return params, (fault.factor, 1.0) if fault.channel == "roll" else (1.0, fault.factor)
+    return params, None
+
+
+def fault_table(
+    fault: Fault | None,
+    params: RocketParams,
+    profile: FlightProfile,
+    n_steps: int,
+    substeps: int,
+    wind: bool,
+) -> periods.StepTable | None:
+    """The table a weak or slow ``fault`` flies from its onset (:func:`faulted_rocket`, with
+    the wind's columns when ``wind``); None without a fault or for a stuck flap, which flies
+    the rocket's own table."""
+    if fault is None or fault.kind == "stuck":
+        return None
+    faulted, speed = faulted_rocket(fault, params)
+    return periods.step_table(
+        faulted,
+        profile,
+        CONTROL_PERIOD_S,
+        n_steps,
+        substeps,
+        disturbance_inputs=wind,
+        servo_speed=speed,
+    )
+
+
+def rate_limit_rad(disturbances: Disturbances | None) -> float:
+    """The servo rate limit of ``disturbances`` (rad/s), 0.0 without one."""
+    d = disturbances
+    return math.radians(d.servo_rate_limit_dps) if d is not None and d.servo_rate_limit_dps else 0.0
+
+
+def disturbed_spec(
+    disturbances: Disturbances | None,
+    fault: Fault | None,
+    fault_step: int,
+    params: RocketParams,
+    runtime: FlightDisturbances,
+    *,
+    fault_kernel: _kernel.Table | None,
+    rate_limited: Callable[..., np.ndarray] | None,
+) -> DisturbedSpec | None:
+    """What the compiled step reads of a flight's disturbances and fault, by name (``None``
+    when there are none): the options (``rocket_env.disturbances``), the control step
+    ``fault_step`` from which the fault acts, the fault's own table (``fault_kernel``, of
+    :func:`fault_table`; a vector env's stack of them), the rate-limited servo's period
+    (``rate_limited(i, k, x, drive, faulted, w)``, e.g. :func:`rate_limited_period`; needed
+    with a rate limit) and the per-env arrays of ``runtime`` (``tests/python_step.py`` is
+    the step's Python oracle)."""
+    if disturbances is None and fault is None:
+        return None
+    d = disturbances or Disturbances()
+    c0 = params.servo_stiffness_per_s2
+    rate = rate_limit_rad(d)
+    return DisturbedSpec(
+        delay_steps=d.delay_steps,
+        fin_mixing=d.fin_mixing,
+        deadband=c0 * math.radians(d.servo_deadband_deg) if d.servo_deadband_deg else None,
+        rate_limit=rate,
+        rate_limited=rate_limited if rate else None,
+        fault=None if fault is None else fault.kind,
+        fault_index=0 if fault is None else fault.index,
+        fault_step=fault_step,
+        slow_gain=1.0 if fault is None else fault.factor**2,
+        c0=c0,
+        fault_table=fault_kernel,
+        fixed_wind=runtime.fixed_wind,
+        turbulence_model=runtime.turbulence_model,
+        gyro=None
+        if runtime.meas is None
+        else (float(runtime.bias[0]), float(runtime.bias[1]), runtime.noise),
+        period=runtime.period,
+        normals=runtime.normals,
+        turbulence=runtime.turbulence,
+        drift=runtime.drift,
+        meas=runtime.meas,
+        held_drive=runtime.held,
+        stuck=runtime.stuck,
+    )
+
+
+def rate_limited_period(
+    table: periods.StepTable, fault_table: periods.StepTable | None, limit_rad: float, rate: float
+) -> Callable[..., np.ndarray]:
+    """The compiled step's callback for a period of the rate-limited servo of a flight flown
+    by ``table``: env ``i``'s period ``k`` from ``x`` under ``drive``
+    (``rate_limit.advance_rate_limited``, by the fault's table when ``faulted``, with the wind
+    ``w`` or None)."""
+
+    def period(
+        i: int, k: int, x: np.ndarray, drive: np.ndarray, faulted: bool, w: np.ndarray | None
+    ) -> np.ndarray:
+        t = fault_table if faulted and fault_table is not None else table
+        return rate_limit.advance_rate_limited(x, drive, t, k, limit_rad, rate, w)
+
+    return period

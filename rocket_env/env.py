@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, SupportsFloat
 
@@ -16,22 +15,37 @@ from gymnasium import spaces
 
 import rocket_env._kernel as _kernel
 from rocket_env import metrics as _metrics
-from rocket_env import plant
+from rocket_env import periods, plant
 from rocket_env.disturbances import (
     Disturbances,
     Fault,
     FlightDisturbances,
+    disturbed_spec,
+    fault_onset_step,
+    fault_table,
     get_disturbances,
     get_fault,
+    rate_limit_rad,
+    rate_limited_period,
 )
 from rocket_env.fields import check_choice, check_flag, check_int, check_number
+from rocket_env.flights import (
+    INFO_KEYS,
+    INTEGRAL_OBS_NAMES,
+    OBS_NAMES,
+    OBS_SCALES,
+    DirectFlights,
+    FlightTables,
+    direct_flights,
+    flight_tables,
+    with_plan,
+)
 from rocket_env.lead import LeadFilter
 from rocket_env.metrics import LossBounds
 from rocket_env.params import CONTROL_PERIOD_S, RocketParams, field_names
 from rocket_env.plans import FlightPlan, RandomPlanConfig, get_plan, random_plan
-from rocket_env.profile import FlightProfile, ProfileLanes, profile_lanes
 from rocket_env.randomization import FlightSampler, RandomizationConfig, env_sampler
-from rocket_env.specs import DisturbedSpec, StepSpec
+from rocket_env.specs import StepSpec
 
 MAX_GAIN = 20.0  # the thesis's cap on K_R, K_P (§6)
 FAR_ACTION = _kernel.FAR_ACTION  # beyond +-1.5 a gain-mode action is likely a raw gain
@@ -42,229 +56,6 @@ NO_EPISODE = (
 OBS_BOUND = 100.0  # observations are clipped to +-100 scale units
 REWARD_ERROR_CAP = 5.0  # a lost channel costs at most 5 maneuver sizes a step
 SETTLING_BAND = 0.05  # docs/metrics.md: settled within 5 % of the maneuver's size
-# Fixed observation scales, so that a policy sees the same units whatever the plan.
-OBS_SCALES = {
-    "roll_error": math.radians(90.0),
-    "pitch_error": math.radians(10.0),
-    "roll_rate": math.radians(90.0),
-    "pitch_rate": math.radians(10.0),
-    "time": 15.0,
-    "qbar": 350.0,
-}
-OBS_NAMES = (
-    "roll_error",
-    "pitch_error",
-    "roll_rate",
-    "pitch_rate",
-    "roll_flap",
-    "pitch_flap",
-    "roll_cmd",
-    "pitch_cmd",
-    "time",
-    "qbar",
-)
-# Appended with ``error_integral=True``: the time integrals of the two errors, each in its
-# error's scale times one second.
-INTEGRAL_OBS_NAMES = ("roll_error_integral", "pitch_error_integral")
-
-
-@dataclass(frozen=True, eq=False)
-class FlightTables:
-    """What a step reads for one rocket and one flight plan, tabulated at the control samples
-    (``n_steps + 1`` of them, t = 0 to the last before apogee); built once per rocket and
-    shared by the single env and the vector env (``rocket_env.vector``).
-
-    ``obs_offset[k]`` holds the observation's terms that do not depend on the state (the
-    commands, time and dynamic pressure, already scaled), so that an observation is
-    ``x @ observation_matrix(limit) + obs_offset[k]`` (:func:`observe`); ``info_table[k]``
-    those of the info (:func:`step_info`).
-    """
-
-    profile: FlightProfile
-    n_steps: int
-    table: plant.StepTable
-    cmd: np.ndarray  # (n + 1, 2) roll, pitch commands (rad)
-    time: np.ndarray  # (n + 1,) flight time (s)
-    obs_offset: np.ndarray  # (n + 1, 10)
-    info_table: np.ndarray  # (n + 1, 6) the info's state-free values (INFO_KEYS[:4], commands)
-
-
-def flight_tables(
-    params: RocketParams, plan: FlightPlan, substeps: int, *, disturbance_inputs: bool = False
-) -> FlightTables:
-    """Integrate the profile of ``params`` and tabulate everything a step reads
-    (``disturbance_inputs``: the step table's disturbance columns too, ``plant.step_table``)."""
-    profile = FlightProfile.cached(params)
-    n_steps = flight_steps(profile.apogee_time_s)
-    table = plant.step_table(
-        params,
-        profile,
-        CONTROL_PERIOD_S,
-        n_steps,
-        substeps,
-        disturbance_inputs=disturbance_inputs,
-    )
-    t_ctrl, cmd = control_samples(plan, n_steps)
-    alt, vel = profile.altitude(t_ctrl), profile.velocity(t_ctrl)
-    offset, info = flight_rows(t_ctrl, cmd, alt, vel, params.air_density_slug_ft3)
-    return FlightTables(
-        profile=profile,
-        n_steps=n_steps,
-        table=table,
-        cmd=cmd,
-        time=t_ctrl,
-        obs_offset=offset,
-        info_table=info,
-    )
-
-
-def plan_columns(
-    plan: FlightPlan, time: np.ndarray, cmd: np.ndarray, obs_offset: np.ndarray, info: np.ndarray
-) -> None:
-    """Write the plan's part of a flight's tables in place, at the control times ``time``:
-    the commands ``cmd`` (rad), the observation offsets' error and command columns, the info
-    table's command columns (deg). The rest of the tables does not depend on the plan."""
-    roll_cmd, pitch_cmd = plan.commands(time)
-    cmd[:] = np.radians(np.stack([roll_cmd, pitch_cmd], axis=-1))
-    _command_columns(cmd, obs_offset, info)
-
-
-def _command_columns(cmd: np.ndarray, obs_offset: np.ndarray, info: np.ndarray) -> None:
-    """The columns of ``obs_offset`` and ``info`` (of one flight or of several, ``(..., n + 1,
-    columns)``) that hold the commands ``cmd`` ``(n + 1, 2)`` (rad), written in place."""
-    s = OBS_SCALES
-    obs_offset[..., 0] = obs_offset[..., 6] = cmd[:, 0] / s["roll_error"]
-    obs_offset[..., 1] = obs_offset[..., 7] = cmd[:, 1] / s["pitch_error"]
-    deg = 180.0 / math.pi
-    info[..., 4] = cmd[:, 0] * deg
-    info[..., 5] = cmd[:, 1] * deg
-
-
-def with_plan(tables: FlightTables, plan: FlightPlan) -> FlightTables:
-    """``tables`` flying ``plan`` instead: new command rows over the same rocket's (shared)
-    plant table and profile, without integrating anything again."""
-    cmd, offset, info = (
-        np.empty_like(tables.cmd),
-        tables.obs_offset.copy(),
-        tables.info_table.copy(),
-    )
-    plan_columns(plan, tables.time, cmd, offset, info)
-    return dataclasses.replace(tables, cmd=cmd, obs_offset=offset, info_table=info)
-
-
-def flight_steps(apogee_time_s: float) -> int:
-    """The control steps of a flight: to the last control sample before apogee."""
-    return max(1, math.floor(apogee_time_s / CONTROL_PERIOD_S + 1e-9))
-
-
-def control_samples(plan: FlightPlan, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """The control times ``(n + 1,)`` (s) and the plan's commands there ``(n + 1, 2)``
-    (rad)."""
-    t_ctrl = np.arange(n_steps + 1) * CONTROL_PERIOD_S
-    roll_cmd, pitch_cmd = plan.commands(t_ctrl)
-    return t_ctrl, np.radians(np.stack([roll_cmd, pitch_cmd], axis=-1))
-
-
-def flight_rows(
-    t_ctrl: np.ndarray, cmd: np.ndarray, alt: Any, vel: Any, rho: Any
-) -> tuple[np.ndarray, np.ndarray]:
-    """``FlightTables.obs_offset`` and ``info_table`` from the control times and commands and
-    the altitude and velocity there: of one flight (``alt``, ``vel`` ``(n + 1,)``, ``rho`` a
-    float) or of several (``(lanes, n + 1)``, ``rho`` ``(lanes, 1)``), the same operations."""
-    qbar = 0.5 * rho * vel * vel  # FlightProfile.dynamic_pressure
-    lanes = np.shape(alt)[:-1]
-    s = OBS_SCALES
-    offset = np.zeros((*lanes, len(t_ctrl), len(OBS_NAMES)))
-    offset[..., 8] = t_ctrl / s["time"]
-    offset[..., 9] = qbar / s["qbar"]
-    zeros = np.zeros_like(t_ctrl)
-    columns = (t_ctrl, alt, vel, qbar, zeros, zeros)
-    info = np.stack(np.broadcast_arrays(*columns), axis=-1)
-    _command_columns(cmd, offset, info)
-    return offset, info
-
-
-@dataclass(frozen=True, eq=False)
-class DirectFlights:
-    """Rockets flown once (``randomize``), tabulated together: what the compiled step reads to
-    integrate their periods directly (``rocket_env._kernel.Rockets``, lane ``l`` rocket
-    ``l``), and their rows as ``FlightTables`` holds them, up to the longest flight's
-    ``n = max(n_steps)`` (a lane's rows past its own end are not read).
-
-    A period flown once costs less integrated directly than its composed map costs to
-    tabulate, so nothing is tabulated per period: ``docs/performance.md`` has the
-    measurements.
-    """
-
-    params: tuple[RocketParams, ...]
-    profiles: ProfileLanes
-    n_steps: np.ndarray  # (lanes,) int64
-    consts: np.ndarray  # (plant constants, lanes): plant.lane_constants, one column a lane
-    slope: np.ndarray  # (N, lanes): the profile's velocity slopes, np.interp's
-    time: np.ndarray  # (n + 1,) control times (s)
-    cmd: np.ndarray  # (n + 1, 2) the plan's commands (rad)
-    obs_offset: np.ndarray  # (lanes, n + 1, 10)
-    info_table: np.ndarray  # (lanes, n + 1, 6)
-    substeps: int
-
-    def __getstate__(self) -> dict[str, Any]:
-        """Pickled (and copied) without the compiled view, made again on use."""
-        state = self.__dict__.copy()
-        state.pop("rockets", None)
-        return state
-
-    @functools.cached_property
-    def rockets(self) -> _kernel.Rockets:
-        """These rockets for the compiled step, made on first use."""
-        return _kernel.Rockets(
-            self.consts,
-            self.profiles.velocity_fps,
-            self.slope,
-            self.profiles.n_grid,
-            CONTROL_PERIOD_S,
-            self.substeps,
-            self.profiles.dt,
-        )
-
-
-def direct_flights(
-    params: Sequence[RocketParams], plan: FlightPlan, substeps: int
-) -> DirectFlights:
-    """Integrate the profiles of ``params`` together (``rocket_env.profile.profile_lanes``)
-    and tabulate the rest of what a step reads of each, the same for one rocket as for many
-    (a rocket's rows and constants do not depend on the others)."""
-    profiles = profile_lanes(params)
-    n_steps = np.array([flight_steps(t) for t in profiles.apogee_time_s.tolist()])
-    t_ctrl, cmd = control_samples(plan, int(n_steps.max()))
-    grid = profiles.dt * np.arange(profiles.velocity_fps.shape[0])
-    alt = np.empty((len(params), len(t_ctrl)))
-    vel = np.empty_like(alt)
-    for lane, n in enumerate(profiles.n_grid.tolist()):  # FlightProfile.altitude, .velocity
-        alt[lane] = np.interp(t_ctrl, grid[:n], profiles.altitude_ft[:n, lane])
-        vel[lane] = np.interp(t_ctrl, grid[:n], profiles.velocity_fps[:n, lane])
-    np.maximum(vel, 0.0, out=vel)
-    rho = np.array([[p.air_density_slug_ft3] for p in params])
-    offset, info = flight_rows(t_ctrl, cmd, alt, vel, rho)
-    consts = np.array(
-        [
-            plant.lane_constants(p, rail)
-            for p, rail in zip(params, profiles.rail_exit_time_s.tolist(), strict=True)
-        ]
-    ).T.copy()
-    slope = np.zeros_like(profiles.velocity_fps)  # np.interp's slopes: dy / dx
-    slope[:-1] = np.diff(profiles.velocity_fps, axis=0) / np.diff(grid)[:, None]
-    return DirectFlights(
-        params=tuple(params),
-        profiles=profiles,
-        n_steps=n_steps,
-        consts=consts,
-        slope=slope,
-        time=t_ctrl,
-        cmd=cmd,
-        obs_offset=offset,
-        info_table=info,
-        substeps=substeps,
-    )
 
 
 def observation_matrix(limit_rad: float) -> np.ndarray:
@@ -363,20 +154,6 @@ def action_to_gain(action: npt.ArrayLike) -> np.ndarray:
 
 
 _INTEGRAL_SCALE = CONTROL_PERIOD_S / np.array([OBS_SCALES["roll_error"], OBS_SCALES["pitch_error"]])
-
-
-INFO_KEYS = (
-    "time_s",
-    "altitude_ft",
-    "velocity_fps",
-    "qbar_psf",
-    "roll_deg",
-    "pitch_deg",
-    "roll_cmd_deg",
-    "pitch_cmd_deg",
-    "roll_flap_deg",
-    "pitch_flap_deg",
-)
 
 
 def step_info(
@@ -485,64 +262,6 @@ def window_metrics(
     return _metrics.flight_metrics(trajectory, covered, flap_limit_deg=flap_limit_deg)
 
 
-def fault_onset_step(fault: Fault | None, n_steps: int) -> int:
-    """The control step from which ``fault`` acts (``n_steps + 1``, never, without one)."""
-    if fault is None:
-        return n_steps + 1
-    return math.ceil(fault.onset_s / CONTROL_PERIOD_S - 1e-9)
-
-
-def faulted_rocket(
-    fault: Fault, params: RocketParams
-) -> tuple[RocketParams, tuple[float, float] | None]:
-    """The rocket a weak or slow ``fault`` flies from its onset: ``params`` with a weak flap's
-    control derivatives scaled, and a slow servo's speeds (``plant.system_matrices``'
-    ``servo_speed``, None for the nominal servos)."""
-    if fault.kind == "weak":
-        if fault.channel == "roll":
-            return params.replace(cl_delta=params.cl_delta * fault.factor), None
-        return (
-            params.replace(
-                cm_delta=params.cm_delta * fault.factor, cz_delta=params.cz_delta * fault.factor
-            ),
-            None,
-        )
-    if fault.kind == "slow":
-        return params, (fault.factor, 1.0) if fault.channel == "roll" else (1.0, fault.factor)
-    return params, None
-
-
-def fault_table(
-    fault: Fault | None,
-    params: RocketParams,
-    profile: FlightProfile,
-    n_steps: int,
-    substeps: int,
-    wind: bool,
-) -> plant.StepTable | None:
-    """The table a weak or slow ``fault`` flies from its onset (:func:`faulted_rocket`, with
-    the wind's columns when ``wind``); None without a fault or for a stuck flap, which flies
-    the rocket's own table."""
-    if fault is None or fault.kind == "stuck":
-        return None
-    faulted, speed = faulted_rocket(fault, params)
-    return plant.step_table(
-        faulted,
-        profile,
-        CONTROL_PERIOD_S,
-        n_steps,
-        substeps,
-        disturbance_inputs=wind,
-        servo_speed=speed,
-    )
-
-
-def rate_limit_rad(disturbances: Disturbances | None) -> float:
-    """The servo rate limit of ``disturbances`` (rad/s), 0.0 without one."""
-    d = disturbances
-    return math.radians(d.servo_rate_limit_dps) if d is not None and d.servo_rate_limit_dps else 0.0
-
-
 def step_spec(
     table: _kernel.Table,
     cmd: np.ndarray,
@@ -582,72 +301,6 @@ def step_spec(
         loss_bounds=(env.loss_bounds.roll_deg, env.loss_bounds.pitch_deg),
         terminate_on_loss=env.terminate_on_loss,
     )
-
-
-def disturbed_spec(
-    disturbances: Disturbances | None,
-    fault: Fault | None,
-    fault_step: int,
-    params: RocketParams,
-    runtime: FlightDisturbances,
-    *,
-    fault_kernel: _kernel.Table | None,
-    rate_limited: Callable[..., np.ndarray] | None,
-) -> DisturbedSpec | None:
-    """What the compiled step reads of a flight's disturbances and fault, by name (``None``
-    when there are none): the options (``rocket_env.disturbances``), the control step
-    ``fault_step`` from which the fault acts, the fault's own table (``fault_kernel``, of
-    :func:`fault_table`; a vector env's stack of them), the rate-limited servo's period
-    (``rate_limited(i, k, x, drive, faulted, w)``, e.g. :func:`rate_limited_period`; needed
-    with a rate limit) and the per-env arrays of ``runtime`` (``tests/python_step.py`` is
-    the step's Python oracle)."""
-    if disturbances is None and fault is None:
-        return None
-    d = disturbances or Disturbances()
-    c0 = params.servo_stiffness_per_s2
-    rate = rate_limit_rad(d)
-    return DisturbedSpec(
-        delay_steps=d.delay_steps,
-        fin_mixing=d.fin_mixing,
-        deadband=c0 * math.radians(d.servo_deadband_deg) if d.servo_deadband_deg else None,
-        rate_limit=rate,
-        rate_limited=rate_limited if rate else None,
-        fault=None if fault is None else fault.kind,
-        fault_index=0 if fault is None else fault.index,
-        fault_step=fault_step,
-        slow_gain=1.0 if fault is None else fault.factor**2,
-        c0=c0,
-        fault_table=fault_kernel,
-        fixed_wind=runtime.fixed_wind,
-        turbulence_model=runtime.turbulence_model,
-        gyro=None
-        if runtime.meas is None
-        else (float(runtime.bias[0]), float(runtime.bias[1]), runtime.noise),
-        period=runtime.period,
-        normals=runtime.normals,
-        turbulence=runtime.turbulence,
-        drift=runtime.drift,
-        meas=runtime.meas,
-        held_drive=runtime.held,
-        stuck=runtime.stuck,
-    )
-
-
-def rate_limited_period(
-    table: plant.StepTable, fault_table: plant.StepTable | None, limit_rad: float, rate: float
-) -> Callable[..., np.ndarray]:
-    """The compiled step's callback for a period of the rate-limited servo of a flight flown
-    by ``table``: env ``i``'s period ``k`` from ``x`` under ``drive``
-    (``plant.advance_rate_limited``, by the fault's table when ``faulted``, with the wind
-    ``w`` or None)."""
-
-    def period(
-        i: int, k: int, x: np.ndarray, drive: np.ndarray, faulted: bool, w: np.ndarray | None
-    ) -> np.ndarray:
-        t = fault_table if faulted and fault_table is not None else table
-        return plant.advance_rate_limited(x, drive, t, k, limit_rad, rate, w)
-
-    return period
 
 
 class FlightMetrics(Mapping[str, dict[str, Any]]):
@@ -934,7 +587,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             )
         check_choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
         check_choice("action_mode", action_mode, ("flap", "gain"))
-        check_int("substeps", substeps, 1, plant.MAX_SUBSTEPS)
+        check_int("substeps", substeps, 1, periods.MAX_SUBSTEPS)
         check_flag("error_integral", error_integral)
         check_flag("terminate_on_loss", terminate_on_loss)
         if params is None:
@@ -1033,7 +686,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         # fault's table; set before the compiled step is made over them (_use_tables).
         self._dist = FlightDisturbances(d, 1, tables.time, CONTROL_PERIOD_S)
         self._fault_k = fault_onset_step(fault, tables.n_steps)
-        self._fault_table: plant.StepTable | None = fault_table(
+        self._fault_table: periods.StepTable | None = fault_table(
             fault, p, self.profile, tables.n_steps, self.substeps, wind
         )
         self._use_tables(tables)

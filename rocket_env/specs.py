@@ -3,8 +3,8 @@ flight's tables and the env's settings) and :class:`DisturbedSpec` (its disturba
 fault). Both are plain dicts to the C side, which checks that every key is known and present
 (``spec_keys`` in ``rocket_env/_kernel.c``); here they are typed, so a misspelt or missing
 entry is a type error before it is a run-time one. ``rocket_env.env.step_spec`` and
-``rocket_env.env.disturbed_spec`` build them; ``tests/test_kernel.py`` checks the C side's key
-lists against these classes' fields."""
+``rocket_env.disturbances.disturbed_spec`` build them; ``tests/test_kernel.py`` checks the C
+side's key lists against these classes' fields."""
 
 from __future__ import annotations
 

@@ -25,7 +25,7 @@ env drawing its own turbulence and gyro noise at each of its resets from its own
 (after its rocket and its plan; as many as its flight has control samples), exactly as the
 single env draws them: through the same compiled step, env by env within a step's runs
 (``rocket_env._kernel``; a rate-limited servo's period calls back into
-``rocket_env.plant.rate_limited_pieces``). With the nominal rocket the envs share its tables
+``rocket_env.rate_limit.rate_limited_pieces``). With the nominal rocket the envs share its tables
 (and its fault's table); with ``randomize`` or one rocket per env (``params=[...]``) each
 env's rocket is tabulated as its single env tabulates a disturbed flight's (the wind's columns
 and its weak or slow fault's table included, see **Memory**), so those fly the same flights
@@ -55,7 +55,7 @@ and seeds (Gymnasium's ``VectorEnv._add_info`` batching; ``tests/test_vector_api
 every return with ``gymnasium.utils.env_checker.data_equivalence``, bit for bit, in both
 autoreset modes and for every kind of flight), except that it has no ``metrics``:
 
-* each key of the single env's per-step info (``rocket_env.env.INFO_KEYS``) as a float64 array
+* each key of the single env's per-step info (``rocket_env.flights.INFO_KEYS``) as a float64 array
   of shape ``(N,)`` beside its ``_key`` mask (every env has every key: the masks are all True,
   one read-only array);
 * with ``randomize`` on, the info of a reset (by ``reset()`` or an autoreset) also holds
@@ -90,7 +90,7 @@ Disturbances add each env's draws and measurements, which grow with the flight's
 (``rocket_env.disturbances.FlightDisturbances``). With ``randomize`` each env holds its
 rocket's constants, flight profile (its velocity and the velocity's slopes) and tabulated
 commands: a rocket flown once has its periods integrated directly
-(``rocket_env.env.DirectFlights``), and the rockets drawn at one step are tabulated together.
+(``rocket_env.flights.DirectFlights``), and the rockets drawn at one step are tabulated together.
 With one rocket per env (``params=[...]``, flown at every episode) each env holds its
 rocket's composed maps and commands, tabulated at its first reset, but not the pieces'
 matrices: a state that meets a stop has its period's pieces rebuilt for it (bit for bit the
@@ -131,28 +131,32 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 import rocket_env._kernel as _kernel
-from rocket_env import plant
-from rocket_env.disturbances import FlightDisturbances
-from rocket_env.env import (
-    CONTROL_PERIOD_S,
-    INFO_KEYS,
-    DirectFlights,
-    FlightTables,
-    RocketAttitudeEnv,
-    check_actions,
-    direct_flights,
+from rocket_env import periods, plant, rate_limit
+from rocket_env.disturbances import (
+    FlightDisturbances,
     disturbed_spec,
     fault_table,
     faulted_rocket,
-    flight_frame,
-    flight_tables,
-    loss_info,
-    plan_columns,
     rate_limit_rad,
     rate_limited_period,
+)
+from rocket_env.env import (
+    CONTROL_PERIOD_S,
+    RocketAttitudeEnv,
+    check_actions,
+    flight_frame,
+    loss_info,
     step_spec,
 )
 from rocket_env.fields import check_int
+from rocket_env.flights import (
+    INFO_KEYS,
+    DirectFlights,
+    FlightTables,
+    direct_flights,
+    flight_tables,
+    plan_columns,
+)
 from rocket_env.lead import LeadFilter
 from rocket_env.params import RocketParams, field_names
 from rocket_env.plans import FlightPlan, random_plan
@@ -189,8 +193,9 @@ class _Rows:
     plans: list[FlightPlan | None]
 
     def put_plan(self, i: int, plan: FlightPlan) -> None:
-        """Slot ``i`` flies ``plan``: its rows written in place (``rocket_env.env.plan_columns``,
-        as the single env's ``with_plan``), over the slot's rocket."""
+        """Slot ``i`` flies ``plan``: its rows written in place
+        (``rocket_env.flights.plan_columns``, as the single env's ``with_plan``), over the slot's
+        rocket."""
         n = int(self.n_steps[i]) + 1
         rows = self.cmd[i, :n], self.obs_offset[i, :n], self.info_table[i, :n]
         plan_columns(plan, self.info_table[i, :n, 0], *rows)
@@ -205,9 +210,9 @@ class _Stack(_Rows):
     or a disturbed flight's randomized rockets) and its plan's rows; arrays grow along the
     step axis when a longer flight arrives. Only the composed maps are kept, not the pieces'
     matrices (most of a flight's table): a state that needs the pieces gets its period's rebuilt
-    (``plant.period_pieces``, bit for bit the single env's). With ``wind`` the maps' wind
+    (``periods.period_pieces``, bit for bit the single env's). With ``wind`` the maps' wind
     columns are kept too, and with ``faulted`` the composed maps of each rocket's fault table
-    (``rocket_env.env.fault_table``: a weak flap's or a slow servo's), period by period as
+    (``rocket_env.disturbances.fault_table``: a weak flap's or a slow servo's), period by period as
     its own. Without ``rockets`` (random plans for the nominal rocket) every slot flies the
     nominal rocket of ``tables``, whose plant table the envs share, and holds only its plan's
     rows. Randomized rockets without disturbances are held by ``_Lanes`` instead.
@@ -266,7 +271,7 @@ class _Stack(_Rows):
         state["_kernels"] = {}  # the compiled views, made again on use
         return state
 
-    def kernel(self, servo: plant.StepTable, faulted: bool = False) -> _kernel.Table:
+    def kernel(self, servo: periods.StepTable, faulted: bool = False) -> _kernel.Table:
         """The stack's composed maps for the compiled integrator, period ``slot * steps + k``
         (no pieces: it reports the states that need them); with ``faulted`` the fault tables'
         maps. ``servo`` holds the servo's data (the nominal rocket's table, or its fault
@@ -295,7 +300,7 @@ class _Stack(_Rows):
         i: int,
         params: RocketParams,
         tables: FlightTables,
-        fault: plant.StepTable | None = None,
+        fault: periods.StepTable | None = None,
     ) -> None:
         """Slot ``i`` flies ``params`` (tabulated as ``tables``, its fault's table ``fault``)."""
         n = tables.n_steps
@@ -324,7 +329,7 @@ class _Stack(_Rows):
 
 class _Lanes(_Rows):
     """The randomized batch's rockets, env ``i`` in slot (lane) ``i``, flown directly
-    (``rocket_env.env.DirectFlights``) or, for a draw of the nominal rocket, by the nominal
+    (``rocket_env.flights.DirectFlights``) or, for a draw of the nominal rocket, by the nominal
     table, as the single env flies them. Arrays grow when a longer flight arrives; the
     compiled view is made again then."""
 
@@ -801,7 +806,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def _period_pieces(
         self, i: int, k: int, faulted: bool
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The pieces of env ``i``'s period ``k`` (``plant.period_pieces``; of its fault's
+        """The pieces of env ``i``'s period ``k`` (``periods.period_pieces``; of its fault's
         table when ``faulted``), bit for bit those of the single env's tables."""
         st = self._stack
         assert st is not None
@@ -813,7 +818,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             assert fault is not None
             p, speed = faulted_rocket(fault, p)
         substeps = self.single_env.substeps
-        return plant.period_pieces(p, profile, CONTROL_PERIOD_S, substeps, k, speed)
+        return periods.period_pieces(p, profile, CONTROL_PERIOD_S, substeps, k, speed)
 
     def _stack_pieces(
         self,
@@ -828,7 +833,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         stack keeps only the composed maps; ``faulted``: its fault table's, ``w`` the wind or
         None): what the compiled step asks for a period that meets a stop."""
         pieces = self._period_pieces(i, k, faulted)
-        return plant.integrate_pieces(x, drive, pieces, self._nominal.table, self._limit, w)
+        return periods.integrate_pieces(x, drive, pieces, self._nominal.table, self._limit, w)
 
     def _stack_rate_limited(
         self,
@@ -840,9 +845,9 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         w: np.ndarray | None,
     ) -> np.ndarray:
         """Env ``i``'s period ``k`` from ``x`` with the servo rate limit, as the single env's
-        ``plant.advance_rate_limited`` flies it by its table: ``plant.rate_limited_pieces``
-        over its pieces, the plain period (when neither servo meets a limit) the stack's
-        composed map, else its pieces (:meth:`_stack_pieces`)."""
+        ``rate_limit.advance_rate_limited`` flies it by its table:
+        ``rate_limit.rate_limited_pieces`` over its pieces, the plain period (when neither servo
+        meets a limit) the stack's composed map, else its pieces (:meth:`_stack_pieces`)."""
         st, single = self._stack, self.single_env
         assert st is not None
 
@@ -861,7 +866,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
         h, a, _, _ = self._period_pieces(i, k, faulted)
         rate = rate_limit_rad(single.disturbances)
-        return plant.rate_limited_pieces(x, drive, (h, a), self._limit, rate, w, free)
+        return rate_limit.rate_limited_pieces(x, drive, (h, a), self._limit, rate, w, free)
 
     def _observe(self, drawn: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
         """Every env's observation and info now (with a reset's ``drawn`` entries)."""

@@ -5,9 +5,9 @@ out in NumPy from the env's definitions (``rocket_env.env``: the observation, th
 ``docs/model.md``, the info, the loss bounds; ``rocket_env.disturbances``: fin mixing, the
 deadband, the faults, the gyros), so the tests can fly both on the same flight and compare
 them bit for bit (``tests/test_kernel.py``, ``tests/test_disturbed_step.py``,
-``tests/test_loss.py``). A period of the plant is ``plant.advance`` (the compiled
+``tests/test_loss.py``). A period of the plant is ``periods.advance`` (the compiled
 integrator, itself checked against ``plant.rk4_step`` piece by piece and against the
-fine-step reference of ``tests/reference.py``) or ``plant.advance_rate_limited``.
+fine-step reference of ``tests/reference.py``) or ``rate_limit.advance_rate_limited``.
 
 ``python_env(env)`` makes ``env.step`` this step; reset stays the env's own.
 """
@@ -22,7 +22,8 @@ from typing import Any
 import numpy as np
 
 import rocket_env._kernel as _kernel
-from rocket_env import plant
+from rocket_env import periods, plant, rate_limit
+from rocket_env.disturbances import rate_limit_rad
 from rocket_env.env import (
     _INTEGRAL_SCALE,
     FAR_ACTION,
@@ -34,7 +35,6 @@ from rocket_env.env import (
     RocketAttitudeEnv,
     check_actions,
     loss_info,
-    rate_limit_rad,
 )
 from rocket_env.metrics import LossBounds
 
@@ -164,9 +164,9 @@ def _advance_disturbed(env: RocketAttitudeEnv, drive: np.ndarray, k: int) -> np.
     w = None if w_all is None else w_all[k]
     rate = rate_limit_rad(env.disturbances)
     if rate:
-        x = plant.advance_rate_limited(env._x, drive, table, k, env._limit, rate, w)
+        x = rate_limit.advance_rate_limited(env._x, drive, table, k, env._limit, rate, w)
     else:
-        x = plant.advance(env._x, drive, table, k, env._limit, w)
+        x = periods.advance(env._x, drive, table, k, env._limit, w)
     if fault is not None and fault.kind == "stuck" and k >= env._fault_k:
         flap = plant.FLAPS[fault.index]  # exactly where it stuck (the map's round-off off)
         x[flap], x[flap + 1] = env._dist.stuck[0], 0.0
@@ -192,7 +192,7 @@ def python_step(
         error = tracking_error(env._measured_state(), env._cmd[k])
         drive = gain_drive(a, env._lead.step(error))
     if env.disturbances is None and env.fault is None:
-        env._x = x = plant.advance(env._x, drive, env._table, k, env._limit)
+        env._x = x = periods.advance(env._x, drive, env._table, k, env._limit)
     else:
         env._x = x = _advance_disturbed(env, drive, k)
     env._k = k = k + 1

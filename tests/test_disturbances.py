@@ -17,7 +17,7 @@ from reference import reference_flight
 
 import rocket_env  # noqa: F401  (registers the env)
 from baselines import SCHEDULES
-from rocket_env import plant
+from rocket_env import linear, periods, plant, rate_limit
 from rocket_env.disturbances import (
     FAULTS,
     Disturbances,
@@ -255,7 +255,7 @@ def test_delay_shifts_the_measurements_by_whole_steps(mode):
             x_then = env.states[max(k - d, 0)]
             error = env._cmd[k] - x_then[[2, 7]]
             drive = 10.0 * (actions[k] + 1.0) * lead.step(error)
-            x_next = plant.advance(env._x, drive, env._table, k, LIM)
+            x_next = periods.advance(env._x, drive, env._table, k, LIM)
             env.step(actions[k])
             np.testing.assert_array_equal(env._x, x_next)
 
@@ -266,7 +266,7 @@ def test_delay_shifts_the_measurements_by_whole_steps(mode):
 def test_exact_servo_solution_equals_the_matrix_exponential():
     for c0, c1 in ((40.0, 10.0), (40.0, 2.0 * math.sqrt(40.0)), (10.0, 30.0)):
         tau = np.linspace(0.0, 0.3, 7)
-        d, r = plant._free_servo(0.05, -0.3, 2.0, c0, c1, tau)
+        d, r = rate_limit._free_servo(0.05, -0.3, 2.0, c0, c1, tau)
         m = np.array([[0.0, 1.0], [-c0, -c1]])
         for n, t in enumerate(tau):
             z = scipy.linalg.expm(m * t) @ np.array([0.05 - 2.0 / c0, -0.3])
@@ -301,19 +301,21 @@ def test_servo_path_matches_a_fine_clipped_reference():
     rate = math.radians(40.0)
     d, r = 0.0, 0.0
     for e in (3 * 40 * LIM, 3 * 40 * LIM, 40 * LIM * 0.2, -5 * 40 * LIM, 0.0, 40 * LIM):
-        path = plant.servo_path(d, r, e, 40.0, 10.0, LIM, rate, T)
-        got = plant.servo_state(path, np.array([T]), e, 40.0, 10.0)
+        path = rate_limit.servo_path(d, r, e, 40.0, 10.0, LIM, rate, T)
+        got = rate_limit.servo_state(path, np.array([T]), e, 40.0, 10.0)
         want = _servo_reference(d, r, e, T, rate)
         assert got[0][0] == pytest.approx(want[0], abs=2e-6)
         assert got[1][0] == pytest.approx(want[1], abs=2e-4)
-        fine = plant.servo_state(path, np.linspace(0, T, 201), e, 40.0, 10.0)
+        fine = rate_limit.servo_state(path, np.linspace(0, T, 201), e, 40.0, 10.0)
         assert np.abs(fine[1]).max() <= rate * (1 + 1e-12)
         assert np.abs(fine[0]).max() <= LIM * (1 + 1e-12)
         d, r = float(got[0][0]), float(got[1][0])
     modes = {
-        seg[1] for e in (3 * 40 * LIM,) for seg in plant.servo_path(0, 0, e, 40, 10, LIM, rate, 1)
+        seg[1]
+        for e in (3 * 40 * LIM,)
+        for seg in rate_limit.servo_path(0, 0, e, 40, 10, LIM, rate, 1)
     }
-    assert modes == {plant.SERVO_FREE, plant.SERVO_RATE_HELD, plant.SERVO_STOPPED}
+    assert modes == {rate_limit.SERVO_FREE, rate_limit.SERVO_RATE_HELD, rate_limit.SERVO_STOPPED}
 
 
 def test_rate_limited_flight_matches_the_reference():
@@ -349,7 +351,7 @@ def _servo_l1_norm():
     """L1 norm of the unit-DC-gain servo's impulse response (python-control)."""
     c0 = NOMINAL.servo_stiffness_per_s2
     t = np.linspace(0.0, 5.0, 50001)
-    resp = control.impulse_response(c0 * plant.servo_tf(), t)
+    resp = control.impulse_response(c0 * linear.servo_tf(), t)
     return float(np.trapezoid(np.abs(np.squeeze(resp.outputs)), t))
 
 
@@ -439,7 +441,7 @@ def test_slow_servo_follows_the_slowed_transfer_function():
     t = np.arange(env.n_steps + 1) * T
     want = 0.6 * LIM * np.squeeze(control.step_response(slowed, t).outputs)
     np.testing.assert_allclose(env.states[:, 4], want, atol=1e-7)
-    fast = 0.2 * LIM * np.squeeze(control.step_response(c0 * plant.servo_tf(), t).outputs)
+    fast = 0.2 * LIM * np.squeeze(control.step_response(c0 * linear.servo_tf(), t).outputs)
     np.testing.assert_allclose(env.states[:, 0], fast, atol=1e-7)  # the roll servo as it was
 
 

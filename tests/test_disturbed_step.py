@@ -1,7 +1,7 @@
 """The compiled step of disturbed and faulted flights (``rocket_env._kernel``, through
-``rocket_env.env.disturbed_spec``) against the step's Python oracle (``tests/python_step.py``):
-the same flights period by period, bit for bit, for every kind of disturbance and fault, in
-both action modes; and the bad input it gets."""
+``rocket_env.disturbances.disturbed_spec``) against the step's Python oracle
+(``tests/python_step.py``): the same flights period by period, bit for bit, for every kind of
+disturbance and fault, in both action modes; and the bad input it gets."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from python_step import python_env
 
 import rocket_env._kernel as _kernel
 from rocket_env import RocketParams, evaluation_flights
-from rocket_env.disturbances import FAULT_KINDS, Fault
-from rocket_env.env import RocketAttitudeEnv, disturbed_spec, step_spec
+from rocket_env.disturbances import FAULT_KINDS, Fault, disturbed_spec
+from rocket_env.env import RocketAttitudeEnv, step_spec
 from rocket_env.vector import RocketAttitudeVectorEnv
 
 LIM = RocketParams().flap_limit_rad
@@ -182,7 +182,7 @@ def test_a_vector_step_that_fails_in_the_rate_limits_callback_changes_nothing(mo
     """The rate-limited servo's period is a callback: when it raises part-way through a step,
     every env's state, step, filter memory and disturbance state are put back, so the step
     then flies as if the failed one had not been."""
-    from rocket_env import plant
+    from rocket_env import rate_limit
 
     kwargs = {
         "action_mode": "gain",
@@ -201,7 +201,7 @@ def test_a_vector_step_that_fails_in_the_rate_limits_callback_changes_nothing(mo
         venv.step(actions)
         twin.step(actions)
     calls = []
-    real = plant.advance_rate_limited
+    real = rate_limit.advance_rate_limited
 
     def failing(*args):
         calls.append(1)
@@ -210,10 +210,10 @@ def test_a_vector_step_that_fails_in_the_rate_limits_callback_changes_nothing(mo
         return real(*args)
 
     before = [a.copy() for a in (venv._x, venv._k, venv._dist.turbulence, venv._dist.drift)]
-    monkeypatch.setattr(plant, "advance_rate_limited", failing)
+    monkeypatch.setattr(rate_limit, "advance_rate_limited", failing)
     with pytest.raises(RuntimeError, match="servo model failed"):
         venv.step(actions)
-    monkeypatch.setattr(plant, "advance_rate_limited", real)
+    monkeypatch.setattr(rate_limit, "advance_rate_limited", real)
     after = (venv._x, venv._k, venv._dist.turbulence, venv._dist.drift)
     for b, a in zip(before, after, strict=True):
         np.testing.assert_array_equal(b, a)

@@ -216,7 +216,7 @@ def test_band_reward_pays_per_channel_inside_the_settling_band():
 def test_error_integral_observation_integrates_the_errors(mode):
     env = gym.make("RocketAttitude-v0", action_mode=mode, error_integral=True)
     assert env.observation_space.shape == (12,)
-    assert env.unwrapped.obs_names[10:] == rocket_env.env.INTEGRAL_OBS_NAMES
+    assert env.unwrapped.obs_names[10:] == rocket_env.flights.INTEGRAL_OBS_NAMES
     obs, _ = env.reset(seed=0)
     assert obs[10:].tolist() == [0.0, 0.0]
     rng = np.random.default_rng(1)

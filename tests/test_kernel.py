@@ -12,8 +12,9 @@ import pytest
 from python_step import python_env
 
 import rocket_env._kernel as _kernel
-from rocket_env import FlightProfile, RocketParams, evaluation_flights, plant
-from rocket_env.env import DirectFlights, FlightMetrics, RocketAttitudeEnv, direct_flights
+from rocket_env import FlightProfile, RocketParams, evaluation_flights, periods, plant
+from rocket_env.env import FlightMetrics, RocketAttitudeEnv
+from rocket_env.flights import DirectFlights, direct_flights
 from rocket_env.vector import RocketAttitudeVectorEnv
 
 LIM = RocketParams().flap_limit_rad
@@ -34,7 +35,9 @@ def test_compiled_periods_match_rk4_step_piece_by_piece(disturbed):
     period is integrated (composed map, held flap, pieces with the split) against the
     reference, and the stop holds exactly."""
     p = RocketParams(burn_time_s=3.175)
-    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 150, 10, disturbance_inputs=disturbed)
+    table = periods.step_table(
+        p, FlightProfile.cached(p), 0.1, 150, 10, disturbance_inputs=disturbed
+    )
     rng = np.random.default_rng(7)
     seen_on_stop = 0
     for trial in range(300):
@@ -46,7 +49,7 @@ def test_compiled_periods_match_rk4_step_piece_by_piece(disturbed):
                 x[i + 1] = 0.0
         drive = rng.choice([0.3, 1.0, 3.0]) * rng.uniform(-40.0, 40.0, 2) * LIM
         w = rng.normal(0.0, 0.02, 2) if disturbed else None
-        got = plant.advance(x, drive, table, k, LIM, w)
+        got = periods.advance(x, drive, table, k, LIM, w)
         want = _reference(x, drive, table, k, LIM, w)
         np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-13)
         assert np.abs(got[list(plant.FLAPS)]).max() <= LIM
@@ -56,14 +59,14 @@ def test_compiled_periods_match_rk4_step_piece_by_piece(disturbed):
 
 def test_a_batch_is_each_state_alone_bit_for_bit():
     p = RocketParams()
-    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 150, 10)
+    table = periods.step_table(p, FlightProfile.cached(p), 0.1, 150, 10)
     rng = np.random.default_rng(2)
     x = rng.normal(0.0, 0.05, (40, plant.N_STATES))
     x[:, 0] = np.clip(x[:, 0], -LIM, LIM)
     drive = rng.uniform(-60.0, 60.0, (40, 2)) * LIM
     k = rng.integers(0, 150, 40)
-    batch = plant.advance_batch(x, drive, table, k, LIM)
-    alone = np.stack([plant.advance(x[i], drive[i], table, int(k[i]), LIM) for i in range(40)])
+    batch = periods.advance_batch(x, drive, table, k, LIM)
+    alone = np.stack([periods.advance(x[i], drive[i], table, int(k[i]), LIM) for i in range(40)])
     np.testing.assert_array_equal(batch, alone)
     assert table.kernel.advance(x, drive, k, LIM)[1] is None  # the table holds every piece
 
@@ -143,7 +146,7 @@ def _maps_only(table, **changes):
 
 def test_kernel_table_and_advance_name_their_bad_input():
     p = RocketParams()
-    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 20, 10)
+    table = periods.step_table(p, FlightProfile.cached(p), 0.1, 20, 10)
     kern = table.kernel
     with pytest.raises(ValueError, match="x must have shape"):
         kern.advance(np.zeros((2, 8)), np.zeros((2, 2)), 0, LIM)
@@ -154,7 +157,7 @@ def test_kernel_table_and_advance_name_their_bad_input():
     with pytest.raises(IndexError, match="control period -1 outside"):
         kern.advance(np.zeros((2, 9)), np.zeros((2, 2)), np.array([0, -1]), LIM)
     with pytest.raises(ValueError, match="disturbance_inputs"):
-        plant.advance(np.zeros(9), np.zeros(2), table, 0, LIM, np.zeros(2))
+        periods.advance(np.zeros(9), np.zeros(2), table, 0, LIM, np.zeros(2))
     with pytest.raises(ValueError, match="phi has dimension 1"):
         _maps_only(table, phi=np.zeros((3, 8, 9)))
     with pytest.raises(ValueError, match="differ in length"):
@@ -171,7 +174,7 @@ def test_kernel_table_and_advance_name_their_bad_input():
     drive = np.array([[0.0, 0.0], [60.0 * LIM, 0.0]])
     out, need = maps_only.advance(x, drive, 10, LIM)
     assert need.tolist() == [False, True] and not out[1].any()
-    np.testing.assert_array_equal(out[0], plant.advance(x[0], drive[0], table, 10, LIM))
+    np.testing.assert_array_equal(out[0], periods.advance(x[0], drive[0], table, 10, LIM))
 
 
 def test_byte_swapped_and_strided_actions_are_read_as_their_values():
@@ -256,7 +259,7 @@ def test_a_vector_step_that_fails_part_way_changes_nothing(monkeypatch):
     def broken(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(plant, "period_pieces", broken)
+    monkeypatch.setattr(periods, "period_pieces", broken)
     with pytest.raises(KeyboardInterrupt):
         for _ in range(40):  # full gain drives the flaps onto their stops
             venv.step(np.ones((4, 2)))
@@ -281,7 +284,8 @@ def test_a_batch_steps_each_env_as_its_own_flight_bit_for_bit(kwargs):
     of step envs (runs of every length, more envs than a run holds), states on, near and far
     from the stops, the rail period that goes piece by piece, some envs not live; each env
     against its own ``Flight`` (the single env's compiled step), to the bit."""
-    from rocket_env.env import INFO_KEYS, step_spec
+    from rocket_env.env import step_spec
+    from rocket_env.flights import INFO_KEYS
 
     env = RocketAttitudeEnv(**kwargs)
     t = env._tables
@@ -356,14 +360,14 @@ def test_profiles_of_many_rockets_are_appendix_a_bit_for_bit():
 
 def test_direct_stages_are_the_plants_equations_bit_for_bit():
     """The compiled evaluation of A at every piece's stages (its constants and profile) is
-    plant._layout's, itself plant.coefficients and plant.system_matrices: every period of the
+    periods._layout's, itself plant.coefficients and plant.system_matrices: every period of the
     flights, the rail exit's and burnout's split ones included."""
     flights, direct = _rockets(6)
     split = 0
     for lane, p in enumerate(flights):
         profile = FlightProfile.from_params(p)
         for k in range(int(direct.n_steps[lane])):
-            _, h, a, _ = plant._layout(p, profile, 0.1, 10, np.array([k]))
+            _, h, a, _ = periods._layout(p, profile, 0.1, 10, np.array([k]))
             h_c, a_c = direct.rockets.stages(lane, k)
             np.testing.assert_array_equal(h_c, h)
             np.testing.assert_array_equal(a_c, a)
@@ -428,7 +432,8 @@ def test_the_compiled_steps_specs_are_read_by_the_names_of_their_typed_classes()
     from the wrong place."""
     from typing import get_type_hints
 
-    from rocket_env.env import disturbed_spec, step_spec
+    from rocket_env.disturbances import disturbed_spec
+    from rocket_env.env import step_spec
     from rocket_env.specs import DisturbedSpec, StepSpec
 
     assert tuple(get_type_hints(StepSpec)) == _kernel.STEP_KEYS
@@ -468,10 +473,10 @@ def test_the_compiled_steps_specs_are_read_by_the_names_of_their_typed_classes()
 
 
 def test_constants_known_to_both_sides_come_from_the_compiled_step():
-    assert plant.MAX_SUBSTEPS == _kernel.MAX_SUBSTEPS == 1000
+    assert periods.MAX_SUBSTEPS == _kernel.MAX_SUBSTEPS == 1000
     assert (
         plant.N_LANE_CONSTANTS == _kernel.N_CONSTS == len(plant.lane_constants(RocketParams(), 0.3))
     )
-    assert plant.STOP_MARGIN_FACTOR == _kernel.STOP_MARGIN_FACTOR
+    assert periods.STOP_MARGIN_FACTOR == _kernel.STOP_MARGIN_FACTOR
     with pytest.raises(ValueError, match="substeps"):
-        RocketAttitudeEnv(substeps=plant.MAX_SUBSTEPS + 1)
+        RocketAttitudeEnv(substeps=periods.MAX_SUBSTEPS + 1)

@@ -17,7 +17,7 @@ import rocket_env  # noqa: F401  (registers RocketAttitude-v0)
 from baselines import ScheduledGainPolicy, run_episode
 from baselines.pid import PIDGains, PIDPolicy
 from rocket_env import RocketParams, plant
-from rocket_env.env import OBS_NAMES, OBS_SCALES
+from rocket_env.flights import OBS_NAMES, OBS_SCALES
 from rocket_env.profile import FlightProfile
 
 DT = 0.1

@@ -9,7 +9,15 @@ import control
 import numpy as np
 import pytest
 
-from rocket_env import FlightProfile, RocketParams, linearize, plant, servo_tf, transfer_functions
+from rocket_env import (
+    FlightProfile,
+    RocketParams,
+    linearize,
+    periods,
+    plant,
+    servo_tf,
+    transfer_functions,
+)
 
 NO_JET = RocketParams(jet_damping_scale=0.0)
 TIMES = np.arange(0.5, 15.01, 0.5)
@@ -115,13 +123,13 @@ def test_jet_damping_drops_at_burnout_and_shows_in_a_roll_response():
 
     def decay(params: RocketParams) -> tuple[float, float]:
         profile = FlightProfile.from_params(params)
-        table = plant.step_table(params, profile, 0.1, 40, 10)
+        table = periods.step_table(params, profile, 0.1, 40, 10)
         x = np.zeros(plant.N_STATES)
         rates = []
         for k in range(28, 36):  # 2.8 s to 3.6 s, released with a roll rate at 2.8 s
             if k == 28:
                 x[3] = 1.0
-            x = plant.advance(x, np.zeros(2), table, k, params.flap_limit_rad)
+            x = periods.advance(x, np.zeros(2), table, k, params.flap_limit_rad)
             rates.append(x[3])
         log = np.log(rates)
         return log[2] - log[1], log[6] - log[5]  # per-0.1 s decay before and after 3.17 s
@@ -135,11 +143,11 @@ def test_jet_damping_drops_at_burnout_and_shows_in_a_roll_response():
 def test_flap_stop_holds_the_servo_state():
     p = RocketParams()
     prof = FlightProfile.from_params(p)
-    table = plant.step_table(p, prof, 0.1, 30, 10)
+    table = periods.step_table(p, prof, 0.1, 30, 10)
     x = np.zeros(plant.N_STATES)
     drive = np.array([1e3, -1e3])  # far past the limit
     for k in range(30):
-        x = plant.advance(x, drive, table, k, p.flap_limit_rad)
+        x = periods.advance(x, drive, table, k, p.flap_limit_rad)
         assert abs(x[0]) <= p.flap_limit_rad and abs(x[4]) <= p.flap_limit_rad
     assert x[0] == p.flap_limit_rad and x[4] == -p.flap_limit_rad
     assert x[1] == 0.0 and x[5] == 0.0
@@ -164,7 +172,7 @@ def test_period_maps_with_disturbance_inputs_are_the_rk4_pieces():
     the block of the channel it enters, against rk4_step itself piece by piece, away from the
     stops; period 31 holds burnout (split pieces)."""
     p = RocketParams(burn_time_s=3.175)
-    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 150, 10, disturbance_inputs=True)
+    table = periods.step_table(p, FlightProfile.cached(p), 0.1, 150, 10, disturbance_inputs=True)
     assert table.gamma_w is not None and not table.uniform[31]
     lim = p.flap_limit_rad
     rng = np.random.default_rng(3)
@@ -184,13 +192,13 @@ def test_period_maps_with_disturbance_inputs_are_the_rk4_pieces():
 
 def test_block_maps_take_the_whole_plant_when_an_input_enters_both_channels():
     p = RocketParams()
-    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 5, 10)
+    table = periods.step_table(p, FlightProfile.cached(p), 0.1, 5, 10)
     a, h = table.a[:3], table.h[:3]
     b = np.zeros((plant.N_STATES, 1))
     b[3, 0] = b[8, 0] = 1.0
-    (block,) = plant._block_maps(a, b, h)
+    (block,) = periods._block_maps(a, b, h)
     assert block[0].size == plant.N_STATES
-    np.testing.assert_array_equal(block[2], plant._rk4_maps(a, b, h))
+    np.testing.assert_array_equal(block[2], periods._rk4_maps(a, b, h))
 
 
 def test_slowed_servo_holds_its_flap_on_the_stop_with_its_own_stiffness():
@@ -199,7 +207,7 @@ def test_slowed_servo_holds_its_flap_on_the_stop_with_its_own_stiffness():
     rk4_step itself, one state and a batch; the holding drive must be the slowed servo's own,
     or the airframe sees the map's servo move within each piece."""
     p = RocketParams()
-    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 60, 10, servo_speed=(1.0, 0.5))
+    table = periods.step_table(p, FlightProfile.cached(p), 0.1, 60, 10, servo_speed=(1.0, 0.5))
     assert not table.uniform.any()
     lim, c0 = p.flap_limit_rad, p.servo_stiffness_per_s2
     x = np.zeros(plant.N_STATES)
@@ -210,8 +218,8 @@ def test_slowed_servo_holds_its_flap_on_the_stop_with_its_own_stiffness():
     for j in range(table.first[k], table.first[k + 1]):
         a = table.a[j]
         want = plant.rk4_step(want, drive, a[0], a[1], a[2], float(table.h[j]), lim)
-    got = plant.advance(x, drive, table, k, lim)
+    got = periods.advance(x, drive, table, k, lim)
     assert got[4] == lim and got[5] == 0.0
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
-    batch = plant.advance(np.stack([x, x]), np.stack([drive, drive]), table, k, lim)
+    batch = periods.advance(np.stack([x, x]), np.stack([drive, drive]), table, k, lim)
     np.testing.assert_allclose(batch, np.stack([want, want]), rtol=1e-12, atol=1e-15)

@@ -13,8 +13,8 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import rocket_env  # noqa: F401
-from rocket_env import FlightProfile, RocketParams, plant
-from rocket_env.env import INFO_KEYS
+from rocket_env import FlightProfile, RocketParams, periods, plant
+from rocket_env.flights import INFO_KEYS
 from rocket_env.vector import RocketAttitudeVectorEnv
 
 TOL = 1e-9
@@ -143,7 +143,9 @@ def test_batched_plant_matches_the_single_state_plant(disturbed):
     inputs, a wind angle and a roll-flap bias per state), against advance state by state;
     the flap limit holds exactly in both."""
     p = RocketParams()
-    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 150, 10, disturbance_inputs=disturbed)
+    table = periods.step_table(
+        p, FlightProfile.cached(p), 0.1, 150, 10, disturbance_inputs=disturbed
+    )
     lim = p.flap_limit_rad
     rng = np.random.default_rng(1)
     n = 64
@@ -153,10 +155,10 @@ def test_batched_plant_matches_the_single_state_plant(disturbed):
     for _ in range(100):
         drive = 40.0 * lim * _actions(rng, n) * rng.choice([1.0, 3.0], (n, 1))
         w = rng.normal(0.0, 0.03, (n, 2)) if disturbed else None
-        xb = plant.advance_batch(xb, drive, table, k, lim, w)
+        xb = periods.advance_batch(xb, drive, table, k, lim, w)
         xs = np.stack(
             [
-                plant.advance(xs[i], drive[i], table, int(k[i]), lim, None if w is None else w[i])
+                periods.advance(xs[i], drive[i], table, int(k[i]), lim, None if w is None else w[i])
                 for i in range(n)
             ]
         )
@@ -169,10 +171,10 @@ def test_batched_plant_matches_the_single_state_plant(disturbed):
 def test_one_periods_pieces_are_the_flight_tables_bit_for_bit():
     p = RocketParams(burn_time_s=3.175)  # between substep edges: period 31 is split
     prof = FlightProfile.cached(p)
-    full = plant.step_table(p, prof, 0.1, 150, 10)
+    full = periods.step_table(p, prof, 0.1, 150, 10)
     for k in (0, 31, 77):  # 31 holds burnout
         sl = slice(full.first[k], full.first[k + 1])
-        h, a, phi, gamma = plant.period_pieces(p, prof, 0.1, 10, k)
+        h, a, phi, gamma = periods.period_pieces(p, prof, 0.1, 10, k)
         np.testing.assert_array_equal(a, full.a[sl])
         np.testing.assert_array_equal(h, full.h[sl])
         np.testing.assert_array_equal(phi, full.piece_phi[sl])
@@ -184,12 +186,12 @@ def test_held_flap_period_takes_the_composed_map_and_stays_on_the_stop():
     """A flap on its stop, pushed outward, with the other flap free: the composed map with
     the holding drive equals the piece-by-piece integration with the flap frozen."""
     p = RocketParams()
-    table = plant.step_table(p, FlightProfile.cached(p), 0.1, 150, 10)
+    table = periods.step_table(p, FlightProfile.cached(p), 0.1, 150, 10)
     lim = p.flap_limit_rad
     x = np.zeros(plant.N_STATES)
     x[0], x[3], x[4], x[8] = lim, 0.2, 0.01, -0.05
     drive = np.array([60.0 * lim, 5.0 * lim])
-    fast = plant.advance(x, drive, table, 60, lim)
+    fast = periods.advance(x, drive, table, 60, lim)
     pieces = x.copy()  # the reference: rk4_step, piece by piece
     for j in range(table.first[60], table.first[61]):
         a = table.a[j]

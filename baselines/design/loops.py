@@ -2,10 +2,10 @@ r"""The design routine's frozen-time loops: each channel's loop ``K · Lead · s
 airframe`` with the airframe frozen at one flight time and velocity, its closed-loop poles
 (python-control's root locus) and its step responses, simulated in batches.
 
-The airframe is the plant's own linearisation (:func:`rocket_env.plant.airframe_models`, the
+The airframe is the plant's own linearisation (:func:`rocket_env.linear.airframe_models`, the
 ``A`` and ``B`` blocks of :func:`rocket_env.plant.system_matrices`) on a flight profile whose
 velocity is scaled: :math:`U \to fU`, so :math:`\bar q \to f^2 \bar q`, with mass and inertias
-those of the frozen time. The servo is :func:`rocket_env.plant.servo_tf`, the leads
+those of the frozen time. The servo is :func:`rocket_env.linear.servo_tf`, the leads
 :data:`rocket_env.lead.ROLL_LEAD` and :data:`rocket_env.lead.PITCH_LEAD`.
 """
 
@@ -19,7 +19,7 @@ import control
 import numpy as np
 from scipy.signal import BadCoefficients
 
-from rocket_env import plant
+from rocket_env import linear
 from rocket_env.fields import check_choice
 from rocket_env.lead import PITCH_LEAD, ROLL_LEAD, Lead
 from rocket_env.params import RocketParams
@@ -59,7 +59,7 @@ def airframe_models(
     The coefficients come from :func:`rocket_env.plant.coefficients` on a copy of the flight
     profile whose velocity is multiplied by `velocity_factor`, and the matrices from
     :func:`rocket_env.plant.system_matrices`, off the rail whatever `t` is, as
-    :func:`rocket_env.plant.transfer_functions` does; the equations are not repeated here. With
+    :func:`rocket_env.linear.transfer_functions` does; the equations are not repeated here. With
     ``velocity_factor=1`` the models equal ``transfer_functions(t, params)``.
 
     Parameters
@@ -90,7 +90,7 @@ def airframe_models(
     """
     params = RocketParams() if params is None else params
     profile = FlightProfile.from_params(params) if profile is None else profile
-    return plant.airframe_models(t, params, _scaled_profile(profile, velocity_factor))
+    return linear.airframe_models(t, params, _scaled_profile(profile, velocity_factor))
 
 
 def open_loop(
@@ -130,7 +130,7 @@ def open_loop(
     # python-control's ``a * b`` feeds ``b`` into ``a``: the chain runs right to left, drive
     # error -> lead -> servo -> airframe, so the loop's output (and the closed loop's) is the
     # angle itself.
-    loop = airframe * control.ss(plant.servo_tf(params))
+    loop = airframe * control.ss(linear.servo_tf(params))
     if lead:
         loop = loop * control.ss(_LEADS[channel].tf())
     return loop
@@ -206,4 +206,4 @@ def loop_tf(loop: control.StateSpace) -> control.TransferFunction:
     loop, and scipy warns about them as badly conditioned coefficients."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BadCoefficients)
-        return plant.trimmed_tf(control.tf(loop))
+        return linear.trimmed_tf(control.tf(loop))

@@ -1,0 +1,264 @@
+"""A flight's tables: what a step reads for one rocket and one flight plan, tabulated once
+at the control samples and shared by the single env and the vector env; and the layout of
+the observation and the info that the tables' rows follow (``docs/model.md``).
+
+:func:`flight_tables` tabulates a rocket flown many times (its periods' maps, by
+:func:`rocket_env.periods.step_table`); :func:`direct_flights` rockets flown once (a
+randomized rocket: its periods integrated directly by the compiled step, nothing tabulated
+per period).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+import rocket_env._kernel as _kernel
+from rocket_env import periods, plant
+from rocket_env.params import CONTROL_PERIOD_S, RocketParams
+from rocket_env.plans import FlightPlan
+from rocket_env.profile import FlightProfile, ProfileLanes, profile_lanes
+
+# Fixed observation scales, so that a policy sees the same units whatever the plan.
+OBS_SCALES = {
+    "roll_error": math.radians(90.0),
+    "pitch_error": math.radians(10.0),
+    "roll_rate": math.radians(90.0),
+    "pitch_rate": math.radians(10.0),
+    "time": 15.0,
+    "qbar": 350.0,
+}
+OBS_NAMES = (
+    "roll_error",
+    "pitch_error",
+    "roll_rate",
+    "pitch_rate",
+    "roll_flap",
+    "pitch_flap",
+    "roll_cmd",
+    "pitch_cmd",
+    "time",
+    "qbar",
+)
+# Appended with ``error_integral=True``: the time integrals of the two errors, each in its
+# error's scale times one second.
+INTEGRAL_OBS_NAMES = ("roll_error_integral", "pitch_error_integral")
+
+
+@dataclass(frozen=True, eq=False)
+class FlightTables:
+    """What a step reads for one rocket and one flight plan, tabulated at the control samples
+    (``n_steps + 1`` of them, t = 0 to the last before apogee); built once per rocket and
+    shared by the single env and the vector env (``rocket_env.vector``).
+
+    ``obs_offset[k]`` holds the observation's terms that do not depend on the state (the
+    commands, time and dynamic pressure, already scaled), so that an observation is
+    ``x @ observation_matrix(limit) + obs_offset[k]`` (:func:`observe`); ``info_table[k]``
+    those of the info (:func:`step_info`).
+    """
+
+    profile: FlightProfile
+    n_steps: int
+    table: periods.StepTable
+    cmd: np.ndarray  # (n + 1, 2) roll, pitch commands (rad)
+    time: np.ndarray  # (n + 1,) flight time (s)
+    obs_offset: np.ndarray  # (n + 1, 10)
+    info_table: np.ndarray  # (n + 1, 6) the info's state-free values (INFO_KEYS[:4], commands)
+
+
+def flight_tables(
+    params: RocketParams, plan: FlightPlan, substeps: int, *, disturbance_inputs: bool = False
+) -> FlightTables:
+    """Integrate the profile of ``params`` and tabulate everything a step reads
+    (``disturbance_inputs``: the step table's disturbance columns too, ``periods.step_table``)."""
+    profile = FlightProfile.cached(params)
+    n_steps = flight_steps(profile.apogee_time_s)
+    table = periods.step_table(
+        params,
+        profile,
+        CONTROL_PERIOD_S,
+        n_steps,
+        substeps,
+        disturbance_inputs=disturbance_inputs,
+    )
+    t_ctrl, cmd = control_samples(plan, n_steps)
+    alt, vel = profile.altitude(t_ctrl), profile.velocity(t_ctrl)
+    offset, info = flight_rows(t_ctrl, cmd, alt, vel, params.air_density_slug_ft3)
+    return FlightTables(
+        profile=profile,
+        n_steps=n_steps,
+        table=table,
+        cmd=cmd,
+        time=t_ctrl,
+        obs_offset=offset,
+        info_table=info,
+    )
+
+
+def plan_columns(
+    plan: FlightPlan, time: np.ndarray, cmd: np.ndarray, obs_offset: np.ndarray, info: np.ndarray
+) -> None:
+    """Write the plan's part of a flight's tables in place, at the control times ``time``:
+    the commands ``cmd`` (rad), the observation offsets' error and command columns, the info
+    table's command columns (deg). The rest of the tables does not depend on the plan."""
+    roll_cmd, pitch_cmd = plan.commands(time)
+    cmd[:] = np.radians(np.stack([roll_cmd, pitch_cmd], axis=-1))
+    _command_columns(cmd, obs_offset, info)
+
+
+def _command_columns(cmd: np.ndarray, obs_offset: np.ndarray, info: np.ndarray) -> None:
+    """The columns of ``obs_offset`` and ``info`` (of one flight or of several, ``(..., n + 1,
+    columns)``) that hold the commands ``cmd`` ``(n + 1, 2)`` (rad), written in place."""
+    s = OBS_SCALES
+    obs_offset[..., 0] = obs_offset[..., 6] = cmd[:, 0] / s["roll_error"]
+    obs_offset[..., 1] = obs_offset[..., 7] = cmd[:, 1] / s["pitch_error"]
+    deg = 180.0 / math.pi
+    info[..., 4] = cmd[:, 0] * deg
+    info[..., 5] = cmd[:, 1] * deg
+
+
+def with_plan(tables: FlightTables, plan: FlightPlan) -> FlightTables:
+    """``tables`` flying ``plan`` instead: new command rows over the same rocket's (shared)
+    plant table and profile, without integrating anything again."""
+    cmd, offset, info = (
+        np.empty_like(tables.cmd),
+        tables.obs_offset.copy(),
+        tables.info_table.copy(),
+    )
+    plan_columns(plan, tables.time, cmd, offset, info)
+    return dataclasses.replace(tables, cmd=cmd, obs_offset=offset, info_table=info)
+
+
+def flight_steps(apogee_time_s: float) -> int:
+    """The control steps of a flight: to the last control sample before apogee."""
+    return max(1, math.floor(apogee_time_s / CONTROL_PERIOD_S + 1e-9))
+
+
+def control_samples(plan: FlightPlan, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """The control times ``(n + 1,)`` (s) and the plan's commands there ``(n + 1, 2)``
+    (rad)."""
+    t_ctrl = np.arange(n_steps + 1) * CONTROL_PERIOD_S
+    roll_cmd, pitch_cmd = plan.commands(t_ctrl)
+    return t_ctrl, np.radians(np.stack([roll_cmd, pitch_cmd], axis=-1))
+
+
+def flight_rows(
+    t_ctrl: np.ndarray, cmd: np.ndarray, alt: Any, vel: Any, rho: Any
+) -> tuple[np.ndarray, np.ndarray]:
+    """``FlightTables.obs_offset`` and ``info_table`` from the control times and commands and
+    the altitude and velocity there: of one flight (``alt``, ``vel`` ``(n + 1,)``, ``rho`` a
+    float) or of several (``(lanes, n + 1)``, ``rho`` ``(lanes, 1)``), the same operations."""
+    qbar = 0.5 * rho * vel * vel  # FlightProfile.dynamic_pressure
+    lanes = np.shape(alt)[:-1]
+    s = OBS_SCALES
+    offset = np.zeros((*lanes, len(t_ctrl), len(OBS_NAMES)))
+    offset[..., 8] = t_ctrl / s["time"]
+    offset[..., 9] = qbar / s["qbar"]
+    zeros = np.zeros_like(t_ctrl)
+    columns = (t_ctrl, alt, vel, qbar, zeros, zeros)
+    info = np.stack(np.broadcast_arrays(*columns), axis=-1)
+    _command_columns(cmd, offset, info)
+    return offset, info
+
+
+@dataclass(frozen=True, eq=False)
+class DirectFlights:
+    """Rockets flown once (``randomize``), tabulated together: what the compiled step reads to
+    integrate their periods directly (``rocket_env._kernel.Rockets``, lane ``l`` rocket
+    ``l``), and their rows as ``FlightTables`` holds them, up to the longest flight's
+    ``n = max(n_steps)`` (a lane's rows past its own end are not read).
+
+    A period flown once costs less integrated directly than its composed map costs to
+    tabulate, so nothing is tabulated per period: ``docs/performance.md`` has the
+    measurements.
+    """
+
+    params: tuple[RocketParams, ...]
+    profiles: ProfileLanes
+    n_steps: np.ndarray  # (lanes,) int64
+    consts: np.ndarray  # (plant constants, lanes): plant.lane_constants, one column a lane
+    slope: np.ndarray  # (N, lanes): the profile's velocity slopes, np.interp's
+    time: np.ndarray  # (n + 1,) control times (s)
+    cmd: np.ndarray  # (n + 1, 2) the plan's commands (rad)
+    obs_offset: np.ndarray  # (lanes, n + 1, 10)
+    info_table: np.ndarray  # (lanes, n + 1, 6)
+    substeps: int
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (and copied) without the compiled view, made again on use."""
+        state = self.__dict__.copy()
+        state.pop("rockets", None)
+        return state
+
+    @functools.cached_property
+    def rockets(self) -> _kernel.Rockets:
+        """These rockets for the compiled step, made on first use."""
+        return _kernel.Rockets(
+            self.consts,
+            self.profiles.velocity_fps,
+            self.slope,
+            self.profiles.n_grid,
+            CONTROL_PERIOD_S,
+            self.substeps,
+            self.profiles.dt,
+        )
+
+
+def direct_flights(
+    params: Sequence[RocketParams], plan: FlightPlan, substeps: int
+) -> DirectFlights:
+    """Integrate the profiles of ``params`` together (``rocket_env.profile.profile_lanes``)
+    and tabulate the rest of what a step reads of each, the same for one rocket as for many
+    (a rocket's rows and constants do not depend on the others)."""
+    profiles = profile_lanes(params)
+    n_steps = np.array([flight_steps(t) for t in profiles.apogee_time_s.tolist()])
+    t_ctrl, cmd = control_samples(plan, int(n_steps.max()))
+    grid = profiles.dt * np.arange(profiles.velocity_fps.shape[0])
+    alt = np.empty((len(params), len(t_ctrl)))
+    vel = np.empty_like(alt)
+    for lane, n in enumerate(profiles.n_grid.tolist()):  # FlightProfile.altitude, .velocity
+        alt[lane] = np.interp(t_ctrl, grid[:n], profiles.altitude_ft[:n, lane])
+        vel[lane] = np.interp(t_ctrl, grid[:n], profiles.velocity_fps[:n, lane])
+    np.maximum(vel, 0.0, out=vel)
+    rho = np.array([[p.air_density_slug_ft3] for p in params])
+    offset, info = flight_rows(t_ctrl, cmd, alt, vel, rho)
+    consts = np.array(
+        [
+            plant.lane_constants(p, rail)
+            for p, rail in zip(params, profiles.rail_exit_time_s.tolist(), strict=True)
+        ]
+    ).T.copy()
+    slope = np.zeros_like(profiles.velocity_fps)  # np.interp's slopes: dy / dx
+    slope[:-1] = np.diff(profiles.velocity_fps, axis=0) / np.diff(grid)[:, None]
+    return DirectFlights(
+        params=tuple(params),
+        profiles=profiles,
+        n_steps=n_steps,
+        consts=consts,
+        slope=slope,
+        time=t_ctrl,
+        cmd=cmd,
+        obs_offset=offset,
+        info_table=info,
+        substeps=substeps,
+    )
+
+
+INFO_KEYS = (
+    "time_s",
+    "altitude_ft",
+    "velocity_fps",
+    "qbar_psf",
+    "roll_deg",
+    "pitch_deg",
+    "roll_cmd_deg",
+    "pitch_cmd_deg",
+    "roll_flap_deg",
+    "pitch_flap_deg",
+)
