@@ -3,15 +3,15 @@
 One :class:`TrainConfig` describes one training run completely: the environment
 (:class:`EnvConfig`), the algorithm and its hyperparameters (a section of
 :mod:`agents.hyperparams`: :class:`~agents.hyperparams.PPOParams`, ``SACParams``,
-``TD3Params`` or ``CMAParams``), the budget, the seed, the evaluations (:class:`EvalConfig`)
-and the checkpoints. Every section is a frozen dataclass (:class:`agents.sections.Section`)
-whose fields are typed, documented with their units and allowed ranges, declared with those
-ranges (:mod:`rocket_env.fields`) and checked when the section is made: a bad value
-raises :class:`ValueError` naming the field, the value and the allowed range; an unknown
-key (in :meth:`TrainConfig.from_dict` or ``replace``) raises :class:`TypeError` naming it.
-A config round-trips through JSON exactly (:meth:`TrainConfig.to_dict`,
-:meth:`TrainConfig.from_dict`), and :func:`save_config` writes it beside a run with the
-package versions that produced it.
+``TD3Params``, ``ARSParams``, ``RecurrentPPOParams`` or ``CMAParams``), the budget, the
+seed, the evaluations (:class:`EvalConfig`) and the checkpoints. Every section is a frozen
+dataclass (:class:`agents.sections.Section`) whose fields are typed, documented with their
+units and allowed ranges, declared with those ranges (:mod:`rocket_env.fields`) and checked
+when the section is made: a bad value raises :class:`ValueError` naming the field, the value
+and the allowed range; an unknown key (in :meth:`TrainConfig.from_dict` or ``replace``)
+raises :class:`TypeError` naming it. A config round-trips through JSON exactly
+(:meth:`TrainConfig.to_dict`, :meth:`TrainConfig.from_dict`), and :func:`save_config` writes
+it beside a run with the package versions that produced it.
 
 :func:`default_config` gives the defaults for each algorithm and action mode. They are
 starting points taken from the algorithms' papers and stable-baselines3's defaults, adapted
@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
-from agents.hyperparams import HYPERPARAMS, CMAParams, Hyperparams, PPOParams
+from agents.hyperparams import HYPERPARAMS, ARSParams, CMAParams, Hyperparams, PPOParams
 from agents.sections import EPISODE_STEPS, MAX_STEPS, Section
 from rocket_env.disturbances import FAULTS, Disturbances, get_disturbances
 from rocket_env.env import RewardWeights
@@ -67,6 +67,7 @@ __all__ = [
     "ACTION_MODES",
     "ALGORITHMS",
     "CONFIG_FORMAT",
+    "CONTRIB_ALGORITHMS",
     "SB3_ALGORITHMS",
     "ENV_ID",
     "RESUMABLE_FIELDS",
@@ -82,8 +83,11 @@ __all__ = [
 ENV_ID = "RocketAttitude-v0"
 SB3_ALGORITHMS = ("ppo", "sac", "td3")
 """The stable-baselines3 algorithms (:mod:`agents.train`)."""
-ALGORITHMS = (*SB3_ALGORITHMS, "cma")
-"""Every agent: the SB3 algorithms and CMA-ES (:mod:`agents.es`)."""
+CONTRIB_ALGORITHMS = ("ars", "rppo")
+"""The sb3-contrib algorithms (:mod:`agents.train`): ARS, augmented random search, and
+recurrent PPO (an LSTM policy)."""
+ALGORITHMS = (*SB3_ALGORITHMS, *CONTRIB_ALGORITHMS, "cma")
+"""Every agent: the SB3 and sb3-contrib algorithms and CMA-ES (:mod:`agents.es`)."""
 ACTION_MODES = ("flap", "gain")
 
 CONFIG_FORMAT = "rocket-attitude/train-config/2"
@@ -300,18 +304,22 @@ class TrainConfig(Section):
 
     Parameters
     ----------
-    algo : {"ppo", "sac", "td3", "cma"}
-        The stable-baselines3 algorithm, or CMA-ES (:mod:`agents.es`).
-    hyperparams : PPOParams, SACParams, TD3Params or CMAParams
-        The algorithm's hyperparameters; their type must match `algo`.
+    algo : {"ppo", "sac", "td3", "ars", "rppo", "cma"}
+        The stable-baselines3 algorithm, the sb3-contrib one (``"ars"``, augmented random
+        search; ``"rppo"``, recurrent PPO), or CMA-ES (:mod:`agents.es`).
+    hyperparams : PPOParams, SACParams, TD3Params, ARSParams, RecurrentPPOParams or CMAParams
+        The algorithm's hyperparameters; their type must be exactly the one of `algo`.
     env : EnvConfig
         The env trained on; the evaluations fly its nominal flight, ``env.flight()``
         (without the training conditions ``randomize``, ``disturbances``, ``fault``).
     total_timesteps : int
         Training budget (env steps), in [1, 1e9], a multiple of :attr:`rollout_steps`: for
-        PPO of ``hyperparams.n_steps × n_envs`` (PPO trains on whole rollouts, so any other
-        budget would be overrun), otherwise of ``n_envs``; :meth:`with_timesteps` rounds any
-        budget up to one. Default 150 000;
+        PPO and recurrent PPO of ``hyperparams.n_steps × n_envs`` (they train on whole
+        rollouts, so any other budget would be overrun), otherwise of ``n_envs``;
+        :meth:`with_timesteps` rounds any budget up to one. ARS flies whole iterations of
+        ``2 × n_delta × n_eval_episodes`` flights, whose length depends on the rockets: it
+        stops at the first iteration's end at or after the budget, and ``train_info.json``
+        records the steps flown. Default 150 000;
         :func:`default_config` sets one per algorithm and mode.
     requested_timesteps : int or None
         The budget asked for, when :meth:`with_timesteps` rounded it up to
@@ -324,16 +332,19 @@ class TrainConfig(Section):
         Training flights stepped together, in [1, 4096]: the native vector env
         (``agents.vecenv.RocketVecEnv``, one array step for all of them, disturbances and
         faults included; env ``i`` seeded ``seed + i``). PPO's rollout is then
-        ``n_steps × n_envs`` env steps. Default 1.
+        ``n_steps × n_envs`` env steps. ARS needs 1: it flies its candidates one flight at
+        a time, and sb3-contrib's count of steps on several envs is not the steps flown.
+        Default 1.
     eval : EvalConfig
         Periodic evaluation.
     checkpoint_freq : int
         Env steps between checkpoints (model, and replay buffer for SAC/TD3), in [1, 1e9];
         taken at the first rollout boundary at or after each multiple. Default 15 000.
     log_interval : int
-        SB3's ``log_interval``: episodes (SAC, TD3) or rollouts (PPO) between log dumps,
-        in [1, 1e6]. Default 1, one TensorBoard point per training flight (SAC, TD3) or per
-        rollout (PPO, the mean of its flights).
+        SB3's ``log_interval``: episodes (SAC, TD3), rollouts (PPO, recurrent PPO) or
+        iterations (ARS) between log dumps, in [1, 1e6]. Default 1, one TensorBoard point
+        per training flight (SAC, TD3), per rollout or per iteration (the mean of its
+        flights).
     progress_bar : bool
         Show SB3's tqdm/rich progress bar. Default False.
     torch_threads : int
@@ -365,7 +376,8 @@ class TrainConfig(Section):
         check_choice("algo", self.algo, ALGORITHMS, owner=owner)
         validate_ranges(self, owner=owner)
         expected = HYPERPARAMS[self.algo]
-        if not isinstance(self.hyperparams, expected):
+        # Exactly: RecurrentPPOParams is a PPOParams, but not PPO's.
+        if type(self.hyperparams) is not expected:
             raise ValueError(
                 f"{owner}.hyperparams={self.hyperparams!r} is not {expected.__name__}, "
                 f"which algo={self.algo!r} needs"
@@ -382,6 +394,12 @@ class TrainConfig(Section):
         top_seed = TRAINING_SEEDS.stop - self.n_envs
         check_int("seed", self.seed, TRAINING_SEEDS.start, top_seed, owner=owner)
         hp = self.hyperparams
+        if isinstance(hp, ARSParams) and self.n_envs != 1:
+            raise ValueError(
+                f"{owner}.n_envs={self.n_envs!r}: ARS needs n_envs=1 (it flies its candidates "
+                "one flight at a time, and sb3-contrib counts the steps of several envs "
+                "wrongly)"
+            )
         if isinstance(hp, CMAParams) and self.env.randomize != (hp.train_rockets > 0):
             raise ValueError(
                 f"{owner}: CMA-ES trains on randomized rockets exactly when env.randomize: "
@@ -397,8 +415,9 @@ class TrainConfig(Section):
 
     @property
     def rollout_steps(self) -> int:
-        """Env steps of one rollout: PPO's ``hyperparams.n_steps × n_envs``; ``n_envs`` for
-        the off-policy methods, which can stop after any step of their envs; for CMA-ES a
+        """Env steps of one rollout: (recurrent) PPO's ``hyperparams.n_steps × n_envs``;
+        ``n_envs`` for the off-policy methods, which can stop after any step of their envs,
+        and for ARS, whose iterations have no fixed length; for CMA-ES a
         generation, ``population × flights × 150`` (each flight counted as the nominal
         flight's 150 steps, whatever its rocket's)."""
         return _rollout_steps(self.hyperparams, self.n_envs)
@@ -410,7 +429,7 @@ class TrainConfig(Section):
         if isinstance(hp, PPOParams):
             return (
                 f"hyperparams.n_steps × n_envs = {hp.n_steps} × {self.n_envs} = "
-                f"{self.rollout_steps} (PPO trains on whole rollouts)"
+                f"{self.rollout_steps} ({self.algo.upper()} trains on whole rollouts)"
             )
         if isinstance(hp, CMAParams):
             return (
@@ -586,6 +605,12 @@ _DEFAULT_BUDGET: dict[tuple[str, str], int] = {
     ("sac", "flap"): 300_000,
     ("td3", "gain"): 100_000,
     ("td3", "flap"): 300_000,
+    # ARS: a gradient-free search like CMA-ES, on PPO's budgets (an iteration of the
+    # default 16 flights is 2 400 steps); recurrent PPO: PPO's.
+    ("ars", "gain"): 300_000,
+    ("ars", "flap"): 900_000,
+    ("rppo", "gain"): 300_000,
+    ("rppo", "flap"): 900_000,
     # CMA-ES: 120 generations of 12 candidates on 16 flights (docs/learners.md).
     ("cma", "gain"): 120 * 12 * 16 * EPISODE_STEPS,
     ("cma", "flap"): 120 * 12 * 16 * EPISODE_STEPS,
@@ -602,7 +627,7 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
 
     Parameters
     ----------
-    algo : {"ppo", "sac", "td3", "cma"}
+    algo : {"ppo", "sac", "td3", "ars", "rppo", "cma"}
         The algorithm.
     action_mode : {"gain", "flap"}, optional
         The env's action mode. Default ``"gain"``.

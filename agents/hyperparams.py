@@ -1,6 +1,7 @@
 """The hyperparameters of each learning algorithm, one config section each: PPO, SAC and TD3
-(stable-baselines3, :mod:`agents.train`) and CMA-ES (:mod:`agents.es`), their fields
-declared with their allowed ranges (:mod:`rocket_env.fields`) and checked when made.
+(stable-baselines3), ARS and recurrent PPO (sb3-contrib), all trained by :mod:`agents.train`,
+and CMA-ES (:mod:`agents.es`), their fields declared with their allowed ranges
+(:mod:`rocket_env.fields`) and checked when made.
 
 Examples
 --------
@@ -10,6 +11,10 @@ Examples
 Traceback (most recent call last):
 ...
 ValueError: TD3Params.policy_delay=0 is outside the allowed range [1, 100]
+>>> ARSParams(n_delta=4, n_top=6)
+Traceback (most recent call last):
+...
+ValueError: ARSParams.n_top=6 is outside the allowed range [1, 4] (at most n_delta)
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from rocket_env.fields import (
     check_choice,
     check_int,
     chosen,
+    flag,
     is_int,
     is_number,
     ranged,
@@ -31,6 +37,7 @@ from rocket_env.fields import (
 from rocket_env.plans import PLANS
 
 __all__ = [
+    "ARS_POLICIES",
     "COUPLINGS",
     "ES_POLICIES",
     "HYPERPARAMS",
@@ -38,7 +45,9 @@ __all__ = [
     "SCHEDULE_VARIABLES",
     "CMAParams",
     "Hyperparams",
+    "ARSParams",
     "PPOParams",
+    "RecurrentPPOParams",
     "SACParams",
     "TD3Params",
 ]
@@ -47,6 +56,7 @@ ES_POLICIES = ("linear", "scheduled", "mlp")
 SCHEDULE_VARIABLES = ("time", "qbar")
 COUPLINGS = ("decoupled", "full")
 LR_SCHEDULES = ("constant", "linear")
+ARS_POLICIES = ("linear", "mlp")
 
 
 def _net_arch(
@@ -124,6 +134,44 @@ class PPOParams(Section):
         validate_ranges(self, owner=owner)
         check_int("batch_size", self.batch_size, 2, self.n_steps, owner=owner)
         _net_arch(owner, self.net_arch)
+
+
+@dataclass(frozen=True)
+class RecurrentPPOParams(PPOParams):
+    """Hyperparameters of recurrent PPO (sb3-contrib ``RecurrentPPO``, ``MlpLstmPolicy``).
+
+    PPO's fields, with PPO's defaults (:class:`PPOParams`; `net_arch` is then the layers
+    after the LSTM), and the LSTM's. The policy carries a memory from step to step, reset
+    at each flight's start: what a flight whose sensors lag (``delay_steps``) or whose
+    actuator fails needs, where the observation alone does not tell the state.
+
+    Parameters
+    ----------
+    lstm_hidden_size : int
+        Units of each LSTM layer, in [1, 1024]. Default 64 (RL Baselines3 Zoo's recurrent
+        PPO settings for the classic-control tasks; sb3-contrib's 256 is sized for
+        images).
+    n_lstm_layers : int
+        Stacked LSTM layers, in [1, 4]. Default 1 (sb3-contrib).
+    shared_lstm : bool
+        One LSTM for the actor and the critic. Default False (sb3-contrib).
+    enable_critic_lstm : bool
+        A separate LSTM for the critic; at most one of this and `shared_lstm` (with
+        neither, the critic sees the observation only). Default True (sb3-contrib).
+    """
+
+    lstm_hidden_size: int = ranged(64, None, 1, 1024, "units per LSTM layer", integer=True)
+    n_lstm_layers: int = ranged(1, None, 1, 4, "stacked LSTM layers", integer=True)
+    shared_lstm: bool = flag(False, "one LSTM for actor and critic")
+    enable_critic_lstm: bool = flag(True, "a critic LSTM of its own")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.shared_lstm and self.enable_critic_lstm:
+            raise ValueError(
+                f"{type(self).__name__}: shared_lstm=True and enable_critic_lstm=True "
+                "exclude each other (a shared LSTM serves the critic already); set one False"
+            )
 
 
 @dataclass(frozen=True)
@@ -260,6 +308,70 @@ class TD3Params(_OffPolicyParams):
 
 
 @dataclass(frozen=True)
+class ARSParams(Section):
+    """Hyperparameters of ARS, augmented random search (sb3-contrib ``ARS``).
+
+    Each iteration flies the current weights perturbed by ``±delta_std × δ_k`` for
+    ``k = 1..n_delta`` (``2 n_delta`` candidates, `n_eval_episodes` training flights each),
+    and steps the weights along the `n_top` best directions, the step scaled by the spread
+    of their returns (Mania et al. 2018, V1-t: no observation normalization, as the other
+    learners here fly the env's scaled observations). Like CMA-ES it needs no gradients of
+    the policy, but it scores candidates by their training return rather than against
+    thesis-7.2, and its population is flown one flight at a time.
+
+    Parameters
+    ----------
+    policy : {"linear", "mlp"}
+        ``"linear"``: ``clip(W x, -1, 1)``, sb3-contrib's ``LinearPolicy`` (no bias, as in
+        the ARS paper); ``"mlp"``: ``tanh`` of a ReLU MLP of `net_arch`, its
+        ``MlpPolicy``. Default ``"linear"``.
+    net_arch : tuple of int
+        Hidden layer widths of the ``"mlp"`` policy (ignored by ``"linear"``). Default
+        ``(16,)`` (RL Baselines3 Zoo's ARS settings for Pendulum).
+    n_delta : int
+        Random directions per iteration, in [1, 1024]. Default 8 (sb3-contrib).
+    n_top : int or None
+        Best directions kept for the step, in [1, n_delta]; None for all `n_delta`.
+        Default None (sb3-contrib).
+    learning_rate : float
+        Step size, in (0, 10]. Default 0.02 (ARS paper, sb3-contrib).
+    delta_std : float
+        Std of the weight perturbations, in (0, 10]. Default 0.05 (sb3-contrib).
+    zero_policy : bool
+        Start from zero weights (the ARS paper), else from torch's initialisation seeded
+        by the run's seed. Default True (sb3-contrib).
+    n_eval_episodes : int
+        Training flights per candidate, in [1, 100]. Default 1 (sb3-contrib).
+    """
+
+    policy: str = chosen("linear", ARS_POLICIES, "the policy's form")
+    net_arch: tuple[int, ...] = (16,)
+    n_delta: int = ranged(8, None, 1, 1024, "random directions per iteration", integer=True)
+    n_top: int | None = None  # in [1, n_delta] or None: checked in __post_init__
+    learning_rate: float = ranged(0.02, None, 0.0, 10.0, "step size", low_open=True)
+    delta_std: float = ranged(0.05, None, 0.0, 10.0, "perturbation std", low_open=True)
+    zero_policy: bool = flag(True, "start from zero weights")
+    n_eval_episodes: int = ranged(1, None, 1, 100, "flights per candidate", integer=True)
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        validate_ranges(self, owner=owner)
+        _net_arch(owner, self.net_arch)
+        if self.n_top is not None:
+            check_int("n_top", self.n_top, 1, self.n_delta, owner=owner, unit="at most n_delta")
+
+    @property
+    def top(self) -> int:
+        """The directions the step uses: `n_top`, or `n_delta` when it is None."""
+        return self.n_delta if self.n_top is None else self.n_top
+
+    @property
+    def flights(self) -> int:
+        """Training flights per iteration: ``2 × n_delta × n_eval_episodes``."""
+        return 2 * self.n_delta * self.n_eval_episodes
+
+
+@dataclass(frozen=True)
 class CMAParams(Section):
     """Hyperparameters of CMA-ES over a policy's weights (:mod:`agents.es`, ``cmaes.CMA``).
 
@@ -335,11 +447,14 @@ class CMAParams(Section):
         return (1 + self.train_rockets) * len(self.plans)
 
 
-Hyperparams = PPOParams | SACParams | TD3Params | CMAParams
+Hyperparams = PPOParams | RecurrentPPOParams | SACParams | TD3Params | ARSParams | CMAParams
 """Any of the algorithms' hyperparameter sections."""
-HYPERPARAMS: dict[str, type[PPOParams] | type[SACParams] | type[TD3Params] | type[CMAParams]] = {
+HYPERPARAMS: dict[str, type[Hyperparams]] = {
     "ppo": PPOParams,
     "sac": SACParams,
     "td3": TD3Params,
+    "ars": ARSParams,
+    "rppo": RecurrentPPOParams,
     "cma": CMAParams,
 }
+"""The hyperparameter section of each algorithm name (``TrainConfig.algo``)."""

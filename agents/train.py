@@ -1,8 +1,13 @@
-"""Train PPO, SAC or TD3 (stable-baselines3, CPU) on ``RocketAttitude-v0``.
+"""Train PPO, SAC or TD3 (stable-baselines3), ARS or recurrent PPO (sb3-contrib) on
+``RocketAttitude-v0``, on the CPU.
 
 The training flights are ``config.n_envs`` envs of the native vector env
 (:class:`agents.vecenv.RocketVecEnv`, stepped as one array, disturbances and faults
 included), whose infos carry each finished flight's window metrics for the TensorBoard logs.
+Recurrent PPO carries its LSTM states through each rollout and restarts them at every
+flight's start (sb3-contrib's ``RecurrentPPO``). ARS (:class:`agents.contrib.ARS`) flies
+each candidate of an iteration on its own training flights, one at a time, on one env
+(``n_envs=1``); its validations and checkpoints fall between iterations.
 
 :func:`train` runs one :class:`~agents.config.TrainConfig` into a run directory:
 
@@ -43,6 +48,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
+from sb3_contrib import RecurrentPPO
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
@@ -69,8 +75,9 @@ from agents.config import (
     load_config,
     save_config,
 )
+from agents.contrib import ARS
 from agents.flightsets import validation_set
-from agents.hyperparams import PPOParams, SACParams, TD3Params
+from agents.hyperparams import ARSParams, PPOParams, RecurrentPPOParams, SACParams, TD3Params
 from agents.vecenv import RocketVecEnv
 from rocket_env.io import atomic_open
 from rocket_env.records import package_versions
@@ -83,12 +90,15 @@ __all__ = [
     "train",
 ]
 
-ALGORITHM_CLASSES: dict[str, type[PPO] | type[SAC] | type[TD3]] = {
+ALGORITHM_CLASSES: dict[str, type[BaseAlgorithm]] = {
     "ppo": PPO,
     "sac": SAC,
     "td3": TD3,
+    "ars": ARS,
+    "rppo": RecurrentPPO,
 }
-"""The stable-baselines3 class of each algorithm name."""
+"""The stable-baselines3 (or sb3-contrib) class of each algorithm name; ``"ars"`` is
+:class:`agents.contrib.ARS`, sb3-contrib's with callbacks that see each step."""
 
 MODEL_META_ATTR = "rocket_attitude"
 """Attribute of a trained model (saved in its zip): ``{"algo", "env_id", "env"}``."""
@@ -142,9 +152,33 @@ def _new_model(config: TrainConfig, env: VecEnv, tb_dir: Path) -> BaseAlgorithm:
         "verbose": config.verbose,
         "tensorboard_log": str(tb_dir),
     }
-    if isinstance(hp, PPOParams):
-        return PPO(
-            "MlpPolicy",
+    if isinstance(hp, ARSParams):
+        return ARS(
+            "LinearPolicy" if hp.policy == "linear" else "MlpPolicy",
+            n_delta=hp.n_delta,
+            n_top=hp.top,
+            learning_rate=hp.learning_rate,
+            delta_std=hp.delta_std,
+            zero_policy=hp.zero_policy,
+            n_eval_episodes=hp.n_eval_episodes,
+            policy_kwargs=None if hp.policy == "linear" else {"net_arch": list(hp.net_arch)},
+            **common,
+        )
+    if isinstance(hp, PPOParams):  # PPO, and recurrent PPO: PPO's fields and an LSTM's
+        policy_kwargs: dict[str, Any] = {
+            "net_arch": list(hp.net_arch),
+            "log_std_init": hp.log_std_init,
+        }
+        recurrent = isinstance(hp, RecurrentPPOParams)
+        if isinstance(hp, RecurrentPPOParams):
+            policy_kwargs.update(
+                lstm_hidden_size=hp.lstm_hidden_size,
+                n_lstm_layers=hp.n_lstm_layers,
+                shared_lstm=hp.shared_lstm,
+                enable_critic_lstm=hp.enable_critic_lstm,
+            )
+        return (RecurrentPPO if recurrent else PPO)(
+            "MlpLstmPolicy" if recurrent else "MlpPolicy",
             learning_rate=(
                 LinearSchedule(hp.learning_rate, 0.0, 1.0)
                 if hp.lr_schedule == "linear"
@@ -159,7 +193,7 @@ def _new_model(config: TrainConfig, env: VecEnv, tb_dir: Path) -> BaseAlgorithm:
             ent_coef=hp.ent_coef,
             vf_coef=hp.vf_coef,
             max_grad_norm=hp.max_grad_norm,
-            policy_kwargs={"net_arch": list(hp.net_arch), "log_std_init": hp.log_std_init},
+            policy_kwargs=policy_kwargs,
             **common,
         )
     assert isinstance(hp, (SACParams, TD3Params)), "CMA-ES trains in agents.es"
@@ -225,7 +259,9 @@ def _resume_point(config: TrainConfig, ckpt_dir: Path) -> tuple[int, Path, Path 
     if not found:
         return None
     steps, model_path = found[-1]
-    if steps > config.total_timesteps:
+    # ARS ends at the first iteration's end at or after its budget: its final checkpoint
+    # may lie past it, and is then the end of a finished run.
+    if steps > config.total_timesteps and config.algo != "ars":
         raise ValueError(
             f"cannot resume with total_timesteps={config.total_timesteps}: the run already "
             f"has a checkpoint at {steps} steps ({model_path}); the budget can only grow"
