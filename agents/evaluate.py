@@ -6,7 +6,8 @@
 * :func:`load_model` loads it, refusing a missing, corrupt or mismatched file with an error
   that names the file and the problem.
 * :class:`ModelPolicy` makes a model a :class:`baselines.Policy`, so that
-  :func:`baselines.run_episode` flies it exactly as it flies a gain schedule.
+  :func:`baselines.run_episode` flies it exactly as it flies a gain schedule; a recurrent
+  PPO policy keeps its LSTM state from step to step, restarted at each flight's start.
 * :func:`evaluate` writes ``metrics.json``, ``trajectory.csv`` and ``flight.png`` as
   ``rocket-attitude simulate`` does for a classical controller.
 
@@ -27,10 +28,11 @@ from typing import Any
 
 import numpy as np
 from gymnasium.wrappers import RecordEpisodeStatistics
+from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from agents import es
-from agents.config import ACTION_MODES, ENV_ID, EnvConfig, load_config
+from agents.config import ACTION_MODES, ENV_ID, EnvConfig, load_config, run_versions
 from agents.pretrained import resolve
 from agents.train import ALGORITHM_CLASSES, MODEL_META_ATTR, make_env
 from baselines.rollout import run_episode
@@ -39,7 +41,7 @@ from rocket_env.fields import check_choice, check_int
 from rocket_env.params import RocketParams
 from rocket_env.plans import PLANS
 from rocket_env.randomization import evaluation_flights
-from rocket_env.records import flight_summary, package_versions, write_json, write_trajectory_csv
+from rocket_env.records import flight_summary, write_json, write_trajectory_csv
 
 Model = BaseAlgorithm | es.ESModel
 """A trained model: a stable-baselines3 algorithm or an ES policy (:class:`agents.es.ESModel`)."""
@@ -65,7 +67,7 @@ class ModelInfo:
     ----------
     path : pathlib.Path
         The model file.
-    algo : {"ppo", "sac", "td3", "cma"}
+    algo : {"ppo", "sac", "td3", "ars", "rppo", "cma"}
         Its algorithm.
     env : EnvConfig
         The env it was trained on (its action mode is ``env.action_mode``).
@@ -132,11 +134,15 @@ def _algo_of(path: Path, data: Mapping[str, Any]) -> str:
         return "sac"
     if module.startswith("stable_baselines3.td3."):
         return "td3"
+    if module.startswith("sb3_contrib.ars."):
+        return "ars"
+    if module.startswith("sb3_contrib.common.recurrent."):  # RecurrentPPO's LSTM policies
+        return "rppo"
     if "clip_range" in data and "n_epochs" in data:  # ActorCriticPolicy is PPO's and A2C's
         return "ppo"
     raise ValueError(
-        f"model file {path} is a stable-baselines3 model of none of PPO, SAC, TD3 "
-        f"(policy from {module or 'an unknown module'})"
+        f"model file {path} is a stable-baselines3 model of none of PPO, SAC, TD3, ARS, "
+        f"recurrent PPO (policy from {module or 'an unknown module'})"
     )
 
 
@@ -239,8 +245,8 @@ def load_model(path: str | Path, *, action_mode: str | None = None) -> Model:
     Returns
     -------
     Model
-        The PPO, SAC or TD3 model (without a replay buffer or env), or the ES policy
-        (:class:`agents.es.ESModel`) of a CMA-ES run.
+        The PPO, SAC, TD3, ARS or recurrent PPO model (without a replay buffer or env), or
+        the ES policy (:class:`agents.es.ESModel`) of a CMA-ES run.
 
     Raises
     ------
@@ -317,6 +323,11 @@ def _load(path: str | Path, action_mode: str | None) -> tuple[Model, ModelInfo]:
 class ModelPolicy:
     """A trained SB3 model as a :class:`baselines.Policy`, for :func:`baselines.run_episode`.
 
+    A recurrent PPO policy is called as SB3's ``evaluate_policy`` calls it: with the LSTM
+    state its previous call returned and ``episode_start`` True on the first step after
+    :meth:`reset` (which restarts the state at zero), False after. One policy flies one
+    flight at a time; :func:`baselines.run_episode` calls :meth:`reset` before each.
+
     Parameters
     ----------
     model : Model
@@ -365,9 +376,17 @@ class ModelPolicy:
         self.model = model
         self.action_mode: str = action_mode
         self.deterministic = deterministic
+        self.recurrent = isinstance(model, RecurrentPPO)
+        """Whether the policy keeps a state between steps (recurrent PPO's LSTM)."""
+        self.state: tuple[np.ndarray, ...] | None = None
+        """The LSTM state after the last step (hidden and cell), None at a flight's start."""
+        self._episode_start = True
 
     def reset(self) -> None:
-        """Start a new episode. The MLP policies of PPO, SAC and TD3 keep no state."""
+        """Start a new episode: the next step starts from a zero LSTM state (recurrent PPO;
+        the other policies keep no state)."""
+        self.state = None
+        self._episode_start = True
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """The model's action for observation `obs`, as ``float32`` in ``[-1, 1]``.
@@ -384,7 +403,17 @@ class ModelPolicy:
                 f"the model observes shape {expected}, got {np.shape(obs)}: fly it in the env "
                 "it was trained on, agents.train.make_env(agents.evaluate.model_env_config(model))"
             )
-        action, _ = self.model.predict(obs, deterministic=self.deterministic)
+        model = self.model
+        if isinstance(model, RecurrentPPO):
+            action, self.state = model.predict(
+                obs,
+                state=self.state,
+                episode_start=np.array([self._episode_start]),
+                deterministic=self.deterministic,
+            )
+            self._episode_start = False
+        else:
+            action, _ = model.predict(obs, deterministic=self.deterministic)
         return np.asarray(action, dtype=np.float32)
 
 
@@ -527,7 +556,7 @@ def evaluate(
         "episode_params": [
             {} if rocket is None else _changed_fields(rocket, RocketParams()) for rocket in rockets
         ],
-        "versions": package_versions(),
+        "versions": run_versions(),
     }
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "metrics.json", record)

@@ -16,7 +16,7 @@ Example
 -------
 >>> from agents.tune import SEARCH_SPACES
 >>> sorted(SEARCH_SPACES)
-['ppo', 'sac', 'td3']
+['ars', 'ppo', 'rppo', 'sac', 'td3']
 """
 
 from __future__ import annotations
@@ -62,15 +62,43 @@ def _off_policy(trial: optuna.Trial) -> dict[str, Any]:
     }
 
 
+def _rppo(trial: optuna.Trial) -> dict[str, Any]:
+    # The Zoo's recurrent PPO sampler is its PPO sampler; the LSTM's two draws are the ones
+    # it keeps commented out, without its 256 and 512 units (too slow on two cores).
+    return {
+        **_ppo(trial),
+        "lstm_hidden_size": trial.suggest_categorical("lstm_hidden_size", [16, 32, 64, 128]),
+        "enable_critic_lstm": trial.suggest_categorical("enable_critic_lstm", [False, True]),
+    }
+
+
+def _ars(trial: optuna.Trial) -> dict[str, Any]:
+    n_delta = trial.suggest_categorical("n_delta", [4, 6, 8, 32, 64])
+    return {
+        "n_delta": n_delta,
+        # The Zoo draws a fraction of n_delta (0.1 to 1); drawing n_top itself keeps every
+        # tuned name a field.
+        "n_top": trial.suggest_int("n_top", 1, n_delta),
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 1.0, log=True),
+        "delta_std": trial.suggest_categorical(
+            "delta_std", [0.01, 0.02, 0.025, 0.03, 0.05, 0.1, 0.2, 0.3]
+        ),
+        "zero_policy": trial.suggest_categorical("zero_policy", [True, False]),
+    }
+
+
 SEARCH_SPACES: dict[str, Callable[[optuna.Trial], dict[str, Any]]] = {
     "ppo": _ppo,
     "sac": _off_policy,
     "td3": _off_policy,
+    "ars": _ars,
+    "rppo": _rppo,
 }
-"""Per SB3 algorithm, the function that draws a trial's hyperparameters (fields of its
-``PPOParams``, ``SACParams`` or ``TD3Params``). The ranges follow the RL Baselines3 Zoo's
-samplers, cut to the fields that matter for a 150-step episode: the discount factor is kept
-where a 15 s flight's horizon lies (0.95 to 0.995)."""
+"""Per SB3 or sb3-contrib algorithm, the function that draws a trial's hyperparameters
+(fields of its ``PPOParams``, ``SACParams``, ``TD3Params``, ``ARSParams`` or
+``RecurrentPPOParams``). The ranges follow the RL Baselines3 Zoo's samplers, cut to the
+fields that matter for a 150-step episode: the discount factor is kept where a 15 s
+flight's horizon lies (0.95 to 0.995)."""
 
 
 def sample_hyperparams(trial: optuna.Trial, algo: str) -> dict[str, Any]:
@@ -165,8 +193,8 @@ def tune(
 
     Parameters
     ----------
-    algo : {"ppo", "sac", "td3"}
-        The SB3 algorithm.
+    algo : {"ppo", "sac", "td3", "ars", "rppo"}
+        The SB3 or sb3-contrib algorithm.
     mode : {"gain", "flap"}
         The action mode.
     trials : int

@@ -11,6 +11,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from agents.config import ALGORITHMS, CONTRIB_ALGORITHMS, SB3_ALGORITHMS
 from experiments.argtypes import int_in
 from experiments.cli_options import PLAN_CHOICES, SEED, AddCommand, out_option
 from experiments.cli_tables import loss_line, metrics_table
@@ -156,7 +157,7 @@ def add_train(add: AddCommand) -> None:
     tr = add(
         "train",
         _train,
-        "train an agent (PPO, SAC, TD3, or CMA-ES) in gain or flap mode",
+        "train an agent (PPO, SAC, TD3, ARS, recurrent PPO or CMA-ES) in gain or flap mode",
         "Train an agent into --out: model.zip, best_model.zip, checkpoints/, TensorBoard logs "
         "in tb/, config.json and train_info.json. --resume continues an interrupted run from "
         "its last checkpoint to the same total budget. --randomize, --disturbances and --fault "
@@ -167,10 +168,11 @@ def add_train(add: AddCommand) -> None:
     )
     tr.add_argument(
         "--algo",
-        choices=("ppo", "sac", "td3", "cma"),
+        choices=ALGORITHMS,
         default="sac",
-        help="the stable-baselines3 algorithm, or cma: CMA-ES over a small policy's weights "
-        "(docs/learners.md) (ignored with --config)",
+        help="the stable-baselines3 algorithm; ars (augmented random search) or rppo "
+        "(recurrent PPO, an LSTM policy) of sb3-contrib; or cma: CMA-ES over a small "
+        "policy's weights (docs/learners.md) (ignored with --config)",
     )
     tr.add_argument(
         "--mode",
@@ -184,8 +186,9 @@ def add_train(add: AddCommand) -> None:
         type=int_in(1, 10**9),
         default=None,
         metavar="N",
-        help="training budget in env steps, any positive N; PPO rounds it up to whole "
-        "rollouts (a multiple of n_steps), says so and records both in config.json "
+        help="training budget in env steps, any positive N; PPO and RPPO round it up to "
+        "whole rollouts (a multiple of n_steps), say so and record both in config.json; "
+        "ARS ends at the first whole iteration at or after N "
         "(default: the config's, e.g. 100,000 for sac-gain)",
     )
     tr.add_argument(
@@ -200,7 +203,8 @@ def add_train(add: AddCommand) -> None:
         default=None,
         metavar="N",
         help="training flights stepped together in the native vector env; PPO's rollout is "
-        "n_steps × N, and the budget is rounded up to whole rollouts (default: the config's, 1)",
+        "n_steps × N, and the budget is rounded up to whole rollouts; ARS takes 1 only "
+        "(default: the config's, 1)",
     )
     tr.add_argument(
         "--config",
@@ -299,7 +303,10 @@ def add_tune(add: AddCommand) -> None:
         "(docs/tuning.md).",
     )
     tu.add_argument(
-        "--algo", choices=("ppo", "sac", "td3"), default="ppo", help="the SB3 algorithm"
+        "--algo",
+        choices=(*SB3_ALGORITHMS, *CONTRIB_ALGORITHMS),
+        default="ppo",
+        help="the SB3 or sb3-contrib algorithm",
     )
     tu.add_argument("--mode", choices=("gain", "flap"), default="gain", help="action mode")
     tu.add_argument(
