@@ -396,3 +396,30 @@ def test_after_eval_returning_false_stops_ars_at_the_iterations_end(tmp_path):
     # iteration is flown to its end, and no further one.
     assert info["env_steps"] == 2 * ARS_ITERATION and not info["finished"]
     assert [h["num_timesteps"] for h in _history(out)] == [ARS_ITERATION]
+
+
+# --- the command line ---------------------------------------------------------------------
+
+
+def test_cli_trains_and_evaluates_ars(tmp_path, capsys):
+    from experiments.cli import main
+
+    run = tmp_path / "ars"
+    # --timesteps 1: one iteration of the default 16 flights of the thesis rocket.
+    assert (
+        main(["train", "--algo", "ars", "--mode", "gain", "--timesteps", "1", "--out", str(run)])
+        == 0
+    )
+    assert "trained ARS (gain mode) for 1 steps" in capsys.readouterr().out
+    info = json.loads((run / "train_info.json").read_text())
+    assert info["env_steps"] == 16 * EPISODE_STEPS and info["finished"] is True
+    out = tmp_path / "eval"
+    argv = ["evaluate", "--model", str(run / "best_model.zip"), "--plan", "stepped"]
+    assert main([*argv, "--out", str(out)]) == 0
+    assert json.loads((out / "metrics.json").read_text())["algo"] == "ars"
+    with pytest.raises(SystemExit):
+        main(["train", "--algo", "ars", "--n-envs", "2", "--out", str(tmp_path / "no")])
+    assert "ARS needs n_envs=1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train", "--algo", "a2c", "--out", str(tmp_path / "no")])
+    assert "invalid choice: 'a2c'" in capsys.readouterr().err
