@@ -87,6 +87,9 @@ def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         f"trained {config.algo.upper()} ({config.env.action_mode} mode) for "
         f"{config.total_timesteps} steps into {out}"
     )
+    if config.algo == "ars":  # whole iterations: the steps flown can pass the budget
+        flown = json.loads((out / "train_info.json").read_text())["env_steps"]
+        print(f"ARS flies whole iterations: {flown:,} steps flown (train_info.json)")
     return 0
 
 

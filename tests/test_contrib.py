@@ -410,7 +410,9 @@ def test_cli_trains_and_evaluates_ars(tmp_path, capsys):
         main(["train", "--algo", "ars", "--mode", "gain", "--timesteps", "1", "--out", str(run)])
         == 0
     )
-    assert "trained ARS (gain mode) for 1 steps" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "trained ARS (gain mode) for 1 steps" in printed
+    assert "ARS flies whole iterations: 2,400 steps flown" in printed
     info = json.loads((run / "train_info.json").read_text())
     assert info["env_steps"] == 16 * EPISODE_STEPS and info["finished"] is True
     out = tmp_path / "eval"
