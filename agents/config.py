@@ -38,7 +38,6 @@ ValueError: SACParams.gamma=1.5 is outside the allowed range (0.0, 1.0]
 from __future__ import annotations
 
 import dataclasses
-import importlib.metadata
 import json
 import math
 import os
@@ -79,7 +78,6 @@ __all__ = [
     "TrainConfig",
     "default_config",
     "load_config",
-    "run_versions",
     "save_config",
 ]
 
@@ -686,23 +684,13 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
 # --- files --------------------------------------------------------------------------------
 
 
-def run_versions() -> dict[str, str | None]:
-    """The package versions a run records: :func:`rocket_env.records.package_versions` and
-    sb3-contrib's (ARS and recurrent PPO; None if absent)."""
-    try:
-        contrib: str | None = importlib.metadata.version("sb3-contrib")
-    except importlib.metadata.PackageNotFoundError:
-        contrib = None
-    return {**package_versions(), "sb3-contrib": contrib}
-
-
 def save_config(config: TrainConfig, path: str | os.PathLike[str]) -> None:
     """Write `config` as JSON at `path` (atomically), with the package versions.
 
     The file holds ``{"format": CONFIG_FORMAT, "config": config.to_dict(), "versions":
-    run_versions()}``; the seed is ``config["seed"]``.
+    package_versions()}``; the seed is ``config["seed"]``.
     """
-    record = {"format": CONFIG_FORMAT, "config": config.to_dict(), "versions": run_versions()}
+    record = {"format": CONFIG_FORMAT, "config": config.to_dict(), "versions": package_versions()}
     with atomic_open(path) as f:
         json.dump(record, f, indent=2, allow_nan=False)
         f.write("\n")

@@ -32,7 +32,7 @@ from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from agents import es
-from agents.config import ACTION_MODES, ENV_ID, EnvConfig, load_config, run_versions
+from agents.config import ACTION_MODES, ENV_ID, EnvConfig, load_config
 from agents.pretrained import resolve
 from agents.train import ALGORITHM_CLASSES, MODEL_META_ATTR, make_env
 from baselines.rollout import run_episode
@@ -41,7 +41,7 @@ from rocket_env.fields import check_choice, check_int
 from rocket_env.params import RocketParams
 from rocket_env.plans import PLANS
 from rocket_env.randomization import evaluation_flights
-from rocket_env.records import flight_summary, write_json, write_trajectory_csv
+from rocket_env.records import flight_summary, package_versions, write_json, write_trajectory_csv
 
 Model = BaseAlgorithm | es.ESModel
 """A trained model: a stable-baselines3 algorithm or an ES policy (:class:`agents.es.ESModel`)."""
@@ -556,7 +556,7 @@ def evaluate(
         "episode_params": [
             {} if rocket is None else _changed_fields(rocket, RocketParams()) for rocket in rockets
         ],
-        "versions": run_versions(),
+        "versions": package_versions(),
     }
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "metrics.json", record)

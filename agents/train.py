@@ -73,7 +73,6 @@ from agents.config import (
     EnvConfig,
     TrainConfig,
     load_config,
-    run_versions,
     save_config,
 )
 from agents.contrib import ARS
@@ -81,6 +80,7 @@ from agents.flightsets import validation_set
 from agents.hyperparams import ARSParams, PPOParams, RecurrentPPOParams, SACParams, TD3Params
 from agents.vecenv import RocketVecEnv
 from rocket_env.io import atomic_open
+from rocket_env.records import package_versions
 
 __all__ = [
     "ALGORITHM_CLASSES",
@@ -334,7 +334,7 @@ class _TrainInfo:
             "end_timesteps": start,
             "wall_time_s": 0.0,
             "finished": False,
-            "versions": run_versions(),
+            "versions": package_versions(),
         }
         self.sessions.append(self.session)
         self.extra: dict[str, Any] = {}  # further entries of the record (ES: flown_steps)
@@ -356,7 +356,7 @@ class _TrainInfo:
             "torch_threads": self.config.torch_threads,
             "n_envs": self.config.n_envs,
             "sessions": self.sessions,
-            "versions": run_versions(),
+            "versions": package_versions(),
             **self.extra,
         }
         with atomic_open(self.path) as f:

@@ -73,6 +73,7 @@ VERSIONED = (
     "control",
     "matplotlib",
     "stable-baselines3",
+    "sb3-contrib",
     "torch",
     "tensorboard",
 )
