@@ -65,7 +65,9 @@ from agents.es_flights import (
     _objective,
     _window_arrays,
     training_rockets,
+    training_seeds,
     validation_rockets,
+    validation_seeds,
 )
 from agents.es_policies import make_family
 from agents.hyperparams import CMAParams
@@ -74,7 +76,6 @@ from rocket_env.env import OBS_BOUND
 from rocket_env.flights import OBS_NAMES
 from rocket_env.io import atomic_open
 from rocket_env.metrics import (
-    THESIS_WINDOWS,
     WindowMetrics,
     beats,
 )
@@ -267,17 +268,20 @@ class _Problem:
         self.env_kwargs = env
         self.family = make_family(hp, len(OBS_NAMES) + (2 if config.env.error_integral else 0))
         rockets = training_rockets(hp.train_rockets, config.seed)
+        seeds = training_seeds(len(rockets), config.seed)
         valid = validation_rockets(hp.validation_rockets)
+        valid_seeds = validation_seeds(hp.validation_rockets)
         self.limit = rockets[0].flap_limit_deg
-        self.train = {p: _Batch(rockets, p, hp.population, env) for p in hp.plans}
-        self.valid = {p: _Batch(valid, p, 1, env) for p in hp.plans}
+        self.train = {p: _Batch(rockets, p, hp.population, env, seeds) for p in hp.plans}
+        self.valid = {p: _Batch(valid, p, 1, env, valid_seeds) for p in hp.plans}
         gain, ref_policy = _reference(env)
 
         self.train_ref: dict[str, dict[str, np.ndarray]] = {}
         self.valid_ref: dict[str, tuple[dict[str, np.ndarray], list[dict[str, WindowMetrics]]]] = {}
         for plan in hp.plans:
-            self.train_ref[plan] = _window_arrays(_Batch(rockets, plan, 1, gain).fly(ref_policy))
-            flown = _Batch(valid, plan, 1, gain).fly(ref_policy)
+            ref_train = _Batch(rockets, plan, 1, gain, seeds).fly(ref_policy)
+            self.train_ref[plan] = _window_arrays(ref_train)
+            flown = _Batch(valid, plan, 1, gain, valid_seeds).fly(ref_policy)
             exact = [_exact(flown, i, self.limit) for i in range(len(valid))]
             self.valid_ref[plan] = (_window_arrays(flown), exact)
         self.flown_steps = 0
@@ -315,13 +319,14 @@ class _Problem:
             exact = [_exact(flown, i, self.limit) for i in range(len(batch.rockets))]
             beaten += sum(beats(m, r) for m, r in zip(exact, ref_exact, strict=True))
             flights += len(exact)
+            names = list(dict.fromkeys(name for m in exact for name in m))  # plans' windows
             windows[plan] = {
-                w.name: {
-                    key: float(np.mean([getattr(m[w.name], key) for m in exact if w.name in m]))
+                name: {
+                    key: float(np.mean([getattr(m[name], key) for m in exact if name in m]))
                     for key in ("overshoot_deg", "steady_state_error_deg", "iae_deg_s")
                 }
-                | {"settled": float(np.mean([m[w.name].settled for m in exact if w.name in m]))}
-                for w in THESIS_WINDOWS
+                | {"settled": float(np.mean([m[name].settled for m in exact if name in m]))}
+                for name in names
             }
         return {
             "beaten": beaten,
@@ -392,9 +397,7 @@ def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = F
     Raises
     ------
     FileExistsError, FileNotFoundError, ValueError
-        As :func:`agents.train.train`; also ValueError for a training env with
-        disturbances or a fault (the objective is built for undisturbed flights only,
-        docs/learners.md).
+        As :func:`agents.train.train`.
     """
     from torch.utils.tensorboard import SummaryWriter
 
@@ -403,11 +406,6 @@ def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = F
     hp = config.hyperparams
     if not isinstance(hp, CMAParams):
         raise TypeError(f"agents.es.train needs algo='cma', got algo={config.algo!r}")
-    if config.env.disturbances is not None or config.env.fault is not None:
-        raise ValueError(
-            "CMA-ES trains without disturbances or faults (its objective is built for "
-            "undisturbed flights only): train without them, or with an SB3 algorithm"
-        )
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"out_dir {out} exists and is not a directory")
@@ -542,11 +540,16 @@ def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = F
 
 
 def beaten_flights(
-    model_path: str | os.PathLike[str], n: int = 32, plans: Sequence[str] = ("ramped", "stepped")
+    model_path: str | os.PathLike[str],
+    n: int = 32,
+    plans: Sequence[str] = ("ramped", "stepped", "random"),
 ) -> dict[str, dict[str, int]]:
     """On how many flights the model at `model_path` beats thesis-7.2, per plan: the nominal
     flight and the benchmark's randomized set ``rocket_env.evaluation_flights(n)`` (exact
-    metrics, ``rocket_env.metrics``; the rule of :func:`beats`), both flown in batches.
+    metrics, ``rocket_env.metrics``; the rule of :func:`beats`), both flown in batches, with
+    the model's training disturbances and fault. On ``"random"``, flight ``i`` of the set
+    flies the plan its reset with seed ``i`` draws (as ``baselines.evaluate_flights`` does;
+    the nominal flight seed 0), scored on that plan's windows.
 
     Returns
     -------
@@ -563,10 +566,11 @@ def beaten_flights(
     for plan in plans:
         counts = {}
         for name, rockets in (("nominal", [RocketParams()]), ("randomized", evaluation_flights(n))):
-            mine = _Batch(rockets, plan, 1, env).fly(
+            seeds = range(len(rockets))
+            mine = _Batch(rockets, plan, 1, env, seeds).fly(
                 lambda o: model.family.act(model.weights[None], o)
             )
-            ref = _Batch(rockets, plan, 1, gain).fly(ref_policy)
+            ref = _Batch(rockets, plan, 1, gain, seeds).fly(ref_policy)
             limit = rockets[0].flap_limit_deg
             counts[name] = sum(
                 beats(_exact(mine, i, limit), _exact(ref, i, limit)) for i in range(len(rockets))

@@ -1,7 +1,9 @@
 """The flights of a CMA-ES generation and how they are scored (:mod:`agents.es`): the
-training and validation rockets, a population's flights of one plan as one native vector
-env, the thesis windows' metrics of a whole batch at once (:func:`batch_window_metrics`) and
-the objective, how far each flight is from beating thesis-7.2 (``docs/learners.md``).
+training and validation rockets and their reset seeds, a population's flights of one plan as
+one native vector env (every candidate flying each rocket with the same seed, so the same
+turbulence, gyro noise and random plan), the plan windows' metrics of a whole batch at once
+(:func:`batch_window_metrics`) and the objective, how far each flight is from beating
+thesis-7.2 (``docs/learners.md``).
 """
 
 from __future__ import annotations
@@ -12,20 +14,27 @@ from typing import Any
 
 import numpy as np
 
-from agents.config import EnvConfig
+from agents.config import TRAINING_SEEDS, EnvConfig
 from agents.flightsets import validation_set
 from rocket_env.env import window_metrics
 from rocket_env.metrics import (
     BEATS_TOLERANCE,
-    THESIS_WINDOWS,
     Trajectory,
+    Window,
     WindowMetrics,
 )
 from rocket_env.params import RocketParams
 from rocket_env.randomization import FlightSampler
 from rocket_env.vector import RocketAttitudeVectorEnv
 
-__all__ = ["TRAINING_STREAM", "batch_window_metrics", "training_rockets", "validation_rockets"]
+__all__ = [
+    "TRAINING_STREAM",
+    "batch_window_metrics",
+    "training_rockets",
+    "training_seeds",
+    "validation_rockets",
+    "validation_seeds",
+]
 
 TRAINING_STREAM = 7
 """Spawn key of the training rockets' stream: ``SeedSequence(seed, spawn_key=(7,))``."""
@@ -45,6 +54,22 @@ def training_rockets(n: int, seed: int) -> list[RocketParams]:
     """The nominal rocket and `n` randomized ones of a run of seed `seed` (the env's default
     ranges; stream ``SeedSequence(seed, spawn_key=(TRAINING_STREAM,))``)."""
     return [RocketParams(), *_draw(n, np.random.SeedSequence(seed, spawn_key=(TRAINING_STREAM,)))]
+
+
+def training_seeds(n: int, seed: int) -> list[int]:
+    """The reset seeds of a run's `n` training rockets (:func:`training_rockets`, the nominal
+    one first): what each draws at its reset, its turbulence and gyro noise and, on the
+    ``"random"`` plan, its plan. Drawn from the training seeds (disjoint from the validation
+    and test seeds, ``agents.flightsets.SEED_RANGES``) by the stream
+    ``SeedSequence(seed, spawn_key=(TRAINING_STREAM, 1))``, fixed for the run."""
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(TRAINING_STREAM, 1)))
+    drawn = rng.integers(TRAINING_SEEDS.start, TRAINING_SEEDS.stop, n)
+    return [int(s) for s in drawn]
+
+
+def validation_seeds(n: int) -> list[int]:
+    """The reset seeds of :func:`validation_rockets`: those of the validation set's flights."""
+    return [f.seed for f in validation_set(EnvConfig(randomize=True), n)]
 
 
 def validation_rockets(n: int) -> list[RocketParams]:
@@ -67,10 +92,12 @@ _FLAPS = ("roll_flap_deg", "pitch_flap_deg")
 
 @dataclass
 class _Flown:
-    """A batch's flights: samples ``(N, K + 1)`` of each recorded key, steps ``(N,)``."""
+    """A batch's flights: samples ``(N, K + 1)`` of each recorded key, steps ``(N,)``, and
+    the windows of each flight's plan."""
 
     data: dict[str, np.ndarray]
     steps: np.ndarray
+    windows: list[tuple[Window, ...]]
 
     def trajectory(self, i: int) -> Trajectory:
         n = int(self.steps[i]) + 1
@@ -98,12 +125,22 @@ class _SharedPiecesVectorEnv(RocketAttitudeVectorEnv):
 
 
 class _Batch:
-    """``copies × len(rockets)`` flights of one plan as one native vector env."""
+    """``copies × len(rockets)`` flights of one plan as one native vector env; env
+    ``c · R + r`` flies rocket ``r`` reset with ``seeds[r]`` (None: 0 for every rocket), so
+    every copy of a rocket flies the same draws (disturbances, a random plan)."""
 
     def __init__(
-        self, rockets: Sequence[RocketParams], plan: str, copies: int, env: Mapping[str, Any]
+        self,
+        rockets: Sequence[RocketParams],
+        plan: str,
+        copies: int,
+        env: Mapping[str, Any],
+        seeds: Sequence[int] | None = None,
     ) -> None:
         self.rockets = list(rockets)
+        self.seeds = [0] * len(self.rockets) if seeds is None else [int(s) for s in seeds]
+        if len(self.seeds) != len(self.rockets):
+            raise ValueError(f"{len(self.seeds)} seeds for {len(self.rockets)} rockets")
         self.copies = copies
         self.env = _SharedPiecesVectorEnv(
             copies * len(self.rockets),
@@ -117,8 +154,10 @@ class _Batch:
         """Fly every env to apogee; ``policy`` maps ``(copies, rockets, d)`` observations to
         ``(copies, rockets, 2)`` actions."""
         env, shape = self.env, (self.copies, len(self.rockets))
-        obs, info = env.reset(seed=0)
+        seeds: list[int | None] = [*self.seeds] * self.copies
+        obs, info = env.reset(seed=seeds)
         n = env.num_envs
+        windows = [env.flight_plan(i).windows for i in range(n)]
         steps = np.array([len(env.flight_schedule(i)[0]) - 1 for i in range(n)])
         top = int(steps.max())
         data = {k: np.zeros((n, top + 1)) for k in (*_KEYS, *_FLAPS)}
@@ -130,14 +169,19 @@ class _Batch:
             flying = steps >= step
             for k in data:
                 data[k][flying, step] = np.asarray(info[k])[flying]
-        return _Flown(data, steps)
+        return _Flown(data, steps, windows)
 
 
 # --- metrics and objective ----------------------------------------------------------------
 
 
 def batch_window_metrics(
-    time_s: np.ndarray, angle: np.ndarray, cmd: np.ndarray, steps: np.ndarray, window: Any
+    time_s: np.ndarray,
+    angle: np.ndarray,
+    cmd: np.ndarray,
+    steps: np.ndarray,
+    start_s: float | np.ndarray,
+    end_s: float | np.ndarray,
 ) -> dict[str, np.ndarray]:
     """A window's metrics for a batch of flights at once, by the definitions of
     ``rocket_env.metrics.window_metrics`` (with the window ended at apogee for a flight that
@@ -151,8 +195,9 @@ def batch_window_metrics(
         ``(N, K + 1)`` the window channel's angle and command (deg).
     steps : numpy.ndarray
         ``(N,)`` each flight's last sample index (samples after it are ignored).
-    window : rocket_env.metrics.Window
-        The window.
+    start_s, end_s : float or numpy.ndarray
+        The window's start and end (s): one window for every flight, or each flight's own
+        ``(N,)`` (flights of different plans).
 
     Returns
     -------
@@ -163,17 +208,18 @@ def batch_window_metrics(
     """
     n = angle.shape[0]
     rows = np.arange(n)
+    start = np.broadcast_to(np.asarray(start_s, dtype=float), (n,))
     t_end = time_s[steps]
-    end = np.minimum(window.end_s, t_end)
-    present = (window.end_s <= t_end + _TOL) | (window.start_s + 1.0 <= t_end - _TOL)
-    first = int(np.searchsorted(time_s, window.start_s - _TOL))
+    end = np.minimum(end_s, t_end)
+    present = (end_s <= t_end + _TOL) | (start + 1.0 <= t_end - _TOL)
+    first = np.searchsorted(time_s, start - _TOL)
     stop = np.searchsorted(time_s, end - _TOL)  # exclusive
     stop = np.maximum(stop, first + 2)
     k = np.arange(time_s.size)
-    mask = (k >= first) & (k < stop[:, None])
+    mask = (k >= first[:, None]) & (k < stop[:, None])
     last = stop - 1
     target = cmd[rows, last]
-    c0 = cmd[:, first - 1] if first > 0 else np.zeros(n)
+    c0 = np.where(first > 0, cmd[rows, np.maximum(first - 1, 0)], 0.0)
     size = np.abs(target - c0)
     direction = np.sign(target - c0)
     err = angle - target[:, None]
@@ -184,7 +230,7 @@ def batch_window_metrics(
     last_out = np.where(outside.any(axis=1), np.where(outside, k, -1).max(axis=1), first - 1)
     settled = last_out < last
     after = np.minimum(last_out + 1, time_s.size - 1)
-    settling = np.where(settled, time_s[after] - window.start_s, np.inf)
+    settling = np.where(settled, time_s[after] - start, np.inf)
     tail = mask & (time_s >= end[:, None] - 1.0 - _TOL)
     gap = np.where(tail, cmd - angle, 0.0)
     ss = np.abs(gap.sum(axis=1) / np.maximum(tail.sum(axis=1), 1))
@@ -203,13 +249,23 @@ def batch_window_metrics(
 
 
 def _window_arrays(flown: _Flown) -> dict[str, np.ndarray]:
-    """Every thesis window's batch metrics, stacked ``(N, W)``."""
+    """Every window's batch metrics, stacked ``(N, W)``: window ``j`` of each flight's plan
+    (``W`` the most windows of a plan; a flight with fewer has the rest absent), with each
+    window's length ``length_s``."""
     time_s = flown.data["time_s"][int(np.argmax(flown.steps))]
     per = []
-    for w in THESIS_WINDOWS:
-        angle = flown.data[f"{w.channel}_deg"]
-        cmd = flown.data[f"{w.channel}_cmd_deg"]
-        per.append(batch_window_metrics(time_s, angle, cmd, flown.steps, w))
+    for j in range(max(len(w) for w in flown.windows)):
+        has = np.array([j < len(w) for w in flown.windows])
+        # An absent window is scored as a 1 s window at the start, then marked absent.
+        start = np.array([w[j].start_s if j < len(w) else 0.0 for w in flown.windows])
+        end = np.array([w[j].end_s if j < len(w) else 1.0 for w in flown.windows])
+        roll = np.array([j < len(w) and w[j].channel == "roll" for w in flown.windows])
+        angle = np.where(roll[:, None], flown.data["roll_deg"], flown.data["pitch_deg"])
+        cmd = np.where(roll[:, None], flown.data["roll_cmd_deg"], flown.data["pitch_cmd_deg"])
+        m = batch_window_metrics(time_s, angle, cmd, flown.steps, start, end)
+        m["present"] = m["present"] & has
+        m["length_s"] = end - start
+        per.append(m)
     return {key: np.stack([m[key] for m in per], axis=1) for key in per[0]}
 
 
@@ -217,7 +273,7 @@ def _objective(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]) ->
     """Per flight ``(..., F)``: how far each flight is from beating the reference, plus a
     small share of its IAE (see ``docs/learners.md``)."""
     size = _SCALE * np.maximum(ref["size_deg"], 1.0)
-    length = np.array([w.end_s - w.start_s for w in THESIS_WINDOWS])
+    length = ref["length_s"]
     ts = np.where(
         np.isinf(cand["settling_time_s"]), length + _NOT_SETTLED_EXTRA_S, cand["settling_time_s"]
     )
@@ -250,4 +306,4 @@ def _beaten(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]) -> np
 
 
 def _exact(flown: _Flown, i: int, limit: float) -> dict[str, WindowMetrics]:
-    return window_metrics(flown.trajectory(i), True, limit, THESIS_WINDOWS)
+    return window_metrics(flown.trajectory(i), True, limit, flown.windows[i])

@@ -411,7 +411,10 @@ class CMAParams(Section):
         from the env's default ranges with the run's seed (a stream of its own, disjoint from
         the validation and evaluation flights). Default 7.
     plans : tuple of str
-        The training flight plans. Default ``("ramped", "stepped")``, both thesis plans.
+        The training flight plans: thesis plans by name (``rocket_env.plans.PLANS``) and
+        ``"random"``, a random plan for each training rocket (``rocket_env.plans.random_plan``),
+        drawn at its reset from its seed (``agents.es_flights.training_seeds``), so fixed for
+        the run. Default ``("ramped", "stepped")``, both thesis plans.
     validation_rockets : int
         Validation flights per plan, in [1, 1000]: the validation set on which
         ``best_model.zip`` is chosen. Default 16.
@@ -439,7 +442,7 @@ class CMAParams(Section):
         ):
             raise ValueError(f"{owner}.plans={self.plans!r} is not a tuple of distinct plans")
         for plan in self.plans:
-            check_choice("plans", plan, PLANS, owner=owner)
+            check_choice("plans", plan, (*PLANS, "random"), owner=owner)
 
     @property
     def flights(self) -> int:

@@ -20,6 +20,7 @@ from rocket_env.env import window_metrics  # noqa: E402
 from rocket_env.metrics import THESIS_WINDOWS  # noqa: E402
 
 TINY = {"population": 6, "train_rockets": 1, "validation_rockets": 2, "sigma": 0.5}
+DISTURBED = {"turbulence_deg": 1.0, "gyro_noise_dps": 0.5, "gust_deg": 1.0}
 
 
 def tiny(generations: int, mode: str = "flap", **hp) -> object:
@@ -40,24 +41,32 @@ def run(tmp_path_factory):
     return config, train(config, tmp_path_factory.mktemp("cma"))
 
 
-def test_batch_window_metrics_are_rocket_env_metrics():
+@pytest.mark.parametrize("disturbed", [False, True], ids=["still-air", "turbulence-fault"])
+def test_batch_window_metrics_are_rocket_env_metrics(disturbed):
     """The objective's batch metrics against rocket_env.metrics.window_metrics (python-control's
-    step_info) on flights of random linear policies, randomized rockets, both plans."""
+    step_info) on flights of random linear policies, randomized rockets, both thesis plans
+    and random plans (each flight its own windows), in still air and with turbulence, gyro
+    noise and a fault."""
     hp = CMAParams(train_rockets=0)
     family = es_policies.make_family(hp, 12)
     rng = np.random.default_rng(0)
     rockets = es_flights.validation_rockets(3)
-    env = EnvConfig(action_mode="flap", error_integral=True).make_kwargs()
+    seeds = es_flights.validation_seeds(3)
+    extra = {"disturbances": DISTURBED, "fault": "weak-pitch-flap"} if disturbed else {}
+    env = EnvConfig(action_mode="flap", error_integral=True, **extra).make_kwargs()
     del env["flight_plan"]
     compared = 0
-    for plan in ("ramped", "stepped"):
-        batch = es_flights._Batch(rockets, plan, 4, env)
+    for plan in ("ramped", "stepped", "random"):
+        batch = es_flights._Batch(rockets, plan, 4, env, seeds)
         weights = rng.normal(0.0, 1.5, (4, family.n_params))
         flown = batch.fly(lambda obs, w=weights: family.act(w, obs))
         arrays = es_flights._window_arrays(flown)
         for i in range(batch.env.num_envs):
-            exact = window_metrics(flown.trajectory(i), True, 10.0, THESIS_WINDOWS)
-            for j, w in enumerate(THESIS_WINDOWS):
+            windows = flown.windows[i]
+            assert (windows == THESIS_WINDOWS) == (plan != "random")
+            exact = window_metrics(flown.trajectory(i), True, 10.0, windows)
+            assert arrays["present"][i].sum() == len(exact)
+            for j, w in enumerate(windows):
                 m = exact[w.name]
                 assert arrays["overshoot_deg"][i, j] == pytest.approx(m.overshoot_deg, abs=1e-9)
                 assert arrays["steady_state_error_deg"][i, j] == pytest.approx(
@@ -69,7 +78,44 @@ def test_batch_window_metrics_are_rocket_env_metrics():
                 if m.settled:
                     assert ts == pytest.approx(m.settling_time_s, abs=1e-9)
                 compared += 1
-    assert compared == 2 * 12 * 3
+    assert compared >= 2 * 12 * 3 + 12 * 2
+
+
+def test_every_candidate_flies_a_rocket_with_its_draws_and_those_are_a_single_envs():
+    """The copies of a rocket in a batch (one per candidate) fly the same turbulence, gyro
+    noise and random plan (its reset seed), so candidates are ranked on the same flights; and
+    each flight is the single env's reset with that seed, flown by the same policy."""
+    from rocket_env.env import RocketAttitudeEnv
+
+    family = es_policies.make_family(CMAParams(train_rockets=0), 12)
+    rockets = es_flights.training_rockets(2, seed=3)
+    seeds = es_flights.training_seeds(3, seed=3)
+    assert seeds == es_flights.training_seeds(3, seed=3) != es_flights.training_seeds(3, seed=4)
+    kwargs = {"disturbances": DISTURBED, "fault": "stuck-roll-flap", "action_mode": "flap"}
+    env = EnvConfig(error_integral=True, **kwargs).make_kwargs()
+    del env["flight_plan"]
+    weights = np.random.default_rng(1).normal(0.0, 1.0, (1, family.n_params))
+    batch = es_flights._Batch(rockets, "random", 3, env, seeds)
+    flown = batch.fly(lambda obs: family.act(np.repeat(weights, 3, axis=0), obs))
+    data = {k: v.reshape(3, len(rockets), -1) for k, v in flown.data.items()}
+    for v in data.values():
+        np.testing.assert_array_equal(v[0], v[1])
+        np.testing.assert_array_equal(v[0], v[2])
+    plans = {tuple(flown.windows[r]) for r in range(len(rockets))}
+    assert len(plans) == len(rockets)  # each rocket its own random plan
+    for r, (params, seed) in enumerate(zip(rockets, seeds, strict=True)):
+        single = RocketAttitudeEnv(
+            params=params, flight_plan="random", error_integral=True, **kwargs
+        )
+        obs, info = single.reset(seed=seed)
+        roll = [info["roll_deg"]]
+        terminated = False
+        while not terminated:
+            action = family.act(weights, obs.astype(np.float64)[None, None])[0, 0]
+            obs, _, terminated, _, info = single.step(action.astype(np.float32))
+            roll.append(info["roll_deg"])
+        np.testing.assert_array_equal(data["roll_deg"][0, r, : len(roll)], roll)
+        assert single.flight_plan.windows == flown.windows[r]
 
 
 @pytest.mark.parametrize("policy", ["linear", "scheduled", "mlp"])
@@ -221,5 +267,21 @@ def test_cma_config_checks():
     )
     assert config.hyperparams.flights == 2
     assert config.with_timesteps(1).total_timesteps == config.rollout_steps
-    with pytest.raises(ValueError, match="disturbances or faults"):
-        train(default_config("cma", "flap", env={"fault": "stuck-roll-flap"}), "/nonexistent/x")
+    with pytest.raises(ValueError, match=r"CMAParams.plans='circle'"):
+        CMAParams(plans=("ramped", "circle"))
+
+
+def test_a_search_trains_on_random_plans_disturbances_and_a_fault(tmp_path):
+    """The training distribution's flights: a random plan per rocket, turbulence, gyro noise
+    and a fault; the run validates on the same kind of flights and its model flies them."""
+    config = tiny(2, plans=("stepped", "random"))
+    config = config.replace(
+        env=config.env.replace(disturbances=DISTURBED, fault="slow-pitch-servo")
+    )
+    out = train(config, tmp_path / "run")
+    history = _history(out)
+    assert set(history[-1]["windows"]) == {"stepped", "random"}
+    assert "roll_1" in history[-1]["windows"]["random"]  # the random plans' own windows
+    assert history[-1]["flights"] == 2 * 2
+    record = evaluate(out / "model.zip", "stepped", 1, tmp_path / "ev")
+    assert record["algo"] == "cma"
