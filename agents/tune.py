@@ -38,7 +38,14 @@ from rocket_env.io import atomic_open
 if TYPE_CHECKING:
     import optuna
 
-__all__ = ["SEARCH_SPACES", "TuneResult", "sample_hyperparams", "trial_config", "tune"]
+__all__ = [
+    "SEARCH_SPACES",
+    "TuneResult",
+    "default_trial",
+    "sample_hyperparams",
+    "trial_config",
+    "tune",
+]
 
 
 def _ppo(trial: optuna.Trial) -> dict[str, Any]:
@@ -111,6 +118,40 @@ def sample_hyperparams(trial: optuna.Trial, algo: str) -> dict[str, Any]:
     """
     check_choice("algo", algo, sorted(SEARCH_SPACES), owner="tune")
     return SEARCH_SPACES[algo](trial)
+
+
+def default_trial(algo: str, mode: str) -> dict[str, Any]:
+    """The default config's hyperparameters as a trial of `algo`'s search space: each
+    tuned name's default value, a float or an int moved onto the range's nearest end when
+    it lies outside (PPO's ``ent_coef`` 0 becomes the log range's 1e-8); a categorical
+    default that is not a choice, or a None (ARS's ``n_top``), is left out (the sampler
+    draws it). :func:`tune` runs it as
+    a new study's trial 0, so the study always holds the defaults' own score.
+
+    Examples
+    --------
+    >>> default_trial("ppo", "flap")["ent_coef"], default_trial("ppo", "flap")["gamma"]
+    (1e-08, 0.99)
+    """
+    import optuna
+
+    check_choice("algo", algo, sorted(SEARCH_SPACES), owner="tune")
+    probe = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0)).ask()
+    SEARCH_SPACES[algo](probe)
+    defaults = default_config(algo, mode).hyperparams
+    params: dict[str, Any] = {}
+    for name, dist in probe.distributions.items():
+        value = getattr(defaults, name)
+        if value is None:
+            continue
+        if isinstance(dist, optuna.distributions.CategoricalDistribution):
+            if value in dist.choices:
+                params[name] = value
+        elif isinstance(
+            dist, (optuna.distributions.FloatDistribution, optuna.distributions.IntDistribution)
+        ):
+            params[name] = min(max(value, dist.low), dist.high)
+    return params
 
 
 def trial_config(
@@ -266,6 +307,8 @@ def tune(
             raise optuna.TrialPruned()
         return max(float(h["mean_reward"]) for h in history)
 
+    if not study.get_trials(deepcopy=False):  # a new study: the defaults first, trial 0
+        study.enqueue_trial(default_trial(algo, mode))
     finished = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
     remaining = trials - len(study.get_trials(deepcopy=False, states=finished))
     if remaining > 0:

@@ -91,3 +91,23 @@ def test_a_trial_the_pruner_stops_is_pruned_and_trains_no_further(tmp_path, monk
         info = json.loads((tmp_path / "trials" / str(t.number) / "train_info.json").read_text())
         assert info["env_steps"] < 750 and not info["finished"]
         assert list(t.intermediate_values) == [150]  # the first evaluation, one fifth in
+
+
+@pytest.mark.parametrize("algo", sorted(SEARCH_SPACES))
+def test_a_new_study_runs_the_defaults_first(algo, tmp_path):
+    """Trial 0 of a new study is the default config (its values moved into the space where a
+    default lies outside), so the study always scores the defaults it may replace."""
+    from agents.tune import default_trial
+
+    params = default_trial(algo, "flap")
+    hp = default_config(algo, "flap").hyperparams
+    assert params
+    for name, value in params.items():
+        default = getattr(hp, name)
+        assert value == default or (name == "ent_coef" and default == 0.0 and value == 1e-8)
+    if algo != "sac":
+        return
+    tune(algo, "flap", 1, tmp_path, **_FAST)
+    config = json.loads((tmp_path / "trials" / "0" / "config.json").read_text())["config"]
+    for name, value in params.items():
+        assert config["hyperparams"][name] == pytest.approx(value)
