@@ -170,6 +170,11 @@ class EnvConfig(Section):
     fault : str or None
         An actuator fault of the training env, a name of ``rocket_env.disturbances.FAULTS``
         (``"stuck-roll-flap"``, ``"weak-pitch-flap"``, ``"slow-pitch-servo"``). Default None.
+    gain_residual_octaves : float
+        Gain mode only, in [0, 4]: with ``s > 0`` the agent's action ``r`` corrects
+        thesis-7.2's gains, ``K = K_7.2(t) · 2^(s r)`` (:mod:`agents.residual`; ``r = 0``
+        flies thesis-7.2), converted in training and whenever the model flies; the env
+        itself is unchanged. Default 0: the action is the gain itself, ``K = 10 (a + 1)``.
 
     Examples
     --------
@@ -198,10 +203,18 @@ class EnvConfig(Section):
     # Given as a mapping or a Disturbances; held as a Disturbances, or None when all off.
     disturbances: Disturbances | Mapping[str, Any] | None = None
     fault: str | None = chosen(None, (None, *sorted(FAULTS)), "an actuator fault, or None")
+    gain_residual_octaves: float = ranged(
+        0.0, None, 0.0, 4.0, "gain mode: act on thesis-7.2's gains, in octaves (0: absolute)"
+    )
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
         validate_ranges(self, owner=owner)
+        if self.gain_residual_octaves and self.action_mode != "gain":
+            raise ValueError(
+                f"{owner}.gain_residual_octaves={self.gain_residual_octaves!r} needs "
+                f"action_mode='gain', got {self.action_mode!r}"
+            )
         value = self.disturbances
         if not isinstance(value, (Disturbances, Mapping, type(None))):
             raise ValueError(
@@ -400,6 +413,11 @@ class TrainConfig(Section):
                 f"{owner}.n_envs={self.n_envs!r}: ARS needs n_envs=1 (it flies its candidates "
                 "one flight at a time, and sb3-contrib counts the steps of several envs "
                 "wrongly)"
+            )
+        if isinstance(hp, CMAParams) and self.env.gain_residual_octaves:
+            raise ValueError(
+                f"{owner}: CMA-ES policies map the observation to the gains themselves; "
+                "env.gain_residual_octaves is for the SB3 and sb3-contrib agents"
             )
         if isinstance(hp, CMAParams) and self.env.randomize != (hp.train_rockets > 0):
             raise ValueError(

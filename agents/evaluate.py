@@ -34,6 +34,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from agents import es
 from agents.config import ACTION_MODES, ENV_ID, EnvConfig, load_config
 from agents.pretrained import resolve
+from agents.residual import residual_to_action
 from agents.train import ALGORITHM_CLASSES, MODEL_META_ATTR, make_env
 from baselines.rollout import run_episode
 from rocket_env.env import CONTROL_PERIOD_S, RocketAttitudeEnv
@@ -376,6 +377,12 @@ class ModelPolicy:
         self.model = model
         self.action_mode: str = action_mode
         self.deterministic = deterministic
+        env = meta.get("env") if isinstance(meta, Mapping) else None
+        self.gain_residual_octaves = float(
+            (env or {}).get("gain_residual_octaves", 0.0) if isinstance(env, Mapping) else 0.0
+        )
+        """The model's actions are residuals of thesis-7.2's gains in octaves (0: they are
+        the env's actions; :mod:`agents.residual`)."""
         self.recurrent = isinstance(model, RecurrentPPO)
         """Whether the policy keeps a state between steps (recurrent PPO's LSTM)."""
         self.state: tuple[np.ndarray, ...] | None = None
@@ -414,6 +421,8 @@ class ModelPolicy:
             self._episode_start = False
         else:
             action, _ = model.predict(obs, deterministic=self.deterministic)
+        if self.gain_residual_octaves:
+            return residual_to_action(action, obs, self.gain_residual_octaves)
         return np.asarray(action, dtype=np.float32)
 
 

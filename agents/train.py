@@ -78,6 +78,7 @@ from agents.config import (
 from agents.contrib import ARS
 from agents.flightsets import validation_set
 from agents.hyperparams import ARSParams, PPOParams, RecurrentPPOParams, SACParams, TD3Params
+from agents.residual import ResidualGainsVecEnv
 from agents.vecenv import RocketVecEnv
 from rocket_env.io import atomic_open
 from rocket_env.records import package_versions
@@ -130,17 +131,27 @@ def _train_vec_env(env: EnvConfig, n_envs: int, seed: int) -> VecEnv:
     :class:`~agents.callbacks.WindowMetricsCallback`)."""
     vec = VecMonitor(RocketVecEnv(n_envs, flight_metrics=True, **env.make_kwargs()))
     vec.seed(seed)
-    return vec
+    return _agent_actions(vec, env)
 
 
-def _validation_env(config: TrainConfig) -> DummyVecEnv:
+def _agent_actions(vec: VecEnv, env: EnvConfig) -> VecEnv:
+    """`vec` taking the agent's actions: residuals of thesis-7.2's gains when
+    ``env.gain_residual_octaves`` (:class:`agents.residual.ResidualGainsVecEnv`), else as
+    they are."""
+    if not env.gain_residual_octaves:
+        return vec
+    return ResidualGainsVecEnv(vec, env.gain_residual_octaves)
+
+
+def _validation_env(config: TrainConfig) -> VecEnv:
     """One env per validation flight, each reset always with its flight's seed: an
     evaluation of ``len(flights)`` episodes flies each flight once (SB3's
     ``evaluate_policy`` shares the episodes out evenly over the envs)."""
     flights = validation_set(config.env, config.eval.flights)
-    return DummyVecEnv(
+    vec = DummyVecEnv(
         [lambda f=f: Monitor(f.make_env(config.env)) for f in flights]  # type: ignore[misc]
     )
+    return _agent_actions(vec, config.env)
 
 
 def _new_model(config: TrainConfig, env: VecEnv, tb_dir: Path) -> BaseAlgorithm:

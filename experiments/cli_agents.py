@@ -65,6 +65,7 @@ def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             "randomize": True if args.randomize else None,
             "disturbances": args.disturbances,
             "fault": args.fault,
+            "gain_residual_octaves": args.gain_residual,
         }
         env = {name: value for name, value in given.items() if value is not None}
         if env:
@@ -234,6 +235,14 @@ def add_train(add: AddCommand) -> None:
         choices=sorted(FAULTS),
         default=None,
         help="an actuator fault of the training env",
+    )
+    tr.add_argument(
+        "--gain-residual",
+        type=float,
+        default=None,
+        metavar="OCTAVES",
+        help="gain mode: the agent corrects thesis-7.2's gains, K = K_7.2(t) 2^(OCTAVES a), "
+        "instead of setting K = 10 (a + 1) (agents.residual; default: the config's, 0)",
     )
     out_option(tr, "run directory")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out")
