@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,6 +30,7 @@ from baselines import Policy, ScheduledGainPolicy, run_episode
 from baselines.schedules import THESIS_7_2, GainSchedule
 from experiments.stats import iqm
 from rocket_env.env import CONTROL_PERIOD_S, action_to_gain, gain_to_action
+from rocket_env.metrics import WindowMetrics, beats
 
 GAIN_MODE = EnvConfig(action_mode="gain")
 EDGE = 0.95  # an action this close to the box's bound is "at the edge"
@@ -37,11 +38,13 @@ EDGE = 0.95  # an action this close to the box's bound is "at the edge"
 
 @dataclass(frozen=True)
 class FlightScore:
-    """One flight of one policy: its return and summed window IAE (deg s)."""
+    """One flight of one policy: its return, summed window IAE (deg s), whether it lost
+    control, and its window metrics (for ``rocket_env.metrics.beats``)."""
 
     episode_return: float
     iae_deg_s: float
     lost_control: bool
+    windows: Mapping[str, WindowMetrics]
 
 
 class ConstantGains:
@@ -84,7 +87,7 @@ def fly(policy: Policy, flight: Flight, interface: EnvConfig = GAIN_MODE) -> Fli
         total += float(reward)
         done = terminated or truncated
     iae = sum(m["iae_deg_s"] for m in info["metrics"].values())
-    return FlightScore(total, float(iae), bool(info["lost_control"]))
+    return FlightScore(total, float(iae), bool(info["lost_control"]), info["metrics"].windows())
 
 
 def schedule_edge_shares(schedule: GainSchedule, n_steps: int = 150) -> tuple[float, float]:
@@ -105,13 +108,15 @@ def mean_scores(
 
 def _report(title: str, scores: dict[str, list[FlightScore]], ref: list[FlightScore]) -> None:
     print(f"\n{title}")
-    print("| policy | mean return | IQM IAE ratio to thesis-7.2 | lost |")
-    print("|---|---|---|---|")
+    print("| policy | mean return | IQM IAE ratio to thesis-7.2 | lost | beats thesis-7.2 |")
+    print("|---|---|---|---|---|")
     for name, s in scores.items():
-        ratio = iqm([a.iae_deg_s / b.iae_deg_s for a, b in zip(s, ref, strict=True)])
+        pairs = list(zip(s, ref, strict=True))
+        ratio = iqm([a.iae_deg_s / b.iae_deg_s for a, b in pairs])
         lost = sum(a.lost_control for a in s)
         ret = np.mean([a.episode_return for a in s])
-        print(f"| {name} | {ret:.1f} | {ratio:.2f} | {lost}/{len(s)} |")
+        won = "-" if s is ref else f"{sum(beats(a.windows, b.windows) for a, b in pairs)}/{len(s)}"
+        print(f"| {name} | {ret:.1f} | {ratio:.2f} | {lost}/{len(s)} | {won} |")
 
 
 def gains_flown(policy: Policy, flight: Flight) -> np.ndarray:
@@ -171,9 +176,9 @@ def _flight_sets(randomized: int = 0) -> dict[str, list[Flight]]:
     return sets
 
 
-def compare_runs(run_dirs: Sequence[str]) -> None:
+def compare_runs(run_dirs: Sequence[str], randomized: int = 4) -> None:
     """Print each run's ``best_model.zip`` beside thesis-7.2 on the nominal flights, the
-    validation flights and 4 ``randomized`` test rockets (8 flights)."""
+    validation flights and `randomized` ``randomized`` test rockets (on both thesis plans)."""
     from agents.evaluate import ModelPolicy, load_model
 
     reference = ScheduledGainPolicy(THESIS_7_2)
@@ -193,7 +198,7 @@ def compare_runs(run_dirs: Sequence[str]) -> None:
         k = gains_flown(policies[name], ramped)
         off, apart = np.abs(k - 10.0).mean(axis=0), np.abs(k - k_ref).mean(axis=0)
         print(f"| {name} | {std} | {off[0]:.1f}, {off[1]:.1f} | {apart[0]:.1f}, {apart[1]:.1f} |")
-    for title, flights in _flight_sets(randomized=4).items():
+    for title, flights in _flight_sets(randomized=randomized).items():
         scores = mean_scores(policies, flights)
         _report(title, scores, scores["thesis-7.2"])
 
@@ -253,10 +258,17 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     parser = argparse.ArgumentParser(prog="python -m experiments.gain_diagnosis")
     parser.add_argument("--runs", nargs="+", metavar="RUN_DIR", help="training runs to fly")
+    parser.add_argument(
+        "--randomized",
+        type=int,
+        default=4,
+        metavar="N",
+        help="with --runs: randomized test rockets to fly, each on both thesis plans (default 4)",
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     if args.runs:
-        compare_runs(args.runs)
+        compare_runs(args.runs, args.randomized)
     else:
         diagnose()
 

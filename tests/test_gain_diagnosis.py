@@ -46,6 +46,27 @@ def test_fly_scores_the_flight_run_episode_flies() -> None:
     assert score.iae_deg_s == pytest.approx(sum(m.iae_deg_s for m in metrics.values()))
     assert score.lost_control is infos[-1]["lost_control"] is False
     assert score.episode_return < 0.0
+    assert score.windows == metrics  # what the beats column compares
+
+
+def test_the_report_counts_the_flights_a_policy_beats_thesis_7_2_on(capsys) -> None:
+    """A policy that is thesis-7.2 ties it everywhere (beats needs no better, only no worse);
+    K = 0 (flaps never move) beats it nowhere."""
+    from experiments.gain_diagnosis import ConstantGains, _report, mean_scores
+
+    flights = held_out_set("nominal", 1)
+    scores = mean_scores(
+        {
+            "thesis-7.2": ScheduledGainPolicy(THESIS_7_2),
+            "itself": ScheduledGainPolicy(THESIS_7_2),
+            "K = 0": ConstantGains((0.0, 0.0)),
+        },
+        flights,
+    )
+    _report("t", scores, scores["thesis-7.2"])
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[-3].endswith("| - |") and lines[-2].endswith("| 2/2 |")
+    assert lines[-1].endswith("| 0/2 |")
 
 
 def test_channel_split_adds_up_to_the_flight() -> None:
