@@ -10,8 +10,9 @@ mode, without training: Table 7.2's schedule as actions, the gain-mode agents' i
 trained (pretrained) policies, and the same policies with the Gaussian action noise that PPO
 explores with (``PPOParams.log_std_init``), on the nominal flights and on validation flights
 drawn like the benchmark's training distribution (``agents.flightsets.training_env``). With
-``--runs`` it flies each training run's ``best_model.zip`` on the same flights and on
-``randomized`` test rockets instead, beside thesis-7.2.
+``--runs`` it flies each training run's ``best_model.zip`` (in its own action mode and
+observation, flap-mode runs included) on the same flights and on ``randomized`` test rockets
+instead, beside thesis-7.2.
 """
 
 from __future__ import annotations
@@ -100,10 +101,16 @@ def schedule_edge_shares(schedule: GainSchedule, n_steps: int = 150) -> tuple[fl
 
 
 def mean_scores(
-    policies: dict[str, Policy], flights: Sequence[Flight]
+    policies: dict[str, Policy],
+    flights: Sequence[Flight],
+    interfaces: Mapping[str, EnvConfig] | None = None,
 ) -> dict[str, list[FlightScore]]:
-    """Every policy's score on every flight, by policy name."""
-    return {name: [fly(p, f) for f in flights] for name, p in policies.items()}
+    """Every policy's score on every flight, by policy name, each in its interface
+    (`interfaces`, by name; default gain mode)."""
+    own = interfaces or {}
+    return {
+        name: [fly(p, f, own.get(name, GAIN_MODE)) for f in flights] for name, p in policies.items()
+    }
 
 
 def _report(title: str, scores: dict[str, list[FlightScore]], ref: list[FlightScore]) -> None:
@@ -179,10 +186,11 @@ def _flight_sets(randomized: int = 0) -> dict[str, list[Flight]]:
 def compare_runs(run_dirs: Sequence[str], randomized: int = 4) -> None:
     """Print each run's ``best_model.zip`` beside thesis-7.2 on the nominal flights, the
     validation flights and `randomized` ``randomized`` test rockets (on both thesis plans)."""
-    from agents.evaluate import ModelPolicy, load_model
+    from agents.evaluate import ModelPolicy, load_model, model_env_config
 
     reference = ScheduledGainPolicy(THESIS_7_2)
     policies: dict[str, Policy] = {"thesis-7.2": reference}
+    interfaces: dict[str, EnvConfig] = {}
     ramped = held_out_set("nominal", 1)[0]
     k_ref = gains_flown(reference, ramped)
     print("| run | exploration std | mean abs(K - 10), roll, pitch | mean abs(K - K_7.2) |")
@@ -194,12 +202,16 @@ def compare_runs(run_dirs: Sequence[str], randomized: int = 4) -> None:
         name = run.rstrip("/").rsplit("/", 1)[-1]
         model = load_model(f"{run}/best_model.zip")
         policies[name] = ModelPolicy(model)
+        interfaces[name] = model_env_config(model)
         std = ", ".join(f"{v:.2f}" for v in exploration_std(model)) if _is_ppo(model) else "-"
+        if interfaces[name].action_mode != "gain":  # a flap-mode run flies no gains
+            print(f"| {name} | {std} | - | - |")
+            continue
         k = gains_flown(policies[name], ramped)
         off, apart = np.abs(k - 10.0).mean(axis=0), np.abs(k - k_ref).mean(axis=0)
         print(f"| {name} | {std} | {off[0]:.1f}, {off[1]:.1f} | {apart[0]:.1f}, {apart[1]:.1f} |")
     for title, flights in _flight_sets(randomized=randomized).items():
-        scores = mean_scores(policies, flights)
+        scores = mean_scores(policies, flights, interfaces)
         _report(title, scores, scores["thesis-7.2"])
 
 

@@ -79,3 +79,16 @@ def test_channel_split_adds_up_to_the_flight() -> None:
     assert whole.episode_return < no_effort.episode_return  # the effort term costs
     assert roll_iae + pitch_iae == pytest.approx(whole.iae_deg_s)
     assert roll_iae > pitch_iae > 0.0  # a 90 deg roll step against 10 deg of pitch
+
+
+def test_compare_runs_flies_a_flap_mode_run_in_its_own_interface(tmp_path, capsys) -> None:
+    from agents.config import default_config
+    from agents.train import train
+    from experiments.gain_diagnosis import compare_runs
+
+    config = default_config("ppo", "flap", eval={"freq": 10**6}).with_timesteps(1)
+    run = train(config, tmp_path / "flap-run")
+    compare_runs([str(run)], randomized=1)
+    out = capsys.readouterr().out
+    assert "| flap-run | " in out and "| - | - |" in out  # no gains to show
+    assert out.count("| flap-run |") == 4  # the gains table and the three flight sets
