@@ -636,13 +636,21 @@ _DEFAULT_BUDGET: dict[tuple[str, str], int] = {
 }
 
 
+_RESIDUAL_OCTAVES = {("ppo", "gain"): 1.0}
+"""The agents whose default gain-mode actions correct thesis-7.2's gains (measured for PPO
+only: docs/learners.md, "Residual gains")."""
+
+
 def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> TrainConfig:
     """The default config of `algo` in `action_mode`, with `changes` applied.
 
     In flap mode the env observes the errors' time integrals (``EnvConfig.error_integral``):
     with them a memoryless flap policy can have integral action, and PPO's then cuts the
     1–2° pitch steady-state error it keeps without them to under 1° on average
-    (``docs/benchmark.md``).
+    (``docs/benchmark.md``). PPO in gain mode acts on thesis-7.2's gains
+    (``EnvConfig.gain_residual_octaves = 1``): with it PPO-gain's IAE falls below
+    thesis-7.2's in three seeds of three, where with absolute gains it stays about 1.5 times
+    it (``docs/learners.md``, "Residual gains").
 
     Parameters
     ----------
@@ -676,7 +684,12 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
         algo=algo,
         hyperparams=hyperparams,
         # A flap policy needs the error integrals for integral action (docs/benchmark.md).
-        env=EnvConfig(action_mode=action_mode, error_integral=action_mode == "flap", randomize=es),
+        env=EnvConfig(
+            action_mode=action_mode,
+            error_integral=action_mode == "flap",
+            randomize=es,
+            gain_residual_octaves=_RESIDUAL_OCTAVES.get((algo, action_mode), 0.0),
+        ),
         total_timesteps=_DEFAULT_BUDGET[algo, action_mode],
         eval=EvalConfig(freq=5 * generation) if es else EvalConfig(),
         checkpoint_freq=10 * generation if es else TrainConfig.checkpoint_freq,
