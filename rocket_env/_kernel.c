@@ -459,6 +459,135 @@ static void rk4_step(const double *x, const double *drive, const double *stages,
     split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, lim, 0, w, out, blocked);
 }
 
+/* ---------------------------------------------------------------------------------------- */
+/* The continuous lead network (rocket_env.lead, lead_realization="continuous")             */
+
+/* The lead networks integrated with the plant: the state z = (x, xi_r, xi_p), each network
+ * gain (s + zero)/(s + pole) = gain (1 + (zero - pole)/(s + pole)) with state
+ * xi' = -pole xi + e, e = cmd - angle, and the drive e_a = K gain (e + (zero - pole) xi),
+ * K and cmd held over the period. Within a period the drive follows the state, so a period
+ * is integrated piece by piece (the table's pieces, A at their stages) by RK4 of the
+ * augmented system, the flap stop as rk4_step does it: a flap on its stop and pushed
+ * outward (by the drive at the piece's start) is held there for the piece, and a piece in
+ * which a flap runs past its stop is split where it meets it. */
+#define NA (NS + 2)
+
+typedef struct {
+    double kg[2];  /* K gain */
+    double zp[2];  /* zero - pole */
+    double pole[2];
+    double cmd[2];
+} LeadLoop;
+
+static const int ANGLES[2] = {2, 7}; /* roll, pitch */
+
+static inline void lead_drive(const LeadLoop *c, const double *z, double *drive) {
+    for (int j = 0; j < 2; j++)
+        drive[j] = c->kg[j] * ((c->cmd[j] - z[ANGLES[j]]) + c->zp[j] * z[NS + j]);
+}
+
+static void lead_derivative(const double *z, const LeadLoop *c, const double *a,
+                            const int *held, double *k, int blocked) {
+    double drive[2];
+    lead_drive(c, z, drive);
+    derivative(z, drive, a, held, NULL, k, blocked);
+    for (int j = 0; j < 2; j++) k[NS + j] = -c->pole[j] * z[NS + j] + (c->cmd[j] - z[ANGLES[j]]);
+}
+
+/* rk4 of the augmented system: A at start a0, middle ah, end a1 */
+static void lead_rk4(const double *z, const LeadLoop *c, const double *a0, const double *ah,
+                     const double *a1, double h, double lim, double *out, int blocked) {
+    int held[2];
+    double k1[NA], k2[NA], k3[NA], k4[NA], y[NA], drive[2];
+    double hh = 0.5 * h;
+    lead_drive(c, z, drive);
+    held_at_stop(z, drive, a0, lim, held);
+    lead_derivative(z, c, a0, held, k1, blocked);
+    for (int i = 0; i < NA; i++) y[i] = z[i] + hh * k1[i];
+    lead_derivative(y, c, ah, held, k2, blocked);
+    for (int i = 0; i < NA; i++) y[i] = z[i] + hh * k2[i];
+    lead_derivative(y, c, ah, held, k3, blocked);
+    for (int i = 0; i < NA; i++) y[i] = z[i] + h * k3[i];
+    lead_derivative(y, c, a1, held, k4, blocked);
+    double h6 = h / 6.0;
+    for (int i = 0; i < NA; i++) out[i] = z[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+}
+
+/* split_at_stop of the augmented system (the same crossing search and depth) */
+static void lead_split_at_stop(const double *z0, const double *z1, const LeadLoop *c,
+                               const double *stages, double t0, double t1, double h, double lim,
+                               double *out, int blocked) {
+    double xs0[NA], xs1[NA], ma[NN], mb[NN], mc[NN];
+    memcpy(xs0, z0, sizeof xs0);
+    memcpy(xs1, z1, sizeof xs1);
+    for (int depth = 0;; depth++) {
+        double span = (t1 - t0) * h;
+        double tau_hit = 1.0;
+        for (int j = 0; j < 2; j++) {
+            int i = FLAPS[j];
+            if (fabs(xs1[i]) <= lim) continue;
+            double side = side_of(xs1[i]);
+            double d0 = side * xs0[i] - lim, d1 = side * xs1[i] - lim;
+            double m0 = side * xs0[i + 1] * span, m1 = side * xs1[i + 1] * span;
+            if (d0 < 0.0) { /* bisection to 1e-12 of the interval */
+                double lo = 0.0, hi = 1.0;
+                for (int it = 0; it < 40; it++) {
+                    double mid = 0.5 * (lo + hi);
+                    if (hermite(mid, d0, m0, d1, m1) < 0.0)
+                        lo = mid;
+                    else
+                        hi = mid;
+                }
+                if (hi < tau_hit) tau_hit = hi;
+            } else {
+                tau_hit = 0.0;
+            }
+        }
+        double t_hit = t0 + tau_hit * (t1 - t0);
+        if (depth >= 4 || t_hit >= t1) {
+            memcpy(out, xs1, sizeof xs1);
+            stop_flaps(out, lim);
+            return;
+        }
+        double z_hit[NA], z_end[NA];
+        if (t_hit > t0) {
+            a_at(stages, t0, ma, blocked);
+            a_at(stages, 0.5 * (t0 + t_hit), mb, blocked);
+            a_at(stages, t_hit, mc, blocked);
+            lead_rk4(xs0, c, ma, mb, mc, (t_hit - t0) * h, lim, z_hit, blocked);
+        } else {
+            memcpy(z_hit, xs0, sizeof z_hit);
+        }
+        stop_flaps(z_hit, lim);
+        a_at(stages, t_hit, ma, blocked);
+        a_at(stages, 0.5 * (t_hit + t1), mb, blocked);
+        a_at(stages, t1, mc, blocked);
+        lead_rk4(z_hit, c, ma, mb, mc, (t1 - t_hit) * h, lim, z_end, blocked);
+        if (flaps_inside(z_end, lim)) {
+            memcpy(out, z_end, sizeof z_end);
+            return;
+        }
+        memcpy(xs0, z_hit, sizeof xs0); /* the rest of the interval, once more split */
+        memcpy(xs1, z_end, sizeof xs1);
+        t0 = t_hit;
+    }
+}
+
+/* Period k of table t (which holds its pieces) from the augmented state z, in place. */
+static void lead_period(const TableObject *t, Py_ssize_t k, const LeadLoop *c, double lim,
+                        double *z) {
+    double nz[NA];
+    for (npy_int64 j = t->first[k]; j < t->first[k + 1]; j++) {
+        const double *stages = t->a + j * 3 * NN;
+        lead_rk4(z, c, stages, stages + NN, stages + 2 * NN, t->h[j], lim, nz,
+                 t->stages_blocked);
+        if (flaps_inside(nz, lim))
+            memcpy(z, nz, sizeof nz);
+        else
+            lead_split_at_stop(z, nz, c, stages, 0.0, 1.0, t->h[j], lim, z, t->stages_blocked);
+    }
+}
+
 /* The blocked composed map of lanes 0..m-1: out = phi x + gamma e, only the roll and pitch
  * blocks' entries, the others being zero (the same sums without their zero terms). Lane l's
  * state s is at x[s * xs + l], its drive c at e[c * es + l], its result at out[s * os + l]. */
@@ -843,7 +972,45 @@ done:
     return NULL;
 }
 
+/* Table.advance_lead: one period of the continuous lead's augmented state (lead_period). */
+static PyObject *Table_advance_lead(TableObject *self, PyObject *args) {
+    PyObject *z_o;
+    Py_ssize_t k;
+    double lim;
+    LeadLoop c;
+    if (!PyArg_ParseTuple(args, "Ond(dd)(dd)(dd)(dd)", &z_o, &k, &lim, &c.kg[0], &c.kg[1],
+                          &c.zp[0], &c.zp[1], &c.pole[0], &c.pole[1], &c.cmd[0], &c.cmd[1]))
+        return NULL;
+    if (self->arrays == NULL || self->first == NULL) {
+        PyErr_SetString(PyExc_ValueError, "advance_lead needs an initialised Table with pieces");
+        return NULL;
+    }
+    if (period_of(self, NULL, k, 0) < 0) return NULL;
+    PyArrayObject *z = (PyArrayObject *)PyArray_FROMANY(z_o, NPY_DOUBLE, 1, 1, NPY_ARRAY_IN_ARRAY);
+    if (z == NULL) return NULL;
+    if (PyArray_DIM(z, 0) != NA) {
+        Py_DECREF(z);
+        PyErr_SetString(PyExc_ValueError, "advance_lead: z must have shape (11,)");
+        return NULL;
+    }
+    npy_intp dims[1] = {NA};
+    PyArrayObject *out = (PyArrayObject *)PyArray_SimpleNew(1, dims, NPY_DOUBLE);
+    if (out != NULL) {
+        double *od = (double *)PyArray_DATA(out);
+        memcpy(od, PyArray_DATA(z), NA * sizeof(double));
+        lead_period(self, k, &c, lim, od);
+    }
+    Py_DECREF(z);
+    return (PyObject *)out;
+}
+
 static PyMethodDef Table_methods[] = {
+    {"advance_lead", (PyCFunction)Table_advance_lead, METH_VARARGS,
+     "advance_lead(z, k, limit, kg, zp, pole, cmd)\n--\n\n"
+     "Integrate control period ``k`` of the plant with the continuous lead networks from "
+     "``z = (x, xi_roll, xi_pitch)`` ``(11,)``: drive ``kg (cmd - angle + zp xi)``, "
+     "``xi' = -pole xi + cmd - angle``, each a (roll, pitch) pair held over the period. "
+     "Returns the new ``z``."},
     {"advance", (PyCFunction)(void (*)(void))Table_advance, METH_VARARGS | METH_KEYWORDS,
      "advance(x, drive, k, limit, disturbance=None)\n--\n\n"
      "Integrate control period ``k`` (an int, or one per state) from the states ``x`` "
@@ -880,9 +1047,11 @@ typedef struct {
     double obs_value[64 * NS];
     double lim, flap_drive, max_gain, obs_bound;
     double b0[2], b1[2], a1[2];
+    double lead_gain[2], lead_zero[2], lead_pole[2]; /* the continuous lead's networks */
     double scale[2], w_roll, w_pitch, w_effort, w_band, cap, band, int_scale[2];
     double loss[2]; /* the loss-of-control bounds on |command - angle| (deg), roll and pitch */
     int gain_mode, error_integral, terminate_on_loss;
+    int lead_continuous; /* gain mode with the lead integrated with the plant (lead_step) */
 } Spec;
 
 static void spec_clear(Spec *s) {
@@ -1566,7 +1735,8 @@ static int spec_flag(PyObject *spec, const char *key, int *out) {
 static const char *const STEP_KEYS[] = {
     "table",          "cmd",          "obs_offset",     "obs_matrix",    "info_table",
     "info_keys",      "check_actions", "flap_limit",    "flap_drive",    "gain_mode",
-    "lead_b0",        "lead_b1",      "lead_a1",        "max_gain",      "reward_scale",
+    "lead_b0",        "lead_b1",      "lead_a1",        "lead_continuous", "lead_gain",
+    "lead_zero",      "lead_pole",    "max_gain",       "reward_scale",
     "reward_weights", "reward_error_cap", "settling_band", "integral_scale", "error_integral",
     "obs_bound",      "loss_bounds",  "terminate_on_loss", NULL};
 
@@ -1598,7 +1768,12 @@ static int spec_parse(Spec *s, PyObject *spec) {
         spec_double(spec, "flap_drive", &s->flap_drive) < 0 ||
         spec_flag(spec, "gain_mode", &s->gain_mode) < 0 ||
         spec_pair(spec, "lead_b0", s->b0) < 0 || spec_pair(spec, "lead_b1", s->b1) < 0 ||
-        spec_pair(spec, "lead_a1", s->a1) < 0 || spec_double(spec, "max_gain", &s->max_gain) < 0 ||
+        spec_pair(spec, "lead_a1", s->a1) < 0 ||
+        spec_flag(spec, "lead_continuous", &s->lead_continuous) < 0 ||
+        spec_pair(spec, "lead_gain", s->lead_gain) < 0 ||
+        spec_pair(spec, "lead_zero", s->lead_zero) < 0 ||
+        spec_pair(spec, "lead_pole", s->lead_pole) < 0 ||
+        spec_double(spec, "max_gain", &s->max_gain) < 0 ||
         spec_pair(spec, "reward_scale", s->scale) < 0 ||
         spec_double(spec, "reward_error_cap", &s->cap) < 0 ||
         spec_double(spec, "settling_band", &s->band) < 0 ||
@@ -1614,6 +1789,11 @@ static int spec_parse(Spec *s, PyObject *spec) {
     s->w_band = w[3];
     if (((TableObject *)table)->arrays == NULL) {
         PyErr_SetString(PyExc_ValueError, "spec: the Table is not initialised");
+        return -1;
+    }
+    if (s->lead_continuous && (!s->gain_mode || ((TableObject *)table)->first == NULL)) {
+        PyErr_SetString(PyExc_ValueError, "spec: a continuous lead needs gain mode and a table "
+                                          "with its pieces");
         return -1;
     }
     if (PyTuple_GET_SIZE(keys) != 10) {
@@ -2249,6 +2429,29 @@ static int disturbed_step(const Spec *s, const Dist *d, Py_ssize_t i, Py_ssize_t
     return 0;
 }
 
+/* The continuous lead's step of one env at row `row`, plant period `period` of t: the gains
+ * K = max_gain (a + 1) / 2 from the actions a, the error at the control instant kept in
+ * e_prev, then the period of (x, xi) (lead_period), x at stride xs and the lead networks'
+ * states xi (the filter memory y_prev) updated in place. */
+static void lead_step(const Spec *s, const TableObject *t, Py_ssize_t row, Py_ssize_t period,
+                      double *x, Py_ssize_t xs, const double *a, double *e_prev, double *xi) {
+    LeadLoop c;
+    double z[NA];
+    for (int i = 0; i < NS; i++) z[i] = x[i * xs];
+    const double *cmd = s->cmd + 2 * row;
+    for (int j = 0; j < 2; j++) {
+        c.kg[j] = (s->max_gain / 2.0) * (a[j] + 1.0) * s->lead_gain[j];
+        c.zp[j] = s->lead_zero[j] - s->lead_pole[j];
+        c.pole[j] = s->lead_pole[j];
+        c.cmd[j] = cmd[j];
+        e_prev[j] = cmd[j] - z[ANGLES[j]];
+        z[NS + j] = xi[j];
+    }
+    lead_period(t, period, &c, s->lim, z);
+    for (int i = 0; i < NS; i++) x[i * xs] = z[i];
+    for (int j = 0; j < 2; j++) xi[j] = z[NS + j];
+}
+
 /* ---------------------------------------------------------------------------------------- */
 /* Flight: the single env's step                                                           */
 
@@ -2309,6 +2512,11 @@ static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
     if (dist_parse(&self->dist, disturbed, 1) < 0 ||
         dist_fits(&self->dist, self->spec.table, rows) < 0)
         return -1;
+    if (self->spec.lead_continuous && (self->dist.refs != NULL || rockets != Py_None)) {
+        PyErr_SetString(PyExc_ValueError, "Flight: a continuous lead flies undisturbed flights "
+                                          "by their table");
+        return -1;
+    }
     if (self->dist.refs != NULL &&
         (rockets != Py_None ||
          (self->dist.fault_table != NULL && self->dist.fault_table->first == NULL))) {
@@ -2356,8 +2564,13 @@ static PyObject *Flight_step(FlightObject *self, PyObject *action) {
         self->k = k = k + 1;
         memcpy(self->states + k * NS, x, NS * sizeof(double));
     } else {
-        drive_lanes(s, x, 1, 1, k, a, self->e_prev, self->y_prev, drive, 1);
-        if (self->rockets != NULL) { /* integrated directly, as a vector env's lane */
+        if (s->lead_continuous) /* the lead integrated with the plant */
+            lead_step(s, s->table, k, k, x, 1, a, self->e_prev, self->y_prev);
+        else
+            drive_lanes(s, x, 1, 1, k, a, self->e_prev, self->y_prev, drive, 1);
+        if (s->lead_continuous) {
+            memcpy(out, x, sizeof out);
+        } else if (self->rockets != NULL) { /* integrated directly, as a vector env's lane */
             double buf[NS * RUN];
             npy_int64 ks[1] = {k};
             direct_period(self->rockets, 0, 1, ks, x, 1, drive, 1, s->lim, buf);
@@ -2558,6 +2771,11 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
     if (dist_parse(&self->dist, disturbed, n) < 0 ||
         dist_fits(&self->dist, self->spec.table, width) < 0)
         return -1;
+    if (self->spec.lead_continuous && (self->dist.refs != NULL || rockets != Py_None)) {
+        PyErr_SetString(PyExc_ValueError, "Batch: a continuous lead flies undisturbed flights "
+                                          "by the spec's table");
+        return -1;
+    }
     if (self->dist.refs != NULL &&
         (rockets != Py_None || (self->dist.fault_table != NULL &&
                                 self->dist.fault_table->first == NULL && pieces == Py_None))) {
@@ -2688,7 +2906,14 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
     double drive[2 * RUN], out[NS * RUN], other[NS * RUN], xm[NS * RUN], w[2 * RUN];
     const double *gw = NULL;
     unsigned char done[RUN]; /* lanes whose period is in `out` */
-    if (disturbed) {
+    if (s->lead_continuous) { /* lane by lane, the lead integrated with the plant */
+        for (Py_ssize_t l = 0; l < m; l++)
+            lead_step(s, t, row, period, x + l, n, a + 2 * l, self->e_prev + 2 * (i + l),
+                      self->y_prev + 2 * (i + l));
+        for (Py_ssize_t l = 0; l < m; l++)
+            for (int j = 0; j < NS; j++) out[j * RUN + l] = x[j * n + l];
+        for (Py_ssize_t l = 0; l < m; l++) done[l] = 1;
+    } else if (disturbed) {
         for (Py_ssize_t l = 0; l < m; l++) sensed_state(dist, i + l, k0, x + l, n, xm + l, RUN);
         drive_lanes(s, xm, RUN, m, row, a, self->e_prev + 2 * i, self->y_prev + 2 * i, drive,
                     RUN);
@@ -2701,7 +2926,9 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
         drive_lanes(s, x, n, m, row, a, self->e_prev + 2 * i, self->y_prev + 2 * i, drive, RUN);
     }
     int pieces = t->first != NULL && t->pieces_blocked && gw == NULL; /* pieces: no wind */
-    if (disturbed && dist->rate_limit > 0.0) {
+    if (s->lead_continuous) {
+        /* done above */
+    } else if (disturbed && dist->rate_limit > 0.0) {
         memset(done, 0, m);
     } else if (t->uniform[period] && t->blocked) {
         period_map_lanes(t, period, x, n, drive, RUN, m, lim, gw, w, RUN, out, RUN, done);

@@ -40,7 +40,7 @@ from rocket_env.flights import (
     flight_tables,
     with_plan,
 )
-from rocket_env.lead import LeadFilter
+from rocket_env.lead import LEAD_REALIZATIONS, LeadFilter
 from rocket_env.metrics import LossBounds
 from rocket_env.params import CONTROL_PERIOD_S, RocketParams, field_names
 from rocket_env.plans import FlightPlan, RandomPlanConfig, get_plan, random_plan
@@ -290,6 +290,10 @@ def step_spec(
         lead_b0=(b0[0], b0[1]),
         lead_b1=(b1[0], b1[1]),
         lead_a1=(a1[0], a1[1]),
+        lead_continuous=lead.realization == "continuous",
+        lead_gain=(float(lead.gain[0]), float(lead.gain[1])),
+        lead_zero=(float(lead.zero[0]), float(lead.zero[1])),
+        lead_pole=(float(lead.pole[0]), float(lead.pole[1])),
         max_gain=MAX_GAIN,
         reward_scale=env._reward_scale,
         reward_weights=(w.roll, w.pitch, w.effort, w.band),
@@ -398,7 +402,11 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     In ``"gain"`` mode the env runs the thesis's loop itself: the angle error goes through
     the lead network (roll ``4(s+0.2)/(s+10)``, pitch ``27(s+0.4)/(s+20)``, ZOH at 0.1 s) and
     the agent's gain, ``e_a = K · Lead(z)(command − angle)``, so the agent chooses the gain
-    schedule step by step.
+    schedule step by step. ``lead_realization`` says how the lead network is realised:
+    ``"zoh"`` (the default, as above), ``"tustin"`` (the bilinear transform at 0.1 s) or
+    ``"continuous"`` (the network integrated with the plant: ``e_a(t) = K Lead(s)(command −
+    angle(t))`` within each period, ``K`` and the command held; without disturbances and
+    faults only). ``rocket_env.lead`` has the forms.
 
     ## Observation Space
 
@@ -496,6 +504,8 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``fault`` | ``None`` | a fault's name, a ``Fault`` or a mapping (below) |
     | ``loss_bounds`` | ``LossBounds()`` | roll 360°, pitch 20° (``## Episode End``) or a mapping |
     | ``terminate_on_loss`` | ``False`` | end the episode when control is lost |
+    | ``lead_realization`` | ``"zoh"`` | gain mode's lead network: ``"zoh"``, ``"tustin"``, |
+    | | | ``"continuous"`` (above); other than ``"zoh"`` needs ``action_mode="gain"`` |
 
     ``disturbances`` (gusts, turbulence, sensor and servo errors) and ``fault`` (a stuck or
     weak flap, a slow servo) are all off by default, and with them off the env is bit for bit
@@ -578,6 +588,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         fault: str | Fault | Mapping[str, Any] | None = None,
         loss_bounds: LossBounds | Mapping[str, float] | None = None,
         terminate_on_loss: bool = False,
+        lead_realization: str = "zoh",
         **overrides: Any,
     ) -> None:
         unknown = sorted(set(overrides) - set(field_names()))
@@ -590,6 +601,12 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         check_int("substeps", substeps, 1, periods.MAX_SUBSTEPS)
         check_flag("error_integral", error_integral)
         check_flag("terminate_on_loss", terminate_on_loss)
+        check_choice("lead_realization", lead_realization, LEAD_REALIZATIONS)
+        if lead_realization != "zoh" and action_mode != "gain":
+            raise ValueError(
+                f"lead_realization={lead_realization!r} needs action_mode='gain': "
+                f"action_mode={action_mode!r} runs no lead network"
+            )
         if params is None:
             params = RocketParams()
         elif isinstance(params, Mapping):
@@ -621,17 +638,29 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self.obs_names = OBS_NAMES + (INTEGRAL_OBS_NAMES if error_integral else ())
         self.disturbances: Disturbances | None = get_disturbances(disturbances)
         self.fault: Fault | None = get_fault(fault)
+        if lead_realization == "continuous" and (
+            self.disturbances is not None or self.fault is not None
+        ):
+            raise ValueError(
+                "lead_realization='continuous' flies without disturbances and faults "
+                f"(got disturbances={self.disturbances!r}, fault={self.fault!r}): the sensor "
+                "errors are samples, and the servo options and faults act on a held drive"
+            )
+        self.lead_realization = lead_realization
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.observation_space = spaces.Box(
             -OBS_BOUND, OBS_BOUND, shape=(len(self.obs_names),), dtype=np.float32
         )
         self._integral = np.zeros(2)
-        self._lead = LeadFilter(CONTROL_PERIOD_S)
+        self._lead = LeadFilter(CONTROL_PERIOD_S, realization=lead_realization)
         self._state = np.zeros(plant.N_STATES)  # the buffer behind _x, stepped in place
         # The compiled step (rocket_env._kernel.Flight) holds the step counter and steps every
         # flight (its Python oracle is tests/python_step.py).
         self._disturbed = self.disturbances is not None or self.fault is not None
+        # The continuous lead integrates each period piece by piece from the flight's table,
+        # so a randomized rocket's is tabulated too, as a disturbed flight's is.
+        self._tabulated = self._disturbed or lead_realization == "continuous"
         self._direct: DirectFlights | None = None  # a randomized rocket's, flown directly
         self._build_tables()
         self._nominal_tables: FlightTables = self._tables
@@ -752,7 +781,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             self.params = drawn.params
         if self._plan_config is not None:  # drawn after the rocket, before its flight is built
             self.flight_plan = random_plan(self.np_random, self._plan_config)
-        if rebuild and not self._disturbed and drawn is not None and drawn.changes:
+        if rebuild and not self._tabulated and drawn is not None and drawn.changes:
             self._fly_directly()  # flown once: its periods directly, with the plan just drawn
         elif rebuild:
             self._build_tables()

@@ -26,7 +26,9 @@ class StepSpec(TypedDict):
 
     ``cmd``, ``obs_offset`` and ``info_table`` are ``FlightTables``' rows (a vector env's stack
     of them); the lead filter's coefficients are ``rocket_env.lead.Lead.discrete``'s, roll
-    then pitch; ``reward_weights`` is ``(roll, pitch, effort, band)`` of ``RewardWeights``."""
+    then pitch (zero with ``lead_continuous``, where the compiled step integrates the networks
+    ``lead_gain (s + lead_zero)/(s + lead_pole)`` with the plant instead); ``reward_weights``
+    is ``(roll, pitch, effort, band)`` of ``RewardWeights``."""
 
     table: _kernel.Table
     cmd: np.ndarray
@@ -41,6 +43,10 @@ class StepSpec(TypedDict):
     lead_b0: Pair
     lead_b1: Pair
     lead_a1: Pair
+    lead_continuous: bool
+    lead_gain: Pair
+    lead_zero: Pair
+    lead_pole: Pair
     max_gain: float
     reward_scale: Pair
     reward_weights: tuple[float, float, float, float]

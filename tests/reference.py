@@ -6,7 +6,10 @@ of its integration: its own RK4 loop at 1 ms with the coefficients evaluated at 
 time, its own breakpoints at rail exit and burnout, its own handling of the flap stop (a 1 ms
 step that crosses the stop is split where its own RK4 deflection meets it, found by the
 secant method), and its own lead filter and drive, recomputed at each 0.1 s control instant from its
-own state.
+own state. The lead's three realisations (``rocket_env.lead``) have their own forms: the two
+difference equations with coefficients worked out by hand, and the continuous network as two
+more states integrated with the plant by the same 1 ms RK4, its drive evaluated from the
+state at every stage.
 
 Disturbances and the servo rate limit (rocket_env.disturbances) have their own forms here:
 the wind angle and the fin misalignment by evaluating the airframe's rows of the derivative
@@ -37,7 +40,33 @@ def _a(params: RocketParams, profile: FlightProfile, t: float) -> np.ndarray:
 SERVO_ROWS = [0, 1, 4, 5]
 
 
+class _LeadLoop:
+    """The continuous lead networks and the held gains and commands over one period: the
+    state is ``(x, xi_roll, xi_pitch)``, ``xi' = -p xi + e``, drive ``K g (e + (z - p) xi)``
+    with ``e = cmd - angle``."""
+
+    def __init__(self, gain, cmd):
+        self.g = np.array([ROLL_LEAD.gain, PITCH_LEAD.gain])
+        self.z = np.array([ROLL_LEAD.zero, PITCH_LEAD.zero])
+        self.p = np.array([ROLL_LEAD.pole, PITCH_LEAD.pole])
+        self.gain, self.cmd = np.asarray(gain), np.asarray(cmd)
+
+    def error(self, x):
+        return self.cmd - x[[2, 7]]
+
+    def drive(self, x):
+        return self.gain * self.g * (self.error(x) + (self.z - self.p) * x[9:])
+
+
+def _drive_at(drive, x):
+    """The drive at state ``x``: held, or the continuous lead's."""
+    return drive.drive(x) if isinstance(drive, _LeadLoop) else drive
+
+
 def _deriv(x, drive, a, held, wind, rate_held):
+    if isinstance(drive, _LeadLoop):  # the plant's rows, then the lead networks'
+        k = _deriv(x[:9], drive.drive(x), a, held, wind, rate_held)
+        return np.concatenate([k, -drive.p * x[9:] + drive.error(x)])
     k = plant.derivative(x, drive, a, held)
     if wind is not None:
         shifted = x.copy()
@@ -56,9 +85,10 @@ def _rk4(params, profile, x, drive, t0, t1, lim, wind=None, rate=np.inf):
     eps = 1e-12
     h = t1 - t0
     a0 = _a(params, profile, t0 + eps)
-    held = plant.held_at_stop(x, drive, a0, lim)  # decided once per step, like the env
+    d0 = _drive_at(drive, x)
+    held = plant.held_at_stop(x[:9], d0, a0, lim)  # decided once per step, like the env
     rate_held = [
-        abs(x[i + 1]) >= rate and np.sign(x[i + 1]) * (a0[i + 1] @ x + drive[j]) > 0
+        abs(x[i + 1]) >= rate and np.sign(x[i + 1]) * (a0[i + 1] @ x[:9] + d0[j]) > 0
         for j, i in enumerate((0, 4))
     ]
     k1 = _deriv(x, drive, a0, held, wind, rate_held)
@@ -119,9 +149,13 @@ def _interval(params, profile, x, drive, t0, t1, lim, wind=None, rate=np.inf):
     return _limit(_interval(params, profile, xm, drive, tm, t1, lim, wind, rate), lim, rate)
 
 
-def _discrete_lead(lead) -> tuple[float, float, float]:
-    """ZOH of gain (s + z)/(s + p) at 0.1 s, by hand: g + g(z - p)/(s + p), pole exp(-p T)."""
+def _discrete_lead(lead, method: str = "zoh") -> tuple[float, float, float]:
+    """ZOH of gain (s + z)/(s + p) at 0.1 s, by hand: g + g(z - p)/(s + p), pole exp(-p T);
+    or Tustin's, s = w (q - 1)/(q + 1) with w = 2 / T: g (w + z)/(w + p) and so on."""
     g, z, p = lead.gain, lead.zero, lead.pole
+    if method == "tustin":
+        w = 2.0 / PERIOD
+        return g * (w + z) / (w + p), g * (z - w) / (w + p), (p - w) / (p + w)
     pole = np.exp(-p * PERIOD)
     b1 = g * (z / p * (1 - pole) - 1)
     return g, b1, -pole
@@ -134,18 +168,22 @@ def reference_flight(
     mode: str,
     wind: np.ndarray | None = None,
     rate_limit: float = np.inf,
+    lead: str = "zoh",
 ) -> np.ndarray:
     """Integrate a flight under a recorded action sequence.
 
     ``commands_rad`` has shape ``(n + 1, 2)`` (roll, pitch commands at the control instants),
     ``actions`` shape ``(n, 2)`` in [-1, 1]. ``wind``, shape ``(n, 2)``, holds the wind angle
     of attack and the roll-flap bias (rad) of each period; ``rate_limit`` the flap rate limit
-    (rad/s). Returns the states at the control instants, shape ``(n + 1, 9)``.
+    (rad/s); ``lead`` the gain mode's lead realisation (``"zoh"``, ``"tustin"`` or
+    ``"continuous"``). Returns the states at the control instants, shape ``(n + 1, 9)``.
     """
     n = len(actions)
     profile = FlightProfile.from_params(params)
     lim = params.flap_limit_rad
-    leads = np.array([_discrete_lead(ROLL_LEAD), _discrete_lead(PITCH_LEAD)])
+    if lead != "continuous":
+        leads = np.array([_discrete_lead(ROLL_LEAD, lead), _discrete_lead(PITCH_LEAD, lead)])
+    xi = np.zeros(2)  # the continuous lead networks' states
     e_prev, y_prev = np.zeros(2), np.zeros(2)
     jumps = [profile.rail_exit_time_s, params.burn_time_s]
     x = np.zeros(plant.N_STATES)
@@ -154,6 +192,9 @@ def reference_flight(
         a = np.clip(actions[k], -1.0, 1.0)
         if mode == "flap":
             drive = params.servo_stiffness_per_s2 * lim * a
+        elif lead == "continuous":
+            drive = _LeadLoop(10.0 * (a + 1.0), commands_rad[k])
+            x = np.concatenate([x, xi])
         else:
             error = commands_rad[k] - x[[2, 7]]
             y = leads[:, 0] * error + leads[:, 1] * e_prev - leads[:, 2] * y_prev
@@ -167,6 +208,8 @@ def reference_flight(
             if t1 - t0 > 1e-12:
                 w = None if wind is None else wind[k]
                 x = _interval(params, profile, x, drive, t0, t1, lim, w, rate_limit)
+        if isinstance(drive, _LeadLoop):
+            x, xi = x[:9], x[9:]
         out[k + 1] = x
     return out
 
