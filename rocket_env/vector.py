@@ -12,7 +12,8 @@ bit the single env's.
 Each env is one :class:`~rocket_env.env.RocketAttitudeEnv`: same keywords (``action_mode``,
 ``flight_plan``, ``params`` and its fields, ``reward_weights`` with its settling-band term,
 ``substeps``, ``randomize``, ``error_integral``, ``loss_bounds``, ``terminate_on_loss``,
-``disturbances``, ``fault``),
+``disturbances``, ``fault``, ``lead_realization``; the continuous lead not yet with
+``randomize`` or one rocket per env),
 same spaces per env (``(12,)`` observations with ``error_integral``), same episode end
 (``terminated`` at the last control sample before apogee, or when control is lost with
 ``terminate_on_loss``; ``truncated`` after ``max_episode_steps``, 300 from the registration).
@@ -450,7 +451,8 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     **kwargs
         The single env's other keywords (``action_mode``, ``flight_plan``,
         ``reward_weights``, ``substeps``, ``randomize``, ``error_integral``,
-        ``disturbances``, ``fault`` and ``RocketParams`` fields), checked by the single env's
+        ``disturbances``, ``fault``, ``lead_realization`` and ``RocketParams`` fields),
+        checked by the single env's
         own constructor.
 
     Raises
@@ -512,6 +514,14 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # rocket's tables.
         self.single_env = RocketAttitudeEnv(render_mode=render_mode, params=params, **kwargs)
         single = self.single_env
+        if single.lead_realization == "continuous" and (
+            fixed is not None or single._sampler is not None
+        ):
+            raise ValueError(
+                "lead_realization='continuous' in a vector env flies one rocket: not yet with "
+                "randomize or one RocketParams per env (each env's periods come from the "
+                "shared table's pieces)"
+            )
         self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         self.num_envs = num_envs
         self.render_mode = render_mode
@@ -562,7 +572,9 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             self._sampler is not None or self._plan_config is not None or random_disturbances
         )
         self._rngs: list[np.random.Generator] = []
-        self._lead = LeadFilter(CONTROL_PERIOD_S, batch=(num_envs,))
+        self._lead = LeadFilter(
+            CONTROL_PERIOD_S, batch=(num_envs,), realization=single.lead_realization
+        )
         self._x = np.zeros((plant.N_STATES, num_envs))  # state-major: env i's state is [:, i]
         self._integral = np.zeros((num_envs, 2))  # the error integrals (error_integral)
         self._k = np.zeros(num_envs, dtype=np.int64)

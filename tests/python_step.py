@@ -7,7 +7,10 @@ deadband, the faults, the gyros), so the tests can fly both on the same flight a
 them bit for bit (``tests/test_kernel.py``, ``tests/test_disturbed_step.py``,
 ``tests/test_loss.py``). A period of the plant is ``periods.advance`` (the compiled
 integrator, itself checked against ``plant.rk4_step`` piece by piece and against the
-fine-step reference of ``tests/reference.py``) or ``rate_limit.advance_rate_limited``.
+fine-step reference of ``tests/reference.py``) or ``rate_limit.advance_rate_limited``;
+with ``lead_realization="continuous"`` the period of the plant and the lead networks
+together is written out here in plain floats (:func:`lead_period`), the compiled step's
+arithmetic operation for operation, so that the two agree bit for bit.
 
 ``python_env(env)`` makes ``env.step`` this step; reset stays the env's own.
 """
@@ -173,6 +176,151 @@ def _advance_disturbed(env: RocketAttitudeEnv, drive: np.ndarray, k: int) -> np.
     return x
 
 
+_ANGLES = (plant.ROLL, plant.PITCH)
+
+
+def _lead_derivative(z: list[float], loop: tuple, a: list, held: list[bool]) -> list[float]:
+    """The augmented system's derivative: the plant's rows (``plant.derivative``) with the
+    lead's drive ``K g (e + (z - p) xi)``, then the networks' ``xi' = -p xi + e``."""
+    kg, zp, pole, cmd = loop
+    drive = [kg[j] * ((cmd[j] - z[_ANGLES[j]]) + zp[j] * z[9 + j]) for j in range(2)]
+    k = []
+    for i in range(plant.N_STATES):
+        acc = 0.0
+        for j in range(plant.N_STATES):
+            acc += a[i][j] * z[j]
+        k.append(acc)
+    k[1] += drive[0]
+    k[5] += drive[1]
+    for j, i in enumerate(plant.FLAPS):
+        if held[j]:
+            k[i] = k[i + 1] = 0.0
+    k += [-pole[j] * z[9 + j] + (cmd[j] - z[_ANGLES[j]]) for j in range(2)]
+    return k
+
+
+def _lead_rk4(z: list[float], loop: tuple, a0: list, ah: list, a1: list, h: float, lim: float):
+    """One RK4 step of the augmented system, a flap pushed out on its stop held for it (by
+    the drive at the step's start, ``plant.held_at_stop``)."""
+    kg, zp, _, cmd = loop
+    drive = [kg[j] * ((cmd[j] - z[_ANGLES[j]]) + zp[j] * z[9 + j]) for j in range(2)]
+    held = []
+    for j, i in enumerate(plant.FLAPS):
+        d, r = z[i], z[i + 1]
+        side = math.copysign(1.0, d)
+        accel = a0[i + 1][i] * d + a0[i + 1][i + 1] * r + drive[j]
+        held.append(abs(d) >= lim and side * r >= 0.0 and side * accel >= 0.0)
+    hh = 0.5 * h
+    k1 = _lead_derivative(z, loop, a0, held)
+    k2 = _lead_derivative([z[i] + hh * k1[i] for i in range(11)], loop, ah, held)
+    k3 = _lead_derivative([z[i] + hh * k2[i] for i in range(11)], loop, ah, held)
+    k4 = _lead_derivative([z[i] + h * k3[i] for i in range(11)], loop, a1, held)
+    h6 = h / 6.0
+    return [z[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(11)]
+
+
+def _a_at(stages: np.ndarray, tau: float) -> list:
+    """``plant.stage_matrix``: A at fraction ``tau`` of a piece (the quadratic)."""
+    c0 = 2.0 * (tau - 0.5) * (tau - 1.0)
+    ch = 4.0 * tau * (tau - 1.0)
+    c1 = 2.0 * tau * (tau - 0.5)
+    return (c0 * stages[0] - ch * stages[1] + c1 * stages[2]).tolist()
+
+
+def _hermite(tau: float, d0: float, m0: float, d1: float, m1: float) -> float:
+    s2, s3 = tau * tau, tau * tau * tau
+    return (
+        (2 * s3 - 3 * s2 + 1) * d0
+        + (s3 - 2 * s2 + tau) * m0
+        + (-2 * s3 + 3 * s2) * d1
+        + (s3 - s2) * m1
+    )
+
+
+def _stop_flaps(z: list[float], lim: float) -> list[float]:
+    z = list(z)
+    for i in plant.FLAPS:
+        if abs(z[i]) >= lim * (1.0 - 1e-12):
+            side = math.copysign(1.0, z[i])
+            z[i] = side * lim
+            if side * z[i + 1] > 0.0:
+                z[i + 1] = 0.0
+    return z
+
+
+def _inside(z: list[float], lim: float) -> bool:
+    return abs(z[0]) <= lim and abs(z[4]) <= lim
+
+
+def _lead_split(z0, z1, loop, stages, h: float, lim: float) -> list[float]:
+    """A piece whose RK4 result runs past a stop, split where the flap meets it (located on
+    the piece's cubic Hermite interpolant by 40 bisection steps), up to four times."""
+    t0, t1 = 0.0, 1.0
+    for depth in range(5):
+        span = (t1 - t0) * h
+        tau_hit = 1.0
+        for i in plant.FLAPS:
+            if abs(z1[i]) <= lim:
+                continue
+            side = math.copysign(1.0, z1[i])
+            d0, d1 = side * z0[i] - lim, side * z1[i] - lim
+            m0, m1 = side * z0[i + 1] * span, side * z1[i + 1] * span
+            if d0 < 0.0:
+                lo, hi = 0.0, 1.0
+                for _ in range(40):
+                    mid = 0.5 * (lo + hi)
+                    if _hermite(mid, d0, m0, d1, m1) < 0.0:
+                        lo = mid
+                    else:
+                        hi = mid
+                tau_hit = min(tau_hit, hi)
+            else:
+                tau_hit = 0.0
+        t_hit = t0 + tau_hit * (t1 - t0)
+        if depth >= 4 or t_hit >= t1:
+            return _stop_flaps(z1, lim)
+        if t_hit > t0:
+            a = (_a_at(stages, t) for t in (t0, 0.5 * (t0 + t_hit), t_hit))
+            z_hit = _lead_rk4(z0, loop, *a, (t_hit - t0) * h, lim)
+        else:
+            z_hit = list(z0)
+        z_hit = _stop_flaps(z_hit, lim)
+        a = (_a_at(stages, t) for t in (t_hit, 0.5 * (t_hit + t1), t1))
+        z_end = _lead_rk4(z_hit, loop, *a, (t1 - t_hit) * h, lim)
+        if _inside(z_end, lim):
+            return z_end
+        z0, z1, t0 = z_hit, z_end, t_hit
+    raise AssertionError("unreachable")
+
+
+def lead_period(z: list[float], loop: tuple, table: periods.StepTable, k: int, lim: float):
+    """Control period ``k`` of the plant and the continuous lead networks from ``z = (x,
+    xi_roll, xi_pitch)``: each of the table's pieces by RK4 of the augmented system, split
+    where a flap meets its stop. ``loop`` is ``(K g, z - p, p, cmd)``, pairs held over it."""
+    for j in range(int(table.first[k]), int(table.first[k + 1])):
+        stages = table.a[j]
+        a0, ah, a1 = (stages[q].tolist() for q in range(3))
+        h = float(table.h[j])
+        new = _lead_rk4(z, loop, a0, ah, a1, h, lim)
+        z = new if _inside(new, lim) else _lead_split(z, new, loop, stages, h, lim)
+    return z
+
+
+def _continuous_step(env: RocketAttitudeEnv, a: np.ndarray, k: int) -> np.ndarray:
+    """The plant's period with the continuous lead: the gains from the actions, the error at
+    the control instant kept, the networks' states (``y_prev``) integrated with the plant."""
+    lead = env._lead
+    cmd = env._cmd[k].tolist()
+    x = env._x.tolist()
+    kg = [(MAX_GAIN / 2.0) * (float(a[j]) + 1.0) * float(lead.gain[j]) for j in range(2)]
+    zp = [float(lead.zero[j]) - float(lead.pole[j]) for j in range(2)]
+    loop = (kg, zp, lead.pole.tolist(), cmd)
+    lead.e_prev[...] = [cmd[j] - x[_ANGLES[j]] for j in range(2)]
+    z = lead_period(x + lead.y_prev.tolist(), loop, env._table, k, env._limit)
+    lead.y_prev[...] = z[9:]
+    return np.array(z[:9])
+
+
 def python_step(
     env: RocketAttitudeEnv, action: Any
 ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -186,12 +334,15 @@ def python_step(
         warnings.warn(_kernel.RAW_GAIN_WARNING, UserWarning, stacklevel=2)
     a = np.clip(raw, -1.0, 1.0)
     k = env._k
+    drive = None
     if env.action_mode == "flap":
         drive = env._flap_drive * a
-    else:
+    elif env.lead_realization != "continuous":
         error = tracking_error(env._measured_state(), env._cmd[k])
         drive = gain_drive(a, env._lead.step(error))
-    if env.disturbances is None and env.fault is None:
+    if drive is None:  # the continuous lead: never disturbed (the env refuses it)
+        env._x = x = _continuous_step(env, a, k)
+    elif env.disturbances is None and env.fault is None:
         env._x = x = periods.advance(env._x, drive, env._table, k, env._limit)
     else:
         env._x = x = _advance_disturbed(env, drive, k)

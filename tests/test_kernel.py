@@ -71,13 +71,18 @@ def test_a_batch_is_each_state_alone_bit_for_bit():
     assert table.kernel.advance(x, drive, k, LIM)[1] is None  # the table holds every piece
 
 
-@pytest.mark.parametrize("mode", ["flap", "gain"])
+@pytest.mark.parametrize(
+    "mode", ["flap", "gain", "gain-tustin", "gain-continuous"], ids=lambda m: m
+)
 @pytest.mark.parametrize("integral", [False, True], ids=["", "integral"])
 def test_compiled_env_step_is_the_python_step_bit_for_bit(mode, integral):
     """The nominal env's compiled step against the step's Python oracle on the same flight:
     observations, rewards (band term on), infos, ends, states and metrics identical; actions as
-    float32, float64, lists and out of the box."""
+    float32, float64, lists and out of the box; in gain mode with each lead realisation."""
+    mode, _, lead = mode.partition("-")
     kw = {"action_mode": mode, "error_integral": integral, "reward_weights": {"band": 0.5}}
+    if lead:
+        kw["lead_realization"] = lead
     fast, slow = RocketAttitudeEnv(**kw), python_env(RocketAttitudeEnv(**kw))
     rng = np.random.default_rng(0)
     for seed in (1, 2):

@@ -42,6 +42,9 @@ def _close(a: np.ndarray, b: np.ndarray) -> bool:
         {"action_mode": "gain", "randomize": True, "error_integral": True},
         {"action_mode": "gain", "flight_plan": "random"},
         {"action_mode": "flap", "randomize": True, "flight_plan": "random"},
+        {"action_mode": "gain", "lead_realization": "tustin", "randomize": True},
+        {"action_mode": "gain", "lead_realization": "continuous"},
+        {"action_mode": "gain", "lead_realization": "continuous", "flight_plan": "random"},
     ],
     ids=[
         "flap-fast-servo",
@@ -52,6 +55,9 @@ def _close(a: np.ndarray, b: np.ndarray) -> bool:
         "gain-randomized-integral",
         "gain-random-plans",
         "flap-randomized-random-plans",
+        "gain-tustin-randomized",
+        "gain-continuous",
+        "gain-continuous-random-plans",
     ],
 )
 def test_vector_env_flies_the_flights_of_single_envs(kwargs):
