@@ -468,8 +468,9 @@ static void rk4_step(const double *x, const double *drive, const double *stages,
  * K and cmd held over the period. Within a period the drive follows the state, so a period
  * is integrated piece by piece (the table's pieces, A at their stages) by RK4 of the
  * augmented system, the flap stop as rk4_step does it: a flap on its stop and pushed
- * outward (by the drive at the piece's start) is held there for the piece, and a piece in
- * which a flap runs past its stop is split where it meets it. */
+ * outward (by the drive at the piece's start) is held there, until the push turns inward
+ * (lead_interval splits the piece there), and a piece in which a flap runs past its stop is
+ * split where it meets it. */
 #define NA (NS + 2)
 
 typedef struct {
@@ -494,14 +495,22 @@ static void lead_derivative(const double *z, const LeadLoop *c, const double *a,
     for (int j = 0; j < 2; j++) k[NS + j] = -c->pole[j] * z[NS + j] + (c->cmd[j] - z[ANGLES[j]]);
 }
 
-/* rk4 of the augmented system: A at start a0, middle ah, end a1 */
-static void lead_rk4(const double *z, const LeadLoop *c, const double *a0, const double *ah,
-                     const double *a1, double h, double lim, double *out, int blocked) {
-    int held[2];
-    double k1[NA], k2[NA], k3[NA], k4[NA], y[NA], drive[2];
-    double hh = 0.5 * h;
+/* The push of held flap j at state z (A `a`): its acceleration outward, side (a_d d + a_r r
+ * + e_a), the drive the lead's at z. */
+static inline double lead_push(const double *z, const LeadLoop *c, const double *a, int j) {
+    double drive[2];
+    int i = FLAPS[j];
     lead_drive(c, z, drive);
-    held_at_stop(z, drive, a0, lim, held);
+    return side_of(z[i]) * (a[(i + 1) * NS + i] * z[i] + a[(i + 1) * NS + i + 1] * z[i + 1] +
+                            drive[j]);
+}
+
+/* rk4 of the augmented system: A at start a0, middle ah, end a1, the flaps `held` on their
+ * stops for the step. */
+static void lead_rk4(const double *z, const LeadLoop *c, const double *a0, const double *ah,
+                     const double *a1, double h, const int *held, double *out, int blocked) {
+    double k1[NA], k2[NA], k3[NA], k4[NA], y[NA];
+    double hh = 0.5 * h;
     lead_derivative(z, c, a0, held, k1, blocked);
     for (int i = 0; i < NA; i++) y[i] = z[i] + hh * k1[i];
     lead_derivative(y, c, ah, held, k2, blocked);
@@ -513,11 +522,54 @@ static void lead_rk4(const double *z, const LeadLoop *c, const double *a0, const
     for (int i = 0; i < NA; i++) out[i] = z[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
 }
 
-/* split_at_stop of the augmented system (the same crossing search and depth) */
+/* Fractions [t0, t1] of a piece of length h (A at its stages) by one RK4 step, A at the
+ * interval's start, middle and end. A flap on its stop and pushed outward at the start
+ * (held_at_stop, by the lead's drive there) is held; as the drive follows the state, the
+ * push may turn inward within the interval: then the interval is split where it does (the
+ * push interpolated linearly between the ends), held up to there and the flap free after. */
+static void lead_interval(const double *z, const LeadLoop *c, const double *stages, double t0,
+                          double t1, double h, double lim, double *out, int blocked) {
+    double ma[NN], mb[NN], mc[NN], drive[2];
+    int held[2];
+    a_at(stages, t0, ma, blocked);
+    a_at(stages, 0.5 * (t0 + t1), mb, blocked);
+    a_at(stages, t1, mc, blocked);
+    lead_drive(c, z, drive);
+    held_at_stop(z, drive, ma, lim, held);
+    lead_rk4(z, c, ma, mb, mc, (t1 - t0) * h, held, out, blocked);
+    if (!(held[0] | held[1])) return;
+    double tau = 1.0;
+    int released[2] = {0, 0};
+    for (int j = 0; j < 2; j++) {
+        if (!held[j]) continue;
+        double p0 = lead_push(z, c, ma, j), p1 = lead_push(out, c, mc, j);
+        if (p1 < 0.0) {
+            double r = p0 / (p0 - p1);
+            if (r < tau) tau = r;
+            released[j] = 1;
+        }
+    }
+    if (!(released[0] | released[1])) return;
+    double t_rel = t0 + tau * (t1 - t0), z_rel[NA];
+    a_at(stages, 0.5 * (t0 + t_rel), mb, blocked);
+    a_at(stages, t_rel, mc, blocked);
+    lead_rk4(z, c, ma, mb, mc, (t_rel - t0) * h, held, z_rel, blocked);
+    a_at(stages, t_rel, ma, blocked);
+    a_at(stages, 0.5 * (t_rel + t1), mb, blocked);
+    a_at(stages, t1, mc, blocked);
+    lead_drive(c, z_rel, drive);
+    held_at_stop(z_rel, drive, ma, lim, held);
+    for (int j = 0; j < 2; j++)
+        if (released[j]) held[j] = 0;
+    lead_rk4(z_rel, c, ma, mb, mc, (t1 - t_rel) * h, held, out, blocked);
+}
+
+/* split_at_stop of the augmented system (the same crossing search and depth), each
+ * sub-interval by lead_interval */
 static void lead_split_at_stop(const double *z0, const double *z1, const LeadLoop *c,
                                const double *stages, double t0, double t1, double h, double lim,
                                double *out, int blocked) {
-    double xs0[NA], xs1[NA], ma[NN], mb[NN], mc[NN];
+    double xs0[NA], xs1[NA];
     memcpy(xs0, z0, sizeof xs0);
     memcpy(xs1, z1, sizeof xs1);
     for (int depth = 0;; depth++) {
@@ -550,19 +602,12 @@ static void lead_split_at_stop(const double *z0, const double *z1, const LeadLoo
             return;
         }
         double z_hit[NA], z_end[NA];
-        if (t_hit > t0) {
-            a_at(stages, t0, ma, blocked);
-            a_at(stages, 0.5 * (t0 + t_hit), mb, blocked);
-            a_at(stages, t_hit, mc, blocked);
-            lead_rk4(xs0, c, ma, mb, mc, (t_hit - t0) * h, lim, z_hit, blocked);
-        } else {
+        if (t_hit > t0)
+            lead_interval(xs0, c, stages, t0, t_hit, h, lim, z_hit, blocked);
+        else
             memcpy(z_hit, xs0, sizeof z_hit);
-        }
         stop_flaps(z_hit, lim);
-        a_at(stages, t_hit, ma, blocked);
-        a_at(stages, 0.5 * (t_hit + t1), mb, blocked);
-        a_at(stages, t1, mc, blocked);
-        lead_rk4(z_hit, c, ma, mb, mc, (t1 - t_hit) * h, lim, z_end, blocked);
+        lead_interval(z_hit, c, stages, t_hit, t1, h, lim, z_end, blocked);
         if (flaps_inside(z_end, lim)) {
             memcpy(out, z_end, sizeof z_end);
             return;
@@ -579,8 +624,7 @@ static void lead_period(const TableObject *t, Py_ssize_t k, const LeadLoop *c, d
     double nz[NA];
     for (npy_int64 j = t->first[k]; j < t->first[k + 1]; j++) {
         const double *stages = t->a + j * 3 * NN;
-        lead_rk4(z, c, stages, stages + NN, stages + 2 * NN, t->h[j], lim, nz,
-                 t->stages_blocked);
+        lead_interval(z, c, stages, 0.0, 1.0, t->h[j], lim, nz, t->stages_blocked);
         if (flaps_inside(nz, lim))
             memcpy(z, nz, sizeof nz);
         else

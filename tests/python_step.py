@@ -199,17 +199,32 @@ def _lead_derivative(z: list[float], loop: tuple, a: list, held: list[bool]) -> 
     return k
 
 
-def _lead_rk4(z: list[float], loop: tuple, a0: list, ah: list, a1: list, h: float, lim: float):
-    """One RK4 step of the augmented system, a flap pushed out on its stop held for it (by
-    the drive at the step's start, ``plant.held_at_stop``)."""
+def _lead_drive(z: list[float], loop: tuple) -> list[float]:
     kg, zp, _, cmd = loop
-    drive = [kg[j] * ((cmd[j] - z[_ANGLES[j]]) + zp[j] * z[9 + j]) for j in range(2)]
+    return [kg[j] * ((cmd[j] - z[_ANGLES[j]]) + zp[j] * z[9 + j]) for j in range(2)]
+
+
+def _push(z: list[float], loop: tuple, a: list, j: int) -> float:
+    """Flap ``j``'s outward acceleration at ``z``, ``side (a_d d + a_r r + e_a)``."""
+    i = plant.FLAPS[j]
+    accel = a[i + 1][i] * z[i] + a[i + 1][i + 1] * z[i + 1] + _lead_drive(z, loop)[j]
+    return math.copysign(1.0, z[i]) * accel
+
+
+def _held(z: list[float], loop: tuple, a: list, lim: float) -> list[bool]:
+    """``plant.held_at_stop`` with the lead's drive at ``z``."""
+    drive = _lead_drive(z, loop)
     held = []
     for j, i in enumerate(plant.FLAPS):
         d, r = z[i], z[i + 1]
         side = math.copysign(1.0, d)
-        accel = a0[i + 1][i] * d + a0[i + 1][i + 1] * r + drive[j]
+        accel = a[i + 1][i] * d + a[i + 1][i + 1] * r + drive[j]
         held.append(abs(d) >= lim and side * r >= 0.0 and side * accel >= 0.0)
+    return held
+
+
+def _lead_rk4(z: list[float], loop: tuple, a0: list, ah: list, a1: list, h: float, held: list):
+    """One RK4 step of the augmented system, the flaps ``held`` on their stops."""
     hh = 0.5 * h
     k1 = _lead_derivative(z, loop, a0, held)
     k2 = _lead_derivative([z[i] + hh * k1[i] for i in range(11)], loop, ah, held)
@@ -225,6 +240,32 @@ def _a_at(stages: np.ndarray, tau: float) -> list:
     ch = 4.0 * tau * (tau - 1.0)
     c1 = 2.0 * tau * (tau - 0.5)
     return (c0 * stages[0] - ch * stages[1] + c1 * stages[2]).tolist()
+
+
+def _lead_interval(z, loop, stages, t0: float, t1: float, h: float, lim: float) -> list[float]:
+    """Fractions ``[t0, t1]`` of a piece by one RK4 step; a flap held on its stop at the
+    start whose push has turned inward by the end is held up to where the push, interpolated
+    linearly, crosses zero, and free after."""
+    ma, mb, mc = (_a_at(stages, t) for t in (t0, 0.5 * (t0 + t1), t1))
+    held = _held(z, loop, ma, lim)
+    out = _lead_rk4(z, loop, ma, mb, mc, (t1 - t0) * h, held)
+    if not any(held):
+        return out
+    tau, released = 1.0, [False, False]
+    for j in range(2):
+        if held[j]:
+            p0, p1 = _push(z, loop, ma, j), _push(out, loop, mc, j)
+            if p1 < 0.0:
+                tau = min(tau, p0 / (p0 - p1))
+                released[j] = True
+    if not any(released):
+        return out
+    t_rel = t0 + tau * (t1 - t0)
+    mb, mc = _a_at(stages, 0.5 * (t0 + t_rel)), _a_at(stages, t_rel)
+    z_rel = _lead_rk4(z, loop, ma, mb, mc, (t_rel - t0) * h, held)
+    ma, mb, mc = (_a_at(stages, t) for t in (t_rel, 0.5 * (t_rel + t1), t1))
+    held = [h_ and not r for h_, r in zip(_held(z_rel, loop, ma, lim), released, strict=True)]
+    return _lead_rk4(z_rel, loop, ma, mb, mc, (t1 - t_rel) * h, held)
 
 
 def _hermite(tau: float, d0: float, m0: float, d1: float, m1: float) -> float:
@@ -279,14 +320,9 @@ def _lead_split(z0, z1, loop, stages, h: float, lim: float) -> list[float]:
         t_hit = t0 + tau_hit * (t1 - t0)
         if depth >= 4 or t_hit >= t1:
             return _stop_flaps(z1, lim)
-        if t_hit > t0:
-            a = (_a_at(stages, t) for t in (t0, 0.5 * (t0 + t_hit), t_hit))
-            z_hit = _lead_rk4(z0, loop, *a, (t_hit - t0) * h, lim)
-        else:
-            z_hit = list(z0)
+        z_hit = _lead_interval(z0, loop, stages, t0, t_hit, h, lim) if t_hit > t0 else list(z0)
         z_hit = _stop_flaps(z_hit, lim)
-        a = (_a_at(stages, t) for t in (t_hit, 0.5 * (t_hit + t1), t1))
-        z_end = _lead_rk4(z_hit, loop, *a, (t1 - t_hit) * h, lim)
+        z_end = _lead_interval(z_hit, loop, stages, t_hit, t1, h, lim)
         if _inside(z_end, lim):
             return z_end
         z0, z1, t0 = z_hit, z_end, t_hit
@@ -295,13 +331,12 @@ def _lead_split(z0, z1, loop, stages, h: float, lim: float) -> list[float]:
 
 def lead_period(z: list[float], loop: tuple, table: periods.StepTable, k: int, lim: float):
     """Control period ``k`` of the plant and the continuous lead networks from ``z = (x,
-    xi_roll, xi_pitch)``: each of the table's pieces by RK4 of the augmented system, split
-    where a flap meets its stop. ``loop`` is ``(K g, z - p, p, cmd)``, pairs held over it."""
+    xi_roll, xi_pitch)``: each of the table's pieces by RK4 of the augmented system
+    (:func:`_lead_interval`), split where a flap meets its stop. ``loop`` is ``(K g, z - p,
+    p, cmd)``, pairs held over the period."""
     for j in range(int(table.first[k]), int(table.first[k + 1])):
-        stages = table.a[j]
-        a0, ah, a1 = (stages[q].tolist() for q in range(3))
-        h = float(table.h[j])
-        new = _lead_rk4(z, loop, a0, ah, a1, h, lim)
+        stages, h = table.a[j], float(table.h[j])
+        new = _lead_interval(z, loop, stages, 0.0, 1.0, h, lim)
         z = new if _inside(new, lim) else _lead_split(z, new, loop, stages, h, lim)
     return z
 

@@ -20,8 +20,10 @@ def _schedule_actions(name: str, n: int) -> np.ndarray:
     return SCHEDULES[name].sample(np.arange(n) * 0.1) / 10.0 - 1.0
 
 
-def _compare(mode: str, plan: str, actions_for) -> tuple[float, float]:
-    env = gym.make("RocketAttitude-v0", action_mode=mode, flight_plan=plan).unwrapped
+def _compare(mode: str, plan: str, actions_for, lead: str = "zoh", **kwargs) -> tuple[float, float]:
+    env = gym.make(
+        "RocketAttitude-v0", action_mode=mode, flight_plan=plan, lead_realization=lead, **kwargs
+    ).unwrapped
     env.reset(seed=0)
     actions = actions_for(env.n_steps)
     for a in actions:
@@ -31,6 +33,7 @@ def _compare(mode: str, plan: str, actions_for) -> tuple[float, float]:
         np.radians(np.stack([env.trajectory().roll_cmd_deg, env.trajectory().pitch_cmd_deg], -1)),
         actions,
         mode,
+        lead=lead,
     )
     err = np.degrees(np.abs(env.states - ref))
     return float(err[:, 2].max()), float(err[:, 7].max())
@@ -67,6 +70,44 @@ def test_random_gains_held_for_a_second_match_the_reference():
         "gain", "ramped", lambda n: np.repeat(rng.uniform(-1, 1, (16, 2)), 10, axis=0)[:n]
     )
     assert roll < 0.1 and pitch < 0.05
+
+
+@pytest.mark.parametrize("lead", ["tustin", "continuous"])
+def test_each_lead_realization_matches_the_reference(lead):
+    """Table 7.2 on the ramped plan, and random gains held for a second (the flaps on their
+    stops), with the Tustin and the continuous lead: the continuous network's state
+    integrated with the plant in the compiled step's pieces against the reference's at 1 ms,
+    its drive evaluated at every stage of both."""
+    roll, pitch = _compare(
+        "gain", "ramped", lambda n: _schedule_actions("thesis-7.2", n), lead=lead
+    )
+    assert roll < 0.1 and pitch < 0.05
+    rng = np.random.default_rng(1)
+    roll, pitch = _compare(
+        "gain",
+        "ramped",
+        lambda n: np.repeat(rng.uniform(-1, 1, (16, 2)), 10, axis=0)[:n],
+        lead=lead,
+    )
+    assert roll < 0.1 and pitch < 0.05
+
+
+def test_a_randomized_rocket_with_the_continuous_lead_matches_the_reference():
+    """A randomized rocket is tabulated for the continuous lead (its periods need the table's
+    pieces), not flown directly; its flight against the reference."""
+    env = gym.make(
+        "RocketAttitude-v0", action_mode="gain", lead_realization="continuous", randomize=True
+    ).unwrapped
+    env.reset(seed=3)
+    assert env._direct is None and env.params != env.nominal_params
+    actions = _schedule_actions("thesis-6.1", env.n_steps)
+    for a in actions:
+        env.step(a)
+    tr = env.trajectory()
+    cmd = np.radians(np.stack([tr.roll_cmd_deg, tr.pitch_cmd_deg], -1))
+    ref = reference_flight(env.params, cmd, actions, "gain", lead="continuous")
+    err = np.degrees(np.abs(env.states - ref))
+    assert err[:, 2].max() < 0.1 and err[:, 7].max() < 0.05
 
 
 def test_overridden_servo_matches_the_reference():

@@ -168,6 +168,20 @@ def test_every_param_field_can_be_overridden_through_make():
         ({"flight_plan": [(0, 0, 0), (0, 1, 1)]}, "strictly increasing"),
         ({"reward_weights": {"roll": -1.0}}, "roll"),
         ({"substeps": 0}, "substeps"),
+        ({"action_mode": "gain", "lead_realization": "bilinear"}, "lead_realization='bilinear'"),
+        ({"lead_realization": "tustin"}, r"lead_realization='tustin' needs action_mode='gain'"),
+        (
+            {"action_mode": "gain", "lead_realization": "continuous", "fault": "stuck-roll-flap"},
+            "lead_realization='continuous' flies without disturbances and faults",
+        ),
+        (
+            {
+                "action_mode": "gain",
+                "lead_realization": "continuous",
+                "disturbances": {"delay_steps": 1},
+            },
+            "lead_realization='continuous' flies without disturbances and faults",
+        ),
     ],
 )
 def test_bad_values_raise_value_errors_naming_them(kwargs, match):
@@ -344,3 +358,52 @@ def test_a_bare_env_stepped_before_reset_raises(kwargs):
     assert str(exc.value) == NO_EPISODE  # the compiled and the Python step say the same
     env.reset(seed=0)
     env.step(np.zeros(2, np.float32))
+
+
+def test_tustin_lead_coefficients_are_the_bilinear_transforms():
+    """``Lead.discrete(T, "tustin")`` against python-control's ``sample_system`` and against
+    the transform by hand, s = w (z - 1)/(z + 1), w = 2/T: ``g (s + a)/(s + b)`` becomes
+    ``(g (w + a) z + g (a - w)) / ((w + b) z + (b - w))``. The default stays ZOH."""
+    import control
+
+    from rocket_env.lead import PITCH_LEAD, ROLL_LEAD
+
+    for lead in (ROLL_LEAD, PITCH_LEAD):
+        d = control.sample_system(lead.tf(), 0.1, method="tustin")
+        num, den = np.squeeze(d.num[0][0]), np.squeeze(d.den[0][0])
+        np.testing.assert_allclose(
+            lead.discrete(0.1, "tustin"),
+            (num[0] / den[0], num[1] / den[0], den[1] / den[0]),
+            rtol=1e-14,
+        )
+        g, a, b, w = lead.gain, lead.zero, lead.pole, 2.0 / 0.1
+        by_hand = (g * (w + a) / (w + b), g * (a - w) / (w + b), (b - w) / (w + b))
+        np.testing.assert_allclose(lead.discrete(0.1, "tustin"), by_hand, rtol=1e-12)
+        assert lead.discrete(0.1) == lead.discrete(0.1, "zoh")
+        assert lead.discrete(0.1, "tustin") != lead.discrete(0.1)
+    with pytest.raises(ValueError, match="method='foh'"):
+        ROLL_LEAD.discrete(0.1, "foh")
+
+
+def test_each_lead_realization_flies_its_own_loop():
+    """The env's filter is the realisation asked for: Tustin's coefficients in the step, the
+    continuous lead's networks integrated (their states move, no difference equation), and
+    the three flights differ."""
+    from rocket_env.lead import ROLL_LEAD
+
+    envs = {
+        lead: gym.make("RocketAttitude-v0", action_mode="gain", lead_realization=lead).unwrapped
+        for lead in ("zoh", "tustin", "continuous")
+    }
+    assert envs["tustin"]._lead.b0[0] == ROLL_LEAD.discrete(0.1, "tustin")[0]
+    with pytest.raises(RuntimeError, match="no difference equation"):
+        envs["continuous"]._lead.step(np.zeros(2))
+    finals = {}
+    for lead, env in envs.items():
+        env.reset(seed=0)
+        for _ in range(20):
+            env.step(np.zeros(2))
+        finals[lead] = env.states[-1]
+    assert np.any(envs["continuous"]._lead.y_prev != 0.0)  # the networks' states
+    assert not np.array_equal(finals["zoh"], finals["tustin"])
+    assert not np.array_equal(finals["zoh"], finals["continuous"])
