@@ -50,6 +50,7 @@ from agents.hyperparams import HYPERPARAMS, ARSParams, CMAParams, Hyperparams, P
 from agents.sections import EPISODE_STEPS, MAX_STEPS, Section
 from rocket_env.disturbances import FAULTS, Disturbances, get_disturbances
 from rocket_env.env import RewardWeights
+from rocket_env.lead import LEAD_REALIZATIONS
 from rocket_env.fields import (
     check_choice,
     check_int,
@@ -170,6 +171,11 @@ class EnvConfig(Section):
     fault : str or None
         An actuator fault of the training env, a name of ``rocket_env.disturbances.FAULTS``
         (``"stuck-roll-flap"``, ``"weak-pitch-flap"``, ``"slow-pitch-servo"``). Default None.
+    lead_realization : {"zoh", "tustin", "continuous"}
+        How gain mode's lead network is realised (the env's ``lead_realization``,
+        ``rocket_env.lead``): part of the agent's interface, kept by :meth:`flight`. Other
+        than ``"zoh"`` (the default) only in gain mode, ``"continuous"`` without
+        disturbances and fault.
 
     Examples
     --------
@@ -198,10 +204,17 @@ class EnvConfig(Section):
     # Given as a mapping or a Disturbances; held as a Disturbances, or None when all off.
     disturbances: Disturbances | Mapping[str, Any] | None = None
     fault: str | None = chosen(None, (None, *sorted(FAULTS)), "an actuator fault, or None")
+    lead_realization: str = chosen("zoh", LEAD_REALIZATIONS, "gain mode's lead network")
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
         validate_ranges(self, owner=owner)
+        lead = self.lead_realization
+        if lead != "zoh" and self.action_mode != "gain":
+            raise ValueError(
+                f"{owner}.lead_realization={lead!r} needs action_mode='gain', got "
+                f"action_mode={self.action_mode!r}"
+            )
         value = self.disturbances
         if not isinstance(value, (Disturbances, Mapping, type(None))):
             raise ValueError(
@@ -212,6 +225,10 @@ class EnvConfig(Section):
         except (TypeError, ValueError) as exc:
             raise type(exc)(f"{owner}.disturbances: {exc}") from None
         object.__setattr__(self, "disturbances", value)  # frozen: the normal form, set once
+        if lead == "continuous" and (value is not None or self.fault is not None):
+            raise ValueError(
+                f"{owner}.lead_realization='continuous' trains without disturbances and fault"
+            )
 
     @property
     def disturbance_options(self) -> dict[str, Any]:
@@ -266,6 +283,8 @@ class EnvConfig(Section):
             kwargs["disturbances"] = self.disturbance_options
         if self.fault is not None:
             kwargs["fault"] = self.fault
+        if self.lead_realization != "zoh":
+            kwargs["lead_realization"] = self.lead_realization
         return kwargs
 
 

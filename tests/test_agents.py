@@ -608,6 +608,17 @@ ROBUST = {
             r"gust_deg=20.0 is outside the allowed range \[-10.0, 10.0\] \(deg\)",
         ),
         ({"disturbances": {"fin_mixing": 1}}, ValueError, r"fin_mixing=1 must be a bool"),
+        ({"lead_realization": "bilinear"}, ValueError, r"lead_realization='bilinear' is not"),
+        (
+            {"action_mode": "flap", "lead_realization": "tustin"},
+            ValueError,
+            r"EnvConfig.lead_realization='tustin' needs action_mode='gain'",
+        ),
+        (
+            {"lead_realization": "continuous", "fault": "stuck-roll-flap"},
+            ValueError,
+            r"EnvConfig.lead_realization='continuous' trains without disturbances and fault",
+        ),
     ],
 )
 def test_bad_training_conditions_fail_in_the_config(changes, error, message):
@@ -615,6 +626,18 @@ def test_bad_training_conditions_fail_in_the_config(changes, error, message):
         EnvConfig(**changes)
     with pytest.raises(error, match=message):  # and through the run's config
         default_config("sac", env=changes)
+
+
+def test_the_lead_realization_is_part_of_the_agents_interface():
+    """Kept by ``flight()``, passed to the env only when not the default (the kwargs of a
+    config without it are those of before), and flown by the env made from it."""
+    env = EnvConfig(lead_realization="continuous", randomize=True)
+    assert env.flight().lead_realization == "continuous"
+    assert env.make_kwargs()["lead_realization"] == "continuous"
+    assert "lead_realization" not in EnvConfig().make_kwargs()
+    made = gym.make("RocketAttitude-v0", **env.flight().make_kwargs())
+    assert made.unwrapped.lead_realization == "continuous"
+    assert EnvConfig.from_dict(env.to_dict()) == env
 
 
 def test_training_conditions_round_trip_and_stay_hashable(tmp_path):
