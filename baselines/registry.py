@@ -12,9 +12,10 @@ from dataclasses import dataclass
 from baselines.rollout import Policy
 from baselines.schedules import SCHEDULES, ScheduledGainPolicy
 from rocket_env.fields import check_choice
+from rocket_env.lead import LEAD_REALIZATIONS
 from rocket_env.params import RocketParams
 
-__all__ = ["CONTROLLERS", "ControllerSpec", "make_controller"]
+__all__ = ["CONTROLLERS", "ControllerSpec", "controller_env_kwargs", "make_controller"]
 
 
 @dataclass(frozen=True)
@@ -97,13 +98,47 @@ CONTROLLERS: dict[str, ControllerSpec] = {
 }
 
 
-def make_controller(name: str, params: RocketParams | None = None) -> Policy:
+def _check_lead(name: str, lead_realization: str) -> ControllerSpec:
+    check_choice("controller", name, sorted(CONTROLLERS))
+    check_choice("lead_realization", lead_realization, LEAD_REALIZATIONS)
+    spec = CONTROLLERS[name]
+    if lead_realization != "zoh" and spec.action_mode != "gain":
+        raise ValueError(
+            f"lead_realization={lead_realization!r} is for the gain-mode controllers; "
+            f"{name!r} flies in action_mode={spec.action_mode!r}, without a lead network"
+        )
+    return spec
+
+
+def make_controller(
+    name: str, params: RocketParams | None = None, *, lead_realization: str | None = None
+) -> Policy:
     """Build the controller ``name`` for the rocket ``params`` (default the thesis rocket).
+
+    With ``lead_realization`` (``rocket_env.lead``: ``"zoh"``, ``"tustin"`` or
+    ``"continuous"``) a gain-mode controller (the thesis's loops) is meant for the env whose
+    lead network is realised so, and ``baselines.run_episode`` refuses another;
+    :func:`controller_env_kwargs` gives that env's keywords. Default None: any env's.
 
     Raises
     ------
     ValueError
-        For an unknown name.
+        For an unknown name or realisation, or a realisation other than ``"zoh"`` for a
+        flap-mode controller.
     """
-    check_choice("controller", name, sorted(CONTROLLERS))
-    return CONTROLLERS[name].factory(RocketParams() if params is None else params)
+    spec = _check_lead(name, "zoh" if lead_realization is None else lead_realization)
+    policy = spec.factory(RocketParams() if params is None else params)
+    if spec.action_mode == "gain" and lead_realization is not None:
+        policy.lead_realization = lead_realization  # type: ignore[attr-defined]
+    return policy
+
+
+def controller_env_kwargs(name: str, lead_realization: str = "zoh") -> dict[str, str]:
+    """The ``gym.make`` keywords of the env controller ``name`` flies in: its action mode,
+    and for a gain-mode controller the lead's realisation (checked as
+    :func:`make_controller` checks it)."""
+    spec = _check_lead(name, lead_realization)
+    kwargs = {"action_mode": spec.action_mode}
+    if spec.action_mode == "gain":
+        kwargs["lead_realization"] = lead_realization
+    return kwargs

@@ -43,7 +43,8 @@ class Policy(Protocol):
 
     A policy may also have ``reset()``, called before each episode, an ``action_mode``
     attribute (``"flap"`` or ``"gain"``) naming the env action mode its actions are meant
-    for, and ``diagnostics()``, a dict of its own record of the episode (e.g. the MPC's
+    for, a ``lead_realization`` attribute naming the gain mode's lead network it is meant
+    for (None: any), and ``diagnostics()``, a dict of its own record of the episode (e.g. the MPC's
     solver statuses and fallbacks); :func:`run_episode` uses them when present.
     """
 
@@ -63,7 +64,8 @@ def run_episode(
         A ``RocketAttitude-v0`` env, wrapped (``gym.make``) or not.
     policy : Policy
         ``policy(obs) -> action``. Its ``reset()``, if it has one, is called first. If it has
-        an ``action_mode`` attribute, that must equal the env's.
+        an ``action_mode`` attribute, that must equal the env's; so must its
+        ``lead_realization``, if it has one that is not None.
     seed : int, optional
         Passed to ``env.reset(seed=seed)``.
 
@@ -88,7 +90,8 @@ def run_episode(
         If `env` is not a ``RocketAttitude-v0`` env.
     ValueError
         If the policy's ``action_mode`` differs from the env's: gain actions flown as flap
-        commands (or the reverse) would give a meaningless flight without any error.
+        commands (or the reverse) would give a meaningless flight without any error; or its
+        ``lead_realization``.
     """
     base = env.unwrapped
     if not isinstance(base, RocketAttitudeEnv):
@@ -98,6 +101,13 @@ def run_episode(
         raise ValueError(
             f"the policy's action_mode={wanted!r} differs from the env's "
             f"action_mode={base.action_mode!r}; make the env with action_mode={wanted!r}"
+        )
+    lead = getattr(policy, "lead_realization", None)
+    if lead is not None and lead != base.lead_realization:
+        raise ValueError(
+            f"the policy's lead_realization={lead!r} differs from the env's "
+            f"lead_realization={base.lead_realization!r}; make the env with "
+            f"lead_realization={lead!r}"
         )
     reset = getattr(policy, "reset", None)
     if callable(reset):

@@ -58,6 +58,7 @@ from rocket_env.env import CONTROL_PERIOD_S, MAX_GAIN
 from rocket_env.fields import check_choice
 from rocket_env.flights import OBS_NAMES, OBS_SCALES
 from rocket_env.io import atomic_open
+from rocket_env.lead import LEAD_REALIZATIONS
 
 __all__ = [
     "CSV_COLUMNS",
@@ -404,11 +405,16 @@ class ScheduledGainPolicy:
     ----------
     schedule : GainSchedule or str
         The schedule, or the name of one in :data:`SCHEDULES`.
+    lead_realization : {"zoh", "tustin", "continuous"}, optional
+        The lead network the schedule is meant to be flown with (the env's
+        ``lead_realization``, ``rocket_env.lead``): when given, ``baselines.run_episode``
+        refuses an env that realises it otherwise. Default None: any env.
 
     Raises
     ------
     ValueError
-        If `schedule` is a name not in :data:`SCHEDULES`.
+        If `schedule` is a name not in :data:`SCHEDULES`, or `lead_realization` is not a
+        realisation.
 
     Notes
     -----
@@ -439,14 +445,18 @@ class ScheduledGainPolicy:
     action_mode = "gain"
     """The env action mode the policy's actions are meant for."""
 
-    def __init__(self, schedule: GainSchedule | str) -> None:
+    def __init__(self, schedule: GainSchedule | str, lead_realization: str | None = None) -> None:
         if isinstance(schedule, str):
             check_choice("schedule", schedule, sorted(SCHEDULES))
             schedule = SCHEDULES[schedule]
+        if lead_realization is not None:
+            check_choice("lead_realization", lead_realization, LEAD_REALIZATIONS)
         self.schedule: GainSchedule = schedule
+        self.lead_realization = lead_realization
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}({self.schedule.name!r})"
+        lead = "" if self.lead_realization is None else f", {self.lead_realization!r}"
+        return f"{type(self).__name__}({self.schedule.name!r}{lead})"
 
     def reset(self) -> None:
         """Start a new episode. The policy is stateless (see Notes), so this does nothing."""

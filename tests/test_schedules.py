@@ -210,6 +210,42 @@ def test_run_episode_rejects_a_policy_for_the_other_action_mode():
         run_episode(env, ScheduledGainPolicy("thesis-7.2"))
 
 
+def test_a_controller_for_one_lead_realization_refuses_another():
+    """A thesis controller made for a realisation flies only in an env that realises the
+    lead so; made without one, in any; a flap-mode controller has no lead to realise."""
+    from baselines.registry import controller_env_kwargs, make_controller
+
+    policy = make_controller("thesis-7.2", lead_realization="tustin")
+    assert repr(policy) == "ScheduledGainPolicy('thesis-7.2', 'tustin')"
+    kwargs = controller_env_kwargs("thesis-7.2", "tustin")
+    assert kwargs == {"action_mode": "gain", "lead_realization": "tustin"}
+    traj, _, _ = run_episode(gym.make("RocketAttitude-v0", **kwargs), policy, seed=0)
+    assert len(traj.time_s) == 151
+    zoh = gym.make("RocketAttitude-v0", action_mode="gain")
+    with pytest.raises(ValueError, match="lead_realization='tustin' differs from the env's"):
+        run_episode(zoh, policy)
+    run_episode(zoh, make_controller("thesis-7.2"))  # no realisation named: any env
+    with pytest.raises(ValueError, match="'pid' flies in action_mode='flap'"):
+        make_controller("pid", lead_realization="continuous")
+    with pytest.raises(ValueError, match="lead_realization='sampled' is not one of"):
+        ScheduledGainPolicy("thesis-7.2", "sampled")
+    assert controller_env_kwargs("lqr") == {"action_mode": "flap"}
+
+
+@pytest.mark.parametrize(
+    ("lead", "roll_overshoot", "pitch_up_overshoot"),
+    [("zoh", 18.654, 4.907), ("tustin", 5.542, 3.374), ("continuous", 3.334, 3.214)],
+)
+def test_thesis_7_2_on_the_ramped_plan_with_each_lead(lead, roll_overshoot, pitch_up_overshoot):
+    """The numbers docs/thesis-reproduction.md gives for Fig. 6.4 under each realisation."""
+    env = gym.make(
+        "RocketAttitude-v0", action_mode="gain", flight_plan="ramped", lead_realization=lead
+    )
+    _, metrics, _ = run_episode(env, ScheduledGainPolicy("thesis-7.2", lead), seed=0)
+    assert metrics["roll"].overshoot_deg == pytest.approx(roll_overshoot, abs=0.005)
+    assert metrics["pitch_up"].overshoot_deg == pytest.approx(pitch_up_overshoot, abs=0.005)
+
+
 def test_thesis_7_2_on_the_ramped_plan():
     """Table 7.2 with Table 7.1's plan: thesis Fig. 6.4 shows about 30 deg roll overshoot and
     a 10 deg roll error; this env's plant (docs/thesis-notes.md, §2: it follows §4.3's
