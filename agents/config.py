@@ -50,7 +50,6 @@ from agents.hyperparams import HYPERPARAMS, ARSParams, CMAParams, Hyperparams, P
 from agents.sections import EPISODE_STEPS, MAX_STEPS, Section
 from rocket_env.disturbances import FAULTS, Disturbances, get_disturbances
 from rocket_env.env import RewardWeights
-from rocket_env.lead import LEAD_REALIZATIONS
 from rocket_env.fields import (
     check_choice,
     check_int,
@@ -61,6 +60,7 @@ from rocket_env.fields import (
     validate_ranges,
 )
 from rocket_env.io import atomic_open
+from rocket_env.lead import LEAD_REALIZATIONS
 from rocket_env.periods import MAX_SUBSTEPS
 from rocket_env.plans import PLANS
 from rocket_env.records import package_versions

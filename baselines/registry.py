@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from baselines.rollout import Policy
 from baselines.schedules import SCHEDULES, ScheduledGainPolicy
@@ -133,12 +134,12 @@ def make_controller(
     return policy
 
 
-def controller_env_kwargs(name: str, lead_realization: str = "zoh") -> dict[str, str]:
+def controller_env_kwargs(name: str, lead_realization: str = "zoh") -> dict[str, Any]:
     """The ``gym.make`` keywords of the env controller ``name`` flies in: its action mode,
     and for a gain-mode controller the lead's realisation (checked as
     :func:`make_controller` checks it)."""
     spec = _check_lead(name, lead_realization)
-    kwargs = {"action_mode": spec.action_mode}
+    kwargs: dict[str, Any] = {"action_mode": spec.action_mode}
     if spec.action_mode == "gain":
         kwargs["lead_realization"] = lead_realization
     return kwargs

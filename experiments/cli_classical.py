@@ -10,10 +10,17 @@ from typing import Any
 import gymnasium as gym
 
 import rocket_env
-from baselines.registry import CONTROLLERS
+from baselines.registry import CONTROLLERS, controller_env_kwargs, make_controller
 from baselines.rollout import run_episode
 from baselines.schedules import ScheduledGainPolicy
-from experiments.cli_options import PLAN_CHOICES, SEED, AddCommand, out_dir, out_option
+from experiments.cli_options import (
+    PLAN_CHOICES,
+    SEED,
+    AddCommand,
+    lead_option,
+    out_dir,
+    out_option,
+)
 from experiments.cli_tables import format_table, loss_line, metrics_table
 from rocket_env.env import CONTROL_PERIOD_S
 from rocket_env.params import RocketParams
@@ -35,11 +42,18 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     spec = CONTROLLERS[args.controller]
-    env = gym.make(ENV_ID, action_mode=spec.action_mode, flight_plan=args.plan)
+    if spec.action_mode != "gain" and args.lead != "zoh":
+        parser.error(
+            f"--lead {args.lead} is for the gain-mode controllers; {args.controller} flies in "
+            f"{spec.action_mode} mode, without a lead network"
+        )
+    env_kwargs = controller_env_kwargs(args.controller, args.lead)
+    env = gym.make(ENV_ID, flight_plan=args.plan, **env_kwargs)
     try:
         base = env.unwrapped
         assert isinstance(base, rocket_env.RocketAttitudeEnv)
-        policy = spec.factory(base.params)
+        lead = args.lead if spec.action_mode == "gain" else None
+        policy = make_controller(args.controller, base.params, lead_realization=lead)
         traj, metrics, infos = run_episode(env, policy, seed=args.seed)
         plan = base.flight_plan  # the plan flown (drawn at the reset with --plan random)
         flap_limit_deg = base.params.flap_limit_deg
@@ -56,6 +70,7 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         "env": {
             "id": ENV_ID,
             "action_mode": spec.action_mode,
+            **({"lead_realization": args.lead} if spec.action_mode == "gain" else {}),
             "control_period_s": CONTROL_PERIOD_S,
             "steps": steps,
             "apogee_time_s": apogee_s,
@@ -92,7 +107,8 @@ def _simulate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     )
     save_png(fig, out / "flight.png")
 
-    print(f"{args.controller} on the {args.plan} plan (seed {args.seed}), {steps} steps")
+    lead_note = f", {args.lead} lead" if spec.action_mode == "gain" else ""
+    print(f"{args.controller} on the {args.plan} plan (seed {args.seed}{lead_note}), {steps} steps")
     print(metrics_table(metrics, plan.windows))
     print(loss_line(record))
     print(f"wrote {out / 'metrics.json'}, {out / 'trajectory.csv'}, {out / 'flight.png'}")
@@ -166,7 +182,7 @@ def _reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
     out = out_dir(args, parser)
     from experiments.reproduce import reproduce
 
-    rows = reproduce(out)
+    rows = reproduce(out, lead=args.lead)
     print(
         format_table(
             [("source", "claim", "thesis", "this code", "agrees", "rule")]
@@ -176,7 +192,7 @@ def _reproduce(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
             ]
         )
     )
-    print(f"wrote the figures, claims.md and claims.json into {out}")
+    print(f"wrote the figures, claims.md and claims.json into {out} ({args.lead} lead)")
     return 0
 
 
@@ -209,6 +225,7 @@ def add_simulate(add: AddCommand) -> None:
         default=0,
         help="seed of env.reset (the nominal flight draws nothing, so it is the same for any)",
     )
+    lead_option(sim, "a gain-mode controller's env")
     out_option(sim)
 
 
@@ -244,6 +261,8 @@ def add_reproduce(add: AddCommand) -> None:
         _reproduce,
         "regenerate the thesis's figures and check its claims",
         "Fly the thesis's schedules and plans, write the figures of its §5 and §6 and "
-        "claims.md / claims.json (each claim beside what this code gives) into --out.",
+        "claims.md / claims.json (each claim beside what this code gives) into --out; "
+        "§6's flights with the lead network realised as --lead says.",
     )
+    lead_option(rep, "§6's env")
     out_option(rep)

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from experiments.argtypes import int_in
+from rocket_env.lead import LEAD_REALIZATIONS
 from rocket_env.plans import PLANS
 
 __all__ = [
@@ -21,6 +22,7 @@ __all__ = [
     "AddCommand",
     "Handler",
     "HelpFormatter",
+    "lead_option",
     "out_dir",
     "out_option",
 ]
@@ -46,6 +48,19 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         if action.default in (None, False) or action.required:
             return action.help or ""
         return super()._get_help_string(action) or ""
+
+
+def lead_option(sp: argparse.ArgumentParser, what: str) -> None:
+    """Add ``--lead {zoh,tustin,continuous}``: gain mode's lead realisation
+    (``rocket_env.lead``), ``what`` saying what it applies to."""
+    sp.add_argument(
+        "--lead",
+        choices=LEAD_REALIZATIONS,
+        default="zoh",
+        help=f"how {what} realises the lead network: zoh (sampled by zero-order hold, the "
+        "default), tustin (bilinear transform) or continuous (integrated with the plant); "
+        "rocket_env.lead",
+    )
 
 
 def out_option(sp: argparse.ArgumentParser, what: str = "output directory") -> None:

@@ -104,11 +104,14 @@ def thesis_schedule_flights() -> dict[tuple[str, str], dict[str, WindowMetrics]]
     return flights
 
 
-def _unstable_spans(channel: str, sampled: bool, step_s: float = 0.05) -> list[tuple[float, float]]:
+def _unstable_spans(
+    channel: str, sampled: bool, step_s: float = 0.05, lead_method: str = "zoh"
+) -> list[tuple[float, float]]:
     """The flight times (s) at which thesis-7.2's loop, frozen there, is unstable: the thesis's
-    continuous loop (root locus, its §5 analysis), or the one the env flies, sampled at the
-    0.1 s control period (ZOH servo and airframe, the lead network discretised by ZOH as
-    ``rocket_env.lead`` does)."""
+    continuous loop (root locus, its §5 analysis; also the env's with
+    ``lead_realization="continuous"``), or the one the env flies by default, sampled at the
+    0.1 s control period (ZOH servo and airframe, the lead network discretised by
+    ``lead_method``, ZOH or Tustin, as ``rocket_env.lead`` does)."""
     import control
 
     from baselines.design import airframe_models, closed_loop_poles, open_loop
@@ -123,7 +126,7 @@ def _unstable_spans(channel: str, sampled: bool, step_s: float = 0.05) -> list[t
         if sampled:
             servo_airframe = airframe_models(float(t))[index] * control.ss(rocket_env.servo_tf())
             g = control.sample_system(servo_airframe, period, method="zoh")
-            d = control.sample_system(lead.tf(), period, method="zoh")
+            d = control.sample_system(lead.tf(), period, method=lead_method)
             unstable = np.abs(control.poles(control.feedback(gain * g * d, 1))).max() > 1.0
         else:
             unstable = closed_loop_poles(open_loop(channel, float(t)), [gain])[0].real.max() > 0
@@ -132,6 +135,11 @@ def _unstable_spans(channel: str, sampled: bool, step_s: float = 0.05) -> list[t
         elif unstable:
             spans.append((float(t), float(t)))
     return spans
+
+
+def spans_text(spans: list[tuple[float, float]]) -> str:
+    """Spans of flight time as the notes quote them: ``"0.85-10.70 s, ..."`` or ``"never"``."""
+    return ", ".join(f"{a:.2f}-{b:.2f} s" for a, b in spans) or "never"
 
 
 def main() -> None:
@@ -194,10 +202,15 @@ def main() -> None:
             )
 
     for channel in ("roll", "pitch"):
-        for sampled, label in ((False, "continuous"), (True, "sampled at 0.1 s")):
-            spans = _unstable_spans(channel, sampled)
-            text = ", ".join(f"{a:.2f}-{b:.2f} s" for a, b in spans) or "never"
-            print(f"thesis-7.2 {channel} loop frozen in time, {label}: unstable {text}")
+        for sampled, method, label in (
+            (False, "zoh", "continuous"),
+            (True, "zoh", "sampled at 0.1 s"),
+            (True, "tustin", "sampled at 0.1 s, Tustin lead"),
+        ):
+            spans = _unstable_spans(channel, sampled, lead_method=method)
+            print(
+                f"thesis-7.2 {channel} loop frozen in time, {label}: unstable {spans_text(spans)}"
+            )
 
     c0 = p.servo_stiffness_per_s2
     t = np.linspace(0.0, 5.0, 50001)

@@ -50,6 +50,7 @@ __all__ = [
     "action_rows",
     "controller_steps",
     "disturbed_rows",
+    "lead_rows",
     "evaluation_seconds",
     "measure",
     "measure_vector",
@@ -314,6 +315,31 @@ def disturbed_rows(
     )
 
 
+def lead_rows(seconds: float, repeats: int, num_envs: int = 1024) -> tuple[list[Row], list[Row]]:
+    """Gain mode with each realisation of the lead network (``lead_realization``,
+    ``rocket_env.lead``) against gain mode with the default one (``"zoh"``), measured in turn:
+    the single env with the fixed action, the vector env with random actions (``/U``, the
+    flaps on their stops often), episodes reset as they end; each table's reference row
+    first."""
+    gain = {"action_mode": "gain"}
+    single = _Table(partial(measure, ROCKET, seconds, **gain), repeats)
+    vector = _Table(partial(measure_vector, ROCKET, num_envs, seconds, True, **gain), repeats)
+    for lead in ("tustin", "continuous"):
+        kwargs = {**gain, "lead_realization": lead}
+        single.add(ROCKET, lead, 1, partial(measure, ROCKET, seconds, **kwargs), float("nan"))
+        vector.add(
+            ROCKET,
+            f"{lead}/U",
+            num_envs,
+            partial(measure_vector, ROCKET, num_envs, seconds, True, **kwargs),
+            float("nan"),
+        )
+    return (
+        [(ROCKET, "zoh", 1, single.best_reference, 1.0, float("nan")), *single.rows],
+        [(ROCKET, "zoh/U", num_envs, vector.best_reference, 1.0, float("nan")), *vector.rows],
+    )
+
+
 def per_env_rows(seconds: float, num_envs: int = 1024) -> list[Row]:
     """The vector env with one rocket per env (``params=evaluation_flights(num_envs)``, flown
     at every episode) against the nominal vector env at the same ``num_envs``, flap mode, the
@@ -516,6 +542,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="only the disturbed and faulted flights' tables (a part of --full)",
     )
+    parser.add_argument(
+        "--leads",
+        action="store_true",
+        help="only gain mode's lead realisations against the default zoh (a part of --full)",
+    )
 
 
 DESCRIPTION = (
@@ -553,10 +584,23 @@ def _print_disturbed(args: argparse.Namespace) -> None:
     _print_pair(single, vector, what, what)
 
 
+def _print_leads(args: argparse.Namespace) -> None:
+    single, vector = lead_rows(args.seconds, args.repeats, args.num_envs)
+    for what, rows in (("single env", single), ("vector env", vector)):
+        _print(
+            f"{what}, gain mode, by lead realisation (ratio: the zoh lead, measured in turn)",
+            rows,
+            "x zoh",
+        )
+
+
 def run(args: argparse.Namespace) -> int:
     """Print the tables for the options `args` (as :func:`add_arguments` defines them)."""
-    if args.disturbed and not args.full:
-        _print_disturbed(args)
+    if (args.disturbed or args.leads) and not args.full:
+        if args.disturbed:
+            _print_disturbed(args)
+        if args.leads:
+            _print_leads(args)
         return 0
     single, vector = perf_table(args.seconds, args.repeats, args.num_envs)
     _print_pair(single, vector, ", gym.make", ", gym.make_vec vector_entry_point")
@@ -572,6 +616,7 @@ def run(args: argparse.Namespace) -> int:
             "x CartPole",
         )
         _print_disturbed(args)
+        _print_leads(args)
         _print(
             "vector env with one rocket per env (ratio: the nominal vector env, same num_envs)",
             per_env_rows(args.seconds, args.num_envs),

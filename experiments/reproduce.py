@@ -13,6 +13,12 @@ Two figures need an interpretation, as the thesis describes them only in words:
 * Fig. 6.3, "various ramped solutions": the roll command ramps from 0 to 90 deg over 1, 2, 3 and
   4 s, with Table 6.1's gains.
 
+§6's flights run the thesis's loop in gain mode, its lead network realised as ``lead`` says
+(``rocket_env.lead``: ``"zoh"``, the default and Appendix D's ``c2d``, ``"tustin"`` or
+``"continuous"``; the thesis never says which its Simulink model flew);
+:func:`realization_table` sets the claims of §6 under each side by side. §5's design is the
+frozen-time continuous loop's and the same under every realisation.
+
 A numeric claim "agrees" when its quantity is within half to twice the thesis's number (the
 thesis reads its numbers off plots: "approximately"), a yes/no claim when the answer is the
 same; a few claims have a rule of their own. Each row states its rule (:attr:`Claim.rule`)
@@ -24,7 +30,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -45,8 +51,10 @@ from baselines.design import (
 )
 from experiments.notes_facts import jet_damping_shares
 from rocket_env import RocketParams
+from rocket_env.fields import check_choice
 from rocket_env.figures import new_figure, save_png
 from rocket_env.io import atomic_open
+from rocket_env.lead import LEAD_REALIZATIONS
 from rocket_env.metrics import Trajectory, WindowMetrics
 from rocket_env.plans import RAMPED, STEPPED, FlightPlan
 
@@ -55,6 +63,7 @@ __all__ = [
     "Flight",
     "claims",
     "fly",
+    "realization_table",
     "reproduce",
     "section5_claims",
     "section6_figures",
@@ -88,10 +97,11 @@ class Claim:
     note: str = ""
 
 
-def fly(schedule: GainSchedule, plan: FlightPlan, label: str) -> Flight:
-    """Fly ``schedule`` on ``plan`` in gain mode (the thesis's loop) and score it."""
-    env = gym.make("RocketAttitude-v0", action_mode="gain", flight_plan=plan)
-    traj, metrics, _ = run_episode(env, ScheduledGainPolicy(schedule), seed=0)
+def fly(schedule: GainSchedule, plan: FlightPlan, label: str, lead: str = "zoh") -> Flight:
+    """Fly ``schedule`` on ``plan`` in gain mode (the thesis's loop, its lead network realised
+    as ``lead``) and score it."""
+    env = gym.make("RocketAttitude-v0", action_mode="gain", flight_plan=plan, lead_realization=lead)
+    traj, metrics, _ = run_episode(env, ScheduledGainPolicy(schedule, lead), seed=0)
     return Flight(label, traj, metrics)
 
 
@@ -118,28 +128,30 @@ def _roll_ramp_plan(seconds: float) -> FlightPlan:
     return FlightPlan(tuple(t), tuple(roll), tuple(pitch), "previous", f"roll ramp {seconds:g} s")
 
 
-def section6_flights() -> dict[str, Flight]:
-    """Every flight §6 shows, keyed by a short name."""
+def section6_flights(lead: str = "zoh") -> dict[str, Flight]:
+    """Every flight §6 shows, keyed by a short name, the lead network realised as ``lead``."""
     t61, t72 = SCHEDULES["thesis-6.1"], SCHEDULES["thesis-7.2"]
     k3 = t61.gains(3.0)[0]
     flights = {
-        "6.1": fly(t61, STEPPED, "Table 6.1, stepped"),
+        "6.1": fly(t61, STEPPED, "Table 6.1, stepped", lead),
         "6.2-ramped-gain": fly(
             _with_first_seconds("ramped gain", t61, lambda t: k3 * t / 3.0),
             STEPPED,
             f"gain ramped 0 to {k3:g} until 3 s",
+            lead,
         ),
         "6.2-constant-gain": fly(
             _with_first_seconds("constant gain", t61, lambda t: k3),
             STEPPED,
             f"gain {k3:g} until 3 s",
+            lead,
         ),
-        "6.4": fly(t72, RAMPED, "Table 7.2, ramped (Table 7.1)"),
-        "6.6": fly(t61, RAMPED, "Table 6.1 gains, ramped pitch (Table 7.1)"),
+        "6.4": fly(t72, RAMPED, "Table 7.2, ramped (Table 7.1)", lead),
+        "6.6": fly(t61, RAMPED, "Table 6.1 gains, ramped pitch (Table 7.1)", lead),
     }
     for seconds in (1.0, 2.0, 3.0, 4.0):
         flights[f"6.3-{seconds:g}s"] = fly(
-            t61, _roll_ramp_plan(seconds), f"roll ramped over {seconds:g} s"
+            t61, _roll_ramp_plan(seconds), f"roll ramped over {seconds:g} s", lead
         )
     return flights
 
@@ -471,8 +483,33 @@ def _claims_markdown(rows: Sequence[Claim]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def section6_figures(f: dict[str, Flight]) -> dict[str, Any]:
-    """Figs. 6.1-6.6 drawn from :func:`section6_flights`'s flights, keyed by file name."""
+def realization_table(by_lead: Mapping[str, Sequence[Claim]]) -> str:
+    """The claims of §6 under each lead realisation side by side, as markdown: per claim the
+    thesis's value, then this code's and its verdict under each realisation of ``by_lead``
+    (its keys, in order: the rows of :func:`claims` of ``section6_flights(lead)``)."""
+    leads = list(by_lead)
+    first = list(by_lead[leads[0]])
+    for lead in leads[1:]:
+        if [(c.source, c.claim) for c in by_lead[lead]] != [(c.source, c.claim) for c in first]:
+            raise ValueError(f"the claims under {lead!r} are not those under {leads[0]!r}")
+    lines = [
+        "| source | claim | thesis | " + " | ".join(leads) + " |",
+        "|---|---|---|" + "---|" * len(leads),
+    ]
+    for i, c in enumerate(first):
+        cells = [
+            f"{by_lead[lead][i].ours} ({'agrees' if by_lead[lead][i].agrees else 'differs'})"
+            for lead in leads
+        ]
+        lines.append(f"| {c.source} | {c.claim} | {c.thesis} | " + " | ".join(cells) + " |")
+    agree = [str(sum(c.agrees for c in by_lead[lead])) for lead in leads]
+    lines.append(f"| | claims that agree | {len(first)} | " + " | ".join(agree) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def section6_figures(f: dict[str, Flight], lead: str = "zoh") -> dict[str, Any]:
+    """Figs. 6.1-6.6 drawn from :func:`section6_flights`'s flights, keyed by file name; the
+    lead's realisation named in the titles unless it is the default (``"zoh"``)."""
     figures = {
         "fig6_1_roll_stepped.png": (
             [f["6.1"]],
@@ -511,20 +548,23 @@ def section6_figures(f: dict[str, Flight]) -> dict[str, Any]:
             "Fig. 6.6: ramped pitch maneuver, same gains",
         ),
     }
+    suffix = "" if lead == "zoh" else f" ({lead} lead)"
     return {
-        name: _overlay(flights, channel, t_range, title)
+        name: _overlay(flights, channel, t_range, title + suffix)
         for name, (flights, channel, t_range, title) in figures.items()
     }
 
 
-def reproduce(out_dir: str | os.PathLike[str]) -> list[Claim]:
+def reproduce(out_dir: str | os.PathLike[str], lead: str = "zoh") -> list[Claim]:
     """Run the design routine (§5: its schedule and Figs. 5.1-5.7, by
-    :func:`baselines.design.write_design`), fly §6 and draw Figs. 6.1-6.6, and write
-    ``claims.md`` and ``claims.json``, to ``out_dir``."""
+    :func:`baselines.design.write_design`), fly §6 with the lead network realised as
+    ``lead`` and draw Figs. 6.1-6.6, and write ``claims.md`` and ``claims.json``, to
+    ``out_dir``."""
+    check_choice("lead", lead, LEAD_REALIZATIONS)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    f = section6_flights()
-    for name, fig in section6_figures(f).items():
+    f = section6_flights(lead)
+    for name, fig in section6_figures(f, lead).items():
         save_png(fig, out / name)
     design = design_schedule()
     write_design(design, out)

@@ -140,6 +140,9 @@ def test_profile_prints_table_3_1(capsys, tmp_path, monkeypatch):
         ["simulate", "--controller", "bang-bang", "--plan", "ramped", "--out", "x"],
         ["simulate", "--controller", "thesis-7.2", "--plan", "spiral", "--out", "x"],
         ["simulate", "--controller", "thesis-7.2", "--plan", "ramped"],
+        ["simulate", "--controller", "pid", "--plan", "ramped", "--lead", "tustin", "--out", "x"],
+        ["simulate", "--controller", "thesis-7.2", "--plan", "ramped", "--lead", "foh"],
+        ["reproduce", "--lead", "bilinear", "--out", "x"],
         ["fly"],
         [],
     ],
@@ -477,3 +480,22 @@ def test_train_n_envs_sets_the_envs_and_rounds_to_their_rollouts(tmp_path, monke
     assert main([*argv[:-1], "7", "--out", str(tmp_path / "b")]) == 0
     assert seen[-1].n_envs == 7 and seen[-1].total_timesteps == 903_000  # 86 × 10,500
     assert "the budget 900,000 rounded up to 903,000" in capsys.readouterr().out
+
+
+def test_simulate_flies_the_lead_realization_asked_for(tmp_path, capsys):
+    """``--lead`` flies a gain-mode controller with that realisation and records it: the
+    metrics are the env's with it."""
+    import gymnasium as gym
+
+    from baselines import ScheduledGainPolicy, run_episode
+
+    argv = ["simulate", "--controller", "thesis-7.2", "--plan", "ramped", "--lead"]
+    assert main([*argv, "continuous", "--out", str(tmp_path)]) == 0
+    assert "continuous lead" in capsys.readouterr().out
+    record = json.loads((tmp_path / "metrics.json").read_text())
+    assert record["env"]["lead_realization"] == "continuous"
+    env = gym.make(
+        "RocketAttitude-v0", action_mode="gain", flight_plan="ramped", lead_realization="continuous"
+    )
+    _, metrics, _ = run_episode(env, ScheduledGainPolicy("thesis-7.2"), seed=0)
+    assert record["windows"]["roll"] == metrics["roll"].as_dict()
