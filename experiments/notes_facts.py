@@ -137,6 +137,30 @@ def _unstable_spans(
     return spans
 
 
+LEAD_FREQUENCIES = (1.0, 3.0, 6.0, 10.0)
+"""Frequencies (rad/s) at which :func:`lead_gain_ratios` compares the lead's forms: the
+loops' band, below the 31.4 rad/s Nyquist frequency of the 0.1 s period."""
+
+
+def lead_gain_ratios(method: str = "zoh") -> dict[str, list[tuple[float, float]]]:
+    """Per channel, the lead network discretised by ``method`` at the control period against
+    the continuous network, at :data:`LEAD_FREQUENCIES`: ``(gain ratio, phase difference in
+    degrees)``, the discrete one's over the continuous one's."""
+    import control
+
+    period = rocket_env.CONTROL_PERIOD_S
+    out: dict[str, list[tuple[float, float]]] = {}
+    for channel, lead in (("roll", rocket_env.ROLL_LEAD), ("pitch", rocket_env.PITCH_LEAD)):
+        c = lead.tf()
+        d = control.sample_system(c, period, method=method)
+        rows = []
+        for w in LEAD_FREQUENCIES:
+            ratio = complex(d(np.exp(1j * w * period))) / complex(c(1j * w))
+            rows.append((abs(ratio), float(np.degrees(np.angle(ratio)))))
+        out[channel] = rows
+    return out
+
+
 def spans_text(spans: list[tuple[float, float]]) -> str:
     """Spans of flight time as the notes quote them: ``"0.85-10.70 s, ..."`` or ``"never"``."""
     return ", ".join(f"{a:.2f}-{b:.2f} s" for a, b in spans) or "never"
@@ -200,6 +224,14 @@ def main() -> None:
                 f"{name} {plan} {window}: overshoot {m.overshoot_deg:.1f} deg, {settle}, "
                 f"ss error {m.steady_state_error_deg:.1f} deg"
             )
+
+    for method in ("zoh", "tustin"):
+        for channel, rows in lead_gain_ratios(method).items():
+            text = ", ".join(
+                f"{w:g} rad/s {g:.2f}x {ph:+.1f} deg"
+                for w, (g, ph) in zip(LEAD_FREQUENCIES, rows, strict=True)
+            )
+            print(f"{channel} lead, {method} against continuous: {text}")
 
     for channel in ("roll", "pitch"):
         for sampled, method, label in (

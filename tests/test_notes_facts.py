@@ -4,6 +4,7 @@ Appendix D's transcription in ``test_plant``) and the notes must quote what the 
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -96,3 +97,51 @@ def test_the_thesis_schedules_flights_are_quoted_as_the_env_flies_them():
     assert (
         f"overshoots by {pitch.overshoot_deg:.1f}° and settles in {pitch.settling_time_s:.1f} s"
     ) in FLAT
+
+
+def test_the_sampled_lead_networks_gain_is_quoted_as_the_code_gives_it():
+    """Item 10 and docs/thesis-reproduction.md: the ZOH-sampled lead's gain over the
+    continuous network's between 1 and 10 rad/s, per channel (checked by hand from the
+    coefficients of tests/reference.py), and how far the Tustin lead's gain is from it."""
+    from reference import PERIOD, _discrete_lead
+
+    from experiments.notes_facts import LEAD_FREQUENCIES, lead_gain_ratios
+    from rocket_env import PITCH_LEAD, ROLL_LEAD
+
+    zoh = {ch: [g for g, _ in rows] for ch, rows in lead_gain_ratios("zoh").items()}
+    for channel, lead in (("roll", ROLL_LEAD), ("pitch", PITCH_LEAD)):  # by hand
+        b0, b1, a1 = _discrete_lead(lead)
+        for w, ratio in zip(LEAD_FREQUENCIES, zoh[channel], strict=True):
+            q = np.exp(1j * w * PERIOD)
+            continuous = lead.gain * (1j * w + lead.zero) / (1j * w + lead.pole)
+            assert abs((b0 * q + b1) / (q + a1)) / abs(continuous) == pytest.approx(ratio)
+    for channel, words in (
+        ("pitch", "{:.2f} to {:.2f} times the continuous network's gain"),
+        ("roll", "({:.2f} to {:.2f} in roll)"),
+    ):
+        quoted = words.format(min(zoh[channel]), max(zoh[channel]))
+        assert quoted in FLAT, quoted
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    reproduction = " ".join((docs / "thesis-reproduction.md").read_text().split())
+    assert (
+        f"{min(zoh['roll']):.2f} to {max(zoh['roll']):.2f} times the continuous one's in roll "
+        f"and {min(zoh['pitch']):.2f} to {max(zoh['pitch']):.2f} times in pitch"
+    ) in reproduction
+    phase = max(abs(p) for rows in lead_gain_ratios("zoh").values() for _, p in rows)
+    assert f"within {math.ceil(phase):.0f}° of its" in reproduction
+    tustin = [g for rows in lead_gain_ratios("tustin").values() for g, _ in rows]
+    off = max(abs(g - 1.0) for g in tustin)
+    assert f"gain is within {math.ceil(100 * off)} % of it" in reproduction
+
+
+@pytest.mark.slow
+def test_the_frozen_pitch_loops_are_quoted_as_the_code_gives_them():
+    """Item 10: thesis-7.2's frozen pitch loop, continuous, sampled with the ZOH lead and
+    sampled with the Tustin lead, unstable where the notes say."""
+    from experiments.notes_facts import _unstable_spans, spans_text
+
+    assert spans_text(_unstable_spans("pitch", True)) == "0.85-10.70 s, 14.30-15.00 s"
+    assert spans_text(_unstable_spans("pitch", True, lead_method="tustin")) == "13.90-15.00 s"
+    assert spans_text(_unstable_spans("pitch", False)) == "13.90-15.00 s"
+    assert "unstable from 0.85 s to 10.70 s, and from 14.30 s on" in FLAT
+    assert "the frozen loop is unstable only from 13.90 s" in FLAT

@@ -149,3 +149,44 @@ def test_the_committed_reproduction_is_what_the_code_gives(reproduced):
     assert fresh in (DOCS / "thesis-reproduction.md").read_text()
     schedule = (reproduced / "schedule.csv").read_text()
     assert (DOCS / "figures" / "schedule.csv").read_text() == schedule
+
+
+def test_the_realisations_side_by_side_are_what_the_code_gives(reproduced):
+    """docs/thesis-reproduction.md's table of §6 under each lead realisation, and the claims
+    files of docs/figures/tustin and docs/figures/continuous, are what the code gives: rerun
+    `rocket-attitude reproduce --lead L --out docs/figures/L` when this fails. §5's rows are
+    the same under every realisation (the default run's)."""
+    from dataclasses import asdict
+
+    from experiments.reproduce import Claim, _claims_markdown, claims, realization_table
+
+    section5 = [
+        Claim(**c)
+        for c in json.loads((reproduced / "claims.json").read_text())
+        if not c["source"].startswith("Fig. 6")
+    ]
+    by_lead = {lead: claims(section6_flights(lead)) for lead in ("zoh", "tustin", "continuous")}
+    prose = (DOCS / "thesis-reproduction.md").read_text()
+    assert realization_table(by_lead) in prose
+    for lead in ("tustin", "continuous"):
+        rows = section5 + by_lead[lead]
+        folder = DOCS / "figures" / lead
+        assert (folder / "claims.md").read_text() == _claims_markdown(rows)
+        assert json.loads((folder / "claims.json").read_text()) == [asdict(c) for c in rows]
+        assert sorted(p.name for p in folder.glob("fig6_*.png")) == sorted(
+            p.name for p in reproduced.glob("fig6_*.png")
+        )
+    counts = {lead: sum(c.agrees for c in rows) for lead, rows in by_lead.items()}
+    flat = " ".join(prose.split())
+    assert (
+        f"{counts['zoh']} of the {len(by_lead['zoh'])} claims agree under it, "
+        f"{counts['continuous']} under `continuous` and {counts['tustin']} under `tustin`"
+    ) in flat
+    assert max(counts, key=counts.__getitem__) == "zoh"  # "reproduces the thesis best"
+
+
+def test_reproduce_refuses_an_unknown_lead(tmp_path):
+    from experiments.reproduce import reproduce
+
+    with pytest.raises(ValueError, match="lead='sampled' is not one of"):
+        reproduce(tmp_path, lead="sampled")
