@@ -485,3 +485,52 @@ def test_constants_known_to_both_sides_come_from_the_compiled_step():
     assert periods.STOP_MARGIN_FACTOR == _kernel.STOP_MARGIN_FACTOR
     with pytest.raises(ValueError, match="substeps"):
         RocketAttitudeEnv(substeps=periods.MAX_SUBSTEPS + 1)
+
+
+def test_the_compiled_continuous_lead_refuses_what_it_cannot_fly():
+    """A spec with the continuous lead needs gain mode and a table with its pieces; a Flight
+    of it, no rockets flown directly; a Table's advance_lead, a state of 11."""
+    from rocket_env.env import step_spec
+
+    env = RocketAttitudeEnv(action_mode="gain", lead_realization="continuous")
+    spec = step_spec(env._table.kernel, env._cmd, env._obs_offset, env._info_table, env)
+    assert spec["lead_continuous"] and spec["lead_pole"] == (10.0, 20.0)
+    buffers = (env._state, env._lead.e_prev, env._lead.y_prev, env._integral, env._states)
+    with pytest.raises(ValueError, match="continuous lead needs gain mode"):
+        _kernel.Flight({**spec, "gain_mode": False}, *buffers)
+    rockets = direct_flights([RocketParams()], env.plan, 10).rockets
+    with pytest.raises(ValueError, match="continuous lead flies undisturbed flights"):
+        _kernel.Flight(spec, *buffers, rockets)
+    loop = ((1.0, 1.0), (-9.8, -19.6), (10.0, 20.0), (0.0, 0.0))
+    with pytest.raises(ValueError, match=r"z must have shape \(11,\)"):
+        env._table.kernel.advance_lead(np.zeros(9), 0, LIM, *loop)
+    with pytest.raises(IndexError, match="control period 999"):
+        env._table.kernel.advance_lead(np.zeros(11), 999, LIM, *loop)
+
+
+def test_compiled_continuous_lead_periods_are_the_python_periods_bit_for_bit():
+    """``Table.advance_lead`` against ``tests/python_step.lead_period`` (the same arithmetic
+    in plain floats) from states on, near and far from the stops, gains that hold, cross and
+    release them, at periods on the rail, through burnout (a split period) and in the coast;
+    the stop holds exactly."""
+    from python_step import lead_period
+
+    p = RocketParams(burn_time_s=3.175)
+    table = periods.step_table(p, FlightProfile.cached(p), 0.1, 150, 10)
+    rng = np.random.default_rng(11)
+    on_stop = 0
+    for trial in range(200):
+        k = int(rng.choice([0, 2, 31, 32, 60, 100, 149]))
+        z = rng.normal(0.0, 0.05, 11)
+        for i in plant.FLAPS:
+            z[i] = rng.choice([rng.uniform(-LIM, LIM), LIM, -LIM, 0.97 * LIM])
+            if abs(z[i]) == LIM and trial % 2:
+                z[i + 1] = 0.0
+        kg = tuple(rng.uniform(0.0, 20.0, 2) * (4.0, 27.0))
+        loop = (kg, (-9.8, -19.6), (10.0, 20.0), tuple(rng.normal(0.0, 0.3, 2)))
+        got = table.kernel.advance_lead(z, k, LIM, *loop)
+        want = lead_period(z.tolist(), loop, table, k, LIM)
+        np.testing.assert_array_equal(got, want)
+        assert np.abs(got[list(plant.FLAPS)]).max() <= LIM
+        on_stop += int(np.any(np.abs(got[list(plant.FLAPS)]) == LIM))
+    assert on_stop > 20

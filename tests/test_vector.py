@@ -366,3 +366,16 @@ def test_per_env_rockets_fly_the_flights_of_single_envs():
             np.testing.assert_array_equal(obs[i], o)
             np.testing.assert_array_equal(venv.states[i], env.unwrapped._x)
     assert episodes == 3  # every env flew to apogee and started again
+
+
+def test_the_continuous_lead_is_refused_with_rockets_the_vector_env_cannot_tabulate():
+    """The continuous lead integrates each period from the shared table's pieces: not yet
+    with randomized rockets or one rocket per env (flown directly or by composed maps)."""
+    from rocket_env import evaluation_flights
+
+    kwargs = {"action_mode": "gain", "lead_realization": "continuous"}
+    with pytest.raises(ValueError, match="continuous' in a vector env flies one rocket"):
+        RocketAttitudeVectorEnv(2, randomize=True, **kwargs)
+    with pytest.raises(ValueError, match="continuous' in a vector env flies one rocket"):
+        RocketAttitudeVectorEnv(2, params=evaluation_flights(2), **kwargs)
+    RocketAttitudeVectorEnv(2, randomize=True, action_mode="gain", lead_realization="tustin")
