@@ -60,6 +60,7 @@ from rocket_env.fields import (
     validate_ranges,
 )
 from rocket_env.io import atomic_open
+from rocket_env.lead import LEAD_REALIZATIONS
 from rocket_env.periods import MAX_SUBSTEPS
 from rocket_env.plans import PLANS
 from rocket_env.records import package_versions
@@ -175,6 +176,11 @@ class EnvConfig(Section):
         thesis-7.2's gains, ``K = K_7.2(t) · 2^(s r)`` (:mod:`agents.residual`; ``r = 0``
         flies thesis-7.2), converted in training and whenever the model flies; the env
         itself is unchanged. Default 0: the action is the gain itself, ``K = 10 (a + 1)``.
+    lead_realization : {"zoh", "tustin", "continuous"}
+        How gain mode's lead network is realised (the env's ``lead_realization``,
+        ``rocket_env.lead``): part of the agent's interface, kept by :meth:`flight`. Other
+        than ``"zoh"`` (the default) only in gain mode, ``"continuous"`` without
+        disturbances and fault.
 
     Examples
     --------
@@ -206,6 +212,7 @@ class EnvConfig(Section):
     gain_residual_octaves: float = ranged(
         0.0, None, 0.0, 4.0, "gain mode: act on thesis-7.2's gains, in octaves (0: absolute)"
     )
+    lead_realization: str = chosen("zoh", LEAD_REALIZATIONS, "gain mode's lead network")
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
@@ -214,6 +221,12 @@ class EnvConfig(Section):
             raise ValueError(
                 f"{owner}.gain_residual_octaves={self.gain_residual_octaves!r} needs "
                 f"action_mode='gain', got {self.action_mode!r}"
+            )
+        lead = self.lead_realization
+        if lead != "zoh" and self.action_mode != "gain":
+            raise ValueError(
+                f"{owner}.lead_realization={lead!r} needs action_mode='gain', got "
+                f"action_mode={self.action_mode!r}"
             )
         value = self.disturbances
         if not isinstance(value, (Disturbances, Mapping, type(None))):
@@ -225,6 +238,10 @@ class EnvConfig(Section):
         except (TypeError, ValueError) as exc:
             raise type(exc)(f"{owner}.disturbances: {exc}") from None
         object.__setattr__(self, "disturbances", value)  # frozen: the normal form, set once
+        if lead == "continuous" and (value is not None or self.fault is not None):
+            raise ValueError(
+                f"{owner}.lead_realization='continuous' trains without disturbances and fault"
+            )
 
     @property
     def disturbance_options(self) -> dict[str, Any]:
@@ -279,6 +296,8 @@ class EnvConfig(Section):
             kwargs["disturbances"] = self.disturbance_options
         if self.fault is not None:
             kwargs["fault"] = self.fault
+        if self.lead_realization != "zoh":
+            kwargs["lead_realization"] = self.lead_realization
         return kwargs
 
 
