@@ -268,16 +268,6 @@ def _lead_interval(z, loop, stages, t0: float, t1: float, h: float, lim: float) 
     return _lead_rk4(z_rel, loop, ma, mb, mc, (t1 - t_rel) * h, held)
 
 
-def _hermite(tau: float, d0: float, m0: float, d1: float, m1: float) -> float:
-    s2, s3 = tau * tau, tau * tau * tau
-    return (
-        (2 * s3 - 3 * s2 + 1) * d0
-        + (s3 - 2 * s2 + tau) * m0
-        + (-2 * s3 + 3 * s2) * d1
-        + (s3 - s2) * m1
-    )
-
-
 def _stop_flaps(z: list[float], lim: float) -> list[float]:
     z = list(z)
     for i in plant.FLAPS:
@@ -310,7 +300,7 @@ def _lead_split(z0, z1, loop, stages, h: float, lim: float) -> list[float]:
                 lo, hi = 0.0, 1.0
                 for _ in range(40):
                     mid = 0.5 * (lo + hi)
-                    if _hermite(mid, d0, m0, d1, m1) < 0.0:
+                    if plant._hermite(mid, d0, m0, d1, m1) < 0.0:
                         lo = mid
                     else:
                         hi = mid
