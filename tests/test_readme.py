@@ -39,23 +39,32 @@ def test_readme_opens_with_the_main_and_the_test_command():
     assert "readme_block 1" in ci and "readme_block 2" in ci  # run from the README, verbatim
 
 
-def test_readme_headline_is_the_published_standard_run():
-    """The README's headline table is ``overview_table`` of the committed ``standard`` run,
-    whose report and provenance are in docs/results/standard/."""
+def _assert_headline_is_the_run(doc: Path, run: str) -> None:
+    """The table between ``<!-- headline: docs/results/RUN -->`` and ``<!-- /headline -->``
+    in `doc` is ``overview_table`` of that committed ``standard`` run, whose report and
+    provenance are beside its results.json."""
     import json
 
     from experiments.report import overview_table
 
-    published = README.parent / "docs" / "results" / "standard"
+    published = README.parent / "docs" / "results" / run
     results = json.loads((published / "results.json").read_text())
     assert results["budget"]["name"] == "standard"
-    text = README.read_text()
-    start, end = "<!-- headline: docs/results/standard -->\n", "<!-- /headline -->"
+    text = doc.read_text()
+    start, end = f"<!-- headline: docs/results/{run} -->\n", "<!-- /headline -->"
     assert start in text and end in text
     table = text.split(start)[1].split(end)[0].strip().splitlines()
     assert table == overview_table(results)
     for name in ("README.md", "results.md", "iae_ratio.png", "performance_profile.png"):
         assert (published / name).is_file()
+
+
+def test_readme_headline_is_the_published_standard_run():
+    _assert_headline_is_the_run(README, "standard")
+
+
+def test_the_benchmark_docs_second_run_table_is_its_results():
+    _assert_headline_is_the_run(README.parent / "docs" / "benchmark.md", "standard-1ee6b23")
 
 
 # Paths that lie outside the repository: the project's working copy of the thesis and its
