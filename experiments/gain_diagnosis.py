@@ -171,7 +171,7 @@ def channel_split(policy: Policy, flight: Flight) -> tuple[float, float, float, 
     return returns[0], returns[1], iae[0], iae[1]
 
 
-def _flight_sets(randomized: int = 0) -> dict[str, list[Flight]]:
+def _flight_sets(randomized: int = 0, disturbed: int = 0) -> dict[str, list[Flight]]:
     sets = {
         "nominal (2 flights)": held_out_set("nominal", 1),
         "validation, the training distribution (16 flights)": validation_set(
@@ -180,12 +180,16 @@ def _flight_sets(randomized: int = 0) -> dict[str, list[Flight]]:
     }
     if randomized:
         sets[f"randomized ({2 * randomized} flights)"] = held_out_set("randomized", randomized)
+    if disturbed:
+        sets[f"disturbed ({2 * disturbed} flights)"] = held_out_set("disturbed", disturbed)
     return sets
 
 
-def compare_runs(run_dirs: Sequence[str], randomized: int = 4) -> None:
+def compare_runs(run_dirs: Sequence[str], randomized: int = 4, disturbed: int = 0) -> None:
     """Print each run's ``best_model.zip`` beside thesis-7.2 on the nominal flights, the
-    validation flights and `randomized` ``randomized`` test rockets (on both thesis plans)."""
+    validation flights, `randomized` ``randomized`` and `disturbed` ``disturbed`` test
+    rockets (each on both thesis plans; the disturbed set's sensor delay, noise, wind and
+    servo errors included)."""
     from agents.evaluate import ModelPolicy, load_model, model_env_config
 
     reference = ScheduledGainPolicy(THESIS_7_2)
@@ -210,7 +214,7 @@ def compare_runs(run_dirs: Sequence[str], randomized: int = 4) -> None:
         k = gains_flown(policies[name], ramped)
         off, apart = np.abs(k - 10.0).mean(axis=0), np.abs(k - k_ref).mean(axis=0)
         print(f"| {name} | {std} | {off[0]:.1f}, {off[1]:.1f} | {apart[0]:.1f}, {apart[1]:.1f} |")
-    for title, flights in _flight_sets(randomized=randomized).items():
+    for title, flights in _flight_sets(randomized=randomized, disturbed=disturbed).items():
         scores = mean_scores(policies, flights, interfaces)
         _report(title, scores, scores["thesis-7.2"])
 
@@ -277,10 +281,17 @@ def main(argv: Sequence[str] | None = None) -> None:
         metavar="N",
         help="with --runs: randomized test rockets to fly, each on both thesis plans (default 4)",
     )
+    parser.add_argument(
+        "--disturbed",
+        type=int,
+        default=0,
+        metavar="N",
+        help="with --runs: also fly N rockets of the disturbed test set, both plans (default 0)",
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     if args.runs:
-        compare_runs(args.runs, args.randomized)
+        compare_runs(args.runs, args.randomized, args.disturbed)
     else:
         diagnose()
 

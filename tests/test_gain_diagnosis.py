@@ -88,7 +88,8 @@ def test_compare_runs_flies_a_flap_mode_run_in_its_own_interface(tmp_path, capsy
 
     config = default_config("ppo", "flap", eval={"freq": 10**6}).with_timesteps(1)
     run = train(config, tmp_path / "flap-run")
-    compare_runs([str(run)], randomized=1)
+    compare_runs([str(run)], randomized=1, disturbed=1)
     out = capsys.readouterr().out
     assert "| flap-run | " in out and "| - | - |" in out  # no gains to show
-    assert out.count("| flap-run |") == 4  # the gains table and the three flight sets
+    assert out.count("| flap-run |") == 5  # the gains table and the four flight sets
+    assert "disturbed (2 flights)" in out
