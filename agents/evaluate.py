@@ -362,9 +362,9 @@ class ModelPolicy:
         self, model: Model, action_mode: str | None = None, deterministic: bool = True
     ) -> None:
         meta = getattr(model, MODEL_META_ATTR, None)
-        own: str | None = None
-        if isinstance(meta, Mapping) and isinstance(meta.get("env"), Mapping):
-            own = meta["env"].get("action_mode")
+        env = meta.get("env") if isinstance(meta, Mapping) else None
+        trained: Mapping[str, Any] = env if isinstance(env, Mapping) else {}
+        own: str | None = trained.get("action_mode")
         if action_mode is None:
             action_mode = own
         elif own is not None and own != action_mode:
@@ -377,17 +377,17 @@ class ModelPolicy:
         self.model = model
         self.action_mode: str = action_mode
         self.deterministic = deterministic
-        env = meta.get("env") if isinstance(meta, Mapping) else None
-        self.gain_residual_octaves = float(
-            (env or {}).get("gain_residual_octaves", 0.0) if isinstance(env, Mapping) else 0.0
-        )
+        self.gain_residual_octaves = float(trained.get("gain_residual_octaves", 0.0))
         """The model's actions are residuals of thesis-7.2's gains in octaves (0: they are
         the env's actions; :mod:`agents.residual`)."""
-        self.recurrent = isinstance(model, RecurrentPPO)
-        """Whether the policy keeps a state between steps (recurrent PPO's LSTM)."""
         self.state: tuple[np.ndarray, ...] | None = None
         """The LSTM state after the last step (hidden and cell), None at a flight's start."""
         self._episode_start = True
+
+    @property
+    def recurrent(self) -> bool:
+        """Whether the policy keeps a state between steps (recurrent PPO's LSTM)."""
+        return isinstance(self.model, RecurrentPPO)
 
     def reset(self) -> None:
         """Start a new episode: the next step starts from a zero LSTM state (recurrent PPO;

@@ -35,7 +35,7 @@ from __future__ import annotations
 import argparse
 import time
 import tracemalloc
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from itertools import cycle
 from typing import Any
@@ -285,6 +285,31 @@ DISTURBED: dict[str, dict[str, Any]] = {
 }
 
 
+def _variant_tables(
+    single_reference: Callable[[], float],
+    vector_reference: Callable[[], float],
+    variants: Mapping[str, Mapping[str, Any]],
+    seconds: float,
+    repeats: int,
+    num_envs: int,
+) -> tuple[_Table, _Table]:
+    """``RocketAttitude-v0`` with each variant's keywords, by label: as a single env with the
+    fixed action against `single_reference`, and as a vector env of `num_envs` with random
+    actions (row ``label/U``) against `vector_reference`, episodes reset as they end."""
+    single = _Table(single_reference, repeats)
+    vector = _Table(vector_reference, repeats)
+    for label, kwargs in variants.items():
+        single.add(ROCKET, label, 1, partial(measure, ROCKET, seconds, **kwargs), float("nan"))
+        vector.add(
+            ROCKET,
+            f"{label}/U",
+            num_envs,
+            partial(measure_vector, ROCKET, num_envs, seconds, True, **kwargs),
+            float("nan"),
+        )
+    return single, vector
+
+
 def disturbed_rows(
     seconds: float, repeats: int, num_envs: int = 1024
 ) -> tuple[list[Row], list[Row]]:
@@ -295,17 +320,14 @@ def disturbed_rows(
     against CartPole-v1 and ``CartPoleVectorEnv`` at ``num_envs``: the single env with the
     fixed action, the vector env with random ones (``/U``), episodes reset as they end; each
     table's reference row first."""
-    single = _Table(partial(measure, CARTPOLE, seconds), repeats)
-    vector = _Table(partial(measure_vector, CARTPOLE, num_envs, seconds), repeats)
-    for label, kwargs in DISTURBED.items():
-        single.add(ROCKET, label, 1, partial(measure, ROCKET, seconds, **kwargs), float("nan"))
-        vector.add(
-            ROCKET,
-            f"{label}/U",
-            num_envs,
-            partial(measure_vector, ROCKET, num_envs, seconds, True, **kwargs),
-            float("nan"),
-        )
+    single, vector = _variant_tables(
+        partial(measure, CARTPOLE, seconds),
+        partial(measure_vector, CARTPOLE, num_envs, seconds),
+        DISTURBED,
+        seconds,
+        repeats,
+        num_envs,
+    )
     return (
         [(CARTPOLE, "-", 1, single.best_reference, 1.0, float("nan")), *single.rows],
         [
@@ -322,18 +344,14 @@ def lead_rows(seconds: float, repeats: int, num_envs: int = 1024) -> tuple[list[
     flaps on their stops often), episodes reset as they end; each table's reference row
     first."""
     gain = {"action_mode": "gain"}
-    single = _Table(partial(measure, ROCKET, seconds, **gain), repeats)
-    vector = _Table(partial(measure_vector, ROCKET, num_envs, seconds, True, **gain), repeats)
-    for lead in ("tustin", "continuous"):
-        kwargs = {**gain, "lead_realization": lead}
-        single.add(ROCKET, lead, 1, partial(measure, ROCKET, seconds, **kwargs), float("nan"))
-        vector.add(
-            ROCKET,
-            f"{lead}/U",
-            num_envs,
-            partial(measure_vector, ROCKET, num_envs, seconds, True, **kwargs),
-            float("nan"),
-        )
+    single, vector = _variant_tables(
+        partial(measure, ROCKET, seconds, **gain),
+        partial(measure_vector, ROCKET, num_envs, seconds, True, **gain),
+        {lead: {**gain, "lead_realization": lead} for lead in ("tustin", "continuous")},
+        seconds,
+        repeats,
+        num_envs,
+    )
     return (
         [(ROCKET, "zoh", 1, single.best_reference, 1.0, float("nan")), *single.rows],
         [(ROCKET, "zoh/U", num_envs, vector.best_reference, 1.0, float("nan")), *vector.rows],

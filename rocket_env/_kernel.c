@@ -369,6 +369,47 @@ static inline int flaps_inside(const double *x, double lim) {
     return fabs(x[0]) <= lim && fabs(x[4]) <= lim;
 }
 
+/* The fraction of an interval (of length `span` s, from state x0 to its unsplit RK4 result x1)
+ * at which a flap first meets its stop: the root of each flap's cubic Hermite interpolant of
+ * its distance to the stop, by bisection to 1e-12 of the interval (40 halvings, two at a time:
+ * the second halving's two candidate midpoints evaluated beside the first's); 0 for a flap
+ * already past its stop at x0, 1 when none crosses. The states may be a plant state or the
+ * continuous lead's augmented one (the flaps at the same indices). */
+static double stop_crossing(const double *x0, const double *x1, double span, double lim) {
+    double tau_hit = 1.0;
+    for (int j = 0; j < 2; j++) {
+        int i = FLAPS[j];
+        if (fabs(x1[i]) <= lim) continue;
+        double side = side_of(x1[i]);
+        double d0 = side * x0[i] - lim, d1 = side * x1[i] - lim;
+        double m0 = side * x0[i + 1] * span, m1 = side * x1[i + 1] * span;
+        if (d0 >= 0.0) return 0.0;
+        double lo = 0.0, hi = 1.0;
+        for (int it = 0; it < 20; it++) {
+            double mid = 0.5 * (lo + hi);
+            double below = 0.5 * (lo + mid), above = 0.5 * (mid + hi);
+            double h_mid = hermite(mid, d0, m0, d1, m1);
+            double h_below = hermite(below, d0, m0, d1, m1);
+            double h_above = hermite(above, d0, m0, d1, m1);
+            if (h_mid < 0.0) {
+                lo = mid;
+                if (h_above < 0.0)
+                    lo = above;
+                else
+                    hi = above;
+            } else {
+                hi = mid;
+                if (h_below < 0.0)
+                    lo = below;
+                else
+                    hi = below;
+            }
+        }
+        if (hi < tau_hit) tau_hit = hi;
+    }
+    return tau_hit;
+}
+
 /* plant._split_at_stop: integrate x0 over fractions [t0, t1] of a step of length h whose
  * unsplit RK4 result is x1, splitting at the first stop crossing; result in out. `blocked`:
  * the stages' A is blocked (matvec). */
@@ -379,44 +420,7 @@ static void split_at_stop(const double *x0, const double *x1, const double *driv
     memcpy(xs0, x0, sizeof xs0);
     memcpy(xs1, x1, sizeof xs1);
     for (;;) {
-        double span = (t1 - t0) * h;
-        double tau_hit = 1.0;
-        for (int j = 0; j < 2; j++) {
-            int i = FLAPS[j];
-            if (fabs(xs1[i]) <= lim) continue;
-            double side = side_of(xs1[i]);
-            double d0 = side * xs0[i] - lim, d1 = side * xs1[i] - lim;
-            double m0 = side * xs0[i + 1] * span, m1 = side * xs1[i + 1] * span;
-            if (d0 < 0.0) {
-                /* bisection, 40 steps (1e-12 of the interval), two at a time: the second
-                 * step's two candidate midpoints evaluated beside the first's */
-                double lo = 0.0, hi = 1.0;
-                for (int it = 0; it < 20; it++) {
-                    double mid = 0.5 * (lo + hi);
-                    double below = 0.5 * (lo + mid), above = 0.5 * (mid + hi);
-                    double h_mid = hermite(mid, d0, m0, d1, m1);
-                    double h_below = hermite(below, d0, m0, d1, m1);
-                    double h_above = hermite(above, d0, m0, d1, m1);
-                    if (h_mid < 0.0) {
-                        lo = mid;
-                        if (h_above < 0.0)
-                            lo = above;
-                        else
-                            hi = above;
-                    } else {
-                        hi = mid;
-                        if (h_below < 0.0)
-                            lo = below;
-                        else
-                            hi = below;
-                    }
-                }
-                if (hi < tau_hit) tau_hit = hi;
-            } else {
-                tau_hit = 0.0;
-            }
-        }
-        double t_hit = t0 + tau_hit * (t1 - t0);
+        double t_hit = t0 + stop_crossing(xs0, xs1, (t1 - t0) * h, lim) * (t1 - t0);
         if (depth >= 4 || t_hit >= t1) {
             memcpy(out, xs1, sizeof xs1);
             stop_flaps(out, lim);
@@ -573,29 +577,7 @@ static void lead_split_at_stop(const double *z0, const double *z1, const LeadLoo
     memcpy(xs0, z0, sizeof xs0);
     memcpy(xs1, z1, sizeof xs1);
     for (int depth = 0;; depth++) {
-        double span = (t1 - t0) * h;
-        double tau_hit = 1.0;
-        for (int j = 0; j < 2; j++) {
-            int i = FLAPS[j];
-            if (fabs(xs1[i]) <= lim) continue;
-            double side = side_of(xs1[i]);
-            double d0 = side * xs0[i] - lim, d1 = side * xs1[i] - lim;
-            double m0 = side * xs0[i + 1] * span, m1 = side * xs1[i + 1] * span;
-            if (d0 < 0.0) { /* bisection to 1e-12 of the interval */
-                double lo = 0.0, hi = 1.0;
-                for (int it = 0; it < 40; it++) {
-                    double mid = 0.5 * (lo + hi);
-                    if (hermite(mid, d0, m0, d1, m1) < 0.0)
-                        lo = mid;
-                    else
-                        hi = mid;
-                }
-                if (hi < tau_hit) tau_hit = hi;
-            } else {
-                tau_hit = 0.0;
-            }
-        }
-        double t_hit = t0 + tau_hit * (t1 - t0);
+        double t_hit = t0 + stop_crossing(xs0, xs1, (t1 - t0) * h, lim) * (t1 - t0);
         if (depth >= 4 || t_hit >= t1) {
             memcpy(out, xs1, sizeof xs1);
             stop_flaps(out, lim);

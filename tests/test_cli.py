@@ -325,6 +325,16 @@ def test_perf_disturbed_rows_fly_the_disturbances_and_named_faults(capsys):
     assert "vector env with disturbances or a fault" in out and "flap " not in out
 
 
+def test_perf_lead_rows_fly_each_realisation_against_the_sampled_lead():
+    from experiments.perf import lead_rows
+
+    single, vector = lead_rows(seconds=0.02, repeats=1, num_envs=4)
+    assert [row[1] for row in single] == ["zoh", "tustin", "continuous"]
+    assert [row[1] for row in vector] == ["zoh/U", "tustin/U", "continuous/U"]
+    assert vector[0][:3] == ("RocketAttitude-v0", "zoh/U", 4)
+    assert all(row[3] > 0 and row[4] > 0 for row in single + vector)
+
+
 def test_perf_per_env_rows_measure_one_rocket_per_env_against_the_nominal():
     from experiments.perf import per_env_rows
 
