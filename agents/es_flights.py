@@ -104,26 +104,6 @@ class _Flown:
         return Trajectory(*(self.data[k][i, :n] for k in (*_KEYS, *_FLAPS)))
 
 
-class _SharedPiecesVectorEnv(RocketAttitudeVectorEnv):
-    """The native vector env whose envs of one rocket share the pieces of its periods that
-    meet a flap stop. The vector env rebuilds a period's pieces for every env that asks
-    (``_period_pieces``); here the population's copies of a rocket ask for the same pieces,
-    which depend only on the rocket and the period, so each is built once. The flights are
-    bit for bit the vector env's."""
-
-    def _period_pieces(
-        self, i: int, k: int, faulted: bool
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        st = self._stack
-        assert st is not None
-        cache: dict[tuple[int, int, bool], Any] = self.__dict__.setdefault("_pieces_cache", {})
-        key = (id(st.params[i]), k, faulted)  # the rockets are the batch's own objects, alive
-        pieces = cache.get(key)  # as long as it is
-        if pieces is None:
-            pieces = cache[key] = super()._period_pieces(i, k, faulted)
-        return pieces
-
-
 class _Batch:
     """``copies × len(rockets)`` flights of one plan as one native vector env; env
     ``c · R + r`` flies rocket ``r`` reset with ``seeds[r]`` (None: 0 for every rocket), so
@@ -142,7 +122,7 @@ class _Batch:
         if len(self.seeds) != len(self.rockets):
             raise ValueError(f"{len(self.seeds)} seeds for {len(self.rockets)} rockets")
         self.copies = copies
-        self.env = _SharedPiecesVectorEnv(
+        self.env = RocketAttitudeVectorEnv(
             copies * len(self.rockets),
             params=self.rockets * copies,
             flight_plan=plan,

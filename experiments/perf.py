@@ -358,15 +358,15 @@ def lead_rows(seconds: float, repeats: int, num_envs: int = 1024) -> tuple[list[
     )
 
 
-def per_env_rows(seconds: float, num_envs: int = 1024) -> list[Row]:
+def per_env_rows(seconds: float, num_envs: int = 1024, repeats: int = 1) -> list[Row]:
     """The vector env with one rocket per env (``params=evaluation_flights(num_envs)``, flown
     at every episode) against the nominal vector env at the same ``num_envs``, flap mode, the
-    fixed action; one round (each round makes the env, and its first reset tabulates every
-    rocket)."""
+    fixed action, ``repeats`` rounds each, in turn (each round makes the env, and its first
+    reset tabulates every rocket, outside the timed steps)."""
     from rocket_env import evaluation_flights
 
     flights = evaluation_flights(num_envs)
-    table = _Table(partial(measure_vector, ROCKET, num_envs, seconds), 1)
+    table = _Table(partial(measure_vector, ROCKET, num_envs, seconds), repeats)
     table.add(
         ROCKET,
         "flap/per",
@@ -561,6 +561,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="only the disturbed and faulted flights' tables (a part of --full)",
     )
     parser.add_argument(
+        "--per-env",
+        action="store_true",
+        help="only the vector env with one rocket per env against the nominal one (a part of "
+        "--full)",
+    )
+    parser.add_argument(
         "--leads",
         action="store_true",
         help="only gain mode's lead realisations against the default zoh (a part of --full)",
@@ -602,6 +608,14 @@ def _print_disturbed(args: argparse.Namespace) -> None:
     _print_pair(single, vector, what, what)
 
 
+def _print_per_env(args: argparse.Namespace) -> None:
+    _print(
+        "vector env with one rocket per env (ratio: the nominal vector env, same num_envs)",
+        per_env_rows(args.seconds, args.num_envs, args.repeats),
+        "x nominal",
+    )
+
+
 def _print_leads(args: argparse.Namespace) -> None:
     single, vector = lead_rows(args.seconds, args.repeats, args.num_envs)
     for what, rows in (("single env", single), ("vector env", vector)):
@@ -614,11 +628,13 @@ def _print_leads(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Print the tables for the options `args` (as :func:`add_arguments` defines them)."""
-    if (args.disturbed or args.leads) and not args.full:
+    if (args.disturbed or args.leads or args.per_env) and not args.full:
         if args.disturbed:
             _print_disturbed(args)
         if args.leads:
             _print_leads(args)
+        if args.per_env:
+            _print_per_env(args)
         return 0
     single, vector = perf_table(args.seconds, args.repeats, args.num_envs)
     _print_pair(single, vector, ", gym.make", ", gym.make_vec vector_entry_point")
@@ -635,11 +651,7 @@ def run(args: argparse.Namespace) -> int:
         )
         _print_disturbed(args)
         _print_leads(args)
-        _print(
-            "vector env with one rocket per env (ratio: the nominal vector env, same num_envs)",
-            per_env_rows(args.seconds, args.num_envs),
-            "x nominal",
-        )
+        _print_per_env(args)
         _print(
             "vector env against num_envs (ratio: CartPoleVectorEnv, same num_envs)",
             scaling_rows(args.seconds, args.repeats),

@@ -464,6 +464,73 @@ static void rk4_step(const double *x, const double *drive, const double *stages,
 }
 
 /* ---------------------------------------------------------------------------------------- */
+/* A piece's RK4 map (periods._rk4_maps)                                                    */
+
+#define MAX_AUG (NS + 2) /* the largest augmented system: the plant's states and 2 inputs */
+
+/* The RK4 step of z' = Z z as a matrix, for one piece of length h: z the M numbers of
+ * (x, e) with e held, `z3` its Z at the stage start, middle and end (3 x M x M, row-major);
+ * out = I + h/6 (k1 + 2 k2 + 2 k3 + k4), k1 = Z0, k2 = Z1 (I + h/2 k1), k3 = Z1 (I + h/2 k2),
+ * k4 = Z2 (I + h k3): the one arithmetic of every piece's map, whether tabulated
+ * (periods.step_table) or made for a period when it is flown (stack_period). */
+static void rk4_map(const double *z3, int M, double h, double *out) {
+    double k1[MAX_AUG * MAX_AUG], k2[MAX_AUG * MAX_AUG], k3[MAX_AUG * MAX_AUG],
+        k4[MAX_AUG * MAX_AUG], y[MAX_AUG * MAX_AUG];
+    const int MM = M * M;
+    const double half = 0.5 * h;
+    const double *z0 = z3, *zh = z3 + MM, *z1 = z3 + 2 * MM;
+    double *ks[3] = {k2, k3, k4};
+    const double *zs[3] = {zh, zh, z1}, *prev[3] = {k1, k2, k3};
+    const double steps[3] = {half, half, h};
+    memcpy(k1, z0, MM * sizeof(double));
+    for (int q = 0; q < 3; q++) {
+        for (int i = 0; i < M; i++) /* y = I + step * k_prev */
+            for (int j = 0; j < M; j++)
+                y[i * M + j] = (i == j ? 1.0 : 0.0) + steps[q] * prev[q][i * M + j];
+        for (int i = 0; i < M; i++) /* k = Z y */
+            for (int j = 0; j < M; j++) {
+                double s = 0.0;
+                for (int p = 0; p < M; p++) s += zs[q][i * M + p] * y[p * M + j];
+                ks[q][i * M + j] = s;
+            }
+    }
+    const double h6 = h / 6.0;
+    for (int i = 0; i < M; i++)
+        for (int j = 0; j < M; j++) {
+            int e = i * M + j;
+            out[e] = (i == j ? 1.0 : 0.0) + h6 * (k1[e] + 2.0 * k2[e] + 2.0 * k3[e] + k4[e]);
+        }
+}
+
+/* rk4_maps(z, h): rk4_map of each piece, z (n, 3, M, M) and h (n,) -> (n, M, M). */
+static PyObject *kernel_rk4_maps(PyObject *Py_UNUSED(module), PyObject *args) {
+    PyObject *z_o, *h_o;
+    if (!PyArg_ParseTuple(args, "OO", &z_o, &h_o)) return NULL;
+    PyArrayObject *z = (PyArrayObject *)PyArray_FROMANY(z_o, NPY_DOUBLE, 4, 4, NPY_ARRAY_IN_ARRAY);
+    PyArrayObject *h = z ? (PyArrayObject *)PyArray_FROMANY(h_o, NPY_DOUBLE, 1, 1,
+                                                            NPY_ARRAY_IN_ARRAY)
+                         : NULL;
+    PyArrayObject *out = NULL;
+    if (h == NULL) goto done;
+    npy_intp n = PyArray_DIM(z, 0), M = PyArray_DIM(z, 2);
+    if (PyArray_DIM(z, 1) != 3 || PyArray_DIM(z, 3) != M || M < 1 || M > MAX_AUG ||
+        PyArray_DIM(h, 0) != n) {
+        PyErr_SetString(PyExc_ValueError, "rk4_maps: z must be (n, 3, M, M) with M <= 11, h (n,)");
+        goto done;
+    }
+    npy_intp dims[3] = {n, M, M};
+    out = (PyArrayObject *)PyArray_SimpleNew(3, dims, NPY_DOUBLE);
+    if (out == NULL) goto done;
+    const double *zd = (const double *)PyArray_DATA(z), *hd = (const double *)PyArray_DATA(h);
+    double *od = (double *)PyArray_DATA(out);
+    for (npy_intp j = 0; j < n; j++) rk4_map(zd + j * 3 * M * M, (int)M, hd[j], od + j * M * M);
+done:
+    Py_XDECREF(z);
+    Py_XDECREF(h);
+    return (PyObject *)out;
+}
+
+/* ---------------------------------------------------------------------------------------- */
 /* The continuous lead network (rocket_env.lead, lead_realization="continuous")             */
 
 /* The lead networks integrated with the plant: the state z = (x, xi_r, xi_p), each network
@@ -1305,14 +1372,17 @@ LANES void stage_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
     }
 }
 
-/* A of lane l's stage (entries e at s[e * RUN + l]) as a dense 9 x 9 matrix. */
-static void stage_matrix(const double *s, Py_ssize_t l, double c0, double c1, double *a) {
+/* A of lane l's stage (entries e at s[e * RUN + l]) as a dense 9 x 9 matrix; `speed` (or
+ * NULL: 1, 1) each servo's speed (plant.system_matrices' servo_speed: c0 s^2, c1 s). */
+static void stage_matrix(const double *s, Py_ssize_t l, double c0, double c1,
+                         const double *speed, double *a) {
     memset(a, 0, NN * sizeof(double));
     for (int c = 0; c < 2; c++) { /* the servo rows: delta'' = e - c1 delta' - c0 delta */
         int i = FLAPS[c];
+        double v = speed != NULL ? speed[c] : 1.0;
         a[i * NS + i + 1] = 1.0;
-        a[(i + 1) * NS + i] = -c0;
-        a[(i + 1) * NS + i + 1] = -c1;
+        a[(i + 1) * NS + i] = -c0 * v * v; /* system_matrices' arithmetic: exact for v = 1 */
+        a[(i + 1) * NS + i + 1] = -c1 * v;
     }
     for (int e = 0; e < N_ENTRIES; e++) a[ENTRY_AT[e][0] * NS + ENTRY_AT[e][1]] = s[e * RUN + l];
 }
@@ -1401,7 +1471,7 @@ LANES void direct_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
                 continue;
             }
             double stages[3 * NN], xl[NS], xn[NS], ol[NS], dl[2] = {drive[l], drive[ds + l]};
-            for (int q = 0; q < 3; q++) stage_matrix(st[q], l, c0, c1, stages + q * NN);
+            for (int q = 0; q < 3; q++) stage_matrix(st[q], l, c0, c1, NULL, stages + q * NN);
             for (int s = 0; s < NS; s++) {
                 xl[s] = out[s * RUN + l];
                 xn[s] = y[s * RUN + l];
@@ -1448,38 +1518,142 @@ static void direct_period(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
     }
 }
 
+/* Period k's pieces of lane l (periods._layout's, to the bit): their lengths h and A at their
+ * start, middle and end (3 x 9 x 9 each) in a, with the servos' `speed` (stage_matrix); the
+ * number of pieces. h has room for MAX_PIECE_EDGES - 1 pieces, a for 3 NN times that. */
+static Py_ssize_t lane_stages(const RocketsObject *r, Py_ssize_t l, Py_ssize_t k,
+                              const double *speed, double *h, double *a) {
+    double edges[MAX_PIECE_EDGES], jumps[2], st[N_ENTRIES * RUN];
+    lane_jumps(r, l, jumps);
+    Py_ssize_t count = piece_edges(r->period, r->substeps, k, jumps, edges);
+    const double eps = 1e-9 * r->period;
+    const double c0 = r->c[R_C0 * r->n + l], c1 = r->c[R_C1 * r->n + l];
+    for (Py_ssize_t p = 0; p + 1 < count; p++) {
+        double t0 = edges[p], t1 = edges[p + 1];
+        double ts[3] = {t0 + eps, 0.5 * (t0 + t1), t1 - eps};
+        h[p] = t1 - t0;
+        for (int q = 0; q < 3; q++) {
+            Py_ssize_t j = grid_index(ts[q], r->dt);
+            double tj = (double)j * r->dt;
+            stage_lanes(r, l, 1, ts + q, &j, &tj, st);
+            stage_matrix(st, 0, c0, c1, speed, a + (p * 3 + q) * NN);
+        }
+    }
+    return count - 1;
+}
+
+/* The piece maps of a piece whose A at its stages is `stages` (periods.step_table's
+ * piece_phi and piece_gamma, by periods._block_maps' blocks: roll's states 0-3 driven by
+ * e_r, pitch's 4-8 by e_p), the one rk4_map arithmetic. */
+static void piece_maps(const double *stages, double h, double *phi, double *gamma) {
+    static const int first[2] = {0, 4}, size[2] = {4, 5};
+    double z[3 * MAX_AUG * MAX_AUG], map[MAX_AUG * MAX_AUG];
+    memset(phi, 0, NN * sizeof(double));
+    memset(gamma, 0, 2 * NS * sizeof(double));
+    for (int c = 0; c < 2; c++) {
+        int f = first[c], m = size[c], M = m + 1;
+        memset(z, 0, 3 * M * M * sizeof(double));
+        for (int q = 0; q < 3; q++) {
+            const double *a = stages + q * NN;
+            double *zq = z + q * M * M;
+            for (int i = 0; i < m; i++)
+                for (int j = 0; j < m; j++) zq[i * M + j] = a[(f + i) * NS + f + j];
+            zq[1 * M + m] = 1.0; /* B: the drive enters the servo's rate (row 1 of the block) */
+        }
+        rk4_map(z, M, h, map);
+        for (int i = 0; i < m; i++) {
+            for (int j = 0; j < m; j++) phi[(f + i) * NS + f + j] = map[i * M + j];
+            gamma[2 * (f + i) + c] = map[i * M + m];
+        }
+    }
+}
+
+/* Period k of lane l of `r` from x, piece by piece as a table of its pieces integrates it
+ * (advance_one's pieces: piece_step, or rk4_step with the wind w), its pieces made as
+ * step_table makes them (lane_stages, piece_maps): what a period the vector env holds only
+ * the composed map of needs (`speed` a slow servo's, or NULL). */
+static void stack_period(const RocketsObject *r, Py_ssize_t l, Py_ssize_t k,
+                         const double *speed, const double *x, const double *drive, double lim,
+                         const double *w, double *out) {
+    double h[MAX_PIECE_EDGES], a[3 * NN * MAX_PIECE_EDGES], cur[NS], nxt[NS];
+    double phi[NN], gamma[2 * NS];
+    Py_ssize_t count = lane_stages(r, l, k, speed, h, a);
+    memcpy(cur, x, sizeof cur);
+    for (Py_ssize_t j = 0; j < count; j++) {
+        const double *stages = a + j * 3 * NN;
+        if (w == NULL) {
+            unsigned char code;
+            piece_maps(stages, h[j], phi, gamma);
+            piece_lanes(stages, phi, gamma, 1, cur, 1, drive, 1, 1, lim, nxt, 1, &code);
+            if (code == 1) /* held, but not still: integrate it */
+                rk4_step(cur, drive, stages, h[j], lim, NULL, nxt, 1);
+            else if (code == 2) {
+                double x_new[NS];
+                memcpy(x_new, nxt, sizeof x_new);
+                split_at_stop(cur, x_new, drive, stages, 0.0, 1.0, h[j], lim, 0, NULL, nxt, 1);
+            }
+        } else {
+            rk4_step(cur, drive, stages, h[j], lim, w, nxt, 1);
+        }
+        memcpy(cur, nxt, sizeof cur);
+    }
+    memcpy(out, cur, sizeof cur);
+}
+
+/* An optional servo speed pair (None: NULL), into speed[2]; -1 with an exception set. */
+static int speed_arg(PyObject *o, double speed[2], const double **out) {
+    *out = NULL;
+    if (o == Py_None) return 0;
+    if (!PyArg_ParseTuple(o, "dd", &speed[0], &speed[1])) return -1;
+    *out = speed;
+    return 0;
+}
+
 static PyObject *Rockets_stages(RocketsObject *self, PyObject *args) {
     Py_ssize_t l, k;
-    if (!PyArg_ParseTuple(args, "nn", &l, &k)) return NULL;
+    PyObject *speed_o = Py_None;
+    if (!PyArg_ParseTuple(args, "nn|O", &l, &k, &speed_o)) return NULL;
     if (self->arrays == NULL || l < 0 || l >= self->n || k < 0) {
         PyErr_SetString(PyExc_IndexError, "stages: lane or period out of range");
         return NULL;
     }
-    double edges[MAX_PIECE_EDGES], jumps[2], st[N_ENTRIES * RUN];
-    lane_jumps(self, l, jumps);
-    Py_ssize_t count = piece_edges(self->period, self->substeps, k, jumps, edges);
-    npy_intp dh[1] = {count - 1}, da[4] = {count - 1, 3, NS, NS};
+    double speed_d[2], hs[MAX_PIECE_EDGES], as[3 * NN * MAX_PIECE_EDGES];
+    const double *speed;
+    if (speed_arg(speed_o, speed_d, &speed) < 0) return NULL;
+    Py_ssize_t count = lane_stages(self, l, k, speed, hs, as);
+    npy_intp dh[1] = {count}, da[4] = {count, 3, NS, NS};
     PyArrayObject *h = (PyArrayObject *)PyArray_SimpleNew(1, dh, NPY_DOUBLE);
     PyArrayObject *a = h ? (PyArrayObject *)PyArray_SimpleNew(4, da, NPY_DOUBLE) : NULL;
     if (a == NULL) {
         Py_XDECREF(h);
         return NULL;
     }
-    double *hd = (double *)PyArray_DATA(h), *ad = (double *)PyArray_DATA(a);
-    const double eps = 1e-9 * self->period;
-    double c0 = self->c[R_C0 * self->n + l], c1 = self->c[R_C1 * self->n + l];
-    for (Py_ssize_t p = 0; p + 1 < count; p++) {
-        double t0 = edges[p], t1 = edges[p + 1];
-        double ts[3] = {t0 + eps, 0.5 * (t0 + t1), t1 - eps};
-        hd[p] = t1 - t0;
-        for (int q = 0; q < 3; q++) {
-            Py_ssize_t j = grid_index(ts[q], self->dt);
-            double tj = (double)j * self->dt;
-            stage_lanes(self, l, 1, ts + q, &j, &tj, st);
-            stage_matrix(st, 0, c0, c1, ad + (p * 3 + q) * NN);
-        }
-    }
+    memcpy(PyArray_DATA(h), hs, count * sizeof(double));
+    memcpy(PyArray_DATA(a), as, count * 3 * NN * sizeof(double));
     return Py_BuildValue("(NN)", h, a);
+}
+
+static PyObject *Rockets_pieces_advance(RocketsObject *self, PyObject *args) {
+    Py_ssize_t l, k;
+    PyObject *x_o, *d_o, *w_o = Py_None, *speed_o = Py_None;
+    double lim, speed_d[2];
+    const double *speed;
+    if (!PyArg_ParseTuple(args, "nnOOd|OO", &l, &k, &x_o, &d_o, &lim, &w_o, &speed_o))
+        return NULL;
+    if (self->arrays == NULL || l < 0 || l >= self->n || k < 0) {
+        PyErr_SetString(PyExc_IndexError, "pieces_advance: lane or period out of range");
+        return NULL;
+    }
+    if (speed_arg(speed_o, speed_d, &speed) < 0) return NULL;
+    npy_intp d9[1] = {NS}, d2[1] = {2};
+    const double *xd = own_data(x_o, 1, d9, 0, "x");
+    const double *dd = xd ? own_data(d_o, 1, d2, 0, "drive") : NULL;
+    const double *wd = dd && w_o != Py_None ? own_data(w_o, 1, d2, 0, "disturbance") : NULL;
+    if (dd == NULL || (w_o != Py_None && wd == NULL)) return NULL;
+    PyArrayObject *out = (PyArrayObject *)PyArray_SimpleNew(1, d9, NPY_DOUBLE);
+    if (out == NULL) return NULL;
+    stack_period(self, l, k, speed, xd, dd, lim, wd, (double *)PyArray_DATA(out));
+    return (PyObject *)out;
 }
 
 static PyObject *Rockets_advance(RocketsObject *self, PyObject *args) {
@@ -1517,8 +1691,15 @@ done:
 
 static PyMethodDef Rockets_methods[] = {
     {"stages", (PyCFunction)Rockets_stages, METH_VARARGS,
-     "stages(lane, k)\n--\n\nPeriod ``k``'s pieces of lane ``lane``: ``(h, a)``, their lengths "
-     "``(p,)`` and A at their start, middle and end ``(p, 3, 9, 9)`` (periods._layout's)."},
+     "stages(lane, k, speed=None)\n--\n\nPeriod ``k``'s pieces of lane ``lane``: ``(h, a)``, "
+     "their lengths ``(p,)`` and A at their start, middle and end ``(p, 3, 9, 9)`` "
+     "(periods._layout's, with the servos' ``speed``)."},
+    {"pieces_advance", (PyCFunction)Rockets_pieces_advance, METH_VARARGS,
+     "pieces_advance(lane, k, x, drive, limit, disturbance=None, speed=None)\n--\n\nPeriod "
+     "``k`` of lane ``lane`` from the state ``x`` ``(9,)`` with the drive ``(2,)`` (and the "
+     "disturbance ``w`` ``(2,)``) held, piece by piece as a step table of the lane's rocket "
+     "integrates it (``periods.integrate_pieces``), the servos' ``speed`` a slow servo's: the "
+     "new state ``(9,)``."},
     {"advance", (PyCFunction)Rockets_advance, METH_VARARGS,
      "advance(l0, k, x, drive, limit)\n--\n\nPeriod ``k`` of lanes ``l0`` to ``l0 + m - 1`` "
      "from the states ``x`` ``(9, m)`` with the drives ``(2, m)`` held, integrated directly: "
@@ -2708,7 +2889,12 @@ typedef struct {
     PyObject_HEAD
     Spec spec;
     PyObject *arrays;
-    PyObject *pieces; /* callable(i, k, drive) -> state, for a period the table lacks */
+    /* env i's rocket in lane i, for a period the table holds only the composed map of
+     * (stack_period), or NULL; the fault's rockets and servo speed (fault_speed NULL: the
+     * nominal servos) for a period of the fault's table */
+    RocketsObject *slots, *fault_slots;
+    double fault_speed_d[2];
+    const double *fault_speed;
     double *x, *e_prev, *y_prev, *integral;
     npy_int64 *k, *steps; /* each env's control step, and steps since its reset */
     npy_int64 *lost;      /* per env: the first step it lost control at, -1 (NULL: not kept) */
@@ -2725,7 +2911,8 @@ static void Batch_dealloc(BatchObject *self) {
     spec_clear(&self->spec);
     dist_clear(&self->dist);
     Py_XDECREF(self->arrays);
-    Py_XDECREF(self->pieces);
+    Py_XDECREF(self->slots);
+    Py_XDECREF(self->fault_slots);
     Py_XDECREF(self->rockets);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
@@ -2737,17 +2924,19 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
     }
     static char *kwlist[] = {"spec",     "x",        "k",         "steps", "e_prev",
                              "y_prev",   "integral", "max_steps", "rows",  "periods",
-                             "n_steps",  "pieces",   "lost",      "rockets", "direct",
-                             "disturbed", NULL};
+                             "n_steps",  "slots",    "lost",      "rockets", "direct",
+                             "disturbed", "fault_slots", "fault_speed", NULL};
     PyObject *spec, *x, *k, *steps, *ep, *yp, *integ, *rows = Py_None, *periods = Py_None,
-                                                       *n_steps = Py_None, *pieces = Py_None,
+                                                       *n_steps = Py_None, *slots = Py_None,
                                                        *lost = Py_None, *rockets = Py_None,
-                                                       *direct = Py_None, *disturbed = Py_None;
+                                                       *direct = Py_None, *disturbed = Py_None,
+                                                       *fault_slots = Py_None,
+                                                       *fault_speed = Py_None;
     Py_ssize_t max_steps;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOn|OOOOOOOO", kwlist,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOn|OOOOOOOOOO", kwlist,
                                      &spec, &x, &k, &steps, &ep, &yp, &integ, &max_steps, &rows,
-                                     &periods, &n_steps, &pieces, &lost, &rockets, &direct,
-                                     &disturbed))
+                                     &periods, &n_steps, &slots, &lost, &rockets, &direct,
+                                     &disturbed, &fault_slots, &fault_speed))
         return -1;
     spec_clear(&self->spec);
     if (spec_parse(&self->spec, spec) < 0) return -1;
@@ -2774,10 +2963,18 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
         }
         data[i] = (npy_int64 *)PyArray_DATA(a);
     }
-    if (pieces != Py_None && !PyCallable_Check(pieces)) {
-        PyErr_SetString(PyExc_TypeError, "pieces must be callable or None");
-        return -1;
-    }
+    PyObject *lanes_of[2] = {slots, fault_slots};
+    for (int q = 0; q < 2; q++)
+        if (lanes_of[q] != Py_None &&
+            (!PyObject_TypeCheck(lanes_of[q], &RocketsType) ||
+             ((RocketsObject *)lanes_of[q])->arrays == NULL ||
+             ((RocketsObject *)lanes_of[q])->n != n)) {
+            PyErr_Format(PyExc_ValueError, "%s must be a Rockets of n lanes or None",
+                         q ? "fault_slots" : "slots");
+            return -1;
+        }
+    const double *speed = NULL;
+    if (speed_arg(fault_speed, self->fault_speed_d, &speed) < 0) return -1;
     const npy_bool *direct_d = NULL;
     if (rockets != Py_None) {
         PyArrayObject *dm = (PyArrayObject *)direct;
@@ -2804,10 +3001,11 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
     }
     if (self->dist.refs != NULL &&
         (rockets != Py_None || (self->dist.fault_table != NULL &&
-                                self->dist.fault_table->first == NULL && pieces == Py_None))) {
+                                self->dist.fault_table->first == NULL &&
+                                fault_slots == Py_None))) {
         PyErr_SetString(PyExc_ValueError, "Batch: disturbed flights are flown by the spec's "
                                           "table (no rockets), a fault's table without its "
-                                          "pieces only with the pieces callback");
+                                          "pieces only with its rockets (fault_slots)");
         return -1;
     }
     PyObject *keep = PyTuple_Pack(11, x, k, steps, ep, yp, integ, rows, periods, n_steps, lost,
@@ -2818,9 +3016,14 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
     Py_XSETREF(self->rockets, r);
     self->direct = direct_d;
     Py_XSETREF(self->arrays, keep);
-    PyObject *callback = pieces == Py_None ? NULL : pieces;
-    Py_XINCREF(callback);
-    Py_XSETREF(self->pieces, callback);
+    RocketsObject *own[2] = {NULL, NULL};
+    for (int q = 0; q < 2; q++) {
+        own[q] = lanes_of[q] == Py_None ? NULL : (RocketsObject *)lanes_of[q];
+        Py_XINCREF(own[q]);
+    }
+    Py_XSETREF(self->slots, own[0]);
+    Py_XSETREF(self->fault_slots, own[1]);
+    self->fault_speed = speed != NULL ? self->fault_speed_d : NULL;
     self->k = data[0];
     self->steps = data[1];
     self->rows = data[2];
@@ -2912,7 +3115,7 @@ fail:
  * that map for the lanes whose flaps are clear or held still (period_map_lanes), the other
  * lanes gathered and integrated piece by piece (pieces_lanes); a period of pieces, piece by
  * piece in every lane. A lane the table cannot step (a table of maps only, or maps that
- * couple roll and pitch) goes on its own through advance_one, or the pieces callback. Then
+ * couple roll and pitch) goes on its own through advance_one, or stack_period by its rocket. Then
  * the rewards and the ends. Disturbed envs (disturbed_step's parts, lane by lane): the
  * drives from the states as measured, actuated; the fault's table from its onset; the
  * lanes' wind in the composed map, a lane that needs pieces with the wind on its own
@@ -2990,13 +3193,13 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
                             t != s->table, wp, ol) < 0)
                 return -1;
         } else if (advance_one(t, xl, dl, period, lim, wp, ol)) {
-            if (self->pieces == NULL) {
-                PyErr_SetString(PyExc_RuntimeError, "Batch: a period needs pieces; no callback");
+            int faulted = t != s->table;
+            const RocketsObject *r = faulted ? self->fault_slots : self->slots;
+            if (r == NULL) {
+                PyErr_SetString(PyExc_RuntimeError, "Batch: a period needs pieces; no rockets");
                 return -1;
             }
-            if (call_period(self->pieces, "pieces' result", i + l, k0, xl, dl, t != s->table, wp,
-                            ol) < 0)
-                return -1;
+            stack_period(r, i + l, k0, faulted ? self->fault_speed : NULL, xl, dl, lim, wp, ol);
         }
         for (int j = 0; j < NS; j++) out[j * RUN + l] = ol[j];
     }
@@ -3206,13 +3409,14 @@ static PyObject *Batch_step(BatchObject *self, PyObject *args) {
             return NULL;
         }
     }
-    /* A callback (the pieces of a period) may raise part-way: the envs' buffers are then put
-     * back as they were, so a failed step changes nothing. */
+    /* A step may fail part-way (the rate limit's callback raises, or a period needs pieces
+     * no rocket gives): the envs' buffers are then put back as they were, so a failed step
+     * changes nothing. */
     char *backup = NULL;
     double *a = PyMem_Malloc(2 * n * sizeof(double));
     if (a == NULL) return PyErr_NoMemory();
     /* a period may need its pieces, or the rate limit calls back */
-    if (self->pieces != NULL || s->table->first == NULL || self->dist.rate_limited != NULL) {
+    if (s->table->first == NULL || self->dist.rate_limited != NULL) {
         backup = PyMem_Malloc(n * ((NS + 12) * sizeof(double) + 3 * sizeof(npy_int64)));
         if (backup == NULL) {
             PyMem_Free(a);
@@ -3303,6 +3507,10 @@ static PyTypeObject BatchType = {
 };
 
 static PyMethodDef kernel_functions[] = {
+    {"rk4_maps", (PyCFunction)kernel_rk4_maps, METH_VARARGS,
+     "rk4_maps(z, h)\n--\n\nThe RK4 step of ``z' = Z z`` of each piece as a matrix: ``z`` "
+     "``(n, 3, M, M)`` its Z at the start, middle and end, ``h`` ``(n,)`` the lengths; "
+     "returns ``(n, M, M)`` (periods._rk4_maps)."},
     {"profiles", (PyCFunction)kernel_profiles, METH_VARARGS,
      "profiles(consts, dt, n_max)\n--\n\nAppendix A's flight profile of up to 128 rockets at "
      "once (rocket_env.profile.FlightProfile.from_params, rocket_env.profile.profile_lanes): "

@@ -1,6 +1,5 @@
 """Types of the compiled integrator, ``rocket_env/_kernel.c`` (see its header comment)."""
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -59,9 +58,10 @@ class Batch:
     """The vector env's flights and step: ``x`` is state-major, ``(9, n)`` (env ``i``'s state
     is ``x[:, i]``); ``k``, ``steps`` ``(n,)`` int64; ``e_prev``, ``y_prev``, ``integral``
     ``(n, 2)``; ``lost`` ``(n,)`` int64, each env's first step out of the loss bounds (-1:
-    none; set -1 at a reset). ``pieces(i, k, x, drive, faulted, w)`` gives env ``i``'s period
-    ``k`` from ``x`` (the table's period lacks its pieces; ``faulted``: the fault's table's,
-    ``w`` the wind or None), as ``disturbed["rate_limited"]`` gives a rate-limited servo's.
+    none; set -1 at a reset). A period the table holds no pieces of is made from env ``i``'s
+    rocket, lane ``i`` of ``slots`` (of ``fault_slots``, with the servos' ``fault_speed``, for
+    the fault's table) and integrated piece by piece (``Rockets.pieces_advance``); a
+    rate-limited servo's period comes from the callback ``disturbed["rate_limited"]``.
     ``step`` returns ``(obs, reward, terminated, truncated, values, ended)``."""
 
     def __init__(
@@ -77,11 +77,13 @@ class Batch:
         rows: np.ndarray | None = None,
         periods: np.ndarray | None = None,
         n_steps: np.ndarray | None = None,
-        pieces: Callable[..., np.ndarray] | None = None,
+        slots: Rockets | None = None,
         lost: np.ndarray | None = None,
         rockets: Rockets | None = None,
         direct: np.ndarray | None = None,
         disturbed: DisturbedSpec | None = None,
+        fault_slots: Rockets | None = None,
+        fault_speed: tuple[float, float] | None = None,
     ) -> None: ...
     def step(
         self, actions: Any, live: np.ndarray | None = None
@@ -120,11 +122,24 @@ class Rockets:
         substeps: int,
         dt: float,
     ) -> None: ...
-    def stages(self, lane: int, k: int) -> tuple[np.ndarray, np.ndarray]: ...
+    def stages(
+        self, lane: int, k: int, speed: tuple[float, float] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]: ...
+    def pieces_advance(
+        self,
+        lane: int,
+        k: int,
+        x: np.ndarray,
+        drive: np.ndarray,
+        limit: float,
+        disturbance: np.ndarray | None = None,
+        speed: tuple[float, float] | None = None,
+    ) -> np.ndarray: ...
     def advance(
         self, l0: int, k: int, x: np.ndarray, drive: np.ndarray, limit: float
     ) -> np.ndarray: ...
 
+def rk4_maps(z: np.ndarray, h: np.ndarray) -> np.ndarray: ...
 def profiles(
     consts: np.ndarray, dt: float, n_max: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...

@@ -9,7 +9,6 @@ is its reference form, the tests' oracle for a piece).
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -104,20 +103,17 @@ def _rk4_maps(a: np.ndarray, b: np.ndarray, h: np.ndarray) -> np.ndarray:
 
     ``a`` is ``(n, 3, m, m)`` (start, middle, end), ``b`` ``(m, r)`` or, for an input matrix
     that varies like ``A``, ``(n, 3, m, r)``; ``h`` is ``(n,)``; returns
-    ``(n, m + r, m + r)``, the exact linear map that one RK4 step applies to ``(x, e)``.
+    ``(n, m + r, m + r)``, the exact linear map that one RK4 step applies to ``(x, e)``. The
+    arithmetic is the compiled ``rocket_env._kernel.rk4_maps``', the one the vector env uses
+    for the periods it integrates without a table, so both make the same maps to the bit.
     """
     n, _, m, _ = a.shape
     r = b.shape[-1]
     aug = np.zeros((n, 3, m + r, m + r))
     aug[:, :, :m, :m] = a
     aug[:, :, :m, m:] = b
-    eye = np.eye(m + r)
-    hh = h[:, None, None]
-    k1 = aug[:, 0]
-    k2 = aug[:, 1] @ (eye + 0.5 * hh * k1)
-    k3 = aug[:, 1] @ (eye + 0.5 * hh * k2)
-    k4 = aug[:, 2] @ (eye + hh * k3)
-    return eye + (hh / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    out: np.ndarray = _kernel.rk4_maps(aug, np.ascontiguousarray(h, dtype=float))
+    return out
 
 
 def _layout(
@@ -147,27 +143,6 @@ def _layout(
     t_stage = np.stack([t0 + eps, 0.5 * (t0 + t1), t1 - eps], axis=-1)
     a, b = system_matrices(params, coefficients(params, profile, t_stage), servo_speed)
     return first, t1 - t0, a, b
-
-
-def period_pieces(
-    params: RocketParams,
-    profile: FlightProfile,
-    period: float,
-    substeps: int,
-    k: int,
-    servo_speed: tuple[float, float] | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(h, a, piece_phi, piece_gamma)`` of control period ``k``'s pieces, bit for bit those
-    of :func:`step_table`'s table of the flight with the same ``servo_speed`` (for
-    :func:`integrate_pieces`)."""
-    _, h, a, b = _layout(params, profile, period, substeps, np.array([k]), servo_speed)
-    piece_phi = np.zeros((len(h), N_STATES, N_STATES))
-    piece_gamma = np.zeros((len(h), N_STATES, 2))
-    for states, inputs, maps in _block_maps(a, b, h):
-        m = len(states)
-        piece_phi[:, states[:, None], states] = maps[:, :m, :m]
-        piece_gamma[:, states[:, None], inputs] = maps[:, :m, m:]
-    return h, a, piece_phi, piece_gamma
 
 
 _CHANNELS = (np.arange(0, 4), np.arange(4, 9))  # roll's states (driven by e_r), pitch's (e_p)
@@ -342,34 +317,4 @@ def advance_batch(
     ``k`` (an int) or each at its own (``k`` of shape ``(n,)``); ``disturbance`` ``(n, 2)``.
     Each state gets exactly what :func:`advance` gives it alone (the same compiled code)."""
     out: np.ndarray = table.kernel.advance(x, drive, k, limit_rad, disturbance)[0]
-    return out
-
-
-def integrate_pieces(
-    x: np.ndarray,
-    drive: np.ndarray,
-    pieces: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    table: StepTable,
-    limit_rad: float,
-    disturbance: np.ndarray | None = None,
-) -> np.ndarray:
-    """One control period of state ``x`` integrated piece by piece from its pieces ``(h, a,
-    piece_phi, piece_gamma)`` (:func:`period_pieces`), exactly as :func:`advance` integrates a
-    period that needs its pieces (with ``disturbance`` held over it, as there); ``table``
-    gives the servo's data."""
-    h, a, piece_phi, piece_gamma = pieces
-    one = dataclasses.replace(  # a table of that one period: its pieces, no composed map
-        table,
-        h=h,
-        a=a,
-        piece_phi=piece_phi,
-        piece_gamma=piece_gamma,
-        first=np.array([0, len(h)]),
-        phi=np.zeros((1, N_STATES, N_STATES)),
-        gamma=np.zeros((1, N_STATES, 2)),
-        uniform=np.zeros(1, dtype=bool),
-        gamma_w=None if disturbance is None else np.zeros((1, N_STATES, N_DISTURBANCES)),
-    ).kernel
-    w = None if disturbance is None else disturbance[None]
-    out: np.ndarray = one.advance(x[None], drive[None], 0, limit_rad, w)[0][0]
     return out

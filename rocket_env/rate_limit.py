@@ -194,7 +194,7 @@ def rate_limited_pieces(
     free: Callable[[], np.ndarray],
 ) -> np.ndarray:
     """:func:`advance_rate_limited` of one period from its pieces ``(h, a)`` (their lengths and
-    ``A`` at their stages, a table's or :func:`period_pieces`'), ``free()`` giving the period
+    ``A`` at their stages, a table's or ``_kernel.Rockets.stages``'), ``free()`` giving the period
     without the rate limit (taken when neither servo meets a limit)."""
     h, a = pieces
     edges = np.concatenate([[0.0], np.cumsum(h)])

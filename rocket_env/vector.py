@@ -93,15 +93,17 @@ rocket's constants, flight profile (its velocity and the velocity's slopes) and 
 commands: a rocket flown once has its periods integrated directly
 (``rocket_env.flights.DirectFlights``), and the rockets drawn at one step are tabulated together.
 With one rocket per env (``params=[...]``, flown at every episode) each env holds its
-rocket's composed maps and commands, tabulated at its first reset, but not the pieces'
-matrices: a state that meets a stop has its period's pieces rebuilt for it (bit for bit the
-single env's). Disturbed or faulted flights of randomized rockets are held the same way, each
-env's rocket tabulated at each of its resets that draws a new one (the single env tabulates
-them too: a disturbed flight is flown by its table), with the wind's columns and a weak or
-slow fault's composed maps; a slow servo's periods after its onset, and a rate-limited
-servo's, are integrated from their pieces rebuilt in Python, which is slow. The bytes per env
-of each kind of flight are measured by ``rocket-attitude perf`` (its ``B/env`` column);
-``docs/performance.md`` gives a run's figures with its command.
+rocket's composed maps and commands, tabulated at its first reset (once for all the envs
+that fly the same rocket), and its constants and flight profile, but not the pieces'
+matrices: the compiled step makes a period's pieces from the env's rocket when a state needs
+them (a period that meets a stop, the rail exit's and burnout's; bit for bit the single env's
+table's, ``_kernel.Rockets.pieces_advance``). Disturbed or faulted flights of randomized
+rockets are held the same way, each env's rocket tabulated at each of its resets that draws a
+new one (the single env tabulates them too: a disturbed flight is flown by its table), with
+the wind's columns and a weak or slow fault's composed maps and constants; a rate-limited
+servo's periods are integrated in Python (``rocket_env.rate_limit``), which is slow. The
+bytes per env of each kind of flight are measured by ``rocket-attitude perf`` (its ``B/env``
+column); ``docs/performance.md`` gives a run's figures with its command.
 
 Examples
 --------
@@ -210,8 +212,10 @@ class _Stack(_Rows):
     Slot ``i`` holds env ``i``'s rocket (with ``rockets``: one rocket per env, ``params=[...]``,
     or a disturbed flight's randomized rockets) and its plan's rows; arrays grow along the
     step axis when a longer flight arrives. Only the composed maps are kept, not the pieces'
-    matrices (most of a flight's table): a state that needs the pieces gets its period's rebuilt
-    (``periods.period_pieces``, bit for bit the single env's). With ``wind`` the maps' wind
+    matrices (most of a flight's table): a state that needs the pieces gets its period's made
+    for it by the compiled step from the slot's rocket (its constants and flight profile,
+    :meth:`slots`: ``rocket_env._kernel.Rockets``, the pieces bit for bit the single env's
+    table's). With ``wind`` the maps' wind
     columns are kept too, and with ``faulted`` the composed maps of each rocket's fault table
     (``rocket_env.disturbances.fault_table``: a weak flap's or a slow servo's), period by period as
     its own. Without ``rockets`` (random plans for the nominal rocket) every slot flies the
@@ -261,7 +265,18 @@ class _Stack(_Rows):
         self.cmd = np.zeros((n, s + 1, 2))
         self.info_table = np.zeros((n, s + 1, tables.info_table.shape[1]))
         self.n_steps = np.zeros(n, dtype=np.int64)
+        # each slot's rocket as the compiled step reads it (Rockets), and its faulted rocket's
+        # constants (the fault's servo speed is every slot's)
+        profile = tables.profile
+        self.consts = np.ones((_kernel.N_CONSTS, n))  # (filler: a slot is put before it flies)
+        self.fault_consts = np.ones((_kernel.N_CONSTS, n)) if faulted else None
+        self.vel = np.zeros((len(profile.time_s), n))
+        self.slope = np.zeros_like(self.vel)
+        self.n_grid = np.zeros(n, dtype=np.int64)
+        self.dt = float(profile.time_s[1])
+        self.fault_speed: tuple[float, float] | None = None
         self._kernels: dict[bool, _kernel.Table] = {}
+        self._slots: tuple[_kernel.Rockets, _kernel.Rockets | None] | None = None
         if not rockets:
             for name in ("obs_offset", "cmd", "info_table"):
                 getattr(self, name)[:] = getattr(tables, name)
@@ -270,7 +285,25 @@ class _Stack(_Rows):
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_kernels"] = {}  # the compiled views, made again on use
+        state["_slots"] = None
         return state
+
+    def slots(self, substeps: int) -> tuple[_kernel.Rockets, _kernel.Rockets | None]:
+        """The slots' rockets for the compiled step, and their faulted rockets (None without a
+        weak or slow fault): lane ``i`` slot ``i``'s, read in place (remade when the arrays
+        grow)."""
+        if self._slots is None:
+            made = [
+                None
+                if c is None
+                else _kernel.Rockets(
+                    c, self.vel, self.slope, self.n_grid, CONTROL_PERIOD_S, substeps, self.dt
+                )
+                for c in (self.consts, self.fault_consts)
+            ]
+            assert made[0] is not None
+            self._slots = (made[0], made[1])
+        return self._slots
 
     def kernel(self, servo: periods.StepTable, faulted: bool = False) -> _kernel.Table:
         """The stack's composed maps for the compiled integrator, period ``slot * steps + k``
@@ -302,8 +335,10 @@ class _Stack(_Rows):
         params: RocketParams,
         tables: FlightTables,
         fault: periods.StepTable | None = None,
+        faulted: tuple[RocketParams, tuple[float, float] | None] | None = None,
     ) -> None:
-        """Slot ``i`` flies ``params`` (tabulated as ``tables``, its fault's table ``fault``)."""
+        """Slot ``i`` flies ``params`` (tabulated as ``tables``, its fault's table ``fault``, of
+        the rocket and servo speed ``faulted``: ``disturbances.faulted_rocket``'s)."""
         n = tables.n_steps
         extra = n - self.cmd.shape[1] + 1
         if extra > 0:
@@ -314,7 +349,22 @@ class _Stack(_Rows):
                 pad = [(0, 0)] * old.ndim
                 pad[1] = (0, extra)
                 setattr(self, name, np.pad(old, pad))
-            self._kernels = {}  # new arrays: the kernel's views are rebuilt
+            self._kernels, self._slots = {}, None  # new arrays: the views are rebuilt
+        profile = tables.profile
+        samples = len(profile.time_s)
+        if samples > self.vel.shape[0]:
+            more = [(0, samples - self.vel.shape[0]), (0, 0)]
+            self.vel, self.slope = np.pad(self.vel, more), np.pad(self.slope, more)
+            self._kernels, self._slots = {}, None
+        # the slot's rocket as direct_flights gives it (np.interp's slopes)
+        self.vel[:samples, i] = profile.velocity_fps
+        self.slope[: samples - 1, i] = np.diff(profile.velocity_fps) / np.diff(profile.time_s)
+        self.n_grid[i] = samples
+        rail = profile.rail_exit_time_s
+        self.consts[:, i] = plant.lane_constants(params, rail)
+        if faulted is not None and self.fault_consts is not None:
+            self.fault_consts[:, i] = plant.lane_constants(faulted[0], rail)
+            self.fault_speed = faulted[1]
         maps = [("", tables.table)] + ([("fault_", fault)] if fault is not None else [])
         for prefix, t in maps:
             for name in ("phi", "gamma", "uniform", "gamma_w"):
@@ -411,10 +461,10 @@ class _Lanes(_Rows):
 
 
 def _period_of(ref: weakref.ref[RocketAttitudeVectorEnv], name: str) -> Callable[..., np.ndarray]:
-    """The compiled step's callback for a period of the stack's env ``i``, the vector env's
-    method ``name`` (``_stack_pieces``, ``_stack_rate_limited``: ``(i, k, x, drive, faulted,
-    w)``), holding the vector env weakly (a bound method would make a cycle through the
-    compiled step, which the collector cannot see)."""
+    """The compiled step's callback for a rate-limited period of the stack's env ``i``, the
+    vector env's method ``name`` (``_stack_rate_limited``: ``(i, k, x, drive, faulted, w)``),
+    holding the vector env weakly (a bound method would make a cycle through the compiled
+    step, which the collector cannot see)."""
 
     def period(
         i: int, k: int, x: np.ndarray, drive: np.ndarray, faulted: bool, w: np.ndarray | None
@@ -793,13 +843,15 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             extra: dict[str, Any]
             periods: np.ndarray | None
             if lanes is not None:  # directly, or by the nominal table (its periods from 0)
-                periods, pieces = np.zeros_like(slots), None
+                periods = np.zeros_like(slots)
                 extra = {"rockets": rockets, "direct": lanes.direct}
-            else:  # the servo is not randomized: the stack's table has the nominal's
-                # Random plans alone: the nominal table's periods (with its pieces) for every env.
-                periods = None if shared else slots * (rows - 1)
-                pieces = None if shared else _period_of(weakref.ref(self), "_stack_pieces")
-                extra = {}
+            elif shared:  # random plans alone: the nominal table's periods, with its pieces
+                periods, extra = None, {}
+            else:  # each slot's maps; the pieces a period needs made from the slot's rocket
+                assert st is not None
+                periods = slots * (rows - 1)
+                own, faulted = st.slots(single.substeps)
+                extra = {"slots": own, "fault_slots": faulted, "fault_speed": st.fault_speed}
             self._batch = _kernel.Batch(
                 spec,
                 *buffers,
@@ -807,45 +859,12 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 slots * rows,
                 periods,
                 held.n_steps,
-                pieces,
                 lost=self._lost,
                 disturbed=disturbed,
                 **extra,
             )
         self._batch_table = key
         return self._batch
-
-    def _period_pieces(
-        self, i: int, k: int, faulted: bool
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The pieces of env ``i``'s period ``k`` (``periods.period_pieces``; of its fault's
-        table when ``faulted``), bit for bit those of the single env's tables."""
-        st = self._stack
-        assert st is not None
-        p, profile = st.params[i], st.profiles[i]
-        assert p is not None and profile is not None
-        speed = None
-        if faulted:
-            fault = self.single_env.fault
-            assert fault is not None
-            p, speed = faulted_rocket(fault, p)
-        substeps = self.single_env.substeps
-        return periods.period_pieces(p, profile, CONTROL_PERIOD_S, substeps, k, speed)
-
-    def _stack_pieces(
-        self,
-        i: int,
-        k: int,
-        x: np.ndarray,
-        drive: np.ndarray,
-        faulted: bool,
-        w: np.ndarray | None,
-    ) -> np.ndarray:
-        """Env ``i``'s period ``k`` from ``x`` piece by piece, its pieces rebuilt for it (the
-        stack keeps only the composed maps; ``faulted``: its fault table's, ``w`` the wind or
-        None): what the compiled step asks for a period that meets a stop."""
-        pieces = self._period_pieces(i, k, faulted)
-        return periods.integrate_pieces(x, drive, pieces, self._nominal.table, self._limit, w)
 
     def _stack_rate_limited(
         self,
@@ -858,10 +877,14 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     ) -> np.ndarray:
         """Env ``i``'s period ``k`` from ``x`` with the servo rate limit, as the single env's
         ``rate_limit.advance_rate_limited`` flies it by its table:
-        ``rate_limit.rate_limited_pieces`` over its pieces, the plain period (when neither servo
-        meets a limit) the stack's composed map, else its pieces (:meth:`_stack_pieces`)."""
+        ``rate_limit.rate_limited_pieces`` over its pieces (``faulted``: its fault table's, of
+        the slot's rocket, ``_Stack.slots``), the plain period (when neither servo meets a
+        limit) the stack's composed map, else its pieces made from the slot's rocket."""
         st, single = self._stack, self.single_env
         assert st is not None
+        own, faulted_slots = st.slots(single.substeps)
+        rockets = faulted_slots if faulted and faulted_slots is not None else own
+        speed = st.fault_speed if faulted else None
 
         def free() -> np.ndarray:
             fault = single._fault_table
@@ -872,11 +895,12 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 x[None], drive[None], period, self._limit, wind
             )
             if need is not None:
-                return self._stack_pieces(i, k, x, drive, faulted, w)
+                made: np.ndarray = rockets.pieces_advance(i, k, x, drive, self._limit, w, speed)
+                return made
             result: np.ndarray = out[0]
             return result
 
-        h, a, _, _ = self._period_pieces(i, k, faulted)
+        h, a = rockets.stages(i, k, speed)
         rate = rate_limit_rad(single.disturbances)
         return rate_limit.rate_limited_pieces(x, drive, (h, a), self._limit, rate, w, free)
 
@@ -1030,14 +1054,16 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             drawn = self._sampler.sample_lanes([self._rngs[i] for i in rows])
             for i, d in zip(rows.tolist(), drawn, strict=True):
                 if st.params[i] != d.params:  # (the same rocket: the same tables)
-                    self._tabulate(i, d.params)
+                    self._tabulate([i], d.params)
                 draws[i]["params"] = dict(d.changes)
                 draws[i]["velocity_scale"] = d.velocity_scale
+        if self._fixed is not None:  # one rocket per env: tabulated at its first reset, once
+            assert st is not None  # for all the envs that fly it
+            fixed = self._fixed
+            new = [i for i in rows.tolist() if st.params[i] is not fixed[i]]
+            for p in dict.fromkeys(fixed[i] for i in new):
+                self._tabulate([i for i in new if fixed[i] == p], p)
         for i in rows.tolist():
-            if self._fixed is not None:  # one rocket per env: tabulated at its first reset
-                assert st is not None
-                if st.params[i] is not self._fixed[i]:
-                    self._tabulate(i, self._fixed[i])
             if self._plan_config is not None:  # drawn after the rocket, from its generator
                 plan = random_plan(self._rngs[i], self._plan_config)
                 held.put_plan(i, plan)
@@ -1045,20 +1071,24 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._reset_disturbances(rows)
         return self._batched_info({i: one for i, one in draws.items() if one})
 
-    def _tabulate(self, i: int, p: RocketParams) -> None:
-        """Env ``i`` flies rocket ``p``, tabulated into the stack as the single env tabulates
-        it (``flight_tables``, with the wind's columns when there is wind, and its fault's
-        table); the nominal rocket's tables are the single env's own."""
+    def _tabulate(self, slots: Sequence[int], p: RocketParams) -> None:
+        """The envs ``slots`` fly rocket ``p``, tabulated once into the stack as the single env
+        tabulates it (``flight_tables``, with the wind's columns when there is wind, and its
+        fault's table); the nominal rocket's tables are the single env's own."""
         st, single = self._stack, self.single_env
         assert st is not None
+        faulted = None if single.fault is None else faulted_rocket(single.fault, p)
         if p == single.nominal_params:
-            st.put(i, p, self._nominal, single._fault_table)
-            return
-        d = single.disturbances
-        wind = d is not None and d.any_wind
-        tables = flight_tables(p, single.plan, single.substeps, disturbance_inputs=wind)
-        fault = fault_table(single.fault, p, tables.profile, tables.n_steps, single.substeps, wind)
-        st.put(i, p, tables, fault)
+            tables, fault = self._nominal, single._fault_table
+        else:
+            d = single.disturbances
+            wind = d is not None and d.any_wind
+            tables = flight_tables(p, single.plan, single.substeps, disturbance_inputs=wind)
+            fault = fault_table(
+                single.fault, p, tables.profile, tables.n_steps, single.substeps, wind
+            )
+        for i in slots:
+            st.put(i, p, tables, fault, faulted)
 
     def _reset_disturbances(self, rows: np.ndarray) -> None:
         """The disturbances of the envs ``rows``, each drawn from its generator after its

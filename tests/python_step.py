@@ -17,6 +17,7 @@ arithmetic operation for operation, so that the two agree bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import types
 import warnings
@@ -403,3 +404,34 @@ def python_env(env: RocketAttitudeEnv) -> RocketAttitudeEnv:
     """``env`` with its ``step`` replaced by :func:`python_step` (returned for chaining)."""
     env.step = types.MethodType(python_step, env)  # type: ignore[method-assign]
     return env
+
+
+def table_period(
+    x: np.ndarray,
+    drive: np.ndarray,
+    table: periods.StepTable,
+    k: int,
+    limit_rad: float,
+    disturbance: np.ndarray | None = None,
+) -> np.ndarray:
+    """Period ``k`` of ``table`` from ``x``, piece by piece by the table's own pieces (never its
+    composed map), as ``periods.advance`` integrates a period that needs them: the oracle of a
+    period the vector env integrates from an env's rocket (``_kernel.Rockets.pieces_advance``),
+    which holds no pieces."""
+    sl = slice(int(table.first[k]), int(table.first[k + 1]))
+    h = table.h[sl]
+    one = dataclasses.replace(  # a table of that one period: its pieces, no composed map
+        table,
+        h=h,
+        a=table.a[sl],
+        piece_phi=table.piece_phi[sl],
+        piece_gamma=table.piece_gamma[sl],
+        first=np.array([0, len(h)]),
+        phi=np.zeros((1, plant.N_STATES, plant.N_STATES)),
+        gamma=np.zeros((1, plant.N_STATES, 2)),
+        uniform=np.zeros(1, dtype=bool),
+        gamma_w=None if disturbance is None else np.zeros((1, plant.N_STATES, 2)),
+    ).kernel
+    w = None if disturbance is None else disturbance[None]
+    out: np.ndarray = one.advance(x[None], drive[None], 0, limit_rad, w)[0][0]
+    return out

@@ -250,11 +250,17 @@ def test_a_randomized_vector_env_is_freed():
 
 
 def test_a_vector_step_that_fails_part_way_changes_nothing(monkeypatch):
-    """A vector env of per-env rockets calls back for the pieces of a period that meets a stop
-    (it keeps only the composed maps); if that raises, every env's state, step, filter memory
-    and integrals stay as they were."""
+    """A vector env of per-env rockets with a rate-limited servo calls back into Python for a
+    period in which a servo meets its rate limit; if that raises, every env's state, step,
+    filter memory and integrals stay as they were."""
+    from rocket_env import rate_limit
+
     venv = RocketAttitudeVectorEnv(
-        4, params=evaluation_flights(4), action_mode="gain", error_integral=True
+        4,
+        params=evaluation_flights(4),
+        action_mode="gain",
+        error_integral=True,
+        disturbances={"servo_rate_limit_dps": 60.0},
     )
     venv.reset(seed=0)
     for _ in range(5):
@@ -264,7 +270,7 @@ def test_a_vector_step_that_fails_part_way_changes_nothing(monkeypatch):
     def broken(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(periods, "period_pieces", broken)
+    monkeypatch.setattr(rate_limit, "rate_limited_pieces", broken)
     with pytest.raises(KeyboardInterrupt):
         for _ in range(40):  # full gain drives the flaps onto their stops
             venv.step(np.ones((4, 2)))

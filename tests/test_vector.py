@@ -13,7 +13,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import rocket_env  # noqa: F401
-from rocket_env import FlightProfile, RocketParams, periods, plant
+from rocket_env import FlightProfile, RocketParams, evaluation_flights, periods, plant
 from rocket_env.flights import INFO_KEYS
 from rocket_env.vector import RocketAttitudeVectorEnv
 
@@ -174,18 +174,45 @@ def test_batched_plant_matches_the_single_state_plant(disturbed):
     assert np.any(np.abs(xb[:, list(plant.FLAPS)]) == lim)
 
 
-def test_one_periods_pieces_are_the_flight_tables_bit_for_bit():
-    p = RocketParams(burn_time_s=3.175)  # between substep edges: period 31 is split
-    prof = FlightProfile.cached(p)
-    full = periods.step_table(p, prof, 0.1, 150, 10)
-    for k in (0, 31, 77):  # 31 holds burnout
-        sl = slice(full.first[k], full.first[k + 1])
-        h, a, phi, gamma = periods.period_pieces(p, prof, 0.1, 10, k)
-        np.testing.assert_array_equal(a, full.a[sl])
-        np.testing.assert_array_equal(h, full.h[sl])
-        np.testing.assert_array_equal(phi, full.piece_phi[sl])
-        np.testing.assert_array_equal(gamma, full.piece_gamma[sl])
-    assert not full.uniform[31]
+@pytest.mark.parametrize("speed", [None, (0.5, 1.0), (1.0, 0.3)], ids=["nominal", "slow", "slow-p"])
+def test_a_period_made_from_the_rocket_is_its_tables_bit_for_bit(speed):
+    """The vector env's per-env rockets hold no pieces: the compiled step makes a period's
+    from the env's rocket (``_kernel.Rockets``: its constants and profile) when a state needs
+    them. Its pieces are the rocket's step table's, and its period is the table's own pieces'
+    integration (tests/python_step.py), bit for bit, on, near and off the stops, with and
+    without wind, at rail exit and burnout, and with a slow servo's speeds."""
+    from python_step import table_period
+
+    from rocket_env.flights import direct_flights
+    from rocket_env.plans import get_plan
+
+    flights = [*evaluation_flights(3, seed=4), RocketParams(burn_time_s=3.175)]
+    rockets = direct_flights(flights, get_plan("ramped"), 10).rockets
+    rng = np.random.default_rng(1)
+    on_stop = split = 0
+    for lane, p in enumerate(flights):
+        table = periods.step_table(
+            p, FlightProfile.cached(p), 0.1, 150, 10, disturbance_inputs=True, servo_speed=speed
+        )
+        lim = p.flap_limit_rad
+        for k in (0, 1, 3, 31, 32, 60, 140):
+            h, a = rockets.stages(lane, k, speed)
+            sl = slice(table.first[k], table.first[k + 1])
+            np.testing.assert_array_equal(h, table.h[sl])
+            np.testing.assert_array_equal(a, table.a[sl])
+            split += len(h) > 10
+            for _ in range(8):
+                x = rng.normal(0.0, 0.02, plant.N_STATES)
+                for i in plant.FLAPS:
+                    x[i] = rng.choice([lim, -lim, 0.9 * lim, 0.0])
+                    x[i + 1] *= rng.choice([0.0, 1.0])
+                drive = rng.choice([0.5, 3.0]) * rng.uniform(-40.0, 40.0, 2) * lim
+                w = rng.normal(0.0, 0.01, 2) if rng.random() < 0.5 else None
+                want = table_period(x, drive, table, k, lim, w)
+                got = rockets.pieces_advance(lane, k, x, drive, lim, w, speed)
+                np.testing.assert_array_equal(got, want)
+                on_stop += int(np.any(np.abs(want[list(plant.FLAPS)]) == lim))
+    assert on_stop > 25 and split >= len(flights)
 
 
 def test_held_flap_period_takes_the_composed_map_and_stays_on_the_stop():
