@@ -63,8 +63,8 @@ def test_readme_headline_is_the_published_standard_run():
     _assert_headline_is_the_run(README, "standard")
 
 
-def test_the_benchmark_docs_second_run_table_is_its_results():
-    _assert_headline_is_the_run(README.parent / "docs" / "benchmark.md", "standard-1ee6b23")
+def test_the_benchmark_docs_results_table_is_the_published_standard_run():
+    _assert_headline_is_the_run(README.parent / "docs" / "benchmark.md", "standard")
 
 
 # Paths that lie outside the repository: the project's working copy of the thesis and its
