@@ -276,6 +276,8 @@ DISTURBED: dict[str, dict[str, Any]] = {
     "stuck": {"fault": "stuck-roll-flap"},
     "weak": {"fault": "weak-pitch-flap"},
     "slow": {"fault": "slow-pitch-servo"},
+    # a 60 deg/s servo rate limit: met in most periods of random actions
+    "rate": {"disturbances": {"servo_rate_limit_dps": 60.0}},
     # dist's disturbances on randomized rockets (each env's tabulated at its reset, as the
     # single env tabulates a disturbed flight)
     "rand+dist": {
@@ -316,7 +318,7 @@ def disturbed_rows(
     """The single env and the vector env (flap mode) flying disturbances and the named faults
     (:data:`DISTURBED`: ``dist`` is 1 deg rms turbulence, 0.5 deg/s gyro noise and a 1-step
     delay; ``stuck``, ``weak``, ``slow`` the faults of ``rocket_env.disturbances.FAULTS``;
-    ``rand+dist`` dist's on randomized rockets),
+    ``rate`` a 60 deg/s servo rate limit; ``rand+dist`` dist's on randomized rockets),
     against CartPole-v1 and ``CartPoleVectorEnv`` at ``num_envs``: the single env with the
     fixed action, the vector env with random ones (``/U``), episodes reset as they end; each
     table's reference row first."""

@@ -1518,28 +1518,65 @@ static void direct_period(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
     }
 }
 
-/* Period k's pieces of lane l (periods._layout's, to the bit): their lengths h and A at their
- * start, middle and end (3 x 9 x 9 each) in a, with the servos' `speed` (stage_matrix); the
- * number of pieces. h has room for MAX_PIECE_EDGES - 1 pieces, a for 3 NN times that. */
-static Py_ssize_t lane_stages(const RocketsObject *r, Py_ssize_t l, Py_ssize_t k,
-                              const double *speed, double *h, double *a) {
-    double edges[MAX_PIECE_EDGES], jumps[2], st[N_ENTRIES * RUN];
+/* Period k's piece edges of lane l of `r` (periods._layout's): their count, at most
+ * MAX_PIECE_EDGES. */
+static Py_ssize_t lane_edges(const RocketsObject *r, Py_ssize_t l, Py_ssize_t k, double *edges) {
+    double jumps[2];
     lane_jumps(r, l, jumps);
-    Py_ssize_t count = piece_edges(r->period, r->substeps, k, jumps, edges);
+    return piece_edges(r->period, r->substeps, k, jumps, edges);
+}
+
+/* The piece from edges t0 to t1 of lane l (periods._layout's, to the bit): A at its start,
+ * middle and end (3 x 9 x 9) in a, with the servos' `speed` (stage_matrix); returns its
+ * length. */
+static double lane_piece(const RocketsObject *r, Py_ssize_t l, double t0, double t1,
+                         const double *speed, double *a) {
+    double st[N_ENTRIES * RUN];
     const double eps = 1e-9 * r->period;
     const double c0 = r->c[R_C0 * r->n + l], c1 = r->c[R_C1 * r->n + l];
-    for (Py_ssize_t p = 0; p + 1 < count; p++) {
-        double t0 = edges[p], t1 = edges[p + 1];
-        double ts[3] = {t0 + eps, 0.5 * (t0 + t1), t1 - eps};
-        h[p] = t1 - t0;
-        for (int q = 0; q < 3; q++) {
-            Py_ssize_t j = grid_index(ts[q], r->dt);
-            double tj = (double)j * r->dt;
-            stage_lanes(r, l, 1, ts + q, &j, &tj, st);
-            stage_matrix(st, 0, c0, c1, speed, a + (p * 3 + q) * NN);
-        }
+    double ts[3] = {t0 + eps, 0.5 * (t0 + t1), t1 - eps};
+    for (int q = 0; q < 3; q++) {
+        Py_ssize_t j = grid_index(ts[q], r->dt);
+        double tj = (double)j * r->dt;
+        stage_lanes(r, l, 1, ts + q, &j, &tj, st);
+        stage_matrix(st, 0, c0, c1, speed, a + q * NN);
     }
-    return count - 1;
+    return t1 - t0;
+}
+
+/* The pieces of one period: a table's (t, period p: its h and a), or made from lane l's
+ * rocket (r, its period k, the servos' `speed`: lane_piece), one at a time. */
+typedef struct {
+    const TableObject *t;
+    Py_ssize_t p;
+    const RocketsObject *r;
+    Py_ssize_t l, k;
+    const double *speed;
+    double edges[MAX_PIECE_EDGES];
+    Py_ssize_t count;
+} Pieces;
+
+static void pieces_of_table(Pieces *q, const TableObject *t, Py_ssize_t p) {
+    q->t = t, q->p = p, q->r = NULL;
+    q->count = (Py_ssize_t)(t->first[p + 1] - t->first[p]);
+}
+
+static void pieces_of_lane(Pieces *q, const RocketsObject *r, Py_ssize_t l, Py_ssize_t k,
+                           const double *speed) {
+    q->t = NULL, q->r = r, q->l = l, q->k = k, q->speed = speed;
+    q->count = lane_edges(r, l, k, q->edges) - 1;
+}
+
+/* Piece j: its length, and A at its stages (3 NN) in `stages` or, for a table's, *stages
+ * pointed at the table's. */
+static double piece_at(const Pieces *q, Py_ssize_t j, double *buf, const double **stages) {
+    if (q->t != NULL) {
+        npy_int64 at = q->t->first[q->p] + j;
+        *stages = q->t->a + at * 3 * NN;
+        return q->t->h[at];
+    }
+    *stages = buf;
+    return lane_piece(q->r, q->l, q->edges[j], q->edges[j + 1], q->speed, buf);
 }
 
 /* The piece maps of a piece whose A at its stages is `stages` (periods.step_table's
@@ -1570,34 +1607,296 @@ static void piece_maps(const double *stages, double h, double *phi, double *gamm
 
 /* Period k of lane l of `r` from x, piece by piece as a table of its pieces integrates it
  * (advance_one's pieces: piece_step, or rk4_step with the wind w), its pieces made as
- * step_table makes them (lane_stages, piece_maps): what a period the vector env holds only
+ * step_table makes them (lane_piece, piece_maps): what a period the vector env holds only
  * the composed map of needs (`speed` a slow servo's, or NULL). */
 static void stack_period(const RocketsObject *r, Py_ssize_t l, Py_ssize_t k,
                          const double *speed, const double *x, const double *drive, double lim,
                          const double *w, double *out) {
-    double h[MAX_PIECE_EDGES], a[3 * NN * MAX_PIECE_EDGES], cur[NS], nxt[NS];
-    double phi[NN], gamma[2 * NS];
-    Py_ssize_t count = lane_stages(r, l, k, speed, h, a);
+    double edges[MAX_PIECE_EDGES], stages[3 * NN], cur[NS], nxt[NS], phi[NN], gamma[2 * NS];
+    Py_ssize_t count = lane_edges(r, l, k, edges);
     memcpy(cur, x, sizeof cur);
-    for (Py_ssize_t j = 0; j < count; j++) {
-        const double *stages = a + j * 3 * NN;
+    for (Py_ssize_t j = 0; j + 1 < count; j++) {
+        double h = lane_piece(r, l, edges[j], edges[j + 1], speed, stages);
         if (w == NULL) {
             unsigned char code;
-            piece_maps(stages, h[j], phi, gamma);
+            piece_maps(stages, h, phi, gamma);
             piece_lanes(stages, phi, gamma, 1, cur, 1, drive, 1, 1, lim, nxt, 1, &code);
             if (code == 1) /* held, but not still: integrate it */
-                rk4_step(cur, drive, stages, h[j], lim, NULL, nxt, 1);
+                rk4_step(cur, drive, stages, h, lim, NULL, nxt, 1);
             else if (code == 2) {
                 double x_new[NS];
                 memcpy(x_new, nxt, sizeof x_new);
-                split_at_stop(cur, x_new, drive, stages, 0.0, 1.0, h[j], lim, 0, NULL, nxt, 1);
+                split_at_stop(cur, x_new, drive, stages, 0.0, 1.0, h, lim, 0, NULL, nxt, 1);
             }
         } else {
-            rk4_step(cur, drive, stages, h[j], lim, w, nxt, 1);
+            rk4_step(cur, drive, stages, h, lim, w, nxt, 1);
         }
         memcpy(cur, nxt, sizeof cur);
     }
     memcpy(out, cur, sizeof cur);
+}
+
+/* ---------------------------------------------------------------------------------------- */
+/* The servo rate limit (Disturbances.servo_rate_limit_dps)                                 */
+
+/* Each servo is integrated exactly over the control period, its deflection stopped at the
+ * flap limit and its rate at the rate limit (servo_path); the airframe by the period's RK4
+ * pieces, each split again where a servo changes mode (its deflection has a kink there), with
+ * the flap deflections at the stages taken from the exact servo solution (rate_limited).
+ * tests/rate_limit.py is its oracle, the same arithmetic in plain Python floats. */
+enum { SERVO_FREE, SERVO_RATE_HELD, SERVO_STOPPED };
+#define EVENT_GRID 64 /* points per control period on which a free servo's events are sought */
+#define MAX_SEGMENTS (EVENT_GRID + 1)
+
+typedef struct {
+    double t, d, r; /* the segment's start (s, from the period's) and its servo state there */
+    int mode;
+} Segment;
+
+/* The linear servo d'' = e - c1 d' - c0 d a time tau after (d0, r0), exactly: exp(M tau) of
+ * its matrix M about the equilibrium e / c0 as f0 I + f1 M, from the eigenvalues (real,
+ * complex or, when they meet, repeated). */
+static void free_servo(double d0, double r0, double e, double c0, double c1, double tau,
+                       double *d, double *r) {
+    double y0 = d0 - e / c0, disc = c1 * c1 - 4.0 * c0, root = sqrt(fabs(disc));
+    double size = disc < 0.0 ? sqrt(c0) : fabs(0.5 * (-c1 + root)); /* |l1| */
+    double f0, f1;
+    if (root > 1e-6 * (size > 1.0 ? size : 1.0)) {
+        if (disc > 0.0) {
+            double l1 = 0.5 * (-c1 + root), l2 = 0.5 * (-c1 - root);
+            double e1 = exp(l1 * tau), e2 = exp(l2 * tau);
+            f0 = (l1 * e2 - l2 * e1) / (l1 - l2);
+            f1 = (e1 - e2) / (l1 - l2);
+        } else { /* l = sigma +- i omega */
+            double sigma = -0.5 * c1, omega = 0.5 * root, es = exp(sigma * tau);
+            double sn = sin(omega * tau) / omega;
+            f1 = es * sn;
+            f0 = es * (cos(omega * tau) - sigma * sn);
+        }
+    } else {
+        double lam = -0.5 * c1, el = exp(lam * tau);
+        f1 = tau * el;
+        f0 = el - lam * f1;
+    }
+    *d = f0 * y0 + f1 * r0 + e / c0;
+    *r = f0 * r0 + f1 * (-c0 * y0 - c1 * r0);
+}
+
+/* The mode a servo at (d, r) moves on in, and its state snapped onto its limits. */
+static int servo_mode(double *d, double *r, double e, double c0, double c1, double limit,
+                      double rate) {
+    if (fabs(*d) >= limit * (1.0 - 1e-12)) {
+        double side = side_of(*d);
+        *d = side * limit;
+        *r = side * *r > 0.0 ? 0.0 : *r;
+        if (*r == 0.0 && side * (e - c0 * *d) >= 0.0) return SERVO_STOPPED;
+    }
+    if (fabs(*r) >= rate * (1.0 - 1e-12)) {
+        double side = side_of(*r);
+        *r = side * rate;
+        if (side * (e - c1 * *r - c0 * *d) > 0.0) return SERVO_RATE_HELD; /* at 0, it turns */
+    }
+    return SERVO_FREE;
+}
+
+/* How far past its limits a free servo is a time tau after (d, r): the larger excess. */
+static double servo_gap(double d, double r, double e, double c0, double c1, double limit,
+                        double rate, double tau) {
+    double dd, rr;
+    free_servo(d, r, e, c0, c1, tau, &dd, &rr);
+    double gd = fabs(dd) - limit, gr = fabs(rr) - rate;
+    return gd > gr ? gd : gr;
+}
+
+/* One servo over `duration` (s) from deflection d (rad) and rate r (rad/s) under the held
+ * drive e, its deflection stopped at +-limit and its rate at +-rate: its segments into path
+ * (at most MAX_SEGMENTS), their count. A servo whose rate reaches the limit while still
+ * accelerating outward keeps that rate (d'' = 0) until its acceleration e - c1 r - c0 d turns
+ * inward, at the deflection (e - c1 r) / c0, found in closed form, as is the stop on that
+ * ramp. Free segments are the exact solution; their events (the deflection at the stop, the
+ * rate at the limit) are sought on a grid of duration / 64 and found by bisection to 1e-14 s,
+ * so an excursion that comes and goes within one grid interval (1.6 ms at 0.1 s) is missed. */
+static int servo_path(double d, double r, double e, double c0, double c1, double limit,
+                      double rate, double duration, Segment *path) {
+    r = r < -rate ? -rate : (r > rate ? rate : r);
+    int mode = servo_mode(&d, &r, e, c0, c1, limit, rate), count = 1;
+    double t = 0.0;
+    path[0] = (Segment){t, d, r, mode};
+    for (int it = 0; it < EVENT_GRID; it++) {
+        double t_next = duration;
+        int released = 0;
+        if (mode == SERVO_RATE_HELD) {
+            double release = ((e - c1 * r) / c0 - d) / r;
+            double stop = (copysign(limit, r) - d) / r;
+            double first = release < stop ? release : stop;
+            double next = t + (first > 0.0 ? first : 0.0);
+            t_next = next < duration ? next : duration;
+            if (t_next < duration) {
+                d = d + r * (t_next - t);
+                released = release < stop;
+                if (!released) d = copysign(limit, r);
+            }
+        } else if (mode == SERVO_FREE) {
+            double span = duration - t;
+            Py_ssize_t n = (Py_ssize_t)ceil(EVENT_GRID * span / duration) + 1;
+            n = n > 2 ? n : 2;
+            double step = span / (double)(n - 1), lo = 0.0, hi = -1.0;
+            for (Py_ssize_t g = 1; g < n; g++) {
+                double at = g == n - 1 ? span : (double)g * step;
+                if (servo_gap(d, r, e, c0, c1, limit, rate, at) > 0.0) {
+                    lo = (double)(g - 1) * step, hi = at;
+                    if (servo_gap(d, r, e, c0, c1, limit, rate, lo) < 0.0) {
+                        for (int b = 0; b < 200 && hi - lo > 1e-14; b++) {
+                            double mid = 0.5 * (lo + hi);
+                            if (servo_gap(d, r, e, c0, c1, limit, rate, mid) > 0.0)
+                                hi = mid;
+                            else
+                                lo = mid;
+                        }
+                    } else if (g > 1) { /* on a limit already (round-off): the point past it */
+                        hi = lo;
+                    }
+                    break;
+                }
+            }
+            if (hi >= 0.0) {
+                double dd, rr;
+                free_servo(d, r, e, c0, c1, hi, &dd, &rr);
+                d = dd, r = rr;
+                if (fabs(d) - limit >= fabs(r) - rate)
+                    d = copysign(limit, d);
+                else
+                    r = copysign(rate, r);
+                t_next = t + hi;
+            }
+        }
+        if (t_next >= duration) return count;
+        t = t_next;
+        if (released)
+            mode = SERVO_FREE;
+        else
+            mode = servo_mode(&d, &r, e, c0, c1, limit, rate);
+        path[count++] = (Segment){t, d, r, mode};
+    }
+    return count;
+}
+
+/* The servo of `path` (count segments) at time t (s, from its start): its deflection and
+ * rate. */
+static void servo_at(const Segment *path, int count, double t, double e, double c0, double c1,
+                     double *d, double *r) {
+    int n = 0;
+    while (n + 1 < count && path[n + 1].t <= t) n++;
+    const Segment *s = path + n;
+    double tau = t - s->t;
+    if (s->mode == SERVO_FREE) {
+        free_servo(s->d, s->r, e, c0, c1, tau, d, r);
+    } else { /* a held rate (zero when stopped) */
+        *d = s->d + s->r * tau;
+        *r = s->r;
+    }
+}
+
+/* The period of `pieces` from x under drive with each servo's rate limited to +-rate (rad/s),
+ * the wind w or NULL: 1 when neither servo meets a limit (the plain period, which the caller
+ * takes), else 0 with the state in out. */
+static int rate_limited(const Pieces *pieces, const double *x, const double *drive, double lim,
+                        double rate, const double *w, double *out) {
+    static const int rows[4] = {0, 1, 4, 5}; /* each flap's deflection and rate */
+    double buf[3 * NN], edges[MAX_PIECE_EDGES], coef[2][3]; /* e, c0, c1 */
+    const double *stages;
+    Py_ssize_t count = pieces->count;
+    Segment paths[2][MAX_SEGMENTS];
+    int n_seg[2];
+    edges[0] = 0.0;
+    for (Py_ssize_t j = 0; j < count; j++) {
+        double h = piece_at(pieces, j, buf, &stages);
+        edges[j + 1] = edges[j] + h;
+        if (j == 0)
+            for (int c = 0; c < 2; c++) {
+                int i = FLAPS[c];
+                coef[c][0] = drive[c];
+                coef[c][1] = -stages[(i + 1) * NS + i];
+                coef[c][2] = -stages[(i + 1) * NS + i + 1];
+            }
+    }
+    for (int c = 0; c < 2; c++) {
+        int i = FLAPS[c];
+        n_seg[c] = servo_path(x[i], x[i + 1], coef[c][0], coef[c][1], coef[c][2], lim, rate,
+                              edges[count], paths[c]);
+    }
+    if (n_seg[0] == 1 && n_seg[1] == 1 && paths[0][0].mode == SERVO_FREE &&
+        paths[1][0].mode == SERVO_FREE)
+        return 1;
+    double events[2 * MAX_SEGMENTS]; /* the segments' starts after the first, sorted, once */
+    int n_ev = 0;
+    for (int c = 0; c < 2; c++)
+        for (int q = 1; q < n_seg[c]; q++) {
+            double v = paths[c][q].t;
+            int at = 0;
+            while (at < n_ev && events[at] < v) at++;
+            if (at < n_ev && events[at] == v) continue;
+            memmove(events + at + 1, events + at, (n_ev - at) * sizeof(double));
+            events[at] = v;
+            n_ev++;
+        }
+    double y[NS], ys[NS], k[4][NS], servo[3][4], mats[3][NN];
+    const int held[2] = {0, 0};
+    memcpy(y, x, sizeof y);
+    for (Py_ssize_t j = 0; j < count; j++) {
+        piece_at(pieces, j, buf, &stages);
+        double p0 = edges[j], p1 = edges[j + 1];
+        double cuts[2 * MAX_SEGMENTS + 2];
+        int n_cut = 0;
+        cuts[n_cut++] = p0;
+        for (int q = 0; q < n_ev; q++)
+            if (p0 < events[q] && events[q] < p1) cuts[n_cut++] = events[q];
+        cuts[n_cut++] = p1;
+        for (int u = 0; u + 1 < n_cut; u++) {
+            double u0 = cuts[u], u1 = cuts[u + 1], hh = u1 - u0;
+            double times[3] = {u0, 0.5 * (u0 + u1), u1};
+            for (int q = 0; q < 3; q++) {
+                for (int c = 0; c < 2; c++)
+                    servo_at(paths[c], n_seg[c], times[q], coef[c][0], coef[c][1], coef[c][2],
+                             &servo[q][2 * c], &servo[q][2 * c + 1]);
+                a_at(stages, (times[q] - p0) / (p1 - p0), mats[q], 1);
+            }
+            static const int stage_of[4] = {0, 1, 1, 2};
+            static const double frac[4] = {0.0, 0.5, 0.5, 1.0};
+            for (int q = 0; q < 4; q++) {
+                for (int i = 0; i < NS; i++)
+                    ys[i] = q == 0 ? y[i] : y[i] + (frac[q] * hh) * k[q - 1][i];
+                for (int v = 0; v < 4; v++) ys[rows[v]] = servo[stage_of[q]][v];
+                derivative(ys, drive, mats[stage_of[q]], held, w, k[q], 1);
+            }
+            double h6 = hh / 6.0;
+            for (int i = 0; i < NS; i++)
+                y[i] = y[i] + h6 * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
+            for (int v = 0; v < 4; v++) y[rows[v]] = servo[2][v];
+        }
+    }
+    memcpy(out, y, sizeof y);
+    return 0;
+}
+
+/* Period p of table t from x with the servo rate limit (rate rad/s; the wind w or NULL): by
+ * the table's pieces or, for a table of composed maps only, by lane l's rocket (r, its period
+ * k, the servos' `speed`), the plain period when neither servo meets a limit (advance_one,
+ * else stack_period). 0, or -1 when t holds no pieces and r is NULL. */
+static int limited_period(const TableObject *t, Py_ssize_t p, const RocketsObject *r,
+                          Py_ssize_t l, Py_ssize_t k, const double *speed, const double *x,
+                          const double *drive, double lim, double rate, const double *w,
+                          double *out) {
+    Pieces pieces;
+    if (t->first != NULL)
+        pieces_of_table(&pieces, t, p);
+    else if (r != NULL)
+        pieces_of_lane(&pieces, r, l, k, speed);
+    else
+        return -1;
+    if (!rate_limited(&pieces, x, drive, lim, rate, w, out)) return 0;
+    if (advance_one(t, x, drive, p, lim, w, out)) stack_period(r, l, k, speed, x, drive, lim, w, out);
+    return 0;
 }
 
 /* An optional servo speed pair (None: NULL), into speed[2]; -1 with an exception set. */
@@ -1617,10 +1916,10 @@ static PyObject *Rockets_stages(RocketsObject *self, PyObject *args) {
         PyErr_SetString(PyExc_IndexError, "stages: lane or period out of range");
         return NULL;
     }
-    double speed_d[2], hs[MAX_PIECE_EDGES], as[3 * NN * MAX_PIECE_EDGES];
+    double speed_d[2], edges[MAX_PIECE_EDGES];
     const double *speed;
     if (speed_arg(speed_o, speed_d, &speed) < 0) return NULL;
-    Py_ssize_t count = lane_stages(self, l, k, speed, hs, as);
+    Py_ssize_t count = lane_edges(self, l, k, edges) - 1;
     npy_intp dh[1] = {count}, da[4] = {count, 3, NS, NS};
     PyArrayObject *h = (PyArrayObject *)PyArray_SimpleNew(1, dh, NPY_DOUBLE);
     PyArrayObject *a = h ? (PyArrayObject *)PyArray_SimpleNew(4, da, NPY_DOUBLE) : NULL;
@@ -1628,8 +1927,9 @@ static PyObject *Rockets_stages(RocketsObject *self, PyObject *args) {
         Py_XDECREF(h);
         return NULL;
     }
-    memcpy(PyArray_DATA(h), hs, count * sizeof(double));
-    memcpy(PyArray_DATA(a), as, count * 3 * NN * sizeof(double));
+    double *hd = (double *)PyArray_DATA(h), *ad = (double *)PyArray_DATA(a);
+    for (Py_ssize_t p = 0; p < count; p++)
+        hd[p] = lane_piece(self, l, edges[p], edges[p + 1], speed, ad + p * 3 * NN);
     return Py_BuildValue("(NN)", h, a);
 }
 
@@ -2277,7 +2577,7 @@ static int read_actions(const Spec *s, PyObject *action, Py_ssize_t n, int batch
  * with: the drive computed from the state as measured (gyro errors, delay); the drives the
  * servos get changed by fin mixing, the deadband and the fault (tests/python_step.py: _actuate);
  * the period integrated with the wind held over it, by the fault's own table from its onset,
- * or with the servo rate limit (rate_limit.advance_rate_limited, called back); a stuck flap put
+ * or with the servo rate limit (limited_period); a stuck flap put
  * back where it stuck; the measurement at the step's end; the observations and the error
  * integrals from the measured state, the reward, info and loss from the true one. One env at
  * a time (its lane functions with one lane), the single env's and the vector env's alike,
@@ -2295,7 +2595,6 @@ typedef struct {
     int fin_mixing, has_deadband;
     double deadband;        /* c0 times the band (rad): a drive moved past it is taken */
     double rate_limit;      /* flap rate limit (rad/s), 0: none */
-    PyObject *rate_limited; /* callable(i, k, x, drive, faulted, w) -> state, or NULL */
     int fault, fault_index; /* FAULT_*, its channel (0 roll, 1 pitch) */
     Py_ssize_t fault_step;  /* the control step from which the fault acts */
     double slow_gain;       /* a slow servo's drive scale, factor ** 2 */
@@ -2321,7 +2620,7 @@ static void dist_clear(Dist *d) {
 }
 
 static const char *const DIST_KEYS[] = {
-    "delay_steps", "fin_mixing",  "deadband",         "rate_limit", "rate_limited",
+    "delay_steps", "fin_mixing",  "deadband",         "rate_limit",
     "fault",       "fault_index", "fault_step",       "slow_gain",  "c0",
     "fault_table", "fixed_wind",  "turbulence_model", "gyro",       "period",
     "normals",     "turbulence",  "drift",            "meas",       "held_drive",
@@ -2345,7 +2644,7 @@ static int dist_parse(Dist *d, PyObject *spec, Py_ssize_t n) {
     if (spec_keys(spec, "disturbed", DIST_KEYS) < 0) return -1;
     PyObject *delay = spec_item(spec, "delay_steps"), *mixing = spec_item(spec, "fin_mixing");
     PyObject *band = spec_item(spec, "deadband"), *rate = spec_item(spec, "rate_limit");
-    PyObject *cb = spec_item(spec, "rate_limited"), *fault = spec_item(spec, "fault");
+    PyObject *fault = spec_item(spec, "fault");
     PyObject *index = spec_item(spec, "fault_index"), *step = spec_item(spec, "fault_step");
     PyObject *gain = spec_item(spec, "slow_gain"), *c0 = spec_item(spec, "c0");
     PyObject *table = spec_item(spec, "fault_table"), *model = spec_item(spec, "turbulence_model");
@@ -2387,14 +2686,6 @@ static int dist_parse(Dist *d, PyObject *spec, Py_ssize_t n) {
             return -1;
         }
     }
-    if (cb != Py_None && !PyCallable_Check(cb)) {
-        PyErr_SetString(PyExc_TypeError, "disturbed: rate_limited must be callable or None");
-        return -1;
-    }
-    if (d->rate_limit > 0.0 && cb == Py_None) {
-        PyErr_SetString(PyExc_ValueError, "disturbed: a rate limit needs rate_limited");
-        return -1;
-    }
     if (table != Py_None &&
         (!PyObject_TypeCheck(table, &TableType) || ((TableObject *)table)->arrays == NULL)) {
         PyErr_SetString(PyExc_ValueError, "disturbed: fault_table must be a Table, or None");
@@ -2430,7 +2721,6 @@ static int dist_parse(Dist *d, PyObject *spec, Py_ssize_t n) {
     d->wind_rows = d->fixed_wind
                        ? PyArray_DIM((PyArrayObject *)PyDict_GetItemString(spec, "fixed_wind"), 0)
                        : 0;
-    d->rate_limited = cb == Py_None ? NULL : cb;
     d->fault_table = table == Py_None ? NULL : (TableObject *)table;
     d->refs = PyDict_Copy(spec); /* keeps every object above alive */
     return d->refs == NULL ? -1 : 0;
@@ -2551,34 +2841,6 @@ static inline int dist_wind(const Dist *d, Py_ssize_t i, Py_ssize_t k, double *w
     return 1;
 }
 
-/* Env i's period from step k, from x (9) under drive (and the wind w, or NULL), by the
- * callback cb(i, k, x, drive, faulted, w) -> state (`faulted`: by the fault's table; `what`
- * names the result in an error), into out. 0, or -1 with an exception set. */
-static int call_period(PyObject *cb, const char *what, Py_ssize_t i, Py_ssize_t k,
-                       const double *x, const double *drive, int faulted, const double *w,
-                       double *out) {
-    npy_intp d9[1] = {NS}, d2[1] = {2};
-    PyArrayObject *xa = (PyArrayObject *)PyArray_SimpleNew(1, d9, NPY_DOUBLE);
-    PyArrayObject *da = xa ? (PyArrayObject *)PyArray_SimpleNew(1, d2, NPY_DOUBLE) : NULL;
-    PyArrayObject *wa = da && w ? (PyArrayObject *)PyArray_SimpleNew(1, d2, NPY_DOUBLE) : NULL;
-    if (da == NULL || (w != NULL && wa == NULL)) {
-        Py_XDECREF(xa);
-        Py_XDECREF(da);
-        return -1;
-    }
-    memcpy(PyArray_DATA(xa), x, NS * sizeof(double));
-    memcpy(PyArray_DATA(da), drive, 2 * sizeof(double));
-    if (wa != NULL) memcpy(PyArray_DATA(wa), w, 2 * sizeof(double));
-    PyObject *res = PyObject_CallFunction(cb, "nnNNON", i, k, xa, da,
-                                          faulted ? Py_True : Py_False,
-                                          wa ? (PyObject *)wa : Py_NewRef(Py_None));
-    if (res == NULL) return -1;
-    const double *xr = own_data(res, 1, d9, 0, what);
-    if (xr != NULL) memcpy(out, xr, NS * sizeof(double));
-    Py_DECREF(res);
-    return xr == NULL ? -1 : 0;
-}
-
 /* Env i at step k + 1 after its period: a stuck flap exactly where it stuck (x at stride xs,
  * the period's round-off off). */
 static inline void dist_stuck(const Dist *d, Py_ssize_t i, Py_ssize_t k, double *x,
@@ -2592,7 +2854,7 @@ static inline void dist_stuck(const Dist *d, Py_ssize_t i, Py_ssize_t k, double 
 
 /* Env i's period from step k (plant period p of `table`) with the drives from its flight
  * computer (tests/python_step.py: _advance_disturbed): x (9) updated in place. 0, or -1 with an
- * exception set (by the rate limit's callback). */
+ * exception set (a table without the period's pieces). */
 static int disturbed_advance(const Dist *d, const TableObject *table, Py_ssize_t i,
                              Py_ssize_t k, Py_ssize_t p, double lim, double flap_drive,
                              double *x, double *drive) {
@@ -2600,11 +2862,9 @@ static int disturbed_advance(const Dist *d, const TableObject *table, Py_ssize_t
     const TableObject *t = dist_table(d, table, k);
     double w[2], out[NS];
     int windy = dist_wind(d, i, k, w, 1);
-    if (d->rate_limit > 0.0) {
-        if (call_period(d->rate_limited, "rate_limited's result", i, k, x, drive, t != table,
-                        windy ? w : NULL, out) < 0)
-            return -1;
-    } else if (advance_one(t, x, drive, p, lim, windy ? w : NULL, out)) {
+    if (d->rate_limit > 0.0 ? limited_period(t, p, NULL, 0, k, NULL, x, drive, lim, d->rate_limit,
+                                             windy ? w : NULL, out) < 0
+                            : advance_one(t, x, drive, p, lim, windy ? w : NULL, out)) {
         PyErr_SetString(PyExc_RuntimeError, "disturbed: the table lacks a period's pieces");
         return -1;
     }
@@ -3115,13 +3375,13 @@ fail:
  * that map for the lanes whose flaps are clear or held still (period_map_lanes), the other
  * lanes gathered and integrated piece by piece (pieces_lanes); a period of pieces, piece by
  * piece in every lane. A lane the table cannot step (a table of maps only, or maps that
- * couple roll and pitch) goes on its own through advance_one, or stack_period by its rocket. Then
- * the rewards and the ends. Disturbed envs (disturbed_step's parts, lane by lane): the
+ * couple roll and pitch) goes on its own through advance_one, or stack_period by its
+ * rocket. Then the rewards and the ends. Disturbed envs (disturbed_step's parts, lane by lane): the
  * drives from the states as measured, actuated; the fault's table from its onset; the
  * lanes' wind in the composed map, a lane that needs pieces with the wind on its own
- * (advance_one); with a rate limit, every lane through the callback; then a stuck flap put
- * back, the measurements, and the integrals from the measured states. 0, or -1 with an
- * exception set (by a callback). */
+ * (advance_one); with a rate limit, every lane on its own (limited_period); then a stuck flap
+ * put back, the measurements, and the integrals from the measured states. 0, or -1 with an
+ * exception set (a period no table or rocket holds the pieces of). */
 VECTOR_CLONES
 static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double *a,
                      double *rw, npy_bool *te, npy_bool *tr) {
@@ -3188,18 +3448,21 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
         double xl[NS], dl[2] = {drive[l], drive[RUN + l]}, ol[NS];
         double wl[2] = {w[l], w[RUN + l]}, *wp = gw != NULL ? wl : NULL;
         for (int j = 0; j < NS; j++) xl[j] = x[j * n + l];
+        int faulted = t != s->table; /* env i + l's rocket, for the pieces t lacks */
+        const RocketsObject *r = faulted ? self->fault_slots : self->slots;
+        const double *speed = faulted ? self->fault_speed : NULL;
         if (disturbed && dist->rate_limit > 0.0) {
-            if (call_period(dist->rate_limited, "rate_limited's result", i + l, k0, xl, dl,
-                            t != s->table, wp, ol) < 0)
+            if (limited_period(t, period, r, i + l, k0, speed, xl, dl, lim, dist->rate_limit, wp,
+                               ol) < 0) {
+                PyErr_SetString(PyExc_RuntimeError, "Batch: a period needs pieces; no rockets");
                 return -1;
+            }
         } else if (advance_one(t, xl, dl, period, lim, wp, ol)) {
-            int faulted = t != s->table;
-            const RocketsObject *r = faulted ? self->fault_slots : self->slots;
             if (r == NULL) {
                 PyErr_SetString(PyExc_RuntimeError, "Batch: a period needs pieces; no rockets");
                 return -1;
             }
-            stack_period(r, i + l, k0, faulted ? self->fault_speed : NULL, xl, dl, lim, wp, ol);
+            stack_period(r, i + l, k0, speed, xl, dl, lim, wp, ol);
         }
         for (int j = 0; j < NS; j++) out[j * RUN + l] = ol[j];
     }
@@ -3409,14 +3672,13 @@ static PyObject *Batch_step(BatchObject *self, PyObject *args) {
             return NULL;
         }
     }
-    /* A step may fail part-way (the rate limit's callback raises, or a period needs pieces
-     * no rocket gives): the envs' buffers are then put back as they were, so a failed step
-     * changes nothing. */
+    /* A step may fail part-way (a period needs pieces no table or rocket holds): the envs'
+     * buffers are then put back as they were, so a failed step changes nothing. */
     char *backup = NULL;
     double *a = PyMem_Malloc(2 * n * sizeof(double));
     if (a == NULL) return PyErr_NoMemory();
-    /* a period may need its pieces, or the rate limit calls back */
-    if (s->table->first == NULL || self->dist.rate_limited != NULL) {
+    /* a period may need its pieces */
+    if (s->table->first == NULL) {
         backup = PyMem_Malloc(n * ((NS + 12) * sizeof(double) + 3 * sizeof(npy_int64)));
         if (backup == NULL) {
             PyMem_Free(a);

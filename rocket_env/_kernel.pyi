@@ -60,8 +60,8 @@ class Batch:
     ``(n, 2)``; ``lost`` ``(n,)`` int64, each env's first step out of the loss bounds (-1:
     none; set -1 at a reset). A period the table holds no pieces of is made from env ``i``'s
     rocket, lane ``i`` of ``slots`` (of ``fault_slots``, with the servos' ``fault_speed``, for
-    the fault's table) and integrated piece by piece (``Rockets.pieces_advance``); a
-    rate-limited servo's period comes from the callback ``disturbed["rate_limited"]``.
+    the fault's table) and integrated piece by piece (``Rockets.pieces_advance``), a
+    rate-limited servo's period too.
     ``step`` returns ``(obs, reward, terminated, truncated, values, ended)``."""
 
     def __init__(

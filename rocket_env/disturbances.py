@@ -46,8 +46,9 @@ periods earlier (held at the pad's values for the first ``d``). The reward, the 
 ``info`` use the true state.
 
 **Servos.** The rate limit holds a flap's rate at the limit as the stop holds its
-deflection (``rocket_env.rate_limit.servo_path``): a period in which a servo meets its rate limit
-integrates the servos exactly and splits the airframe's pieces at the servo's events; a
+deflection (the compiled step's ``servo_path``, ``rocket_env/_kernel.c``): a period in which a
+servo meets its rate limit integrates the servos exactly and splits the airframe's pieces at
+the servo's events; a
 period in which neither servo meets a limit is the plain linear one and takes the composed
 map as without the option. The deadband keeps a servo's command unless the new one
 differs from it by more than the band. Fin mixing: the roll and pitch commands share the
@@ -88,14 +89,14 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.linalg
 
-from rocket_env import periods, rate_limit
+from rocket_env import periods
 from rocket_env.fields import (
     check_choice,
     check_flag,
@@ -542,15 +543,12 @@ def disturbed_spec(
     runtime: FlightDisturbances,
     *,
     fault_kernel: _kernel.Table | None,
-    rate_limited: Callable[..., np.ndarray] | None,
 ) -> DisturbedSpec | None:
     """What the compiled step reads of a flight's disturbances and fault, by name (``None``
     when there are none): the options (``rocket_env.disturbances``), the control step
     ``fault_step`` from which the fault acts, the fault's own table (``fault_kernel``, of
-    :func:`fault_table`; a vector env's stack of them), the rate-limited servo's period
-    (``rate_limited(i, k, x, drive, faulted, w)``, e.g. :func:`rate_limited_period`; needed
-    with a rate limit) and the per-env arrays of ``runtime`` (``tests/python_step.py`` is
-    the step's Python oracle)."""
+    :func:`fault_table`; a vector env's stack of them) and the per-env arrays of ``runtime``
+    (``tests/python_step.py`` is the step's Python oracle)."""
     if disturbances is None and fault is None:
         return None
     d = disturbances or Disturbances()
@@ -561,7 +559,6 @@ def disturbed_spec(
         fin_mixing=d.fin_mixing,
         deadband=c0 * math.radians(d.servo_deadband_deg) if d.servo_deadband_deg else None,
         rate_limit=rate,
-        rate_limited=rate_limited if rate else None,
         fault=None if fault is None else fault.kind,
         fault_index=0 if fault is None else fault.index,
         fault_step=fault_step,
@@ -581,20 +578,3 @@ def disturbed_spec(
         held_drive=runtime.held,
         stuck=runtime.stuck,
     )
-
-
-def rate_limited_period(
-    table: periods.StepTable, fault_table: periods.StepTable | None, limit_rad: float, rate: float
-) -> Callable[..., np.ndarray]:
-    """The compiled step's callback for a period of the rate-limited servo of a flight flown
-    by ``table``: env ``i``'s period ``k`` from ``x`` under ``drive``
-    (``rate_limit.advance_rate_limited``, by the fault's table when ``faulted``, with the wind
-    ``w`` or None)."""
-
-    def period(
-        i: int, k: int, x: np.ndarray, drive: np.ndarray, faulted: bool, w: np.ndarray | None
-    ) -> np.ndarray:
-        t = fault_table if faulted and fault_table is not None else table
-        return rate_limit.advance_rate_limited(x, drive, t, k, limit_rad, rate, w)
-
-    return period

@@ -25,8 +25,6 @@ from rocket_env.disturbances import (
     fault_table,
     get_disturbances,
     get_fault,
-    rate_limit_rad,
-    rate_limited_period,
 )
 from rocket_env.fields import check_choice, check_flag, check_int, check_number
 from rocket_env.flights import (
@@ -845,9 +843,6 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             self.params,
             self._dist,
             fault_kernel=None if self._fault_table is None else self._fault_table.kernel,
-            rate_limited=rate_limited_period(
-                self._table, self._fault_table, self._limit, rate_limit_rad(self.disturbances)
-            ),
         )
         return _kernel.Flight(
             spec,

@@ -3,7 +3,8 @@ r"""The rocket's attitude dynamics: one pure description shared by every user.
 The single env, the linear models (:mod:`rocket_env.linear`), the classical baselines and the
 tests' reference integrator all call the functions here; the equations exist nowhere else.
 Their integration over a control period lives in :mod:`rocket_env.periods` (the step tables
-and the compiled integrator), the servo rate limit's in :mod:`rocket_env.rate_limit`.
+and the compiled integrator, ``rocket_env/_kernel.c``, which also integrates the servo rate
+limit's periods).
 
 State (rad, rad/s), the servo's in the thesis's own form :math:`\delta'' + c_1\delta' +
 c_0\delta = e_a`:
@@ -61,8 +62,8 @@ a roll-flap bias :math:`\delta_b` (rad, fin misalignment) that the roll moment s
 
 so the :math:`C_{m_{\dot\alpha}}` term sees the :math:`\dot\alpha` that the wind's normal force
 causes, not the rate of the wind angle itself (the disturbance is held over a control period,
-its own rate would be a train of impulses). :mod:`rocket_env.rate_limit` adds a servo rate
-limit: the flap rate is held at the limit as the stop holds the deflection.
+its own rate would be a train of impulses). A servo rate limit (``Disturbances``) holds the
+flap rate at the limit as the stop holds the deflection (``docs/model.md``).
 """
 
 from __future__ import annotations

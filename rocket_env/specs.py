@@ -61,14 +61,13 @@ class StepSpec(TypedDict):
 
 class DisturbedSpec(TypedDict):
     """A flight's disturbances and fault (``rocket_env.disturbances``): the options, the
-    fault's onset step and table, the rate-limited servo's period callback and the per-env
-    arrays of ``FlightDisturbances``, read and written in place."""
+    fault's onset step and table and the per-env arrays of ``FlightDisturbances``, read and
+    written in place."""
 
     delay_steps: int
     fin_mixing: bool
     deadband: float | None
     rate_limit: float
-    rate_limited: Callable[..., np.ndarray] | None
     fault: str | None
     fault_index: int
     fault_step: int

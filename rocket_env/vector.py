@@ -25,8 +25,7 @@ rate limit and deadband, fin mixing, named and custom actuator faults) fly in ev
 env drawing its own turbulence and gyro noise at each of its resets from its own generator
 (after its rocket and its plan; as many as its flight has control samples), exactly as the
 single env draws them: through the same compiled step, env by env within a step's runs
-(``rocket_env._kernel``; a rate-limited servo's period calls back into
-``rocket_env.rate_limit.rate_limited_pieces``). With the nominal rocket the envs share its tables
+(``rocket_env._kernel``). With the nominal rocket the envs share its tables
 (and its fault's table); with ``randomize`` or one rocket per env (``params=[...]``) each
 env's rocket is tabulated as its single env tabulates a disturbed flight's (the wind's columns
 and its weak or slow fault's table included, see **Memory**), so those fly the same flights
@@ -100,8 +99,7 @@ them (a period that meets a stop, the rail exit's and burnout's; bit for bit the
 table's, ``_kernel.Rockets.pieces_advance``). Disturbed or faulted flights of randomized
 rockets are held the same way, each env's rocket tabulated at each of its resets that draws a
 new one (the single env tabulates them too: a disturbed flight is flown by its table), with
-the wind's columns and a weak or slow fault's composed maps and constants; a rate-limited
-servo's periods are integrated in Python (``rocket_env.rate_limit``), which is slow. The
+the wind's columns and a weak or slow fault's composed maps and constants. The
 bytes per env of each kind of flight are measured by ``rocket-attitude perf`` (its ``B/env``
 column); ``docs/performance.md`` gives a run's figures with its command.
 
@@ -123,8 +121,7 @@ Examples
 from __future__ import annotations
 
 import math
-import weakref
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -134,14 +131,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 import rocket_env._kernel as _kernel
-from rocket_env import periods, plant, rate_limit
+from rocket_env import periods, plant
 from rocket_env.disturbances import (
     FlightDisturbances,
     disturbed_spec,
     fault_table,
     faulted_rocket,
-    rate_limit_rad,
-    rate_limited_period,
 )
 from rocket_env.env import (
     CONTROL_PERIOD_S,
@@ -458,24 +453,6 @@ class _Lanes(_Rows):
         self.direct[i] = False
         for slot in i.tolist():
             self.params[slot] = params
-
-
-def _period_of(ref: weakref.ref[RocketAttitudeVectorEnv], name: str) -> Callable[..., np.ndarray]:
-    """The compiled step's callback for a rate-limited period of the stack's env ``i``, the
-    vector env's method ``name`` (``_stack_rate_limited``: ``(i, k, x, drive, faulted, w)``),
-    holding the vector env weakly (a bound method would make a cycle through the compiled
-    step, which the collector cannot see)."""
-
-    def period(
-        i: int, k: int, x: np.ndarray, drive: np.ndarray, faulted: bool, w: np.ndarray | None
-    ) -> np.ndarray:
-        env = ref()
-        if env is None:
-            raise RuntimeError("the vector env is gone")
-        out: np.ndarray = getattr(env, name)(i, k, x, drive, faulted, w)
-        return out
-
-    return period
 
 
 class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
@@ -808,13 +785,9 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             fault = single._fault_table
             if shared:  # the nominal rocket's tables
                 fault_kernel = None if fault is None else fault.kernel
-                rate_limited = rate_limited_period(
-                    self._nominal.table, fault, self._limit, rate_limit_rad(single.disturbances)
-                )
             else:  # the stack's: each env's rocket and its fault's maps
                 assert st is not None
                 fault_kernel = None if fault is None else st.kernel(fault, faulted=True)
-                rate_limited = _period_of(weakref.ref(self), "_stack_rate_limited")
             disturbed = disturbed_spec(
                 single.disturbances,
                 single.fault,
@@ -822,7 +795,6 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 single.nominal_params,
                 self._dist,
                 fault_kernel=fault_kernel,
-                rate_limited=rate_limited,
             )
         if st is None and lanes is None:
             t = self._nominal
@@ -865,44 +837,6 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             )
         self._batch_table = key
         return self._batch
-
-    def _stack_rate_limited(
-        self,
-        i: int,
-        k: int,
-        x: np.ndarray,
-        drive: np.ndarray,
-        faulted: bool,
-        w: np.ndarray | None,
-    ) -> np.ndarray:
-        """Env ``i``'s period ``k`` from ``x`` with the servo rate limit, as the single env's
-        ``rate_limit.advance_rate_limited`` flies it by its table:
-        ``rate_limit.rate_limited_pieces`` over its pieces (``faulted``: its fault table's, of
-        the slot's rocket, ``_Stack.slots``), the plain period (when neither servo meets a
-        limit) the stack's composed map, else its pieces made from the slot's rocket."""
-        st, single = self._stack, self.single_env
-        assert st is not None
-        own, faulted_slots = st.slots(single.substeps)
-        rockets = faulted_slots if faulted and faulted_slots is not None else own
-        speed = st.fault_speed if faulted else None
-
-        def free() -> np.ndarray:
-            fault = single._fault_table
-            servo = fault if faulted and fault is not None else self._nominal.table
-            period = i * (st.cmd.shape[1] - 1) + k
-            wind = None if w is None else w[None]
-            out, need = st.kernel(servo, faulted).advance(
-                x[None], drive[None], period, self._limit, wind
-            )
-            if need is not None:
-                made: np.ndarray = rockets.pieces_advance(i, k, x, drive, self._limit, w, speed)
-                return made
-            result: np.ndarray = out[0]
-            return result
-
-        h, a = rockets.stages(i, k, speed)
-        rate = rate_limit_rad(single.disturbances)
-        return rate_limit.rate_limited_pieces(x, drive, (h, a), self._limit, rate, w, free)
 
     def _observe(self, drawn: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
         """Every env's observation and info now (with a reset's ``drawn`` entries)."""

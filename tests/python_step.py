@@ -7,7 +7,7 @@ deadband, the faults, the gyros), so the tests can fly both on the same flight a
 them bit for bit (``tests/test_kernel.py``, ``tests/test_disturbed_step.py``,
 ``tests/test_loss.py``). A period of the plant is ``periods.advance`` (the compiled
 integrator, itself checked against ``plant.rk4_step`` piece by piece and against the
-fine-step reference of ``tests/reference.py``) or ``rate_limit.advance_rate_limited``;
+fine-step reference of ``tests/reference.py``) or ``tests/rate_limit.py``'s;
 with ``lead_realization="continuous"`` the period of the plant and the lead networks
 together is written out here in plain floats (:func:`lead_period`), the compiled step's
 arithmetic operation for operation, so that the two agree bit for bit.
@@ -24,9 +24,10 @@ import warnings
 from typing import Any
 
 import numpy as np
+import rate_limit
 
 import rocket_env._kernel as _kernel
-from rocket_env import periods, plant, rate_limit
+from rocket_env import periods, plant
 from rocket_env.disturbances import rate_limit_rad
 from rocket_env.env import (
     _INTEGRAL_SCALE,

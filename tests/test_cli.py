@@ -307,13 +307,22 @@ def test_perf_disturbed_rows_fly_the_disturbances_and_named_faults(capsys):
     from experiments.perf import disturbed_rows
 
     single, vector = disturbed_rows(seconds=0.02, repeats=1, num_envs=4)
-    assert [row[1] for row in single] == ["-", "dist", "stuck", "weak", "slow", "rand+dist"]
+    assert [row[1] for row in single] == [
+        "-",
+        "dist",
+        "stuck",
+        "weak",
+        "slow",
+        "rate",
+        "rand+dist",
+    ]
     assert [row[1] for row in vector] == [
         "-",
         "dist/U",
         "stuck/U",
         "weak/U",
         "slow/U",
+        "rate/U",
         "rand+dist/U",
     ]
     assert single[0][0] == "CartPole-v1" and vector[0][:3] == ("CartPoleVectorEnv", "-", 4)

@@ -8,6 +8,7 @@ import control
 import gymnasium as gym
 import numpy as np
 import pytest
+import rate_limit
 import scipy.integrate
 import scipy.linalg
 from fresh import fresh_python
@@ -17,7 +18,7 @@ from reference import reference_flight
 
 import rocket_env  # noqa: F401  (registers the env)
 from baselines import SCHEDULES
-from rocket_env import linear, periods, plant, rate_limit
+from rocket_env import linear, periods, plant
 from rocket_env.disturbances import (
     FAULTS,
     Disturbances,
@@ -266,12 +267,12 @@ def test_delay_shifts_the_measurements_by_whole_steps(mode):
 def test_exact_servo_solution_equals_the_matrix_exponential():
     for c0, c1 in ((40.0, 10.0), (40.0, 2.0 * math.sqrt(40.0)), (10.0, 30.0)):
         tau = np.linspace(0.0, 0.3, 7)
-        d, r = rate_limit._free_servo(0.05, -0.3, 2.0, c0, c1, tau)
         m = np.array([[0.0, 1.0], [-c0, -c1]])
-        for n, t in enumerate(tau):
+        for t in tau:
+            d, r = rate_limit.free_servo(0.05, -0.3, 2.0, c0, c1, float(t))
             z = scipy.linalg.expm(m * t) @ np.array([0.05 - 2.0 / c0, -0.3])
-            assert d[n] == pytest.approx(z[0] + 2.0 / c0, abs=1e-12)
-            assert r[n] == pytest.approx(z[1], abs=1e-11)
+            assert d == pytest.approx(z[0] + 2.0 / c0, abs=1e-12)
+            assert r == pytest.approx(z[1], abs=1e-11)
 
 
 def _servo_reference(d, r, e, duration, rate, h=2e-5, c0=40.0, c1=10.0):
@@ -302,14 +303,16 @@ def test_servo_path_matches_a_fine_clipped_reference():
     d, r = 0.0, 0.0
     for e in (3 * 40 * LIM, 3 * 40 * LIM, 40 * LIM * 0.2, -5 * 40 * LIM, 0.0, 40 * LIM):
         path = rate_limit.servo_path(d, r, e, 40.0, 10.0, LIM, rate, T)
-        got = rate_limit.servo_state(path, np.array([T]), e, 40.0, 10.0)
+        got = rate_limit.servo_state(path, T, e, 40.0, 10.0)
         want = _servo_reference(d, r, e, T, rate)
-        assert got[0][0] == pytest.approx(want[0], abs=2e-6)
-        assert got[1][0] == pytest.approx(want[1], abs=2e-4)
-        fine = rate_limit.servo_state(path, np.linspace(0, T, 201), e, 40.0, 10.0)
-        assert np.abs(fine[1]).max() <= rate * (1 + 1e-12)
-        assert np.abs(fine[0]).max() <= LIM * (1 + 1e-12)
-        d, r = float(got[0][0]), float(got[1][0])
+        assert got[0] == pytest.approx(want[0], abs=2e-6)
+        assert got[1] == pytest.approx(want[1], abs=2e-4)
+        fine = np.array(
+            [rate_limit.servo_state(path, t, e, 40.0, 10.0) for t in np.linspace(0, T, 201)]
+        )
+        assert np.abs(fine[:, 1]).max() <= rate * (1 + 1e-12)
+        assert np.abs(fine[:, 0]).max() <= LIM * (1 + 1e-12)
+        d, r = got
     modes = {
         seg[1]
         for e in (3 * 40 * LIM,)

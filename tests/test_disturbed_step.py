@@ -137,7 +137,6 @@ def test_the_compiled_step_knows_the_fault_kinds_by_their_names():
         env.params,
         env._dist,
         fault_kernel=env._fault_table.kernel,
-        rate_limited=None,
     )
     assert spec is not None
     args = (env._state, env._lead.e_prev, env._lead.y_prev, env._integral, env._states)
@@ -178,42 +177,32 @@ def test_vector_env_bad_actions_name_the_env(kwargs):
     assert not venv.step_index.any()  # nothing was stepped
 
 
-def test_a_vector_step_that_fails_in_the_rate_limits_callback_changes_nothing(monkeypatch):
-    """The rate-limited servo's period is a callback: when it raises part-way through a step,
-    every env's state, step, filter memory and disturbance state are put back, so the step
-    then flies as if the failed one had not been."""
-    from rocket_env import rate_limit
+def test_a_vector_step_that_fails_part_way_changes_nothing(monkeypatch):
+    """A step that fails after some envs have stepped (here: env 1's burnout period needs its
+    pieces, made from its rocket, and the rockets are taken away) puts every env's state,
+    step, filter memory and disturbance state back, so the step then flies as if the failed
+    one had not been."""
+    from rocket_env.vector import _Stack
 
     kwargs = {
-        "action_mode": "gain",
-        "disturbances": {
-            "servo_rate_limit_dps": 60.0,
-            "turbulence_deg": 1.0,
-            "gyro_noise_dps": 1.0,
-        },
-        "fault": "stuck-roll-flap",
+        # burnouts between substep edges: env 0's in period 33, env 1's in period 31
+        "params": [RocketParams(burn_time_s=3.375), RocketParams(burn_time_s=3.175)],
+        "disturbances": {"turbulence_deg": 1.0, "gyro_noise_dps": 1.0},
     }
-    venv, twin = RocketAttitudeVectorEnv(3, **kwargs), RocketAttitudeVectorEnv(3, **kwargs)
+    venv, twin = RocketAttitudeVectorEnv(2, **kwargs), RocketAttitudeVectorEnv(2, **kwargs)
     venv.reset(seed=4)
     twin.reset(seed=4)
-    actions = np.full((3, 2), 0.4)
-    for _ in range(35):  # past the fault's onset
+    actions = np.zeros((2, 2))  # the flaps stay clear of their stops
+    for _ in range(31):
         venv.step(actions)
         twin.step(actions)
-    calls = []
-    real = rate_limit.advance_rate_limited
-
-    def failing(*args):
-        calls.append(1)
-        if len(calls) == 2:  # env 1's period: env 0 has stepped
-            raise RuntimeError("servo model failed")
-        return real(*args)
-
     before = [a.copy() for a in (venv._x, venv._k, venv._dist.turbulence, venv._dist.drift)]
-    monkeypatch.setattr(rate_limit, "advance_rate_limited", failing)
-    with pytest.raises(RuntimeError, match="servo model failed"):
+    monkeypatch.setattr(_Stack, "slots", lambda self, substeps: (None, None))
+    venv._batch = None  # made again, without the rockets
+    with pytest.raises(RuntimeError, match="needs pieces; no rockets"):
         venv.step(actions)
-    monkeypatch.setattr(rate_limit, "advance_rate_limited", real)
+    monkeypatch.undo()
+    venv._batch = None
     after = (venv._x, venv._k, venv._dist.turbulence, venv._dist.drift)
     for b, a in zip(before, after, strict=True):
         np.testing.assert_array_equal(b, a)

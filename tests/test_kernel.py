@@ -249,37 +249,6 @@ def test_a_randomized_vector_env_is_freed():
     assert ref() is None
 
 
-def test_a_vector_step_that_fails_part_way_changes_nothing(monkeypatch):
-    """A vector env of per-env rockets with a rate-limited servo calls back into Python for a
-    period in which a servo meets its rate limit; if that raises, every env's state, step,
-    filter memory and integrals stay as they were."""
-    from rocket_env import rate_limit
-
-    venv = RocketAttitudeVectorEnv(
-        4,
-        params=evaluation_flights(4),
-        action_mode="gain",
-        error_integral=True,
-        disturbances={"servo_rate_limit_dps": 60.0},
-    )
-    venv.reset(seed=0)
-    for _ in range(5):
-        venv.step(np.zeros((4, 2)))
-    before = (venv.states, venv.step_index, venv._lead.e_prev.copy(), venv._integral.copy())
-
-    def broken(*args, **kwargs):
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(rate_limit, "rate_limited_pieces", broken)
-    with pytest.raises(KeyboardInterrupt):
-        for _ in range(40):  # full gain drives the flaps onto their stops
-            venv.step(np.ones((4, 2)))
-            before = (venv.states, venv.step_index, venv._lead.e_prev.copy(), venv._integral.copy())
-    after = (venv.states, venv.step_index, venv._lead.e_prev, venv._integral)
-    for b, a in zip(before, after, strict=True):
-        np.testing.assert_array_equal(a, b)
-
-
 @pytest.mark.parametrize(
     "kwargs",
     [
@@ -474,7 +443,6 @@ def test_the_compiled_steps_specs_are_read_by_the_names_of_their_typed_classes()
         env.params,
         env._dist,
         fault_kernel=None if fault is None else fault.kernel,
-        rate_limited=None,
     )
     assert disturbed is not None and set(disturbed) == set(_kernel.DIST_KEYS)
     with pytest.raises(ValueError, match="disturbed: the spec has no 'normals'"):
