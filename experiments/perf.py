@@ -143,7 +143,9 @@ def memory_per_env(env_id: str, num_envs: int | None = None, **kwargs: Any) -> f
     """Bytes per env (``tracemalloc``): what the env holds after it is made and reset, plus
     the peak of the temporaries of 20 steps; a single env through ``gym.make`` when
     ``num_envs`` is None, else the vector env (whose shared tables are divided among its
-    envs)."""
+    envs). One env is made and closed first, so that the modules an env imports when it is
+    first made (python-control, for the lead networks) are not counted as the env's."""
+    gym.make(env_id).close()
     tracemalloc.start()
     try:
         if num_envs is None:
