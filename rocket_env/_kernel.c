@@ -1653,33 +1653,71 @@ typedef struct {
     int mode;
 } Segment;
 
-/* The linear servo d'' = e - c1 d' - c0 d a time tau after (d0, r0), exactly: exp(M tau) of
- * its matrix M about the equilibrium e / c0 as f0 I + f1 M, from the eigenvalues (real,
- * complex or, when they meet, repeated). */
-static void free_servo(double d0, double r0, double e, double c0, double c1, double tau,
-                       double *d, double *r) {
-    double y0 = d0 - e / c0, disc = c1 * c1 - 4.0 * c0, root = sqrt(fabs(disc));
+/* The linear servo d'' = e - c1 d' - c0 d is exactly exp(M tau) of its matrix M about the
+ * equilibrium e / c0: f0 I + f1 M, f0 and f1 from the eigenvalues (real, complex or, when
+ * they meet, repeated). */
+static void servo_coefficients(double c0, double c1, double tau, double *f0, double *f1) {
+    double disc = c1 * c1 - 4.0 * c0, root = sqrt(fabs(disc));
     double size = disc < 0.0 ? sqrt(c0) : fabs(0.5 * (-c1 + root)); /* |l1| */
-    double f0, f1;
     if (root > 1e-6 * (size > 1.0 ? size : 1.0)) {
         if (disc > 0.0) {
             double l1 = 0.5 * (-c1 + root), l2 = 0.5 * (-c1 - root);
             double e1 = exp(l1 * tau), e2 = exp(l2 * tau);
-            f0 = (l1 * e2 - l2 * e1) / (l1 - l2);
-            f1 = (e1 - e2) / (l1 - l2);
+            *f0 = (l1 * e2 - l2 * e1) / (l1 - l2);
+            *f1 = (e1 - e2) / (l1 - l2);
         } else { /* l = sigma +- i omega */
             double sigma = -0.5 * c1, omega = 0.5 * root, es = exp(sigma * tau);
             double sn = sin(omega * tau) / omega;
-            f1 = es * sn;
-            f0 = es * (cos(omega * tau) - sigma * sn);
+            *f1 = es * sn;
+            *f0 = es * (cos(omega * tau) - sigma * sn);
         }
     } else {
         double lam = -0.5 * c1, el = exp(lam * tau);
-        f1 = tau * el;
-        f0 = el - lam * f1;
+        *f1 = tau * el;
+        *f0 = el - lam * *f1;
     }
+}
+
+/* The free servo from (d0, r0) by the coefficients f0, f1 of exp(M tau) = f0 I + f1 M. */
+static inline void servo_from(double d0, double r0, double e, double c0, double c1, double f0,
+                              double f1, double *d, double *r) {
+    double y0 = d0 - e / c0;
     *d = f0 * y0 + f1 * r0 + e / c0;
     *r = f0 * r0 + f1 * (-c0 * y0 - c1 * r0);
+}
+
+/* The free servo a time tau after (d0, r0), exactly. */
+static void free_servo(double d0, double r0, double e, double c0, double c1, double tau,
+                       double *d, double *r) {
+    double f0, f1;
+    servo_coefficients(c0, c1, tau, &f0, &f1);
+    servo_from(d0, r0, e, c0, c1, f0, f1, d, r);
+}
+
+/* The coefficients at the event grid of a whole period (servo_path's first free segment: the
+ * grid's points g * duration / 64), kept for the last few servos and periods seen: the same
+ * numbers servo_coefficients gives, computed once (the GIL serialises the step). */
+typedef struct {
+    double c0, c1, duration, f0[EVENT_GRID + 1], f1[EVENT_GRID + 1];
+    int valid;
+} GridCoefficients;
+
+static const GridCoefficients *grid_coefficients(double c0, double c1, double duration) {
+    static GridCoefficients kept[4];
+    static int next = 0;
+    for (int q = 0; q < 4; q++)
+        if (kept[q].valid && kept[q].c0 == c0 && kept[q].c1 == c1 &&
+            kept[q].duration == duration)
+            return &kept[q];
+    GridCoefficients *g = &kept[next];
+    next = (next + 1) % 4;
+    double step = duration / (double)EVENT_GRID;
+    for (int q = 1; q <= EVENT_GRID; q++) {
+        double at = q == EVENT_GRID ? duration : (double)q * step;
+        servo_coefficients(c0, c1, at, &g->f0[q], &g->f1[q]);
+    }
+    g->c0 = c0, g->c1 = c1, g->duration = duration, g->valid = 1;
+    return g;
 }
 
 /* The mode a servo at (d, r) moves on in, and its state snapped onto its limits. */
@@ -1741,9 +1779,19 @@ static int servo_path(double d, double r, double e, double c0, double c1, double
             Py_ssize_t n = (Py_ssize_t)ceil(EVENT_GRID * span / duration) + 1;
             n = n > 2 ? n : 2;
             double step = span / (double)(n - 1), lo = 0.0, hi = -1.0;
+            const GridCoefficients *kept =
+                n == EVENT_GRID + 1 && span == duration ? grid_coefficients(c0, c1, duration) : NULL;
             for (Py_ssize_t g = 1; g < n; g++) {
-                double at = g == n - 1 ? span : (double)g * step;
-                if (servo_gap(d, r, e, c0, c1, limit, rate, at) > 0.0) {
+                double at = g == n - 1 ? span : (double)g * step, gap;
+                if (kept != NULL) { /* servo_gap by the kept coefficients */
+                    double dd, rr;
+                    servo_from(d, r, e, c0, c1, kept->f0[g], kept->f1[g], &dd, &rr);
+                    double gd = fabs(dd) - limit, gr = fabs(rr) - rate;
+                    gap = gd > gr ? gd : gr;
+                } else {
+                    gap = servo_gap(d, r, e, c0, c1, limit, rate, at);
+                }
+                if (gap > 0.0) {
                     lo = (double)(g - 1) * step, hi = at;
                     if (servo_gap(d, r, e, c0, c1, limit, rate, lo) < 0.0) {
                         for (int b = 0; b < 200 && hi - lo > 1e-14; b++) {
