@@ -72,6 +72,16 @@ _FOUR = (("ppo", "gain"), ("ppo", "flap"), ("sac", "gain"), ("sac", "flap"))
 # the default run's 120 generations took about a minute, less than the budgets' PPO runs.
 _CMA = ("cma", "flap")
 _GENERATION = 12 * 16 * 150
+# From `standard` up, the sb3-contrib families in flap mode (agents.contrib, docs/learners.md):
+# recurrent PPO, before the gradient-free searches, and ARS. Their `standard` budgets keep
+# the run well under two hours on 2 cores. ARS's 300,000 steps are its measured run's
+# (52.5 s; best validation at 225,912 steps, so 150,000 would stop before it). Recurrent PPO
+# costs about eight times PPO's wall time per step (387 s for 60,000 steps), so PPO-flap's
+# 600,000 would take about an hour a seed; 90,000 (60 rollouts of 1500, 1.5 times the
+# measured run) take about ten minutes a seed, so its three seeds add about twenty minutes
+# on two workers, beside the 25 minutes of the rest (docs/benchmark.md). `full` gives both
+# PPO-flap's 600,000.
+_CONTRIB = (("rppo", "flap"), ("ars", "flap"))
 BUDGETS: dict[str, Budget] = {
     "test": Budget(
         "test",
@@ -101,8 +111,15 @@ BUDGETS: dict[str, Budget] = {
     "standard": Budget(
         "standard",
         3,
-        (*_FOUR, _CMA),
-        {"ppo": 150_000, "ppo-flap": 600_000, "sac": 20_000, "cma": 120 * _GENERATION},
+        (*_FOUR, _CONTRIB[0], _CMA, _CONTRIB[1]),
+        {
+            "ppo": 150_000,
+            "ppo-flap": 600_000,
+            "sac": 20_000,
+            "rppo": 90_000,
+            "cma": 120 * _GENERATION,
+            "ars": 300_000,
+        },
         validation_flights=16,
         randomized_rockets=32,
         random_plans=32,
@@ -112,8 +129,15 @@ BUDGETS: dict[str, Budget] = {
     "full": Budget(
         "full",
         5,
-        (*_FOUR, ("td3", "gain"), ("td3", "flap"), _CMA),
-        {"ppo": 600_000, "sac": 150_000, "td3": 150_000, "cma": 120 * _GENERATION},
+        (*_FOUR, ("td3", "gain"), ("td3", "flap"), _CONTRIB[0], _CMA, _CONTRIB[1]),
+        {
+            "ppo": 600_000,
+            "sac": 150_000,
+            "td3": 150_000,
+            "rppo": 600_000,
+            "cma": 120 * _GENERATION,
+            "ars": 600_000,
+        },
         validation_flights=32,
         randomized_rockets=64,
         random_plans=64,
