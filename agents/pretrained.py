@@ -86,9 +86,11 @@ class Card:
         words), ``env_steps``, ``wall_time_s``, ``versions``, ``source_sha256`` (of the
         run's ``best_model.zip``).
     held_out : dict
-        ``benchmark`` (budget, command, commit and where its report is) and ``sets``: per
-        test set its ``size`` (the argument of :func:`agents.flightsets.held_out_set`),
-        ``flights``, ``beats_fraction``, ``iae_ratio_iqm`` (against thesis-7.2) and
+        ``benchmark`` (budget, command, commit, ``reused_commit``: the commit of the jobs
+        its last invocation reused if another, else None, and where its report is) and
+        ``sets``: per test set its ``size`` (the argument of
+        :func:`agents.flightsets.held_out_set`), ``flights``, ``beats_fraction``,
+        ``iae_ratio_iqm`` (against thesis-7.2) and
         ``per_flight`` (flight name to its window metrics, ``WindowMetrics.as_dict()``
         per window, and ``beats``).
     path : pathlib.Path

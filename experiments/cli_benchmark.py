@@ -52,7 +52,13 @@ def _publish(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from experiments.publish import publish
 
     try:
-        docs, written = publish(args.run, command=args.command, commit=args.commit, docs=args.docs)
+        docs, written = publish(
+            args.run,
+            command=args.command,
+            commit=args.commit,
+            reused_commit=args.reused_commit,
+            docs=args.docs,
+        )
     except (FileNotFoundError, ValueError) as exc:
         parser.error(str(exc))
     print(f"wrote the report into {docs}; pretrained agents: {', '.join(written) or 'none'}")
@@ -164,6 +170,13 @@ def add_publish(add: AddCommand) -> None:
         "--command", required=True, help="the command that ran the benchmark, for the record"
     )
     pub.add_argument("--commit", required=True, help="the commit it ran at, for the record")
+    pub.add_argument(
+        "--reused-commit",
+        default=None,
+        metavar="SHA",
+        help="the commit of the earlier invocation whose finished jobs the last one reused, "
+        "if another than --commit, for the record",
+    )
     pub.add_argument(
         "--docs",
         default=None,

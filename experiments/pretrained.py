@@ -124,7 +124,13 @@ def card_markdown(data: Mapping[str, Any]) -> str:
         "## Held-out scores",
         "",
         f"From the `{h['benchmark']['budget']}` benchmark run (`{h['benchmark']['command']}`, "
-        f"commit {h['benchmark']['commit']}; report: `{h['benchmark']['report']}`). "
+        f"commit {h['benchmark']['commit']}"
+        + (
+            ""
+            if h["benchmark"].get("reused_commit") is None
+            else f", its reused jobs from commit {h['benchmark']['reused_commit']}"
+        )
+        + f"; report: `{h['benchmark']['report']}`). "
         "Each flight is compared with thesis-7.2's on the same flight "
         "(docs/metrics.md).",
         "",
@@ -152,6 +158,7 @@ def export(
     command: str,
     commit: str,
     report: str,
+    reused_commit: str | None = None,
     dest: str | os.PathLike[str] | None = None,
 ) -> list[str]:
     """Export the best run of every agent family of the benchmark run in `bench_dir` as a
@@ -164,6 +171,9 @@ def export(
     command, commit, report : str
         The command that ran the benchmark, the commit it ran at, and where its committed
         report is: recorded in every card.
+    reused_commit : str, optional
+        The commit of an earlier invocation whose jobs the benchmark's last one reused, if
+        another than `commit`: recorded in every card (``None`` if not given).
     dest : str or os.PathLike, optional
         Where the models go. Default :data:`agents.pretrained.ROOT`, the package's, read
         when called.
@@ -222,6 +232,7 @@ def export(
                     "budget": budget["name"],
                     "command": command,
                     "commit": commit,
+                    "reused_commit": reused_commit,
                     "report": report,
                 },
                 "sets": _held_out(episodes, f"{algo.upper()}-{mode}", best["seed"], sizes),

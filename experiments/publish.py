@@ -46,11 +46,28 @@ def _machine() -> str:
 
 
 def provenance_markdown(
-    results: Mapping[str, Any], *, command: str, commit: str, machine: str
+    results: Mapping[str, Any],
+    *,
+    command: str,
+    commit: str,
+    machine: str,
+    reused_commit: str | None = None,
 ) -> str:
-    """The ``README.md`` of a published run: where its numbers come from."""
+    """The ``README.md`` of a published run: where its numbers come from. `reused_commit`
+    is the commit of the earlier invocation whose jobs the last one reused, if that was
+    another than `commit`."""
     budget = results["budget"]["name"]
     jobs = results["jobs"]
+    commits = (
+        [f"- Commit: `{commit}`"]
+        if reused_commit is None
+        else [
+            f"- Commit: `{commit}`, of the last invocation: the jobs it ran, the statistics, "
+            "the report and the figures.",
+            f"- Reused commit: `{reused_commit}`, of the earlier invocation that ran the "
+            f"{jobs['reused']} reused jobs.",
+        ]
+    )
     lines = [
         f"# The `{budget}` benchmark run",
         "",
@@ -69,7 +86,7 @@ def provenance_markdown(
         "## Where it comes from",
         "",
         f"- Command: `{command}`",
-        f"- Commit: `{commit}`",
+        *commits,
         f"- Machine: {machine}, shared with other work while it ran.",
         "- Versions: "
         + ", ".join(f"{k} {v}" for k, v in results["versions"].items() if v is not None)
@@ -104,6 +121,7 @@ def publish(
     *,
     command: str,
     commit: str,
+    reused_commit: str | None = None,
     docs: str | os.PathLike[str] | None = None,
     models: str | os.PathLike[str] | None = None,
 ) -> tuple[Path, list[str]]:
@@ -116,6 +134,9 @@ def publish(
     command, commit : str
         The command that ran it and the commit it ran at, recorded in ``README.md`` and in
         every model card.
+    reused_commit : str, optional
+        The commit of an earlier invocation whose finished jobs the last one reused, when
+        that was another commit than `commit`; recorded beside it. Default: none.
     docs : str or os.PathLike, optional
         Where the report goes. Default ``docs/results/<budget>`` of the working directory.
     models : str or os.PathLike, optional
@@ -140,8 +161,21 @@ def publish(
         shutil.copyfile(path, dest / f".{path.name}.tmp")
         os.replace(dest / f".{path.name}.tmp", dest / path.name)
     with atomic_open(dest / "README.md", "w") as f:
-        f.write(provenance_markdown(results, command=command, commit=commit, machine=_machine()))
+        f.write(
+            provenance_markdown(
+                results,
+                command=command,
+                commit=commit,
+                machine=_machine(),
+                reused_commit=reused_commit,
+            )
+        )
     written = export(
-        src, command=command, commit=commit, report=str(dest / "results.md"), dest=models
+        src,
+        command=command,
+        commit=commit,
+        reused_commit=reused_commit,
+        report=str(dest / "results.md"),
+        dest=models,
     )
     return dest, written

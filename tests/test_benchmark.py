@@ -318,3 +318,28 @@ def test_the_budget_table_of_the_docs_is_the_code():
     assert "hold " + ", ".join(map(str, sizes[:-1])) + f" and {sizes[-1]} flights" in " ".join(
         doc.split()
     )
+
+
+def test_the_agents_table_of_the_docs_is_the_code():
+    """docs/benchmark.md's table of each budget's agents and steps, cell by cell."""
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "benchmark.md").read_text()
+    lines = doc.splitlines()
+    start = lines.index("| agent | `test` | `quick` | `standard` | `full` |")
+    header = [c.strip().strip("`") for c in lines[start].strip("|").split("|")][1:]
+    assert header == list(BUDGETS)
+    table = {}
+    for row in lines[start + 2 :]:
+        if not row.startswith("|"):
+            break
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        table[cells[0]] = [None if c == "—" else int(c.replace(",", "")) for c in cells[1:]]
+    agents = {(algo, mode) for b in BUDGETS.values() for algo, mode in b.agents}
+    assert table == {
+        f"{algo.upper()}-{mode}": [
+            b.timesteps_of(algo, mode) if (algo, mode) in b.agents else None
+            for b in BUDGETS.values()
+        ]
+        for algo, mode in agents
+    }

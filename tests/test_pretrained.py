@@ -125,8 +125,25 @@ def test_publish_writes_the_report_its_provenance_and_the_models(bench, tmp_path
         "budget": "tiny",
         "command": "bench cmd",
         "commit": "abc123",
+        "reused_commit": None,
         "report": str(docs / "results.md"),
     }
+    assert "Reused commit" not in readme
+    # A run finished at another commit than its reused jobs says so, in both places.
+    patch.setattr(pretrained, "ROOT", models)
+    try:
+        args = ["publish", str(bench), "--command", "c", "--commit", "abc123"]
+        assert main([*args, "--reused-commit", "def456", "--docs", str(docs)]) == 0
+    finally:
+        patch.undo()
+    reused = results["jobs"]["reused"]
+    readme = (docs / "README.md").read_text()
+    assert f"- Reused commit: `def456`, of the earlier invocation that ran the {reused} " in readme
+    assert "- Commit: `abc123`, of the last invocation" in readme
+    card = json.loads((models / "ppo-gain" / "card.json").read_text())
+    assert card["held_out"]["benchmark"]["reused_commit"] == "def456"
+    card_readme = (models / "ppo-gain" / "README.md").read_text()
+    assert "commit abc123, its reused jobs from commit def456; report:" in card_readme
     with pytest.raises(SystemExit):
         main(["publish", str(tmp_path / "nothing"), "--command", "c", "--commit", "c"])
     assert "is not a finished benchmark run: no results.md" in capsys.readouterr().err
@@ -263,7 +280,9 @@ def test_each_shipped_card_is_the_published_standard_run():
         benchmark_entry = card.held_out["benchmark"]
         assert benchmark_entry["budget"] == "standard"
         assert benchmark_entry["report"] == "docs/results/standard/results.md"
-        assert f"`{benchmark_entry['commit']}`" in provenance
+        for key in ("commit", "reused_commit"):
+            if benchmark_entry.get(key) is not None:
+                assert f"`{benchmark_entry[key]}`" in provenance
         sizes = {s: entry["size"] for s, entry in card.held_out["sets"].items()}
         controller = f"{card.algo.upper()}-{card.mode}"
         assert card.held_out["sets"] == _held_out(episodes, controller, card.seed, sizes)
