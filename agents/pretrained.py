@@ -27,7 +27,7 @@ Examples
 --------
 >>> from agents import pretrained
 >>> pretrained.names()
-['cma-flap', 'ppo-flap', 'ppo-gain', 'sac-flap', 'sac-gain']
+['ars-flap', 'cma-flap', 'ppo-flap', 'ppo-gain', 'rppo-flap', 'sac-flap', 'sac-gain']
 >>> pretrained.card("ppo-flap").held_out["benchmark"]["budget"]
 'standard'
 """
