@@ -78,9 +78,10 @@ _GENERATION = 12 * 16 * 150
 # (52.5 s; best validation at 225,912 steps, so 150,000 would stop before it). Recurrent PPO
 # costs about eight times PPO's wall time per step (387 s for 60,000 steps), so PPO-flap's
 # 600,000 would take about an hour a seed; 90,000 (60 rollouts of 1500, 1.5 times the
-# measured run) take about ten minutes a seed, so its three seeds add about twenty minutes
-# on two workers, beside the 25 minutes of the rest (docs/benchmark.md). `full` gives both
-# PPO-flap's 600,000.
+# measured run) were estimated at about ten minutes a seed, so that its three seeds add
+# about twenty minutes on two workers beside the 25 minutes of the rest. In the published
+# run they took 493 to 1038 s a seed on a shared machine, and ARS 51 to 93 s
+# (docs/benchmark.md). `full` gives both PPO-flap's 600,000.
 _CONTRIB = (("rppo", "flap"), ("ars", "flap"))
 BUDGETS: dict[str, Budget] = {
     "test": Budget(

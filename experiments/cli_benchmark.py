@@ -92,7 +92,8 @@ def _budget_help() -> str:
 _BUDGET_WALL_TIME = {
     "test": "under a minute on 2 cores",
     "quick": "a few minutes on 2 cores",
-    "standard": "hours on 2 cores (each PPO-flap run took about an hour on a loaded machine)",
+    "standard": "under an hour on 2 cores (the published run: 1485 s for its 121 jobs of PPO, "
+    "SAC and CMA-ES, 1541 s for the 36 of recurrent PPO and ARS)",
     "full": "not timed yet, several times standard",
 }
 
