@@ -52,7 +52,13 @@ def _publish(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from experiments.publish import publish
 
     try:
-        docs, written = publish(args.run, command=args.command, commit=args.commit, docs=args.docs)
+        docs, written = publish(
+            args.run,
+            command=args.command,
+            commit=args.commit,
+            reused_commit=args.reused_commit,
+            docs=args.docs,
+        )
     except (FileNotFoundError, ValueError) as exc:
         parser.error(str(exc))
     print(f"wrote the report into {docs}; pretrained agents: {', '.join(written) or 'none'}")
@@ -86,7 +92,8 @@ def _budget_help() -> str:
 _BUDGET_WALL_TIME = {
     "test": "under a minute on 2 cores",
     "quick": "a few minutes on 2 cores",
-    "standard": "hours on 2 cores (each PPO-flap run took about an hour on a loaded machine)",
+    "standard": "under an hour on 2 cores (the published run: 1485 s for its 121 jobs of PPO, "
+    "SAC and CMA-ES, 1541 s for the 36 of recurrent PPO and ARS)",
     "full": "not timed yet, several times standard",
 }
 
@@ -164,6 +171,13 @@ def add_publish(add: AddCommand) -> None:
         "--command", required=True, help="the command that ran the benchmark, for the record"
     )
     pub.add_argument("--commit", required=True, help="the commit it ran at, for the record")
+    pub.add_argument(
+        "--reused-commit",
+        default=None,
+        metavar="SHA",
+        help="the commit of the earlier invocation whose finished jobs the last one reused, "
+        "if another than --commit, for the record",
+    )
     pub.add_argument(
         "--docs",
         default=None,
