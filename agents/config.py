@@ -649,10 +649,22 @@ _DEFAULT_BUDGET: dict[tuple[str, str], int] = {
     ("ars", "flap"): 900_000,
     ("rppo", "gain"): 300_000,
     ("rppo", "flap"): 900_000,
-    # CMA-ES: 120 generations of 12 candidates on 16 flights (docs/learners.md).
+    # CMA-ES: gain mode, 120 generations of 12 candidates on 16 flights; flap mode, 300 of
+    # 24 candidates on 64 flights (_CMA_FLAP; docs/learners.md, "Two minutes").
     ("cma", "gain"): 120 * 12 * 16 * EPISODE_STEPS,
-    ("cma", "flap"): 120 * 12 * 16 * EPISODE_STEPS,
+    ("cma", "flap"): 300 * 24 * 64 * EPISODE_STEPS,
 }
+
+_CMA_FLAP: dict[str, Any] = {
+    "policy": "scheduled",
+    "schedule_on": "time",
+    "population": 24,
+    "train_rockets": 31,
+}
+"""CMA-ES's flap-mode defaults, changed from :class:`~agents.hyperparams.CMAParams`'s: a
+linear law scheduled over the flight time, 24 candidates on 32 rockets. With them the search
+beat the class's defaults on the validation rockets and on both test sets in each of three
+seeds (docs/learners.md, "Two minutes"); gain mode keeps the class's defaults."""
 
 
 _RESIDUAL_OCTAVES = {("ppo", "gain"): 1.0}
@@ -669,7 +681,10 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
     (``docs/benchmark.md``). PPO in gain mode acts on thesis-7.2's gains
     (``EnvConfig.gain_residual_octaves = 1``): with it PPO-gain's IAE falls below
     thesis-7.2's in three seeds of three, where with absolute gains it stays about 1.5 times
-    it (``docs/learners.md``, "Residual gains").
+    it (``docs/learners.md``, "Residual gains"). CMA-ES in flap mode searches a linear law
+    scheduled over the flight time (3 knots) with 24 candidates on 32 training rockets for 300
+    generations, where :class:`~agents.hyperparams.CMAParams`'s defaults (kept in gain mode)
+    are a linear law, 12 candidates and 8 rockets (``docs/learners.md``, "Two minutes").
 
     Parameters
     ----------
@@ -696,6 +711,8 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
     check_choice("action_mode", action_mode, ACTION_MODES, owner="default_config")
     hyperparams = HYPERPARAMS[algo]()
     es = isinstance(hyperparams, CMAParams)
+    if es and action_mode == "flap":
+        hyperparams = hyperparams.replace(**_CMA_FLAP)
     # CMA-ES trains on randomized rockets (CMAParams.train_rockets); a generation is its
     # rollout, and it validates every 5 generations and checkpoints every 10.
     generation = _rollout_steps(hyperparams, 1)

@@ -67,11 +67,11 @@ class Budget:
 
 
 _FOUR = (("ppo", "gain"), ("ppo", "flap"), ("sac", "gain"), ("sac", "flap"))
-# CMA-ES (agents.es) in flap mode beside them: its budget is whole generations of the default
-# CMAParams, 12 candidates × 16 flights × 150 steps = 28 800 steps each (docs/learners.md);
-# the default run's 120 generations took about a minute, less than the budgets' PPO runs.
+# CMA-ES (agents.es) in flap mode beside them: its budget is whole generations of its
+# flap-mode defaults, 24 candidates × 64 flights × 150 steps = 230 400 steps each
+# (docs/learners.md); the default run's 300 generations take one to two minutes on 2 cores.
 _CMA = ("cma", "flap")
-_GENERATION = 12 * 16 * 150
+_GENERATION = 24 * 64 * 150
 BUDGETS: dict[str, Budget] = {
     "test": Budget(
         "test",
@@ -102,7 +102,7 @@ BUDGETS: dict[str, Budget] = {
         "standard",
         3,
         (*_FOUR, _CMA),
-        {"ppo": 150_000, "ppo-flap": 600_000, "sac": 20_000, "cma": 120 * _GENERATION},
+        {"ppo": 150_000, "ppo-flap": 600_000, "sac": 20_000, "cma": 300 * _GENERATION},
         validation_flights=16,
         randomized_rockets=32,
         random_plans=32,
@@ -113,7 +113,7 @@ BUDGETS: dict[str, Budget] = {
         "full",
         5,
         (*_FOUR, ("td3", "gain"), ("td3", "flap"), _CMA),
-        {"ppo": 600_000, "sac": 150_000, "td3": 150_000, "cma": 120 * _GENERATION},
+        {"ppo": 600_000, "sac": 150_000, "td3": 150_000, "cma": 300 * _GENERATION},
         validation_flights=32,
         randomized_rockets=64,
         random_plans=64,

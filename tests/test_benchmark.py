@@ -108,13 +108,13 @@ def test_sets_with_different_windows_are_scored_by_channel():
 
 def test_budgets_are_valid_and_whole_rollouts():
     """A budget that is not a whole number of rollouts (PPO's 1500 steps, a CMA-ES
-    generation: population x flights x 150 steps, 28 800 by docs/learners.md) would be
-    rounded up, and the benchmark would train more than it says."""
-    from agents.hyperparams import CMAParams
+    generation of the flap-mode defaults: population x flights x 150 steps, 230 400 by
+    docs/learners.md) would be rounded up, and the benchmark would train more than it says."""
+    from agents.config import default_config
 
-    hp = CMAParams()
+    hp = default_config("cma", "flap").hyperparams
     generation = hp.population * (hp.train_rockets + 1) * len(hp.plans) * 150
-    assert generation == 28_800
+    assert generation == 230_400
     for budget in BUDGETS.values():
         for algo, mode in budget.agents:
             assert budget.timesteps_of(algo, mode) > 0

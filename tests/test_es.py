@@ -232,7 +232,7 @@ def test_corrupt_and_mismatched_model_files_are_clear_errors(run, tmp_path):
     wrong.parent.mkdir()
     with zipfile.ZipFile(out / "model.zip") as src, zipfile.ZipFile(wrong, "w") as dst:
         meta = json.loads(src.read("model.json"))
-        meta["hyperparams"]["policy"] = "mlp"  # weights of a linear policy
+        meta["hyperparams"]["policy"] = "mlp"  # weights of a scheduled linear policy
         dst.writestr("model.json", json.dumps(meta))
         dst.writestr("weights.npy", src.read("weights.npy"))
     with pytest.raises(ValueError, match="invalid ES model: weights must be"):
@@ -269,6 +269,30 @@ def test_cma_config_checks():
     assert config.with_timesteps(1).total_timesteps == config.rollout_steps
     with pytest.raises(ValueError, match=r"CMAParams.plans='circle'"):
         CMAParams(plans=("ramped", "circle"))
+
+
+def test_flap_mode_defaults_are_the_measured_two_minute_search():
+    """Flap mode: 300 generations of 24 candidates of a time-scheduled linear law on 32
+    rockets x 2 plans (docs/learners.md, "Two minutes"); gain mode keeps CMAParams's."""
+    flap = default_config("cma", "flap")
+    hp = flap.hyperparams
+    assert (hp.policy, hp.schedule_on, hp.knots, hp.coupling) == (
+        "scheduled",
+        "time",
+        3,
+        "decoupled",
+    )
+    assert (hp.population, hp.train_rockets, hp.plans) == (24, 31, ("ramped", "stepped"))
+    assert flap.rollout_steps == 24 * 32 * 2 * 150
+    assert flap.total_timesteps == 300 * flap.rollout_steps
+    assert flap.eval.freq == 5 * flap.rollout_steps
+    gain = default_config("cma", "gain")
+    assert gain.hyperparams == CMAParams()
+    assert gain.total_timesteps == 120 * 12 * 16 * 150
+    # A changed flap field keeps the other flap defaults and the 300 generations.
+    wider = default_config("cma", "flap", hyperparams={"population": 12})
+    assert (wider.hyperparams.policy, wider.hyperparams.train_rockets) == ("scheduled", 31)
+    assert wider.total_timesteps == 300 * wider.rollout_steps
 
 
 def test_a_search_trains_on_random_plans_disturbances_and_a_fault(tmp_path):
