@@ -115,15 +115,24 @@ def mean_scores(
 
 def _report(title: str, scores: dict[str, list[FlightScore]], ref: list[FlightScore]) -> None:
     print(f"\n{title}")
-    print("| policy | mean return | IQM IAE ratio to thesis-7.2 | lost | beats thesis-7.2 |")
-    print("|---|---|---|---|---|")
+    # "beats" scores the plan's windows only, so a flight can beat thesis-7.2 and still lose
+    # control (outside the windows, or on the channel a window does not score): the last
+    # column counts those.
+    print(
+        "| policy | mean return | IQM IAE ratio to thesis-7.2 | lost | beats thesis-7.2 "
+        "| beats and lost |"
+    )
+    print("|---|---|---|---|---|---|")
     for name, s in scores.items():
         pairs = list(zip(s, ref, strict=True))
         ratio = iqm([a.iae_deg_s / b.iae_deg_s for a, b in pairs])
         lost = sum(a.lost_control for a in s)
         ret = np.mean([a.episode_return for a in s])
-        won = "-" if s is ref else f"{sum(beats(a.windows, b.windows) for a, b in pairs)}/{len(s)}"
-        print(f"| {name} | {ret:.1f} | {ratio:.2f} | {lost}/{len(s)} | {won} |")
+        won = [beats(a.windows, b.windows) for a, b in pairs]
+        beaten = "-" if s is ref else f"{sum(won)}/{len(s)}"
+        lost_won = sum(w and a.lost_control for w, a in zip(won, s, strict=True))
+        both = "-" if s is ref else str(lost_won)
+        print(f"| {name} | {ret:.1f} | {ratio:.2f} | {lost}/{len(s)} | {beaten} | {both} |")
 
 
 def gains_flown(policy: Policy, flight: Flight) -> np.ndarray:

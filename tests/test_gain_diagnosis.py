@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.flightsets import held_out_set
+from agents.flightsets import held_out_set, training_env, validation_set
 from baselines import ScheduledGainPolicy, run_episode
 from baselines.schedules import THESIS_7_2
 from experiments.gain_diagnosis import (
@@ -51,7 +51,9 @@ def test_fly_scores_the_flight_run_episode_flies() -> None:
 
 def test_the_report_counts_the_flights_a_policy_beats_thesis_7_2_on(capsys) -> None:
     """A policy that is thesis-7.2 ties it everywhere (beats needs no better, only no worse);
-    K = 0 (flaps never move) beats it nowhere."""
+    K = 0 (flaps never move) beats it nowhere. On the validation flights thesis-7.2 loses
+    control on some (docs/learners.md), so its twin beats it on flights it loses: the last
+    column counts them, as many as the reference's own losses."""
     from experiments.gain_diagnosis import ConstantGains, _report, mean_scores
 
     flights = held_out_set("nominal", 1)
@@ -65,8 +67,20 @@ def test_the_report_counts_the_flights_a_policy_beats_thesis_7_2_on(capsys) -> N
     )
     _report("t", scores, scores["thesis-7.2"])
     lines = capsys.readouterr().out.splitlines()
-    assert lines[-3].endswith("| - |") and lines[-2].endswith("| 2/2 |")
-    assert lines[-1].endswith("| 0/2 |")
+    assert lines[-3].endswith("| - | - |") and lines[-2].endswith("| 2/2 | 0 |")
+    assert lines[-1].endswith("| 0/2 | 0 |")
+
+    valid = validation_set(training_env(GAIN_MODE), 8)
+    twins = {
+        "thesis-7.2": ScheduledGainPolicy(THESIS_7_2),
+        "itself": ScheduledGainPolicy(THESIS_7_2),
+    }
+    scores = mean_scores(twins, valid)
+    lost = sum(s.lost_control for s in scores["thesis-7.2"])
+    assert lost > 0
+    _report("t", scores, scores["thesis-7.2"])
+    last = capsys.readouterr().out.splitlines()[-1]
+    assert last.endswith(f"| {lost}/8 | 8/8 | {lost} |")
 
 
 def test_channel_split_adds_up_to_the_flight() -> None:
