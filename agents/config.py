@@ -660,11 +660,14 @@ _CMA_FLAP: dict[str, Any] = {
     "schedule_on": "time",
     "population": 24,
     "train_rockets": 31,
+    "sigma": 0.5,
 }
 """CMA-ES's flap-mode defaults, changed from :class:`~agents.hyperparams.CMAParams`'s: a
-linear law scheduled over the flight time, 24 candidates on 32 rockets. With them the search
-beat the class's defaults on the validation rockets and on both test sets in each of three
-seeds (docs/learners.md, "Two minutes"); gain mode keeps the class's defaults."""
+linear law scheduled over the flight time, 24 candidates on 32 rockets, an initial step of
+0.5. In three seeds the search with them beat the class's defaults on the validation rockets
+and both test sets in each seed, and the same search with a step of 1 on both test sets in
+each seed and on the validation rockets in two (docs/learners.md, "Two minutes"); gain mode
+keeps the class's defaults."""
 
 
 _RESIDUAL_OCTAVES = {("ppo", "gain"): 1.0}
@@ -682,9 +685,10 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
     (``EnvConfig.gain_residual_octaves = 1``): with it PPO-gain's IAE falls below
     thesis-7.2's in three seeds of three, where with absolute gains it stays about 1.5 times
     it (``docs/learners.md``, "Residual gains"). CMA-ES in flap mode searches a linear law
-    scheduled over the flight time (3 knots) with 24 candidates on 32 training rockets for 300
-    generations, where :class:`~agents.hyperparams.CMAParams`'s defaults (kept in gain mode)
-    are a linear law, 12 candidates and 8 rockets (``docs/learners.md``, "Two minutes").
+    scheduled over the flight time (3 knots) with 24 candidates on 32 training rockets and an
+    initial step of 0.5 for 300 generations, where :class:`~agents.hyperparams.CMAParams`'s
+    defaults (kept in gain mode) are a linear law, 12 candidates, 8 rockets and a step of 1
+    (``docs/learners.md``, "Two minutes").
 
     Parameters
     ----------

@@ -273,7 +273,7 @@ def test_cma_config_checks():
 
 def test_flap_mode_defaults_are_the_measured_two_minute_search():
     """Flap mode: 300 generations of 24 candidates of a time-scheduled linear law on 32
-    rockets x 2 plans (docs/learners.md, "Two minutes"); gain mode keeps CMAParams's."""
+    rockets x 2 plans, step 0.5 (docs/learners.md, "Two minutes"); gain mode keeps CMAParams's."""
     flap = default_config("cma", "flap")
     hp = flap.hyperparams
     assert (hp.policy, hp.schedule_on, hp.knots, hp.coupling) == (
@@ -283,6 +283,7 @@ def test_flap_mode_defaults_are_the_measured_two_minute_search():
         "decoupled",
     )
     assert (hp.population, hp.train_rockets, hp.plans) == (24, 31, ("ramped", "stepped"))
+    assert hp.sigma == 0.5
     assert flap.rollout_steps == 24 * 32 * 2 * 150
     assert flap.total_timesteps == 300 * flap.rollout_steps
     assert flap.eval.freq == 5 * flap.rollout_steps
