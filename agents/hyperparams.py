@@ -378,7 +378,10 @@ class CMAParams(Section):
     Each generation flies the whole population on every training flight (the nominal rocket
     and `train_rockets` randomized ones, each on every plan of `plans`) as one native
     vector-env batch per plan, and scores each candidate by how far it is from beating the
-    thesis's Table 7.2 controller on those flights (``docs/learners.md``).
+    thesis's Table 7.2 controller on those flights (``docs/learners.md``). The defaults below
+    are gain mode's; in flap mode :func:`agents.config.default_config` flies a time-scheduled
+    law (``policy="scheduled"``, ``schedule_on="time"``) with ``population=24``,
+    ``train_rockets=31`` and ``sigma=0.5`` (``docs/learners.md``, "Two minutes").
 
     Parameters
     ----------
