@@ -67,11 +67,11 @@ class Budget:
 
 
 _FOUR = (("ppo", "gain"), ("ppo", "flap"), ("sac", "gain"), ("sac", "flap"))
-# CMA-ES (agents.es) in flap mode beside them: its budget is whole generations of the default
-# CMAParams, 12 candidates × 16 flights × 150 steps = 28 800 steps each (docs/learners.md);
-# the default run's 120 generations took about a minute, less than the budgets' PPO runs.
+# CMA-ES (agents.es) in flap mode beside them: its budget is whole generations of its
+# flap-mode defaults, 24 candidates × 64 flights × 150 steps = 230 400 steps each
+# (docs/learners.md); the default run's 300 generations take one to two minutes on 2 cores.
 _CMA = ("cma", "flap")
-_GENERATION = 12 * 16 * 150
+_GENERATION = 24 * 64 * 150
 # From `standard` up, the sb3-contrib families in flap mode (agents.contrib, docs/learners.md):
 # recurrent PPO, before the gradient-free searches, and ARS. Their `standard` budgets keep
 # the run well under two hours on 2 cores. ARS's 300,000 steps are its measured run's
@@ -118,7 +118,7 @@ BUDGETS: dict[str, Budget] = {
             "ppo-flap": 600_000,
             "sac": 20_000,
             "rppo": 90_000,
-            "cma": 120 * _GENERATION,
+            "cma": 300 * _GENERATION,
             "ars": 300_000,
         },
         validation_flights=16,
@@ -136,7 +136,7 @@ BUDGETS: dict[str, Budget] = {
             "sac": 150_000,
             "td3": 150_000,
             "rppo": 600_000,
-            "cma": 120 * _GENERATION,
+            "cma": 300 * _GENERATION,
             "ars": 600_000,
         },
         validation_flights=32,
