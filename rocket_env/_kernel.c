@@ -72,6 +72,7 @@
 #define NS 9           /* states */
 #define NN (NS * NS)   /* entries of A */
 #define MAX_SUBSTEPS 1000
+#define MAX_PIECE_EDGES (MAX_SUBSTEPS + 3) /* a period's substep edges, a jump or two more */
 #define STOP_MARGIN_FACTOR 8.0 /* periods.STOP_MARGIN_FACTOR */
 
 static const int FLAPS[2] = {0, 4};
@@ -96,6 +97,30 @@ typedef struct {
     int blocked, pieces_blocked; /* the maps do not couple roll and pitch (periods._block_maps) */
     int stages_blocked;          /* nor the pieces' A */
 } TableObject;
+
+/* The pieces of one period: a table's (t, period p: its h and a), or made from lane l's
+ * rocket (r, its period k, the servos' `speed`: lane_piece), one at a time (piece_at);
+ * `blocked`: their A is (stages_blocked). */
+struct RocketsObject;
+typedef struct {
+    const TableObject *t;
+    Py_ssize_t p;
+    const struct RocketsObject *r;
+    Py_ssize_t l, k;
+    const double *speed;
+    double edges[MAX_PIECE_EDGES];
+    Py_ssize_t count;
+    int blocked;
+} Pieces;
+
+static void pieces_of_table(Pieces *q, const TableObject *t, Py_ssize_t p) {
+    q->t = t, q->p = p, q->r = NULL, q->blocked = t->stages_blocked;
+    q->count = (Py_ssize_t)(t->first[p + 1] - t->first[p]);
+}
+
+/* Piece j: its length, and A at its stages (3 NN) in `stages` or, for a table's, *stages
+ * pointed at the table's. */
+static double piece_at(const Pieces *q, Py_ssize_t j, double *buf, const double **stages);
 
 static void Table_dealloc(TableObject *self) {
     Py_XDECREF(self->arrays);
@@ -667,17 +692,18 @@ static void lead_split_at_stop(const double *z0, const double *z1, const LeadLoo
     }
 }
 
-/* Period k of table t (which holds its pieces) from the augmented state z, in place. */
-static void lead_period(const TableObject *t, Py_ssize_t k, const LeadLoop *c, double lim,
-                        double *z) {
-    double nz[NA];
-    for (npy_int64 j = t->first[k]; j < t->first[k + 1]; j++) {
-        const double *stages = t->a + j * 3 * NN;
-        lead_interval(z, c, stages, 0.0, 1.0, t->h[j], lim, nz, t->stages_blocked);
+/* The period of `q`'s pieces (a table's, or a lane's rocket's) from the augmented state z,
+ * in place. */
+static void lead_period(const Pieces *q, const LeadLoop *c, double lim, double *z) {
+    double nz[NA], buf[3 * NN];
+    const double *stages;
+    for (Py_ssize_t j = 0; j < q->count; j++) {
+        double h = piece_at(q, j, buf, &stages);
+        lead_interval(z, c, stages, 0.0, 1.0, h, lim, nz, q->blocked);
         if (flaps_inside(nz, lim))
             memcpy(z, nz, sizeof nz);
         else
-            lead_split_at_stop(z, nz, c, stages, 0.0, 1.0, t->h[j], lim, z, t->stages_blocked);
+            lead_split_at_stop(z, nz, c, stages, 0.0, 1.0, h, lim, z, q->blocked);
     }
 }
 
@@ -1091,7 +1117,9 @@ static PyObject *Table_advance_lead(TableObject *self, PyObject *args) {
     if (out != NULL) {
         double *od = (double *)PyArray_DATA(out);
         memcpy(od, PyArray_DATA(z), NA * sizeof(double));
-        lead_period(self, k, &c, lim, od);
+        Pieces q;
+        pieces_of_table(&q, self, k);
+        lead_period(&q, &c, lim, od);
     }
     Py_DECREF(z);
     return (PyObject *)out;
@@ -1193,9 +1221,8 @@ enum {
 enum { E_23, E_30, E_33, E_64, E_66, E_67, E_68, E_78, E_84, E_86, E_87, E_88, N_ENTRIES };
 static const int ENTRY_AT[N_ENTRIES][2] = {{2, 3}, {3, 0}, {3, 3}, {6, 4}, {6, 6}, {6, 7},
                                            {6, 8}, {7, 8}, {8, 4}, {8, 6}, {8, 7}, {8, 8}};
-#define MAX_PIECE_EDGES (MAX_SUBSTEPS + 3)
 
-typedef struct {
+typedef struct RocketsObject {
     PyObject_HEAD
     PyObject *arrays;          /* consts, vel, slope, n_grid: kept alive, read in place */
     const double *c;           /* (N_CONSTS, n): constant q of lane l at c[q * n + l] */
@@ -1544,31 +1571,12 @@ static double lane_piece(const RocketsObject *r, Py_ssize_t l, double t0, double
     return t1 - t0;
 }
 
-/* The pieces of one period: a table's (t, period p: its h and a), or made from lane l's
- * rocket (r, its period k, the servos' `speed`: lane_piece), one at a time. */
-typedef struct {
-    const TableObject *t;
-    Py_ssize_t p;
-    const RocketsObject *r;
-    Py_ssize_t l, k;
-    const double *speed;
-    double edges[MAX_PIECE_EDGES];
-    Py_ssize_t count;
-} Pieces;
-
-static void pieces_of_table(Pieces *q, const TableObject *t, Py_ssize_t p) {
-    q->t = t, q->p = p, q->r = NULL;
-    q->count = (Py_ssize_t)(t->first[p + 1] - t->first[p]);
-}
-
 static void pieces_of_lane(Pieces *q, const RocketsObject *r, Py_ssize_t l, Py_ssize_t k,
                            const double *speed) {
-    q->t = NULL, q->r = r, q->l = l, q->k = k, q->speed = speed;
+    q->t = NULL, q->r = r, q->l = l, q->k = k, q->speed = speed, q->blocked = 1;
     q->count = lane_edges(r, l, k, q->edges) - 1;
 }
 
-/* Piece j: its length, and A at its stages (3 NN) in `stages` or, for a table's, *stages
- * pointed at the table's. */
 static double piece_at(const Pieces *q, Py_ssize_t j, double *buf, const double **stages) {
     if (q->t != NULL) {
         npy_int64 at = q->t->first[q->p] + j;
@@ -2346,9 +2354,8 @@ static int spec_parse(Spec *s, PyObject *spec) {
         PyErr_SetString(PyExc_ValueError, "spec: the Table is not initialised");
         return -1;
     }
-    if (s->lead_continuous && (!s->gain_mode || ((TableObject *)table)->first == NULL)) {
-        PyErr_SetString(PyExc_ValueError, "spec: a continuous lead needs gain mode and a table "
-                                          "with its pieces");
+    if (s->lead_continuous && !s->gain_mode) {
+        PyErr_SetString(PyExc_ValueError, "spec: a continuous lead needs gain mode");
         return -1;
     }
     if (PyTuple_GET_SIZE(keys) != 10) {
@@ -2944,12 +2951,12 @@ static int disturbed_step(const Spec *s, const Dist *d, Py_ssize_t i, Py_ssize_t
     return 0;
 }
 
-/* The continuous lead's step of one env at row `row`, plant period `period` of t: the gains
+/* The continuous lead's step of one env at row `row`, its period's pieces q: the gains
  * K = max_gain (a + 1) / 2 from the actions a, the error at the control instant kept in
  * e_prev, then the period of (x, xi) (lead_period), x at stride xs and the lead networks'
  * states xi (the filter memory y_prev) updated in place. */
-static void lead_step(const Spec *s, const TableObject *t, Py_ssize_t row, Py_ssize_t period,
-                      double *x, Py_ssize_t xs, const double *a, double *e_prev, double *xi) {
+static void lead_step(const Spec *s, const Pieces *q, Py_ssize_t row, double *x, Py_ssize_t xs,
+                      const double *a, double *e_prev, double *xi) {
     LeadLoop c;
     double z[NA];
     for (int i = 0; i < NS; i++) z[i] = x[i * xs];
@@ -2962,7 +2969,7 @@ static void lead_step(const Spec *s, const TableObject *t, Py_ssize_t row, Py_ss
         e_prev[j] = cmd[j] - z[ANGLES[j]];
         z[NS + j] = xi[j];
     }
-    lead_period(t, period, &c, s->lim, z);
+    lead_period(q, &c, s->lim, z);
     for (int i = 0; i < NS; i++) x[i * xs] = z[i];
     for (int j = 0; j < 2; j++) xi[j] = z[NS + j];
 }
@@ -3027,9 +3034,10 @@ static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
     if (dist_parse(&self->dist, disturbed, 1) < 0 ||
         dist_fits(&self->dist, self->spec.table, rows) < 0)
         return -1;
-    if (self->spec.lead_continuous && (self->dist.refs != NULL || rockets != Py_None)) {
+    if (self->spec.lead_continuous && (self->dist.refs != NULL || rockets != Py_None ||
+                                       self->spec.table->first == NULL)) {
         PyErr_SetString(PyExc_ValueError, "Flight: a continuous lead flies undisturbed flights "
-                                          "by their table");
+                                          "by their table, with its pieces");
         return -1;
     }
     if (self->dist.refs != NULL &&
@@ -3079,10 +3087,13 @@ static PyObject *Flight_step(FlightObject *self, PyObject *action) {
         self->k = k = k + 1;
         memcpy(self->states + k * NS, x, NS * sizeof(double));
     } else {
-        if (s->lead_continuous) /* the lead integrated with the plant */
-            lead_step(s, s->table, k, k, x, 1, a, self->e_prev, self->y_prev);
-        else
+        if (s->lead_continuous) { /* the lead integrated with the plant */
+            Pieces q;
+            pieces_of_table(&q, s->table, k);
+            lead_step(s, &q, k, x, 1, a, self->e_prev, self->y_prev);
+        } else {
             drive_lanes(s, x, 1, 1, k, a, self->e_prev, self->y_prev, drive, 1);
+        }
         if (s->lead_continuous) {
             memcpy(out, x, sizeof out);
         } else if (self->rockets != NULL) { /* integrated directly, as a vector env's lane */
@@ -3302,9 +3313,12 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
     if (dist_parse(&self->dist, disturbed, n) < 0 ||
         dist_fits(&self->dist, self->spec.table, width) < 0)
         return -1;
-    if (self->spec.lead_continuous && (self->dist.refs != NULL || rockets != Py_None)) {
+    if (self->spec.lead_continuous &&
+        (self->dist.refs != NULL || rockets != Py_None ||
+         (self->spec.table->first == NULL && slots == Py_None))) {
         PyErr_SetString(PyExc_ValueError, "Batch: a continuous lead flies undisturbed flights "
-                                          "by the spec's table");
+                                          "by the spec's table, with its pieces or its envs' "
+                                          "rockets (slots)");
         return -1;
     }
     if (self->dist.refs != NULL &&
@@ -3444,9 +3458,15 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
     const double *gw = NULL;
     unsigned char done[RUN]; /* lanes whose period is in `out` */
     if (s->lead_continuous) { /* lane by lane, the lead integrated with the plant */
-        for (Py_ssize_t l = 0; l < m; l++)
-            lead_step(s, t, row, period, x + l, n, a + 2 * l, self->e_prev + 2 * (i + l),
+        for (Py_ssize_t l = 0; l < m; l++) { /* the table's pieces, or the env's rocket's */
+            Pieces q;
+            if (t->first != NULL)
+                pieces_of_table(&q, t, period);
+            else
+                pieces_of_lane(&q, self->slots, i + l, k0, NULL);
+            lead_step(s, &q, row, x + l, n, a + 2 * l, self->e_prev + 2 * (i + l),
                       self->y_prev + 2 * (i + l));
+        }
         for (Py_ssize_t l = 0; l < m; l++)
             for (int j = 0; j < NS; j++) out[j * RUN + l] = x[j * n + l];
         for (Py_ssize_t l = 0; l < m; l++) done[l] = 1;

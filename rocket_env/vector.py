@@ -12,9 +12,8 @@ bit the single env's.
 Each env is one :class:`~rocket_env.env.RocketAttitudeEnv`: same keywords (``action_mode``,
 ``flight_plan``, ``params`` and its fields, ``reward_weights`` with its settling-band term,
 ``substeps``, ``randomize``, ``error_integral``, ``loss_bounds``, ``terminate_on_loss``,
-``disturbances``, ``fault``, ``lead_realization``; the continuous lead not yet with
-``randomize`` or one rocket per env),
-same spaces per env (``(12,)`` observations with ``error_integral``), same episode end
+``disturbances``, ``fault``, ``lead_realization``), same spaces per env (``(12,)``
+observations with ``error_integral``), same episode end
 (``terminated`` at the last control sample before apogee, or when control is lost with
 ``terminate_on_loss``; ``truncated`` after ``max_episode_steps``, 300 from the registration).
 With ``flight_plan="random"`` each env draws its own plan at each of its resets
@@ -541,14 +540,6 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # rocket's tables.
         self.single_env = RocketAttitudeEnv(render_mode=render_mode, params=params, **kwargs)
         single = self.single_env
-        if single.lead_realization == "continuous" and (
-            fixed is not None or single._sampler is not None
-        ):
-            raise ValueError(
-                "lead_realization='continuous' in a vector env flies one rocket: not yet with "
-                "randomize or one RocketParams per env (each env's periods come from the "
-                "shared table's pieces)"
-            )
         self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         self.num_envs = num_envs
         self.render_mode = render_mode
@@ -566,10 +557,10 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._plan_config = single._plan_config
         self._limit = single._limit
         self._fixed = fixed
-        # Each env's rocket tabulated: one per env, or a disturbed flight's randomized ones
-        # (tabulated as the single env tabulates them; without disturbances _Lanes flies
-        # randomized rockets directly).
-        rockets = self._fixed is not None or (single._disturbed and self._sampler is not None)
+        # Each env's rocket tabulated: one per env, or the randomized ones of a flight the
+        # single env tabulates (disturbed, or with the continuous lead); otherwise _Lanes flies
+        # randomized rockets directly.
+        rockets = self._fixed is not None or (single._tabulated and self._sampler is not None)
         self._stack: _Stack | None = None
         if rockets or (self._plan_config is not None and self._sampler is None):
             d = single.disturbances
@@ -983,7 +974,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             for i, d in zip(rows.tolist(), drawn, strict=True):
                 draws[i]["params"] = dict(d.changes)
                 draws[i]["velocity_scale"] = d.velocity_scale
-        elif self._sampler is not None:  # disturbed: each drawn rocket tabulated
+        elif self._sampler is not None:  # tabulated (disturbed, continuous lead): each drawn one
             assert st is not None
             drawn = self._sampler.sample_lanes([self._rngs[i] for i in rows])
             for i, d in zip(rows.tolist(), drawn, strict=True):

@@ -395,14 +395,41 @@ def test_per_env_rockets_fly_the_flights_of_single_envs():
     assert episodes == 3  # every env flew to apogee and started again
 
 
-def test_the_continuous_lead_is_refused_with_rockets_the_vector_env_cannot_tabulate():
-    """The continuous lead integrates each period from the shared table's pieces: not yet
-    with randomized rockets or one rocket per env (flown directly or by composed maps)."""
-    from rocket_env import evaluation_flights
+@pytest.mark.parametrize("rockets", ["randomized", "per-env"])
+def test_the_continuous_lead_with_rockets_of_their_own_flies_the_single_envs(rockets):
+    """The continuous lead integrates each period piece by piece with the plant: the vector env's
+    randomized or per-env rockets (tabulated as the single env tabulates them, composed maps
+    only) have their pieces made from each env's rocket, so every env flies its single env's
+    flight bit for bit, through its resets, the flaps on and off their stops."""
+    from rocket_env import RocketAttitudeEnv
 
+    n = 3
     kwargs = {"action_mode": "gain", "lead_realization": "continuous"}
-    with pytest.raises(ValueError, match="continuous' in a vector env flies one rocket"):
-        RocketAttitudeVectorEnv(2, randomize=True, **kwargs)
-    with pytest.raises(ValueError, match="continuous' in a vector env flies one rocket"):
-        RocketAttitudeVectorEnv(2, params=evaluation_flights(2), **kwargs)
-    RocketAttitudeVectorEnv(2, randomize=True, action_mode="gain", lead_realization="tustin")
+    flights = evaluation_flights(n)
+    own = [{"randomize": True} if rockets == "randomized" else {"params": p} for p in flights]
+    venv = RocketAttitudeVectorEnv(
+        n, **kwargs, **({"randomize": True} if rockets == "randomized" else {"params": flights})
+    )
+    singles = [RocketAttitudeEnv(**kwargs, **o) for o in own]
+    obs, _ = venv.reset(seed=3)
+    for i, env in enumerate(singles):
+        np.testing.assert_array_equal(obs[i], env.reset(seed=3 + i)[0])
+    rng = np.random.default_rng(0)
+    done = [False] * n
+    episodes = on_stop = 0
+    for _ in range(330):
+        actions = rng.uniform(-1.0, 1.0, (n, 2))
+        obs, reward, _, _, _ = venv.step(actions)
+        for i, env in enumerate(singles):
+            if done[i]:
+                o, r = env.reset()[0], 0.0
+                done[i], episodes = False, episodes + 1
+            else:
+                o, r, te, tr, _ = env.step(actions[i])
+                done[i] = te or tr
+            assert reward[i] == r
+            np.testing.assert_array_equal(obs[i], o)
+            np.testing.assert_array_equal(venv.states[i], env._x)
+        flaps = np.abs(venv.states[:, list(plant.FLAPS)])
+        on_stop += int(np.sum(flaps == RocketParams().flap_limit_rad))
+    assert episodes >= n and on_stop > 20

@@ -38,6 +38,11 @@ FLIGHTS = {
     # seeds 20, 21, 22 fly 151, 150 and 144 steps first: truncated, both, terminated
     "flap-randomized-time-limit": {"randomize": True, "max_episode_steps": 150},
     "per-env-rockets": {"params": evaluation_flights(N)},
+    "gain-continuous-lead-randomized": {
+        "action_mode": "gain",
+        "lead_realization": "continuous",
+        "randomize": True,
+    },
     "randomized-random-plans": {"randomize": True, "flight_plan": "random"},
     # each env draws its own turbulence and gyro noise (seeds 20, 21, 22)
     "turbulence-noise-delay": {
