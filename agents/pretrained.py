@@ -51,6 +51,7 @@ __all__ = [
     "model_path",
     "names",
     "resolve",
+    "reused_commits",
 ]
 
 PREFIX = "pretrained:"
@@ -86,8 +87,10 @@ class Card:
         words), ``env_steps``, ``wall_time_s``, ``versions``, ``source_sha256`` (of the
         run's ``best_model.zip``).
     held_out : dict
-        ``benchmark`` (budget, command, commit, ``reused_commit``: the commit of the jobs
-        its last invocation reused if another, else None, and where its report is) and
+        ``benchmark`` (budget, command, commit, ``reused_commits``: the commits of the
+        earlier invocations whose jobs its last one reused, if others, and where its report
+        is; a card written before there could be several holds ``reused_commit``, one commit
+        or None: :func:`reused_commits` reads either) and
         ``sets``: per test set its ``size`` (the argument of
         :func:`agents.flightsets.held_out_set`), ``flights``, ``beats_fraction``,
         ``iae_ratio_iqm`` (against thesis-7.2) and
@@ -119,6 +122,23 @@ class Card:
             f"{self.name}  {self.algo.upper()} {self.mode} mode, seed {self.seed}, "
             f"{steps:,} steps; beats thesis-7.2 on: {scores}"
         )
+
+
+def reused_commits(benchmark: Mapping[str, Any]) -> list[str]:
+    """The reused commits a card's ``held_out["benchmark"]`` records, in the order given: its
+    ``reused_commits`` list, or an older card's single ``reused_commit`` (none if None).
+
+    Examples
+    --------
+    >>> reused_commits({"commit": "c", "reused_commits": ["a", "b"]})
+    ['a', 'b']
+    >>> reused_commits({"commit": "c", "reused_commit": "a"}), reused_commits({"commit": "c"})
+    (['a'], [])
+    """
+    if "reused_commits" in benchmark:
+        return [str(c) for c in benchmark["reused_commits"]]
+    old = benchmark.get("reused_commit")
+    return [] if old is None else [str(old)]
 
 
 def names() -> list[str]:

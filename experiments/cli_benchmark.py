@@ -56,7 +56,7 @@ def _publish(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             args.run,
             command=args.command,
             commit=args.commit,
-            reused_commit=args.reused_commit,
+            reused_commits=args.reused_commit or (),
             docs=args.docs,
         )
     except (FileNotFoundError, ValueError) as exc:
@@ -173,10 +173,11 @@ def add_publish(add: AddCommand) -> None:
     pub.add_argument("--commit", required=True, help="the commit it ran at, for the record")
     pub.add_argument(
         "--reused-commit",
+        action="append",
         default=None,
         metavar="SHA",
-        help="the commit of the earlier invocation whose finished jobs the last one reused, "
-        "if another than --commit, for the record",
+        help="the commit of an earlier invocation whose finished jobs the last one reused, "
+        "if another than --commit, for the record; repeat it for each such commit",
     )
     pub.add_argument(
         "--docs",

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from agents import pretrained as shipped
-from agents.pretrained import CARD_FORMAT, card
+from agents.pretrained import CARD_FORMAT, card, reused_commits
 from experiments.benchmark_flying import Episode, sha256_of
 from experiments.benchmark_scores import REFERENCE, summarize
 from experiments.benchmark_training import run_dir_of
@@ -104,6 +104,7 @@ def _held_out(
 def card_markdown(data: Mapping[str, Any]) -> str:
     """The card for people (``README.md``) from ``card.json``'s content."""
     t, h = data["training"], data["held_out"]
+    reused = reused_commits(h["benchmark"])
     lines = [
         f"# Pretrained agent `{data['name']}`",
         "",
@@ -127,8 +128,8 @@ def card_markdown(data: Mapping[str, Any]) -> str:
         f"commit {h['benchmark']['commit']}"
         + (
             ""
-            if h["benchmark"].get("reused_commit") is None
-            else f", its reused jobs from commit {h['benchmark']['reused_commit']}"
+            if not reused
+            else f", its reused jobs from commit{'s' if len(reused) > 1 else ''} " + _and(reused)
         )
         + f"; report: `{h['benchmark']['report']}`). "
         "Each flight is compared with thesis-7.2's on the same flight "
@@ -158,7 +159,7 @@ def export(
     command: str,
     commit: str,
     report: str,
-    reused_commit: str | None = None,
+    reused_commits: Sequence[str] = (),
     dest: str | os.PathLike[str] | None = None,
 ) -> list[str]:
     """Export the best run of every agent family of the benchmark run in `bench_dir` as a
@@ -171,9 +172,10 @@ def export(
     command, commit, report : str
         The command that ran the benchmark, the commit it ran at, and where its committed
         report is: recorded in every card.
-    reused_commit : str, optional
-        The commit of an earlier invocation whose jobs the benchmark's last one reused, if
-        another than `commit`: recorded in every card (``None`` if not given).
+    reused_commits : sequence of str, optional
+        The commits of the earlier invocations whose jobs the benchmark's last one reused,
+        if others than `commit`: recorded in every card as ``reused_commits``, a list.
+        Default none.
     dest : str or os.PathLike, optional
         Where the models go. Default :data:`agents.pretrained.ROOT`, the package's, read
         when called.
@@ -232,7 +234,7 @@ def export(
                     "budget": budget["name"],
                     "command": command,
                     "commit": commit,
-                    "reused_commit": reused_commit,
+                    "reused_commits": list(reused_commits),
                     "report": report,
                 },
                 "sets": _held_out(episodes, f"{algo.upper()}-{mode}", best["seed"], sizes),
@@ -268,6 +270,11 @@ def _write_model(run_dir: Path, folder: Path, algo: str, data: Mapping[str, Any]
         shutil.rmtree(tmp, ignore_errors=True)
     if folder.parent.resolve() == shipped.ROOT.resolve():
         card(folder.name)  # it reads back
+
+
+def _and(items: Sequence[str]) -> str:
+    """`items` in words: ``a``, ``a and b``, ``a, b and c``."""
+    return items[0] if len(items) == 1 else f"{', '.join(items[:-1])} and {items[-1]}"
 
 
 def _rel(run: Mapping[str, Any]) -> str:

@@ -25,7 +25,7 @@ import json
 import os
 import platform
 import shutil
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +33,7 @@ from experiments.pretrained import export
 from experiments.report import overview_table
 from rocket_env.io import atomic_open
 
-__all__ = ["provenance_markdown", "publish"]
+__all__ = ["check_reused_commits", "provenance_markdown", "publish"]
 
 _FILES = ("results.md", "results.json")
 
@@ -51,20 +51,24 @@ def provenance_markdown(
     command: str,
     commit: str,
     machine: str,
-    reused_commit: str | None = None,
+    reused_commits: Sequence[str] = (),
 ) -> str:
-    """The ``README.md`` of a published run: where its numbers come from. `reused_commit`
-    is the commit of the earlier invocation whose jobs the last one reused, if that was
-    another than `commit`."""
+    """The ``README.md`` of a published run: where its numbers come from. `reused_commits`
+    are the commits of the earlier invocations whose jobs the last one reused, if those were
+    others than `commit` (:func:`check_reused_commits`)."""
     budget = results["budget"]["name"]
     jobs = results["jobs"]
+    reused = check_reused_commits(commit, reused_commits)
+    several = len(reused) > 1
     commits = (
         [f"- Commit: `{commit}`"]
-        if reused_commit is None
+        if not reused
         else [
             f"- Commit: `{commit}`, of the last invocation: the jobs it ran, the statistics, "
             "the report and the figures.",
-            f"- Reused commit: `{reused_commit}`, of the earlier invocation that ran the "
+            f"- Reused commit{'s' if several else ''}: "
+            + ", ".join(f"`{c}`" for c in reused)
+            + f", of the earlier invocation{'s' if several else ''} that ran the "
             f"{jobs['reused']} reused jobs.",
         ]
     )
@@ -92,7 +96,8 @@ def provenance_markdown(
         + ", ".join(f"{k} {v}" for k, v in results["versions"].items() if v is not None)
         + ".",
         f"- Jobs: {sum(jobs.values())}, of which {jobs['finished']} ran in the last "
-        f"invocation and {jobs['reused']} were reused from an earlier one of the same "
+        f"invocation and {jobs['reused']} were reused from "
+        f"{'earlier ones' if several else 'an earlier one'} of the same "
         f"command (a rerun reuses finished jobs); {jobs['failed']} failed. The last "
         f"invocation took {results['wall_time_s']:.0f} s of wall time.",
         "- Published with `rocket-attitude publish` (`experiments/publish.py`); the "
@@ -116,12 +121,42 @@ def provenance_markdown(
     return "\n".join(lines)
 
 
+def check_reused_commits(commit: str, reused_commits: Sequence[str]) -> list[str]:
+    """`reused_commits` as a list, checked: each given once, none of them `commit`.
+
+    Raises
+    ------
+    ValueError
+        If a commit repeats, is `commit`, or `reused_commits` is a single string (a sequence
+        of its characters).
+
+    Examples
+    --------
+    >>> check_reused_commits("c", ["a", "b"])
+    ['a', 'b']
+    >>> check_reused_commits("c", ["a", "c"])
+    Traceback (most recent call last):
+    ...
+    ValueError: reused commit 'c' is the commit of the last invocation
+    """
+    if isinstance(reused_commits, str):
+        raise ValueError(f"reused commits must be a list of commits, not {reused_commits!r}")
+    out: list[str] = []
+    for c in reused_commits:
+        if c == commit:
+            raise ValueError(f"reused commit {c!r} is the commit of the last invocation")
+        if c in out:
+            raise ValueError(f"reused commit {c!r} is given twice")
+        out.append(c)
+    return out
+
+
 def publish(
     run_dir: str | os.PathLike[str],
     *,
     command: str,
     commit: str,
-    reused_commit: str | None = None,
+    reused_commits: Sequence[str] = (),
     docs: str | os.PathLike[str] | None = None,
     models: str | os.PathLike[str] | None = None,
 ) -> tuple[Path, list[str]]:
@@ -134,9 +169,10 @@ def publish(
     command, commit : str
         The command that ran it and the commit it ran at, recorded in ``README.md`` and in
         every model card.
-    reused_commit : str, optional
-        The commit of an earlier invocation whose finished jobs the last one reused, when
-        that was another commit than `commit`; recorded beside it. Default: none.
+    reused_commits : sequence of str, optional
+        The commits of the earlier invocations whose finished jobs the last one reused, when
+        those were other commits than `commit` (a run made in three invocations at three
+        commits has two); recorded beside it, in order. Default: none.
     docs : str or os.PathLike, optional
         Where the report goes. Default ``docs/results/<budget>`` of the working directory.
     models : str or os.PathLike, optional
@@ -148,8 +184,10 @@ def publish(
     FileNotFoundError
         If `run_dir` has no ``results.json`` or ``results.md``.
     ValueError
-        If a training run has no validation record.
+        If a training run has no validation record, or `reused_commits` repeats a commit or
+        holds `commit`.
     """
+    reused = check_reused_commits(commit, reused_commits)
     src = Path(run_dir)
     for name in _FILES:
         if not (src / name).is_file():
@@ -167,14 +205,14 @@ def publish(
                 command=command,
                 commit=commit,
                 machine=_machine(),
-                reused_commit=reused_commit,
+                reused_commits=reused,
             )
         )
     written = export(
         src,
         command=command,
         commit=commit,
-        reused_commit=reused_commit,
+        reused_commits=reused,
         report=str(dest / "results.md"),
         dest=models,
     )

@@ -125,7 +125,7 @@ def test_publish_writes_the_report_its_provenance_and_the_models(bench, tmp_path
         "budget": "tiny",
         "command": "bench cmd",
         "commit": "abc123",
-        "reused_commit": None,
+        "reused_commits": [],
         "report": str(docs / "results.md"),
     }
     assert "Reused commit" not in readme
@@ -140,13 +140,68 @@ def test_publish_writes_the_report_its_provenance_and_the_models(bench, tmp_path
     readme = (docs / "README.md").read_text()
     assert f"- Reused commit: `def456`, of the earlier invocation that ran the {reused} " in readme
     assert "- Commit: `abc123`, of the last invocation" in readme
+    assert f"{reused} were reused from an earlier one of the same command" in readme
     card = json.loads((models / "ppo-gain" / "card.json").read_text())
-    assert card["held_out"]["benchmark"]["reused_commit"] == "def456"
+    assert card["held_out"]["benchmark"]["reused_commits"] == ["def456"]
     card_readme = (models / "ppo-gain" / "README.md").read_text()
     assert "commit abc123, its reused jobs from commit def456; report:" in card_readme
+    # A run made in three invocations at three commits: --reused-commit twice, in order.
+    patch.setattr(pretrained, "ROOT", models)
+    try:
+        more = ["--reused-commit", "def456", "--reused-commit", "789abc", "--docs", str(docs)]
+        assert main([*args, *more]) == 0
+    finally:
+        patch.undo()
+    readme = (docs / "README.md").read_text()
+    assert (
+        f"- Reused commits: `def456`, `789abc`, of the earlier invocations that ran the {reused} "
+        "reused jobs." in readme
+    )
+    assert f"{reused} were reused from earlier ones of the same command" in readme
+    card = json.loads((models / "ppo-gain" / "card.json").read_text())
+    assert card["held_out"]["benchmark"]["reused_commits"] == ["def456", "789abc"]
+    assert "reused_commit" not in card["held_out"]["benchmark"]
+    card_readme = (models / "ppo-gain" / "README.md").read_text()
+    assert "commit abc123, its reused jobs from commits def456 and 789abc; report:" in card_readme
+    # A repeated commit, or the last invocation's own, is refused before anything is written.
+    before = (docs / "README.md").read_text()
+    for bad in (["def456", "def456"], ["abc123"]):
+        with pytest.raises(SystemExit):
+            main([*args, *(x for c in bad for x in ("--reused-commit", c)), "--docs", str(docs)])
+        assert "reused commit" in capsys.readouterr().err
+    assert (docs / "README.md").read_text() == before
     with pytest.raises(SystemExit):
         main(["publish", str(tmp_path / "nothing"), "--command", "c", "--commit", "c"])
     assert "is not a finished benchmark run: no results.md" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("stored", "commits", "words"),
+    [
+        ({"reused_commit": None}, [], ""),
+        ({"reused_commit": "def456"}, ["def456"], ", its reused jobs from commit def456"),
+        ({"reused_commits": []}, [], ""),
+        (
+            {"reused_commits": ["a1", "b2", "c3"]},
+            ["a1", "b2", "c3"],
+            ", its reused jobs from commits a1, b2 and c3",
+        ),
+    ],
+)
+def test_a_card_reads_its_reused_commits_old_single_field_or_list(shipped, stored, commits, words):
+    """A card written with the single ``reused_commit`` reads as before; one with the list
+    ``reused_commits`` reads it in order, in card.json and its README alike."""
+    from experiments.pretrained import card_markdown
+
+    path = shipped / "ppo-gain" / "card.json"
+    data = json.loads(path.read_text())
+    entry = data["held_out"]["benchmark"]
+    del entry["reused_commits"]
+    entry.update(stored)
+    path.write_text(json.dumps(data))
+    assert pretrained.reused_commits(pretrained.card("ppo-gain").held_out["benchmark"]) == commits
+    text = card_markdown(data)
+    assert f"commit {entry['commit']}{words}; report:" in text
 
 
 def _validation_best(run_dir) -> float:
@@ -280,9 +335,9 @@ def test_each_shipped_card_is_the_published_standard_run():
         benchmark_entry = card.held_out["benchmark"]
         assert benchmark_entry["budget"] == "standard"
         assert benchmark_entry["report"] == "docs/results/standard/results.md"
-        for key in ("commit", "reused_commit"):
-            if benchmark_entry.get(key) is not None:
-                assert f"`{benchmark_entry[key]}`" in provenance
+        assert isinstance(benchmark_entry["reused_commits"], list)
+        for commit in [benchmark_entry["commit"], *benchmark_entry["reused_commits"]]:
+            assert f"`{commit}`" in provenance
         sizes = {s: entry["size"] for s, entry in card.held_out["sets"].items()}
         controller = f"{card.algo.upper()}-{card.mode}"
         assert card.held_out["sets"] == _held_out(episodes, controller, card.seed, sizes)
