@@ -56,7 +56,7 @@ def _publish(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             args.run,
             command=args.command,
             commit=args.commit,
-            reused_commit=args.reused_commit,
+            reused_commits=args.reused_commit or (),
             docs=args.docs,
         )
     except (FileNotFoundError, ValueError) as exc:
@@ -92,8 +92,9 @@ def _budget_help() -> str:
 _BUDGET_WALL_TIME = {
     "test": "under a minute on 2 cores",
     "quick": "a few minutes on 2 cores",
-    "standard": "under an hour on 2 cores (the published run: 1485 s for its 121 jobs of PPO, "
-    "SAC and CMA-ES, 1541 s for the 36 of recurrent PPO and ARS)",
+    "standard": "under an hour on 2 cores (the published run: 1485 s for its first 121 jobs, "
+    "1541 s for the 36 of recurrent PPO and ARS, 434 s for the 18 of CMA-ES at its new "
+    "defaults)",
     "full": "not timed yet, several times standard",
 }
 
@@ -173,10 +174,11 @@ def add_publish(add: AddCommand) -> None:
     pub.add_argument("--commit", required=True, help="the commit it ran at, for the record")
     pub.add_argument(
         "--reused-commit",
+        action="append",
         default=None,
         metavar="SHA",
-        help="the commit of the earlier invocation whose finished jobs the last one reused, "
-        "if another than --commit, for the record",
+        help="the commit of an earlier invocation whose finished jobs the last one reused, "
+        "if another than --commit, for the record; repeat it for each such commit",
     )
     pub.add_argument(
         "--docs",
