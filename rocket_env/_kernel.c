@@ -221,12 +221,13 @@ static int Table_init(TableObject *self, PyObject *args, PyObject *kwds) {
         const npy_int64 *f = (const npy_int64 *)PyArray_DATA(first);
         int ok = PyArray_DIM(first, 0) == periods + 1 && PyArray_DIM(a, 0) == pieces &&
                  PyArray_DIM(pphi, 0) == pieces && PyArray_DIM(pgam, 0) == pieces && f[0] == 0;
-        for (Py_ssize_t k = 0; ok && k < periods; k++)
-            ok = f[k] <= f[k + 1] && f[k + 1] <= pieces;
+        for (Py_ssize_t k = 0; ok && k < periods; k++) /* 1 to MAX_PIECE_EDGES - 1 a period */
+            ok = f[k] < f[k + 1] && f[k + 1] - f[k] < MAX_PIECE_EDGES && f[k + 1] <= pieces;
         if (!ok) {
             PyErr_SetString(PyExc_ValueError,
                             "Table: first must index the pieces (first[0] = 0, increasing, "
-                            "at most the number of pieces; one entry more than periods)");
+                            "at most the number of pieces, 1 to 1002 a period; one entry more "
+                            "than periods)");
             goto fail;
         }
         first_d = f;
@@ -1522,7 +1523,7 @@ VECTOR_CLONES
 static void direct_period(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
                           const npy_int64 *ks, const double *x, Py_ssize_t xs,
                           const double *drive, Py_ssize_t ds, double lim, double *out) {
-    double edges[MAX_PIECE_EDGES], jumps[2], grid[(MAX_SUBSTEPS + 1) * RUN];
+    double edges[MAX_PIECE_EDGES], jumps[2], grid[MAX_PIECE_EDGES * RUN];
     const Py_ssize_t plain = r->substeps + 1;
     for (Py_ssize_t i = 0; i < m;) {
         Py_ssize_t j = i;
@@ -1801,7 +1802,10 @@ static int servo_path(double d, double r, double e, double c0, double c1, double
                 }
                 if (gap > 0.0) {
                     lo = (double)(g - 1) * step, hi = at;
-                    if (servo_gap(d, r, e, c0, c1, limit, rate, lo) < 0.0) {
+                    /* bisected, unless already past a limit at lo (round-off), the point past
+                     * it then taken; from the segment's start always: it may start on a limit,
+                     * where the gap is rounding noise about zero */
+                    if (g == 1 || servo_gap(d, r, e, c0, c1, limit, rate, lo) < 0.0) {
                         for (int b = 0; b < 200 && hi - lo > 1e-14; b++) {
                             double mid = 0.5 * (lo + hi);
                             if (servo_gap(d, r, e, c0, c1, limit, rate, mid) > 0.0)
@@ -1809,7 +1813,7 @@ static int servo_path(double d, double r, double e, double c0, double c1, double
                             else
                                 lo = mid;
                         }
-                    } else if (g > 1) { /* on a limit already (round-off): the point past it */
+                    } else {
                         hi = lo;
                     }
                     break;
@@ -1915,7 +1919,7 @@ static int rate_limited(const Pieces *pieces, const double *x, const double *dri
                 for (int c = 0; c < 2; c++)
                     servo_at(paths[c], n_seg[c], times[q], coef[c][0], coef[c][1], coef[c][2],
                              &servo[q][2 * c], &servo[q][2 * c + 1]);
-                a_at(stages, (times[q] - p0) / (p1 - p0), mats[q], 1);
+                a_at(stages, (times[q] - p0) / (p1 - p0), mats[q], pieces->blocked);
             }
             static const int stage_of[4] = {0, 1, 1, 2};
             static const double frac[4] = {0.0, 0.5, 0.5, 1.0};
@@ -1923,7 +1927,7 @@ static int rate_limited(const Pieces *pieces, const double *x, const double *dri
                 for (int i = 0; i < NS; i++)
                     ys[i] = q == 0 ? y[i] : y[i] + (frac[q] * hh) * k[q - 1][i];
                 for (int v = 0; v < 4; v++) ys[rows[v]] = servo[stage_of[q]][v];
-                derivative(ys, drive, mats[stage_of[q]], held, w, k[q], 1);
+                derivative(ys, drive, mats[stage_of[q]], held, w, k[q], pieces->blocked);
             }
             double h6 = hh / 6.0;
             for (int i = 0; i < NS; i++)
@@ -1955,11 +1959,29 @@ static int limited_period(const TableObject *t, Py_ssize_t p, const RocketsObjec
     return 0;
 }
 
+/* 0 when period k of lane l lies within the lanes' profiles (their rows), else -1 with
+ * IndexError. */
+static int lane_period_ok(const RocketsObject *r, Py_ssize_t l, Py_ssize_t k, const char *what) {
+    if (r->arrays == NULL || l < 0 || l >= r->n || k < 0 ||
+        (double)k * r->period > (double)r->rows * r->dt) {
+        PyErr_Format(PyExc_IndexError, "%s: lane or period out of range", what);
+        return -1;
+    }
+    return 0;
+}
+
 /* An optional servo speed pair (None: NULL), into speed[2]; -1 with an exception set. */
 static int speed_arg(PyObject *o, double speed[2], const double **out) {
     *out = NULL;
     if (o == Py_None) return 0;
-    if (!PyArg_ParseTuple(o, "dd", &speed[0], &speed[1])) return -1;
+    PyObject *t = PySequence_Check(o) ? PySequence_Tuple(o) : NULL;
+    int ok = t != NULL && PyArg_ParseTuple(t, "dd", &speed[0], &speed[1]);
+    Py_XDECREF(t);
+    if (!ok) {
+        PyErr_Clear();
+        PyErr_SetString(PyExc_TypeError, "speed must be a pair of floats (roll, pitch) or None");
+        return -1;
+    }
     *out = speed;
     return 0;
 }
@@ -1968,10 +1990,7 @@ static PyObject *Rockets_stages(RocketsObject *self, PyObject *args) {
     Py_ssize_t l, k;
     PyObject *speed_o = Py_None;
     if (!PyArg_ParseTuple(args, "nn|O", &l, &k, &speed_o)) return NULL;
-    if (self->arrays == NULL || l < 0 || l >= self->n || k < 0) {
-        PyErr_SetString(PyExc_IndexError, "stages: lane or period out of range");
-        return NULL;
-    }
+    if (lane_period_ok(self, l, k, "stages") < 0) return NULL;
     double speed_d[2], edges[MAX_PIECE_EDGES];
     const double *speed;
     if (speed_arg(speed_o, speed_d, &speed) < 0) return NULL;
@@ -1996,10 +2015,7 @@ static PyObject *Rockets_pieces_advance(RocketsObject *self, PyObject *args) {
     const double *speed;
     if (!PyArg_ParseTuple(args, "nnOOd|OO", &l, &k, &x_o, &d_o, &lim, &w_o, &speed_o))
         return NULL;
-    if (self->arrays == NULL || l < 0 || l >= self->n || k < 0) {
-        PyErr_SetString(PyExc_IndexError, "pieces_advance: lane or period out of range");
-        return NULL;
-    }
+    if (lane_period_ok(self, l, k, "pieces_advance") < 0) return NULL;
     if (speed_arg(speed_o, speed_d, &speed) < 0) return NULL;
     npy_intp d9[1] = {NS}, d2[1] = {2};
     const double *xd = own_data(x_o, 1, d9, 0, "x");
@@ -2047,14 +2063,15 @@ done:
 
 static PyMethodDef Rockets_methods[] = {
     {"stages", (PyCFunction)Rockets_stages, METH_VARARGS,
-     "stages(lane, k, speed=None)\n--\n\nPeriod ``k``'s pieces of lane ``lane``: ``(h, a)``, "
+     "stages(lane, k, speed=None, /)\n--\n\nPeriod ``k``'s pieces of lane ``lane``: ``(h, a)``, "
      "their lengths ``(p,)`` and A at their start, middle and end ``(p, 3, 9, 9)`` "
      "(periods._layout's, with the servos' ``speed``)."},
     {"pieces_advance", (PyCFunction)Rockets_pieces_advance, METH_VARARGS,
-     "pieces_advance(lane, k, x, drive, limit, disturbance=None, speed=None)\n--\n\nPeriod "
+     "pieces_advance(lane, k, x, drive, limit, disturbance=None, speed=None, /)\n--\n\nPeriod "
      "``k`` of lane ``lane`` from the state ``x`` ``(9,)`` with the drive ``(2,)`` (and the "
      "disturbance ``w`` ``(2,)``) held, piece by piece as a step table of the lane's rocket "
-     "integrates it (``periods.integrate_pieces``), the servos' ``speed`` a slow servo's: the "
+     "integrates it (``tests/python_step.py``: ``table_period``), the servos' ``speed`` a slow "
+     "servo's: the "
      "new state ``(9,)``."},
     {"advance", (PyCFunction)Rockets_advance, METH_VARARGS,
      "advance(l0, k, x, drive, limit)\n--\n\nPeriod ``k`` of lanes ``l0`` to ``l0 + m - 1`` "

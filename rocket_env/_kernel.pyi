@@ -123,7 +123,7 @@ class Rockets:
         dt: float,
     ) -> None: ...
     def stages(
-        self, lane: int, k: int, speed: tuple[float, float] | None = None
+        self, lane: int, k: int, speed: tuple[float, float] | None = None, /
     ) -> tuple[np.ndarray, np.ndarray]: ...
     def pieces_advance(
         self,
@@ -134,6 +134,7 @@ class Rockets:
         limit: float,
         disturbance: np.ndarray | None = None,
         speed: tuple[float, float] | None = None,
+        /,
     ) -> np.ndarray: ...
     def advance(
         self, l0: int, k: int, x: np.ndarray, drive: np.ndarray, limit: float

@@ -985,7 +985,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self._fixed is not None:  # one rocket per env: tabulated at its first reset, once
             assert st is not None  # for all the envs that fly it
             fixed = self._fixed
-            new = [i for i in rows.tolist() if st.params[i] is not fixed[i]]
+            new = [i for i in rows.tolist() if st.params[i] != fixed[i]]
             for p in dict.fromkeys(fixed[i] for i in new):
                 self._tabulate([i for i in new if fixed[i] == p], p)
         for i in rows.tolist():

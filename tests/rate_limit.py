@@ -127,7 +127,10 @@ def servo_path(
                 at = span if g == n - 1 else g * step
                 if _gap(d, r, e, c0, c1, limit, rate, at) > 0.0:
                     lo, hi = (g - 1) * step, at
-                    if _gap(d, r, e, c0, c1, limit, rate, lo) < 0.0:
+                    # bisected, unless already past a limit at lo (round-off), the point
+                    # past it then taken; from the segment's start always: it may start on a
+                    # limit, where the gap is rounding noise about zero
+                    if g == 1 or _gap(d, r, e, c0, c1, limit, rate, lo) < 0.0:
                         for _ in range(200):
                             if not hi - lo > 1e-14:
                                 break
@@ -136,7 +139,7 @@ def servo_path(
                                 hi = mid
                             else:
                                 lo = mid
-                    elif g > 1:  # on a limit already (round-off): the grid point past it
+                    else:
                         hi = lo
                     break
             if hi >= 0.0:

@@ -321,6 +321,23 @@ def test_servo_path_matches_a_fine_clipped_reference():
     assert modes == {rate_limit.SERVO_FREE, rate_limit.SERVO_RATE_HELD, rate_limit.SERVO_STOPPED}
 
 
+def test_a_servo_leaving_a_limit_meets_the_other_within_the_first_grid_step():
+    """A free segment may start on a limit (a flap leaving its stop), where the distance to the
+    limits is rounding noise about zero; an event in its first grid step (1.6 ms) is still
+    found by bisection, so the rate never runs past its limit."""
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        c0 = float(rng.choice([40.0, 1e4]))
+        c1 = 2.0 * 0.7 * math.sqrt(c0)
+        rate = math.radians(float(rng.uniform(1.0, 60.0)))
+        side = float(rng.choice([-1.0, 1.0]))
+        e = -side * c0 * LIM * float(rng.uniform(0.5, 3.0))  # pulls it off its stop
+        path = rate_limit.servo_path(side * LIM, 0.0, e, c0, c1, LIM, rate, T)
+        fine = [rate_limit.servo_state(path, t, e, c0, c1) for t in np.linspace(0.0, T, 801)]
+        assert max(abs(r) for _, r in fine) <= rate * (1 + 1e-9)
+        assert max(abs(d) for d, _ in fine) <= LIM * (1 + 1e-12)
+
+
 def test_rate_limited_flight_matches_the_reference():
     """The thesis's loop (gain mode, Table 7.2) with a 20 deg/s servo: the limit binds on one
     sample in nine, and the flight stays within the small-angle model's reach."""

@@ -338,6 +338,26 @@ def test_profiles_of_many_rockets_are_appendix_a_bit_for_bit():
             assert (profile.apogee_time_s, profile.rail_exit_time_s) == (apogee, rail)
 
 
+def test_a_lanes_period_and_servo_speed_are_checked():
+    """Rockets.stages and pieces_advance refuse a period past the lane's profile and a speed
+    that is not a pair, naming the problem."""
+    _, direct = _rockets(2)
+    rockets = direct.rockets
+    x, drive = np.zeros(plant.N_STATES), np.zeros(2)
+    for bad in (10**18, -1):
+        with pytest.raises(IndexError, match="stages: lane or period out of range"):
+            rockets.stages(0, bad)
+        with pytest.raises(IndexError, match="pieces_advance: lane or period out of range"):
+            rockets.pieces_advance(0, bad, x, drive, LIM)
+    c0 = RocketParams().servo_stiffness_per_s2  # the lanes' servo
+    for speed in ([0.5, 1.0], np.array([0.5, 1.0]), (0.5, 1.0)):  # any pair
+        _, a = rockets.stages(0, 3, speed)
+        assert np.all(a[:, :, 1, 0] == -c0 * 0.5 * 0.5) and np.all(a[:, :, 5, 4] == -c0)
+    for speed in ((0.5,), "ab", 2.0):
+        with pytest.raises(TypeError, match="speed must be a pair of floats"):
+            rockets.stages(0, 3, speed)
+
+
 def test_direct_stages_are_the_plants_equations_bit_for_bit():
     """The compiled evaluation of A at every piece's stages (its constants and profile) is
     periods._layout's, itself plant.coefficients and plant.system_matrices: every period of the

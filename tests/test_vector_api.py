@@ -222,8 +222,9 @@ def test_returns_equal_sync_vector_envs(kwargs, mode):
 )
 def test_rate_limited_servo_of_own_rockets_equals_sync_vector_envs(kwargs, mode):
     """The rate-limited servo's periods of each env's own rocket (and its fault's), flown
-    from the pieces rebuilt for it: a first episode and an autoreset into the second, bit for
-    bit SyncVectorEnv's (two envs, the rate limit's Python period being slow)."""
+    from the pieces the compiled step makes from it: a first episode and an autoreset into the
+    second, bit for bit SyncVectorEnv's (two envs: each rate-limited period solves both servos
+    exactly, which costs more than a plain one)."""
     rate = {"servo_rate_limit_dps": 60.0, "turbulence_deg": 0.5}
     kwargs = {**kwargs, "disturbances": {**kwargs.get("disturbances", {}), **rate}}
     venv = _native(2, kwargs, autoreset_mode=mode)
