@@ -56,8 +56,9 @@ def _train_one(config_dict: dict[str, Any], run_dir: str, root: str) -> dict[str
     config = TrainConfig.from_dict(config_dict)
     timesteps = config.total_timesteps
     path = Path(root) / run_dir
-    # A run interrupted before its job finished (its result file written) resumes here.
-    resume = (path / "config.json").exists()
+    # A run interrupted before its job finished (its result file written) resumes here; a
+    # folder of another config (the job reruns because a default changed) is kept aside.
+    resume = (path / "config.json").exists() and not set_aside_stale_run(path, config)
     start = time.perf_counter()
     train(config, path, resume=resume)
     info = json.loads((path / "train_info.json").read_text())
@@ -65,6 +66,23 @@ def _train_one(config_dict: dict[str, Any], run_dir: str, root: str) -> dict[str
         "wall_time_s": info.get("wall_time_s", time.perf_counter() - start),
         "env_steps": info.get("env_steps", timesteps),
     }
+
+
+def set_aside_stale_run(path: Path, config: Any) -> bool:
+    """When the run folder ``path`` holds a run of another config than ``config`` (a
+    ``TrainConfig``; the fields a resume may change aside, ``agents.train.RESUMABLE_FIELDS``),
+    rename it to ``<name>.stale-<n>`` (the first free ``n``), so that the job trains afresh
+    and the old run is not lost; True when it did."""
+    from agents.config import RESUMABLE_FIELDS, load_config
+
+    saved = load_config(path / "config.json")
+    if not saved.differences(config, ignore=RESUMABLE_FIELDS):
+        return False
+    n = 1
+    while path.with_name(f"{path.name}.stale-{n}").exists():
+        n += 1
+    path.rename(path.with_name(f"{path.name}.stale-{n}"))
+    return True
 
 
 def training_configs(budget: Budget) -> list[dict[str, Any]]:
@@ -96,8 +114,8 @@ def training_jobs(budget: Budget) -> list[Job]:
     for config in training_configs(budget):
         algo, mode, seed = config["algo"], config["env"]["action_mode"], config["seed"]
         name = _run_name(algo, mode, seed)
-        # The job trains the config its spec holds: a changed default reruns the job
-        # (whose run directory then refuses to resume with a config that differs).
+        # The job trains the config its spec holds: a changed default reruns the job (and its
+        # old run directory, of the other config, is set aside: set_aside_stale_run).
         spec = {
             "algo": algo,
             "mode": mode,

@@ -343,3 +343,26 @@ def test_the_agents_table_of_the_docs_is_the_code():
         ]
         for algo, mode in agents
     }
+
+
+def test_a_rerun_sets_aside_a_run_folder_of_another_config(tmp_path):
+    """A job reruns when its config changed (a new default): its old run folder, of the other
+    config, is renamed aside (``<name>.stale-<n>``, nothing lost) so the job trains afresh; a
+    folder of the same config (an interrupted run) stays, to be resumed, and so does one
+    whose config differs only in what a resume may change."""
+    from agents.config import default_config, save_config
+    from experiments.benchmark_training import set_aside_stale_run
+
+    config = default_config("cma", "flap", seed=0)
+    run = tmp_path / "agents" / "cma-flap-seed0"
+    run.mkdir(parents=True)
+    save_config(config, run / "config.json")
+    assert not set_aside_stale_run(run, config)
+    assert not set_aside_stale_run(run, config.replace(total_timesteps=2 * config.total_timesteps))
+    assert run.is_dir()
+    for n in (1, 2):
+        assert set_aside_stale_run(run, config.replace(seed=n))
+        assert not run.exists()
+        assert (tmp_path / "agents" / f"cma-flap-seed0.stale-{n}" / "config.json").is_file()
+        run.mkdir()
+        save_config(config, run / "config.json")
