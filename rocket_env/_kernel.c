@@ -71,6 +71,7 @@
 
 #define NS 9           /* states */
 #define NN (NS * NS)   /* entries of A */
+#define NA (NS + 2)    /* the continuous lead's augmented state: the plant's and two networks' */
 #define MAX_SUBSTEPS 1000
 #define MAX_PIECE_EDGES (MAX_SUBSTEPS + 3) /* a period's substep edges, a jump or two more */
 #define STOP_MARGIN_FACTOR 8.0 /* periods.STOP_MARGIN_FACTOR */
@@ -436,45 +437,73 @@ static double stop_crossing(const double *x0, const double *x1, double span, dou
     return tau_hit;
 }
 
+/* One interval of a split piece: from x over fractions [t0, t1] of the piece, into out; ctx
+ * is what it integrates with (split_loop). */
+typedef void (*SplitInterval)(const double *x, const void *ctx, double t0, double t1,
+                              double *out);
+
+/* The stop split of a piece of length h, for any state whose flaps are at FLAPS (the plant's
+ * 9 numbers, or the continuous lead's augmented 11): from x0, whose unsplit result over
+ * fractions [t0, t1] is x1, split at the first stop crossing (stop_crossing), the flap put on
+ * its stop there and the rest integrated again, split once more if it runs past a stop again,
+ * to `depth` 4; each sub-interval by `interval`. The result in out (n numbers). */
+static void split_loop(const double *x0, const double *x1, int n, SplitInterval interval,
+                       const void *ctx, double t0, double t1, double h, double lim, int depth,
+                       double *out) {
+    double xs0[NA], xs1[NA], x_hit[NA], x_end[NA];
+    const size_t size = (size_t)n * sizeof(double);
+    memcpy(xs0, x0, size);
+    memcpy(xs1, x1, size);
+    for (;; depth++) {
+        double t_hit = t0 + stop_crossing(xs0, xs1, (t1 - t0) * h, lim) * (t1 - t0);
+        if (depth >= 4 || t_hit >= t1) {
+            memcpy(out, xs1, size);
+            stop_flaps(out, lim);
+            return;
+        }
+        if (t_hit > t0)
+            interval(xs0, ctx, t0, t_hit, x_hit);
+        else
+            memcpy(x_hit, xs0, size);
+        stop_flaps(x_hit, lim);
+        interval(x_hit, ctx, t_hit, t1, x_end);
+        if (flaps_inside(x_end, lim)) {
+            memcpy(out, x_end, size);
+            return;
+        }
+        memcpy(xs0, x_hit, size); /* the rest of the interval, once more split */
+        memcpy(xs1, x_end, size);
+        t0 = t_hit;
+    }
+}
+
+/* What a plant piece's sub-intervals are integrated with: the held drive, A at the piece's
+ * stages, the wind (or NULL), its length, the flap limit, whether A is blocked. */
+typedef struct {
+    const double *drive, *stages, *w;
+    double h, lim;
+    int blocked;
+} PlantPiece;
+
+/* The plant's sub-interval: rk4 with A at its start, middle and end (a_at). */
+static void plant_interval(const double *x, const void *ctx, double t0, double t1,
+                           double *out) {
+    const PlantPiece *p = ctx;
+    double ma[NN], mb[NN], mc[NN];
+    a_at(p->stages, t0, ma, p->blocked);
+    a_at(p->stages, 0.5 * (t0 + t1), mb, p->blocked);
+    a_at(p->stages, t1, mc, p->blocked);
+    rk4(x, p->drive, ma, mb, mc, (t1 - t0) * p->h, p->lim, p->w, out, p->blocked);
+}
+
 /* plant._split_at_stop: integrate x0 over fractions [t0, t1] of a step of length h whose
  * unsplit RK4 result is x1, splitting at the first stop crossing; result in out. `blocked`:
  * the stages' A is blocked (matvec). */
 static void split_at_stop(const double *x0, const double *x1, const double *drive,
                           const double *stages, double t0, double t1, double h, double lim,
                           int depth, const double *w, double *out, int blocked) {
-    double xs0[NS], xs1[NS], ma[NN], mb[NN], mc[NN];
-    memcpy(xs0, x0, sizeof xs0);
-    memcpy(xs1, x1, sizeof xs1);
-    for (;;) {
-        double t_hit = t0 + stop_crossing(xs0, xs1, (t1 - t0) * h, lim) * (t1 - t0);
-        if (depth >= 4 || t_hit >= t1) {
-            memcpy(out, xs1, sizeof xs1);
-            stop_flaps(out, lim);
-            return;
-        }
-        double x_hit[NS], x_end[NS];
-        if (t_hit > t0) {
-            a_at(stages, t0, ma, blocked);
-            a_at(stages, 0.5 * (t0 + t_hit), mb, blocked);
-            a_at(stages, t_hit, mc, blocked);
-            rk4(xs0, drive, ma, mb, mc, (t_hit - t0) * h, lim, w, x_hit, blocked);
-        } else {
-            memcpy(x_hit, xs0, sizeof x_hit);
-        }
-        stop_flaps(x_hit, lim);
-        a_at(stages, t_hit, ma, blocked);
-        a_at(stages, 0.5 * (t_hit + t1), mb, blocked);
-        a_at(stages, t1, mc, blocked);
-        rk4(x_hit, drive, ma, mb, mc, (t1 - t_hit) * h, lim, w, x_end, blocked);
-        if (flaps_inside(x_end, lim)) {
-            memcpy(out, x_end, sizeof x_end);
-            return;
-        }
-        memcpy(xs0, x_hit, sizeof xs0); /* the rest of the interval, once more split */
-        memcpy(xs1, x_end, sizeof xs1);
-        t0 = t_hit;
-        depth += 1;
-    }
+    const PlantPiece piece = {drive, stages, w, h, lim, blocked};
+    split_loop(x0, x1, NS, plant_interval, &piece, t0, t1, h, lim, depth, out);
 }
 
 /* plant.rk4_step: one piece with the stop split (`blocked`: split_at_stop's) */
@@ -568,7 +597,6 @@ done:
  * outward (by the drive at the piece's start) is held there, until the push turns inward
  * (lead_interval splits the piece there), and a piece in which a flap runs past its stop is
  * split where it meets it. */
-#define NA (NS + 2)
 
 typedef struct {
     double kg[2];  /* K gain */
@@ -661,36 +689,28 @@ static void lead_interval(const double *z, const LeadLoop *c, const double *stag
     lead_rk4(z_rel, c, ma, mb, mc, (t1 - t_rel) * h, held, out, blocked);
 }
 
-/* split_at_stop of the augmented system (the same crossing search and depth), each
- * sub-interval by lead_interval */
+/* PlantPiece's counterpart for the continuous lead's augmented state. */
+typedef struct {
+    const LeadLoop *c;
+    const double *stages;
+    double h, lim;
+    int blocked;
+} LeadPiece;
+
+/* The augmented state's sub-interval (lead_interval). */
+static void lead_piece_interval(const double *z, const void *ctx, double t0, double t1,
+                                double *out) {
+    const LeadPiece *p = ctx;
+    lead_interval(z, p->c, p->stages, t0, t1, p->h, p->lim, out, p->blocked);
+}
+
+/* split_at_stop of the augmented system (split_loop, from depth 0), each sub-interval by
+ * lead_interval */
 static void lead_split_at_stop(const double *z0, const double *z1, const LeadLoop *c,
                                const double *stages, double t0, double t1, double h, double lim,
                                double *out, int blocked) {
-    double xs0[NA], xs1[NA];
-    memcpy(xs0, z0, sizeof xs0);
-    memcpy(xs1, z1, sizeof xs1);
-    for (int depth = 0;; depth++) {
-        double t_hit = t0 + stop_crossing(xs0, xs1, (t1 - t0) * h, lim) * (t1 - t0);
-        if (depth >= 4 || t_hit >= t1) {
-            memcpy(out, xs1, sizeof xs1);
-            stop_flaps(out, lim);
-            return;
-        }
-        double z_hit[NA], z_end[NA];
-        if (t_hit > t0)
-            lead_interval(xs0, c, stages, t0, t_hit, h, lim, z_hit, blocked);
-        else
-            memcpy(z_hit, xs0, sizeof z_hit);
-        stop_flaps(z_hit, lim);
-        lead_interval(z_hit, c, stages, t_hit, t1, h, lim, z_end, blocked);
-        if (flaps_inside(z_end, lim)) {
-            memcpy(out, z_end, sizeof z_end);
-            return;
-        }
-        memcpy(xs0, z_hit, sizeof xs0); /* the rest of the interval, once more split */
-        memcpy(xs1, z_end, sizeof xs1);
-        t0 = t_hit;
-    }
+    const LeadPiece piece = {c, stages, h, lim, blocked};
+    split_loop(z0, z1, NA, lead_piece_interval, &piece, t0, t1, h, lim, 0, out);
 }
 
 /* The period of `q`'s pieces (a table's, or a lane's rocket's) from the augmented state z,
@@ -827,22 +847,28 @@ LANES void piece_lanes(const double *stages, const double *phi, const double *ga
         code[l] = code[l] ? code[l] : 2 * !((fabs(out[l]) <= lim) & (fabs(out[4 * os + l]) <= lim));
 }
 
-/* plant.piece_step for one state (no disturbance): piece j of table t by its RK4 map unless
- * a flap is on a stop and not still there, or the map's result runs past a stop. */
-static void piece_step(const TableObject *t, npy_int64 j, const double *x, const double *drive,
-                       double lim, double *out) {
-    const double *stages = t->a + j * 3 * NN;
+/* plant.piece_step for one state (no disturbance): a piece of length h (A at its stages
+ * `stages`) by its RK4 map (phi, gamma; `maps_blocked`: piece_lanes') unless a flap is on a
+ * stop and not still there, or the map's result runs past a stop (`blocked`: the stages'). */
+static void map_piece(const double *stages, const double *phi, const double *gamma,
+                      int maps_blocked, int blocked, double h, const double *x,
+                      const double *drive, double lim, double *out) {
     double x_new[NS];
     unsigned char code;
-    piece_lanes(stages, t->piece_phi + j * NN, t->piece_gamma + j * 2 * NS, t->pieces_blocked,
-                x, 1, drive, 1, 1, lim, x_new, 1, &code);
+    piece_lanes(stages, phi, gamma, maps_blocked, x, 1, drive, 1, 1, lim, x_new, 1, &code);
     if (code == 0)
         memcpy(out, x_new, sizeof x_new);
     else if (code == 1) /* held, but not still: integrate it */
-        rk4_step(x, drive, stages, t->h[j], lim, NULL, out, t->stages_blocked);
+        rk4_step(x, drive, stages, h, lim, NULL, out, blocked);
     else
-        split_at_stop(x, x_new, drive, stages, 0.0, 1.0, t->h[j], lim, 0, NULL, out,
-                      t->stages_blocked);
+        split_at_stop(x, x_new, drive, stages, 0.0, 1.0, h, lim, 0, NULL, out, blocked);
+}
+
+/* map_piece of piece j of table t. */
+static void piece_step(const TableObject *t, npy_int64 j, const double *x, const double *drive,
+                       double lim, double *out) {
+    map_piece(t->a + j * 3 * NN, t->piece_phi + j * NN, t->piece_gamma + j * 2 * NS,
+              t->pieces_blocked, t->stages_blocked, t->h[j], x, drive, lim, out);
 }
 
 /* Period k of a table with its pieces, piece by piece in lanes 0..m-1 (x at stride xs, the
@@ -1615,28 +1641,22 @@ static void piece_maps(const double *stages, double h, double *phi, double *gamm
 }
 
 /* Period k of lane l of `r` from x, piece by piece as a table of its pieces integrates it
- * (advance_one's pieces: piece_step, or rk4_step with the wind w), its pieces made as
- * step_table makes them (lane_piece, piece_maps): what a period the vector env holds only
+ * (advance_one's pieces: map_piece, or rk4_step with the wind w), its pieces made as
+ * step_table makes them (piece_at of the lane, piece_maps): what a period the vector env holds only
  * the composed map of needs (`speed` a slow servo's, or NULL). */
 static void stack_period(const RocketsObject *r, Py_ssize_t l, Py_ssize_t k,
                          const double *speed, const double *x, const double *drive, double lim,
                          const double *w, double *out) {
-    double edges[MAX_PIECE_EDGES], stages[3 * NN], cur[NS], nxt[NS], phi[NN], gamma[2 * NS];
-    Py_ssize_t count = lane_edges(r, l, k, edges);
+    double buf[3 * NN], cur[NS], nxt[NS], phi[NN], gamma[2 * NS];
+    const double *stages;
+    Pieces q;
+    pieces_of_lane(&q, r, l, k, speed);
     memcpy(cur, x, sizeof cur);
-    for (Py_ssize_t j = 0; j + 1 < count; j++) {
-        double h = lane_piece(r, l, edges[j], edges[j + 1], speed, stages);
+    for (Py_ssize_t j = 0; j < q.count; j++) {
+        double h = piece_at(&q, j, buf, &stages);
         if (w == NULL) {
-            unsigned char code;
             piece_maps(stages, h, phi, gamma);
-            piece_lanes(stages, phi, gamma, 1, cur, 1, drive, 1, 1, lim, nxt, 1, &code);
-            if (code == 1) /* held, but not still: integrate it */
-                rk4_step(cur, drive, stages, h, lim, NULL, nxt, 1);
-            else if (code == 2) {
-                double x_new[NS];
-                memcpy(x_new, nxt, sizeof x_new);
-                split_at_stop(cur, x_new, drive, stages, 0.0, 1.0, h, lim, 0, NULL, nxt, 1);
-            }
+            map_piece(stages, phi, gamma, 1, 1, h, cur, drive, lim, nxt);
         } else {
             rk4_step(cur, drive, stages, h, lim, w, nxt, 1);
         }

@@ -210,6 +210,17 @@ class DirectFlights:
         )
 
 
+def interp_slopes(time: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``np.interp``'s slope of each grid interval of ``values`` sampled at ``time`` (along
+    axis 0; ``values`` ``(N,)`` or ``(N, lanes)``), ``dy / dx`` as ``np.interp`` computes it,
+    0 after the last sample: what the compiled step evaluates a profile with
+    (``rocket_env._kernel.Rockets``)."""
+    slope = np.zeros_like(values)
+    step = np.diff(time).reshape(-1, *([1] * (values.ndim - 1)))
+    slope[:-1] = np.diff(values, axis=0) / step
+    return slope
+
+
 def direct_flights(
     params: Sequence[RocketParams], plan: FlightPlan, substeps: int
 ) -> DirectFlights:
@@ -234,8 +245,7 @@ def direct_flights(
             for p, rail in zip(params, profiles.rail_exit_time_s.tolist(), strict=True)
         ]
     ).T.copy()
-    slope = np.zeros_like(profiles.velocity_fps)  # np.interp's slopes: dy / dx
-    slope[:-1] = np.diff(profiles.velocity_fps, axis=0) / np.diff(grid)[:, None]
+    slope = interp_slopes(grid, profiles.velocity_fps)
     return DirectFlights(
         params=tuple(params),
         profiles=profiles,

@@ -152,6 +152,7 @@ from rocket_env.flights import (
     FlightTables,
     direct_flights,
     flight_tables,
+    interp_slopes,
     plan_columns,
 )
 from rocket_env.lead import LeadFilter
@@ -350,9 +351,9 @@ class _Stack(_Rows):
             more = [(0, samples - self.vel.shape[0]), (0, 0)]
             self.vel, self.slope = np.pad(self.vel, more), np.pad(self.slope, more)
             self._kernels, self._slots = {}, None
-        # the slot's rocket as direct_flights gives it (np.interp's slopes)
+        # the slot's rocket as direct_flights gives it
         self.vel[:samples, i] = profile.velocity_fps
-        self.slope[: samples - 1, i] = np.diff(profile.velocity_fps) / np.diff(profile.time_s)
+        self.slope[:samples, i] = interp_slopes(profile.time_s, profile.velocity_fps)
         self.n_grid[i] = samples
         rail = profile.rail_exit_time_s
         self.consts[:, i] = plant.lane_constants(params, rail)

@@ -271,14 +271,9 @@ def _lead_interval(z, loop, stages, t0: float, t1: float, h: float, lim: float) 
 
 
 def _stop_flaps(z: list[float], lim: float) -> list[float]:
-    z = list(z)
-    for i in plant.FLAPS:
-        if abs(z[i]) >= lim * (1.0 - 1e-12):
-            side = math.copysign(1.0, z[i])
-            z[i] = side * lim
-            if side * z[i + 1] > 0.0:
-                z[i + 1] = 0.0
-    return z
+    """``plant._stop_flaps`` on a copy (plain float operations, the C's)."""
+    out: list[float] = plant._stop_flaps(list(z), lim)  # type: ignore[arg-type]
+    return out
 
 
 def _inside(z: list[float], lim: float) -> bool:
