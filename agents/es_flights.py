@@ -105,9 +105,11 @@ class _Flown:
 
 
 class _Batch:
-    """``copies × len(rockets)`` flights of one plan as one native vector env; env
-    ``c · R + r`` flies rocket ``r`` reset with ``seeds[r]`` (None: 0 for every rocket), so
-    every copy of a rocket flies the same draws (disturbances, a random plan)."""
+    """``copies × len(rockets)`` flights of one plan as one native vector env. Env
+    ``r · C + c`` flies copy ``c`` of rocket ``r``, reset with ``seeds[r]`` (None: 0 for every
+    rocket), so every copy of a rocket flies the same draws (disturbances, a random plan); a
+    rocket's copies sit side by side and share its tables, so the compiled step runs them
+    together. :meth:`fly` gives the flights copy-major: flight ``c · R + r``."""
 
     def __init__(
         self,
@@ -124,19 +126,21 @@ class _Batch:
         self.copies = copies
         self.env = RocketAttitudeVectorEnv(
             copies * len(self.rockets),
-            params=self.rockets * copies,
+            params=[p for p in self.rockets for _ in range(copies)],
             flight_plan=plan,
             max_episode_steps=None,
             **env,
         )
+        # flight c · R + r is env order[c · R + r] = r · C + c
+        self.order = np.arange(copies * len(self.rockets)).reshape(-1, copies).T.ravel()
 
     def fly(self, policy: Callable[[np.ndarray], np.ndarray]) -> _Flown:
         """Fly every env to apogee; ``policy`` maps ``(copies, rockets, d)`` observations to
         ``(copies, rockets, 2)`` actions."""
-        env, shape = self.env, (self.copies, len(self.rockets))
-        seeds: list[int | None] = [*self.seeds] * self.copies
+        env, n, order = self.env, self.env.num_envs, self.order
+        by_rocket = (len(self.rockets), self.copies)  # the envs' order
+        seeds: list[int | None] = [s for s in self.seeds for _ in range(self.copies)]
         obs, info = env.reset(seed=seeds)
-        n = env.num_envs
         windows = [env.flight_plan(i).windows for i in range(n)]
         steps = np.array([len(env.flight_schedule(i)[0]) - 1 for i in range(n)])
         top = int(steps.max())
@@ -144,12 +148,15 @@ class _Batch:
         for k in data:
             data[k][:, 0] = info[k]
         for step in range(1, top + 1):
-            actions = policy(obs.astype(np.float64).reshape(*shape, -1)).reshape(n, 2)
+            copy_major = obs.astype(np.float64).reshape(*by_rocket, -1).swapaxes(0, 1)
+            actions = np.asarray(policy(copy_major)).swapaxes(0, 1).reshape(n, 2)
             obs, _, _, _, info = env.step(actions.astype(np.float32))
             flying = steps >= step
             for k in data:
                 data[k][flying, step] = np.asarray(info[k])[flying]
-        return _Flown(data, steps, windows)
+        return _Flown(
+            {k: v[order] for k, v in data.items()}, steps[order], [windows[e] for e in order]
+        )
 
 
 # --- metrics and objective ----------------------------------------------------------------

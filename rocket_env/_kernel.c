@@ -871,45 +871,6 @@ static void piece_step(const TableObject *t, npy_int64 j, const double *x, const
               t->pieces_blocked, t->stages_blocked, t->h[j], x, drive, lim, out);
 }
 
-/* Period k of a table with its pieces, piece by piece in lanes 0..m-1 (x at stride xs, the
- * drives at ds; out at stride RUN, `spare` room for NS * RUN more): each piece by
- * piece_lanes, and a lane's piece that needs rk4_step or the split by piece_step's own way.
- * The table's pieces are blocked. */
-VECTOR_CLONES
-static void pieces_lanes(const TableObject *t, Py_ssize_t k, const double *x,
-                                Py_ssize_t xs, const double *drive, Py_ssize_t ds, Py_ssize_t m,
-                                double lim, double *out, double *spare) {
-    unsigned char code[RUN];
-    double *bufs[2] = {out, spare};
-    const double *cur = x;
-    Py_ssize_t cs = xs;
-    int b = 0;
-    for (npy_int64 j = t->first[k]; j < t->first[k + 1]; j++, b ^= 1) {
-        const double *stages = t->a + j * 3 * NN;
-        double *nxt = bufs[b];
-        piece_lanes(stages, t->piece_phi + j * NN, t->piece_gamma + j * 2 * NS, 1, cur, cs, drive,
-                    ds, m, lim, nxt, RUN, code);
-        for (Py_ssize_t l = 0; l < m; l++) {
-            if (code[l] == 0) continue;
-            double xl[NS], xn[NS], ol[NS], dl[2] = {drive[l], drive[ds + l]};
-            for (int s = 0; s < NS; s++) {
-                xl[s] = cur[s * cs + l];
-                xn[s] = nxt[s * RUN + l];
-            }
-            if (code[l] == 1) /* held, but not still: integrate it */
-                rk4_step(xl, dl, stages, t->h[j], lim, NULL, ol, t->stages_blocked);
-            else
-                split_at_stop(xl, xn, dl, stages, 0.0, 1.0, t->h[j], lim, 0, NULL, ol,
-                              t->stages_blocked);
-            for (int s = 0; s < NS; s++) nxt[s * RUN + l] = ol[s];
-        }
-        cur = nxt, cs = RUN;
-    }
-    if (cur != out)
-        for (int s = 0; s < NS; s++)
-            for (Py_ssize_t l = 0; l < m; l++) out[s * RUN + l] = cur[s * cs + l];
-}
-
 /* ---------------------------------------------------------------------------------------- */
 /* One control period (periods.advance)                                                       */
 
@@ -1638,6 +1599,61 @@ static void piece_maps(const double *stages, double h, double *phi, double *gamm
             gamma[2 * (f + i) + c] = map[i * M + m];
         }
     }
+}
+
+/* Piece j of q: its length, A at its stages (*stages) and its RK4 maps (*phi, *gamma): a
+ * table's, or made from the lane's rocket (piece_at, piece_maps) in `buf` (room for
+ * 4 NN + 2 NS). */
+static double piece_with_maps(const Pieces *q, Py_ssize_t j, double *buf, const double **stages,
+                              const double **phi, const double **gamma) {
+    double h = piece_at(q, j, buf, stages);
+    if (q->t != NULL) {
+        npy_int64 at = q->t->first[q->p] + j;
+        *phi = q->t->piece_phi + at * NN;
+        *gamma = q->t->piece_gamma + at * 2 * NS;
+    } else {
+        double *ph = buf + 3 * NN, *g = ph + NN;
+        piece_maps(*stages, h, ph, g);
+        *phi = ph, *gamma = g;
+    }
+    return h;
+}
+
+/* A period's pieces q (a table's with blocked maps, or a lane's rocket's), piece by piece in
+ * lanes 0..m-1 (x at stride xs, the drives at ds; out at stride RUN, `spare` room for
+ * NS * RUN more): each piece by piece_lanes, and a lane's piece that needs rk4_step or the
+ * split by map_piece's own way; each piece's maps made once for all the lanes. */
+VECTOR_CLONES
+static void pieces_lanes(const Pieces *q, const double *x, Py_ssize_t xs, const double *drive,
+                         Py_ssize_t ds, Py_ssize_t m, double lim, double *out, double *spare) {
+    unsigned char code[RUN];
+    double *bufs[2] = {out, spare}, buf[4 * NN + 2 * NS];
+    const double *cur = x;
+    Py_ssize_t cs = xs;
+    int b = 0;
+    for (Py_ssize_t j = 0; j < q->count; j++, b ^= 1) {
+        const double *stages, *phi, *gamma;
+        double h = piece_with_maps(q, j, buf, &stages, &phi, &gamma);
+        double *nxt = bufs[b];
+        piece_lanes(stages, phi, gamma, 1, cur, cs, drive, ds, m, lim, nxt, RUN, code);
+        for (Py_ssize_t l = 0; l < m; l++) {
+            if (code[l] == 0) continue;
+            double xl[NS], xn[NS], ol[NS], dl[2] = {drive[l], drive[ds + l]};
+            for (int s = 0; s < NS; s++) {
+                xl[s] = cur[s * cs + l];
+                xn[s] = nxt[s * RUN + l];
+            }
+            if (code[l] == 1) /* held, but not still: integrate it */
+                rk4_step(xl, dl, stages, h, lim, NULL, ol, q->blocked);
+            else
+                split_at_stop(xl, xn, dl, stages, 0.0, 1.0, h, lim, 0, NULL, ol, q->blocked);
+            for (int s = 0; s < NS; s++) nxt[s * RUN + l] = ol[s];
+        }
+        cur = nxt, cs = RUN;
+    }
+    if (cur != out)
+        for (int s = 0; s < NS; s++)
+            for (Py_ssize_t l = 0; l < m; l++) out[s * RUN + l] = cur[s * cs + l];
 }
 
 /* Period k of lane l of `r` from x, piece by piece as a table of its pieces integrates it
@@ -3256,6 +3272,7 @@ typedef struct {
     npy_int64 *lost;      /* per env: the first step it lost control at, -1 (NULL: not kept) */
     const npy_int64 *rows, *periods; /* per env: first row of its tables, first plant period */
     const npy_int64 *n_steps;        /* per env: its flight's steps (NULL: the spec's) */
+    const npy_int64 *slot; /* per env: its lane of slots and fault_slots (NULL: lane i) */
     Py_ssize_t n, max_steps;         /* max_steps < 0: no truncation */
     int warned;                      /* of a gain-mode action far outside the box */
     RocketsObject *rockets; /* or NULL; env i is its lane i when direct[i], else the table's */
@@ -3281,18 +3298,19 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
     static char *kwlist[] = {"spec",     "x",        "k",         "steps", "e_prev",
                              "y_prev",   "integral", "max_steps", "rows",  "periods",
                              "n_steps",  "slots",    "lost",      "rockets", "direct",
-                             "disturbed", "fault_slots", "fault_speed", NULL};
+                             "disturbed", "fault_slots", "fault_speed", "slot", NULL};
     PyObject *spec, *x, *k, *steps, *ep, *yp, *integ, *rows = Py_None, *periods = Py_None,
                                                        *n_steps = Py_None, *slots = Py_None,
                                                        *lost = Py_None, *rockets = Py_None,
                                                        *direct = Py_None, *disturbed = Py_None,
                                                        *fault_slots = Py_None,
-                                                       *fault_speed = Py_None;
+                                                       *fault_speed = Py_None,
+                                                       *slot = Py_None;
     Py_ssize_t max_steps;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOn|OOOOOOOOOO", kwlist,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOn|OOOOOOOOOOO", kwlist,
                                      &spec, &x, &k, &steps, &ep, &yp, &integ, &max_steps, &rows,
                                      &periods, &n_steps, &slots, &lost, &rockets, &direct,
-                                     &disturbed, &fault_slots, &fault_speed))
+                                     &disturbed, &fault_slots, &fault_speed, &slot))
         return -1;
     spec_clear(&self->spec);
     if (spec_parse(&self->spec, spec) < 0) return -1;
@@ -3305,10 +3323,10 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
     self->y_prev = self->e_prev ? own_data(yp, 2, d2, 1, "y_prev") : NULL;
     self->integral = self->y_prev ? own_data(integ, 2, d2, 1, "integral") : NULL;
     if (self->integral == NULL) return -1;
-    PyObject *ints[6] = {k, steps, rows, periods, n_steps, lost};
-    const char *names[6] = {"k", "steps", "rows", "periods", "n_steps", "lost"};
-    npy_int64 *data[6] = {NULL, NULL, NULL, NULL, NULL, NULL};
-    for (int i = 0; i < 6; i++) {
+    PyObject *ints[7] = {k, steps, rows, periods, n_steps, lost, slot};
+    const char *names[7] = {"k", "steps", "rows", "periods", "n_steps", "lost", "slot"};
+    npy_int64 *data[7] = {NULL, NULL, NULL, NULL, NULL, NULL, NULL};
+    for (int i = 0; i < 7; i++) {
         if (ints[i] == Py_None && i > 1) continue;
         PyArrayObject *a = (PyArrayObject *)ints[i];
         if (!PyArray_Check(ints[i]) || PyArray_TYPE(a) != NPY_INT64 || PyArray_NDIM(a) != 1 ||
@@ -3319,14 +3337,32 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
         }
         data[i] = (npy_int64 *)PyArray_DATA(a);
     }
+    /* env i's lane of slots (and fault_slots): slot[i], or i */
+    Py_ssize_t n_slots = n; /* the slots: 0..max(slot) */
+    if (data[6] != NULL) {
+        if (data[2] == NULL || data[3] == NULL) {
+            PyErr_SetString(PyExc_ValueError, "slot needs rows and periods");
+            return -1;
+        }
+        n_slots = 0;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            if (data[6][i] < 0) {
+                PyErr_Format(PyExc_ValueError, "slot[%zd] = %lld is negative", i,
+                             (long long)data[6][i]);
+                return -1;
+            }
+            n_slots = data[6][i] >= n_slots ? (Py_ssize_t)data[6][i] + 1 : n_slots;
+        }
+    }
     PyObject *lanes_of[2] = {slots, fault_slots};
     for (int q = 0; q < 2; q++)
         if (lanes_of[q] != Py_None &&
             (!PyObject_TypeCheck(lanes_of[q], &RocketsType) ||
              ((RocketsObject *)lanes_of[q])->arrays == NULL ||
-             ((RocketsObject *)lanes_of[q])->n != n)) {
-            PyErr_Format(PyExc_ValueError, "%s must be a Rockets of n lanes or None",
-                         q ? "fault_slots" : "slots");
+             ((RocketsObject *)lanes_of[q])->n != n_slots)) {
+            PyErr_Format(PyExc_ValueError, "%s must be a Rockets of %zd lanes (a lane per %s) "
+                         "or None", q ? "fault_slots" : "slots", n_slots,
+                         data[6] != NULL ? "slot" : "env");
             return -1;
         }
     const double *speed = NULL;
@@ -3346,7 +3382,7 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
         direct_d = (const npy_bool *)PyArray_DATA(dm);
     }
     /* each env's rows: the spec's, or (with rows) its slot's share of them */
-    Py_ssize_t width = data[2] != NULL ? self->spec.rows / n : self->spec.rows;
+    Py_ssize_t width = data[2] != NULL ? self->spec.rows / n_slots : self->spec.rows;
     if (dist_parse(&self->dist, disturbed, n) < 0 ||
         dist_fits(&self->dist, self->spec.table, width) < 0)
         return -1;
@@ -3367,8 +3403,8 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
                                           "pieces only with its rockets (fault_slots)");
         return -1;
     }
-    PyObject *keep = PyTuple_Pack(11, x, k, steps, ep, yp, integ, rows, periods, n_steps, lost,
-                                   direct);
+    PyObject *keep = PyTuple_Pack(12, x, k, steps, ep, yp, integ, rows, periods, n_steps, lost,
+                                   direct, slot);
     if (keep == NULL) return -1;
     RocketsObject *r = rockets == Py_None ? NULL : (RocketsObject *)rockets;
     Py_XINCREF(r);
@@ -3389,6 +3425,7 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
     self->periods = data[3];
     self->n_steps = data[4];
     self->lost = data[5];
+    self->slot = data[6];
     self->max_steps = max_steps;
     self->n = n;
     return 0;
@@ -3401,6 +3438,11 @@ static inline Py_ssize_t batch_row(const BatchObject *b, Py_ssize_t i) {
 
 static inline Py_ssize_t batch_period(const BatchObject *b, Py_ssize_t i) {
     return (b->periods ? b->periods[i] : 0) + b->k[i];
+}
+
+/* Env i's lane of the slots' rockets. */
+static inline Py_ssize_t batch_slot(const BatchObject *b, Py_ssize_t i) {
+    return b->slot ? (Py_ssize_t)b->slot[i] : i;
 }
 
 /* The length of the run from env i: the envs after it at its row (and, with `period`, its
@@ -3500,7 +3542,7 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
             if (t->first != NULL)
                 pieces_of_table(&q, t, period);
             else
-                pieces_of_lane(&q, self->slots, i + l, k0, NULL);
+                pieces_of_lane(&q, self->slots, batch_slot(self, i + l), k0, NULL);
             lead_step(s, &q, row, x + l, n, a + 2 * l, self->e_prev + 2 * (i + l),
                       self->y_prev + 2 * (i + l));
         }
@@ -3519,31 +3561,42 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
     } else {
         drive_lanes(s, x, n, m, row, a, self->e_prev + 2 * i, self->y_prev + 2 * i, drive, RUN);
     }
-    int pieces = t->first != NULL && t->pieces_blocked && gw == NULL; /* pieces: no wind */
+    /* the run's pieces, without wind: its table's, or made from its envs' rocket (one slot:
+     * the run's envs are at one plant period) */
+    const int faulted = t != s->table;
+    const RocketsObject *own = faulted ? self->fault_slots : self->slots;
+    const double *speed = faulted ? self->fault_speed : NULL;
+    int pieces = gw == NULL && ((t->first != NULL && t->pieces_blocked) ||
+                                (t->first == NULL && own != NULL));
+    Pieces q;
+    if (pieces && t->first != NULL)
+        pieces_of_table(&q, t, period);
+    else if (pieces)
+        pieces_of_lane(&q, own, batch_slot(self, i), k0, speed);
     if (s->lead_continuous) {
         /* done above */
     } else if (disturbed && dist->rate_limit > 0.0) {
         memset(done, 0, m);
     } else if (t->uniform[period] && t->blocked) {
         period_map_lanes(t, period, x, n, drive, RUN, m, lim, gw, w, RUN, out, RUN, done);
-        Py_ssize_t idx[RUN], q = 0; /* the other lanes, piece by piece */
+        Py_ssize_t idx[RUN], nq = 0; /* the other lanes, piece by piece */
         for (Py_ssize_t l = 0; l < m && pieces; l++)
-            if (!done[l]) idx[q++] = l;
-        if (q > 0) {
+            if (!done[l]) idx[nq++] = l;
+        if (nq > 0) {
             double xq[NS * RUN], dq[2 * RUN], oq[NS * RUN];
-            for (Py_ssize_t p = 0; p < q; p++) {
+            for (Py_ssize_t p = 0; p < nq; p++) {
                 for (int j = 0; j < NS; j++) xq[j * RUN + p] = x[j * n + idx[p]];
                 dq[p] = drive[idx[p]];
                 dq[RUN + p] = drive[RUN + idx[p]];
             }
-            pieces_lanes(t, period, xq, RUN, dq, RUN, q, lim, oq, other);
-            for (Py_ssize_t p = 0; p < q; p++) {
+            pieces_lanes(&q, xq, RUN, dq, RUN, nq, lim, oq, other);
+            for (Py_ssize_t p = 0; p < nq; p++) {
                 for (int j = 0; j < NS; j++) out[j * RUN + idx[p]] = oq[j * RUN + p];
                 done[idx[p]] = 1;
             }
         }
     } else if (!t->uniform[period] && pieces) {
-        pieces_lanes(t, period, x, n, drive, RUN, m, lim, out, other);
+        pieces_lanes(&q, x, n, drive, RUN, m, lim, out, other);
         memset(done, 1, m);
     } else {
         memset(done, 0, m);
@@ -3553,12 +3606,10 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
         double xl[NS], dl[2] = {drive[l], drive[RUN + l]}, ol[NS];
         double wl[2] = {w[l], w[RUN + l]}, *wp = gw != NULL ? wl : NULL;
         for (int j = 0; j < NS; j++) xl[j] = x[j * n + l];
-        int faulted = t != s->table; /* env i + l's rocket, for the pieces t lacks */
-        const RocketsObject *r = faulted ? self->fault_slots : self->slots;
-        const double *speed = faulted ? self->fault_speed : NULL;
+        const RocketsObject *r = own; /* env i + l's rocket, for the pieces t lacks */
         if (disturbed && dist->rate_limit > 0.0) {
-            if (limited_period(t, period, r, i + l, k0, speed, xl, dl, lim, dist->rate_limit, wp,
-                               ol) < 0) {
+            if (limited_period(t, period, r, batch_slot(self, i + l), k0, speed, xl, dl, lim,
+                               dist->rate_limit, wp, ol) < 0) {
                 PyErr_SetString(PyExc_RuntimeError, "Batch: a period needs pieces; no rockets");
                 return -1;
             }
@@ -3567,7 +3618,7 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
                 PyErr_SetString(PyExc_RuntimeError, "Batch: a period needs pieces; no rockets");
                 return -1;
             }
-            stack_period(r, i + l, k0, speed, xl, dl, lim, wp, ol);
+            stack_period(r, batch_slot(self, i + l), k0, speed, xl, dl, lim, wp, ol);
         }
         for (int j = 0; j < NS; j++) out[j * RUN + l] = ol[j];
     }

@@ -90,10 +90,11 @@ Disturbances add each env's draws and measurements, which grow with the flight's
 rocket's constants, flight profile (its velocity and the velocity's slopes) and tabulated
 commands: a rocket flown once has its periods integrated directly
 (``rocket_env.flights.DirectFlights``), and the rockets drawn at one step are tabulated together.
-With one rocket per env (``params=[...]``, flown at every episode) each env holds its
-rocket's composed maps and commands, tabulated at its first reset (once for all the envs
-that fly the same rocket), and its constants and flight profile, but not the pieces'
-matrices: the compiled step makes a period's pieces from the env's rocket when a state needs
+With one rocket per env (``params=[...]``, flown at every episode) each rocket's composed
+maps and commands are tabulated at the first reset and held once for all the envs that fly it
+(on a fixed plan; with ``flight_plan="random"`` each env holds its own rows, those of its
+plan), with its constants and flight profile, but not the pieces' matrices (envs that fly one
+rocket side by side step together, as the nominal flight's envs do): the compiled step makes a period's pieces from the env's rocket when a state needs
 them (a period that meets a stop, the rail exit's and burnout's; bit for bit the single env's
 table's, ``_kernel.Rockets.pieces_advance``). Disturbed or faulted flights of randomized
 rockets are held the same way, each env's rocket tabulated at each of its resets that draws a
@@ -562,11 +563,22 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # single env tabulates (disturbed, or with the continuous lead); otherwise _Lanes flies
         # randomized rockets directly.
         rockets = self._fixed is not None or (single._tabulated and self._sampler is not None)
+        # Env i's slot of what holds the envs' own tables (the stack's or the lanes'): its own,
+        # except that the envs flying one of the rockets of `params` on a fixed plan share that
+        # rocket's slot, so that the compiled step runs them together.
+        self._slot = np.arange(num_envs, dtype=np.int64)
+        self._shared_slots = fixed is not None and self._plan_config is None
+        n_slots = num_envs
+        if self._shared_slots:
+            assert fixed is not None
+            first: dict[RocketParams, int] = {}
+            self._slot[:] = [first.setdefault(p, len(first)) for p in fixed]
+            n_slots = len(first)
         self._stack: _Stack | None = None
         if rockets or (self._plan_config is not None and self._sampler is None):
             d = single.disturbances
             self._stack = _Stack(
-                num_envs,
+                n_slots,
                 self._nominal,
                 rockets=rockets,
                 wind=d is not None and d.any_wind,
@@ -632,8 +644,9 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         held = self._held()
         if held is None:
             return self._nominal.time.copy(), self._nominal.cmd.copy()
-        n = int(held.n_steps[i])
-        return held.info_table[i, : n + 1, 0].copy(), held.cmd[i, : n + 1].copy()
+        s = self._slot[i]
+        n = int(held.n_steps[s])
+        return held.info_table[s, : n + 1, 0].copy(), held.cmd[s, : n + 1].copy()
 
     def flight_plan(self, i: int) -> FlightPlan:
         """The flight plan env ``i`` flies in its current episode (drawn at its reset with
@@ -642,7 +655,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             return self.single_env.flight_plan
         held = self._held()
         assert held is not None
-        plan = held.plans[i]
+        plan = held.plans[self._slot[i]]
         if plan is None:
             raise RuntimeError("reset() the vector env first")
         return plan
@@ -657,7 +670,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         held = self._held()
         if held is None:
             return self.single_env.nominal_params
-        p = held.params[i]
+        p = held.params[self._slot[i]]
         if p is None:
             raise RuntimeError("reset() the vector env first")
         return p
@@ -803,7 +816,8 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 held.info_table.reshape(-1, held.info_table.shape[2]),
                 self.single_env,
             )
-            slots = np.arange(self.num_envs, dtype=np.int64)
+            slots = self._slot
+            n_steps = held.n_steps[slots] if self._shared_slots else held.n_steps
             extra: dict[str, Any]
             periods: np.ndarray | None
             if lanes is not None:  # directly, or by the nominal table (its periods from 0)
@@ -816,13 +830,15 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 periods = slots * (rows - 1)
                 own, faulted = st.slots(single.substeps)
                 extra = {"slots": own, "fault_slots": faulted, "fault_speed": st.fault_speed}
+                if self._shared_slots:
+                    extra["slot"] = slots
             self._batch = _kernel.Batch(
                 spec,
                 *buffers,
                 limit,
                 slots * rows,
                 periods,
-                held.n_steps,
+                n_steps,
                 lost=self._lost,
                 disturbed=disturbed,
                 **extra,
@@ -929,7 +945,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         k = int(self._k[i])
         time, cmd = self.flight_schedule(i)
         held = self._held()
-        info = self._nominal.info_table if held is None else held.info_table[i]
+        info = self._nominal.info_table if held is None else held.info_table[self._slot[i]]
         return flight_frame(
             time[: k + 1],
             self._trail[i, : k + 1],
@@ -984,11 +1000,11 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 draws[i]["params"] = dict(d.changes)
                 draws[i]["velocity_scale"] = d.velocity_scale
         if self._fixed is not None:  # one rocket per env: tabulated at its first reset, once
-            assert st is not None  # for all the envs that fly it
-            fixed = self._fixed
-            new = [i for i in rows.tolist() if st.params[i] != fixed[i]]
+            assert st is not None  # for all the envs that fly it (in their slot)
+            fixed, slot = self._fixed, self._slot
+            new = [i for i in rows.tolist() if st.params[slot[i]] != fixed[i]]
             for p in dict.fromkeys(fixed[i] for i in new):
-                self._tabulate([i for i in new if fixed[i] == p], p)
+                self._tabulate(sorted({int(slot[i]) for i in new if fixed[i] == p}), p)
         for i in rows.tolist():
             if self._plan_config is not None:  # drawn after the rocket, from its generator
                 plan = random_plan(self._rngs[i], self._plan_config)
@@ -998,11 +1014,13 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         return self._batched_info({i: one for i, one in draws.items() if one})
 
     def _tabulate(self, slots: Sequence[int], p: RocketParams) -> None:
-        """The envs ``slots`` fly rocket ``p``, tabulated once into the stack as the single env
+        """The stack's ``slots`` fly rocket ``p``, tabulated once into them as the single env
         tabulates it (``flight_tables``, with the wind's columns when there is wind, and its
         fault's table); the nominal rocket's tables are the single env's own."""
         st, single = self._stack, self.single_env
         assert st is not None
+        if self._shared_slots:  # the compiled step holds each env's steps, of its slot
+            self._batch = None
         faulted = None if single.fault is None else faulted_rocket(single.fault, p)
         if p == single.nominal_params:
             tables, fault = self._nominal, single._fault_table
@@ -1030,5 +1048,5 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             if width > len(dist.time):  # a longer flight than any before
                 dist.grow(np.arange(width) * CONTROL_PERIOD_S)
                 self._batch = None  # the compiled step reads the new arrays
-            samples = st.n_steps[rows] + 1
+            samples = st.n_steps[self._slot[rows]] + 1
         dist.reset(rows, [self._rngs[i] for i in rows] if self._rngs else [], samples)

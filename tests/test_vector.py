@@ -364,22 +364,30 @@ def test_a_bad_action_at_an_autoreset_step_raises_and_changes_nothing():
     assert "velocity_scale" in info and not terminated.any()
 
 
-def test_per_env_rockets_fly_the_flights_of_single_envs():
+@pytest.mark.parametrize(
+    ("order", "mode"),
+    [((0, 1, 2), "flap"), ((0, 1, 0, 0, 2, 1), "flap"), ((1, 1, 0, 1, 0), "gain")],
+    ids=["distinct", "shared-flap", "shared-gain"],
+)
+def test_per_env_rockets_fly_the_flights_of_single_envs(order, mode):
     """One rocket per env (params=[...], flown at every episode): the vector env and a single
     env per rocket give the same states, observations and rewards, bit for bit, over more than
-    one episode, the flaps on their stops."""
-    flights = rocket_env.evaluation_flights(3, seed=2)
-    venv = RocketAttitudeVectorEnv(3, params=flights)
-    singles = [gym.make("RocketAttitude-v0", params=p) for p in flights]
+    one episode, the flaps on their stops; also when envs fly the same rocket (they share its
+    tables, and the copies side by side step together, their stop periods' pieces made once)."""
+    rockets = rocket_env.evaluation_flights(3, seed=2)
+    flights = [rockets[r] for r in order]
+    n = len(flights)
+    venv = RocketAttitudeVectorEnv(n, params=flights, action_mode=mode)
+    singles = [gym.make("RocketAttitude-v0", params=p, action_mode=mode) for p in flights]
     venv.reset(seed=0)
     for env in singles:
         env.reset(seed=0)
     rng = np.random.default_rng(9)
-    done = [False] * 3
-    episodes = 0
+    done = [False] * n
+    episodes = on_stop = 0
     for step in range(170):
         if step % 4 == 0:
-            actions = _actions(rng, 3)
+            actions = _actions(rng, n)
         obs, reward, terminated, truncated, _ = venv.step(actions)
         for i, env in enumerate(singles):
             if done[i]:
@@ -392,7 +400,10 @@ def test_per_env_rockets_fly_the_flights_of_single_envs():
             assert reward[i] == r
             np.testing.assert_array_equal(obs[i], o)
             np.testing.assert_array_equal(venv.states[i], env.unwrapped._x)
-    assert episodes == 3  # every env flew to apogee and started again
+        flaps = np.abs(venv.states[:, list(plant.FLAPS)])
+        on_stop += int(np.sum(flaps == RocketParams().flap_limit_rad))
+    assert episodes == n  # every env flew to apogee and started again
+    assert on_stop > 10
 
 
 @pytest.mark.parametrize("rockets", ["randomized", "per-env"])

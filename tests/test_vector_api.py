@@ -89,6 +89,16 @@ FLIGHTS = {
         "disturbances": {"turbulence_deg": 1.0, "fin_mixing": True},
         "fault": "stuck-roll-flap",
     },
+    # envs that fly the same rocket share its tables (the first two step together)
+    "per-env-rockets-shared-weak-flap-noise": {
+        "params": [evaluation_flights(2)[r] for r in (1, 1, 0)],
+        "disturbances": {"gyro_noise_dps": 0.5},
+        "fault": "weak-pitch-flap",
+    },
+    "gain-per-env-rockets-shared": {
+        "action_mode": "gain",
+        "params": [evaluation_flights(2)[r] for r in (0, 0, 1)],
+    },
     "per-env-rockets-slow-roll-servo-noise": {
         "params": evaluation_flights(N),
         "disturbances": {"gyro_noise_dps": 0.5, "servo_deadband_deg": 0.2},
@@ -217,8 +227,9 @@ def test_returns_equal_sync_vector_envs(kwargs, mode):
     [
         {"randomize": True, "fault": "slow-pitch-servo", "flight_plan": "random"},
         {"params": evaluation_flights(2), "disturbances": {"gust_deg": 2.0}},
+        {"params": evaluation_flights(1) * 2, "fault": "slow-pitch-servo"},
     ],
-    ids=["randomized-slow-servo-random-plans", "per-env-rockets-gust"],
+    ids=["randomized-slow-servo-random-plans", "per-env-rockets-gust", "shared-rocket-slow"],
 )
 def test_rate_limited_servo_of_own_rockets_equals_sync_vector_envs(kwargs, mode):
     """The rate-limited servo's periods of each env's own rocket (and its fault's), flown
