@@ -71,9 +71,8 @@ class _AffineFamily(_Family):
             s = np.clip(obs[..., self.schedule], 0.0, 1.0) * (self.knots - 1)
             lo = np.minimum(np.floor(s).astype(np.int64), self.knots - 2)
             frac = (s - lo)[..., None]
-            lo_w = np.take_along_axis(per_knot[:, None], lo[..., None, None], axis=2)[..., 0, :]
-            hi_w = np.take_along_axis(per_knot[:, None], lo[..., None, None] + 1, axis=2)[..., 0, :]
-            eff = (1.0 - frac) * lo_w + frac * hi_w
+            cand = np.arange(p)[:, None]  # candidate c's knots at each flight's lo
+            eff = (1.0 - frac) * per_knot[cand, lo] + frac * per_knot[cand, lo + 1]
         out = np.empty((*obs.shape[:2], 2))
         for c, f in enumerate(self.features):
             w = eff[..., self.offsets[c] : self.offsets[c + 1]]

@@ -100,8 +100,9 @@ typedef struct {
 } TableObject;
 
 /* The pieces of one period: a table's (t, period p: its h and a), or made from lane l's
- * rocket (r, its period k, the servos' `speed`: lane_piece), one at a time (piece_at);
- * `blocked`: their A is (stages_blocked). */
+ * rocket (r, its period k, the servos' `speed`: lane_piece), one at a time (piece_at), or
+ * those made before and kept (h, a and the maps phi, gamma: batch_pieces); `blocked`: their
+ * A is (stages_blocked). */
 struct RocketsObject;
 typedef struct {
     const TableObject *t;
@@ -109,6 +110,7 @@ typedef struct {
     const struct RocketsObject *r;
     Py_ssize_t l, k;
     const double *speed;
+    const double *h, *a, *phi, *gamma; /* kept pieces (count each), or NULL */
     double edges[MAX_PIECE_EDGES];
     Py_ssize_t count;
     int blocked;
@@ -116,6 +118,7 @@ typedef struct {
 
 static void pieces_of_table(Pieces *q, const TableObject *t, Py_ssize_t p) {
     q->t = t, q->p = p, q->r = NULL, q->blocked = t->stages_blocked;
+    q->h = q->a = q->phi = q->gamma = NULL;
     q->count = (Py_ssize_t)(t->first[p + 1] - t->first[p]);
 }
 
@@ -1562,10 +1565,15 @@ static double lane_piece(const RocketsObject *r, Py_ssize_t l, double t0, double
 static void pieces_of_lane(Pieces *q, const RocketsObject *r, Py_ssize_t l, Py_ssize_t k,
                            const double *speed) {
     q->t = NULL, q->r = r, q->l = l, q->k = k, q->speed = speed, q->blocked = 1;
+    q->h = q->a = q->phi = q->gamma = NULL;
     q->count = lane_edges(r, l, k, q->edges) - 1;
 }
 
 static double piece_at(const Pieces *q, Py_ssize_t j, double *buf, const double **stages) {
+    if (q->a != NULL) {
+        *stages = q->a + j * 3 * NN;
+        return q->h[j];
+    }
     if (q->t != NULL) {
         npy_int64 at = q->t->first[q->p] + j;
         *stages = q->t->a + at * 3 * NN;
@@ -1607,7 +1615,10 @@ static void piece_maps(const double *stages, double h, double *phi, double *gamm
 static double piece_with_maps(const Pieces *q, Py_ssize_t j, double *buf, const double **stages,
                               const double **phi, const double **gamma) {
     double h = piece_at(q, j, buf, stages);
-    if (q->t != NULL) {
+    if (q->phi != NULL) {
+        *phi = q->phi + j * NN;
+        *gamma = q->gamma + j * 2 * NS;
+    } else if (q->t != NULL) {
         npy_int64 at = q->t->first[q->p] + j;
         *phi = q->t->piece_phi + at * NN;
         *gamma = q->t->piece_gamma + at * 2 * NS;
@@ -1656,24 +1667,21 @@ static void pieces_lanes(const Pieces *q, const double *x, Py_ssize_t xs, const 
             for (Py_ssize_t l = 0; l < m; l++) out[s * RUN + l] = cur[s * cs + l];
 }
 
-/* Period k of lane l of `r` from x, piece by piece as a table of its pieces integrates it
- * (advance_one's pieces: map_piece, or rk4_step with the wind w), its pieces made as
- * step_table makes them (piece_at of the lane, piece_maps): what a period the vector env holds only
- * the composed map of needs (`speed` a slow servo's, or NULL). */
-static void stack_period(const RocketsObject *r, Py_ssize_t l, Py_ssize_t k,
-                         const double *speed, const double *x, const double *drive, double lim,
+/* A period of a lane's pieces q (pieces_of_lane, or kept: batch_pieces) from x, piece by
+ * piece as a table of its pieces integrates it (advance_one's pieces: map_piece, or rk4_step
+ * with the wind w), its pieces made as step_table makes them (piece_at of the lane,
+ * piece_maps): what a period the vector env holds only the composed map of needs. */
+static void stack_period(const Pieces *q, const double *x, const double *drive, double lim,
                          const double *w, double *out) {
-    double buf[3 * NN], cur[NS], nxt[NS], phi[NN], gamma[2 * NS];
-    const double *stages;
-    Pieces q;
-    pieces_of_lane(&q, r, l, k, speed);
+    double buf[4 * NN + 2 * NS], cur[NS], nxt[NS];
+    const double *stages, *phi, *gamma;
     memcpy(cur, x, sizeof cur);
-    for (Py_ssize_t j = 0; j < q.count; j++) {
-        double h = piece_at(&q, j, buf, &stages);
+    for (Py_ssize_t j = 0; j < q->count; j++) {
         if (w == NULL) {
-            piece_maps(stages, h, phi, gamma);
+            double h = piece_with_maps(q, j, buf, &stages, &phi, &gamma);
             map_piece(stages, phi, gamma, 1, 1, h, cur, drive, lim, nxt);
         } else {
+            double h = piece_at(q, j, buf, &stages);
             rk4_step(cur, drive, stages, h, lim, w, nxt, 1);
         }
         memcpy(cur, nxt, sizeof cur);
@@ -1975,23 +1983,16 @@ static int rate_limited(const Pieces *pieces, const double *x, const double *dri
     return 0;
 }
 
-/* Period p of table t from x with the servo rate limit (rate rad/s; the wind w or NULL): by
- * the table's pieces or, for a table of composed maps only, by lane l's rocket (r, its period
- * k, the servos' `speed`), the plain period when neither servo meets a limit (advance_one,
- * else stack_period). 0, or -1 when t holds no pieces and r is NULL. */
-static int limited_period(const TableObject *t, Py_ssize_t p, const RocketsObject *r,
-                          Py_ssize_t l, Py_ssize_t k, const double *speed, const double *x,
+/* Period p of table t from x with the servo rate limit (rate rad/s; the wind w or NULL), by
+ * the period's pieces q (the table's, or for a table of composed maps only its lane's:
+ * pieces_of_lane, batch_pieces); the plain period when neither servo meets a limit
+ * (advance_one, else stack_period). 0, or -1 when q is NULL. */
+static int limited_period(const TableObject *t, Py_ssize_t p, const Pieces *q, const double *x,
                           const double *drive, double lim, double rate, const double *w,
                           double *out) {
-    Pieces pieces;
-    if (t->first != NULL)
-        pieces_of_table(&pieces, t, p);
-    else if (r != NULL)
-        pieces_of_lane(&pieces, r, l, k, speed);
-    else
-        return -1;
-    if (!rate_limited(&pieces, x, drive, lim, rate, w, out)) return 0;
-    if (advance_one(t, x, drive, p, lim, w, out)) stack_period(r, l, k, speed, x, drive, lim, w, out);
+    if (q == NULL) return -1;
+    if (!rate_limited(q, x, drive, lim, rate, w, out)) return 0;
+    if (advance_one(t, x, drive, p, lim, w, out)) stack_period(q, x, drive, lim, w, out);
     return 0;
 }
 
@@ -2060,7 +2061,9 @@ static PyObject *Rockets_pieces_advance(RocketsObject *self, PyObject *args) {
     if (dd == NULL || (w_o != Py_None && wd == NULL)) return NULL;
     PyArrayObject *out = (PyArrayObject *)PyArray_SimpleNew(1, d9, NPY_DOUBLE);
     if (out == NULL) return NULL;
-    stack_period(self, l, k, speed, xd, dd, lim, wd, (double *)PyArray_DATA(out));
+    Pieces q;
+    pieces_of_lane(&q, self, l, k, speed);
+    stack_period(&q, xd, dd, lim, wd, (double *)PyArray_DATA(out));
     return (PyObject *)out;
 }
 
@@ -2970,8 +2973,10 @@ static int disturbed_advance(const Dist *d, const TableObject *table, Py_ssize_t
     const TableObject *t = dist_table(d, table, k);
     double w[2], out[NS];
     int windy = dist_wind(d, i, k, w, 1);
-    if (d->rate_limit > 0.0 ? limited_period(t, p, NULL, 0, k, NULL, x, drive, lim, d->rate_limit,
-                                             windy ? w : NULL, out) < 0
+    Pieces q;
+    if (t->first != NULL) pieces_of_table(&q, t, p);
+    if (d->rate_limit > 0.0 ? limited_period(t, p, t->first != NULL ? &q : NULL, x, drive, lim,
+                                             d->rate_limit, windy ? w : NULL, out) < 0
                             : advance_one(t, x, drive, p, lim, windy ? w : NULL, out)) {
         PyErr_SetString(PyExc_RuntimeError, "disturbed: the table lacks a period's pieces");
         return -1;
@@ -3257,6 +3262,23 @@ static PyTypeObject FlightType = {
 /* ---------------------------------------------------------------------------------------- */
 /* Batch: the vector env's step                                                             */
 
+/* Pieces made from a rocket, kept per plant period p of a table (block[p]: count, then h,
+ * A at the stages, phi and gamma of each piece; NULL until made), `bytes` in all. */
+typedef struct {
+    double **block;
+    Py_ssize_t n;
+    size_t bytes;
+} PieceCache;
+
+/* What a batch keeps of the pieces it makes, at most (beyond it they are made each time). */
+#define KEPT_PIECES_BYTES ((size_t)256 << 20)
+
+static void cache_clear(PieceCache *c) {
+    for (Py_ssize_t p = 0; c->block != NULL && p < c->n; p++) PyMem_Free(c->block[p]);
+    PyMem_Free(c->block);
+    c->block = NULL, c->n = 0, c->bytes = 0;
+}
+
 typedef struct {
     PyObject_HEAD
     Spec spec;
@@ -3273,6 +3295,10 @@ typedef struct {
     const npy_int64 *rows, *periods; /* per env: first row of its tables, first plant period */
     const npy_int64 *n_steps;        /* per env: its flight's steps (NULL: the spec's) */
     const npy_int64 *slot; /* per env: its lane of slots and fault_slots (NULL: lane i) */
+    /* with keep_pieces: the pieces made from the slots' rockets, kept per plant period of the
+     * spec's table (kept[0]) and of the fault's (kept[1]) */
+    int keep_pieces;
+    PieceCache kept[2];
     Py_ssize_t n, max_steps;         /* max_steps < 0: no truncation */
     int warned;                      /* of a gain-mode action far outside the box */
     RocketsObject *rockets; /* or NULL; env i is its lane i when direct[i], else the table's */
@@ -3281,6 +3307,8 @@ typedef struct {
 } BatchObject;
 
 static void Batch_dealloc(BatchObject *self) {
+    cache_clear(&self->kept[0]);
+    cache_clear(&self->kept[1]);
     spec_clear(&self->spec);
     dist_clear(&self->dist);
     Py_XDECREF(self->arrays);
@@ -3298,7 +3326,8 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
     static char *kwlist[] = {"spec",     "x",        "k",         "steps", "e_prev",
                              "y_prev",   "integral", "max_steps", "rows",  "periods",
                              "n_steps",  "slots",    "lost",      "rockets", "direct",
-                             "disturbed", "fault_slots", "fault_speed", "slot", NULL};
+                             "disturbed", "fault_slots", "fault_speed", "slot", "keep_pieces",
+                             NULL};
     PyObject *spec, *x, *k, *steps, *ep, *yp, *integ, *rows = Py_None, *periods = Py_None,
                                                        *n_steps = Py_None, *slots = Py_None,
                                                        *lost = Py_None, *rockets = Py_None,
@@ -3307,10 +3336,11 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
                                                        *fault_speed = Py_None,
                                                        *slot = Py_None;
     Py_ssize_t max_steps;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOn|OOOOOOOOOOO", kwlist,
+    int keep_pieces = 0;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOn|OOOOOOOOOOOp", kwlist,
                                      &spec, &x, &k, &steps, &ep, &yp, &integ, &max_steps, &rows,
                                      &periods, &n_steps, &slots, &lost, &rockets, &direct,
-                                     &disturbed, &fault_slots, &fault_speed, &slot))
+                                     &disturbed, &fault_slots, &fault_speed, &slot, &keep_pieces))
         return -1;
     spec_clear(&self->spec);
     if (spec_parse(&self->spec, spec) < 0) return -1;
@@ -3426,6 +3456,18 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
     self->n_steps = data[4];
     self->lost = data[5];
     self->slot = data[6];
+    self->keep_pieces = keep_pieces;
+    const TableObject *tables[2] = {self->spec.table, self->dist.fault_table};
+    for (int q = 0; q < 2; q++) {
+        cache_clear(&self->kept[q]);
+        if (!keep_pieces || tables[q] == NULL || tables[q]->first != NULL) continue;
+        self->kept[q].block = PyMem_Calloc(tables[q]->n_periods, sizeof(double *));
+        if (self->kept[q].block == NULL) {
+            PyErr_NoMemory();
+            return -1;
+        }
+        self->kept[q].n = tables[q]->n_periods;
+    }
     self->max_steps = max_steps;
     self->n = n;
     return 0;
@@ -3511,6 +3553,54 @@ fail:
     return NULL;
 }
 
+/* The pieces of plant period p of the spec's table (faulted 0) or the fault's (1), step k of
+ * slot `slot` of rockets r with the servos' `speed`: made from the rocket (pieces_of_lane)
+ * and, with keep_pieces, kept for the next time (up to KEPT_PIECES_BYTES), each piece's A at
+ * its stages and its maps made once (lane_piece, piece_maps: the same bits). */
+static void batch_pieces(BatchObject *b, int faulted, const RocketsObject *r, Py_ssize_t slot,
+                         Py_ssize_t k, Py_ssize_t p, const double *speed, Pieces *q) {
+    pieces_of_lane(q, r, slot, k, speed);
+    PieceCache *c = &b->kept[faulted];
+    if (c->block == NULL || p < 0 || p >= c->n) return;
+    Py_ssize_t count = q->count;
+    double *block = c->block[p];
+    if (block == NULL) {
+        size_t bytes = (size_t)count * (1 + 4 * NN + 2 * NS) * sizeof(double);
+        if (c->bytes + bytes > KEPT_PIECES_BYTES || (block = PyMem_Malloc(bytes)) == NULL)
+            return; /* made each time */
+        double *h = block, *a = h + count, *phi = a + count * 3 * NN, *g = phi + count * NN;
+        for (Py_ssize_t j = 0; j < count; j++) {
+            h[j] = lane_piece(r, slot, q->edges[j], q->edges[j + 1], speed, a + j * 3 * NN);
+            piece_maps(a + j * 3 * NN, h[j], phi + j * NN, g + j * 2 * NS);
+        }
+        c->block[p] = block;
+        c->bytes += bytes;
+    }
+    q->h = block;
+    q->a = block + count;
+    q->phi = q->a + count * 3 * NN;
+    q->gamma = q->phi + count * NN;
+}
+
+/* The pieces of a run's period (its envs at plant period `period` of table t, step k0, all
+ * in the slot of env i): the table's, or made from the slot's rocket (batch_pieces), made at
+ * the first call (*made); NULL when t holds none and there are no rockets. */
+static const Pieces *run_pieces(BatchObject *b, const TableObject *t, Py_ssize_t i,
+                                Py_ssize_t k0, Py_ssize_t period, Pieces *q, int *made) {
+    const int faulted = t != b->spec.table;
+    const RocketsObject *own = faulted ? b->fault_slots : b->slots;
+    if (t->first == NULL && own == NULL) return NULL;
+    if (!*made) {
+        if (t->first != NULL)
+            pieces_of_table(q, t, period);
+        else
+            batch_pieces(b, faulted, own, batch_slot(b, i), k0, period,
+                         faulted ? b->fault_speed : NULL, q);
+        *made = 1;
+    }
+    return q;
+}
+
 /* One control period of the run of m envs from env i (at one row and plant period, all
  * live), advance_one's paths lane by lane: their drives; where the table's period is one map,
  * that map for the lanes whose flaps are clear or held still (period_map_lanes), the other
@@ -3536,16 +3626,14 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
     double drive[2 * RUN], out[NS * RUN], other[NS * RUN], xm[NS * RUN], w[2 * RUN];
     const double *gw = NULL;
     unsigned char done[RUN]; /* lanes whose period is in `out` */
+    Pieces pieces_made; /* the run's pieces, made when a lane needs them (run_pieces) */
+    int made = 0;
     if (s->lead_continuous) { /* lane by lane, the lead integrated with the plant */
-        for (Py_ssize_t l = 0; l < m; l++) { /* the table's pieces, or the env's rocket's */
-            Pieces q;
-            if (t->first != NULL)
-                pieces_of_table(&q, t, period);
-            else
-                pieces_of_lane(&q, self->slots, batch_slot(self, i + l), k0, NULL);
-            lead_step(s, &q, row, x + l, n, a + 2 * l, self->e_prev + 2 * (i + l),
+        /* the table's pieces, or the envs' rocket's (Batch_init: one or the other) */
+        const Pieces *q = run_pieces(self, t, i, k0, period, &pieces_made, &made);
+        for (Py_ssize_t l = 0; l < m; l++)
+            lead_step(s, q, row, x + l, n, a + 2 * l, self->e_prev + 2 * (i + l),
                       self->y_prev + 2 * (i + l));
-        }
         for (Py_ssize_t l = 0; l < m; l++)
             for (int j = 0; j < NS; j++) out[j * RUN + l] = x[j * n + l];
         for (Py_ssize_t l = 0; l < m; l++) done[l] = 1;
@@ -3561,18 +3649,11 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
     } else {
         drive_lanes(s, x, n, m, row, a, self->e_prev + 2 * i, self->y_prev + 2 * i, drive, RUN);
     }
-    /* the run's pieces, without wind: its table's, or made from its envs' rocket (one slot:
-     * the run's envs are at one plant period) */
-    const int faulted = t != s->table;
-    const RocketsObject *own = faulted ? self->fault_slots : self->slots;
-    const double *speed = faulted ? self->fault_speed : NULL;
+    /* lanes piece by piece together, without wind: by the table's pieces (blocked maps), or
+     * those of the envs' rocket (one slot: the run's envs are at one plant period) */
+    const RocketsObject *own = t != s->table ? self->fault_slots : self->slots;
     int pieces = gw == NULL && ((t->first != NULL && t->pieces_blocked) ||
                                 (t->first == NULL && own != NULL));
-    Pieces q;
-    if (pieces && t->first != NULL)
-        pieces_of_table(&q, t, period);
-    else if (pieces)
-        pieces_of_lane(&q, own, batch_slot(self, i), k0, speed);
     if (s->lead_continuous) {
         /* done above */
     } else if (disturbed && dist->rate_limit > 0.0) {
@@ -3589,14 +3670,16 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
                 dq[p] = drive[idx[p]];
                 dq[RUN + p] = drive[RUN + idx[p]];
             }
-            pieces_lanes(&q, xq, RUN, dq, RUN, nq, lim, oq, other);
+            pieces_lanes(run_pieces(self, t, i, k0, period, &pieces_made, &made), xq, RUN, dq,
+                         RUN, nq, lim, oq, other);
             for (Py_ssize_t p = 0; p < nq; p++) {
                 for (int j = 0; j < NS; j++) out[j * RUN + idx[p]] = oq[j * RUN + p];
                 done[idx[p]] = 1;
             }
         }
     } else if (!t->uniform[period] && pieces) {
-        pieces_lanes(&q, x, n, drive, RUN, m, lim, out, other);
+        pieces_lanes(run_pieces(self, t, i, k0, period, &pieces_made, &made), x, n, drive, RUN,
+                     m, lim, out, other);
         memset(done, 1, m);
     } else {
         memset(done, 0, m);
@@ -3606,19 +3689,20 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
         double xl[NS], dl[2] = {drive[l], drive[RUN + l]}, ol[NS];
         double wl[2] = {w[l], w[RUN + l]}, *wp = gw != NULL ? wl : NULL;
         for (int j = 0; j < NS; j++) xl[j] = x[j * n + l];
-        const RocketsObject *r = own; /* env i + l's rocket, for the pieces t lacks */
+        const Pieces *q = NULL; /* the period's pieces, the table's or the envs' rocket's */
         if (disturbed && dist->rate_limit > 0.0) {
-            if (limited_period(t, period, r, batch_slot(self, i + l), k0, speed, xl, dl, lim,
-                               dist->rate_limit, wp, ol) < 0) {
+            q = run_pieces(self, t, i, k0, period, &pieces_made, &made);
+            if (limited_period(t, period, q, xl, dl, lim, dist->rate_limit, wp, ol) < 0) {
                 PyErr_SetString(PyExc_RuntimeError, "Batch: a period needs pieces; no rockets");
                 return -1;
             }
         } else if (advance_one(t, xl, dl, period, lim, wp, ol)) {
-            if (r == NULL) {
+            q = run_pieces(self, t, i, k0, period, &pieces_made, &made);
+            if (q == NULL) {
                 PyErr_SetString(PyExc_RuntimeError, "Batch: a period needs pieces; no rockets");
                 return -1;
             }
-            stack_period(r, batch_slot(self, i + l), k0, speed, xl, dl, lim, wp, ol);
+            stack_period(q, xl, dl, lim, wp, ol);
         }
         for (int j = 0; j < NS; j++) out[j * RUN + l] = ol[j];
     }
@@ -3985,6 +4069,7 @@ PyMODINIT_FUNC PyInit__kernel(void) {
         PyModule_AddStringConstant(m, "RAW_GAIN_WARNING", RAW_GAIN_WARNING) < 0 ||
         PyModule_AddIntConstant(m, "MAX_SUBSTEPS", MAX_SUBSTEPS) < 0 ||
         PyModule_AddIntConstant(m, "N_CONSTS", N_CONSTS) < 0 ||
+        PyModule_AddIntConstant(m, "KEPT_PIECES_BYTES", (long)KEPT_PIECES_BYTES) < 0 ||
         PyModule_AddObject(m, "STOP_MARGIN_FACTOR", PyFloat_FromDouble(STOP_MARGIN_FACTOR)) < 0 ||
         PyModule_AddObject(m, "STEP_KEYS", key_tuple(STEP_KEYS)) < 0 ||
         PyModule_AddObject(m, "DIST_KEYS", key_tuple(DIST_KEYS)) < 0) {

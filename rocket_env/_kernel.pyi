@@ -59,9 +59,11 @@ class Batch:
     is ``x[:, i]``); ``k``, ``steps`` ``(n,)`` int64; ``e_prev``, ``y_prev``, ``integral``
     ``(n, 2)``; ``lost`` ``(n,)`` int64, each env's first step out of the loss bounds (-1:
     none; set -1 at a reset). A period the table holds no pieces of is made from env ``i``'s
-    rocket, lane ``i`` of ``slots`` (of ``fault_slots``, with the servos' ``fault_speed``, for
-    the fault's table) and integrated piece by piece (``Rockets.pieces_advance``), a
-    rate-limited servo's period too.
+    rocket, lane ``slot[i]`` (default ``i``) of ``slots`` (of ``fault_slots``, with the servos'
+    ``fault_speed``, for the fault's table) and integrated piece by piece
+    (``Rockets.pieces_advance``), a rate-limited servo's period too; once for the envs of a
+    step at one plant period, and with ``keep_pieces`` kept for the next time (up to
+    ``KEPT_PIECES_BYTES``: for slots whose rockets do not change).
     ``step`` returns ``(obs, reward, terminated, truncated, values, ended)``."""
 
     def __init__(
@@ -84,6 +86,8 @@ class Batch:
         disturbed: DisturbedSpec | None = None,
         fault_slots: Rockets | None = None,
         fault_speed: tuple[float, float] | None = None,
+        slot: np.ndarray | None = None,
+        keep_pieces: bool = False,
     ) -> None: ...
     def step(
         self, actions: Any, live: np.ndarray | None = None
@@ -100,6 +104,8 @@ MAX_SUBSTEPS: int
 """The most RK4 substeps a control period may take (the env's ``substeps`` bound)."""
 N_CONSTS: int
 """The constants of a lane (``plant.lane_constants``)."""
+KEPT_PIECES_BYTES: int
+"""The most bytes of pieces a ``Batch`` with ``keep_pieces`` keeps (beyond: made each time)."""
 STOP_MARGIN_FACTOR: float
 """The safety factor on the between-substep excursion bound of the flap-stop test."""
 STEP_KEYS: tuple[str, ...]

@@ -94,14 +94,17 @@ With one rocket per env (``params=[...]``, flown at every episode) each rocket's
 maps and commands are tabulated at the first reset and held once for all the envs that fly it
 (on a fixed plan; with ``flight_plan="random"`` each env holds its own rows, those of its
 plan), with its constants and flight profile, but not the pieces' matrices (envs that fly one
-rocket side by side step together, as the nominal flight's envs do): the compiled step makes a period's pieces from the env's rocket when a state needs
-them (a period that meets a stop, the rail exit's and burnout's; bit for bit the single env's
-table's, ``_kernel.Rockets.pieces_advance``). Disturbed or faulted flights of randomized
-rockets are held the same way, each env's rocket tabulated at each of its resets that draws a
-new one (the single env tabulates them too: a disturbed flight is flown by its table), with
-the wind's columns and a weak or slow fault's composed maps and constants. The
-bytes per env of each kind of flight are measured by ``rocket-attitude perf`` (its ``B/env``
-column); ``docs/performance.md`` gives a run's figures with its command.
+rocket side by side step together, as the nominal flight's envs do): the compiled step makes
+a period's pieces from the env's rocket when a state needs them (a period that meets a stop,
+the rail exit's and burnout's; bit for bit the single env's table's,
+``_kernel.Rockets.pieces_advance``), once for all the envs of a step that fly it, and keeps
+them for the next time (up to ``rocket_env._kernel.KEPT_PIECES_BYTES``). Disturbed or
+faulted flights of randomized rockets are held the same way, each env's rocket tabulated at
+each of its resets that draws a new one (the single env tabulates them too: a disturbed
+flight is flown by its table), with the wind's columns and a weak or slow fault's composed
+maps and constants, their pieces made whenever a period needs them. The bytes per env of
+each kind of flight are measured by ``rocket-attitude perf`` (its ``B/env`` column);
+``docs/performance.md`` gives a run's figures with its command.
 
 Examples
 --------
@@ -832,6 +835,9 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 extra = {"slots": own, "fault_slots": faulted, "fault_speed": st.fault_speed}
                 if self._shared_slots:
                     extra["slot"] = slots
+                # one rocket per env: a slot's rocket is tabulated once, so the pieces made
+                # from it for a period are kept for the next time
+                extra["keep_pieces"] = self._fixed is not None
             self._batch = _kernel.Batch(
                 spec,
                 *buffers,
@@ -1002,7 +1008,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self._fixed is not None:  # one rocket per env: tabulated at its first reset, once
             assert st is not None  # for all the envs that fly it (in their slot)
             fixed, slot = self._fixed, self._slot
-            new = [i for i in rows.tolist() if st.params[slot[i]] != fixed[i]]
+            new = [i for i in rows.tolist() if st.params[slot[i]] is None]
             for p in dict.fromkeys(fixed[i] for i in new):
                 self._tabulate(sorted({int(slot[i]) for i in new if fixed[i] == p}), p)
         for i in rows.tolist():
@@ -1019,8 +1025,8 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         fault's table); the nominal rocket's tables are the single env's own."""
         st, single = self._stack, self.single_env
         assert st is not None
-        if self._shared_slots:  # the compiled step holds each env's steps, of its slot
-            self._batch = None
+        if self._fixed is not None:  # made again: it holds the envs' steps and the pieces it
+            self._batch = None  # made from the slots' rockets
         faulted = None if single.fault is None else faulted_rocket(single.fault, p)
         if p == single.nominal_params:
             tables, fault = self._nominal, single._fault_table
