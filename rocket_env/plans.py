@@ -23,6 +23,7 @@ import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -115,19 +116,24 @@ class FlightPlan:
 
     def __post_init__(self) -> None:
         for key in ("times_s", "roll_deg", "pitch_deg"):
-            values = np.asarray(getattr(self, key), dtype=float)
-            if values.ndim != 1 or values.size == 0:
-                raise ValueError(f"flight plan {key} must be a non-empty 1-D sequence")
-            if not np.all(np.isfinite(values)):
-                raise ValueError(f"flight plan {key} holds a non-finite value: {values.tolist()}")
-            object.__setattr__(self, key, tuple(float(v) for v in values))
+            raw = getattr(self, key)
+            if type(raw) is tuple and raw and all(type(v) is float for v in raw):
+                values = raw  # a tuple of floats already (random_plan's, a vector env's resets)
+            else:
+                array = np.asarray(raw, dtype=float)
+                if array.ndim != 1 or array.size == 0:
+                    raise ValueError(f"flight plan {key} must be a non-empty 1-D sequence")
+                values = tuple(float(v) for v in array)
+            if not all(math.isfinite(v) for v in values):
+                raise ValueError(f"flight plan {key} holds a non-finite value: {list(values)}")
+            object.__setattr__(self, key, values)
         if not len(self.times_s) == len(self.roll_deg) == len(self.pitch_deg):
             raise ValueError(
                 "flight plan columns differ in length: "
                 f"times_s {len(self.times_s)}, roll_deg {len(self.roll_deg)}, "
                 f"pitch_deg {len(self.pitch_deg)}"
             )
-        if np.any(np.diff(self.times_s) <= 0):
+        if any(b <= a for a, b in pairwise(self.times_s)):
             raise ValueError(f"flight plan times_s must be strictly increasing: {self.times_s}")
         check_choice("interpolation", self.interpolation, ("linear", "previous"))
         windows = tuple(_window(w) for w in self.windows)
@@ -172,14 +178,20 @@ class FlightPlan:
     def as_dict(self) -> dict[str, Any]:
         """The plan as plain JSON types (lists, floats, strings); ``FlightPlan(**d)`` and
         ``get_plan(d)`` give it back."""
-        out = dataclasses.asdict(self)
+        out: dict[str, Any] = {f.name: getattr(self, f.name) for f in _PLAN_FIELDS}
         for key in ("times_s", "roll_deg", "pitch_deg"):
             out[key] = list(out[key])
-        out["windows"] = [dataclasses.asdict(w) for w in self.windows]
+        out["windows"] = [
+            {f.name: getattr(w, f.name) for f in _WINDOW_FIELDS} for w in self.windows
+        ]
         if self.reward_sizes_deg is not None:
             out["reward_sizes_deg"] = list(self.reward_sizes_deg)
         return out
 
+
+# The fields as_dict writes, in their order (its values are plain already: no deep copies).
+_PLAN_FIELDS = dataclasses.fields(FlightPlan)
+_WINDOW_FIELDS = dataclasses.fields(Window)
 
 STEPPED = FlightPlan(
     _TIMES,

@@ -267,3 +267,45 @@ def test_a_randomized_rocket_flown_directly_flies_the_plan_drawn_with_it():
         time, cmd = venv.flight_schedule(i)
         roll, pitch = venv.flight_plan(i).commands(time)
         np.testing.assert_allclose(np.degrees(cmd), np.stack([roll, pitch], axis=1), atol=1e-9)
+
+
+def test_as_dict_is_the_dataclass_dict_in_plain_types():
+    """``as_dict`` against ``dataclasses.asdict`` (the columns and windows as lists): the
+    thesis plans, a custom plan with reward sizes, and drawn plans; ``FlightPlan(**d)`` and
+    JSON give the plan back."""
+    import dataclasses
+
+    custom = FlightPlan([0, 2.5], [0, 45], [0.0, -5.0], "previous", "x", reward_sizes_deg=(9, 2))
+    drawn = [random_plan(np.random.default_rng(s)) for s in range(5)]
+    for plan in (STEPPED, RAMPED, custom, *drawn):
+        expected = dataclasses.asdict(plan)
+        for key in ("times_s", "roll_deg", "pitch_deg", "windows"):
+            expected[key] = list(expected[key])
+        if plan.reward_sizes_deg is not None:
+            expected["reward_sizes_deg"] = list(plan.reward_sizes_deg)
+        assert plan.as_dict() == expected
+        assert list(plan.as_dict()) == list(expected)  # the fields' order
+        assert (
+            FlightPlan(**plan.as_dict()) == plan == FlightPlan(**json.loads(json.dumps(expected)))
+        )
+
+
+@pytest.mark.parametrize(
+    ("columns", "match"),
+    [
+        (
+            ((0.0, 1.0), (0.0, math.nan), (0.0, 0.0)),
+            r"roll_deg holds a non-finite value: \[0.0, nan\]",
+        ),
+        (((0.0, math.inf), (0.0, 1.0), (0.0, 0.0)), r"times_s holds a non-finite value"),
+        (([0, 1], [0, 1], [0, "x"]), r"could not convert"),
+        (((), (), ()), r"times_s must be a non-empty 1-D sequence"),
+        ((((0.0, 1.0),), (0.0,), (0.0,)), r"times_s must be a non-empty 1-D sequence"),
+        (((0.0, 1.0, 1.0), (0.0,) * 3, (0.0,) * 3), r"times_s must be strictly increasing"),
+        (((0.0, 1.0), (0.0, 1.0), (0.0,)), r"columns differ in length"),
+    ],
+)
+def test_a_malformed_table_is_refused_whatever_its_types(columns, match):
+    """Plain float tuples (the plans the env draws) and other sequences are checked alike."""
+    with pytest.raises(ValueError, match=match):
+        FlightPlan(*columns)
