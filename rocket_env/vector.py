@@ -459,6 +459,44 @@ class _Lanes(_Rows):
             self.params[slot] = params
 
 
+def _batch_infos(infos: Sequence[tuple[int, Mapping[str, Any]]], num_envs: int) -> dict[str, Any]:
+    """Envs' info dicts ``(env index, info)`` batched as Gymnasium's ``VectorEnv._add_info``
+    batches them one env after the other, key by key at once: a key's values in an array of
+    the first one's type (``int``, ``float``, ``bool``, a NumPy scalar's dtype, an array's
+    shape and dtype, else objects; zeros or ``None`` where an env has no value) beside its
+    ``_key`` mask, a dict's values batched the same way in a dict, the keys in the order they
+    first appear (``final_obs``, an object array in ``_add_info``, is not among the infos this
+    env batches)."""
+    by_key: dict[str, list[tuple[int, Any]]] = {}
+    for i, info in infos:
+        for key, value in info.items():
+            by_key.setdefault(key, []).append((i, value))
+    out: dict[str, Any] = {}
+    for key, items in by_key.items():
+        envs = [i for i, _ in items]
+        first = items[0][1]
+        array: Any
+        if isinstance(first, dict):
+            array = _batch_infos(items, num_envs)
+        else:
+            kind = type(first)
+            if kind in (int, float, bool) or issubclass(kind, np.number):
+                array = np.zeros(num_envs, dtype=kind)
+            elif isinstance(first, np.ndarray):
+                array = np.zeros((num_envs, *first.shape), dtype=first.dtype)
+            else:
+                array = np.full(num_envs, None, dtype=object)
+            if array.dtype != object and all(type(v) is kind for _, v in items):
+                array[envs] = [v for _, v in items]
+            else:  # one at a time, as _add_info assigns them
+                for i, v in items:
+                    array[i] = v
+        mask = np.zeros(num_envs, dtype=np.bool_)
+        mask[envs] = True
+        out[key], out["_" + key] = array, mask
+    return out
+
+
 class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     """``num_envs`` flights of ``RocketAttitude-v0`` as arrays (see the module docstring).
 
@@ -895,14 +933,11 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         }
 
     def _batched_info(self, infos: Mapping[int, Mapping[str, Any]]) -> dict[str, Any]:
-        """Single envs' info entries (env index: entries) batched by ``VectorEnv._add_info``,
-        as ``SyncVectorEnv`` batches its envs' infos: e.g. a reset's ``params`` a dict of each
-        changed field's values and ``_field`` masks, 0.0 and ``False`` where an env did not
-        draw it (or was not reset)."""
-        info: dict[str, Any] = {}
-        for i, one in infos.items():
-            info = self._add_info(info, dict(one), i)
-        return info
+        """Single envs' info entries (env index: entries) batched as ``SyncVectorEnv`` batches
+        its envs' infos (``_batch_infos``): e.g. a reset's ``params`` a dict of each changed
+        field's values and ``_field`` masks, 0.0 and ``False`` where an env did not draw it
+        (or was not reset)."""
+        return _batch_infos(list(infos.items()), self.num_envs)
 
     def _lost_info(self, terminated: np.ndarray) -> dict[str, Any]:
         """The single envs' last-step ``lost_control`` entries (``env.loss_info``) of the envs

@@ -302,3 +302,35 @@ def test_rendering_vector_env_imports_the_renderer_only_in_render(monkeypatch):
         venv.step(np.zeros((2, 2), np.float32))
     with pytest.raises(ImportError, match="rocket_env.render"):
         venv.render()
+
+
+def test_batched_infos_are_gymnasiums_add_info_env_by_env():
+    """The vector env batches its envs' reset entries key by key at once: against Gymnasium's
+    ``VectorEnv._add_info`` applied env after env (the oracle) on infos with floats, ints,
+    bools, NumPy scalars and arrays, objects, nested dicts, keys some envs lack and a key
+    whose values change type, in structure, dtypes, values and masks."""
+    from gymnasium.utils.env_checker import data_equivalence
+
+    from rocket_env.vector import _batch_infos
+
+    rng = np.random.default_rng(0)
+    n = 7
+    infos = []
+    for i in sorted(rng.choice(n, 5, replace=False).tolist()):
+        info: dict[str, Any] = {"velocity_scale": float(rng.normal()), "count": int(i)}
+        if i % 2:
+            info["params"] = {"thrust_lbf": float(rng.normal()), "flag": bool(i % 3)}
+        else:
+            info["params"] = {"mass_lb": np.float32(rng.normal())}
+        info["plan"] = {"name": f"p{i}", "times_s": [0.0, float(i)], "w": rng.normal(size=3)}
+        info["mixed"] = 1 if i < 3 else 2.5  # int first: later floats truncated, as there
+        infos.append((i, info))
+    oracle: dict[str, Any] = {}
+    sync = SyncVectorEnv([lambda: gym.make("CartPole-v1")] * n)
+    for i, info in infos:
+        oracle = sync._add_info(oracle, info, i)
+    batched = _batch_infos(infos, n)
+    assert data_equivalence(batched, oracle, exact=True)
+    assert list(batched) == list(oracle)
+    assert batched["mixed"].dtype == oracle["mixed"].dtype == np.int64
+    sync.close()
