@@ -1217,8 +1217,11 @@ typedef struct RocketsObject {
     PyObject_HEAD
     PyObject *arrays;          /* consts, vel, slope, n_grid: kept alive, read in place */
     const double *c;           /* (N_CONSTS, n): constant q of lane l at c[q * n + l] */
-    const double *vel, *slope; /* (N, n): the profile's velocity and its slopes, lane-major */
-    const npy_int64 *n_grid;   /* (n,): samples of each lane's profile */
+    /* the profile's velocity and its slopes: sample r of lane l at [r * rs + l * ls], from
+     * (N, n) arrays (rs = n, ls = 1) or, lane_major, (n, N) ones (rs = 1, ls = N) */
+    const double *vel, *slope;
+    Py_ssize_t rs, ls;
+    const npy_int64 *n_grid; /* (n,): samples of each lane's profile */
     Py_ssize_t n, rows;
     const npy_int64 *row0; /* or NULL: lane l's row r of vel holds its sample row0[l] + r */
     double period, dt;
@@ -1236,26 +1239,29 @@ static int Rockets_init(RocketsObject *self, PyObject *args, PyObject *kwds) {
         return -1;
     }
     static char *kwlist[] = {"consts", "vel", "slope", "n_grid", "period", "substeps", "dt",
-                             NULL};
+                             "lane_major", NULL};
     PyObject *c_o, *v_o, *s_o, *g_o;
     double period, dt;
     Py_ssize_t substeps;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOdnd", kwlist, &c_o, &v_o, &s_o, &g_o,
-                                     &period, &substeps, &dt))
+    int lane_major = 0;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOdnd|p", kwlist, &c_o, &v_o, &s_o, &g_o,
+                                     &period, &substeps, &dt, &lane_major))
         return -1;
     npy_intp dc[2] = {N_CONSTS, -1};
     self->c = own_data(c_o, 2, dc, 0, "consts");
     if (self->c == NULL) return -1;
     Py_ssize_t n = PyArray_DIM((PyArrayObject *)c_o, 1);
-    npy_intp dv[2] = {-1, n};
-    self->vel = own_data(v_o, 2, dv, 0, "vel");
-    self->slope = self->vel ? own_data(s_o, 2, dv, 0, "slope") : NULL;
+    npy_intp dv[2] = {-1, n}, dl[2] = {n, -1};
+    self->vel = own_data(v_o, 2, lane_major ? dl : dv, 0, "vel");
+    self->slope = self->vel ? own_data(s_o, 2, lane_major ? dl : dv, 0, "slope") : NULL;
     if (self->slope == NULL) return -1;
-    Py_ssize_t rows = PyArray_DIM((PyArrayObject *)v_o, 0);
+    Py_ssize_t rows = PyArray_DIM((PyArrayObject *)v_o, lane_major ? 1 : 0);
+    self->rs = lane_major ? 1 : n;
+    self->ls = lane_major ? rows : 1;
     PyArrayObject *g = (PyArrayObject *)g_o;
     if (!PyArray_Check(g_o) || PyArray_TYPE(g) != NPY_INT64 || PyArray_NDIM(g) != 1 ||
         PyArray_DIM(g, 0) != n || !PyArray_IS_C_CONTIGUOUS(g) ||
-        PyArray_DIM((PyArrayObject *)s_o, 0) != rows) {
+        PyArray_DIM((PyArrayObject *)s_o, lane_major ? 1 : 0) != rows) {
         PyErr_SetString(PyExc_ValueError, "Rockets: n_grid must be int64 (n,), slope as vel");
         return -1;
     }
@@ -1317,9 +1323,9 @@ static Py_ssize_t piece_edges(double period, Py_ssize_t substeps, Py_ssize_t k,
 LANES void stage_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
                        const double *restrict ts, const Py_ssize_t *restrict js,
                        const double *restrict tjs, double *restrict out) {
-    const Py_ssize_t n = r->n;
+    const Py_ssize_t n = r->n, rs = r->rs, ls = r->ls;
     const double *c = r->c + l0;
-    const double *v = r->vel + l0, *sl = r->slope + l0;
+    const double *v = r->vel + l0 * ls, *sl = r->slope + l0 * ls;
     const npy_int64 *row0 = r->row0 != NULL ? r->row0 + l0 : NULL;
     const npy_int64 *len = r->n_grid + l0;
     double speed[RUN];
@@ -1331,9 +1337,12 @@ LANES void stage_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
     for (Py_ssize_t l = 0; l < m && inside; l++)
         inside &= (js[l] >= 0) & (js[l] - (row0 ? row0[l] : 0) == rel) & (js[l] < len[l] - 1) &
                   (ts[l] != tjs[l]);
-    if (inside) {
-        const double *vj = v + rel * n, *sj = sl + rel * n;
+    if (inside && ls == 1) {
+        const double *vj = v + rel * rs, *sj = sl + rel * rs;
         for (Py_ssize_t l = 0; l < m; l++) speed[l] = sj[l] * (ts[l] - tjs[l]) + vj[l];
+    } else if (inside) {
+        const double *vj = v + rel * rs, *sj = sl + rel * rs;
+        for (Py_ssize_t l = 0; l < m; l++) speed[l] = sj[l * ls] * (ts[l] - tjs[l]) + vj[l * ls];
     } else {
         for (Py_ssize_t l = 0; l < m; l++) {
             Py_ssize_t off = row0 ? row0[l] : 0, last = (Py_ssize_t)len[l] - 1 - off;
@@ -1342,13 +1351,13 @@ LANES void stage_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
             /* a gathered lane holds the rows its period reads (never past its end) */
             last = last < r->rows - 1 ? last : r->rows - 1;
             if (js[l] < 0)
-                speed[l] = v[l];
+                speed[l] = v[l * ls];
             else if (j >= last)
-                speed[l] = v[last * n + l];
+                speed[l] = v[last * rs + l * ls];
             else if (tj == t)
-                speed[l] = v[j * n + l];
+                speed[l] = v[j * rs + l * ls];
             else
-                speed[l] = sl[j * n + l] * (t - tj) + v[j * n + l];
+                speed[l] = sl[j * rs + l * ls] * (t - tj) + v[j * rs + l * ls];
         }
     }
     for (Py_ssize_t l = 0; l < m; l++) {
@@ -3751,8 +3760,8 @@ static void gather_lanes(const RocketsObject *r, const Py_ssize_t *lanes, Py_ssi
         lo = lo < 0 ? 0 : lo;
         Py_ssize_t hi = lo + span < r->rows ? lo + span : r->rows;
         for (Py_ssize_t row = lo; row < hi; row++) {
-            vel[(row - lo) * m + j] = r->vel[row * r->n + lanes[j]];
-            slope[(row - lo) * m + j] = r->slope[row * r->n + lanes[j]];
+            vel[(row - lo) * m + j] = r->vel[row * r->rs + lanes[j] * r->ls];
+            slope[(row - lo) * m + j] = r->slope[row * r->rs + lanes[j] * r->ls];
         }
         for (Py_ssize_t row = hi; row < lo + span; row++)
             vel[(row - lo) * m + j] = slope[(row - lo) * m + j] = 0.0;
@@ -3762,7 +3771,7 @@ static void gather_lanes(const RocketsObject *r, const Py_ssize_t *lanes, Py_ssi
     *g = *r;
     g->arrays = NULL;
     g->c = c, g->vel = vel, g->slope = slope, g->n_grid = n_grid, g->row0 = row0;
-    g->n = m, g->rows = span;
+    g->n = m, g->rows = span, g->rs = m, g->ls = 1;
 }
 
 /* One control period of every live env of a batch with rockets flown directly: the envs

@@ -116,7 +116,8 @@ DIST_KEYS: tuple[str, ...]
 class Rockets:
     """Rockets flown directly, one per lane: ``consts`` ``(N_CONSTS, n)``
     (``plant.lane_constants``, one column a lane), the profiles' velocity and its slopes
-    ``(N, n)`` and their samples ``n_grid`` ``(n,)`` int64, read in place."""
+    ``(N, n)`` (with ``lane_major``: ``(n, N)``, lane ``l``'s profile in row ``l``) and their
+    samples ``n_grid`` ``(n,)`` int64, read in place."""
 
     def __init__(
         self,
@@ -127,6 +128,7 @@ class Rockets:
         period: float,
         substeps: int,
         dt: float,
+        lane_major: bool = False,
     ) -> None: ...
     def stages(
         self, lane: int, k: int, speed: tuple[float, float] | None = None, /

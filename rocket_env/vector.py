@@ -269,7 +269,7 @@ class _Stack(_Rows):
         profile = tables.profile
         self.consts = np.ones((_kernel.N_CONSTS, n))  # (filler: a slot is put before it flies)
         self.fault_consts = np.ones((_kernel.N_CONSTS, n)) if faulted else None
-        self.vel = np.zeros((len(profile.time_s), n))
+        self.vel = np.zeros((n, len(profile.time_s)))  # lane-major: slot i's profile is row i
         self.slope = np.zeros_like(self.vel)
         self.n_grid = np.zeros(n, dtype=np.int64)
         self.dt = float(profile.time_s[1])
@@ -296,7 +296,14 @@ class _Stack(_Rows):
                 None
                 if c is None
                 else _kernel.Rockets(
-                    c, self.vel, self.slope, self.n_grid, CONTROL_PERIOD_S, substeps, self.dt
+                    c,
+                    self.vel,
+                    self.slope,
+                    self.n_grid,
+                    CONTROL_PERIOD_S,
+                    substeps,
+                    self.dt,
+                    lane_major=True,
                 )
                 for c in (self.consts, self.fault_consts)
             ]
@@ -351,13 +358,13 @@ class _Stack(_Rows):
             self._kernels, self._slots = {}, None  # new arrays: the views are rebuilt
         profile = tables.profile
         samples = len(profile.time_s)
-        if samples > self.vel.shape[0]:
-            more = [(0, samples - self.vel.shape[0]), (0, 0)]
+        if samples > self.vel.shape[1]:
+            more = [(0, 0), (0, samples - self.vel.shape[1])]
             self.vel, self.slope = np.pad(self.vel, more), np.pad(self.slope, more)
             self._kernels, self._slots = {}, None
         # the slot's rocket as direct_flights gives it
-        self.vel[:samples, i] = profile.velocity_fps
-        self.slope[:samples, i] = interp_slopes(profile.time_s, profile.velocity_fps)
+        self.vel[i, :samples] = profile.velocity_fps
+        self.slope[i, :samples] = interp_slopes(profile.time_s, profile.velocity_fps)
         self.n_grid[i] = samples
         rail = profile.rail_exit_time_s
         self.consts[:, i] = plant.lane_constants(params, rail)
@@ -393,8 +400,8 @@ class _Lanes(_Rows):
         self.n_steps = np.zeros(n, dtype=np.int64)
         self.direct = np.zeros(n, dtype=bool)
         self.consts = np.zeros((plant.N_LANE_CONSTANTS, n))
-        self.vel = np.zeros((2, n))
-        self.slope = np.zeros((2, n))
+        self.vel = np.zeros((n, 2))  # lane-major: slot i's profile is row i
+        self.slope = np.zeros((n, 2))
         self.n_grid = np.zeros(n, dtype=np.int64)
         self.dt = tables.profile.time_s[1]
         self._rockets: _kernel.Rockets | None = None
@@ -408,7 +415,14 @@ class _Lanes(_Rows):
         """The slots' rockets for the compiled step (remade when the arrays grow)."""
         if self._rockets is None:
             self._rockets = _kernel.Rockets(
-                self.consts, self.vel, self.slope, self.n_grid, CONTROL_PERIOD_S, substeps, self.dt
+                self.consts,
+                self.vel,
+                self.slope,
+                self.n_grid,
+                CONTROL_PERIOD_S,
+                substeps,
+                self.dt,
+                lane_major=True,
             )
         return self._rockets
 
@@ -436,9 +450,9 @@ class _Lanes(_Rows):
         """Slots ``i`` fly ``flights``' rockets (lane ``j`` in slot ``i[j]``), directly."""
         self.put_rows(i, flights.n_steps, (flights.cmd, flights.obs_offset, flights.info_table))
         vel = flights.profiles.velocity_fps
-        self._grow(("vel", "slope"), 0, vel.shape[0])
-        self.vel[: vel.shape[0], i] = vel  # rows past a lane's profile are not read
-        self.slope[: vel.shape[0], i] = flights.slope
+        self._grow(("vel", "slope"), 1, vel.shape[0])
+        self.vel[i, : vel.shape[0]] = vel.T  # samples past a lane's profile are not read
+        self.slope[i, : vel.shape[0]] = flights.slope.T
         self.n_grid[i] = flights.profiles.n_grid
         self.consts[:, i] = flights.consts
         self.direct[i] = True
