@@ -362,22 +362,31 @@ def lead_rows(seconds: float, repeats: int, num_envs: int = 1024) -> tuple[list[
     )
 
 
-def per_env_rows(seconds: float, num_envs: int = 1024, repeats: int = 1) -> list[Row]:
-    """The vector env with one rocket per env (``params=evaluation_flights(num_envs)``, flown
-    at every episode) against the nominal vector env at the same ``num_envs``, flap mode, the
-    fixed action, ``repeats`` rounds each, in turn (each round makes the env, and its first
-    reset tabulates every rocket, outside the timed steps)."""
+def per_env_rows(
+    seconds: float, num_envs: int = 1024, repeats: int = 1, rockets: int = 32
+) -> list[Row]:
+    """The vector env with a rocket per env flown at every episode, against the nominal vector
+    env at the same ``num_envs``, flap mode, the fixed action, ``repeats`` rounds each, in
+    turn (each round makes the env, and its first reset tabulates every rocket, outside the
+    timed steps): ``flap/per`` flies ``num_envs`` different rockets
+    (``params=evaluation_flights(num_envs)``), ``flap/shared`` ``rockets`` of them, each in
+    ``num_envs // rockets`` envs side by side (as CMA-ES's batches fly them; the rest of the
+    envs the last rocket)."""
     from rocket_env import evaluation_flights
 
     flights = evaluation_flights(num_envs)
+    few = evaluation_flights(min(rockets, num_envs))
+    copies = max(num_envs // len(few), 1)
+    shared = [few[min(i // copies, len(few) - 1)] for i in range(num_envs)]
     table = _Table(partial(measure_vector, ROCKET, num_envs, seconds), repeats)
-    table.add(
-        ROCKET,
-        "flap/per",
-        num_envs,
-        partial(measure_vector, ROCKET, num_envs, seconds, params=flights),
-        float("nan"),
-    )
+    for mode, params in (("flap/per", flights), ("flap/shared", shared)):
+        table.add(
+            ROCKET,
+            mode,
+            num_envs,
+            partial(measure_vector, ROCKET, num_envs, seconds, params=params),
+            float("nan"),
+        )
     return [(ROCKET, "flap", num_envs, table.best_reference, 1.0, float("nan")), *table.rows]
 
 
@@ -614,7 +623,7 @@ def _print_disturbed(args: argparse.Namespace) -> None:
 
 def _print_per_env(args: argparse.Namespace) -> None:
     _print(
-        "vector env with one rocket per env (ratio: the nominal vector env, same num_envs)",
+        "vector env with a rocket per env (ratio: the nominal vector env, same num_envs)",
         per_env_rows(args.seconds, args.num_envs, args.repeats),
         "x nominal",
     )

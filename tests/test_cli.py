@@ -347,9 +347,10 @@ def test_perf_lead_rows_fly_each_realisation_against_the_sampled_lead():
 def test_perf_per_env_rows_measure_one_rocket_per_env_against_the_nominal():
     from experiments.perf import per_env_rows
 
-    reference, row = per_env_rows(seconds=0.02, num_envs=3)
-    assert reference[1:3] == ("flap", 3) and reference[4] == 1.0
-    assert row[1:3] == ("flap/per", 3) and row[3] > 0 and row[4] == row[3] / reference[3]
+    reference, row, shared = per_env_rows(seconds=0.02, num_envs=5, rockets=2)
+    assert reference[1:3] == ("flap", 5) and reference[4] == 1.0
+    assert row[1:3] == ("flap/per", 5) and row[3] > 0 and row[4] == row[3] / reference[3]
+    assert shared[1:3] == ("flap/shared", 5) and shared[3] > 0 and shared[4] > 0
 
 
 def test_perf_pairs_each_row_with_rounds_of_its_reference_in_turn():
