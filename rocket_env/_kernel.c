@@ -3625,6 +3625,10 @@ static const Pieces *run_pieces(BatchObject *b, const TableObject *t, Py_ssize_t
 VECTOR_CLONES
 static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double *a,
                      double *rw, npy_bool *te, npy_bool *tr) {
+    if (m < 1 || m > RUN) { /* run_length's runs (and the lane buffers' room) */
+        PyErr_SetString(PyExc_SystemError, "Batch: a run of 1 to RUN envs");
+        return -1;
+    }
     const Spec *s = &self->spec;
     const Dist *dist = &self->dist;
     const int disturbed = dist->refs != NULL;
