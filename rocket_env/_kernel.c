@@ -3271,21 +3271,22 @@ static PyTypeObject FlightType = {
 /* ---------------------------------------------------------------------------------------- */
 /* Batch: the vector env's step                                                             */
 
-/* Pieces made from a rocket, kept per plant period p of a table (block[p]: count, then h,
- * A at the stages, phi and gamma of each piece; NULL until made), `bytes` in all. */
+/* Pieces made from a rocket, kept per plant period p of a table (block[p]: the slot, step and
+ * count they were made for, then h, A at the stages, phi and gamma of each piece; NULL until
+ * made). */
 typedef struct {
     double **block;
     Py_ssize_t n;
-    size_t bytes;
 } PieceCache;
+#define KEPT_HEADER 3 /* a block's slot, step and count */
 
-/* What a batch keeps of the pieces it makes, at most (beyond it they are made each time). */
+/* The vector env's budget for the pieces a batch keeps (beyond it they are made each time). */
 #define KEPT_PIECES_BYTES ((size_t)256 << 20)
 
 static void cache_clear(PieceCache *c) {
     for (Py_ssize_t p = 0; c->block != NULL && p < c->n; p++) PyMem_Free(c->block[p]);
     PyMem_Free(c->block);
-    c->block = NULL, c->n = 0, c->bytes = 0;
+    c->block = NULL, c->n = 0;
 }
 
 typedef struct {
@@ -3304,9 +3305,11 @@ typedef struct {
     const npy_int64 *rows, *periods; /* per env: first row of its tables, first plant period */
     const npy_int64 *n_steps;        /* per env: its flight's steps (NULL: the spec's) */
     const npy_int64 *slot; /* per env: its lane of slots and fault_slots (NULL: lane i) */
-    /* with keep_pieces: the pieces made from the slots' rockets, kept per plant period of the
-     * spec's table (kept[0]) and of the fault's (kept[1]) */
-    int keep_pieces;
+    /* with keep_pieces > 0: the pieces made from the slots' rockets, kept per plant period of
+     * the spec's table (kept[0]) and of the fault's (kept[1]), kept_bytes of them in all, at
+     * most keep_pieces */
+    Py_ssize_t keep_pieces;
+    size_t kept_bytes;
     PieceCache kept[2];
     Py_ssize_t n, max_steps;         /* max_steps < 0: no truncation */
     int warned;                      /* of a gain-mode action far outside the box */
@@ -3345,8 +3348,8 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
                                                        *fault_speed = Py_None,
                                                        *slot = Py_None;
     Py_ssize_t max_steps;
-    int keep_pieces = 0;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOn|OOOOOOOOOOOp", kwlist,
+    Py_ssize_t keep_pieces = 0;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOn|OOOOOOOOOOOn", kwlist,
                                      &spec, &x, &k, &steps, &ep, &yp, &integ, &max_steps, &rows,
                                      &periods, &n_steps, &slots, &lost, &rockets, &direct,
                                      &disturbed, &fault_slots, &fault_speed, &slot, &keep_pieces))
@@ -3385,9 +3388,9 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
         }
         n_slots = 0;
         for (Py_ssize_t i = 0; i < n; i++) {
-            if (data[6][i] < 0) {
-                PyErr_Format(PyExc_ValueError, "slot[%zd] = %lld is negative", i,
-                             (long long)data[6][i]);
+            if (data[6][i] < 0 || data[6][i] >= n) { /* envs share slots: at most n of them */
+                PyErr_Format(PyExc_ValueError, "slot[%zd] = %lld is not in 0..%zd", i,
+                             (long long)data[6][i], n - 1);
                 return -1;
             }
             n_slots = data[6][i] >= n_slots ? (Py_ssize_t)data[6][i] + 1 : n_slots;
@@ -3465,7 +3468,12 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
     self->n_steps = data[4];
     self->lost = data[5];
     self->slot = data[6];
+    if (keep_pieces < 0) {
+        PyErr_SetString(PyExc_ValueError, "keep_pieces (bytes) must be >= 0");
+        return -1;
+    }
     self->keep_pieces = keep_pieces;
+    self->kept_bytes = 0;
     const TableObject *tables[2] = {self->spec.table, self->dist.fault_table};
     for (int q = 0; q < 2; q++) {
         cache_clear(&self->kept[q]);
@@ -3509,9 +3517,10 @@ static Py_ssize_t run_length(const BatchObject *b, Py_ssize_t i, const npy_bool 
             while (j < end && k[j] == k[i]) j++;
         return j - i;
     }
-    Py_ssize_t row = batch_row(b, i), p = batch_period(b, i);
+    Py_ssize_t row = batch_row(b, i), p = batch_period(b, i), slot = batch_slot(b, i);
     while (j < end && batch_row(b, j) == row &&
-           (!period || ((live == NULL || live[j]) && batch_period(b, j) == p)))
+           (!period || ((live == NULL || live[j]) && batch_period(b, j) == p &&
+                        batch_slot(b, j) == slot)))
         j++;
     return j - i;
 }
@@ -3564,8 +3573,9 @@ fail:
 
 /* The pieces of plant period p of the spec's table (faulted 0) or the fault's (1), step k of
  * slot `slot` of rockets r with the servos' `speed`: made from the rocket (pieces_of_lane)
- * and, with keep_pieces, kept for the next time (up to KEPT_PIECES_BYTES), each piece's A at
- * its stages and its maps made once (lane_piece, piece_maps: the same bits). */
+ * and, with keep_pieces, kept for the next time (up to keep_pieces bytes for the batch), each
+ * piece's A at its stages and its maps made once (lane_piece, piece_maps: the same bits). A
+ * kept block is used only for the slot, step and count it was made for. */
 static void batch_pieces(BatchObject *b, int faulted, const RocketsObject *r, Py_ssize_t slot,
                          Py_ssize_t k, Py_ssize_t p, const double *speed, Pieces *q) {
     pieces_of_lane(q, r, slot, k, speed);
@@ -3574,19 +3584,24 @@ static void batch_pieces(BatchObject *b, int faulted, const RocketsObject *r, Py
     Py_ssize_t count = q->count;
     double *block = c->block[p];
     if (block == NULL) {
-        size_t bytes = (size_t)count * (1 + 4 * NN + 2 * NS) * sizeof(double);
-        if (c->bytes + bytes > KEPT_PIECES_BYTES || (block = PyMem_Malloc(bytes)) == NULL)
+        size_t bytes = (KEPT_HEADER + (size_t)count * (1 + 4 * NN + 2 * NS)) * sizeof(double);
+        if (b->kept_bytes + bytes > (size_t)b->keep_pieces ||
+            (block = PyMem_Malloc(bytes)) == NULL)
             return; /* made each time */
-        double *h = block, *a = h + count, *phi = a + count * 3 * NN, *g = phi + count * NN;
+        block[0] = (double)slot, block[1] = (double)k, block[2] = (double)count;
+        double *h = block + KEPT_HEADER, *a = h + count, *phi = a + count * 3 * NN;
+        double *g = phi + count * NN;
         for (Py_ssize_t j = 0; j < count; j++) {
             h[j] = lane_piece(r, slot, q->edges[j], q->edges[j + 1], speed, a + j * 3 * NN);
             piece_maps(a + j * 3 * NN, h[j], phi + j * NN, g + j * 2 * NS);
         }
         c->block[p] = block;
-        c->bytes += bytes;
+        b->kept_bytes += bytes;
+    } else if (block[0] != (double)slot || block[1] != (double)k || block[2] != (double)count) {
+        return; /* made for another: made again (the vector env's periods never share) */
     }
-    q->h = block;
-    q->a = block + count;
+    q->h = block + KEPT_HEADER;
+    q->a = q->h + count;
     q->phi = q->a + count * 3 * NN;
     q->gamma = q->phi + count * NN;
 }

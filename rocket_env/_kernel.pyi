@@ -62,8 +62,9 @@ class Batch:
     rocket, lane ``slot[i]`` (default ``i``) of ``slots`` (of ``fault_slots``, with the servos'
     ``fault_speed``, for the fault's table) and integrated piece by piece
     (``Rockets.pieces_advance``), a rate-limited servo's period too; once for the envs of a
-    step at one plant period, and with ``keep_pieces`` kept for the next time (up to
-    ``KEPT_PIECES_BYTES``: for slots whose rockets do not change).
+    step at one plant period (the envs of one slot: ``rows``, ``periods`` and ``slot`` agree),
+    and with ``keep_pieces`` > 0 kept for the next time, up to that many bytes in all (for
+    slots whose rockets do not change; the vector env gives ``KEPT_PIECES_BYTES``).
     ``step`` returns ``(obs, reward, terminated, truncated, values, ended)``."""
 
     def __init__(
@@ -87,7 +88,7 @@ class Batch:
         fault_slots: Rockets | None = None,
         fault_speed: tuple[float, float] | None = None,
         slot: np.ndarray | None = None,
-        keep_pieces: bool = False,
+        keep_pieces: int = 0,
     ) -> None: ...
     def step(
         self, actions: Any, live: np.ndarray | None = None
@@ -105,7 +106,8 @@ MAX_SUBSTEPS: int
 N_CONSTS: int
 """The constants of a lane (``plant.lane_constants``)."""
 KEPT_PIECES_BYTES: int
-"""The most bytes of pieces a ``Batch`` with ``keep_pieces`` keeps (beyond: made each time)."""
+"""The vector env's ``keep_pieces``: the most bytes of pieces its ``Batch`` keeps (beyond that
+they are made each time)."""
 STOP_MARGIN_FACTOR: float
 """The safety factor on the between-substep excursion bound of the flap-stop test."""
 STEP_KEYS: tuple[str, ...]

@@ -91,20 +91,21 @@ rocket's constants, flight profile (its velocity and the velocity's slopes) and 
 commands: a rocket flown once has its periods integrated directly
 (``rocket_env.flights.DirectFlights``), and the rockets drawn at one step are tabulated together.
 With one rocket per env (``params=[...]``, flown at every episode) each rocket's composed
-maps and commands are tabulated at the first reset and held once for all the envs that fly it
-(on a fixed plan; with ``flight_plan="random"`` each env holds its own rows, those of its
-plan), with its constants and flight profile, but not the pieces' matrices (envs that fly one
-rocket side by side step together, as the nominal flight's envs do): the compiled step makes
-a period's pieces from the env's rocket when a state needs them (a period that meets a stop,
-the rail exit's and burnout's; bit for bit the single env's table's,
-``_kernel.Rockets.pieces_advance``), once for all the envs of a step that fly it, and keeps
-them for the next time (up to ``rocket_env._kernel.KEPT_PIECES_BYTES``). Disturbed or
-faulted flights of randomized rockets are held the same way, each env's rocket tabulated at
-each of its resets that draws a new one (the single env tabulates them too: a disturbed
-flight is flown by its table), with the wind's columns and a weak or slow fault's composed
-maps and constants, their pieces made whenever a period needs them. The bytes per env of
-each kind of flight are measured by ``rocket-attitude perf`` (its ``B/env`` column);
-``docs/performance.md`` gives a run's figures with its command.
+maps and commands are tabulated at the first reset and held once for all the envs that fly
+it (on a fixed plan; with ``flight_plan="random"`` each env holds its own copy of its
+rocket's maps and its own rows, those of its plan), with its constants and flight profile,
+but not the pieces' matrices (envs that fly one rocket side by side step together, as the
+nominal flight's envs do): the compiled step makes a period's pieces from the env's rocket
+when a state needs them (a period that meets a stop, the rail exit's and burnout's; bit for
+bit the single env's table's, ``_kernel.Rockets.pieces_advance``), once for all the envs of
+a step that fly it, and keeps them for the next time (up to
+``rocket_env._kernel.KEPT_PIECES_BYTES`` in all; not with the continuous lead, which needs
+every period's). Disturbed or faulted flights of randomized rockets are held the same way,
+each env's rocket tabulated at each of its resets that draws a new one (the single env
+tabulates them too: a disturbed flight is flown by its table), with the wind's columns and a
+weak or slow fault's composed maps and constants, their pieces made whenever a period needs
+them. The bytes per env of each kind of flight are measured by ``rocket-attitude perf`` (its
+``B/env`` column); ``docs/performance.md`` gives a run's figures with its command.
 
 Examples
 --------
@@ -183,9 +184,10 @@ def _as_params(p: object, n: int) -> RocketParams:
 
 
 class _Rows:
-    """Each env's rows of its flight, env ``i`` in slot ``i``: ``cmd`` ``(n, rows, 2)``,
-    ``obs_offset``, ``info_table`` (``FlightTables``', one a slot), its steps ``n_steps`` and
-    the plan it flies (``plans``, set by :meth:`put_plan`)."""
+    """The envs' rows of their flights, one slot each (env ``i`` in the vector env's
+    ``_slot[i]``: its own, or the slot of the rocket it shares): ``cmd`` ``(n, rows, 2)``,
+    ``obs_offset``, ``info_table`` (``FlightTables``', one a slot), the steps ``n_steps`` and
+    the plan each slot flies (``plans``, set by :meth:`put_plan`)."""
 
     cmd: np.ndarray
     obs_offset: np.ndarray
@@ -208,8 +210,9 @@ class _Stack(_Rows):
     """The per-env tables of a batch of different flights, stacked so that a step gathers
     them.
 
-    Slot ``i`` holds env ``i``'s rocket (with ``rockets``: one rocket per env, ``params=[...]``,
-    or a disturbed flight's randomized rockets) and its plan's rows; arrays grow along the
+    Slot ``s`` holds the rocket of the envs in it (with ``rockets``: one rocket per env,
+    ``params=[...]``, a slot per distinct rocket on a fixed plan, else per env; or a disturbed
+    flight's randomized rockets, a slot per env) and its plan's rows; arrays grow along the
     step axis when a longer flight arrives. Only the composed maps are kept, not the pieces'
     matrices (most of a flight's table): a state that needs the pieces gets its period's made
     for it by the compiled step from the slot's rocket (its constants and flight profile,
@@ -888,8 +891,10 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 if self._shared_slots:
                     extra["slot"] = slots
                 # one rocket per env: a slot's rocket is tabulated once, so the pieces made
-                # from it for a period are kept for the next time
-                extra["keep_pieces"] = self._fixed is not None
+                # from it for a period are kept for the next time (not the continuous lead's,
+                # which needs every period's pieces: made again, they cost less than read)
+                keep = self._fixed is not None and single.lead_realization != "continuous"
+                extra["keep_pieces"] = _kernel.KEPT_PIECES_BYTES if keep else 0
             self._batch = _kernel.Batch(
                 spec,
                 *buffers,

@@ -310,3 +310,31 @@ def test_a_search_trains_on_random_plans_disturbances_and_a_fault(tmp_path):
     assert history[-1]["flights"] == 2 * 2
     record = evaluate(out / "model.zip", "stepped", 1, tmp_path / "ev")
     assert record["algo"] == "cma"
+
+
+def test_each_candidate_flies_its_own_weights_on_every_rocket():
+    """Candidate c's flight of rocket r (flight c * R + r of a batch, the envs side by side by
+    rocket) is a single env's flight of that rocket by candidate c's weights: distinct
+    weights, so a candidate given another's actions is caught."""
+    from rocket_env.env import RocketAttitudeEnv
+
+    family = es_policies.make_family(CMAParams(train_rockets=0), 12)
+    rockets = es_flights.training_rockets(1, seed=5)
+    env = EnvConfig(error_integral=True, action_mode="flap").make_kwargs()
+    del env["flight_plan"]
+    weights = np.random.default_rng(2).normal(0.0, 1.0, (3, family.n_params))
+    batch = es_flights._Batch(rockets, "ramped", 3, env)
+    flown = batch.fly(lambda obs: family.act(weights, obs))
+    for c in range(3):
+        for r, params in enumerate(rockets):
+            single = RocketAttitudeEnv(
+                params=params, flight_plan="ramped", error_integral=True, action_mode="flap"
+            )
+            obs, info = single.reset(seed=0)
+            pitch, terminated = [info["pitch_deg"]], False
+            while not terminated:
+                action = family.act(weights[c : c + 1], obs.astype(np.float64)[None, None])[0, 0]
+                obs, _, terminated, _, info = single.step(action.astype(np.float32))
+                pitch.append(info["pitch_deg"])
+            i = c * len(rockets) + r
+            np.testing.assert_array_equal(flown.data["pitch_deg"][i, : len(pitch)], pitch)

@@ -444,3 +444,78 @@ def test_the_continuous_lead_with_rockets_of_their_own_flies_the_single_envs(roc
         flaps = np.abs(venv.states[:, list(plant.FLAPS)])
         on_stop += int(np.sum(flaps == RocketParams().flap_limit_rad))
     assert episodes >= n and on_stop > 20
+
+
+def test_kept_pieces_past_their_budget_are_made_again_to_the_same_bits(monkeypatch):
+    """Envs sharing rockets keep the pieces made for a period (``keep_pieces``, up to a budget
+    of bytes for the batch): with no budget, a budget for a few periods only and the vector
+    env's, the same flights to the bit, the flaps on and off their stops (gain mode)."""
+    rockets = rocket_env.evaluation_flights(2, seed=5)
+    flights = [rockets[r] for r in (0, 0, 1, 0, 1)]
+    runs = []
+    for budget in (0, 60_000, rocket_env._kernel.KEPT_PIECES_BYTES):
+        monkeypatch.setattr(rocket_env._kernel, "KEPT_PIECES_BYTES", budget)
+        venv = RocketAttitudeVectorEnv(5, params=flights, action_mode="gain")
+        venv.reset(seed=1)
+        rng = np.random.default_rng(3)
+        states = []
+        for step in range(320):  # two episodes each: the second flies the kept pieces
+            if step % 3 == 0:
+                actions = _actions(rng, 5)
+            venv.step(actions)
+            states.append(venv.states)
+        runs.append(np.array(states))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    np.testing.assert_array_equal(runs[0], runs[2])
+    flaps = np.abs(runs[0][:, :, list(plant.FLAPS)])
+    assert np.sum(flaps == RocketParams().flap_limit_rad) > 50
+
+
+def test_a_batch_refuses_a_slot_outside_its_envs():
+    """The compiled step's env-to-slot map: each entry one of the envs' slots, 0..n-1."""
+    venv = RocketAttitudeVectorEnv(3, params=rocket_env.evaluation_flights(1) * 3)
+    venv.reset(seed=0)
+    batch = venv._kernel_batch()
+    assert batch is venv._kernel_batch()  # made once
+    st = venv._stack
+    assert st is not None and st.cmd.shape[0] == 1  # one slot for the three envs
+    rows = st.cmd.shape[1]
+    spec = rocket_env.env.step_spec(
+        st.kernel(venv._nominal.table),
+        st.cmd.reshape(-1, 2),
+        st.obs_offset.reshape(-1, st.obs_offset.shape[2]),
+        st.info_table.reshape(-1, st.info_table.shape[2]),
+        venv.single_env,
+    )
+    lead = venv._lead
+    buffers = (venv._x, venv._k, venv._steps, lead.e_prev, lead.y_prev, venv._integral)
+    zeros = np.zeros(3, dtype=np.int64)
+    own, _ = st.slots(venv.single_env.substeps)
+    for bad, match in (
+        ([0, -1, 0], r"slot\[1\] = -1 is not in 0\.\.2"),
+        ([0, 0, 3], "slot\\[2\\] = 3"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            rocket_env._kernel.Batch(
+                spec,
+                *buffers,
+                300,
+                zeros.copy(),
+                zeros.copy(),
+                st.n_steps[zeros],
+                slots=own,
+                slot=np.array(bad, dtype=np.int64),
+            )
+    with pytest.raises(ValueError, match="keep_pieces"):
+        rocket_env._kernel.Batch(
+            spec,
+            *buffers,
+            300,
+            zeros.copy(),
+            zeros.copy(),
+            st.n_steps[zeros],
+            slots=own,
+            slot=zeros.copy(),
+            keep_pieces=-1,
+        )
+    assert rows > 100
