@@ -491,31 +491,18 @@ def test_a_batch_refuses_a_slot_outside_its_envs():
     buffers = (venv._x, venv._k, venv._steps, lead.e_prev, lead.y_prev, venv._integral)
     zeros = np.zeros(3, dtype=np.int64)
     own, _ = st.slots(venv.single_env.substeps)
-    for bad, match in (
-        ([0, -1, 0], r"slot\[1\] = -1 is not in 0\.\.2"),
-        ([0, 0, 3], "slot\\[2\\] = 3"),
-    ):
-        with pytest.raises(ValueError, match=match):
-            rocket_env._kernel.Batch(
-                spec,
-                *buffers,
-                300,
-                zeros.copy(),
-                zeros.copy(),
-                st.n_steps[zeros],
-                slots=own,
-                slot=np.array(bad, dtype=np.int64),
-            )
-    with pytest.raises(ValueError, match="keep_pieces"):
+
+    def batch(slot: list[int], **extra: int) -> None:
         rocket_env._kernel.Batch(
-            spec,
-            *buffers,
-            300,
-            zeros.copy(),
-            zeros.copy(),
-            st.n_steps[zeros],
-            slots=own,
-            slot=zeros.copy(),
-            keep_pieces=-1,
-        )
+            spec, *buffers, 300, zeros.copy(), zeros.copy(), st.n_steps[zeros], slots=own,
+            slot=np.array(slot, dtype=np.int64), **extra,
+        )  # fmt: skip
+
+    batch([0, 0, 0], keep_pieces=0)  # the vector env's own map: accepted
+    with pytest.raises(ValueError, match=r"slot\[1\] = -1 is not in 0\.\.2"):
+        batch([0, -1, 0])
+    with pytest.raises(ValueError, match=r"slot\[2\] = 3 is not in 0\.\.2"):
+        batch([0, 0, 3])
+    with pytest.raises(ValueError, match="keep_pieces"):
+        batch([0, 0, 0], keep_pieces=-1)
     assert rows > 100
