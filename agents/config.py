@@ -661,6 +661,8 @@ _CMA_FLAP: dict[str, Any] = {
     "population": 24,
     "train_rockets": 31,
     "sigma": 0.5,
+    "validation_rockets": 32,
+    "lost_penalty": 1.0,
 }
 """CMA-ES's flap-mode defaults, changed from :class:`~agents.hyperparams.CMAParams`'s: a
 linear law scheduled over the flight time, 24 candidates on 32 rockets, an initial step of

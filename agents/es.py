@@ -10,8 +10,10 @@ stepped as one array, each candidate's actions computed for all its flights in o
 The objective (lower is better) asks each candidate to beat the thesis's Table 7.2
 controller (``thesis-7.2``, flown once on the same flights): per flight and window,
 the hinge of how much worse than thesis-7.2 it is on overshoot, settling time and
-steady-state error, with a small margin, plus a small share of its IAE
-(``docs/learners.md`` gives the formula). The window metrics of the objective are computed
+steady-state error, with a small margin, plus a small share of its IAE, and with
+``CMAParams.lost_penalty`` a cost for a flight on which it loses control
+(``docs/learners.md`` gives the formula). Validation never counts a flight that lost control
+as beaten. The window metrics of the objective are computed
 for the whole batch at once (:func:`agents.es_flights.batch_window_metrics`, the definitions of
 ``rocket_env.metrics.window_metrics``, which ``tests/test_es.py`` checks it against).
 
@@ -25,9 +27,10 @@ file                     content
 =======================  ===============================================================
 ``config.json``          the config (``algo="cma"``), its format tag and the versions
 ``model.zip``            the search's final mean (the format of :func:`save_model`)
-``best_model.zip``       the mean that beat thesis-7.2 on the most validation flights
-                         (ties: the lower validation objective)
-``evaluations.json``     every validation: steps, generation, flights beaten, objective
+``best_model.zip``       the mean that beat thesis-7.2 on the most validation flights,
+                         control kept (ties: the lower validation objective)
+``evaluations.json``     every validation: steps, generation, flights beaten and lost,
+                         objective
 ``checkpoints/``         ``model_{steps}_steps.zip`` and ``es_state_{steps}_steps.pkl``
                          (the CMA state, pickled, and the run's counters)
 ``tb/run_1/``            TensorBoard scalars (``torch.utils.tensorboard``)
@@ -64,6 +67,7 @@ from agents.es_flights import (
     _exact,
     _objective,
     _window_arrays,
+    batch_lost_share,
     training_rockets,
     training_seeds,
     validation_rockets,
@@ -76,8 +80,10 @@ from rocket_env.env import OBS_BOUND
 from rocket_env.flights import OBS_NAMES
 from rocket_env.io import atomic_open
 from rocket_env.metrics import (
+    LossBounds,
     WindowMetrics,
     beats,
+    lost_control_time,
 )
 from rocket_env.params import RocketParams
 
@@ -272,6 +278,7 @@ class _Problem:
         valid = validation_rockets(hp.validation_rockets)
         valid_seeds = validation_seeds(hp.validation_rockets)
         self.limit = rockets[0].flap_limit_deg
+        self.bounds = LossBounds()  # the env's (EnvConfig has no loss bounds of its own)
         self.train = {p: _Batch(rockets, p, hp.population, env, seeds) for p in hp.plans}
         self.valid = {p: _Batch(valid, p, 1, env, valid_seeds) for p in hp.plans}
         gain, ref_policy = _reference(env)
@@ -302,22 +309,32 @@ class _Problem:
                 for k, v in _window_arrays(flown).items()
             }
             ref = self.train_ref[plan]
-            total += _objective(m, ref).mean(axis=1)
-            beaten += _beaten(m, ref).mean(axis=1)
+            lost = batch_lost_share(flown.data, flown.steps, self.bounds)
+            lost = lost.reshape(batch.copies, len(batch.rockets))
+            total += _objective(m, ref, lost, self.hp.lost_penalty).mean(axis=1)
+            beaten += _beaten(m, ref, lost).mean(axis=1)
         return total / len(self.train), beaten / len(self.train)
 
     def validate(self, weights: np.ndarray) -> dict[str, Any]:
         """The policy `weights` on the validation flights: flights beaten (exact metrics,
-        ``rocket_env.metrics``), the objective, and its mean window metrics per plan."""
-        beaten = flights = 0
+        ``rocket_env.metrics``; a flight that lost control is never beaten), flights lost,
+        the objective, and its mean window metrics per plan."""
+        beaten = flights = lost_flights = 0
         objective = 0.0
         windows: dict[str, dict[str, dict[str, float]]] = {}
         for plan, batch in self.valid.items():
             flown = batch.fly(self._policy(weights[None]))
             ref_arrays, ref_exact = self.valid_ref[plan]
-            objective += float(_objective(_window_arrays(flown), ref_arrays).mean())
+            lost = batch_lost_share(flown.data, flown.steps, self.bounds)
+            cost = _objective(_window_arrays(flown), ref_arrays, lost, self.hp.lost_penalty)
+            objective += float(cost.mean())
             exact = [_exact(flown, i, self.limit) for i in range(len(batch.rockets))]
-            beaten += sum(beats(m, r) for m, r in zip(exact, ref_exact, strict=True))
+            kept = [
+                lost_control_time(flown.trajectory(i), self.bounds) is None
+                for i in range(len(exact))
+            ]
+            beaten += sum(k and beats(m, r) for m, r, k in zip(exact, ref_exact, kept, strict=True))
+            lost_flights += kept.count(False)
             flights += len(exact)
             names = list(dict.fromkeys(name for m in exact for name in m))  # plans' windows
             windows[plan] = {
@@ -332,6 +349,7 @@ class _Problem:
             "beaten": beaten,
             "flights": flights,
             "beaten_fraction": beaten / flights,
+            "lost": lost_flights,
             "objective": objective / len(self.valid),
             "windows": windows,
         }

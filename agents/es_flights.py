@@ -2,8 +2,9 @@
 training and validation rockets and their reset seeds, a population's flights of one plan as
 one native vector env (every candidate flying each rocket with the same seed, so the same
 turbulence, gyro noise and random plan), the plan windows' metrics of a whole batch at once
-(:func:`batch_window_metrics`) and the objective, how far each flight is from beating
-thesis-7.2 (``docs/learners.md``).
+(:func:`batch_window_metrics`), whether and when each flight lost control
+(:func:`batch_lost_share`) and the objective, how far each flight is from beating thesis-7.2
+without losing control (``docs/learners.md``).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from agents.flightsets import validation_set
 from rocket_env.env import window_metrics
 from rocket_env.metrics import (
     BEATS_TOLERANCE,
+    LossBounds,
     Trajectory,
     Window,
     WindowMetrics,
@@ -29,6 +31,7 @@ from rocket_env.vector import RocketAttitudeVectorEnv
 
 __all__ = [
     "TRAINING_STREAM",
+    "batch_lost_share",
     "batch_window_metrics",
     "training_rockets",
     "training_seeds",
@@ -249,9 +252,52 @@ def _window_arrays(flown: _Flown) -> dict[str, np.ndarray]:
     return {key: np.stack([m[key] for m in per], axis=1) for key in per[0]}
 
 
-def _objective(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]) -> np.ndarray:
+def batch_lost_share(
+    data: Mapping[str, np.ndarray], steps: np.ndarray, bounds: LossBounds
+) -> np.ndarray:
+    """Per flight, the share of its control steps flown after it lost control.
+
+    A flight loses control at the first sample after ignition where ``|command - angle|``
+    exceeds a bound of `bounds` in roll or pitch: the rule of
+    ``rocket_env.metrics.lost_control_time``, applied to a whole batch at once.
+
+    Parameters
+    ----------
+    data : mapping of str to numpy.ndarray
+        ``(N, K + 1)`` each: ``roll_deg``, ``pitch_deg``, ``roll_cmd_deg`` and
+        ``pitch_cmd_deg`` at the control samples (deg).
+    steps : numpy.ndarray
+        ``(N,)`` each flight's last sample index (samples after it are ignored).
+    bounds : rocket_env.metrics.LossBounds
+        The flights' loss bounds.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(N,)``: ``(steps + 1 - k) / steps`` for a flight that lost control at sample ``k``
+        (in (0, 1]: 1 when lost at the first step, ``1 / steps`` at apogee's sample), 0 for
+        a flight that kept it.
+    """
+    out = (np.abs(data["roll_cmd_deg"] - data["roll_deg"]) > bounds.roll_deg) | (
+        np.abs(data["pitch_cmd_deg"] - data["pitch_deg"]) > bounds.pitch_deg
+    )
+    k = np.arange(out.shape[1])
+    out &= (k >= 1) & (k <= steps[:, None])  # not on the pad at ignition; flown
+    first = np.where(out.any(axis=1), out.argmax(axis=1), steps + 1)
+    share: np.ndarray = (steps + 1 - first) / np.maximum(steps, 1)
+    return share
+
+
+def _objective(
+    cand: Mapping[str, np.ndarray],
+    ref: Mapping[str, np.ndarray],
+    lost: np.ndarray | None = None,
+    lost_penalty: float = 0.0,
+) -> np.ndarray:
     """Per flight ``(..., F)``: how far each flight is from beating the reference, plus a
-    small share of its IAE (see ``docs/learners.md``)."""
+    small share of its IAE (see ``docs/learners.md``). With `lost_penalty` > 0 a flight
+    that lost control (`lost`, ``(..., F)`` shares of :func:`batch_lost_share`) counts as
+    not beaten, whatever its windows, and adds `lost_penalty` times its share."""
     size = _SCALE * np.maximum(ref["size_deg"], 1.0)
     length = ref["length_s"]
     ts = np.where(
@@ -269,19 +315,28 @@ def _objective(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]) ->
     # CMA-ES ranks candidates, so the count of flights not beaten (with the margins) may
     # lead: the hinges only order candidates that fail as many flights.
     failed = np.any(ref["present"] & (hinge > 0.0), axis=-1)
-    out: np.ndarray = failed + total.sum(axis=-1)
-    return out
+    if lost is None or lost_penalty == 0.0:
+        out: np.ndarray = failed + total.sum(axis=-1)
+        return out
+    # The windows do not see a loss outside them (pitch before the pitch window, roll after
+    # the roll one): without this a flight that beats the windows and then loses control
+    # would cost nothing. The later it loses control, the less it costs.
+    lost_out: np.ndarray = (failed | (lost > 0.0)) + total.sum(axis=-1) + lost_penalty * lost
+    return lost_out
 
 
-def _beaten(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]) -> np.ndarray:
-    """Per flight: :func:`rocket_env.metrics.beats` on the batched window metrics (no margin)."""
+def _beaten(
+    cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray], lost: np.ndarray
+) -> np.ndarray:
+    """Per flight: :func:`rocket_env.metrics.beats` on the batched window metrics (no
+    margin), and control kept (`lost`, :func:`batch_lost_share`, is 0)."""
     tol = BEATS_TOLERANCE
     ok = (
         (cand["overshoot_deg"] <= ref["overshoot_deg"] + tol)
         & (cand["settling_time_s"] <= ref["settling_time_s"] + tol)
         & (cand["steady_state_error_deg"] <= ref["steady_state_error_deg"] + tol)
     )
-    out: np.ndarray = np.all(ok | ~ref["present"], axis=-1)
+    out: np.ndarray = np.all(ok | ~ref["present"], axis=-1) & (lost == 0.0)
     return out
 
 

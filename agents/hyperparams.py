@@ -381,7 +381,9 @@ class CMAParams(Section):
     thesis's Table 7.2 controller on those flights (``docs/learners.md``). The defaults below
     are gain mode's; in flap mode :func:`agents.config.default_config` flies a time-scheduled
     law (``policy="scheduled"``, ``schedule_on="time"``) with ``population=24``,
-    ``train_rockets=31`` and ``sigma=0.5`` (``docs/learners.md``, "Two minutes").
+    ``train_rockets=31``, ``sigma=0.5`` (``docs/learners.md``, "Two minutes"),
+    ``validation_rockets=32`` and ``lost_penalty=1`` (``docs/learners.md``, "Losses of
+    control").
 
     Parameters
     ----------
@@ -420,7 +422,13 @@ class CMAParams(Section):
         the run. Default ``("ramped", "stepped")``, both thesis plans.
     validation_rockets : int
         Validation flights per plan, in [1, 1000]: the validation set on which
-        ``best_model.zip`` is chosen. Default 16.
+        ``best_model.zip`` is chosen. Default 16 (flap mode's is 32).
+    lost_penalty : float
+        The objective's cost of losing control, in [0, 100]. Above 0, a training flight on
+        which a candidate loses control (``rocket_env.metrics.LossBounds``) counts as a
+        flight not beaten, whatever its windows, and adds ``lost_penalty`` times the share
+        of the flight flown after the loss; 0 leaves losses out of the objective. Default 0
+        (flap mode's is 1). Validation never counts a lost flight as beaten.
     """
 
     policy: str = chosen("linear", ES_POLICIES, "the policy's form")
@@ -433,6 +441,7 @@ class CMAParams(Section):
     train_rockets: int = ranged(7, None, 0, 256, "randomized training rockets", integer=True)
     plans: tuple[str, ...] = ("ramped", "stepped")
     validation_rockets: int = ranged(16, None, 1, 1000, "validation flights", integer=True)
+    lost_penalty: float = ranged(0.0, None, 0.0, 100.0, "the objective's cost of a loss")
 
     def __post_init__(self) -> None:
         owner = type(self).__name__

@@ -17,7 +17,7 @@ from agents.evaluate import ModelPolicy, evaluate, inspect_model, load_model  # 
 from agents.hyperparams import CMAParams  # noqa: E402
 from agents.train import train  # noqa: E402
 from rocket_env.env import window_metrics  # noqa: E402
-from rocket_env.metrics import THESIS_WINDOWS  # noqa: E402
+from rocket_env.metrics import THESIS_WINDOWS, LossBounds, lost_control_time  # noqa: E402
 
 TINY = {"population": 6, "train_rockets": 1, "validation_rockets": 2, "sigma": 0.5}
 DISTURBED = {"turbulence_deg": 1.0, "gyro_noise_dps": 0.5, "gust_deg": 1.0}
@@ -79,6 +79,95 @@ def test_batch_window_metrics_are_rocket_env_metrics(disturbed):
                     assert ts == pytest.approx(m.settling_time_s, abs=1e-9)
                 compared += 1
     assert compared >= 2 * 12 * 3 + 12 * 2
+
+
+def test_batch_lost_share_is_rocket_env_lost_control_time():
+    """The objective's loss of control against rocket_env.metrics.lost_control_time, flight
+    by flight, on flights of random linear policies (most lose control) and of the zero
+    policy (which keeps it), and on a hand-made batch: pitch diverging at 30 deg/s crosses
+    20 deg after 0.7 s, so 4 of its 10 steps are flown after the loss."""
+    from rocket_env.env import CONTROL_PERIOD_S
+
+    family = es_policies.make_family(CMAParams(train_rockets=0), 12)
+    rockets = es_flights.validation_rockets(3)
+    env = EnvConfig(action_mode="flap", error_integral=True).make_kwargs()
+    del env["flight_plan"]
+    weights = np.random.default_rng(2).normal(0.0, 1.5, (4, family.n_params))
+    weights[0] = 0.0
+    shares = []
+    for plan in ("ramped", "stepped"):
+        batch = es_flights._Batch(rockets, plan, 4, env, es_flights.validation_seeds(3))
+        flown = batch.fly(lambda obs: family.act(weights, obs))
+        share = es_flights.batch_lost_share(flown.data, flown.steps, LossBounds())
+        for i, got in enumerate(share):
+            trajectory = flown.trajectory(i)
+            lost = lost_control_time(trajectory)
+            end = trajectory.time_s[-1]
+            expected = 0.0 if lost is None else (end - lost + CONTROL_PERIOD_S) / end
+            assert got == pytest.approx(expected, abs=1e-9), (plan, i)
+        shares.append(share)
+    every = np.concatenate(shares)
+    assert np.any(every == 0.0) and np.any(every > 0.0)
+    assert np.all(np.concatenate([s[:3] for s in shares]) == 0.0)  # the zero policy's
+
+    t = np.arange(0.0, 1.55, 0.1)
+    zeros = np.zeros((2, t.size))
+    data = {"roll_deg": zeros, "roll_cmd_deg": zeros, "pitch_cmd_deg": zeros}
+    data["pitch_deg"] = np.vstack([30.0 * t, np.where(t > 1.05, 50.0, 0.0)])
+    steps = np.array([10, 10])  # the second flight's jump comes after its apogee
+    share = es_flights.batch_lost_share(data, steps, LossBounds())
+    np.testing.assert_allclose(share, [0.4, 0.0])
+    loose = es_flights.batch_lost_share(data, steps, LossBounds(pitch_deg=40.0))
+    np.testing.assert_allclose(loose, [0.0, 0.0])
+
+
+def _window(overshoot, settling, error, present=True):
+    return {
+        "overshoot_deg": np.array([overshoot]),
+        "settling_time_s": np.array([settling]),
+        "steady_state_error_deg": np.array([error]),
+        "iae_deg_s": np.array([5.0]),
+        "size_deg": np.array([10.0]),
+        "length_s": np.array([5.0]),
+        "present": np.array([present]),
+    }
+
+
+def test_a_flight_that_loses_control_is_never_beaten_and_costs_more():
+    """Two flights with the same windows, each better than thesis-7.2's by more than the
+    margins: the one that loses control is not beaten, and with a lost penalty it costs one
+    failed flight plus the penalty times its share flown after the loss (hand-computed:
+    the kept flight costs its IAE term only, 1e-3 * 5 / (10 * 5))."""
+    two = {k: np.repeat(v[None], 2, axis=0) for k, v in _window(0.0, 1.0, 0.0).items()}
+    ref = {k: np.repeat(v[None], 2, axis=0) for k, v in _window(2.0, 3.0, 0.5).items()}
+    lost = np.array([0.0, 0.5])
+    np.testing.assert_array_equal(es_flights._beaten(two, ref, lost), [True, False])
+    np.testing.assert_array_equal(es_flights._beaten(two, ref, 0.0 * lost), [True, True])
+    iae = 1e-3 * 5.0 / (10.0 * 5.0)
+    np.testing.assert_allclose(es_flights._objective(two, ref, lost, 0.0), [iae, iae])
+    np.testing.assert_allclose(es_flights._objective(two, ref), [iae, iae])
+    cost = es_flights._objective(two, ref, lost, 2.0)
+    np.testing.assert_allclose(cost, [iae, iae + 1.0 + 2.0 * 0.5])
+    later = es_flights._objective(two, ref, np.array([0.0, 0.25]), 2.0)
+    assert later[1] < cost[1]  # losing control later costs less
+
+
+def test_validation_never_counts_a_lost_flight_as_beaten():
+    """The shipped CMA-flap model on four validation rockets x both plans: the flights it
+    beats with the env's loss bounds, none once every flight counts as lost (bounds far
+    inside its errors), whatever their windows."""
+    from agents.pretrained import model_path
+
+    model = es.load_model(model_path("cma-flap"))
+    small = {"train_rockets": 1, "population": 4, "validation_rockets": 4}
+    config = default_config("cma", "flap", hyperparams=small)
+    problem = es._Problem(config)
+    v = problem.validate(model.weights)
+    assert v["flights"] == 8 and v["beaten"] > 0 and v["lost"] < 8
+    problem.bounds = LossBounds(roll_deg=1e-3, pitch_deg=1e-3)
+    tight = problem.validate(model.weights)
+    assert tight["lost"] == 8 and tight["beaten"] == 0
+    assert tight["windows"] == v["windows"]  # the same flights, the same windows
 
 
 def test_every_candidate_flies_a_rocket_with_its_draws_and_those_are_a_single_envs():
@@ -273,7 +362,9 @@ def test_cma_config_checks():
 
 def test_flap_mode_defaults_are_the_measured_two_minute_search():
     """Flap mode: 300 generations of 24 candidates of a time-scheduled linear law on 32
-    rockets x 2 plans, step 0.5 (docs/learners.md, "Two minutes"); gain mode keeps CMAParams's."""
+    rockets x 2 plans, step 0.5 (docs/learners.md, "Two minutes"), 32 validation rockets and
+    a lost flight costing one failed flight plus its share after the loss ("Losses of
+    control"); gain mode keeps CMAParams's."""
     flap = default_config("cma", "flap")
     hp = flap.hyperparams
     assert (hp.policy, hp.schedule_on, hp.knots, hp.coupling) == (
@@ -283,7 +374,7 @@ def test_flap_mode_defaults_are_the_measured_two_minute_search():
         "decoupled",
     )
     assert (hp.population, hp.train_rockets, hp.plans) == (24, 31, ("ramped", "stepped"))
-    assert hp.sigma == 0.5
+    assert (hp.sigma, hp.validation_rockets, hp.lost_penalty) == (0.5, 32, 1.0)
     assert flap.rollout_steps == 24 * 32 * 2 * 150
     assert flap.total_timesteps == 300 * flap.rollout_steps
     assert flap.eval.freq == 5 * flap.rollout_steps
