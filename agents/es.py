@@ -91,9 +91,11 @@ __all__ = [
     "ESModel",
     "MODEL_FORMAT",
     "REFERENCE",
+    "beaten_flights",
     "load_model",
     "save_model",
     "train",
+    "validation_beaten",
 ]
 
 MODEL_FORMAT = "rocket-attitude/es-model/1"
@@ -594,4 +596,52 @@ def beaten_flights(
                 beats(_exact(mine, i, limit), _exact(ref, i, limit)) for i in range(len(rockets))
             )
         out[plan] = {**counts, "randomized_flights": n}
+    return out
+
+
+def validation_beaten(
+    model_path: str | os.PathLike[str],
+    n: int = 64,
+    start: int = 48,
+    plans: Sequence[str] = ("ramped", "stepped"),
+) -> dict[str, dict[str, int]]:
+    """On how many validation flights the model at `model_path` beats thesis-7.2, per plan,
+    and on how many it loses control: the rockets and reset seeds of flights `start` to
+    ``start + n - 1`` of the validation set (:func:`agents.flightsets.validation_set` of a
+    randomized env, the stream of :func:`agents.es_flights.validation_rockets`; the default
+    `start` is past the first 32, which runs validate on), each flown on every plan of
+    `plans` with the model's training disturbances and fault. A choice between searches made
+    on these flights leaves the test sets held out.
+
+    Returns
+    -------
+    dict
+        ``{plan: {"beaten": k, "lost": l, "beaten_kept": m, "flights": n}}``: the rule of
+        :func:`beats` (``beaten``), the flights where the model lost control
+        (:func:`rocket_env.metrics.lost_control_time`), and those it beats without losing
+        control.
+    """
+    from agents.flightsets import validation_set
+
+    model = load_model(model_path)
+    env = model.env.flight().make_kwargs()
+    del env["flight_plan"]
+    gain, ref_policy = _reference(env)
+    flights = validation_set(EnvConfig(randomize=True), start + n)[start:]
+    rockets, seeds = [f.params for f in flights], [f.seed for f in flights]
+    out: dict[str, dict[str, int]] = {}
+    for plan in plans:
+        mine = _Batch(rockets, plan, 1, env, seeds).fly(
+            lambda o: model.family.act(model.weights[None], o)
+        )
+        ref = _Batch(rockets, plan, 1, gain, seeds).fly(ref_policy)
+        limit = rockets[0].flap_limit_deg
+        won = [beats(_exact(mine, i, limit), _exact(ref, i, limit)) for i in range(n)]
+        lost = [lost_control_time(mine.trajectory(i)) is not None for i in range(n)]
+        out[plan] = {
+            "beaten": sum(won),
+            "lost": sum(lost),
+            "beaten_kept": sum(w and not k for w, k in zip(won, lost, strict=True)),
+            "flights": n,
+        }
     return out

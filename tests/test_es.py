@@ -170,6 +170,40 @@ def test_validation_never_counts_a_lost_flight_as_beaten():
     assert tight["windows"] == v["windows"]  # the same flights, the same windows
 
 
+def test_validation_beaten_counts_single_env_flights():
+    """validation_beaten's counts (batched flights) against the same validation flights
+    flown one by one in the single env beside thesis-7.2's schedule, by the env's own
+    lost_control flag and rocket_env.metrics.beats."""
+    import dataclasses
+
+    from agents.evaluate import ModelPolicy, model_env_config
+    from agents.flightsets import validation_set
+    from agents.pretrained import model_path
+    from baselines import ScheduledGainPolicy
+    from baselines.schedules import THESIS_7_2
+    from experiments.gain_diagnosis import GAIN_MODE, fly
+    from rocket_env.metrics import beats
+    from rocket_env.plans import PLANS
+
+    path = model_path("cma-flap")
+    got = es.validation_beaten(path, n=3, start=40)
+    model = load_model(path)
+    policy, interface = ModelPolicy(model), model_env_config(model)
+    reference = ScheduledGainPolicy(THESIS_7_2)
+    flights = validation_set(EnvConfig(randomize=True), 43)[40:]
+    lost_any = 0
+    for plan in ("ramped", "stepped"):
+        won = lost = kept = 0
+        for f in flights:
+            flight = dataclasses.replace(f, plan=PLANS[plan])
+            mine, ref = fly(policy, flight, interface), fly(reference, flight, GAIN_MODE)
+            w, gone = beats(mine.windows, ref.windows), mine.lost_control
+            won, lost, kept = won + w, lost + gone, kept + (w and not gone)
+        assert got[plan] == {"beaten": won, "lost": lost, "beaten_kept": kept, "flights": 3}
+        lost_any += lost
+    assert lost_any > 0 and sum(v["beaten_kept"] for v in got.values()) > 0
+
+
 def test_every_candidate_flies_a_rocket_with_its_draws_and_those_are_a_single_envs():
     """The copies of a rocket in a batch (one per candidate) fly the same turbulence, gyro
     noise and random plan (its reset seed), so candidates are ranked on the same flights; and
