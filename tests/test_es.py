@@ -170,10 +170,11 @@ def test_validation_never_counts_a_lost_flight_as_beaten():
     assert tight["windows"] == v["windows"]  # the same flights, the same windows
 
 
-def test_validation_beaten_counts_single_env_flights():
+def test_validation_beaten_counts_single_env_flights(tmp_path):
     """validation_beaten's counts (batched flights) against the same validation flights
     flown one by one in the single env beside thesis-7.2's schedule, by the env's own
-    lost_control flag and rocket_env.metrics.beats."""
+    lost_control flag and rocket_env.metrics.beats: for the shipped model, which keeps
+    control, and for its weights of the opposite sign, which lose it."""
     import dataclasses
 
     from agents.evaluate import ModelPolicy, model_env_config
@@ -185,23 +186,26 @@ def test_validation_beaten_counts_single_env_flights():
     from rocket_env.metrics import beats
     from rocket_env.plans import PLANS
 
-    path = model_path("cma-flap")
-    got = es.validation_beaten(path, n=3, start=40)
-    model = load_model(path)
-    policy, interface = ModelPolicy(model), model_env_config(model)
+    shipped = load_model(model_path("cma-flap"))
+    wild = es.ESModel(shipped.hyperparams, shipped.env, -shipped.weights)
+    es.save_model(wild, tmp_path / "wild.zip")
     reference = ScheduledGainPolicy(THESIS_7_2)
     flights = validation_set(EnvConfig(randomize=True), 43)[40:]
-    lost_any = 0
-    for plan in ("ramped", "stepped"):
-        won = lost = kept = 0
-        for f in flights:
-            flight = dataclasses.replace(f, plan=PLANS[plan])
-            mine, ref = fly(policy, flight, interface), fly(reference, flight, GAIN_MODE)
-            w, gone = beats(mine.windows, ref.windows), mine.lost_control
-            won, lost, kept = won + w, lost + gone, kept + (w and not gone)
-        assert got[plan] == {"beaten": won, "lost": lost, "beaten_kept": kept, "flights": 3}
-        lost_any += lost
-    assert lost_any > 0 and sum(v["beaten_kept"] for v in got.values()) > 0
+    lost_any = kept_any = 0
+    for path in (model_path("cma-flap"), tmp_path / "wild.zip"):
+        got = es.validation_beaten(path, n=3, start=40)
+        model = load_model(path)
+        policy, interface = ModelPolicy(model), model_env_config(model)
+        for plan in ("ramped", "stepped"):
+            won = lost = kept = 0
+            for f in flights:
+                flight = dataclasses.replace(f, plan=PLANS[plan])
+                mine, ref = fly(policy, flight, interface), fly(reference, flight, GAIN_MODE)
+                w, gone = beats(mine.windows, ref.windows), mine.lost_control
+                won, lost, kept = won + w, lost + gone, kept + (w and not gone)
+            assert got[plan] == {"beaten": won, "lost": lost, "beaten_kept": kept, "flights": 3}
+            lost_any, kept_any = lost_any + lost, kept_any + kept
+    assert lost_any > 0 and kept_any > 0
 
 
 def test_every_candidate_flies_a_rocket_with_its_draws_and_those_are_a_single_envs():
