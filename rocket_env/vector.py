@@ -193,8 +193,27 @@ class _Rows:
     obs_offset: np.ndarray
     info_table: np.ndarray
     n_steps: np.ndarray
+    vel: np.ndarray  # (slots, samples): each slot's velocity profile, lane-major
+    slope: np.ndarray
+    n_grid: np.ndarray
+    dt: float
     params: list[RocketParams | None]
     plans: list[FlightPlan | None]
+
+    def _rockets_of(self, consts: np.ndarray, substeps: int) -> _kernel.Rockets:
+        """The slots' rockets for the compiled step: ``consts`` (a column a slot) with the
+        slots' lane-major profiles (``vel``, ``slope``, ``n_grid`` and their step ``dt``, which
+        both holders keep), read in place."""
+        return _kernel.Rockets(
+            consts,
+            self.vel,
+            self.slope,
+            self.n_grid,
+            CONTROL_PERIOD_S,
+            substeps,
+            self.dt,
+            lane_major=True,
+        )
 
     def put_plan(self, i: int, plan: FlightPlan) -> None:
         """Slot ``i`` flies ``plan``: its rows written in place
@@ -296,18 +315,7 @@ class _Stack(_Rows):
         grow)."""
         if self._slots is None:
             made = [
-                None
-                if c is None
-                else _kernel.Rockets(
-                    c,
-                    self.vel,
-                    self.slope,
-                    self.n_grid,
-                    CONTROL_PERIOD_S,
-                    substeps,
-                    self.dt,
-                    lane_major=True,
-                )
+                None if c is None else self._rockets_of(c, substeps)
                 for c in (self.consts, self.fault_consts)
             ]
             assert made[0] is not None
@@ -406,7 +414,7 @@ class _Lanes(_Rows):
         self.vel = np.zeros((n, 2))  # lane-major: slot i's profile is row i
         self.slope = np.zeros((n, 2))
         self.n_grid = np.zeros(n, dtype=np.int64)
-        self.dt = tables.profile.time_s[1]
+        self.dt = float(tables.profile.time_s[1])
         self._rockets: _kernel.Rockets | None = None
 
     def __getstate__(self) -> dict[str, Any]:
@@ -417,16 +425,7 @@ class _Lanes(_Rows):
     def rockets(self, substeps: int) -> _kernel.Rockets:
         """The slots' rockets for the compiled step (remade when the arrays grow)."""
         if self._rockets is None:
-            self._rockets = _kernel.Rockets(
-                self.consts,
-                self.vel,
-                self.slope,
-                self.n_grid,
-                CONTROL_PERIOD_S,
-                substeps,
-                self.dt,
-                lane_major=True,
-            )
+            self._rockets = self._rockets_of(self.consts, substeps)
         return self._rockets
 
     def _grow(self, names: tuple[str, ...], axis: int, size: int) -> None:
