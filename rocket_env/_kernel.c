@@ -1337,10 +1337,7 @@ LANES void stage_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
     for (Py_ssize_t l = 0; l < m && inside; l++)
         inside &= (js[l] >= 0) & (js[l] - (row0 ? row0[l] : 0) == rel) & (js[l] < len[l] - 1) &
                   (ts[l] != tjs[l]);
-    if (inside && ls == 1) {
-        const double *vj = v + rel * rs, *sj = sl + rel * rs;
-        for (Py_ssize_t l = 0; l < m; l++) speed[l] = sj[l] * (ts[l] - tjs[l]) + vj[l];
-    } else if (inside) {
+    if (inside) { /* lanes side by side (ls = 1: a gathered run) or a row apart (lane-major) */
         const double *vj = v + rel * rs, *sj = sl + rel * rs;
         for (Py_ssize_t l = 0; l < m; l++) speed[l] = sj[l * ls] * (ts[l] - tjs[l]) + vj[l * ls];
     } else {
