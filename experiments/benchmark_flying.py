@@ -26,6 +26,7 @@ __all__ = [
     "CLASSICAL",
     "Episode",
     "fly_all",
+    "fly_flights",
     "fly_job_count",
     "fly_jobs",
     "pretrained_controller",
@@ -91,11 +92,36 @@ def _fly_set(
         # is the job's input, under root.
         path = resolve(model) if model.startswith(PREFIX) else Path(root) / model
         policy = ModelPolicy(load_model(path, action_mode=interface["action_mode"]))
-    env_config = EnvConfig.from_dict(interface)
+    episodes, trajectories = fly_flights(
+        name, seed, policy, EnvConfig.from_dict(interface), set_name, flights, keep_trajectories
+    )
+    return {"episodes": [asdict(e) for e in episodes], "trajectories": trajectories}
+
+
+def fly_flights(
+    name: str,
+    seed: int | None,
+    policy: Any,
+    interface: EnvConfig,
+    set_name: str,
+    flights: Sequence[Flight],
+    keep_trajectories: bool = False,
+) -> tuple[list[Episode], dict[str, dict[str, list[float]]]]:
+    """Fly `policy` (a controller or :class:`agents.evaluate.ModelPolicy`, reset by
+    ``run_episode`` before each flight) in the env of `interface` on every flight of the test
+    set `set_name`, each reset with its own seed.
+
+    Returns
+    -------
+    tuple
+        An :class:`Episode` per flight (named `name`, of training seed `seed`), and with
+        `keep_trajectories` each flight's trajectory by flight name (``Trajectory``'s fields
+        as lists; empty otherwise).
+    """
     episodes = []
     trajectories = {}
     for flight in flights:
-        env = flight.make_env(env_config)
+        env = flight.make_env(interface)
         try:
             traj, metrics, infos = run_episode(env, policy, seed=flight.seed)
         finally:
@@ -103,26 +129,27 @@ def _fly_set(
         final = infos[-1]
         lost = final.get("lost_control")
         lost_time = final.get("lost_control_time_s")
-        episode = Episode(
-            name,
-            set_name,
-            flight.name,
-            flight.plan.name,
-            seed,
-            {w: m.as_dict() for w, m in metrics.items()},
-            {
-                w.name: {"channel": w.channel, "length_s": w.end_s - w.start_s}
-                for w in flight.plan.windows
-            },
-            None if lost is None else bool(lost),
-            None if lost_time is None or not math.isfinite(lost_time) else float(lost_time),
+        episodes.append(
+            Episode(
+                name,
+                set_name,
+                flight.name,
+                flight.plan.name,
+                seed,
+                {w: m.as_dict() for w, m in metrics.items()},
+                {
+                    w.name: {"channel": w.channel, "length_s": w.end_s - w.start_s}
+                    for w in flight.plan.windows
+                },
+                None if lost is None else bool(lost),
+                None if lost_time is None or not math.isfinite(lost_time) else float(lost_time),
+            )
         )
-        episodes.append(asdict(episode))
         if keep_trajectories:
             trajectories[flight.name] = {
                 f.name: getattr(traj, f.name).tolist() for f in fields(traj)
             }
-    return {"episodes": episodes, "trajectories": trajectories}
+    return episodes, trajectories
 
 
 def sha256_of(path: Path) -> str:

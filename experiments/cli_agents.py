@@ -12,9 +12,10 @@ from pathlib import Path
 from typing import Any
 
 from agents.config import ALGORITHMS, CONTRIB_ALGORITHMS, SB3_ALGORITHMS
+from agents.flightsets import TEST_SETS
 from experiments.argtypes import int_in
-from experiments.cli_options import PLAN_CHOICES, SEED, AddCommand, out_option
-from experiments.cli_tables import loss_line, metrics_table
+from experiments.cli_options import PLAN_CHOICES, SEED, AddCommand, out_dir, out_option
+from experiments.cli_tables import format_table, loss_line, metrics_table
 from rocket_env.disturbances import FAULTS
 from rocket_env.metrics import Window, WindowMetrics
 
@@ -95,6 +96,10 @@ def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def _evaluate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    if args.set is not None:
+        return _evaluate_set(args, parser)
+    if args.size is not None or args.against is not None:
+        parser.error("--size and --against go with --set")
     from agents.evaluate import evaluate
 
     try:
@@ -109,6 +114,39 @@ def _evaluate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     print(metrics_table(windows, spans))
     print(loss_line(record))
     print(f"wrote metrics.json, trajectory.csv and flight.png into {args.out}")
+    return 0
+
+
+def _evaluate_set(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    """``evaluate --set``: the model beside thesis-7.2 (and ``--against``) on a test set."""
+    from experiments.heldout import score_model, write_scores
+    from experiments.report import headline_cells
+
+    given = [f"--{k}" for k, unset in (("episodes", 1), ("seed", 0)) if getattr(args, k) != unset]
+    if args.randomize:
+        given.append("--randomize")
+    if given:
+        parser.error(f"{', '.join(given)} go with --plan; --set flies the set's own flights")
+    out = out_dir(args, parser)
+    against = ("lqr",) if args.against is None else tuple(a for a in args.against if a != "none")
+    try:
+        record = score_model(args.model, args.set, args.size, against)
+    except (FileNotFoundError, ValueError) as exc:
+        parser.error(str(exc))
+    path = write_scores(record, out)
+    reference = record["reference"]
+    header = [
+        "controller",
+        f"beats {reference}",
+        "P(improvement)",
+        "IQM IAE ratio [95 % CI]",
+        "lost",
+    ]
+    rows = [headline_cells(c, e, reference) for c, e in record["statistics"].items()]
+    n = len(record["flights"])
+    print(f"{args.model} on the {args.set} set ({n} flights)")
+    print(format_table([header, *rows]))
+    print(f"wrote {path}")
     return 0
 
 
@@ -265,26 +303,46 @@ def add_evaluate(add: AddCommand) -> None:
         help="a model.zip or best_model.zip of a run, or pretrained:NAME (a pretrained agent: "
         "rocket-attitude pretrained lists them)",
     )
-    ev.add_argument(
+    what = ev.add_mutually_exclusive_group(required=True)
+    what.add_argument(
         "--plan",
-        required=True,
         choices=PLAN_CHOICES,
         help="flight plan: stepped (Table 3.1), ramped (Table 7.1), or random (a plan per "
         "episode, drawn from the episode's seed; docs/flight-plans.md)",
+    )
+    what.add_argument(
+        "--set",
+        choices=TEST_SETS,
+        help="a held-out test set of the benchmark instead: fly all its flights beside "
+        "thesis-7.2 and --against, score them as the benchmark does, print the table and "
+        "write scores.json (docs/benchmark.md)",
     )
     ev.add_argument(
         "--episodes",
         type=int_in(1, 10_000),
         default=1,
-        help="flights to fly; the nominal flight is deterministic, so more than one only "
-        "repeats it unless --randomize or --plan random",
+        help="with --plan: flights to fly; the nominal flight is deterministic, "
+        "so more than one only repeats it unless --randomize or --plan random",
     )
     ev.add_argument(
         "--randomize",
         action="store_true",
-        help="fly the benchmark's fixed set of randomized flights",
+        help="with --plan: fly the benchmark's fixed set of randomized flights",
     )
-    ev.add_argument("--seed", type=SEED, default=0, help="seed of the first env.reset")
+    ev.add_argument("--seed", type=SEED, default=0, help="with --plan: seed of the first env.reset")
+    ev.add_argument(
+        "--size",
+        type=int_in(1, 100_000),
+        help="with --set: rockets of the set (plans of random-plans); default the standard "
+        "budget's, the published benchmark's set",
+    )
+    ev.add_argument(
+        "--against",
+        nargs="+",
+        metavar="NAME",
+        help="with --set: classical controllers of the benchmark to fly beside it, e.g. lqr "
+        "mpc pid thesis-6.1 designed (default lqr; none for thesis-7.2 alone)",
+    )
     out_option(ev)
 
 

@@ -37,6 +37,7 @@ from rocket_env.metrics import THESIS_WINDOWS, Trajectory
 
 __all__ = [
     "PROFILE_TAU_RANGE",
+    "headline_cells",
     "overview_table",
     "results_markdown",
     "summary_lines",
@@ -189,23 +190,25 @@ def _headline(results: Mapping[str, Any]) -> list[str]:
             entry = results["statistics"][controller].get(set_name)
             if entry is None:
                 continue
-            is_ref = controller == reference
-            lines.append(
-                "| "
-                + " | ".join(
-                    [
-                        f"`{set_name}`" if first else "",
-                        controller,
-                        "—" if is_ref else f"{entry['beats_fraction']:.0%}",
-                        "—" if is_ref else f"{entry['p_improvement']:.2f}",
-                        _interval(entry["metrics"]["iae_ratio"], 2),
-                        _lost(entry),
-                    ]
-                )
-                + " |"
-            )
+            cells = headline_cells(controller, entry, reference)
+            lines.append("| " + " | ".join([f"`{set_name}`" if first else "", *cells]) + " |")
             first = False
     return [*lines, ""]
+
+
+def headline_cells(controller: str, entry: Mapping[str, Any], reference: str) -> list[str]:
+    """A controller's cells of the headline on one test set, from its summary
+    entry: its name, the share of flights that beat `reference`, P(improvement), the IQM IAE
+    ratio with its 95 % interval, and the lost flights (of its units). The reference's own
+    shares are ``—``."""
+    is_ref = controller == reference
+    return [
+        controller,
+        "—" if is_ref else f"{entry['beats_fraction']:.0%}",
+        "—" if is_ref else f"{entry['p_improvement']:.2f}",
+        _interval(entry["metrics"]["iae_ratio"], 2),
+        _lost(entry),
+    ]
 
 
 def overview_table(results: Mapping[str, Any]) -> list[str]:
