@@ -275,6 +275,10 @@ def action_rows(seconds: float, repeats: int, num_envs: int = 1024) -> list[Row]
 # The disturbed and faulted flights of disturbed_rows: mode label, env keywords.
 DISTURBED: dict[str, dict[str, Any]] = {
     "dist": {"disturbances": {"turbulence_deg": 1.0, "gyro_noise_dps": 0.5, "delay_steps": 1}},
+    # dist's parts: its turbulence alone, its sensors alone, and wind that draws nothing
+    "turb": {"disturbances": {"turbulence_deg": 1.0}},
+    "gyro": {"disturbances": {"gyro_noise_dps": 0.5, "delay_steps": 1}},
+    "gust": {"disturbances": {"gust_deg": 2.0}},
     "stuck": {"fault": "stuck-roll-flap"},
     "weak": {"fault": "weak-pitch-flap"},
     "slow": {"fault": "slow-pitch-servo"},
@@ -319,8 +323,10 @@ def disturbed_rows(
 ) -> tuple[list[Row], list[Row]]:
     """The single env and the vector env (flap mode) flying disturbances and the named faults
     (:data:`DISTURBED`: ``dist`` is 1 deg rms turbulence, 0.5 deg/s gyro noise and a 1-step
-    delay; ``stuck``, ``weak``, ``slow`` the faults of ``rocket_env.disturbances.FAULTS``;
-    ``rate`` a 60 deg/s servo rate limit; ``rand+dist`` dist's on randomized rockets),
+    delay, ``turb`` and ``gyro`` its turbulence and its sensors alone, ``gust`` a 2 deg gust
+    (wind without random draws); ``stuck``, ``weak``, ``slow`` the faults of
+    ``rocket_env.disturbances.FAULTS``; ``rate`` a 60 deg/s servo rate limit; ``rand+dist``
+    dist's on randomized rockets),
     against CartPole-v1 and ``CartPoleVectorEnv`` at ``num_envs``: the single env with the
     fixed action, the vector env with random ones (``/U``), episodes reset as they end; each
     table's reference row first."""

@@ -1411,12 +1411,14 @@ static void stage_matrix(const double *s, Py_ssize_t l, double c0, double c1,
     for (int e = 0; e < N_ENTRIES; e++) a[ENTRY_AT[e][0] * NS + ENTRY_AT[e][1]] = s[e * RUN + l];
 }
 
-/* x' = A x + B e of lanes 0..m-1 (plant.derivative; A's nonzero entries only: the servo's
- * c0, c1 and the stage's entries s), y at stride ys, drives at ds, k at stride RUN; a held
- * flap's deflection and rate frozen. */
+/* x' = A x + B e (+ B_w w) of lanes 0..m-1 (plant.derivative; A's nonzero entries only: the
+ * servo's c0, c1 and the stage's entries s), y at stride ys, drives at ds, the wind w (alpha_w
+ * at w[l], delta_b at w[RUN + l]; NULL: none) entering through DCOL's entries, k at stride
+ * RUN; a held flap's deflection and rate frozen. */
 LANES void derivative_lanes(const double *restrict s, double c0, double c1,
                             const double *restrict y, Py_ssize_t ys,
                             const double *restrict e, Py_ssize_t ds,
+                            const double *restrict w,
                             const double (*restrict held)[RUN], double *restrict k,
                             Py_ssize_t m) {
     for (Py_ssize_t l = 0; l < m; l++) {
@@ -1436,15 +1438,23 @@ LANES void derivative_lanes(const double *restrict s, double c0, double c1,
         k[8 * RUN + l] = s[E_84 * RUN + l] * y4 + s[E_86 * RUN + l] * y6 +
                          s[E_87 * RUN + l] * y7 + s[E_88 * RUN + l] * y8;
     }
+    if (w == NULL) return;
+    for (Py_ssize_t l = 0; l < m; l++) { /* DCOL: A[6, 6] w0, A[8, 6] w0, A[3, 0] w1 */
+        k[6 * RUN + l] += s[E_66 * RUN + l] * w[l];
+        k[8 * RUN + l] += s[E_86 * RUN + l] * w[l];
+        k[3 * RUN + l] += s[E_30 * RUN + l] * w[RUN + l];
+    }
 }
 
 /* Period k of lanes 0..m-1 of `r` from lane l0, integrated directly over the pieces between
- * `edges` (count of them; every lane's), x at stride xs, drives at ds, the result at stride
- * RUN in out: each piece by plant.rk4_step's arithmetic, lane by lane (held flaps decided at
- * the piece's start; a lane whose piece runs past a stop split at it, alone). */
+ * `edges` (count of them; every lane's), x at stride xs, drives at ds, the wind held over the
+ * period w (lane l's at w[l] and w[RUN + l]; NULL: none), the result at stride RUN in out:
+ * each piece by plant.rk4_step's arithmetic, lane by lane (held flaps decided at the piece's
+ * start; a lane whose piece runs past a stop split at it, alone). */
 LANES void direct_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
                         const double *edges, Py_ssize_t count, const double *x, Py_ssize_t xs,
-                        const double *drive, Py_ssize_t ds, double lim, double *restrict out) {
+                        const double *drive, Py_ssize_t ds, const double *w, double lim,
+                        double *restrict out) {
     double st[3][N_ENTRIES * RUN], k1[NS * RUN], k2[NS * RUN], k3[NS * RUN], k4[NS * RUN];
     double y[NS * RUN], held[2][RUN]; /* held: 1 for a flap held on its stop, else 0 */
     const double c0 = r->c[R_C0 * r->n + l0], c1 = r->c[R_C1 * r->n + l0];
@@ -1475,16 +1485,20 @@ LANES void direct_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
         }
         double hh[RUN], h6[RUN];
         for (Py_ssize_t l = 0; l < m; l++) hh[l] = 0.5 * hs[l], h6[l] = hs[l] / 6.0;
-        derivative_lanes(st[0], c0, c1, out, RUN, drive, ds, (const double(*)[RUN])held, k1, m);
+        derivative_lanes(st[0], c0, c1, out, RUN, drive, ds, w, (const double(*)[RUN])held, k1,
+                         m);
         for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
             for (Py_ssize_t l = 0; l < m; l++) y[i + l] = out[i + l] + hh[l] * k1[i + l];
-        derivative_lanes(st[1], c0, c1, y, RUN, drive, ds, (const double(*)[RUN])held, k2, m);
+        derivative_lanes(st[1], c0, c1, y, RUN, drive, ds, w, (const double(*)[RUN])held, k2,
+                         m);
         for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
             for (Py_ssize_t l = 0; l < m; l++) y[i + l] = out[i + l] + hh[l] * k2[i + l];
-        derivative_lanes(st[1], c0, c1, y, RUN, drive, ds, (const double(*)[RUN])held, k3, m);
+        derivative_lanes(st[1], c0, c1, y, RUN, drive, ds, w, (const double(*)[RUN])held, k3,
+                         m);
         for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
             for (Py_ssize_t l = 0; l < m; l++) y[i + l] = out[i + l] + hs[l] * k3[i + l];
-        derivative_lanes(st[2], c0, c1, y, RUN, drive, ds, (const double(*)[RUN])held, k4, m);
+        derivative_lanes(st[2], c0, c1, y, RUN, drive, ds, w, (const double(*)[RUN])held, k4,
+                         m);
         for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
             for (Py_ssize_t l = 0; l < m; l++)
                 y[i + l] = out[i + l] +
@@ -1495,12 +1509,14 @@ LANES void direct_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
                 continue;
             }
             double stages[3 * NN], xl[NS], xn[NS], ol[NS], dl[2] = {drive[l], drive[ds + l]};
+            double wl[2] = {w != NULL ? w[l] : 0.0, w != NULL ? w[RUN + l] : 0.0};
             for (int q = 0; q < 3; q++) stage_matrix(st[q], l, c0, c1, NULL, stages + q * NN);
             for (int s = 0; s < NS; s++) {
                 xl[s] = out[s * RUN + l];
                 xn[s] = y[s * RUN + l];
             }
-            split_at_stop(xl, xn, dl, stages, 0.0, 1.0, hs[l], lim, 0, NULL, ol, 1);
+            split_at_stop(xl, xn, dl, stages, 0.0, 1.0, hs[l], lim, 0, w != NULL ? wl : NULL, ol,
+                          1);
             for (int s = 0; s < NS; s++) out[s * RUN + l] = ol[s];
         }
     }
@@ -1514,11 +1530,12 @@ static inline void lane_jumps(const RocketsObject *r, Py_ssize_t l, double jumps
 
 /* Period ks[l] of lane l0 + l, for the m lanes from l0: the lanes whose period holds no jump
  * together (each on its own period's substep grid), the others alone (their own edges); x at
- * stride xs, drives at ds, out at stride RUN. */
+ * stride xs, drives at ds, the wind w at stride RUN (or NULL: none), out at stride RUN. */
 VECTOR_CLONES
 static void direct_period(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
                           const npy_int64 *ks, const double *x, Py_ssize_t xs,
-                          const double *drive, Py_ssize_t ds, double lim, double *out) {
+                          const double *drive, Py_ssize_t ds, const double *w, double lim,
+                          double *out) {
     double edges[MAX_PIECE_EDGES], jumps[2], grid[MAX_PIECE_EDGES * RUN];
     const Py_ssize_t plain = r->substeps + 1;
     for (Py_ssize_t i = 0; i < m;) {
@@ -1530,12 +1547,14 @@ static void direct_period(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
             for (Py_ssize_t p = 0; p < plain; p++) grid[p * RUN + j - i] = edges[p];
         }
         if (j > i) /* lanes i..j-1: each on its plain substep grid */
-            direct_lanes(r, l0 + i, j - i, grid, plain, x + i, xs, drive + i, ds, lim, out + i);
+            direct_lanes(r, l0 + i, j - i, grid, plain, x + i, xs, drive + i, ds,
+                         w != NULL ? w + i : NULL, lim, out + i);
         if (j < m) { /* lane j alone, split at its jump */
             lane_jumps(r, l0 + j, jumps);
             Py_ssize_t count = piece_edges(r->period, r->substeps, ks[j], jumps, edges);
             for (Py_ssize_t p = 0; p < count; p++) grid[p * RUN] = edges[p];
-            direct_lanes(r, l0 + j, 1, grid, count, x + j, xs, drive + j, ds, lim, out + j);
+            direct_lanes(r, l0 + j, 1, grid, count, x + j, xs, drive + j, ds,
+                         w != NULL ? w + j : NULL, lim, out + j);
             j++;
         }
         i = j;
@@ -2075,34 +2094,45 @@ static PyObject *Rockets_pieces_advance(RocketsObject *self, PyObject *args) {
 
 static PyObject *Rockets_advance(RocketsObject *self, PyObject *args) {
     Py_ssize_t l0, k;
-    PyObject *x_o, *d_o;
+    PyObject *x_o, *d_o, *w_o = Py_None;
     double lim;
-    if (!PyArg_ParseTuple(args, "nnOOd", &l0, &k, &x_o, &d_o, &lim)) return NULL;
+    if (!PyArg_ParseTuple(args, "nnOOd|O", &l0, &k, &x_o, &d_o, &lim, &w_o)) return NULL;
     PyArrayObject *x = (PyArrayObject *)PyArray_FROMANY(x_o, NPY_DOUBLE, 2, 2, NPY_ARRAY_IN_ARRAY);
     PyArrayObject *d = x ? (PyArrayObject *)PyArray_FROMANY(d_o, NPY_DOUBLE, 2, 2,
                                                             NPY_ARRAY_IN_ARRAY)
                          : NULL;
+    PyArrayObject *w = d && w_o != Py_None ? (PyArrayObject *)PyArray_FROMANY(
+                                                 w_o, NPY_DOUBLE, 2, 2, NPY_ARRAY_IN_ARRAY)
+                                           : NULL;
     PyArrayObject *out = NULL;
-    if (d == NULL) goto done;
+    if (d == NULL || (w_o != Py_None && w == NULL)) goto done;
     Py_ssize_t m = PyArray_DIM(x, 1);
     if (PyArray_DIM(x, 0) != NS || PyArray_DIM(d, 0) != 2 || PyArray_DIM(d, 1) != m ||
-        m > RUN || l0 < 0 || l0 + m > self->n || k < 0) {
-        PyErr_SetString(PyExc_ValueError, "advance: x (9, m), drive (2, m), m <= 128 lanes "
-                                          "from lane l0");
+        (w != NULL && (PyArray_DIM(w, 0) != 2 || PyArray_DIM(w, 1) != m)) || m > RUN ||
+        l0 < 0 || l0 + m > self->n || k < 0) {
+        PyErr_SetString(PyExc_ValueError, "advance: x (9, m), drive (2, m), disturbance None "
+                                          "or (2, m), m <= 128 lanes from lane l0");
         goto done;
     }
     npy_intp dims[2] = {NS, m};
     out = (PyArrayObject *)PyArray_SimpleNew(2, dims, NPY_DOUBLE);
     if (out == NULL) goto done;
-    double buf[NS * RUN];
+    double buf[NS * RUN], wind[2 * RUN];
     npy_int64 ks[RUN];
     for (Py_ssize_t l = 0; l < m; l++) ks[l] = k;
-    direct_period(self, l0, m, ks, PyArray_DATA(x), m, PyArray_DATA(d), m, lim, buf);
+    if (w != NULL)
+        for (Py_ssize_t l = 0; l < m; l++) {
+            wind[l] = ((const double *)PyArray_DATA(w))[l];
+            wind[RUN + l] = ((const double *)PyArray_DATA(w))[m + l];
+        }
+    direct_period(self, l0, m, ks, PyArray_DATA(x), m, PyArray_DATA(d), m,
+                  w != NULL ? wind : NULL, lim, buf);
     for (int s = 0; s < NS; s++)
         memcpy((double *)PyArray_DATA(out) + s * m, buf + s * RUN, m * sizeof(double));
 done:
     Py_XDECREF(x);
     Py_XDECREF(d);
+    Py_XDECREF(w);
     return (PyObject *)out;
 }
 
@@ -2119,9 +2149,9 @@ static PyMethodDef Rockets_methods[] = {
      "servo's: the "
      "new state ``(9,)``."},
     {"advance", (PyCFunction)Rockets_advance, METH_VARARGS,
-     "advance(l0, k, x, drive, limit)\n--\n\nPeriod ``k`` of lanes ``l0`` to ``l0 + m - 1`` "
-     "from the states ``x`` ``(9, m)`` with the drives ``(2, m)`` held, integrated directly: "
-     "the new states ``(9, m)``."},
+     "advance(l0, k, x, drive, limit, disturbance=None)\n--\n\nPeriod ``k`` of lanes ``l0`` to "
+     "``l0 + m - 1`` from the states ``x`` ``(9, m)`` with the drives ``(2, m)`` (and the "
+     "disturbances ``w`` ``(2, m)``) held, integrated directly: the new states ``(9, m)``."},
     {NULL, NULL, 0, NULL}};
 
 static PyTypeObject RocketsType = {
@@ -2969,21 +2999,35 @@ static inline void dist_stuck(const Dist *d, Py_ssize_t i, Py_ssize_t k, double 
     }
 }
 
-/* Env i's period from step k (plant period p of `table`) with the drives from its flight
- * computer (tests/python_step.py: _advance_disturbed): x (9) updated in place. 0, or -1 with an
- * exception set (a table without the period's pieces). */
-static int disturbed_advance(const Dist *d, const TableObject *table, Py_ssize_t i,
-                             Py_ssize_t k, Py_ssize_t p, double lim, double flap_drive,
-                             double *x, double *drive) {
+/* Env i's period from step k (plant period p of `table`, or with `rockets` period k of its
+ * one lane integrated directly: no fault's table and no rate limit, which Flight_init
+ * checks) with
+ * the drives from its flight computer (tests/python_step.py: _advance_disturbed): x (9)
+ * updated in place. 0, or -1 with an exception set (a table without the period's pieces). */
+static int disturbed_advance(const Dist *d, const TableObject *table,
+                             const RocketsObject *rockets, Py_ssize_t i, Py_ssize_t k,
+                             Py_ssize_t p, double lim, double flap_drive, double *x,
+                             double *drive) {
     actuate(d, i, k, flap_drive, x, 1, drive, 1);
     const TableObject *t = dist_table(d, table, k);
     double w[2], out[NS];
     int windy = dist_wind(d, i, k, w, 1);
-    Pieces q;
-    if (t->first != NULL) pieces_of_table(&q, t, p);
-    if (d->rate_limit > 0.0 ? limited_period(t, p, t->first != NULL ? &q : NULL, x, drive, lim,
-                                             d->rate_limit, windy ? w : NULL, out) < 0
-                            : advance_one(t, x, drive, p, lim, windy ? w : NULL, out)) {
+    int failed = 0;
+    if (rockets != NULL) { /* as a vector env's lane flown directly (batch_direct) */
+        double buf[NS * RUN], wl[2 * RUN];
+        npy_int64 ks[1] = {k};
+        wl[0] = w[0], wl[RUN] = w[1];
+        direct_period(rockets, 0, 1, ks, x, 1, drive, 1, windy ? wl : NULL, lim, buf);
+        for (int j = 0; j < NS; j++) out[j] = buf[j * RUN];
+    } else {
+        Pieces q;
+        if (t->first != NULL) pieces_of_table(&q, t, p);
+        failed = d->rate_limit > 0.0 ? limited_period(t, p, t->first != NULL ? &q : NULL, x,
+                                                      drive, lim, d->rate_limit,
+                                                      windy ? w : NULL, out) < 0
+                                     : advance_one(t, x, drive, p, lim, windy ? w : NULL, out);
+    }
+    if (failed) {
         PyErr_SetString(PyExc_RuntimeError, "disturbed: the table lacks a period's pieces");
         return -1;
     }
@@ -2997,7 +3041,8 @@ static int disturbed_advance(const Dist *d, const TableObject *table, Py_ssize_t
  * measurement at the step's end, the reward from the true state and the integrals from the
  * measured one, and whether control is lost. x (9) at stride xs, updated in place. 0, or -1
  * with an exception set. */
-static int disturbed_step(const Spec *s, const Dist *d, Py_ssize_t i, Py_ssize_t k,
+static int disturbed_step(const Spec *s, const Dist *d, const RocketsObject *rockets,
+                          Py_ssize_t i, Py_ssize_t k,
                           Py_ssize_t row, Py_ssize_t p, double *x, Py_ssize_t xs,
                           const double *a, double *e_prev, double *y_prev, double *integral,
                           double *reward, unsigned char *lost) {
@@ -3005,7 +3050,7 @@ static int disturbed_step(const Spec *s, const Dist *d, Py_ssize_t i, Py_ssize_t
     sensed_state(d, i, k, x, xs, xm, 1);
     drive_lanes(s, xm, 1, 1, row, a, e_prev, y_prev, drive, 1);
     for (int j = 0; j < NS; j++) xl[j] = x[j * xs];
-    if (disturbed_advance(d, s->table, i, k, p, s->lim, s->flap_drive, xl, drive) < 0)
+    if (disturbed_advance(d, s->table, rockets, i, k, p, s->lim, s->flap_drive, xl, drive) < 0)
         return -1;
     for (int j = 0; j < NS; j++) x[j * xs] = xl[j];
     measure(d, i, k, s->info_table[(row + 1) * 6], xl, 1);
@@ -3105,10 +3150,11 @@ static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
         return -1;
     }
     if (self->dist.refs != NULL &&
-        (rockets != Py_None ||
+        ((rockets != Py_None && (self->dist.fault_table != NULL || self->dist.rate_limit > 0.0)) ||
          (self->dist.fault_table != NULL && self->dist.fault_table->first == NULL))) {
-        PyErr_SetString(PyExc_ValueError, "Flight: a disturbed flight is flown by its table "
-                                          "(and a fault's table with its pieces)");
+        PyErr_SetString(PyExc_ValueError, "Flight: a disturbed flight with a fault's table or a "
+                                          "rate limit is flown by its table (and a fault's "
+                                          "table with its pieces)");
         return -1;
     }
     PyObject *keep = PyTuple_Pack(5, x, ep, yp, integ, states);
@@ -3145,7 +3191,8 @@ static PyObject *Flight_step(FlightObject *self, PyObject *action) {
     double *x = self->x, reward, acc[1], xm[NS];
     unsigned char lost;
     if (self->dist.refs != NULL) { /* disturbed: the same as a vector env's env */
-        if (disturbed_step(s, &self->dist, 0, k, k, k, x, 1, a, self->e_prev, self->y_prev,
+        if (disturbed_step(s, &self->dist, self->rockets, 0, k, k, k, x, 1, a, self->e_prev,
+                           self->y_prev,
                            self->integral, &reward, &lost) < 0)
             return NULL;
         self->k = k = k + 1;
@@ -3163,7 +3210,7 @@ static PyObject *Flight_step(FlightObject *self, PyObject *action) {
         } else if (self->rockets != NULL) { /* integrated directly, as a vector env's lane */
             double buf[NS * RUN];
             npy_int64 ks[1] = {k};
-            direct_period(self->rockets, 0, 1, ks, x, 1, drive, 1, s->lim, buf);
+            direct_period(self->rockets, 0, 1, ks, x, 1, drive, 1, NULL, s->lim, buf);
             for (int j = 0; j < NS; j++) out[j] = buf[j * RUN];
         } else {
             advance_one(s->table, x, drive, k, s->lim, NULL, out); /* it holds the pieces */
@@ -3434,12 +3481,13 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
         return -1;
     }
     if (self->dist.refs != NULL &&
-        (rockets != Py_None || (self->dist.fault_table != NULL &&
-                                self->dist.fault_table->first == NULL &&
-                                fault_slots == Py_None))) {
-        PyErr_SetString(PyExc_ValueError, "Batch: disturbed flights are flown by the spec's "
-                                          "table (no rockets), a fault's table without its "
-                                          "pieces only with its rockets (fault_slots)");
+        ((rockets != Py_None && (self->dist.fault_table != NULL || self->dist.rate_limit > 0.0)) ||
+         (self->dist.fault_table != NULL && self->dist.fault_table->first == NULL &&
+          fault_slots == Py_None))) {
+        PyErr_SetString(PyExc_ValueError, "Batch: disturbed flights with a fault's table or a "
+                                          "rate limit are flown by the spec's table (no "
+                                          "rockets), a fault's table without its pieces only "
+                                          "with its rockets (fault_slots)");
         return -1;
     }
     PyObject *keep = PyTuple_Pack(12, x, k, steps, ep, yp, integ, rows, periods, n_steps, lost,
@@ -3793,15 +3841,20 @@ static void gather_lanes(const RocketsObject *r, const Py_ssize_t *lanes, Py_ssi
 /* One control period of every live env of a batch with rockets flown directly: the envs
  * whose rockets are flown directly (direct[i]) in runs of RUN in the order of their steps,
  * gathered (gather_lanes), their periods by direct_period (each lane what it is alone); the
- * others,
- * env by env, by the table. The drives, rewards and ends env by env (each env has its own
- * rows). 0, or -1 with MemoryError set. */
+ * others, env by env, by the table. The drives, rewards and ends env by env (each env has its
+ * own rows). Disturbed envs (no fault's table, no rate limit: Batch_init checks) as
+ * disturbed_step flies them: the drives from the states as measured, actuated, the wind held
+ * over the period, then a stuck flap put back, the measurements and the integrals from the
+ * measured states. 0, or -1 with MemoryError set. */
 VECTOR_CLONES
 static int batch_direct(BatchObject *self, const double *a, const npy_bool *live, double *rw,
                         npy_bool *te, npy_bool *tr) {
     const Spec *s = &self->spec;
     const TableObject *t = s->table;
     const RocketsObject *r = self->rockets;
+    const Dist *dist = &self->dist;
+    const int disturbed = dist->refs != NULL;
+    int windy = 0;
     Py_ssize_t n = self->n, kmax = 0, count = 0;
     double lim = s->lim;
     npy_int64 *k = self->k, *steps = self->steps;
@@ -3811,7 +3864,7 @@ static int batch_direct(BatchObject *self, const double *a, const npy_bool *live
     /* the rows a period's stages read: its grid intervals and one more each side */
     Py_ssize_t span = (Py_ssize_t)(r->period / r->dt) + 4;
     Py_ssize_t *order = PyMem_Malloc((n + kmax + 2) * sizeof(Py_ssize_t));
-    double *drive = PyMem_Malloc(2 * n * sizeof(double));
+    double *drive = PyMem_Malloc(4 * n * sizeof(double)), *wind = drive + 2 * n;
     double *buf = PyMem_Malloc((N_CONSTS + 2 * span) * RUN * sizeof(double));
     if (order == NULL || drive == NULL || buf == NULL) {
         PyMem_Free(order);
@@ -3824,14 +3877,20 @@ static int batch_direct(BatchObject *self, const double *a, const npy_bool *live
     memset(first, 0, (kmax + 2) * sizeof(Py_ssize_t));
     for (Py_ssize_t i = 0; i < n; i++) {
         if (live != NULL && !live[i]) continue;
-        drive_lanes(s, self->x + i, n, 1, batch_row(self, i), a + 2 * i, self->e_prev + 2 * i,
-                    self->y_prev + 2 * i, drive + i, n);
+        double xm[NS];
+        if (disturbed) sensed_state(dist, i, k[i], self->x + i, n, xm, 1);
+        drive_lanes(s, disturbed ? xm : self->x + i, disturbed ? 1 : n, 1, batch_row(self, i),
+                    a + 2 * i, self->e_prev + 2 * i, self->y_prev + 2 * i, drive + i, n);
+        if (disturbed) {
+            actuate(dist, i, k[i], s->flap_drive, self->x + i, n, drive + i, n);
+            windy |= dist_wind(dist, i, k[i], wind + i, n);
+        }
         if (self->direct[i]) first[k[i] + 1]++, count++;
     }
     for (Py_ssize_t q = 0; q <= kmax; q++) first[q + 1] += first[q];
     for (Py_ssize_t i = 0; i < n; i++)
         if ((live == NULL || live[i]) && self->direct[i]) order[first[k[i]]++] = i;
-    double xg[NS * RUN], dg[2 * RUN], out[NS * RUN];
+    double xg[NS * RUN], dg[2 * RUN], wg[2 * RUN], out[NS * RUN];
     npy_int64 n_grid[RUN], row0[RUN], ks[RUN];
     RocketsObject g;
     for (Py_ssize_t p = 0; p < count;) { /* up to RUN envs, in the order of their steps */
@@ -3841,10 +3900,12 @@ static int batch_direct(BatchObject *self, const double *a, const npy_bool *live
             for (int q = 0; q < NS; q++) xg[q * RUN + j] = self->x[q * n + lanes[j]];
             dg[j] = drive[lanes[j]];
             dg[RUN + j] = drive[n + lanes[j]];
+            wg[j] = windy ? wind[lanes[j]] : 0.0;
+            wg[RUN + j] = windy ? wind[n + lanes[j]] : 0.0;
             ks[j] = k[lanes[j]];
         }
         gather_lanes(r, lanes, m, ks, span, buf, n_grid, row0, &g);
-        direct_period(&g, 0, m, ks, xg, RUN, dg, RUN, lim, out);
+        direct_period(&g, 0, m, ks, xg, RUN, dg, RUN, windy ? wg : NULL, lim, out);
         for (Py_ssize_t j = 0; j < m; j++)
             for (int q = 0; q < NS; q++) self->x[q * n + lanes[j]] = out[q * RUN + j];
         p += m;
@@ -3853,14 +3914,22 @@ static int batch_direct(BatchObject *self, const double *a, const npy_bool *live
         if ((live != NULL && !live[i])) continue;
         if (!self->direct[i]) { /* by the table, which holds the pieces */
             double xl[NS], dl[2] = {drive[i], drive[n + i]}, ol[NS];
+            double wl[2] = {windy ? wind[i] : 0.0, windy ? wind[n + i] : 0.0};
             for (int j = 0; j < NS; j++) xl[j] = self->x[j * n + i];
-            advance_one(t, xl, dl, batch_period(self, i), lim, NULL, ol);
+            advance_one(t, xl, dl, batch_period(self, i), lim, windy ? wl : NULL, ol);
             for (int j = 0; j < NS; j++) self->x[j * n + i] = ol[j];
         }
-        reward_lanes(s, self->x + i, n, 1, batch_row(self, i) + 1, self->x + i, n,
-                     self->integral + 2 * i, rw + i);
+        Py_ssize_t row = batch_row(self, i);
+        double xm[NS];
+        if (disturbed) { /* the step's measurement, and the integrals of the measured errors */
+            dist_stuck(dist, i, k[i], self->x + i, n);
+            measure(dist, i, k[i], s->info_table[(row + 1) * 6], self->x + i, n);
+            sensed_state(dist, i, k[i] + 1, self->x + i, n, xm, 1);
+        }
+        reward_lanes(s, self->x + i, n, 1, row + 1, disturbed ? xm : self->x + i,
+                     disturbed ? 1 : n, self->integral + 2 * i, rw + i);
         unsigned char lost;
-        lost_lanes(s, self->x + i, n, 1, batch_row(self, i) + 1, &lost);
+        lost_lanes(s, self->x + i, n, 1, row + 1, &lost);
         k[i] += 1;
         steps[i] += 1;
         if (self->lost != NULL && lost && self->lost[i] < 0) self->lost[i] = k[i];

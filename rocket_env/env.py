@@ -657,8 +657,16 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         # flight (its Python oracle is tests/python_step.py).
         self._disturbed = self.disturbances is not None or self.fault is not None
         # The continuous lead integrates each period piece by piece from the flight's table,
-        # so a randomized rocket's is tabulated too, as a disturbed flight's is.
-        self._tabulated = self._disturbed or lead_realization == "continuous"
+        # so a randomized rocket's is tabulated too, as a weak flap's or a slow servo's flight
+        # is (its fault's table holds the faulted plant) and a rate-limited one's (the pieces
+        # the limit splits); wind, sensor errors, a deadband, fin mixing and a stuck flap fly
+        # directly.
+        d, f = self.disturbances, self.fault
+        self._tabulated = (
+            lead_realization == "continuous"
+            or (f is not None and f.kind != "stuck")
+            or (d is not None and d.servo_rate_limit_dps > 0.0)
+        )
         self._direct: DirectFlights | None = None  # a randomized rocket's, flown directly
         self._build_tables()
         self._nominal_tables: FlightTables = self._tables
@@ -688,6 +696,10 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._direct = flights = direct_flights([self.params], self.plan, self.substeps)
         self.profile = flights.profiles.profile(0)
         n = int(flights.n_steps[0])
+        if self._disturbed:  # this flight's control samples: its draws, as if tabulated
+            self._dist = FlightDisturbances(
+                self.disturbances, 1, flights.time[: n + 1], CONTROL_PERIOD_S
+            )
         self._take_rows(
             n, flights.cmd[: n + 1], flights.obs_offset[0, : n + 1], flights.info_table[0, : n + 1]
         )

@@ -25,10 +25,11 @@ env drawing its own turbulence and gyro noise at each of its resets from its own
 (after its rocket and its plan; as many as its flight has control samples), exactly as the
 single env draws them: through the same compiled step, env by env within a step's runs
 (``rocket_env._kernel``). With the nominal rocket the envs share its tables
-(and its fault's table); with ``randomize`` or one rocket per env (``params=[...]``) each
-env's rocket is tabulated as its single env tabulates a disturbed flight's (the wind's columns
-and its weak or slow fault's table included, see **Memory**), so those fly the same flights
-too (``tests/test_vector_api.py``).
+(and its fault's table); with ``randomize`` each env's rocket is flown directly with its wind,
+sensor errors, deadband and fin mixing, and tabulated as its single env tabulates it when
+there is a fault or a servo rate limit (the wind's columns and its weak or slow fault's table
+included, see **Memory**); one rocket per env (``params=[...]``) is tabulated once; so those
+fly the same flights too (``tests/test_vector_api.py``).
 
 **Seeding.** ``reset(seed=s)`` seeds env ``i`` with ``s + i`` (as ``SyncVectorEnv`` does), or
 with ``seed[i]`` for a list. With ``randomize`` on, env ``i`` draws its rockets from its own
@@ -100,12 +101,14 @@ when a state needs them (a period that meets a stop, the rail exit's and burnout
 bit the single env's table's, ``_kernel.Rockets.pieces_advance``), once for all the envs of
 a step that fly it, and keeps them for the next time (up to
 ``rocket_env._kernel.KEPT_PIECES_BYTES`` in all; not with the continuous lead, which needs
-every period's). Disturbed or faulted flights of randomized rockets are held the same way,
-each env's rocket tabulated at each of its resets that draws a new one (the single env
-tabulates them too: a disturbed flight is flown by its table), with the wind's columns and a
-weak or slow fault's composed maps and constants, their pieces made whenever a period needs
-them. The bytes per env of each kind of flight are measured by ``rocket-attitude perf`` (its
-``B/env`` column); ``docs/performance.md`` gives a run's figures with its command.
+every period's). Randomized rockets under wind, sensor errors, a deadband or fin mixing fly
+directly as well (the direct integrator holds each env's wind over its period, as the single
+env's does). Faulted or rate-limited flights of randomized rockets are held the same way as
+per-env rockets, each env's rocket tabulated at each of its resets that draws a new one (the
+single env tabulates them too), with the wind's columns and a weak or slow fault's composed
+maps and constants, their pieces made whenever a period needs them. The bytes per env of
+each kind of flight are measured by ``rocket-attitude perf`` (its ``B/env`` column);
+``docs/performance.md`` gives a run's figures with its command.
 
 Examples
 --------
@@ -617,8 +620,8 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._limit = single._limit
         self._fixed = fixed
         # Each env's rocket tabulated: one per env, or the randomized ones of a flight the
-        # single env tabulates (disturbed, or with the continuous lead); otherwise _Lanes flies
-        # randomized rockets directly.
+        # single env tabulates (a fault, a rate limit, or the continuous lead); otherwise
+        # _Lanes flies randomized rockets directly.
         rockets = self._fixed is not None or (single._tabulated and self._sampler is not None)
         # Env i's slot of what holds the envs' own tables (the stack's or the lanes'): its own,
         # except that the envs flying one of the rockets of `params` on a fixed plan share that
@@ -1050,7 +1053,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             for i, d in zip(rows.tolist(), drawn, strict=True):
                 draws[i]["params"] = dict(d.changes)
                 draws[i]["velocity_scale"] = d.velocity_scale
-        elif self._sampler is not None:  # tabulated (disturbed, continuous lead): each drawn one
+        elif self._sampler is not None:  # tabulated (fault, rate limit, continuous lead)
             assert st is not None
             drawn = self._sampler.sample_lanes([self._rngs[i] for i in rows])
             for i, d in zip(rows.tolist(), drawn, strict=True):
@@ -1100,12 +1103,13 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         dist = self._dist
         if dist is None:
             return
-        st = self._stack
+        st, lanes = self._stack, self._lanes
         samples = None
-        if st is not None and st.rockets:  # flights of different lengths
-            width = st.cmd.shape[1]
+        held = lanes if lanes is not None else st if st is not None and st.rockets else None
+        if held is not None:  # flights of different lengths
+            width = held.cmd.shape[1]
             if width > len(dist.time):  # a longer flight than any before
                 dist.grow(np.arange(width) * CONTROL_PERIOD_S)
                 self._batch = None  # the compiled step reads the new arrays
-            samples = st.n_steps[self._slot[rows]] + 1
+            samples = held.n_steps[self._slot[rows]] + 1
         dist.reset(rows, [self._rngs[i] for i in rows] if self._rngs else [], samples)

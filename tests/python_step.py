@@ -7,7 +7,8 @@ deadband, the faults, the gyros), so the tests can fly both on the same flight a
 them bit for bit (``tests/test_kernel.py``, ``tests/test_disturbed_step.py``,
 ``tests/test_loss.py``). A period of the plant is ``periods.advance`` (the compiled
 integrator, itself checked against ``plant.rk4_step`` piece by piece and against the
-fine-step reference of ``tests/reference.py``) or ``tests/rate_limit.py``'s;
+fine-step reference of ``tests/reference.py``), a randomized rocket's direct period
+(:func:`plant_period`) or ``tests/rate_limit.py``'s;
 with ``lead_realization="continuous"`` the period of the plant and the lead networks
 together is written out here in plain floats (:func:`lead_period`), the compiled step's
 arithmetic operation for operation, so that the two agree bit for bit.
@@ -157,6 +158,26 @@ def _actuate(env: RocketAttitudeEnv, drive: np.ndarray, k: int) -> np.ndarray:
     return drive
 
 
+def plant_period(
+    env: RocketAttitudeEnv,
+    drive: np.ndarray,
+    k: int,
+    w: np.ndarray | None = None,
+    table: periods.StepTable | None = None,
+) -> np.ndarray:
+    """Period ``k`` of the env's plant from its state with ``drive`` (and the wind ``w``)
+    held: by ``table`` (default the env's; ``periods.advance``), or for a randomized rocket
+    flown directly by its direct period (``_kernel.Rockets.advance``, checked against
+    ``plant.rk4_step`` piece by piece in ``tests/test_kernel.py``)."""
+    if env._direct is None:
+        t = env._table if table is None else table
+        out: np.ndarray = periods.advance(env._x, drive, t, k, env._limit, w)
+        return out
+    wind = None if w is None else np.asarray(w, dtype=float)[:, None]
+    x = env._direct.rockets.advance(0, k, env._x[:, None], drive[:, None], env._limit, wind)
+    return np.asarray(x[:, 0])
+
+
 def _advance_disturbed(env: RocketAttitudeEnv, drive: np.ndarray, k: int) -> np.ndarray:
     """One control period with the disturbances and the fault (:func:`_actuate`, then the
     plant with the wind inputs, the fault's table and the servo rate limit)."""
@@ -171,7 +192,7 @@ def _advance_disturbed(env: RocketAttitudeEnv, drive: np.ndarray, k: int) -> np.
     if rate:
         x = rate_limit.advance_rate_limited(env._x, drive, table, k, env._limit, rate, w)
     else:
-        x = periods.advance(env._x, drive, table, k, env._limit, w)
+        x = plant_period(env, drive, k, w, table)
     if fault is not None and fault.kind == "stuck" and k >= env._fault_k:
         flap = plant.FLAPS[fault.index]  # exactly where it stuck (the map's round-off off)
         x[flap], x[flap + 1] = env._dist.stuck[0], 0.0
@@ -365,7 +386,7 @@ def python_step(
     if drive is None:  # the continuous lead: never disturbed (the env refuses it)
         env._x = x = _continuous_step(env, a, k)
     elif env.disturbances is None and env.fault is None:
-        env._x = x = periods.advance(env._x, drive, env._table, k, env._limit)
+        env._x = x = plant_period(env, drive, k)
     else:
         env._x = x = _advance_disturbed(env, drive, k)
     env._k = k = k + 1

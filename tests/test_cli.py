@@ -310,6 +310,9 @@ def test_perf_disturbed_rows_fly_the_disturbances_and_named_faults(capsys):
     assert [row[1] for row in single] == [
         "-",
         "dist",
+        "turb",
+        "gyro",
+        "gust",
         "stuck",
         "weak",
         "slow",
@@ -319,6 +322,9 @@ def test_perf_disturbed_rows_fly_the_disturbances_and_named_faults(capsys):
     assert [row[1] for row in vector] == [
         "-",
         "dist/U",
+        "turb/U",
+        "gyro/U",
+        "gust/U",
         "stuck/U",
         "weak/U",
         "slow/U",

@@ -34,6 +34,26 @@ KINDS = {
             "delay_steps": int(rng.integers(0, 4)),
         }
     },
+    # a randomized rocket, its periods integrated directly with the wind (no fault, no rate
+    # limit: those fly by the rocket's table)
+    "randomized-wind-gyros-mixing": lambda rng: {
+        "randomize": True,
+        "disturbances": {
+            "gust_deg": rng.uniform(-5.0, 5.0),
+            "gust_start_s": rng.uniform(0.0, 12.0),
+            "turbulence_deg": rng.uniform(0.0, 3.0),
+            "roll_misalignment_deg": rng.uniform(-1.0, 1.0),
+            "gyro_noise_dps": rng.uniform(0.0, 2.0),
+            "delay_steps": int(rng.integers(0, 4)),
+            "servo_deadband_deg": rng.uniform(0.0, 0.5),
+            "fin_mixing": bool(rng.random() < 0.5),
+        },
+    },
+    "randomized-stuck-noise": lambda rng: {
+        "randomize": True,
+        "fault": Fault("stuck", str(rng.choice(["roll", "pitch"])), rng.uniform(0.0, 12.0)),
+        "disturbances": {"gyro_noise_dps": rng.uniform(0.0, 2.0), "gust_deg": 3.0},
+    },
     "deadband-and-mixing": lambda rng: {
         "disturbances": {"servo_deadband_deg": rng.uniform(0.0, 2.0), "fin_mixing": True}
     },
@@ -73,6 +93,8 @@ def _fly_both(kwargs, seed, rng, counts, metrics):
     fast, slow = RocketAttitudeEnv(**kwargs), python_env(RocketAttitudeEnv(**kwargs))
     a, b = fast.reset(seed=seed), slow.reset(seed=seed)
     np.testing.assert_array_equal(a[0], b[0])
+    direct = kwargs.get("randomize", False) and (fast.fault is None or fast.fault.kind == "stuck")
+    assert (fast._direct is not None) == direct
     action = np.zeros(2)
     for k in range(fast.n_steps):
         if k % int(rng.integers(2, 6)) == 0:

@@ -375,10 +375,12 @@ def test_direct_stages_are_the_plants_equations_bit_for_bit():
     assert split >= len(flights)  # each flight's burnout period at least
 
 
-def test_direct_periods_match_rk4_step_and_are_lane_independent():
-    """Lanes at one period, on, near and far from the stops: each lane against plant.rk4_step
-    over its pieces (the reference of a piece), and a lane alone equals the lane in a batch,
-    bit for bit; the stop holds exactly."""
+@pytest.mark.parametrize("windy", [False, True], ids=["still", "wind"])
+def test_direct_periods_match_rk4_step_and_are_lane_independent(windy):
+    """Lanes at one period, on, near and far from the stops, in still air or each in a wind of
+    its own (alpha_w, delta_b held over the period): each lane against plant.rk4_step over its
+    pieces (the reference of a piece), and a lane alone equals the lane in a batch, bit for
+    bit; the stop holds exactly."""
     flights, direct = _rockets(40)
     rng = np.random.default_rng(3)
     m = len(flights)
@@ -388,17 +390,26 @@ def test_direct_periods_match_rk4_step_and_are_lane_independent():
         for i in plant.FLAPS:
             x[i] = rng.choice([LIM, -LIM, 0.9 * LIM, 0.0], m)
         drive = rng.choice([0.5, 3.0], (1, m)) * rng.uniform(-40.0, 40.0, (2, m)) * LIM
-        together = direct.rockets.advance(0, k, x, drive, LIM)
+        w = np.radians(rng.uniform(-5.0, 5.0, (2, m))) if windy else None
+        together = direct.rockets.advance(0, k, x, drive, LIM, w)
         for lane in range(m):
+            one = slice(lane, lane + 1)
             alone = direct.rockets.advance(
-                lane, k, x[:, lane : lane + 1], drive[:, lane : lane + 1], LIM
+                lane, k, x[:, one], drive[:, one], LIM, None if w is None else w[:, one]
             )
             np.testing.assert_array_equal(alone[:, 0], together[:, lane])
             h, a = direct.rockets.stages(lane, k)
             want = x[:, lane].copy()
             for j in range(len(h)):
                 want = plant.rk4_step(
-                    want, drive[:, lane], a[j, 0], a[j, 1], a[j, 2], float(h[j]), LIM
+                    want,
+                    drive[:, lane],
+                    a[j, 0],
+                    a[j, 1],
+                    a[j, 2],
+                    float(h[j]),
+                    LIM,
+                    None if w is None else w[:, lane],
                 )
             np.testing.assert_allclose(together[:, lane], want, rtol=1e-10, atol=1e-13)
         assert np.abs(together[list(plant.FLAPS)]).max() <= LIM

@@ -71,11 +71,19 @@ FLIGHTS = {
         },
         "flight_plan": "random",
     },
-    # randomized rockets and one rocket per env with disturbances and faults: each env's
-    # rocket tabulated (with the wind's columns and its fault's table) as its single env's
+    # randomized rockets with disturbances and a stuck flap: flown directly, each env with its
+    # own wind, as its single env; with a weak flap or a slow servo, and one rocket per env,
+    # each env's rocket tabulated (with the wind's columns and its fault's table)
     "randomized-turbulence-noise-delay": {
         "randomize": True,
         "disturbances": {"turbulence_deg": 1.0, "gyro_noise_dps": 0.5, "delay_steps": 1},
+    },
+    "gain-randomized-gust-deadband-stuck-random-plans": {
+        "action_mode": "gain",
+        "randomize": True,
+        "disturbances": {"gust_deg": 3.0, "gust_start_s": 2.0, "servo_deadband_deg": 0.2},
+        "fault": "stuck-roll-flap",
+        "flight_plan": "random",
     },
     "gain-randomized-gust-weak-flap-random-plans": {
         "action_mode": "gain",
