@@ -649,10 +649,11 @@ _DEFAULT_BUDGET: dict[tuple[str, str], int] = {
     ("ars", "flap"): 900_000,
     ("rppo", "gain"): 300_000,
     ("rppo", "flap"): 900_000,
-    # CMA-ES: gain mode, 120 generations of 12 candidates on 16 flights; flap mode, 300 of
-    # 24 candidates on 64 flights (_CMA_FLAP; docs/learners.md, "Two minutes").
+    # CMA-ES: gain mode, 120 generations of 12 candidates on 16 flights; flap mode, 600 of
+    # 24 candidates on 64 flights (_CMA_FLAP; docs/learners.md, "Two minutes" and "Longer
+    # searches": 600 generations beat 300 on fresh validation flights in five seeds of five).
     ("cma", "gain"): 120 * 12 * 16 * EPISODE_STEPS,
-    ("cma", "flap"): 300 * 24 * 64 * EPISODE_STEPS,
+    ("cma", "flap"): 600 * 24 * 64 * EPISODE_STEPS,
 }
 
 _CMA_FLAP: dict[str, Any] = {
@@ -688,9 +689,9 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
     thesis-7.2's in three seeds of three, where with absolute gains it stays about 1.5 times
     it (``docs/learners.md``, "Residual gains"). CMA-ES in flap mode searches a linear law
     scheduled over the flight time (3 knots) with 24 candidates on 32 training rockets and an
-    initial step of 0.5 for 300 generations, where :class:`~agents.hyperparams.CMAParams`'s
+    initial step of 0.5 for 600 generations, where :class:`~agents.hyperparams.CMAParams`'s
     defaults (kept in gain mode) are a linear law, 12 candidates, 8 rockets and a step of 1
-    (``docs/learners.md``, "Two minutes").
+    (``docs/learners.md``, "Two minutes" and "Longer searches").
 
     Parameters
     ----------

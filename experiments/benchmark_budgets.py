@@ -69,7 +69,8 @@ class Budget:
 _FOUR = (("ppo", "gain"), ("ppo", "flap"), ("sac", "gain"), ("sac", "flap"))
 # CMA-ES (agents.es) in flap mode beside them: its budget is whole generations of its
 # flap-mode defaults, 24 candidates × 64 flights × 150 steps = 230 400 steps each
-# (docs/learners.md); the default run's 300 generations take one to two minutes on 2 cores.
+# (docs/learners.md); `standard` and `full` train the defaults' 600 generations, 1.2 to 1.5
+# minutes a seed on the shared 2 cores (docs/learners.md, "Longer searches").
 _CMA = ("cma", "flap")
 _GENERATION = 24 * 64 * 150
 # From `standard` up, the sb3-contrib families in flap mode (agents.contrib, docs/learners.md):
@@ -118,7 +119,7 @@ BUDGETS: dict[str, Budget] = {
             "ppo-flap": 600_000,
             "sac": 20_000,
             "rppo": 90_000,
-            "cma": 300 * _GENERATION,
+            "cma": 600 * _GENERATION,
             "ars": 300_000,
         },
         validation_flights=16,
@@ -136,7 +137,7 @@ BUDGETS: dict[str, Budget] = {
             "sac": 150_000,
             "td3": 150_000,
             "rppo": 600_000,
-            "cma": 300 * _GENERATION,
+            "cma": 600 * _GENERATION,
             "ars": 600_000,
         },
         validation_flights=32,

@@ -399,10 +399,10 @@ def test_cma_config_checks():
 
 
 def test_flap_mode_defaults_are_the_measured_two_minute_search():
-    """Flap mode: 300 generations of 24 candidates of a time-scheduled linear law on 32
-    rockets x 2 plans, step 0.5 (docs/learners.md, "Two minutes"), 32 validation rockets and
-    a lost flight costing one failed flight plus its share after the loss ("Losses of
-    control"); gain mode keeps CMAParams's."""
+    """Flap mode: 600 generations (docs/learners.md, "Longer searches") of 24 candidates of a
+    time-scheduled linear law on 32 rockets x 2 plans, step 0.5 ("Two minutes"), 32
+    validation rockets and a lost flight costing one failed flight plus its share after the
+    loss ("Losses of control"); gain mode keeps CMAParams's."""
     flap = default_config("cma", "flap")
     hp = flap.hyperparams
     assert (hp.policy, hp.schedule_on, hp.knots, hp.coupling) == (
@@ -414,15 +414,15 @@ def test_flap_mode_defaults_are_the_measured_two_minute_search():
     assert (hp.population, hp.train_rockets, hp.plans) == (24, 31, ("ramped", "stepped"))
     assert (hp.sigma, hp.validation_rockets, hp.lost_penalty) == (0.5, 32, 1.0)
     assert flap.rollout_steps == 24 * 32 * 2 * 150
-    assert flap.total_timesteps == 300 * flap.rollout_steps
+    assert flap.total_timesteps == 600 * flap.rollout_steps
     assert flap.eval.freq == 5 * flap.rollout_steps
     gain = default_config("cma", "gain")
     assert gain.hyperparams == CMAParams()
     assert gain.total_timesteps == 120 * 12 * 16 * 150
-    # A changed flap field keeps the other flap defaults and the 300 generations.
+    # A changed flap field keeps the other flap defaults and the 600 generations.
     wider = default_config("cma", "flap", hyperparams={"population": 12})
     assert (wider.hyperparams.policy, wider.hyperparams.train_rockets) == ("scheduled", 31)
-    assert wider.total_timesteps == 300 * wider.rollout_steps
+    assert wider.total_timesteps == 600 * wider.rollout_steps
 
 
 def test_a_search_trains_on_random_plans_disturbances_and_a_fault(tmp_path):
