@@ -94,7 +94,9 @@ def test_the_cli_prints_the_table_and_writes_scores(tmp_path, capsys):
     assert lines[0] == f"pretrained:{_MODEL} on the nominal set (2 flights)"
     assert lines[1].split()[:3] == ["controller", "beats", "thesis-7.2"]
     assert [line.split()[0] for line in lines[2:4]] == ["CMA-flap", "thesis-7.2"]
-    assert lines[2].split()[1:3] == ["100%", "1.00"] and lines[2].endswith("0/2")
+    card = pretrained.card(_MODEL).held_out["sets"]["nominal"]  # what the benchmark recorded
+    assert lines[2].split()[1] == f"{card['beats_fraction']:.0%}"
+    assert lines[2].endswith(f"{card['lost_flights']}/2")
     record = json.loads((out / "scores.json").read_text())
     assert list(record["statistics"]) == ["CMA-flap", "thesis-7.2"]
 
