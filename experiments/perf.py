@@ -290,6 +290,9 @@ DISTURBED: dict[str, dict[str, Any]] = {
         "randomize": True,
         "disturbances": {"turbulence_deg": 1.0, "gyro_noise_dps": 0.5, "delay_steps": 1},
     },
+    # a weak pitch flap on randomized rockets (flown directly, the faulted rocket's constants
+    # from the onset)
+    "rand+weak": {"randomize": True, "fault": "weak-pitch-flap"},
 }
 
 
@@ -326,7 +329,7 @@ def disturbed_rows(
     delay, ``turb`` and ``gyro`` its turbulence and its sensors alone, ``gust`` a 2 deg gust
     (wind without random draws); ``stuck``, ``weak``, ``slow`` the faults of
     ``rocket_env.disturbances.FAULTS``; ``rate`` a 60 deg/s servo rate limit; ``rand+dist``
-    dist's on randomized rockets),
+    dist's on randomized rockets, ``rand+weak`` the weak pitch flap on them),
     against CartPole-v1 and ``CartPoleVectorEnv`` at ``num_envs``: the single env with the
     fixed action, the vector env with random ones (``/U``), episodes reset as they end; each
     table's reference row first."""

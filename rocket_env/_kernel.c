@@ -1412,10 +1412,10 @@ static void stage_matrix(const double *s, Py_ssize_t l, double c0, double c1,
 }
 
 /* x' = A x + B e (+ B_w w) of lanes 0..m-1 (plant.derivative; A's nonzero entries only: the
- * servo's c0, c1 and the stage's entries s), y at stride ys, drives at ds, the wind w (alpha_w
- * at w[l], delta_b at w[RUN + l]; NULL: none) entering through DCOL's entries, k at stride
- * RUN; a held flap's deflection and rate frozen. */
-LANES void derivative_lanes(const double *restrict s, double c0, double c1,
+ * servo rows' sv = (A[1, 0], A[1, 1], A[5, 4], A[5, 5]) and the stage's entries s), y at
+ * stride ys, drives at ds, the wind w (alpha_w at w[l], delta_b at w[RUN + l]; NULL: none)
+ * entering through DCOL's entries, k at stride RUN; a held flap's deflection and rate frozen. */
+LANES void derivative_lanes(const double *restrict s, const double *restrict sv,
                             const double *restrict y, Py_ssize_t ys,
                             const double *restrict e, Py_ssize_t ds,
                             const double *restrict w,
@@ -1424,8 +1424,8 @@ LANES void derivative_lanes(const double *restrict s, double c0, double c1,
     for (Py_ssize_t l = 0; l < m; l++) {
         double y0 = y[l], y1 = y[ys + l], y3 = y[3 * ys + l], y4 = y[4 * ys + l];
         double y5 = y[5 * ys + l], y6 = y[6 * ys + l], y7 = y[7 * ys + l], y8 = y[8 * ys + l];
-        double k0 = y1, k1 = (-c0 * y0 + -c1 * y1) + e[l];
-        double k4 = y5, k5 = (-c0 * y4 + -c1 * y5) + e[ds + l];
+        double k0 = y1, k1 = (sv[0] * y0 + sv[1] * y1) + e[l];
+        double k4 = y5, k5 = (sv[2] * y4 + sv[3] * y5) + e[ds + l];
         k[l] = held[0][l] != 0.0 ? 0.0 : k0;
         k[RUN + l] = held[0][l] != 0.0 ? 0.0 : k1;
         k[2 * RUN + l] = s[E_23 * RUN + l] * y3;
@@ -1448,16 +1448,23 @@ LANES void derivative_lanes(const double *restrict s, double c0, double c1,
 
 /* Period k of lanes 0..m-1 of `r` from lane l0, integrated directly over the pieces between
  * `edges` (count of them; every lane's), x at stride xs, drives at ds, the wind held over the
- * period w (lane l's at w[l] and w[RUN + l]; NULL: none), the result at stride RUN in out:
- * each piece by plant.rk4_step's arithmetic, lane by lane (held flaps decided at the piece's
- * start; a lane whose piece runs past a stop split at it, alone). */
+ * period w (lane l's at w[l] and w[RUN + l]; NULL: none), the servos' `speed` (a slow servo's,
+ * plant.system_matrices' servo_speed; NULL: 1, 1), the result at stride RUN in out: each
+ * piece by plant.rk4_step's arithmetic, lane by lane (held flaps decided at the piece's start;
+ * a lane whose piece runs past a stop split at it, alone). */
 LANES void direct_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
                         const double *edges, Py_ssize_t count, const double *x, Py_ssize_t xs,
-                        const double *drive, Py_ssize_t ds, const double *w, double lim,
-                        double *restrict out) {
+                        const double *drive, Py_ssize_t ds, const double *w,
+                        const double *speed, double lim, double *restrict out) {
     double st[3][N_ENTRIES * RUN], k1[NS * RUN], k2[NS * RUN], k3[NS * RUN], k4[NS * RUN];
     double y[NS * RUN], held[2][RUN]; /* held: 1 for a flap held on its stop, else 0 */
     const double c0 = r->c[R_C0 * r->n + l0], c1 = r->c[R_C1 * r->n + l0];
+    double sv[4]; /* the servo rows of A, as stage_matrix makes them */
+    for (int c = 0; c < 2; c++) {
+        double v = speed != NULL ? speed[c] : 1.0;
+        sv[2 * c] = -c0 * v * v;
+        sv[2 * c + 1] = -c1 * v;
+    }
     const double eps = 1e-9 * r->period;
     for (int s = 0; s < NS; s++)
         for (Py_ssize_t l = 0; l < m; l++) out[s * RUN + l] = x[s * xs + l];
@@ -1481,24 +1488,20 @@ LANES void direct_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
         for (int c = 0; c < 2; c++) {
             const double *d = out + FLAPS[c] * RUN, *rt = d + RUN, *e = drive + c * ds;
             for (Py_ssize_t l = 0; l < m; l++)
-                held[c][l] = pushed_out(-c0, -c1, d[l], rt[l], e[l], lim) ? 1.0 : 0.0;
+                held[c][l] = pushed_out(sv[2 * c], sv[2 * c + 1], d[l], rt[l], e[l], lim) ? 1.0 : 0.0;
         }
         double hh[RUN], h6[RUN];
         for (Py_ssize_t l = 0; l < m; l++) hh[l] = 0.5 * hs[l], h6[l] = hs[l] / 6.0;
-        derivative_lanes(st[0], c0, c1, out, RUN, drive, ds, w, (const double(*)[RUN])held, k1,
-                         m);
+        derivative_lanes(st[0], sv, out, RUN, drive, ds, w, (const double(*)[RUN])held, k1, m);
         for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
             for (Py_ssize_t l = 0; l < m; l++) y[i + l] = out[i + l] + hh[l] * k1[i + l];
-        derivative_lanes(st[1], c0, c1, y, RUN, drive, ds, w, (const double(*)[RUN])held, k2,
-                         m);
+        derivative_lanes(st[1], sv, y, RUN, drive, ds, w, (const double(*)[RUN])held, k2, m);
         for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
             for (Py_ssize_t l = 0; l < m; l++) y[i + l] = out[i + l] + hh[l] * k2[i + l];
-        derivative_lanes(st[1], c0, c1, y, RUN, drive, ds, w, (const double(*)[RUN])held, k3,
-                         m);
+        derivative_lanes(st[1], sv, y, RUN, drive, ds, w, (const double(*)[RUN])held, k3, m);
         for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
             for (Py_ssize_t l = 0; l < m; l++) y[i + l] = out[i + l] + hs[l] * k3[i + l];
-        derivative_lanes(st[2], c0, c1, y, RUN, drive, ds, w, (const double(*)[RUN])held, k4,
-                         m);
+        derivative_lanes(st[2], sv, y, RUN, drive, ds, w, (const double(*)[RUN])held, k4, m);
         for (Py_ssize_t i = 0; i < NS * RUN; i += RUN)
             for (Py_ssize_t l = 0; l < m; l++)
                 y[i + l] = out[i + l] +
@@ -1510,7 +1513,7 @@ LANES void direct_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
             }
             double stages[3 * NN], xl[NS], xn[NS], ol[NS], dl[2] = {drive[l], drive[ds + l]};
             double wl[2] = {w != NULL ? w[l] : 0.0, w != NULL ? w[RUN + l] : 0.0};
-            for (int q = 0; q < 3; q++) stage_matrix(st[q], l, c0, c1, NULL, stages + q * NN);
+            for (int q = 0; q < 3; q++) stage_matrix(st[q], l, c0, c1, speed, stages + q * NN);
             for (int s = 0; s < NS; s++) {
                 xl[s] = out[s * RUN + l];
                 xn[s] = y[s * RUN + l];
@@ -1530,12 +1533,13 @@ static inline void lane_jumps(const RocketsObject *r, Py_ssize_t l, double jumps
 
 /* Period ks[l] of lane l0 + l, for the m lanes from l0: the lanes whose period holds no jump
  * together (each on its own period's substep grid), the others alone (their own edges); x at
- * stride xs, drives at ds, the wind w at stride RUN (or NULL: none), out at stride RUN. */
+ * stride xs, drives at ds, the wind w at stride RUN (or NULL: none), the servos' speed (or
+ * NULL), out at stride RUN. */
 VECTOR_CLONES
 static void direct_period(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
                           const npy_int64 *ks, const double *x, Py_ssize_t xs,
-                          const double *drive, Py_ssize_t ds, const double *w, double lim,
-                          double *out) {
+                          const double *drive, Py_ssize_t ds, const double *w,
+                          const double *speed, double lim, double *out) {
     double edges[MAX_PIECE_EDGES], jumps[2], grid[MAX_PIECE_EDGES * RUN];
     const Py_ssize_t plain = r->substeps + 1;
     for (Py_ssize_t i = 0; i < m;) {
@@ -1548,13 +1552,13 @@ static void direct_period(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
         }
         if (j > i) /* lanes i..j-1: each on its plain substep grid */
             direct_lanes(r, l0 + i, j - i, grid, plain, x + i, xs, drive + i, ds,
-                         w != NULL ? w + i : NULL, lim, out + i);
+                         w != NULL ? w + i : NULL, speed, lim, out + i);
         if (j < m) { /* lane j alone, split at its jump */
             lane_jumps(r, l0 + j, jumps);
             Py_ssize_t count = piece_edges(r->period, r->substeps, ks[j], jumps, edges);
             for (Py_ssize_t p = 0; p < count; p++) grid[p * RUN] = edges[p];
             direct_lanes(r, l0 + j, 1, grid, count, x + j, xs, drive + j, ds,
-                         w != NULL ? w + j : NULL, lim, out + j);
+                         w != NULL ? w + j : NULL, speed, lim, out + j);
             j++;
         }
         i = j;
@@ -2094,9 +2098,12 @@ static PyObject *Rockets_pieces_advance(RocketsObject *self, PyObject *args) {
 
 static PyObject *Rockets_advance(RocketsObject *self, PyObject *args) {
     Py_ssize_t l0, k;
-    PyObject *x_o, *d_o, *w_o = Py_None;
-    double lim;
-    if (!PyArg_ParseTuple(args, "nnOOd|O", &l0, &k, &x_o, &d_o, &lim, &w_o)) return NULL;
+    PyObject *x_o, *d_o, *w_o = Py_None, *speed_o = Py_None;
+    double lim, speed_d[2];
+    const double *speed;
+    if (!PyArg_ParseTuple(args, "nnOOd|OO", &l0, &k, &x_o, &d_o, &lim, &w_o, &speed_o))
+        return NULL;
+    if (speed_arg(speed_o, speed_d, &speed) < 0) return NULL;
     PyArrayObject *x = (PyArrayObject *)PyArray_FROMANY(x_o, NPY_DOUBLE, 2, 2, NPY_ARRAY_IN_ARRAY);
     PyArrayObject *d = x ? (PyArrayObject *)PyArray_FROMANY(d_o, NPY_DOUBLE, 2, 2,
                                                             NPY_ARRAY_IN_ARRAY)
@@ -2126,7 +2133,7 @@ static PyObject *Rockets_advance(RocketsObject *self, PyObject *args) {
             wind[RUN + l] = ((const double *)PyArray_DATA(w))[m + l];
         }
     direct_period(self, l0, m, ks, PyArray_DATA(x), m, PyArray_DATA(d), m,
-                  w != NULL ? wind : NULL, lim, buf);
+                  w != NULL ? wind : NULL, speed, lim, buf);
     for (int s = 0; s < NS; s++)
         memcpy((double *)PyArray_DATA(out) + s * m, buf + s * RUN, m * sizeof(double));
 done:
@@ -2149,9 +2156,10 @@ static PyMethodDef Rockets_methods[] = {
      "servo's: the "
      "new state ``(9,)``."},
     {"advance", (PyCFunction)Rockets_advance, METH_VARARGS,
-     "advance(l0, k, x, drive, limit, disturbance=None)\n--\n\nPeriod ``k`` of lanes ``l0`` to "
-     "``l0 + m - 1`` from the states ``x`` ``(9, m)`` with the drives ``(2, m)`` (and the "
-     "disturbances ``w`` ``(2, m)``) held, integrated directly: the new states ``(9, m)``."},
+     "advance(l0, k, x, drive, limit, disturbance=None, speed=None, /)\n--\n\nPeriod ``k`` of "
+     "lanes ``l0`` to ``l0 + m - 1`` from the states ``x`` ``(9, m)`` with the drives ``(2, m)`` "
+     "(and the disturbances ``w`` ``(2, m)``) held, integrated directly, the servos' ``speed`` a "
+     "slow servo's: the new states ``(9, m)``."},
     {NULL, NULL, 0, NULL}};
 
 static PyTypeObject RocketsType = {
@@ -3000,14 +3008,14 @@ static inline void dist_stuck(const Dist *d, Py_ssize_t i, Py_ssize_t k, double 
 }
 
 /* Env i's period from step k (plant period p of `table`, or with `rockets` period k of its
- * one lane integrated directly: no fault's table and no rate limit, which Flight_init
- * checks) with
- * the drives from its flight computer (tests/python_step.py: _advance_disturbed): x (9)
+ * one lane integrated directly, the servos at `speed` or NULL: a weak flap's rockets and a
+ * slow servo's speeds from the onset, no fault's table and no rate limit, which Flight_init
+ * checks) with the drives from its flight computer (tests/python_step.py: _advance_disturbed): x (9)
  * updated in place. 0, or -1 with an exception set (a table without the period's pieces). */
 static int disturbed_advance(const Dist *d, const TableObject *table,
-                             const RocketsObject *rockets, Py_ssize_t i, Py_ssize_t k,
-                             Py_ssize_t p, double lim, double flap_drive, double *x,
-                             double *drive) {
+                             const RocketsObject *rockets, const double *speed, Py_ssize_t i,
+                             Py_ssize_t k, Py_ssize_t p, double lim, double flap_drive,
+                             double *x, double *drive) {
     actuate(d, i, k, flap_drive, x, 1, drive, 1);
     const TableObject *t = dist_table(d, table, k);
     double w[2], out[NS];
@@ -3017,7 +3025,7 @@ static int disturbed_advance(const Dist *d, const TableObject *table,
         double buf[NS * RUN], wl[2 * RUN];
         npy_int64 ks[1] = {k};
         wl[0] = w[0], wl[RUN] = w[1];
-        direct_period(rockets, 0, 1, ks, x, 1, drive, 1, windy ? wl : NULL, lim, buf);
+        direct_period(rockets, 0, 1, ks, x, 1, drive, 1, windy ? wl : NULL, speed, lim, buf);
         for (int j = 0; j < NS; j++) out[j] = buf[j * RUN];
     } else {
         Pieces q;
@@ -3042,7 +3050,7 @@ static int disturbed_advance(const Dist *d, const TableObject *table,
  * measured one, and whether control is lost. x (9) at stride xs, updated in place. 0, or -1
  * with an exception set. */
 static int disturbed_step(const Spec *s, const Dist *d, const RocketsObject *rockets,
-                          Py_ssize_t i, Py_ssize_t k,
+                          const double *speed, Py_ssize_t i, Py_ssize_t k,
                           Py_ssize_t row, Py_ssize_t p, double *x, Py_ssize_t xs,
                           const double *a, double *e_prev, double *y_prev, double *integral,
                           double *reward, unsigned char *lost) {
@@ -3050,7 +3058,8 @@ static int disturbed_step(const Spec *s, const Dist *d, const RocketsObject *roc
     sensed_state(d, i, k, x, xs, xm, 1);
     drive_lanes(s, xm, 1, 1, row, a, e_prev, y_prev, drive, 1);
     for (int j = 0; j < NS; j++) xl[j] = x[j * xs];
-    if (disturbed_advance(d, s->table, rockets, i, k, p, s->lim, s->flap_drive, xl, drive) < 0)
+    if (disturbed_advance(d, s->table, rockets, speed, i, k, p, s->lim, s->flap_drive, xl,
+                          drive) < 0)
         return -1;
     for (int j = 0; j < NS; j++) x[j * xs] = xl[j];
     measure(d, i, k, s->info_table[(row + 1) * 6], xl, 1);
@@ -3096,6 +3105,11 @@ typedef struct {
     Py_ssize_t lost; /* the first step at which control was lost, -1 while it is not */
     RocketsObject *rockets; /* or NULL: the spec's table */
     Dist dist;              /* its disturbances and fault (dist.refs NULL: none) */
+    /* a rocket flown directly: a weak flap's rocket from the fault's onset (or NULL), a slow
+     * servo's speeds (fault_speed NULL: none) */
+    RocketsObject *fault_rockets;
+    double fault_speed_d[2];
+    const double *fault_speed;
 } FlightObject;
 
 static void Flight_dealloc(FlightObject *self) {
@@ -3103,7 +3117,36 @@ static void Flight_dealloc(FlightObject *self) {
     dist_clear(&self->dist);
     Py_XDECREF(self->arrays);
     Py_XDECREF(self->rockets);
+    Py_XDECREF(self->fault_rockets);
     Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+/* Whether a Rockets flown directly, `rockets` (or None), fits the fault of `d`: a weak flap
+ * needs the faulted rocket's lanes (fault_rockets, as many lanes), a slow servo its speeds,
+ * and a servo rate limit flies by a table. 0, or -1 with ValueError naming `who`. */
+static int direct_fault_fits(const Dist *d, PyObject *rockets, PyObject *fault_rockets,
+                             const double *speed, const char *who) {
+    if (rockets == Py_None) {
+        if (fault_rockets != Py_None) {
+            PyErr_Format(PyExc_ValueError, "%s: fault_rockets go with rockets", who);
+            return -1;
+        }
+        return 0;
+    }
+    int weak = d->refs != NULL && d->fault == FAULT_WEAK;
+    int slow = d->refs != NULL && d->fault == FAULT_SLOW;
+    if ((d->refs != NULL && d->rate_limit > 0.0) || weak != (fault_rockets != Py_None) ||
+        slow != (speed != NULL) ||
+        (fault_rockets != Py_None &&
+         (!PyObject_TypeCheck(fault_rockets, &RocketsType) ||
+          ((RocketsObject *)fault_rockets)->arrays == NULL ||
+          ((RocketsObject *)fault_rockets)->n != ((RocketsObject *)rockets)->n))) {
+        PyErr_Format(PyExc_ValueError, "%s: rockets flown directly take a weak flap's "
+                     "fault_rockets (as many lanes) and a slow servo's fault_speed, nothing "
+                     "else; a servo rate limit flies by a table", who);
+        return -1;
+    }
+    return 0;
 }
 
 static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
@@ -3111,12 +3154,17 @@ static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_TypeError, "a Flight is initialised once");
         return -1;
     }
-    static char *kwlist[] = {"spec", "x", "e_prev", "y_prev", "integral", "states", "rockets",
-                             "disturbed", NULL};
+    static char *kwlist[] = {"spec",      "x",        "e_prev",        "y_prev",
+                             "integral",  "states",   "rockets",       "disturbed",
+                             "fault_rockets", "fault_speed", NULL};
     PyObject *spec, *x, *ep, *yp, *integ, *states, *rockets = Py_None, *disturbed = Py_None;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOO|OO", kwlist, &spec, &x,
-                                     &ep, &yp, &integ, &states, &rockets, &disturbed))
+    PyObject *fault_rockets = Py_None, *fault_speed = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOO|OOOO", kwlist, &spec, &x, &ep, &yp,
+                                     &integ, &states, &rockets, &disturbed, &fault_rockets,
+                                     &fault_speed))
         return -1;
+    const double *speed = NULL;
+    if (speed_arg(fault_speed, self->fault_speed_d, &speed) < 0) return -1;
     if (rockets != Py_None &&
         (!PyObject_TypeCheck(rockets, &RocketsType) ||
          ((RocketsObject *)rockets)->arrays == NULL || ((RocketsObject *)rockets)->n != 1)) {
@@ -3150,19 +3198,23 @@ static int Flight_init(FlightObject *self, PyObject *args, PyObject *kwds) {
         return -1;
     }
     if (self->dist.refs != NULL &&
-        ((rockets != Py_None && (self->dist.fault_table != NULL || self->dist.rate_limit > 0.0)) ||
+        ((rockets != Py_None && self->dist.fault_table != NULL) ||
          (self->dist.fault_table != NULL && self->dist.fault_table->first == NULL))) {
-        PyErr_SetString(PyExc_ValueError, "Flight: a disturbed flight with a fault's table or a "
-                                          "rate limit is flown by its table (and a fault's "
-                                          "table with its pieces)");
+        PyErr_SetString(PyExc_ValueError, "Flight: a fault's table (with its pieces) goes with "
+                                          "a flight flown by its table");
         return -1;
     }
+    if (direct_fault_fits(&self->dist, rockets, fault_rockets, speed, "Flight") < 0) return -1;
     PyObject *keep = PyTuple_Pack(5, x, ep, yp, integ, states);
     if (keep == NULL) return -1;
     Py_XSETREF(self->arrays, keep);
     RocketsObject *r = rockets == Py_None ? NULL : (RocketsObject *)rockets;
     Py_XINCREF(r);
     Py_XSETREF(self->rockets, r);
+    RocketsObject *f = fault_rockets == Py_None ? NULL : (RocketsObject *)fault_rockets;
+    Py_XINCREF(f);
+    Py_XSETREF(self->fault_rockets, f);
+    self->fault_speed = speed != NULL ? self->fault_speed_d : NULL;
     self->n_steps = rows - 1;
     self->k = 0;
     self->lost = -1;
@@ -3191,9 +3243,12 @@ static PyObject *Flight_step(FlightObject *self, PyObject *action) {
     double *x = self->x, reward, acc[1], xm[NS];
     unsigned char lost;
     if (self->dist.refs != NULL) { /* disturbed: the same as a vector env's env */
-        if (disturbed_step(s, &self->dist, self->rockets, 0, k, k, k, x, 1, a, self->e_prev,
-                           self->y_prev,
-                           self->integral, &reward, &lost) < 0)
+        const Dist *d = &self->dist;
+        int faulted = d->fault != FAULT_NONE && k >= d->fault_step; /* a direct rocket's */
+        const RocketsObject *r = faulted && self->fault_rockets ? self->fault_rockets
+                                                                : self->rockets;
+        if (disturbed_step(s, d, r, faulted ? self->fault_speed : NULL, 0, k, k, k, x, 1, a,
+                           self->e_prev, self->y_prev, self->integral, &reward, &lost) < 0)
             return NULL;
         self->k = k = k + 1;
         memcpy(self->states + k * NS, x, NS * sizeof(double));
@@ -3210,7 +3265,7 @@ static PyObject *Flight_step(FlightObject *self, PyObject *action) {
         } else if (self->rockets != NULL) { /* integrated directly, as a vector env's lane */
             double buf[NS * RUN];
             npy_int64 ks[1] = {k};
-            direct_period(self->rockets, 0, 1, ks, x, 1, drive, 1, NULL, s->lim, buf);
+            direct_period(self->rockets, 0, 1, ks, x, 1, drive, 1, NULL, NULL, s->lim, buf);
             for (int j = 0; j < NS; j++) out[j] = buf[j * RUN];
         } else {
             advance_one(s->table, x, drive, k, s->lim, NULL, out); /* it holds the pieces */
@@ -3359,6 +3414,9 @@ typedef struct {
     int warned;                      /* of a gain-mode action far outside the box */
     RocketsObject *rockets; /* or NULL; env i is its lane i when direct[i], else the table's */
     const npy_bool *direct;
+    /* with rockets: a weak flap's rockets, lane i env i's faulted one (or NULL); a slow
+     * servo's speeds are fault_speed's */
+    RocketsObject *fault_rockets;
     Dist dist; /* the envs' disturbances and fault (dist.refs NULL: none) */
 } BatchObject;
 
@@ -3371,6 +3429,7 @@ static void Batch_dealloc(BatchObject *self) {
     Py_XDECREF(self->slots);
     Py_XDECREF(self->fault_slots);
     Py_XDECREF(self->rockets);
+    Py_XDECREF(self->fault_rockets);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -3383,20 +3442,22 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
                              "y_prev",   "integral", "max_steps", "rows",  "periods",
                              "n_steps",  "slots",    "lost",      "rockets", "direct",
                              "disturbed", "fault_slots", "fault_speed", "slot", "keep_pieces",
-                             NULL};
+                             "fault_rockets", NULL};
     PyObject *spec, *x, *k, *steps, *ep, *yp, *integ, *rows = Py_None, *periods = Py_None,
                                                        *n_steps = Py_None, *slots = Py_None,
                                                        *lost = Py_None, *rockets = Py_None,
                                                        *direct = Py_None, *disturbed = Py_None,
                                                        *fault_slots = Py_None,
                                                        *fault_speed = Py_None,
-                                                       *slot = Py_None;
+                                                       *slot = Py_None,
+                                                       *fault_rockets = Py_None;
     Py_ssize_t max_steps;
     Py_ssize_t keep_pieces = 0;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOn|OOOOOOOOOOOn", kwlist,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOn|OOOOOOOOOOOnO", kwlist,
                                      &spec, &x, &k, &steps, &ep, &yp, &integ, &max_steps, &rows,
                                      &periods, &n_steps, &slots, &lost, &rockets, &direct,
-                                     &disturbed, &fault_slots, &fault_speed, &slot, &keep_pieces))
+                                     &disturbed, &fault_slots, &fault_speed, &slot, &keep_pieces,
+                                     &fault_rockets))
         return -1;
     spec_clear(&self->spec);
     if (spec_parse(&self->spec, spec) < 0) return -1;
@@ -3480,22 +3541,24 @@ static int Batch_init(BatchObject *self, PyObject *args, PyObject *kwds) {
                                           "rockets (slots)");
         return -1;
     }
-    if (self->dist.refs != NULL &&
-        ((rockets != Py_None && (self->dist.fault_table != NULL || self->dist.rate_limit > 0.0)) ||
-         (self->dist.fault_table != NULL && self->dist.fault_table->first == NULL &&
-          fault_slots == Py_None))) {
-        PyErr_SetString(PyExc_ValueError, "Batch: disturbed flights with a fault's table or a "
-                                          "rate limit are flown by the spec's table (no "
-                                          "rockets), a fault's table without its pieces only "
-                                          "with its rockets (fault_slots)");
+    if (self->dist.refs != NULL && self->dist.fault_table != NULL &&
+        self->dist.fault_table->first == NULL && (fault_slots == Py_None || rockets != Py_None)) {
+        PyErr_SetString(PyExc_ValueError, "Batch: a fault's table without its pieces only with "
+                                          "its rockets (fault_slots)");
         return -1;
     }
+    if (direct_fault_fits(&self->dist, rockets, fault_rockets, rockets != Py_None ? speed : NULL,
+                          "Batch") < 0)
+        return -1;
     PyObject *keep = PyTuple_Pack(12, x, k, steps, ep, yp, integ, rows, periods, n_steps, lost,
                                    direct, slot);
     if (keep == NULL) return -1;
     RocketsObject *r = rockets == Py_None ? NULL : (RocketsObject *)rockets;
     Py_XINCREF(r);
     Py_XSETREF(self->rockets, r);
+    RocketsObject *fr = fault_rockets == Py_None ? NULL : (RocketsObject *)fault_rockets;
+    Py_XINCREF(fr);
+    Py_XSETREF(self->fault_rockets, fr);
     self->direct = direct_d;
     Py_XSETREF(self->arrays, keep);
     RocketsObject *own[2] = {NULL, NULL};
@@ -3842,10 +3905,12 @@ static void gather_lanes(const RocketsObject *r, const Py_ssize_t *lanes, Py_ssi
  * whose rockets are flown directly (direct[i]) in runs of RUN in the order of their steps,
  * gathered (gather_lanes), their periods by direct_period (each lane what it is alone); the
  * others, env by env, by the table. The drives, rewards and ends env by env (each env has its
- * own rows). Disturbed envs (no fault's table, no rate limit: Batch_init checks) as
- * disturbed_step flies them: the drives from the states as measured, actuated, the wind held
- * over the period, then a stuck flap put back, the measurements and the integrals from the
- * measured states. 0, or -1 with MemoryError set. */
+ * own rows). Disturbed envs (no rate limit: Batch_init checks) as disturbed_step flies
+ * them: the drives from the states as measured, actuated, the wind held over the period, a
+ * weak flap's rockets (fault_rockets) or a slow servo's speeds (fault_speed) from the onset
+ * (a run split there; the envs by the table by the fault's table), then a stuck flap put
+ * back, the measurements and the integrals from the measured states. 0, or -1 with an
+ * exception set (MemoryError, or a table that lacks a period's pieces). */
 VECTOR_CLONES
 static int batch_direct(BatchObject *self, const double *a, const npy_bool *live, double *rw,
                         npy_bool *te, npy_bool *tr) {
@@ -3893,9 +3958,18 @@ static int batch_direct(BatchObject *self, const double *a, const npy_bool *live
     double xg[NS * RUN], dg[2 * RUN], wg[2 * RUN], out[NS * RUN];
     npy_int64 n_grid[RUN], row0[RUN], ks[RUN];
     RocketsObject g;
+    /* from its onset a fault's rockets (a weak flap's) or servo speeds (a slow servo's) */
+    const int faults = disturbed && dist->fault != FAULT_NONE;
     for (Py_ssize_t p = 0; p < count;) { /* up to RUN envs, in the order of their steps */
         Py_ssize_t m = count - p < RUN ? count - p : RUN;
         const Py_ssize_t *lanes = order + p;
+        int faulted = faults && k[lanes[0]] >= dist->fault_step;
+        for (Py_ssize_t j = 1; j < m; j++) /* the run ends where the fault's onset divides it */
+            if ((faults && k[lanes[j]] >= dist->fault_step) != faulted) {
+                m = j;
+                break;
+            }
+        const RocketsObject *src = faulted && self->fault_rockets ? self->fault_rockets : r;
         for (Py_ssize_t j = 0; j < m; j++) {
             for (int q = 0; q < NS; q++) xg[q * RUN + j] = self->x[q * n + lanes[j]];
             dg[j] = drive[lanes[j]];
@@ -3904,8 +3978,9 @@ static int batch_direct(BatchObject *self, const double *a, const npy_bool *live
             wg[RUN + j] = windy ? wind[n + lanes[j]] : 0.0;
             ks[j] = k[lanes[j]];
         }
-        gather_lanes(r, lanes, m, ks, span, buf, n_grid, row0, &g);
-        direct_period(&g, 0, m, ks, xg, RUN, dg, RUN, windy ? wg : NULL, lim, out);
+        gather_lanes(src, lanes, m, ks, span, buf, n_grid, row0, &g);
+        direct_period(&g, 0, m, ks, xg, RUN, dg, RUN, windy ? wg : NULL,
+                      faulted ? self->fault_speed : NULL, lim, out);
         for (Py_ssize_t j = 0; j < m; j++)
             for (int q = 0; q < NS; q++) self->x[q * n + lanes[j]] = out[q * RUN + j];
         p += m;
@@ -3916,7 +3991,15 @@ static int batch_direct(BatchObject *self, const double *a, const npy_bool *live
             double xl[NS], dl[2] = {drive[i], drive[n + i]}, ol[NS];
             double wl[2] = {windy ? wind[i] : 0.0, windy ? wind[n + i] : 0.0};
             for (int j = 0; j < NS; j++) xl[j] = self->x[j * n + i];
-            advance_one(t, xl, dl, batch_period(self, i), lim, windy ? wl : NULL, ol);
+            const TableObject *ti = disturbed ? dist_table(dist, t, k[i]) : t;
+            if (advance_one(ti, xl, dl, batch_period(self, i), lim, windy ? wl : NULL, ol)) {
+                PyMem_Free(order);
+                PyMem_Free(drive);
+                PyMem_Free(buf);
+                PyErr_SetString(PyExc_RuntimeError, "Batch: a period needs pieces the table "
+                                                    "lacks");
+                return -1;
+            }
             for (int j = 0; j < NS; j++) self->x[j * n + i] = ol[j];
         }
         Py_ssize_t row = batch_row(self, i);

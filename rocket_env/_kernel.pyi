@@ -51,6 +51,8 @@ class Flight:
         states: np.ndarray,
         rockets: Rockets | None = None,
         disturbed: DisturbedSpec | None = None,
+        fault_rockets: Rockets | None = None,
+        fault_speed: tuple[float, float] | None = None,
     ) -> None: ...
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]: ...
 
@@ -64,7 +66,9 @@ class Batch:
     (``Rockets.pieces_advance``), a rate-limited servo's period too; once for the envs of a
     step at one plant period (the envs of one slot: ``rows``, ``periods`` and ``slot`` agree),
     and with ``keep_pieces`` > 0 kept for the next time, up to that many bytes in all (for
-    slots whose rockets do not change; the vector env gives ``KEPT_PIECES_BYTES``).
+    slots whose rockets do not change; the vector env gives ``KEPT_PIECES_BYTES``). Envs
+    flown directly (``rockets``, ``direct``) take a weak flap's faulted rockets
+    (``fault_rockets``) and a slow servo's ``fault_speed`` from the fault's onset.
     ``step`` returns ``(obs, reward, terminated, truncated, values, ended)``."""
 
     def __init__(
@@ -89,6 +93,7 @@ class Batch:
         fault_speed: tuple[float, float] | None = None,
         slot: np.ndarray | None = None,
         keep_pieces: int = 0,
+        fault_rockets: Rockets | None = None,
     ) -> None: ...
     def step(
         self, actions: Any, live: np.ndarray | None = None
@@ -147,7 +152,15 @@ class Rockets:
         /,
     ) -> np.ndarray: ...
     def advance(
-        self, l0: int, k: int, x: np.ndarray, drive: np.ndarray, limit: float
+        self,
+        l0: int,
+        k: int,
+        x: np.ndarray,
+        drive: np.ndarray,
+        limit: float,
+        disturbance: np.ndarray | None = None,
+        speed: tuple[float, float] | None = None,
+        /,
     ) -> np.ndarray: ...
 
 def rk4_maps(z: np.ndarray, h: np.ndarray) -> np.ndarray: ...

@@ -96,7 +96,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import scipy.linalg
 
-from rocket_env import periods
+from rocket_env import periods, plant
 from rocket_env.fields import (
     check_choice,
     check_flag,
@@ -499,9 +499,15 @@ def faulted_rocket(
             ),
             None,
         )
-    if fault.kind == "slow":
-        return params, (fault.factor, 1.0) if fault.channel == "roll" else (1.0, fault.factor)
-    return params, None
+    return params, servo_speed(fault)
+
+
+def servo_speed(fault: Fault | None) -> tuple[float, float] | None:
+    """A slow servo's speeds (roll, pitch), ``plant.system_matrices``' ``servo_speed``; None
+    for the nominal servos (no fault, or another kind)."""
+    if fault is None or fault.kind != "slow":
+        return None
+    return (fault.factor, 1.0) if fault.channel == "roll" else (1.0, fault.factor)
 
 
 def fault_table(
@@ -527,6 +533,23 @@ def fault_table(
         disturbance_inputs=wind,
         servo_speed=speed,
     )
+
+
+def direct_fault(
+    fault: Fault | None, params: Sequence[RocketParams], rail_exit_s: Sequence[float]
+) -> tuple[np.ndarray | None, tuple[float, float] | None]:
+    """What ``fault`` changes from its onset in rockets flown directly
+    (``rocket_env.flights.DirectFlights``): a weak flap's rockets' lane constants
+    (``plant.lane_constants`` of :func:`faulted_rocket`'s, a column a rocket, with their rail
+    exits ``rail_exit_s``; None for another fault) and a slow servo's speeds (None for
+    another). A stuck flap changes neither: its drive and state are the actuation's."""
+    if fault is None or fault.kind != "weak":
+        return None, servo_speed(fault)
+    consts = [
+        plant.lane_constants(faulted_rocket(fault, p)[0], rail)
+        for p, rail in zip(params, rail_exit_s, strict=True)
+    ]
+    return np.array(consts).T.copy(), None
 
 
 def rate_limit_rad(disturbances: Disturbances | None) -> float:

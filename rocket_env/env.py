@@ -20,6 +20,7 @@ from rocket_env.disturbances import (
     Disturbances,
     Fault,
     FlightDisturbances,
+    direct_fault,
     disturbed_spec,
     fault_onset_step,
     fault_table,
@@ -657,16 +658,16 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         # flight (its Python oracle is tests/python_step.py).
         self._disturbed = self.disturbances is not None or self.fault is not None
         # The continuous lead integrates each period piece by piece from the flight's table,
-        # so a randomized rocket's is tabulated too, as a weak flap's or a slow servo's flight
-        # is (its fault's table holds the faulted plant) and a rate-limited one's (the pieces
-        # the limit splits); wind, sensor errors, a deadband, fin mixing and a stuck flap fly
-        # directly.
-        d, f = self.disturbances, self.fault
-        self._tabulated = (
-            lead_realization == "continuous"
-            or (f is not None and f.kind != "stuck")
-            or (d is not None and d.servo_rate_limit_dps > 0.0)
+        # so a randomized rocket's is tabulated too, as a rate-limited one's is (the pieces the
+        # limit splits); wind, sensor errors, a deadband, fin mixing and every fault fly
+        # directly (a weak flap by its faulted rocket's constants, a slow servo by its speeds,
+        # from the onset: _direct_fault).
+        d = self.disturbances
+        self._tabulated = lead_realization == "continuous" or (
+            d is not None and d.servo_rate_limit_dps > 0.0
         )
+        self._direct_fault: tuple[np.ndarray | None, tuple[float, float] | None] = (None, None)
+        self._fault_table: periods.StepTable | None = None  # a weak or slow fault's, tabulated
         self._direct: DirectFlights | None = None  # a randomized rocket's, flown directly
         self._build_tables()
         self._nominal_tables: FlightTables = self._tables
@@ -700,6 +701,11 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             self._dist = FlightDisturbances(
                 self.disturbances, 1, flights.time[: n + 1], CONTROL_PERIOD_S
             )
+            self._fault_k = fault_onset_step(self.fault, n)
+            self._fault_table = None  # the fault flies by its rocket's constants and speeds
+            self._direct_fault = direct_fault(
+                self.fault, [self.params], flights.profiles.rail_exit_time_s.tolist()
+            )
         self._take_rows(
             n, flights.cmd[: n + 1], flights.obs_offset[0, : n + 1], flights.info_table[0, : n + 1]
         )
@@ -725,9 +731,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         # fault's table; set before the compiled step is made over them (_use_tables).
         self._dist = FlightDisturbances(d, 1, tables.time, CONTROL_PERIOD_S)
         self._fault_k = fault_onset_step(fault, tables.n_steps)
-        self._fault_table: periods.StepTable | None = fault_table(
-            fault, p, self.profile, tables.n_steps, self.substeps, wind
-        )
+        self._fault_table = fault_table(fault, p, self.profile, tables.n_steps, self.substeps, wind)
         self._use_tables(tables)
 
     def _use_tables(self, tables: FlightTables) -> None:
@@ -847,7 +851,11 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         lead = self._lead
         table = self._tables.table.kernel  # a flight flown directly does not read it
         spec = step_spec(table, self._cmd, self._obs_offset, self._info_table, self)
-        rockets = None if self._direct is None else self._direct.rockets
+        rockets = fault_rockets = speed = None
+        if self._direct is not None:
+            rockets = self._direct.rockets
+            consts, speed = self._direct_fault
+            fault_rockets = None if consts is None else self._direct.rockets_with(consts)
         disturbed = disturbed_spec(
             self.disturbances,
             self.fault,
@@ -865,6 +873,8 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
             self._states,
             rockets,
             disturbed,
+            fault_rockets,
+            speed,
         )
 
     def __getstate__(self) -> dict[str, Any]:

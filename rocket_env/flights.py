@@ -199,8 +199,13 @@ class DirectFlights:
     @functools.cached_property
     def rockets(self) -> _kernel.Rockets:
         """These rockets for the compiled step, made on first use."""
+        return self.rockets_with(self.consts)
+
+    def rockets_with(self, consts: np.ndarray) -> _kernel.Rockets:
+        """These rockets' flight profiles with the lane constants ``consts`` (a column a lane,
+        as :attr:`consts`; e.g. a weak flap's rockets from its onset) for the compiled step."""
         return _kernel.Rockets(
-            self.consts,
+            consts,
             self.profiles.velocity_fps,
             self.slope,
             self.profiles.n_grid,

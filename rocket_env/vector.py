@@ -26,10 +26,11 @@ env drawing its own turbulence and gyro noise at each of its resets from its own
 single env draws them: through the same compiled step, env by env within a step's runs
 (``rocket_env._kernel``). With the nominal rocket the envs share its tables
 (and its fault's table); with ``randomize`` each env's rocket is flown directly with its wind,
-sensor errors, deadband and fin mixing, and tabulated as its single env tabulates it when
-there is a fault or a servo rate limit (the wind's columns and its weak or slow fault's table
-included, see **Memory**); one rocket per env (``params=[...]``) is tabulated once; so those
-fly the same flights too (``tests/test_vector_api.py``).
+sensor errors, deadband, fin mixing and fault (a weak flap by its faulted rocket's constants, a
+slow servo by its speeds, from the onset), and tabulated as its single env tabulates it under a
+servo rate limit (the wind's columns and its weak or slow fault's table included, see
+**Memory**); one rocket per env (``params=[...]``) is tabulated once; so those fly the same
+flights too (``tests/test_vector_api.py``).
 
 **Seeding.** ``reset(seed=s)`` seeds env ``i`` with ``s + i`` (as ``SyncVectorEnv`` does), or
 with ``seed[i]`` for a list. With ``randomize`` on, env ``i`` draws its rockets from its own
@@ -101,10 +102,11 @@ when a state needs them (a period that meets a stop, the rail exit's and burnout
 bit the single env's table's, ``_kernel.Rockets.pieces_advance``), once for all the envs of
 a step that fly it, and keeps them for the next time (up to
 ``rocket_env._kernel.KEPT_PIECES_BYTES`` in all; not with the continuous lead, which needs
-every period's). Randomized rockets under wind, sensor errors, a deadband or fin mixing fly
-directly as well (the direct integrator holds each env's wind over its period, as the single
-env's does). Faulted or rate-limited flights of randomized rockets are held the same way as
-per-env rockets, each env's rocket tabulated at each of its resets that draws a new one (the
+every period's). Randomized rockets under wind, sensor errors, a deadband, fin mixing or a
+fault fly directly as well (the direct integrator holds each env's wind over its period and,
+from a fault's onset, a weak flap's faulted constants or a slow servo's speeds, as the single
+env's does). Rate-limited flights of randomized rockets are held the same way as per-env
+rockets, each env's rocket tabulated at each of its resets that draws a new one (the
 single env tabulates them too), with the wind's columns and a weak or slow fault's composed
 maps and constants, their pieces made whenever a period needs them. The bytes per env of
 each kind of flight are measured by ``rocket-attitude perf`` (its ``B/env`` column);
@@ -140,10 +142,13 @@ from gymnasium.vector.utils import batch_space
 import rocket_env._kernel as _kernel
 from rocket_env import periods, plant
 from rocket_env.disturbances import (
+    Fault,
     FlightDisturbances,
+    direct_fault,
     disturbed_spec,
     fault_table,
     faulted_rocket,
+    servo_speed,
 )
 from rocket_env.env import (
     CONTROL_PERIOD_S,
@@ -404,7 +409,7 @@ class _Lanes(_Rows):
     table, as the single env flies them. Arrays grow when a longer flight arrives; the
     compiled view is made again then."""
 
-    def __init__(self, n: int, tables: FlightTables) -> None:
+    def __init__(self, n: int, tables: FlightTables, fault: Fault | None = None) -> None:
         self.params: list[RocketParams | None] = [None] * n
         self.plans: list[FlightPlan | None] = [None] * n
         rows = tables.n_steps + 1
@@ -419,10 +424,17 @@ class _Lanes(_Rows):
         self.n_grid = np.zeros(n, dtype=np.int64)
         self.dt = float(tables.profile.time_s[1])
         self._rockets: _kernel.Rockets | None = None
+        # the fault from its onset (rocket_env.disturbances.direct_fault): a weak flap's
+        # faulted rockets' constants, a slow servo's speeds
+        self.fault = fault
+        weak = fault is not None and fault.kind == "weak"
+        self.fault_consts = np.zeros_like(self.consts) if weak else None
+        self.fault_speed = servo_speed(fault)
+        self._fault_rockets: _kernel.Rockets | None = None
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_rockets"] = None  # the compiled view, made again on use
+        state["_rockets"] = state["_fault_rockets"] = None  # compiled views, made again on use
         return state
 
     def rockets(self, substeps: int) -> _kernel.Rockets:
@@ -431,6 +443,12 @@ class _Lanes(_Rows):
             self._rockets = self._rockets_of(self.consts, substeps)
         return self._rockets
 
+    def fault_rockets(self, substeps: int) -> _kernel.Rockets | None:
+        """A weak flap's faulted rockets for the compiled step (None for another fault)."""
+        if self.fault_consts is not None and self._fault_rockets is None:
+            self._fault_rockets = self._rockets_of(self.fault_consts, substeps)
+        return self._fault_rockets
+
     def _grow(self, names: tuple[str, ...], axis: int, size: int) -> None:
         for name in names:
             old = getattr(self, name)
@@ -438,7 +456,7 @@ class _Lanes(_Rows):
                 pad = [(0, 0)] * old.ndim
                 pad[axis] = (0, size - old.shape[axis])
                 setattr(self, name, np.pad(old, pad))
-                self._rockets = None
+                self._rockets = self._fault_rockets = None
 
     def put_rows(self, i: np.ndarray, n_steps: np.ndarray, rows: tuple[np.ndarray, ...]) -> None:
         """Slots ``i`` fly flights of ``n_steps`` with these rows (``cmd``, ``obs_offset``,
@@ -460,6 +478,10 @@ class _Lanes(_Rows):
         self.slope[i, : vel.shape[0]] = flights.slope.T
         self.n_grid[i] = flights.profiles.n_grid
         self.consts[:, i] = flights.consts
+        rails = flights.profiles.rail_exit_time_s.tolist()
+        consts, _ = direct_fault(self.fault, flights.params, rails)
+        if self.fault_consts is not None:
+            self.fault_consts[:, i] = consts
         self.direct[i] = True
         for slot, p in zip(i.tolist(), flights.params, strict=True):
             self.params[slot] = p
@@ -620,7 +642,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._limit = single._limit
         self._fixed = fixed
         # Each env's rocket tabulated: one per env, or the randomized ones of a flight the
-        # single env tabulates (a fault, a rate limit, or the continuous lead); otherwise
+        # single env tabulates (a servo rate limit, or the continuous lead); otherwise
         # _Lanes flies randomized rockets directly.
         rockets = self._fixed is not None or (single._tabulated and self._sampler is not None)
         # Env i's slot of what holds the envs' own tables (the stack's or the lanes'): its own,
@@ -649,7 +671,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 self._stack.profiles[:] = [self._nominal.profile] * num_envs
         self._lanes: _Lanes | None = None
         if self._sampler is not None and not rockets:
-            self._lanes = _Lanes(num_envs, self._nominal)
+            self._lanes = _Lanes(num_envs, self._nominal, single.fault)
         # Disturbances and a fault: each env's own arrays (its draws at its resets)
         self._dist: FlightDisturbances | None = None
         if single._disturbed:
@@ -882,7 +904,12 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             periods: np.ndarray | None
             if lanes is not None:  # directly, or by the nominal table (its periods from 0)
                 periods = np.zeros_like(slots)
-                extra = {"rockets": rockets, "direct": lanes.direct}
+                extra = {
+                    "rockets": rockets,
+                    "direct": lanes.direct,
+                    "fault_rockets": lanes.fault_rockets(single.substeps),
+                    "fault_speed": lanes.fault_speed,
+                }
             elif shared:  # random plans alone: the nominal table's periods, with its pieces
                 periods, extra = None, {}
             else:  # each slot's maps; the pieces a period needs made from the slot's rocket
@@ -1053,7 +1080,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             for i, d in zip(rows.tolist(), drawn, strict=True):
                 draws[i]["params"] = dict(d.changes)
                 draws[i]["velocity_scale"] = d.velocity_scale
-        elif self._sampler is not None:  # tabulated (fault, rate limit, continuous lead)
+        elif self._sampler is not None:  # tabulated (rate limit, continuous lead)
             assert st is not None
             drawn = self._sampler.sample_lanes([self._rngs[i] for i in rows])
             for i, d in zip(rows.tolist(), drawn, strict=True):

@@ -29,7 +29,7 @@ import rate_limit
 
 import rocket_env._kernel as _kernel
 from rocket_env import periods, plant
-from rocket_env.disturbances import rate_limit_rad
+from rocket_env.disturbances import direct_fault, rate_limit_rad
 from rocket_env.env import (
     _INTEGRAL_SCALE,
     FAR_ACTION,
@@ -168,13 +168,20 @@ def plant_period(
     """Period ``k`` of the env's plant from its state with ``drive`` (and the wind ``w``)
     held: by ``table`` (default the env's; ``periods.advance``), or for a randomized rocket
     flown directly by its direct period (``_kernel.Rockets.advance``, checked against
-    ``plant.rk4_step`` piece by piece in ``tests/test_kernel.py``)."""
+    ``plant.rk4_step`` piece by piece in ``tests/test_kernel.py``), from a weak flap's or a
+    slow servo's onset with the faulted rocket's constants or the servos' speeds
+    (``rocket_env.disturbances.direct_fault``)."""
     if env._direct is None:
         t = env._table if table is None else table
         out: np.ndarray = periods.advance(env._x, drive, t, k, env._limit, w)
         return out
+    rockets, speed = env._direct.rockets, None
+    if env.fault is not None and k >= env._fault_k:
+        consts, speed = direct_fault(env.fault, [env.params], [env.profile.rail_exit_time_s])
+        if consts is not None:
+            rockets = env._direct.rockets_with(consts)
     wind = None if w is None else np.asarray(w, dtype=float)[:, None]
-    x = env._direct.rockets.advance(0, k, env._x[:, None], drive[:, None], env._limit, wind)
+    x = rockets.advance(0, k, env._x[:, None], drive[:, None], env._limit, wind, speed)
     return np.asarray(x[:, 0])
 
 

@@ -54,6 +54,23 @@ KINDS = {
         "fault": Fault("stuck", str(rng.choice(["roll", "pitch"])), rng.uniform(0.0, 12.0)),
         "disturbances": {"gyro_noise_dps": rng.uniform(0.0, 2.0), "gust_deg": 3.0},
     },
+    "randomized-weak-turbulence": lambda rng: {
+        "randomize": True,
+        "fault": Fault(
+            "weak", str(rng.choice(["roll", "pitch"])), rng.uniform(0.0, 12.0), rng.uniform()
+        ),
+        "disturbances": {"turbulence_deg": 1.0},
+    },
+    "randomized-slow-delay": lambda rng: {
+        "randomize": True,
+        "fault": Fault(
+            "slow",
+            str(rng.choice(["roll", "pitch"])),
+            rng.uniform(0.0, 12.0),
+            rng.uniform(0.2, 1.0),
+        ),
+        "disturbances": {"delay_steps": int(rng.integers(0, 3)), "gust_deg": 2.0},
+    },
     "deadband-and-mixing": lambda rng: {
         "disturbances": {"servo_deadband_deg": rng.uniform(0.0, 2.0), "fin_mixing": True}
     },
@@ -93,7 +110,8 @@ def _fly_both(kwargs, seed, rng, counts, metrics):
     fast, slow = RocketAttitudeEnv(**kwargs), python_env(RocketAttitudeEnv(**kwargs))
     a, b = fast.reset(seed=seed), slow.reset(seed=seed)
     np.testing.assert_array_equal(a[0], b[0])
-    direct = kwargs.get("randomize", False) and (fast.fault is None or fast.fault.kind == "stuck")
+    d = fast.disturbances
+    direct = kwargs.get("randomize", False) and not (d is not None and d.servo_rate_limit_dps)
     assert (fast._direct is not None) == direct
     action = np.zeros(2)
     for k in range(fast.n_steps):

@@ -375,12 +375,17 @@ def test_direct_stages_are_the_plants_equations_bit_for_bit():
     assert split >= len(flights)  # each flight's burnout period at least
 
 
-@pytest.mark.parametrize("windy", [False, True], ids=["still", "wind"])
-def test_direct_periods_match_rk4_step_and_are_lane_independent(windy):
+@pytest.mark.parametrize(
+    ("windy", "speed"),
+    [(False, None), (True, None), (True, (1.0, 0.4)), (False, (0.7, 1.0))],
+    ids=["still", "wind", "wind-slow-pitch-servo", "slow-roll-servo"],
+)
+def test_direct_periods_match_rk4_step_and_are_lane_independent(windy, speed):
     """Lanes at one period, on, near and far from the stops, in still air or each in a wind of
-    its own (alpha_w, delta_b held over the period): each lane against plant.rk4_step over its
-    pieces (the reference of a piece), and a lane alone equals the lane in a batch, bit for
-    bit; the stop holds exactly."""
+    its own (alpha_w, delta_b held over the period), with the nominal servos or a slow one's
+    speeds: each lane against plant.rk4_step over its pieces (the reference of a piece, A
+    from plant.system_matrices with those speeds), and a lane alone equals the lane in a
+    batch, bit for bit; the stop holds exactly."""
     flights, direct = _rockets(40)
     rng = np.random.default_rng(3)
     m = len(flights)
@@ -391,14 +396,14 @@ def test_direct_periods_match_rk4_step_and_are_lane_independent(windy):
             x[i] = rng.choice([LIM, -LIM, 0.9 * LIM, 0.0], m)
         drive = rng.choice([0.5, 3.0], (1, m)) * rng.uniform(-40.0, 40.0, (2, m)) * LIM
         w = np.radians(rng.uniform(-5.0, 5.0, (2, m))) if windy else None
-        together = direct.rockets.advance(0, k, x, drive, LIM, w)
+        together = direct.rockets.advance(0, k, x, drive, LIM, w, speed)
         for lane in range(m):
             one = slice(lane, lane + 1)
             alone = direct.rockets.advance(
-                lane, k, x[:, one], drive[:, one], LIM, None if w is None else w[:, one]
+                lane, k, x[:, one], drive[:, one], LIM, None if w is None else w[:, one], speed
             )
             np.testing.assert_array_equal(alone[:, 0], together[:, lane])
-            h, a = direct.rockets.stages(lane, k)
+            h, a = direct.rockets.stages(lane, k, speed)
             want = x[:, lane].copy()
             for j in range(len(h)):
                 want = plant.rk4_step(

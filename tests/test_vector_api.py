@@ -71,12 +71,18 @@ FLIGHTS = {
         },
         "flight_plan": "random",
     },
-    # randomized rockets with disturbances and a stuck flap: flown directly, each env with its
-    # own wind, as its single env; with a weak flap or a slow servo, and one rocket per env,
-    # each env's rocket tabulated (with the wind's columns and its fault's table)
+    # randomized rockets with disturbances and any fault: flown directly, each env with its
+    # own wind (a weak flap by its faulted rocket, a slow servo by its speeds, from the
+    # onset), as its single env; with a servo rate limit, and one rocket per env, each env's
+    # rocket tabulated (with the wind's columns and its fault's table)
     "randomized-turbulence-noise-delay": {
         "randomize": True,
         "disturbances": {"turbulence_deg": 1.0, "gyro_noise_dps": 0.5, "delay_steps": 1},
+    },
+    "randomized-slow-roll-servo-noise-mixing": {
+        "randomize": True,
+        "disturbances": {"gyro_noise_dps": 0.5, "fin_mixing": True},
+        "fault": {"kind": "slow", "channel": "roll", "onset_s": 3.0, "factor": 0.5},
     },
     "gain-randomized-gust-deadband-stuck-random-plans": {
         "action_mode": "gain",
