@@ -293,6 +293,8 @@ DISTURBED: dict[str, dict[str, Any]] = {
     # a weak pitch flap on randomized rockets (flown directly, the faulted rocket's constants
     # from the onset)
     "rand+weak": {"randomize": True, "fault": "weak-pitch-flap"},
+    # rate's 60 deg/s servo rate limit on randomized rockets (their pieces where it is met)
+    "rand+rate": {"randomize": True, "disturbances": {"servo_rate_limit_dps": 60.0}},
 }
 
 
@@ -329,7 +331,8 @@ def disturbed_rows(
     delay, ``turb`` and ``gyro`` its turbulence and its sensors alone, ``gust`` a 2 deg gust
     (wind without random draws); ``stuck``, ``weak``, ``slow`` the faults of
     ``rocket_env.disturbances.FAULTS``; ``rate`` a 60 deg/s servo rate limit; ``rand+dist``
-    dist's on randomized rockets, ``rand+weak`` the weak pitch flap on them),
+    dist's on randomized rockets, ``rand+weak`` the weak pitch flap and ``rand+rate`` rate's
+    limit on them),
     against CartPole-v1 and ``CartPoleVectorEnv`` at ``num_envs``: the single env with the
     fixed action, the vector env with random ones (``/U``), episodes reset as they end; each
     table's reference row first."""

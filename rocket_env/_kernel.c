@@ -3007,10 +3007,23 @@ static inline void dist_stuck(const Dist *d, Py_ssize_t i, Py_ssize_t k, double 
     }
 }
 
+/* Period p of table t (the fault's from its onset: dist_table) from x with the drive and the
+ * wind w (or NULL) held, with d's servo rate limit if any (limited_period by the table's
+ * pieces), else advance_one: out (9). 0, or nonzero when t lacks the period's pieces. */
+static int dist_table_period(const Dist *d, const TableObject *t, Py_ssize_t p, const double *x,
+                             const double *drive, double lim, const double *w, double *out) {
+    if (!(d->rate_limit > 0.0)) return advance_one(t, x, drive, p, lim, w, out);
+    Pieces q;
+    if (t->first != NULL) pieces_of_table(&q, t, p);
+    return limited_period(t, p, t->first != NULL ? &q : NULL, x, drive, lim, d->rate_limit, w,
+                          out) < 0;
+}
+
 /* Env i's period from step k (plant period p of `table`, or with `rockets` period k of its
  * one lane integrated directly, the servos at `speed` or NULL: a weak flap's rockets and a
- * slow servo's speeds from the onset, no fault's table and no rate limit, which Flight_init
- * checks) with the drives from its flight computer (tests/python_step.py: _advance_disturbed): x (9)
+ * slow servo's speeds from the onset, no fault's table, which Flight_init checks; a rate
+ * limit by the lane's pieces, rate_limited, the period direct where no servo meets a limit)
+ * with the drives from its flight computer (tests/python_step.py: _advance_disturbed): x (9)
  * updated in place. 0, or -1 with an exception set (a table without the period's pieces). */
 static int disturbed_advance(const Dist *d, const TableObject *table,
                              const RocketsObject *rockets, const double *speed, Py_ssize_t i,
@@ -3022,18 +3035,22 @@ static int disturbed_advance(const Dist *d, const TableObject *table,
     int windy = dist_wind(d, i, k, w, 1);
     int failed = 0;
     if (rockets != NULL) { /* as a vector env's lane flown directly (batch_direct) */
-        double buf[NS * RUN], wl[2 * RUN];
-        npy_int64 ks[1] = {k};
-        wl[0] = w[0], wl[RUN] = w[1];
-        direct_period(rockets, 0, 1, ks, x, 1, drive, 1, windy ? wl : NULL, speed, lim, buf);
-        for (int j = 0; j < NS; j++) out[j] = buf[j * RUN];
+        int plain = 1;
+        if (d->rate_limit > 0.0) { /* by the lane's pieces, the plain period past no limit */
+            Pieces q;
+            pieces_of_lane(&q, rockets, 0, k, speed);
+            plain = rate_limited(&q, x, drive, lim, d->rate_limit, windy ? w : NULL, out);
+        }
+        if (plain) {
+            double buf[NS * RUN], wl[2 * RUN];
+            npy_int64 ks[1] = {k};
+            wl[0] = windy ? w[0] : 0.0, wl[RUN] = windy ? w[1] : 0.0;
+            direct_period(rockets, 0, 1, ks, x, 1, drive, 1, windy ? wl : NULL, speed, lim,
+                          buf);
+            for (int j = 0; j < NS; j++) out[j] = buf[j * RUN];
+        }
     } else {
-        Pieces q;
-        if (t->first != NULL) pieces_of_table(&q, t, p);
-        failed = d->rate_limit > 0.0 ? limited_period(t, p, t->first != NULL ? &q : NULL, x,
-                                                      drive, lim, d->rate_limit,
-                                                      windy ? w : NULL, out) < 0
-                                     : advance_one(t, x, drive, p, lim, windy ? w : NULL, out);
+        failed = dist_table_period(d, t, p, x, drive, lim, windy ? w : NULL, out);
     }
     if (failed) {
         PyErr_SetString(PyExc_RuntimeError, "disturbed: the table lacks a period's pieces");
@@ -3122,8 +3139,8 @@ static void Flight_dealloc(FlightObject *self) {
 }
 
 /* Whether a Rockets flown directly, `rockets` (or None), fits the fault of `d`: a weak flap
- * needs the faulted rocket's lanes (fault_rockets, as many lanes), a slow servo its speeds,
- * and a servo rate limit flies by a table. 0, or -1 with ValueError naming `who`. */
+ * needs the faulted rocket's lanes (fault_rockets, as many lanes), a slow servo its speeds.
+ * 0, or -1 with ValueError naming `who`. */
 static int direct_fault_fits(const Dist *d, PyObject *rockets, PyObject *fault_rockets,
                              const double *speed, const char *who) {
     if (rockets == Py_None) {
@@ -3135,15 +3152,14 @@ static int direct_fault_fits(const Dist *d, PyObject *rockets, PyObject *fault_r
     }
     int weak = d->refs != NULL && d->fault == FAULT_WEAK;
     int slow = d->refs != NULL && d->fault == FAULT_SLOW;
-    if ((d->refs != NULL && d->rate_limit > 0.0) || weak != (fault_rockets != Py_None) ||
-        slow != (speed != NULL) ||
+    if (weak != (fault_rockets != Py_None) || slow != (speed != NULL) ||
         (fault_rockets != Py_None &&
          (!PyObject_TypeCheck(fault_rockets, &RocketsType) ||
           ((RocketsObject *)fault_rockets)->arrays == NULL ||
           ((RocketsObject *)fault_rockets)->n != ((RocketsObject *)rockets)->n))) {
         PyErr_Format(PyExc_ValueError, "%s: rockets flown directly take a weak flap's "
                      "fault_rockets (as many lanes) and a slow servo's fault_speed, nothing "
-                     "else; a servo rate limit flies by a table", who);
+                     "else", who);
         return -1;
     }
     return 0;
@@ -3905,10 +3921,11 @@ static void gather_lanes(const RocketsObject *r, const Py_ssize_t *lanes, Py_ssi
  * whose rockets are flown directly (direct[i]) in runs of RUN in the order of their steps,
  * gathered (gather_lanes), their periods by direct_period (each lane what it is alone); the
  * others, env by env, by the table. The drives, rewards and ends env by env (each env has its
- * own rows). Disturbed envs (no rate limit: Batch_init checks) as disturbed_step flies
- * them: the drives from the states as measured, actuated, the wind held over the period, a
- * weak flap's rockets (fault_rockets) or a slow servo's speeds (fault_speed) from the onset
- * (a run split there; the envs by the table by the fault's table), then a stuck flap put
+ * own rows). Disturbed envs as disturbed_step flies them: the drives from the states as
+ * measured, actuated, the wind held over the period, a weak flap's rockets (fault_rockets)
+ * or a slow servo's speeds (fault_speed) from the onset (a run split there; the envs by the
+ * table by the fault's table), a servo rate limit lane by lane by the lane's pieces (the
+ * lanes past no limit directly, together), then a stuck flap put
  * back, the measurements and the integrals from the measured states. 0, or -1 with an
  * exception set (MemoryError, or a table that lacks a period's pieces). */
 VECTOR_CLONES
@@ -3979,10 +3996,25 @@ static int batch_direct(BatchObject *self, const double *a, const npy_bool *live
             ks[j] = k[lanes[j]];
         }
         gather_lanes(src, lanes, m, ks, span, buf, n_grid, row0, &g);
-        direct_period(&g, 0, m, ks, xg, RUN, dg, RUN, windy ? wg : NULL,
-                      faulted ? self->fault_speed : NULL, lim, out);
+        const double *speed = faulted ? self->fault_speed : NULL;
+        unsigned char limited[RUN]; /* a lane whose servo met the rate limit, in lim_out */
+        double lim_out[NS * RUN];
+        int any_plain = !disturbed || dist->rate_limit <= 0.0;
+        for (Py_ssize_t j = 0; j < m; j++) limited[j] = 0;
+        for (Py_ssize_t j = 0; j < m && !any_plain; j++) { /* as disturbed_advance, lane by lane */
+            Pieces q;
+            double xl[NS], dl[2] = {dg[j], dg[RUN + j]}, wl[2] = {wg[j], wg[RUN + j]}, ol[NS];
+            for (int s = 0; s < NS; s++) xl[s] = xg[s * RUN + j];
+            pieces_of_lane(&q, &g, j, ks[j], speed);
+            limited[j] = !rate_limited(&q, xl, dl, lim, dist->rate_limit, windy ? wl : NULL, ol);
+            for (int s = 0; s < NS; s++) lim_out[s * RUN + j] = ol[s];
+        }
+        for (Py_ssize_t j = 0; j < m && !any_plain; j++) any_plain = !limited[j];
+        if (any_plain) /* the lanes past no limit, directly (each lane what it is alone) */
+            direct_period(&g, 0, m, ks, xg, RUN, dg, RUN, windy ? wg : NULL, speed, lim, out);
         for (Py_ssize_t j = 0; j < m; j++)
-            for (int q = 0; q < NS; q++) self->x[q * n + lanes[j]] = out[q * RUN + j];
+            for (int q = 0; q < NS; q++)
+                self->x[q * n + lanes[j]] = limited[j] ? lim_out[q * RUN + j] : out[q * RUN + j];
         p += m;
     }
     for (Py_ssize_t i = 0; i < n; i++) {
@@ -3991,8 +4023,10 @@ static int batch_direct(BatchObject *self, const double *a, const npy_bool *live
             double xl[NS], dl[2] = {drive[i], drive[n + i]}, ol[NS];
             double wl[2] = {windy ? wind[i] : 0.0, windy ? wind[n + i] : 0.0};
             for (int j = 0; j < NS; j++) xl[j] = self->x[j * n + i];
-            const TableObject *ti = disturbed ? dist_table(dist, t, k[i]) : t;
-            if (advance_one(ti, xl, dl, batch_period(self, i), lim, windy ? wl : NULL, ol)) {
+            Py_ssize_t pi = batch_period(self, i);
+            if (disturbed ? dist_table_period(dist, dist_table(dist, t, k[i]), pi, xl, dl, lim,
+                                              windy ? wl : NULL, ol)
+                          : advance_one(t, xl, dl, pi, lim, NULL, ol)) {
                 PyMem_Free(order);
                 PyMem_Free(drive);
                 PyMem_Free(buf);

@@ -658,14 +658,10 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         # flight (its Python oracle is tests/python_step.py).
         self._disturbed = self.disturbances is not None or self.fault is not None
         # The continuous lead integrates each period piece by piece from the flight's table,
-        # so a randomized rocket's is tabulated too, as a rate-limited one's is (the pieces the
-        # limit splits); wind, sensor errors, a deadband, fin mixing and every fault fly
-        # directly (a weak flap by its faulted rocket's constants, a slow servo by its speeds,
-        # from the onset: _direct_fault).
-        d = self.disturbances
-        self._tabulated = lead_realization == "continuous" or (
-            d is not None and d.servo_rate_limit_dps > 0.0
-        )
+        # so a randomized rocket's is tabulated too; wind, sensor errors, the servo options and
+        # every fault fly directly (a weak flap by its faulted rocket's constants, a slow servo
+        # by its speeds, from the onset: _direct_fault; a rate limit by the rocket's pieces).
+        self._tabulated = lead_realization == "continuous"
         self._direct_fault: tuple[np.ndarray | None, tuple[float, float] | None] = (None, None)
         self._fault_table: periods.StepTable | None = None  # a weak or slow fault's, tabulated
         self._direct: DirectFlights | None = None  # a randomized rocket's, flown directly

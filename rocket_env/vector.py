@@ -26,10 +26,10 @@ env drawing its own turbulence and gyro noise at each of its resets from its own
 single env draws them: through the same compiled step, env by env within a step's runs
 (``rocket_env._kernel``). With the nominal rocket the envs share its tables
 (and its fault's table); with ``randomize`` each env's rocket is flown directly with its wind,
-sensor errors, deadband, fin mixing and fault (a weak flap by its faulted rocket's constants, a
-slow servo by its speeds, from the onset), and tabulated as its single env tabulates it under a
-servo rate limit (the wind's columns and its weak or slow fault's table included, see
-**Memory**); one rocket per env (``params=[...]``) is tabulated once; so those fly the same
+sensor errors, servo options and fault (a weak flap by its faulted rocket's constants, a slow
+servo by its speeds, from the onset; a rate-limited servo by the rocket's pieces), as its
+single env flies it; one rocket per env (``params=[...]``) is tabulated once (the wind's
+columns and its weak or slow fault's table included, see **Memory**); so those fly the same
 flights too (``tests/test_vector_api.py``).
 
 **Seeding.** ``reset(seed=s)`` seeds env ``i`` with ``s + i`` (as ``SyncVectorEnv`` does), or
@@ -102,13 +102,13 @@ when a state needs them (a period that meets a stop, the rail exit's and burnout
 bit the single env's table's, ``_kernel.Rockets.pieces_advance``), once for all the envs of
 a step that fly it, and keeps them for the next time (up to
 ``rocket_env._kernel.KEPT_PIECES_BYTES`` in all; not with the continuous lead, which needs
-every period's). Randomized rockets under wind, sensor errors, a deadband, fin mixing or a
-fault fly directly as well (the direct integrator holds each env's wind over its period and,
-from a fault's onset, a weak flap's faulted constants or a slow servo's speeds, as the single
-env's does). Rate-limited flights of randomized rockets are held the same way as per-env
-rockets, each env's rocket tabulated at each of its resets that draws a new one (the
-single env tabulates them too), with the wind's columns and a weak or slow fault's composed
-maps and constants, their pieces made whenever a period needs them. The bytes per env of
+every period's). Randomized rockets under wind, sensor errors, servo options or a fault fly
+directly as well (the direct integrator holds each env's wind over its period and, from a
+fault's onset, a weak flap's faulted constants or a slow servo's speeds; a period in which a
+rate-limited servo meets its limit is integrated from the rocket's pieces, made when needed),
+as the single env's do. Only with the continuous lead is a randomized env's rocket tabulated,
+at each of its resets that draws a new one (the single env tabulates it too), held the same
+way as per-env rockets. The bytes per env of
 each kind of flight are measured by ``rocket-attitude perf`` (its ``B/env`` column);
 ``docs/performance.md`` gives a run's figures with its command.
 
@@ -642,7 +642,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._limit = single._limit
         self._fixed = fixed
         # Each env's rocket tabulated: one per env, or the randomized ones of a flight the
-        # single env tabulates (a servo rate limit, or the continuous lead); otherwise
+        # single env tabulates (with the continuous lead); otherwise
         # _Lanes flies randomized rockets directly.
         rockets = self._fixed is not None or (single._tabulated and self._sampler is not None)
         # Env i's slot of what holds the envs' own tables (the stack's or the lanes'): its own,
@@ -1080,7 +1080,7 @@ class RocketAttitudeVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             for i, d in zip(rows.tolist(), drawn, strict=True):
                 draws[i]["params"] = dict(d.changes)
                 draws[i]["velocity_scale"] = d.velocity_scale
-        elif self._sampler is not None:  # tabulated (rate limit, continuous lead)
+        elif self._sampler is not None:  # tabulated (the continuous lead)
             assert st is not None
             drawn = self._sampler.sample_lanes([self._rngs[i] for i in rows])
             for i, d in zip(rows.tolist(), drawn, strict=True):

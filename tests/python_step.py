@@ -158,6 +158,19 @@ def _actuate(env: RocketAttitudeEnv, drive: np.ndarray, k: int) -> np.ndarray:
     return drive
 
 
+def direct_plant(env: RocketAttitudeEnv, k: int) -> tuple[Any, tuple[float, float] | None]:
+    """The rocket a randomized flight flown directly flies at step ``k`` (``Rockets`` of one
+    lane) and its servos' speeds: its own, or from a weak flap's or a slow servo's onset the
+    faulted rocket's constants or the slow servo's speeds (``disturbances.direct_fault``)."""
+    assert env._direct is not None
+    rockets, speed = env._direct.rockets, None
+    if env.fault is not None and k >= env._fault_k:
+        consts, speed = direct_fault(env.fault, [env.params], [env.profile.rail_exit_time_s])
+        if consts is not None:
+            rockets = env._direct.rockets_with(consts)
+    return rockets, speed
+
+
 def plant_period(
     env: RocketAttitudeEnv,
     drive: np.ndarray,
@@ -175,11 +188,7 @@ def plant_period(
         t = env._table if table is None else table
         out: np.ndarray = periods.advance(env._x, drive, t, k, env._limit, w)
         return out
-    rockets, speed = env._direct.rockets, None
-    if env.fault is not None and k >= env._fault_k:
-        consts, speed = direct_fault(env.fault, [env.params], [env.profile.rail_exit_time_s])
-        if consts is not None:
-            rockets = env._direct.rockets_with(consts)
+    rockets, speed = direct_plant(env, k)
     wind = None if w is None else np.asarray(w, dtype=float)[:, None]
     x = rockets.advance(0, k, env._x[:, None], drive[:, None], env._limit, wind, speed)
     return np.asarray(x[:, 0])
@@ -196,7 +205,12 @@ def _advance_disturbed(env: RocketAttitudeEnv, drive: np.ndarray, k: int) -> np.
     w_all = wind(env)
     w = None if w_all is None else w_all[k]
     rate = rate_limit_rad(env.disturbances)
-    if rate:
+    if rate and env._direct is not None:  # the rocket's pieces, the direct period past no limit
+        rockets, speed = direct_plant(env, k)
+        h, a = rockets.stages(0, k, speed)
+        x = rate_limit.rate_limited(h, a, env._x, drive, env._limit, rate, w)
+        x = plant_period(env, drive, k, w) if x is None else x
+    elif rate:
         x = rate_limit.advance_rate_limited(env._x, drive, table, k, env._limit, rate, w)
     else:
         x = plant_period(env, drive, k, w, table)

@@ -319,6 +319,7 @@ def test_perf_disturbed_rows_fly_the_disturbances_and_named_faults(capsys):
         "rate",
         "rand+dist",
         "rand+weak",
+        "rand+rate",
     ]
     assert [row[1] for row in vector] == [
         "-",
@@ -332,6 +333,7 @@ def test_perf_disturbed_rows_fly_the_disturbances_and_named_faults(capsys):
         "rate/U",
         "rand+dist/U",
         "rand+weak/U",
+        "rand+rate/U",
     ]
     assert single[0][0] == "CartPole-v1" and vector[0][:3] == ("CartPoleVectorEnv", "-", 4)
     assert all(row[3] > 0 and row[4] > 0 for row in single + vector)

@@ -71,6 +71,15 @@ KINDS = {
         ),
         "disturbances": {"delay_steps": int(rng.integers(0, 3)), "gust_deg": 2.0},
     },
+    "randomized-rate-limit": lambda rng: {
+        "randomize": True,
+        "disturbances": {
+            "servo_rate_limit_dps": rng.uniform(20.0, 200.0),
+            "gust_deg": 2.0,
+            "gyro_noise_dps": 0.3,
+        },
+        "fault": "weak-pitch-flap" if rng.random() < 0.5 else "slow-pitch-servo",
+    },
     "deadband-and-mixing": lambda rng: {
         "disturbances": {"servo_deadband_deg": rng.uniform(0.0, 2.0), "fin_mixing": True}
     },
@@ -110,8 +119,7 @@ def _fly_both(kwargs, seed, rng, counts, metrics):
     fast, slow = RocketAttitudeEnv(**kwargs), python_env(RocketAttitudeEnv(**kwargs))
     a, b = fast.reset(seed=seed), slow.reset(seed=seed)
     np.testing.assert_array_equal(a[0], b[0])
-    d = fast.disturbances
-    direct = kwargs.get("randomize", False) and not (d is not None and d.servo_rate_limit_dps)
+    direct = kwargs.get("randomize", False)
     assert (fast._direct is not None) == direct
     action = np.zeros(2)
     for k in range(fast.n_steps):
@@ -154,7 +162,7 @@ def _compare(kind, mode, flights):
 @pytest.mark.parametrize("kind", list(KINDS))
 def test_compiled_disturbed_step_is_the_python_step_bit_for_bit(kind, mode):
     """About 500 periods a kind and mode (1,000 a kind), bit for bit."""
-    _compare(kind, mode, 3 if kind == "rate-limit" else 4)
+    _compare(kind, mode, 3 if kind.endswith("rate-limit") else 4)
 
 
 @pytest.mark.slow

@@ -21,6 +21,7 @@ from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 
 import rocket_env  # noqa: F401
 from rocket_env import evaluation_flights
+from rocket_env.randomization import RandomizationConfig
 
 N = 3
 STEPS = 330  # past every env's second episode end (flights run 140 to 160 steps)
@@ -240,14 +241,24 @@ def test_returns_equal_sync_vector_envs(kwargs, mode):
     "kwargs",
     [
         {"randomize": True, "fault": "slow-pitch-servo", "flight_plan": "random"},
+        {"randomize": True, "fault": "weak-pitch-flap", "action_mode": "gain"},
+        # every draw the nominal rocket: the envs fly its table, the rate limit too
+        {"randomize": RandomizationConfig.disabled(), "flight_plan": "random"},
         {"params": evaluation_flights(2), "disturbances": {"gust_deg": 2.0}},
         {"params": evaluation_flights(1) * 2, "fault": "slow-pitch-servo"},
     ],
-    ids=["randomized-slow-servo-random-plans", "per-env-rockets-gust", "shared-rocket-slow"],
+    ids=[
+        "randomized-slow-servo-random-plans",
+        "gain-randomized-weak-flap",
+        "randomized-nominal-draws-random-plans",
+        "per-env-rockets-gust",
+        "shared-rocket-slow",
+    ],
 )
 def test_rate_limited_servo_of_own_rockets_equals_sync_vector_envs(kwargs, mode):
     """The rate-limited servo's periods of each env's own rocket (and its fault's), flown
-    from the pieces the compiled step makes from it: a first episode and an autoreset into the
+    from the pieces the compiled step makes from it (a randomized rocket's the periods that
+    meet no limit directly): a first episode and an autoreset into the
     second, bit for bit SyncVectorEnv's (two envs: each rate-limited period solves both servos
     exactly, which costs more than a plain one)."""
     rate = {"servo_rate_limit_dps": 60.0, "turbulence_deg": 0.5}
