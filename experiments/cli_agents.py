@@ -128,6 +128,8 @@ def _evaluate_set(args: argparse.Namespace, parser: argparse.ArgumentParser) -> 
     if given:
         parser.error(f"{', '.join(given)} go with --plan; --set flies the set's own flights")
     out = out_dir(args, parser)
+    if args.against is not None and "none" in args.against and len(args.against) > 1:
+        parser.error("--against none flies thesis-7.2 alone: give it alone, or only names")
     against = ("lqr",) if args.against is None else tuple(a for a in args.against if a != "none")
     try:
         record = score_model(args.model, args.set, args.size, against)

@@ -62,7 +62,8 @@ def score_model(
         A name of :data:`agents.flightsets.TEST_SETS`.
     size : int, optional
         The size argument of :func:`agents.flightsets.held_out_set` (rockets, or plans of
-        ``random-plans``). Default :data:`DEFAULT_SIZES`'s.
+        ``random-plans``). Default :data:`DEFAULT_SIZES`'s; ``nominal`` takes none (it is
+        its two flights).
     against : sequence of str
         Names of :data:`AGAINST` to fly beside it. Default ``("lqr",)``.
     n_resamples : int
@@ -79,8 +80,9 @@ def score_model(
     Raises
     ------
     ValueError
-        If the set, its size or a controller of `against` is unknown, or the model file is
-        corrupt or mismatched (:func:`agents.evaluate.load_model`).
+        If the set, its size or a controller of `against` is unknown, a size is given for
+        ``nominal``, or the model file is corrupt or mismatched
+        (:func:`agents.evaluate.load_model`).
     FileNotFoundError
         If the model file does not exist.
     """
@@ -91,6 +93,8 @@ def score_model(
     check_choice("set_name", set_name, TEST_SETS)
     for name in against:
         check_choice("against", name, AGAINST)
+    if set_name == "nominal" and size is not None:
+        raise ValueError(f"the nominal set is its two flights: it takes no size (got {size})")
     size = DEFAULT_SIZES[set_name] if size is None else size
     flights = held_out_set(set_name, size)
     torch.set_num_threads(1)  # a small network: one thread is fastest (agents.vecenv)

@@ -77,6 +77,8 @@ def test_bad_sets_controllers_and_models_are_named(tmp_path):
         score_model(f"pretrained:{_MODEL}", "nominal", against=("thesis-7.2",))
     with pytest.raises(ValueError, match="size"):
         score_model(f"pretrained:{_MODEL}", "randomized", 0)
+    with pytest.raises(ValueError, match="nominal set is its two flights"):
+        score_model(f"pretrained:{_MODEL}", "nominal", 2)
     with pytest.raises(FileNotFoundError):
         score_model(tmp_path / "missing.zip", "nominal")
     (tmp_path / "file").write_text("")
@@ -104,6 +106,8 @@ def test_the_cli_prints_the_table_and_writes_scores(tmp_path, capsys):
         (["--episodes", "3"], "--episodes go with --plan"),
         (["--randomize", "--seed", "1"], "--seed, --randomize go with --plan"),
         (["--against", "nope"], "against='nope'"),
+        (["--against", "none", "lqr"], "--against none flies thesis-7.2 alone"),
+        (["--size", "2"], "takes no size"),
     ):
         with pytest.raises(SystemExit):
             main([*args, *extra])
