@@ -122,7 +122,7 @@ def _evaluate_set(args: argparse.Namespace, parser: argparse.ArgumentParser) -> 
     from experiments.heldout import score_model, write_scores
     from experiments.report import headline_cells
 
-    given = [f"--{k}" for k, unset in (("episodes", 1), ("seed", 0)) if getattr(args, k) != unset]
+    given = [f"--{k}" for k in ("episodes", "seed") if getattr(args, k) != parser.get_default(k)]
     if args.randomize:
         given.append("--randomize")
     if given:

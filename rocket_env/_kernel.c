@@ -2943,12 +2943,17 @@ static inline void measure(const Dist *d, Py_ssize_t i, Py_ssize_t k, double t, 
     }
 }
 
+/* Whether the fault of d acts at step k (from its onset; never without one). */
+static inline int fault_acts(const Dist *d, Py_ssize_t k) {
+    return d->fault != FAULT_NONE && k >= d->fault_step;
+}
+
 /* tests/python_step.py's _actuate for env i at step k, in place: the drives the servos get (fin
  * mixing, deadband, the fault; drive c at drive[c * ds]); a flap that sticks now (k the
  * onset) has its angle kept and its rate zeroed in x (at stride xs). */
 static void actuate(const Dist *d, Py_ssize_t i, Py_ssize_t k, double flap_drive, double *x,
                     Py_ssize_t xs, double *drive_at, Py_ssize_t ds) {
-    int active = d->fault != FAULT_NONE && k >= d->fault_step;
+    int active = fault_acts(d, k);
     int stuck = active && d->fault == FAULT_STUCK ? d->fault_index : -1;
     double drive[2] = {drive_at[0], drive_at[ds]};
     if (stuck >= 0) {
@@ -3000,11 +3005,24 @@ static inline int dist_wind(const Dist *d, Py_ssize_t i, Py_ssize_t k, double *w
  * the period's round-off off). */
 static inline void dist_stuck(const Dist *d, Py_ssize_t i, Py_ssize_t k, double *x,
                               Py_ssize_t xs) {
-    if (d->fault == FAULT_STUCK && k >= d->fault_step) {
+    if (d->fault == FAULT_STUCK && fault_acts(d, k)) {
         int flap = FLAPS[d->fault_index];
         x[flap * xs] = d->stuck[i];
         x[(flap + 1) * xs] = 0.0;
     }
+}
+
+/* Period k of lane l of rockets r flown directly (the servos at `speed` or NULL) from x with
+ * the drive and the wind w (or NULL) held, under d's servo rate limit: by the lane's pieces
+ * (rate_limited) into out, 0; 1 when there is no limit or no servo meets it (the caller
+ * integrates the period directly, direct_period). */
+static int lane_rate_limited(const Dist *d, const RocketsObject *r, Py_ssize_t l, Py_ssize_t k,
+                             const double *speed, const double *x, const double *drive,
+                             double lim, const double *w, double *out) {
+    if (!(d->rate_limit > 0.0)) return 1;
+    Pieces q;
+    pieces_of_lane(&q, r, l, k, speed);
+    return rate_limited(&q, x, drive, lim, d->rate_limit, w, out);
 }
 
 /* Period p of table t (the fault's from its onset: dist_table) from x with the drive and the
@@ -3035,12 +3053,8 @@ static int disturbed_advance(const Dist *d, const TableObject *table,
     int windy = dist_wind(d, i, k, w, 1);
     int failed = 0;
     if (rockets != NULL) { /* as a vector env's lane flown directly (batch_direct) */
-        int plain = 1;
-        if (d->rate_limit > 0.0) { /* by the lane's pieces, the plain period past no limit */
-            Pieces q;
-            pieces_of_lane(&q, rockets, 0, k, speed);
-            plain = rate_limited(&q, x, drive, lim, d->rate_limit, windy ? w : NULL, out);
-        }
+        int plain = lane_rate_limited(d, rockets, 0, k, speed, x, drive, lim,
+                                      windy ? w : NULL, out);
         if (plain) {
             double buf[NS * RUN], wl[2 * RUN];
             npy_int64 ks[1] = {k};
@@ -3260,7 +3274,7 @@ static PyObject *Flight_step(FlightObject *self, PyObject *action) {
     unsigned char lost;
     if (self->dist.refs != NULL) { /* disturbed: the same as a vector env's env */
         const Dist *d = &self->dist;
-        int faulted = d->fault != FAULT_NONE && k >= d->fault_step; /* a direct rocket's */
+        int faulted = fault_acts(d, k); /* a direct rocket's: its faulted rocket, or speeds */
         const RocketsObject *r = faulted && self->fault_rockets ? self->fault_rockets
                                                                 : self->rockets;
         if (disturbed_step(s, d, r, faulted ? self->fault_speed : NULL, 0, k, k, k, x, 1, a,
@@ -3975,14 +3989,13 @@ static int batch_direct(BatchObject *self, const double *a, const npy_bool *live
     double xg[NS * RUN], dg[2 * RUN], wg[2 * RUN], out[NS * RUN];
     npy_int64 n_grid[RUN], row0[RUN], ks[RUN];
     RocketsObject g;
-    /* from its onset a fault's rockets (a weak flap's) or servo speeds (a slow servo's) */
-    const int faults = disturbed && dist->fault != FAULT_NONE;
     for (Py_ssize_t p = 0; p < count;) { /* up to RUN envs, in the order of their steps */
         Py_ssize_t m = count - p < RUN ? count - p : RUN;
         const Py_ssize_t *lanes = order + p;
-        int faulted = faults && k[lanes[0]] >= dist->fault_step;
+        /* from its onset a fault's rockets (a weak flap's) or servo speeds (a slow servo's) */
+        int faulted = fault_acts(dist, k[lanes[0]]);
         for (Py_ssize_t j = 1; j < m; j++) /* the run ends where the fault's onset divides it */
-            if ((faults && k[lanes[j]] >= dist->fault_step) != faulted) {
+            if (fault_acts(dist, k[lanes[j]]) != faulted) {
                 m = j;
                 break;
             }
@@ -4002,12 +4015,11 @@ static int batch_direct(BatchObject *self, const double *a, const npy_bool *live
         int any_plain = !disturbed || dist->rate_limit <= 0.0;
         for (Py_ssize_t j = 0; j < m; j++) limited[j] = 0;
         for (Py_ssize_t j = 0; j < m && !any_plain; j++) { /* as disturbed_advance, lane by lane */
-            Pieces q;
             double xl[NS], dl[2] = {dg[j], dg[RUN + j]}, wl[2] = {wg[j], wg[RUN + j]}, ol[NS];
             for (int s = 0; s < NS; s++) xl[s] = xg[s * RUN + j];
-            pieces_of_lane(&q, &g, j, ks[j], speed);
-            limited[j] = !rate_limited(&q, xl, dl, lim, dist->rate_limit, windy ? wl : NULL, ol);
-            for (int s = 0; s < NS; s++) lim_out[s * RUN + j] = ol[s];
+            limited[j] = !lane_rate_limited(dist, &g, j, ks[j], speed, xl, dl, lim,
+                                            windy ? wl : NULL, ol);
+            for (int s = 0; s < NS && limited[j]; s++) lim_out[s * RUN + j] = ol[s];
         }
         for (Py_ssize_t j = 0; j < m && !any_plain; j++) any_plain = !limited[j];
         if (any_plain) /* the lanes past no limit, directly (each lane what it is alone) */
