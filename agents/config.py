@@ -438,6 +438,11 @@ class TrainConfig(Section):
                 f"{owner}: CMA-ES policies map the observation to the gains themselves; "
                 "env.gain_residual_octaves is for the SB3 and sb3-contrib agents"
             )
+        if isinstance(hp, CMAParams) and hp.base != "none" and self.env.action_mode != "flap":
+            raise ValueError(
+                f"{owner}: hyperparams.base={hp.base!r} adds flap commands to a flap-mode "
+                f"controller's; it needs env.action_mode='flap', got {self.env.action_mode!r}"
+            )
         if isinstance(hp, CMAParams) and self.env.randomize != (hp.train_rockets > 0):
             raise ValueError(
                 f"{owner}: CMA-ES trains on randomized rockets exactly when env.randomize: "

@@ -73,7 +73,7 @@ from agents.es_flights import (
     validation_rockets,
     validation_seeds,
 )
-from agents.es_policies import make_family
+from agents.es_policies import Flier, make_family
 from agents.hyperparams import CMAParams
 from baselines.registry import make_controller
 from rocket_env.env import OBS_BOUND
@@ -148,6 +148,7 @@ class ESModel:
                 f"{hyperparams.policy} policy on {obs_dim} observations, got shape {w.shape}"
             )
         self.weights = w
+        self._flier = Flier(self.family, w[None], hyperparams.base)  # predict's
         self.num_timesteps = int(num_timesteps)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (obs_dim,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
@@ -159,15 +160,32 @@ class ESModel:
             {"algo": "cma", "env_id": "RocketAttitude-v0", "env": env.to_dict()},
         )
 
+    @property
+    def stateful(self) -> bool:
+        """Whether the policy keeps a memory between steps (``base="lqr"``: the LQR's), so
+        that :meth:`reset` must start each flight."""
+        return self.hyperparams.base != "none"
+
+    def batch_policy(self) -> Flier:
+        """The policy for one batch of flights flown together (:mod:`agents.es_flights`):
+        observations ``(1, F, d)`` to actions ``(1, F, 2)``, with a memory of its own."""
+        return Flier(self.family, self.weights[None], self.hyperparams.base)
+
+    def reset(self) -> None:
+        """Start new flights: clear the memory of a stateful policy (:attr:`stateful`); the
+        next :meth:`predict` fixes the batch size until the next reset."""
+        self._flier.reset()
+
     def predict(
         self, observation: np.ndarray, deterministic: bool = True
     ) -> tuple[np.ndarray, None]:
         """The action for one observation ``(d,)`` or a batch ``(n, d)`` (SB3's signature;
-        the policy is deterministic either way)."""
+        the policy is deterministic either way). A stateful policy's calls between two
+        :meth:`reset` calls are one flight (or batch of flights), step by step."""
         obs = np.asarray(observation, dtype=np.float64)
         single = obs.ndim == 1
         batch = obs[None, None] if single else obs[None]
-        action = self.family.act(self.weights[None], batch)[0].astype(np.float32)
+        action = self._flier(batch)[0].astype(np.float32)
         return (action[0] if single else action), None
 
 
@@ -296,7 +314,7 @@ class _Problem:
         self.flown_steps = 0
 
     def _policy(self, weights: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-        return lambda obs: self.family.act(weights, obs)
+        return Flier(self.family, weights, self.hp.base)  # a fresh memory for each batch
 
     def scores(self, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Objective ``(P,)`` of each candidate on the training flights, and the share of
@@ -587,9 +605,7 @@ def beaten_flights(
         counts = {}
         for name, rockets in (("nominal", [RocketParams()]), ("randomized", evaluation_flights(n))):
             seeds = range(len(rockets))
-            mine = _Batch(rockets, plan, 1, env, seeds).fly(
-                lambda o: model.family.act(model.weights[None], o)
-            )
+            mine = _Batch(rockets, plan, 1, env, seeds).fly(model.batch_policy())
             ref = _Batch(rockets, plan, 1, gain, seeds).fly(ref_policy)
             limit = rockets[0].flap_limit_deg
             counts[name] = sum(
@@ -631,9 +647,7 @@ def validation_beaten(
     rockets, seeds = [f.params for f in flights], [f.seed for f in flights]
     out: dict[str, dict[str, int]] = {}
     for plan in plans:
-        mine = _Batch(rockets, plan, 1, env, seeds).fly(
-            lambda o: model.family.act(model.weights[None], o)
-        )
+        mine = _Batch(rockets, plan, 1, env, seeds).fly(model.batch_policy())
         ref = _Batch(rockets, plan, 1, gain, seeds).fly(ref_policy)
         limit = rockets[0].flap_limit_deg
         won = [beats(_exact(mine, i, limit), _exact(ref, i, limit)) for i in range(n)]

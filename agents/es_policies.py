@@ -1,6 +1,8 @@
 """The policy families CMA-ES searches (:mod:`agents.es`): linear, scheduled linear (weights
 interpolated between knots over flight time or dynamic pressure) and a small torch MLP,
-each mapping a population's weight vectors and observations to actions in one call.
+each mapping a population's weight vectors and observations to actions in one call; and
+:class:`Flier`, which flies a population's policies over a batch of flights, alone or as
+residuals on the LQR's flap commands (``CMAParams.base``).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import torch
 from agents.hyperparams import CMAParams
 from rocket_env.flights import OBS_NAMES
 
-__all__ = ["make_family"]
+__all__ = ["Flier", "make_family"]
 
 # Observation indices (rocket_env.flights.OBS_NAMES, then the error integrals).
 _CHANNEL_FEATURES = (
@@ -135,3 +137,53 @@ def make_family(hp: CMAParams, obs_dim: int) -> _Family:
     """The policy family of `hp` on observations of `obs_dim` numbers (10, or 12 with the
     error integrals)."""
     return _MLPFamily(hp, obs_dim) if hp.policy == "mlp" else _AffineFamily(hp, obs_dim)
+
+
+class Flier:
+    """A population's policies flown over a batch of flights, one call a control period.
+
+    With ``base="none"`` an action is the family's output; with ``base="lqr"`` it is the
+    family's output added to the flap commands of a :class:`baselines.lqr.LQRPolicy`
+    (designed on the thesis rocket, one estimator per flight) and clipped to [-1, 1], and
+    the LQR is told the summed command (:meth:`~baselines.lqr.TrackingPolicy.applied`), so
+    its Kalman filter predicts with what the env applies. The LQR keeps a memory per flight:
+    :meth:`reset` before each batch of flights, whose size is then fixed until the next.
+
+    Parameters
+    ----------
+    family : the policy family (:func:`make_family`)
+    weights : numpy.ndarray
+        The candidates' weights ``(P, n_params)``.
+    base : {"none", "lqr"}
+        ``CMAParams.base``.
+    """
+
+    def __init__(self, family: _Family, weights: np.ndarray, base: str = "none") -> None:
+        self.family = family
+        self.weights = weights
+        self.base = base
+        if base == "lqr":
+            from baselines.lqr import LQRPolicy  # python-control: only when needed
+
+            self._lqr: LQRPolicy | None = LQRPolicy()
+        elif base == "none":
+            self._lqr = None
+        else:
+            raise ValueError(f"base={base!r} is not one of 'none', 'lqr'")
+
+    def reset(self) -> None:
+        """Start new flights: the LQR's memory (estimates, integrals, references) is
+        cleared."""
+        if self._lqr is not None:
+            self._lqr.reset()
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """Actions ``(P, F, 2)`` in [-1, 1] on observations ``(P, F, d)``."""
+        action = self.family.act(self.weights, obs)
+        if self._lqr is None:
+            return action
+        flat = np.asarray(obs[..., : len(OBS_NAMES)], dtype=np.float32).reshape(-1, len(OBS_NAMES))
+        base = np.asarray(self._lqr(flat), dtype=np.float64).reshape(action.shape)
+        total: np.ndarray = np.clip(base + action, -1.0, 1.0)
+        self._lqr.applied(total.reshape(-1, 2))
+        return total

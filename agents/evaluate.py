@@ -326,8 +326,9 @@ class ModelPolicy:
 
     A recurrent PPO policy is called as SB3's ``evaluate_policy`` calls it: with the LSTM
     state its previous call returned and ``episode_start`` True on the first step after
-    :meth:`reset` (which restarts the state at zero), False after. One policy flies one
-    flight at a time; :func:`baselines.run_episode` calls :meth:`reset` before each.
+    :meth:`reset` (which restarts the state at zero), False after; an ES residual on the LQR
+    keeps the LQR's memory, which :meth:`reset` clears. One policy flies one flight at a
+    time; :func:`baselines.run_episode` calls :meth:`reset` before each.
 
     Parameters
     ----------
@@ -390,10 +391,13 @@ class ModelPolicy:
         return isinstance(self.model, RecurrentPPO)
 
     def reset(self) -> None:
-        """Start a new episode: the next step starts from a zero LSTM state (recurrent PPO;
-        the other policies keep no state)."""
+        """Start a new episode: the next step starts from a zero LSTM state (recurrent PPO)
+        or a cleared LQR memory (an ES residual on the LQR, :meth:`agents.es.ESModel.reset`);
+        the other policies keep no state."""
         self.state = None
         self._episode_start = True
+        if isinstance(self.model, es.ESModel):
+            self.model.reset()
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """The model's action for observation `obs`, as ``float32`` in ``[-1, 1]``.

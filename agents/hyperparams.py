@@ -39,6 +39,7 @@ from rocket_env.plans import PLANS
 __all__ = [
     "ARS_POLICIES",
     "COUPLINGS",
+    "ES_BASES",
     "ES_POLICIES",
     "HYPERPARAMS",
     "LR_SCHEDULES",
@@ -53,6 +54,7 @@ __all__ = [
 ]
 
 ES_POLICIES = ("linear", "scheduled", "mlp")
+ES_BASES = ("none", "lqr")
 SCHEDULE_VARIABLES = ("time", "qbar")
 COUPLINGS = ("decoupled", "full")
 LR_SCHEDULES = ("constant", "linear")
@@ -429,6 +431,12 @@ class CMAParams(Section):
         flight not beaten, whatever its windows, and adds ``lost_penalty`` times the share
         of the flight flown after the loss; 0 leaves losses out of the objective. Default 0
         (flap mode's is 1). Validation never counts a lost flight as beaten.
+    base : {"none", "lqr"}
+        ``"none"``: the policy's output is the action. ``"lqr"`` (flap mode only): a
+        residual policy, whose output is added to the flap commands of the gain-scheduled LQR
+        (``baselines.lqr.LQRPolicy``, designed on the thesis rocket, as the benchmark flies
+        it) and the sum clipped to [-1, 1]; zero weights fly the LQR exactly
+        (``docs/learners.md``, "Residual on the LQR"). Default ``"none"``.
     """
 
     policy: str = chosen("linear", ES_POLICIES, "the policy's form")
@@ -442,6 +450,7 @@ class CMAParams(Section):
     plans: tuple[str, ...] = ("ramped", "stepped")
     validation_rockets: int = ranged(16, None, 1, 1000, "validation flights", integer=True)
     lost_penalty: float = ranged(0.0, None, 0.0, 100.0, "the objective's cost of a loss")
+    base: str = chosen("none", ES_BASES, "the controller the policy's output adds to")
 
     def __post_init__(self) -> None:
         owner = type(self).__name__

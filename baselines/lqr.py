@@ -351,6 +351,27 @@ class TrackingPolicy:
         self._fresh = rail.copy()
         return action[0] if single else action
 
+    def applied(self, action: npt.ArrayLike) -> None:
+        """Tell the policy the action the env applies after its last call, when it is not
+        the policy's own (a residual added to it, :mod:`agents.es_policies`): the estimator
+        predicts the next state with this command. `action` has the last call's shape, in
+        ``[-1, 1]`` (float32, as the env takes it).
+
+        Raises
+        ------
+        ValueError
+            If the policy has not been called since :meth:`reset`, or `action` has another
+            shape or is not finite.
+        """
+        if self._n is None:
+            raise ValueError("applied() needs a call since reset(): there is no last action")
+        a = np.asarray(action, dtype=np.float32).reshape(-1, 2)
+        if len(a) != self._n or not np.all(np.isfinite(a)):
+            raise ValueError(
+                f"applied() needs {self._n} finite action pairs, got shape {np.shape(action)}"
+            )
+        self._u = np.clip(a, -1.0, 1.0).astype(np.float64) * self.schedule.flap_limit_rad
+
     def lqr_commands(
         self,
         model: tuple[ChannelSchedule, ChannelSchedule],

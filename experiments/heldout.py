@@ -72,7 +72,8 @@ def score_model(
     Returns
     -------
     dict
-        ``model``, ``controller`` (the model's name in the table, ``ALGO-mode``), ``set``,
+        ``model``, ``controller`` (the model's name in the table, ``ALGO-mode``, and ``+lqr`` for a
+        residual on the LQR, ``CMAParams.base``), ``set``,
         ``size``, ``flights`` (their names), ``reference``, ``statistics`` (controller to its
         :func:`~experiments.benchmark_scores.summarize` entry on the set, the model first),
         ``episodes`` (every flight of every controller, ``Episode`` fields) and ``versions``.
@@ -99,8 +100,12 @@ def score_model(
     flights = held_out_set(set_name, size)
     torch.set_num_threads(1)  # a small network: one thread is fastest (agents.vecenv)
     info = inspect_model(model)
+    loaded = load_model(model)
     controller = agent_name(info.algo, info.action_mode)
-    policy = ModelPolicy(load_model(model))
+    base = getattr(getattr(loaded, "hyperparams", None), "base", "none")
+    if base != "none":  # a residual on a classical controller (CMAParams.base)
+        controller = f"{controller}+{base}"
+    policy = ModelPolicy(loaded)
     episodes, _ = fly_flights(controller, None, policy, info.flight_env, set_name, flights)
     for name in dict.fromkeys((REFERENCE, *against)):
         interface = EnvConfig(action_mode=CONTROLLERS[name].action_mode)

@@ -467,3 +467,98 @@ def test_each_candidate_flies_its_own_weights_on_every_rocket():
                 pitch.append(info["pitch_deg"])
             i = c * len(rockets) + r
             np.testing.assert_array_equal(flown.data["pitch_deg"][i, : len(pitch)], pitch)
+
+
+def _residual_model(scale: float = 0.0) -> es.ESModel:
+    """A scheduled residual on the LQR, its weights `scale` times a fixed random vector."""
+    config = default_config("cma", "flap", hyperparams={"base": "lqr"})
+    family = es_policies.make_family(config.hyperparams, 12)
+    weights = scale * np.random.default_rng(3).standard_normal(family.n_params)
+    return es.ESModel(config.hyperparams, config.env, weights)
+
+
+@pytest.mark.parametrize("plan", ["ramped", "stepped"])
+def test_a_zero_residual_on_the_lqr_flies_the_lqr_exactly(plan):
+    """base="lqr" with zero weights: the flight of the benchmark's LQR (baselines'
+    registry, its own env options), bit for bit, in the residual's own env (the error
+    integrals appended to the observation)."""
+    import gymnasium as gym
+
+    from agents.evaluate import model_env_config
+    from agents.train import make_env
+    from baselines import make_controller, run_episode
+    from baselines.registry import controller_env_kwargs
+
+    lqr_env = gym.make("RocketAttitude-v0", flight_plan=plan, **controller_env_kwargs("lqr"))
+    want, _, _ = run_episode(lqr_env, make_controller("lqr"), seed=0)
+    model = _residual_model()
+    interface = model_env_config(model).replace(plan=plan)
+    got, _, _ = run_episode(make_env(interface), ModelPolicy(model), seed=0)
+    for field in ("roll_deg", "pitch_deg", "roll_flap_deg", "pitch_flap_deg"):
+        np.testing.assert_array_equal(getattr(got, field), getattr(want, field))
+
+
+def test_a_residual_batch_flies_as_its_single_flights_and_feeds_the_lqr_the_sum():
+    """A residual's batch (es_flights._Batch, one LQR estimator per flight) against the
+    same model flown flight by flight through ModelPolicy in the single env; and the
+    estimator predicts with the summed command: the LQR's next action differs when it is
+    told the applied action instead of its own."""
+    import dataclasses
+
+    from agents.evaluate import model_env_config
+    from agents.train import make_env
+    from baselines import run_episode
+    from rocket_env.params import RocketParams
+
+    model = _residual_model(0.05)
+    rockets = [RocketParams(), *es_flights.training_rockets(2, 5)[1:]]
+    env = model.env.flight().make_kwargs()
+    del env["flight_plan"]
+    flown = es_flights._Batch(rockets, "stepped", 1, env, [0, 1, 2]).fly(model.batch_policy())
+    for i, params in enumerate(rockets):
+        interface = dataclasses.replace(model_env_config(model), plan="stepped")
+        single = make_env(interface, params=params)
+        traj, _, _ = run_episode(single, ModelPolicy(model), seed=i)
+        np.testing.assert_allclose(flown.trajectory(i).roll_deg, traj.roll_deg, atol=1e-9)
+        np.testing.assert_allclose(flown.trajectory(i).pitch_deg, traj.pitch_deg, atol=1e-9)
+
+    from baselines.lqr import LQRPolicy
+
+    obs, _ = make_env(model_env_config(model)).reset(seed=0)
+    own, told = LQRPolicy(), LQRPolicy()
+    obs = obs[:10].copy()
+    obs[8] = 0.3  # off the rail: the estimator runs
+    a = own(obs)
+    told(obs)
+    told.applied(np.clip(a + 0.5, -1.0, 1.0))
+    assert not np.array_equal(own(obs), told(obs))
+    with pytest.raises(ValueError, match="2 finite action pairs|1 finite action pairs"):
+        told.applied([np.nan, 0.0])
+    with pytest.raises(ValueError, match="needs a call since reset"):
+        LQRPolicy().applied([0.0, 0.0])
+
+
+def test_a_residual_search_starts_at_the_lqr_and_its_model_round_trips(tmp_path):
+    """A tiny search with base="lqr": its first validation is the LQR's (zero weights), its
+    files load back to the same stateful model, and gain mode refuses the base."""
+    config = tiny(2, base="lqr", sigma=0.05)
+    out = train(config, tmp_path / "run")
+    model = es.load_model(out / "model.zip")
+    assert model.hyperparams.base == "lqr" and model.stateful
+    zero = es.ESModel(model.hyperparams, model.env, np.zeros_like(model.weights))
+    es.save_model(zero, tmp_path / "zero.zip")
+    first = _history(out)[0]
+    assert first["generation"] == 0
+    counts = es.validation_beaten(tmp_path / "zero.zip", n=2, start=0)
+    assert first["beaten"] == sum(c["beaten_kept"] for c in counts.values())
+    # evaluate --set names it a residual, and the zero residual scores as the LQR it flies
+    from experiments.heldout import score_model
+
+    record = score_model(tmp_path / "zero.zip", "nominal", n_resamples=100)
+    assert record["controller"] == "CMA-flap+lqr"
+    stats = record["statistics"]
+    assert stats["CMA-flap+lqr"] == stats["lqr"]
+    with pytest.raises(ValueError, match="base='lqr'.*action_mode='flap'"):
+        default_config("cma", "gain", hyperparams={"base": "lqr"})
+    with pytest.raises(ValueError, match="CMAParams.base='pid'"):
+        CMAParams(base="pid")
