@@ -268,6 +268,15 @@ def load_model(path: str | os.PathLike[str]) -> ESModel:
 # --- the search ---------------------------------------------------------------------------
 
 
+def _batch_kwargs(env: EnvConfig) -> dict[str, Any]:
+    """The env keywords of a search's batches (:class:`agents.es_flights._Batch`) for the
+    training env `env`: its interface with its disturbances and fault, without
+    ``randomize`` (the batches fly their own rockets) and the plan (each batch's own)."""
+    kwargs = env.replace(randomize=False).make_kwargs()
+    del kwargs["flight_plan"]
+    return kwargs
+
+
 def _reference(
     env: Mapping[str, Any],
 ) -> tuple[dict[str, Any], Callable[[np.ndarray], np.ndarray]]:
@@ -289,8 +298,7 @@ class _Problem:
         hp = config.hyperparams
         assert isinstance(hp, CMAParams)
         self.hp = hp
-        env = config.env.flight().make_kwargs()
-        del env["flight_plan"]
+        env = _batch_kwargs(config.env)
         self.env_kwargs = env
         self.family = make_family(hp, len(OBS_NAMES) + (2 if config.env.error_integral else 0))
         rockets = training_rockets(hp.train_rockets, config.seed)
@@ -597,8 +605,7 @@ def beaten_flights(
     from rocket_env.randomization import evaluation_flights
 
     model = load_model(model_path)
-    env = model.env.flight().make_kwargs()
-    del env["flight_plan"]
+    env = _batch_kwargs(model.env)
     gain, ref_policy = _reference(env)
     out: dict[str, dict[str, int]] = {}
     for plan in plans:
@@ -640,8 +647,7 @@ def validation_beaten(
     from agents.flightsets import validation_set
 
     model = load_model(model_path)
-    env = model.env.flight().make_kwargs()
-    del env["flight_plan"]
+    env = _batch_kwargs(model.env)
     gain, ref_policy = _reference(env)
     flights = validation_set(EnvConfig(randomize=True), start + n)[start:]
     rockets, seeds = [f.params for f in flights], [f.seed for f in flights]

@@ -441,6 +441,34 @@ def test_a_search_trains_on_random_plans_disturbances_and_a_fault(tmp_path):
     assert record["algo"] == "cma"
 
 
+def test_the_search_flies_its_training_envs_disturbances_and_fault():
+    """A search's training and validation flights are its training env's: turbulence, gyro
+    noise and the fault fly in them (each flight the single env's with its rocket and reset
+    seed), and in thesis-7.2's reference flights beside them."""
+    from rocket_env.env import RocketAttitudeEnv
+
+    config = tiny(1, plans=("ramped",))
+    config = config.replace(env=config.env.replace(disturbances=DISTURBED, fault="stuck-roll-flap"))
+    problem = es._Problem(config)
+    batch = problem.train["ramped"]
+    zero = np.zeros((batch.copies, problem.family.n_params))
+    flown = batch.fly(problem._policy(zero))
+    rockets = es_flights.training_rockets(config.hyperparams.train_rockets, config.seed)
+    seeds = es_flights.training_seeds(len(rockets), config.seed)
+    kwargs = {"disturbances": DISTURBED, "fault": "stuck-roll-flap", "error_integral": True}
+    for r, (params, seed) in enumerate(zip(rockets, seeds, strict=True)):
+        single = RocketAttitudeEnv(params=params, action_mode="flap", **kwargs)
+        _, info = single.reset(seed=seed)
+        roll, terminated = [info["roll_deg"]], False
+        while not terminated:
+            _, _, terminated, _, info = single.step(np.zeros(2, dtype=np.float32))
+            roll.append(info["roll_deg"])
+        np.testing.assert_array_equal(flown.trajectory(r).roll_deg, roll)
+    assert problem.valid["ramped"].env.single_env.fault is not None
+    reference = es_flights._Batch(rockets, "ramped", 1, es._reference(problem.env_kwargs)[0])
+    assert reference.env.single_env.disturbances is not None
+
+
 def test_each_candidate_flies_its_own_weights_on_every_rocket():
     """Candidate c's flight of rocket r (flight c * R + r of a batch, the envs side by side by
     rocket) is a single env's flight of that rocket by candidate c's weights: distinct
