@@ -438,6 +438,11 @@ class TrainConfig(Section):
                 f"{owner}: CMA-ES policies map the observation to the gains themselves; "
                 "env.gain_residual_octaves is for the SB3 and sb3-contrib agents"
             )
+        if isinstance(hp, CMAParams) and hp.faults and self.env.fault is not None:
+            raise ValueError(
+                f"{owner}: hyperparams.faults={hp.faults!r} deals faults to the training "
+                f"rockets; it cannot be combined with env.fault={self.env.fault!r}"
+            )
         if isinstance(hp, CMAParams) and hp.base != "none" and self.env.action_mode != "flap":
             raise ValueError(
                 f"{owner}: hyperparams.base={hp.base!r} adds flap commands to a flap-mode "

@@ -68,6 +68,7 @@ from agents.es_flights import (
     _objective,
     _window_arrays,
     batch_lost_share,
+    fault_groups,
     training_rockets,
     training_seeds,
     validation_rockets,
@@ -277,6 +278,11 @@ def _batch_kwargs(env: EnvConfig) -> dict[str, Any]:
     return kwargs
 
 
+def _with_fault(env: Mapping[str, Any], fault: str | None) -> dict[str, Any]:
+    """The env keywords `env` with the actuator fault `fault` (None: as they are)."""
+    return dict(env) if fault is None else {**env, "fault": fault}
+
+
 def _reference(
     env: Mapping[str, Any],
 ) -> tuple[dict[str, Any], Callable[[np.ndarray], np.ndarray]]:
@@ -307,18 +313,30 @@ class _Problem:
         valid_seeds = validation_seeds(hp.validation_rockets)
         self.limit = rockets[0].flap_limit_deg
         self.bounds = LossBounds()  # the env's (EnvConfig has no loss bounds of its own)
-        self.train = {p: _Batch(rockets, p, hp.population, env, seeds) for p in hp.plans}
-        self.valid = {p: _Batch(valid, p, 1, env, valid_seeds) for p in hp.plans}
         gain, ref_policy = _reference(env)
-
-        self.train_ref: dict[str, dict[str, np.ndarray]] = {}
-        self.valid_ref: dict[str, tuple[dict[str, np.ndarray], list[dict[str, WindowMetrics]]]] = {}
+        # Each plan's flights: one batch per fault group (CMAParams.faults), rockets in order.
+        self.train: dict[str, list[_Batch]] = {}
+        self.valid: dict[str, list[_Batch]] = {}
+        self.train_ref: dict[str, list[dict[str, np.ndarray]]] = {}
+        self.valid_ref: dict[
+            str, list[tuple[dict[str, np.ndarray], list[dict[str, WindowMetrics]]]]
+        ] = {}
         for plan in hp.plans:
-            ref_train = _Batch(rockets, plan, 1, gain, seeds).fly(ref_policy)
-            self.train_ref[plan] = _window_arrays(ref_train)
-            flown = _Batch(valid, plan, 1, gain, valid_seeds).fly(ref_policy)
-            exact = [_exact(flown, i, self.limit) for i in range(len(valid))]
-            self.valid_ref[plan] = (_window_arrays(flown), exact)
+            self.train[plan], self.train_ref[plan] = [], []
+            for group, fault in fault_groups(len(rockets), hp.faults):
+                own, own_seeds = [rockets[i] for i in group], [seeds[i] for i in group]
+                mine, theirs = _with_fault(env, fault), _with_fault(gain, fault)
+                self.train[plan].append(_Batch(own, plan, hp.population, mine, own_seeds))
+                ref = _Batch(own, plan, 1, theirs, own_seeds).fly(ref_policy)
+                self.train_ref[plan].append(_window_arrays(ref))
+            self.valid[plan], self.valid_ref[plan] = [], []
+            for group, fault in fault_groups(len(valid), hp.faults):
+                own, own_seeds = [valid[i] for i in group], [valid_seeds[i] for i in group]
+                mine, theirs = _with_fault(env, fault), _with_fault(gain, fault)
+                self.valid[plan].append(_Batch(own, plan, 1, mine, own_seeds))
+                flown = _Batch(own, plan, 1, theirs, own_seeds).fly(ref_policy)
+                exact = [_exact(flown, i, self.limit) for i in range(len(own))]
+                self.valid_ref[plan].append((_window_arrays(flown), exact))
         self.flown_steps = 0
 
     def _policy(self, weights: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
@@ -326,21 +344,25 @@ class _Problem:
 
     def scores(self, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Objective ``(P,)`` of each candidate on the training flights, and the share of
-        them it beats thesis-7.2 on ``(P,)``."""
+        them it beats thesis-7.2 on ``(P,)``: the mean over each plan's flights, then over
+        the plans."""
         total = np.zeros(weights.shape[0])
         beaten = np.zeros(weights.shape[0])
-        for plan, batch in self.train.items():
-            flown = batch.fly(self._policy(weights))
-            self.flown_steps += int(flown.steps.sum())
-            m = {
-                k: v.reshape(batch.copies, len(batch.rockets), -1)
-                for k, v in _window_arrays(flown).items()
-            }
-            ref = self.train_ref[plan]
-            lost = batch_lost_share(flown.data, flown.steps, self.bounds)
-            lost = lost.reshape(batch.copies, len(batch.rockets))
-            total += _objective(m, ref, lost, self.hp.lost_penalty).mean(axis=1)
-            beaten += _beaten(m, ref, lost).mean(axis=1)
+        for plan, batches in self.train.items():
+            costs, wins = [], []
+            for batch, ref in zip(batches, self.train_ref[plan], strict=True):
+                flown = batch.fly(self._policy(weights))
+                self.flown_steps += int(flown.steps.sum())
+                m = {
+                    k: v.reshape(batch.copies, len(batch.rockets), -1)
+                    for k, v in _window_arrays(flown).items()
+                }
+                lost = batch_lost_share(flown.data, flown.steps, self.bounds)
+                lost = lost.reshape(batch.copies, len(batch.rockets))
+                costs.append(_objective(m, ref, lost, self.hp.lost_penalty))
+                wins.append(_beaten(m, ref, lost))
+            total += np.concatenate(costs, axis=1).mean(axis=1)
+            beaten += np.concatenate(wins, axis=1).mean(axis=1)
         return total / len(self.train), beaten / len(self.train)
 
     def validate(self, weights: np.ndarray) -> dict[str, Any]:
@@ -350,19 +372,25 @@ class _Problem:
         beaten = flights = lost_flights = 0
         objective = 0.0
         windows: dict[str, dict[str, dict[str, float]]] = {}
-        for plan, batch in self.valid.items():
-            flown = batch.fly(self._policy(weights[None]))
-            ref_arrays, ref_exact = self.valid_ref[plan]
-            lost = batch_lost_share(flown.data, flown.steps, self.bounds)
-            cost = _objective(_window_arrays(flown), ref_arrays, lost, self.hp.lost_penalty)
-            objective += float(cost.mean())
-            exact = [_exact(flown, i, self.limit) for i in range(len(batch.rockets))]
-            kept = [
-                lost_control_time(flown.trajectory(i), self.bounds) is None
-                for i in range(len(exact))
-            ]
-            beaten += sum(k and beats(m, r) for m, r, k in zip(exact, ref_exact, kept, strict=True))
-            lost_flights += kept.count(False)
+        for plan, batches in self.valid.items():
+            exact, costs = [], []
+            for batch, (ref_arrays, ref_exact) in zip(batches, self.valid_ref[plan], strict=True):
+                flown = batch.fly(self._policy(weights[None]))
+                lost = batch_lost_share(flown.data, flown.steps, self.bounds)
+                costs.append(
+                    _objective(_window_arrays(flown), ref_arrays, lost, self.hp.lost_penalty)
+                )
+                mine = [_exact(flown, i, self.limit) for i in range(len(batch.rockets))]
+                kept = [
+                    lost_control_time(flown.trajectory(i), self.bounds) is None
+                    for i in range(len(mine))
+                ]
+                beaten += sum(
+                    k and beats(m, r) for m, r, k in zip(mine, ref_exact, kept, strict=True)
+                )
+                lost_flights += kept.count(False)
+                exact += mine
+            objective += float(np.concatenate(costs, axis=-1).mean())
             flights += len(exact)
             names = list(dict.fromkeys(name for m in exact for name in m))  # plans' windows
             windows[plan] = {

@@ -33,6 +33,7 @@ __all__ = [
     "TRAINING_STREAM",
     "batch_lost_share",
     "batch_window_metrics",
+    "fault_groups",
     "training_rockets",
     "training_seeds",
     "validation_rockets",
@@ -105,6 +106,17 @@ class _Flown:
     def trajectory(self, i: int) -> Trajectory:
         n = int(self.steps[i]) + 1
         return Trajectory(*(self.data[k][i, :n] for k in (*_KEYS, *_FLAPS)))
+
+
+def fault_groups(n: int, faults: Sequence[str]) -> list[tuple[list[int], str | None]]:
+    """The rockets ``0..n-1`` dealt in turn to healthy flight and to each of `faults`
+    (``CMAParams.faults``): rocket ``i`` to ``(None, *faults)[i % (1 + len(faults))]``, so
+    rocket 0 (a search's nominal rocket) flies healthy. Each non-empty group as its rockets
+    (ascending) and its fault (None: healthy), healthy first, then in the order of
+    `faults`."""
+    kinds: tuple[str | None, ...] = (None, *faults)
+    groups = [([i for i in range(n) if i % len(kinds) == g], kind) for g, kind in enumerate(kinds)]
+    return [(members, kind) for members, kind in groups if members]
 
 
 class _Batch:

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from agents.sections import EPISODE_STEPS, MAX_STEPS, Section
+from rocket_env.disturbances import FAULTS
 from rocket_env.fields import (
     check_choice,
     check_int,
@@ -431,6 +432,15 @@ class CMAParams(Section):
         flight not beaten, whatever its windows, and adds ``lost_penalty`` times the share
         of the flight flown after the loss; 0 leaves losses out of the objective. Default 0
         (flap mode's is 1). Validation never counts a lost flight as beaten.
+    faults : tuple of str
+        Named actuator faults (``rocket_env.disturbances.FAULTS``) in the training and
+        validation flights: the randomized training rockets are dealt in turn to healthy
+        flight and to each fault (rocket ``i`` of ``1..train_rockets`` to
+        ``(None, *faults)[i % (1 + len(faults))]``; the nominal rocket flies healthy), and so
+        are the validation rockets (rocket ``i`` from 0), each group one batch per plan with
+        thesis-7.2 under the same fault; the flights per generation stay
+        :attr:`flights`. It cannot be combined with the training env's own ``fault``.
+        Default ``()``, none (``docs/learners.md``, "Training on faults").
     base : {"none", "lqr"}
         ``"none"``: the policy's output is the action. ``"lqr"`` (flap mode only): a
         residual policy, whose output is added to the flap commands of the gain-scheduled LQR
@@ -451,6 +461,7 @@ class CMAParams(Section):
     validation_rockets: int = ranged(16, None, 1, 1000, "validation flights", integer=True)
     lost_penalty: float = ranged(0.0, None, 0.0, 100.0, "the objective's cost of a loss")
     base: str = chosen("none", ES_BASES, "the controller the policy's output adds to")
+    faults: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
@@ -464,6 +475,10 @@ class CMAParams(Section):
             raise ValueError(f"{owner}.plans={self.plans!r} is not a tuple of distinct plans")
         for plan in self.plans:
             check_choice("plans", plan, (*PLANS, "random"), owner=owner)
+        if not isinstance(self.faults, tuple) or len(set(self.faults)) != len(self.faults):
+            raise ValueError(f"{owner}.faults={self.faults!r} is not a tuple of distinct faults")
+        for fault in self.faults:
+            check_choice("faults", fault, tuple(FAULTS), owner=owner)
 
     @property
     def flights(self) -> int:

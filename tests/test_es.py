@@ -450,7 +450,7 @@ def test_the_search_flies_its_training_envs_disturbances_and_fault():
     config = tiny(1, plans=("ramped",))
     config = config.replace(env=config.env.replace(disturbances=DISTURBED, fault="stuck-roll-flap"))
     problem = es._Problem(config)
-    batch = problem.train["ramped"]
+    (batch,) = problem.train["ramped"]  # one group: no CMAParams.faults
     zero = np.zeros((batch.copies, problem.family.n_params))
     flown = batch.fly(problem._policy(zero))
     rockets = es_flights.training_rockets(config.hyperparams.train_rockets, config.seed)
@@ -464,9 +464,51 @@ def test_the_search_flies_its_training_envs_disturbances_and_fault():
             _, _, terminated, _, info = single.step(np.zeros(2, dtype=np.float32))
             roll.append(info["roll_deg"])
         np.testing.assert_array_equal(flown.trajectory(r).roll_deg, roll)
-    assert problem.valid["ramped"].env.single_env.fault is not None
+    assert problem.valid["ramped"][0].env.single_env.fault is not None
     reference = es_flights._Batch(rockets, "ramped", 1, es._reference(problem.env_kwargs)[0])
     assert reference.env.single_env.disturbances is not None
+
+
+def test_faults_deal_the_training_and_validation_rockets_to_each_fault(tmp_path):
+    """CMAParams.faults: rocket i flies (None, *faults)[i % (1 + len(faults))], one batch per
+    group and plan, thesis-7.2 under the same fault; a faulted group's flight is the single
+    env's with that fault; the run validates on every group's flights."""
+    from rocket_env.env import RocketAttitudeEnv
+
+    assert es_flights.fault_groups(8, ("a", "b", "c")) == [
+        ([0, 4], None),
+        ([1, 5], "a"),
+        ([2, 6], "b"),
+        ([3, 7], "c"),
+    ]
+    assert es_flights.fault_groups(2, ("a", "b")) == [([0], None), ([1], "a")]
+    assert es_flights.fault_groups(3, ()) == [([0, 1, 2], None)]
+    faults = ("stuck-roll-flap", "weak-pitch-flap")
+    config = tiny(1, plans=("ramped",), faults=faults, train_rockets=2, validation_rockets=3)
+    problem = es._Problem(config)
+    names = [b.env.single_env.fault for b in problem.train["ramped"]]
+    assert [None if f is None else f.name for f in names] == [None, *faults]
+    assert [len(b.rockets) for b in problem.valid["ramped"]] == [1, 1, 1]
+    rockets = es_flights.training_rockets(2, config.seed)
+    seeds = es_flights.training_seeds(3, config.seed)
+    batch = problem.train["ramped"][2]
+    assert batch.rockets == [rockets[2]]
+    flown = batch.fly(problem._policy(np.zeros((batch.copies, problem.family.n_params))))
+    single = RocketAttitudeEnv(
+        params=rockets[2], action_mode="flap", error_integral=True, fault=faults[1]
+    )
+    _, info = single.reset(seed=seeds[2])
+    pitch, terminated = [info["pitch_deg"]], False
+    while not terminated:
+        _, _, terminated, _, info = single.step(np.zeros(2, dtype=np.float32))
+        pitch.append(info["pitch_deg"])
+    np.testing.assert_array_equal(flown.trajectory(0).pitch_deg, pitch)
+    out = train(config, tmp_path / "run")
+    assert _history(out)[-1]["flights"] == 3
+    with pytest.raises(ValueError, match="cannot be combined with env.fault"):
+        config.replace(env=config.env.replace(fault="stuck-roll-flap"))
+    with pytest.raises(ValueError, match=r"CMAParams.faults='broken-flap'"):
+        CMAParams(faults=("broken-flap",))
 
 
 def test_each_candidate_flies_its_own_weights_on_every_rocket():
