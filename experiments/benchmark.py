@@ -64,6 +64,7 @@ from experiments.benchmark_scores import REFERENCE, summarize, unit_metrics
 from experiments.benchmark_training import (
     DESIGN_JOB,
     agent_name,
+    run_of,
     train_agents,
     training_configs,
     training_jobs,
@@ -179,9 +180,7 @@ def run(
     statistics = summarize(episodes)
     cost: dict[str, dict[str, float]] = {}
     for r in runs:
-        c = cost.setdefault(
-            agent_name(r["algo"], r["mode"]), {"wall_time_s": 0.0, "env_steps": 0.0}
-        )
+        c = cost.setdefault(agent_name(*run_of(r)), {"wall_time_s": 0.0, "env_steps": 0.0})
         c["wall_time_s"] += r["wall_time_s"] / budget.seeds
         c["env_steps"] += r["env_steps"] / budget.seeds
     results = {

@@ -6,13 +6,30 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 from agents.config import TRAINING_SEEDS
 from agents.flightsets import TEST_SETS, Flight, held_out_set
-from rocket_env.fields import check_int
+from rocket_env.disturbances import FAULTS
+from rocket_env.fields import check_choice, check_int
 
-__all__ = ["BUDGETS", "Budget", "held_out_sets"]
+__all__ = ["BUDGETS", "VARIANTS", "Agent", "Budget", "held_out_sets"]
+
+VARIANTS: dict[str, dict[str, Any]] = {
+    "faults": {"faults": tuple(FAULTS), "lost_penalty": 10.0},
+}
+"""Named variants of an agent's default config: the hyperparameters each changes. ``faults``
+(CMA-ES): the training and validation rockets dealt to healthy flight and to every named
+fault, a lost flight costing ten (``docs/learners.md``, "Training on faults, measured")."""
+
+
+class Agent(NamedTuple):
+    """One agent family of a budget: algorithm `algo` in action mode `mode`, with its
+    default config or, with `variant`, that config changed by ``VARIANTS[variant]``."""
+
+    algo: str
+    mode: str
+    variant: str = ""
 
 
 @dataclass(frozen=True)
@@ -28,7 +45,7 @@ class Budget:
 
     name: str
     seeds: int  # training seeds per agent, 0, 1, ... (agents.config.TRAINING_SEEDS)
-    agents: tuple[tuple[str, str], ...]  # (algorithm, action mode)
+    agents: tuple[tuple[str, ...], ...]  # Agent fields: algorithm, action mode[, variant]
     timesteps: Mapping[str, int] = field(default_factory=dict)
     validation_flights: int = 8  # flights of each evaluation during training
     randomized_rockets: int = 32
@@ -39,13 +56,18 @@ class Budget:
 
     def __post_init__(self) -> None:
         owner = f"Budget {self.name!r}"
+        agents = tuple(Agent(*a) for a in self.agents)
+        object.__setattr__(self, "agents", agents)
+        for agent in agents:
+            if agent.variant:
+                check_choice("variant", agent.variant, tuple(VARIANTS), owner=owner)
         check_int("seeds", self.seeds, 1, len(TRAINING_SEEDS), owner=owner)
         check_int("validation_flights", self.validation_flights, 1, 1000, owner=owner)
         for name in ("randomized_rockets", "random_plans", "disturbed_rockets", "fault_rockets"):
             check_int(name, getattr(self, name), 1, 100_000, owner=owner)
         missing = [
             f"{algo}-{mode}"
-            for algo, mode in self.agents
+            for algo, mode, _ in self.agents
             if f"{algo}-{mode}" not in self.timesteps and algo not in self.timesteps
         ]
         if missing:
@@ -72,6 +94,9 @@ _FOUR = (("ppo", "gain"), ("ppo", "flap"), ("sac", "gain"), ("sac", "flap"))
 # (docs/learners.md); `standard` and `full` train the defaults' 600 generations, 1.2 to 1.5
 # minutes a seed on the shared 2 cores (docs/learners.md, "Longer searches").
 _CMA = ("cma", "flap")
+# From `standard` up, CMA-ES also trains on the named faults (VARIANTS["faults"]): the same
+# search and generation, 2 to 2.2 minutes a seed (docs/learners.md, "Training on faults").
+_CMA_FAULTS = ("cma", "flap", "faults")
 _GENERATION = 24 * 64 * 150
 # From `standard` up, the sb3-contrib families in flap mode (agents.contrib, docs/learners.md):
 # recurrent PPO, before the gradient-free searches, and ARS. Their `standard` budgets keep
@@ -113,7 +138,7 @@ BUDGETS: dict[str, Budget] = {
     "standard": Budget(
         "standard",
         3,
-        (*_FOUR, _CONTRIB[0], _CMA, _CONTRIB[1]),
+        (*_FOUR, _CONTRIB[0], _CMA, _CONTRIB[1], _CMA_FAULTS),
         {
             "ppo": 150_000,
             "ppo-flap": 600_000,
@@ -131,7 +156,7 @@ BUDGETS: dict[str, Budget] = {
     "full": Budget(
         "full",
         5,
-        (*_FOUR, ("td3", "gain"), ("td3", "flap"), _CONTRIB[0], _CMA, _CONTRIB[1]),
+        (*_FOUR, ("td3", "gain"), ("td3", "flap"), _CONTRIB[0], _CMA, _CONTRIB[1], _CMA_FAULTS),
         {
             "ppo": 600_000,
             "sac": 150_000,

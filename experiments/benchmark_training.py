@@ -14,14 +14,17 @@ from typing import Any
 
 from agents.flightsets import training_env
 from experiments.backends import LocalBackend
-from experiments.benchmark_budgets import Budget
+from experiments.benchmark_budgets import VARIANTS, Budget
 from experiments.grid import Backend, Job, Progress, run_jobs
 from rocket_env.params import RocketParams
 
 __all__ = [
     "DESIGN_JOB",
     "agent_name",
+    "family_name",
     "run_dir_of",
+    "run_of",
+    "variant_of",
     "train_agents",
     "training_configs",
     "training_jobs",
@@ -29,18 +32,38 @@ __all__ = [
 ]
 
 
-def agent_name(algo: str, mode: str) -> str:
-    """The benchmark's name of agent `algo` in action mode `mode`, e.g. ``PPO-flap``."""
-    return f"{algo.upper()}-{mode}"
+def agent_name(algo: str, mode: str, variant: str = "") -> str:
+    """The benchmark's name of agent `algo` in action mode `mode` (and its config's
+    `variant`, ``experiments.benchmark_budgets.VARIANTS``), e.g. ``PPO-flap``,
+    ``CMA-flap+faults``."""
+    return f"{algo.upper()}-{mode}" + (f"+{variant}" if variant else "")
 
 
-def _run_name(algo: str, mode: str, seed: int) -> str:
-    return f"{algo}-{mode}-seed{seed}"
+def variant_of(hyperparams: Any) -> str:
+    """The variant (``experiments.benchmark_budgets.VARIANTS``) whose changes the
+    hyperparameter section `hyperparams` holds, ``""`` for none: how a model is named
+    beside the benchmark's agents."""
+    for name, changes in VARIANTS.items():
+        if all(getattr(hyperparams, k, None) == v for k, v in changes.items()):
+            return name
+    return ""
 
 
-def run_dir_of(algo: str, mode: str, seed: int) -> str:
+def family_name(algo: str, mode: str, variant: str = "") -> str:
+    """The file name of an agent family: its runs' folders and its pretrained model's NAME,
+    e.g. ``ppo-flap``, ``cma-flap-faults``."""
+    return f"{algo}-{mode}" + (f"-{variant}" if variant else "")
+
+
+def run_dir_of(algo: str, mode: str, seed: int, variant: str = "") -> str:
     """A training run's folder, relative to the benchmark's output directory."""
-    return f"agents/{_run_name(algo, mode, seed)}"
+    return f"agents/{family_name(algo, mode, variant)}-seed{seed}"
+
+
+def run_of(run: Mapping[str, Any]) -> tuple[str, str, str]:
+    """The algorithm, action mode and variant of a ``training_runs`` entry (an entry of a run
+    before variants has none: ``""``)."""
+    return run["algo"], run["mode"], run.get("variant", "")
 
 
 def _train_one(config_dict: dict[str, Any], run_dir: str, root: str) -> dict[str, Any]:
@@ -87,12 +110,19 @@ def set_aside_stale_run(path: Path, config: Any) -> bool:
 
 def training_configs(budget: Budget) -> list[dict[str, Any]]:
     """The ``TrainConfig.to_dict()`` of every training run of `budget`, agents × seeds: each
-    agent's default config on the training distribution
-    (:func:`agents.flightsets.training_env`), evaluated on the budget's validation flights."""
+    agent's default config (changed by its variant's, ``VARIANTS``) on the training
+    distribution (:func:`agents.flightsets.training_env`), evaluated on the budget's
+    validation flights."""
+    return [config for _, config in _training_plan(budget)]
+
+
+def _training_plan(budget: Budget) -> list[tuple[str, dict[str, Any]]]:
+    """:func:`training_configs`, each with its agent's variant (``""``: none)."""
     from agents.config import default_config
 
     configs = []
-    for algo, mode in budget.agents:
+    for algo, mode, variant in budget.agents:
+        changes = {"hyperparams": VARIANTS[variant]} if variant else {}
         for seed in range(budget.seeds):
             base = default_config(
                 algo,
@@ -100,9 +130,10 @@ def training_configs(budget: Budget) -> list[dict[str, Any]]:
                 seed=seed,
                 total_timesteps=budget.timesteps_of(algo, mode),
                 eval={"flights": budget.validation_flights},
+                **changes,
             )
             env = training_env(base.env, disturbances=budget.training_disturbances)
-            configs.append(base.replace(env=env).to_dict())
+            configs.append((variant, base.replace(env=env).to_dict()))
     return configs
 
 
@@ -111,19 +142,21 @@ def training_jobs(budget: Budget) -> list[Job]:
     run's folder ``agents/<run>`` of the benchmark's directory (its output); each job's spec
     holds its whole config."""
     jobs = []
-    for config in training_configs(budget):
+    for variant, config in _training_plan(budget):
         algo, mode, seed = config["algo"], config["env"]["action_mode"], config["seed"]
-        name = _run_name(algo, mode, seed)
         # The job trains the config its spec holds: a changed default reruns the job (and its
-        # old run directory, of the other config, is set aside: set_aside_stale_run).
+        # old run directory, of the other config, is set aside: set_aside_stale_run). A
+        # variant is in the spec only when there is one, so the others' specs stay as they
+        # were (and their finished jobs are reused).
         spec = {
             "algo": algo,
             "mode": mode,
             "seed": seed,
             "timesteps": config["total_timesteps"],
             "config": config,
-        }
-        run_dir = run_dir_of(algo, mode, seed)
+        } | ({"variant": variant} if variant else {})
+        run_dir = run_dir_of(algo, mode, seed, variant)
+        name = run_dir.removeprefix("agents/")
         jobs.append(Job(f"train-{name}", _train_one, (config, run_dir), spec, output=run_dir))
     return jobs
 
@@ -132,18 +165,23 @@ def training_runs(
     jobs: Sequence[Job], results: Sequence[Mapping[str, Any]], out: Path
 ) -> list[dict[str, Any]]:
     """Each training run of `jobs` (:func:`training_jobs`) with its job's result: its
-    algorithm, mode, seed, directory under `out`, wall time and env steps."""
-    return [
-        {
-            "algo": job.spec["algo"],
-            "mode": job.spec["mode"],
-            "seed": job.spec["seed"],
-            "run_dir": str(out / run_dir_of(*(job.spec[k] for k in ("algo", "mode", "seed")))),
-            "wall_time_s": r["wall_time_s"],
-            "env_steps": r["env_steps"],
-        }
-        for job, r in zip(jobs, results, strict=True)
-    ]
+    algorithm, mode, (variant, when it has one), seed, directory under `out`, wall time and
+    env steps."""
+    runs = []
+    for job, r in zip(jobs, results, strict=True):
+        variant = job.spec.get("variant", "")
+        algo, mode, seed = job.spec["algo"], job.spec["mode"], job.spec["seed"]
+        runs.append(
+            {"algo": algo, "mode": mode}
+            | ({"variant": variant} if variant else {})
+            | {
+                "seed": seed,
+                "run_dir": str(out / run_dir_of(algo, mode, seed, variant)),
+                "wall_time_s": r["wall_time_s"],
+                "env_steps": r["env_steps"],
+            }
+        )
+    return runs
 
 
 def train_agents(

@@ -74,11 +74,13 @@ def _perf(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 def _budget_help() -> str:
     """``benchmark --budget``'s help: what each budget trains and flies, and how long."""
     from experiments.benchmark_budgets import BUDGETS
+    from experiments.benchmark_training import family_name
 
     parts = []
     for name, b in BUDGETS.items():
         agents = ", ".join(
-            f"{algo}-{mode} {b.timesteps_of(algo, mode):,}" for algo, mode in b.agents
+            f"{family_name(algo, mode, variant)} {b.timesteps_of(algo, mode):,}"
+            for algo, mode, variant in b.agents
         )
         parts.append(
             f"{name}: {b.seeds} seed{'s' if b.seeds > 1 else ''} of {agents} steps, "

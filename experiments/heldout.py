@@ -28,7 +28,7 @@ from experiments import stats
 from experiments.benchmark_budgets import BUDGETS
 from experiments.benchmark_flying import CLASSICAL, fly_flights
 from experiments.benchmark_scores import REFERENCE, summarize
-from experiments.benchmark_training import agent_name
+from experiments.benchmark_training import agent_name, variant_of
 from rocket_env.fields import check_choice
 from rocket_env.records import package_versions, write_json
 
@@ -72,7 +72,8 @@ def score_model(
     Returns
     -------
     dict
-        ``model``, ``controller`` (the model's name in the table, ``ALGO-mode``, and ``+lqr`` for a
+        ``model``, ``controller`` (the model's name in the table, the benchmark's: ``ALGO-mode``,
+        with ``+faults`` for a variant's config, and ``+lqr`` for a
         residual on the LQR, ``CMAParams.base``), ``set``,
         ``size``, ``flights`` (their names), ``reference``, ``statistics`` (controller to its
         :func:`~experiments.benchmark_scores.summarize` entry on the set, the model first),
@@ -101,8 +102,9 @@ def score_model(
     torch.set_num_threads(1)  # a small network: one thread is fastest (agents.vecenv)
     info = inspect_model(model)
     loaded = load_model(model)
-    controller = agent_name(info.algo, info.action_mode)
-    base = getattr(getattr(loaded, "hyperparams", None), "base", "none")
+    hyperparams = getattr(loaded, "hyperparams", None)
+    controller = agent_name(info.algo, info.action_mode, variant_of(hyperparams))
+    base = getattr(hyperparams, "base", "none")
     if base != "none":  # a residual on a classical controller (CMAParams.base)
         controller = f"{controller}+{base}"
     policy = ModelPolicy(loaded)

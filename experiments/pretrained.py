@@ -21,9 +21,10 @@ from typing import Any
 
 from agents import pretrained as shipped
 from agents.pretrained import CARD_FORMAT, card, reused_commits
+from experiments.benchmark_budgets import VARIANTS
 from experiments.benchmark_flying import Episode, sha256_of
 from experiments.benchmark_scores import REFERENCE, summarize
-from experiments.benchmark_training import run_dir_of
+from experiments.benchmark_training import agent_name, family_name, run_dir_of, run_of
 from rocket_env.io import atomic_open
 from rocket_env.metrics import beats
 
@@ -198,15 +199,15 @@ def export(
         "disturbed": budget["disturbed_rockets"],
         "faults": budget["fault_rockets"],
     }
-    families: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
+    families: dict[tuple[str, str, str], list[Mapping[str, Any]]] = {}
     for r in results["training_runs"]:
-        families.setdefault((r["algo"], r["mode"]), []).append(r)
+        families.setdefault(run_of(r), []).append(r)
     written = []
-    for (algo, mode), runs in families.items():
+    for (algo, mode, variant), runs in families.items():
         scored = [(validation_score(bench / _rel(r), algo), r) for r in runs]
         best = max(scored, key=lambda x: x[0])[1]
         run_dir = bench / _rel(best)
-        name = f"{algo}-{mode}"
+        name = family_name(algo, mode, variant)
         info = json.loads((run_dir / "train_info.json").read_text())
         config = json.loads((run_dir / "config.json").read_text())
         data = {
@@ -223,7 +224,13 @@ def export(
             ),
             "training": {
                 "config": config["config"],
-                "distribution": _DISTRIBUTION,
+                "distribution": _DISTRIBUTION
+                + (
+                    f"; the variant {variant!r} of its default config "
+                    f"(experiments.benchmark_budgets.VARIANTS: {VARIANTS[variant]})"
+                    if variant
+                    else ""
+                ),
                 "env_steps": int(best["env_steps"]),
                 "wall_time_s": float(best["wall_time_s"]),
                 "versions": info["versions"],
@@ -237,7 +244,7 @@ def export(
                     "reused_commits": list(reused_commits),
                     "report": report,
                 },
-                "sets": _held_out(episodes, f"{algo.upper()}-{mode}", best["seed"], sizes),
+                "sets": _held_out(episodes, agent_name(algo, mode, variant), best["seed"], sizes),
             },
         }
         _write_model(run_dir, Path(shipped.ROOT if dest is None else dest) / name, algo, data)
@@ -279,4 +286,5 @@ def _and(items: Sequence[str]) -> str:
 
 def _rel(run: Mapping[str, Any]) -> str:
     """The folder of a ``training_runs`` entry `run`, relative to the benchmark's directory."""
-    return run_dir_of(run["algo"], run["mode"], run["seed"])
+    algo, mode, variant = run_of(run)
+    return run_dir_of(algo, mode, run["seed"], variant)

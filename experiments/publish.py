@@ -29,6 +29,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from experiments.benchmark_training import agent_name, run_of
 from experiments.pretrained import export
 from experiments.report import overview_table
 from rocket_env.io import atomic_open
@@ -114,7 +115,7 @@ def provenance_markdown(
     ]
     for r in results["training_runs"]:
         lines.append(
-            f"| {r['algo'].upper()}-{r['mode']} | {r['seed']} | {int(r['env_steps']):,} | "
+            f"| {agent_name(*run_of(r))} | {r['seed']} | {int(r['env_steps']):,} | "
             f"{r['wall_time_s']:.0f} s |"
         )
     lines.append("")

@@ -23,6 +23,7 @@ from experiments.benchmark import (  # noqa: E402
     summarize,
     training_configs,
 )
+from experiments.benchmark_training import agent_name, training_jobs  # noqa: E402
 from rocket_env.metrics import beats  # noqa: E402
 
 _WINDOWS = {
@@ -116,13 +117,16 @@ def test_budgets_are_valid_and_whole_rollouts():
     generation = hp.population * (hp.train_rockets + 1) * len(hp.plans) * 150
     assert generation == 230_400
     for budget in BUDGETS.values():
-        for algo, mode in budget.agents:
+        for algo, mode, _ in budget.agents:
             assert budget.timesteps_of(algo, mode) > 0
             if algo == "ppo":
                 assert budget.timesteps_of(algo, mode) % 1500 == 0
             if algo == "cma":
                 assert budget.timesteps_of(algo, mode) % generation == 0, budget.name
-    assert ("cma", "flap") in BUDGETS["quick"].agents
+    assert ("cma", "flap", "") in BUDGETS["quick"].agents
+    assert ("cma", "flap", "faults") in BUDGETS["standard"].agents
+    with pytest.raises(ValueError, match="variant='windy'"):
+        Budget("bad", 1, (("cma", "flap", "windy"),), {"cma": 1})
     with pytest.raises(ValueError, match=r"no timesteps for \['td3-gain'\]"):
         Budget("bad", 1, (("td3", "gain"),), {"ppo": 1500})
     with pytest.raises(ValueError, match="seeds"):
@@ -148,6 +152,20 @@ def test_every_agent_trains_on_the_training_distribution():
             assert env["plan"] == "random"
             assert config["seed"] in SEED_RANGES["training"]
             assert config["eval"]["flights"] == budget.validation_flights
+    # the faults variant: CMA-ES's flap defaults but for the faults and the loss's cost
+    from agents.config import default_config
+    from rocket_env.disturbances import FAULTS
+
+    jobs = {job.name: job for job in training_jobs(BUDGETS["standard"])}
+    plain = jobs["train-cma-flap-seed1"].spec["config"]["hyperparams"]
+    faulted = jobs["train-cma-flap-faults-seed1"].spec
+    assert faulted["variant"] == "faults" and "variant" not in jobs["train-cma-flap-seed1"].spec
+    assert faulted["config"]["hyperparams"] == {
+        **plain,
+        "faults": list(FAULTS),
+        "lost_penalty": 10.0,
+    }
+    assert plain == default_config("cma", "flap").hyperparams.to_dict()
 
 
 def test_training_jobs_train_each_agent_for_its_own_budget(tmp_path, monkeypatch):
@@ -335,13 +353,13 @@ def test_the_agents_table_of_the_docs_is_the_code():
             break
         cells = [c.strip() for c in row.strip("|").split("|")]
         table[cells[0]] = [None if c == "—" else int(c.replace(",", "")) for c in cells[1:]]
-    agents = {(algo, mode) for b in BUDGETS.values() for algo, mode in b.agents}
+    agents = {agent for b in BUDGETS.values() for agent in b.agents}
     assert table == {
-        f"{algo.upper()}-{mode}": [
-            b.timesteps_of(algo, mode) if (algo, mode) in b.agents else None
+        agent_name(*agent): [
+            b.timesteps_of(agent.algo, agent.mode) if agent in b.agents else None
             for b in BUDGETS.values()
         ]
-        for algo, mode in agents
+        for agent in agents
     }
 
 
