@@ -26,8 +26,9 @@ model flies now. ``experiments.pretrained`` exports them from a benchmark run.
 Examples
 --------
 >>> from agents import pretrained
->>> pretrained.names()
-['ars-flap', 'cma-flap', 'ppo-flap', 'ppo-gain', 'rppo-flap', 'sac-flap', 'sac-gain']
+>>> pretrained.names()  # doctest: +NORMALIZE_WHITESPACE
+['ars-flap', 'cma-flap', 'cma-flap-faults', 'ppo-flap', 'ppo-gain', 'rppo-flap',
+ 'sac-flap', 'sac-gain']
 >>> pretrained.card("ppo-flap").held_out["benchmark"]["budget"]
 'standard'
 """

@@ -322,12 +322,13 @@ def test_the_cli_lists_shows_evaluates_and_benchmarks_them(bench, shipped, tmp_p
 def test_each_shipped_card_is_the_published_standard_run():
     """Every shipped model's card holds the held-out scores of its run in the committed
     ``standard`` run (docs/results/standard/results.json), whose README names its commit."""
+    from experiments.benchmark_training import agent_name, family_name, run_of
     from experiments.pretrained import _held_out
 
     published = Path(__file__).parents[1] / "docs" / "results" / "standard"
     results = json.loads((published / "results.json").read_text())
     episodes = [Episode(**e) for e in results["episodes"]]
-    families = {f"{r['algo']}-{r['mode']}" for r in results["training_runs"]}
+    families = {family_name(*run_of(r)): agent_name(*run_of(r)) for r in results["training_runs"]}
     assert pretrained.names() == sorted(families)
     provenance = (published / "README.md").read_text()
     for name in pretrained.names():
@@ -339,7 +340,7 @@ def test_each_shipped_card_is_the_published_standard_run():
         for commit in [benchmark_entry["commit"], *benchmark_entry["reused_commits"]]:
             assert f"`{commit}`" in provenance
         sizes = {s: entry["size"] for s, entry in card.held_out["sets"].items()}
-        controller = f"{card.algo.upper()}-{card.mode}"
+        controller = families[name]  # e.g. CMA-flap+faults for cma-flap-faults
         assert card.held_out["sets"] == _held_out(episodes, controller, card.seed, sizes)
 
 
