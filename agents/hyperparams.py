@@ -439,7 +439,9 @@ class CMAParams(Section):
         ``(None, *faults)[i % (1 + len(faults))]``; the nominal rocket flies healthy), and so
         are the validation rockets (rocket ``i`` from 0), each group one batch per plan with
         thesis-7.2 under the same fault; the flights per generation stay
-        :attr:`flights`. It cannot be combined with the training env's own ``fault``.
+        :attr:`flights`. Every fault needs a rocket of each kind: ``train_rockets >=
+        len(faults)`` and ``validation_rockets >= 1 + len(faults)``. It cannot be combined
+        with the training env's own ``fault``.
         Default ``()``, none (``docs/learners.md``, "Training on faults").
     base : {"none", "lqr"}
         ``"none"``: the policy's output is the action. ``"lqr"`` (flap mode only): a
@@ -479,6 +481,15 @@ class CMAParams(Section):
             raise ValueError(f"{owner}.faults={self.faults!r} is not a tuple of distinct faults")
         for fault in self.faults:
             check_choice("faults", fault, tuple(FAULTS), owner=owner)
+        if self.faults and (
+            self.train_rockets < len(self.faults) or self.validation_rockets < 1 + len(self.faults)
+        ):
+            raise ValueError(
+                f"{owner}.faults={self.faults!r} needs a randomized training rocket and a "
+                f"validation rocket for each fault and a healthy validation rocket: "
+                f"train_rockets >= {len(self.faults)} and validation_rockets >= "
+                f"{1 + len(self.faults)}, got {self.train_rockets} and {self.validation_rockets}"
+            )
 
     @property
     def flights(self) -> int:

@@ -5,11 +5,12 @@ a budget flies (:func:`held_out_sets`)."""
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, NamedTuple
 
 from agents.config import TRAINING_SEEDS
 from agents.flightsets import TEST_SETS, Flight, held_out_set
+from agents.hyperparams import HYPERPARAMS
 from rocket_env.disturbances import FAULTS
 from rocket_env.fields import check_choice, check_int
 
@@ -56,11 +57,21 @@ class Budget:
 
     def __post_init__(self) -> None:
         owner = f"Budget {self.name!r}"
+        for a in self.agents:
+            if not isinstance(a, tuple) or not 2 <= len(a) <= 3:
+                raise ValueError(f"{owner}: agent {a!r} is not (algorithm, mode[, variant])")
         agents = tuple(Agent(*a) for a in self.agents)
         object.__setattr__(self, "agents", agents)
         for agent in agents:
             if agent.variant:
                 check_choice("variant", agent.variant, tuple(VARIANTS), owner=owner)
+                known = {f.name for f in fields(HYPERPARAMS[agent.algo])}
+                if not set(VARIANTS[agent.variant]) <= known:
+                    raise ValueError(
+                        f"{owner}: variant {agent.variant!r} changes "
+                        f"{sorted(set(VARIANTS[agent.variant]) - known)}, which "
+                        f"{agent.algo!r} does not have"
+                    )
         check_int("seeds", self.seeds, 1, len(TRAINING_SEEDS), owner=owner)
         check_int("validation_flights", self.validation_flights, 1, 1000, owner=owner)
         for name in ("randomized_rockets", "random_plans", "disturbed_rockets", "fault_rockets"):

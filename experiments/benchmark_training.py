@@ -24,7 +24,6 @@ __all__ = [
     "family_name",
     "run_dir_of",
     "run_of",
-    "variant_of",
     "train_agents",
     "training_configs",
     "training_jobs",
@@ -37,16 +36,6 @@ def agent_name(algo: str, mode: str, variant: str = "") -> str:
     `variant`, ``experiments.benchmark_budgets.VARIANTS``), e.g. ``PPO-flap``,
     ``CMA-flap+faults``."""
     return f"{algo.upper()}-{mode}" + (f"+{variant}" if variant else "")
-
-
-def variant_of(hyperparams: Any) -> str:
-    """The variant (``experiments.benchmark_budgets.VARIANTS``) whose changes the
-    hyperparameter section `hyperparams` holds, ``""`` for none: how a model is named
-    beside the benchmark's agents."""
-    for name, changes in VARIANTS.items():
-        if all(getattr(hyperparams, k, None) == v for k, v in changes.items()):
-            return name
-    return ""
 
 
 def family_name(algo: str, mode: str, variant: str = "") -> str:

@@ -28,7 +28,7 @@ from experiments import stats
 from experiments.benchmark_budgets import BUDGETS
 from experiments.benchmark_flying import CLASSICAL, fly_flights
 from experiments.benchmark_scores import REFERENCE, summarize
-from experiments.benchmark_training import agent_name, variant_of
+from experiments.benchmark_training import agent_name
 from rocket_env.fields import check_choice
 from rocket_env.records import package_versions, write_json
 
@@ -73,7 +73,7 @@ def score_model(
     -------
     dict
         ``model``, ``controller`` (the model's name in the table, the benchmark's: ``ALGO-mode``,
-        with ``+faults`` for a variant's config, and ``+lqr`` for a
+        with ``+faults`` for a model trained on faults, ``CMAParams.faults``, and ``+lqr`` for a
         residual on the LQR, ``CMAParams.base``), ``set``,
         ``size``, ``flights`` (their names), ``reference``, ``statistics`` (controller to its
         :func:`~experiments.benchmark_scores.summarize` entry on the set, the model first),
@@ -103,9 +103,12 @@ def score_model(
     info = inspect_model(model)
     loaded = load_model(model)
     hyperparams = getattr(loaded, "hyperparams", None)
-    controller = agent_name(info.algo, info.action_mode, variant_of(hyperparams))
+    # What a CMA-ES model trained on: faults (the benchmark's CMA-flap+faults is one), and
+    # a residual on a classical controller (CMAParams.base).
+    trained_on_faults = bool(getattr(hyperparams, "faults", ()))
+    controller = agent_name(info.algo, info.action_mode, "faults" if trained_on_faults else "")
     base = getattr(hyperparams, "base", "none")
-    if base != "none":  # a residual on a classical controller (CMAParams.base)
+    if base != "none":
         controller = f"{controller}+{base}"
     policy = ModelPolicy(loaded)
     episodes, _ = fly_flights(controller, None, policy, info.flight_env, set_name, flights)

@@ -127,6 +127,10 @@ def test_budgets_are_valid_and_whole_rollouts():
     assert ("cma", "flap", "faults") in BUDGETS["standard"].agents
     with pytest.raises(ValueError, match="variant='windy'"):
         Budget("bad", 1, (("cma", "flap", "windy"),), {"cma": 1})
+    with pytest.raises(ValueError, match=r"variant 'faults' changes \['faults', 'lost_penalty'\]"):
+        Budget("bad", 1, (("ppo", "flap", "faults"),), {"ppo": 1500})
+    with pytest.raises(ValueError, match="agent 'cma' is not"):
+        Budget("bad", 1, ("cma",), {"cma": 1})
     with pytest.raises(ValueError, match=r"no timesteps for \['td3-gain'\]"):
         Budget("bad", 1, (("td3", "gain"),), {"ppo": 1500})
     with pytest.raises(ValueError, match="seeds"):

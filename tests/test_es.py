@@ -473,6 +473,7 @@ def test_faults_deal_the_training_and_validation_rockets_to_each_fault(tmp_path)
     """CMAParams.faults: rocket i flies (None, *faults)[i % (1 + len(faults))], one batch per
     group and plan, thesis-7.2 under the same fault; a faulted group's flight is the single
     env's with that fault; the run validates on every group's flights."""
+    from rocket_env.disturbances import FAULTS
     from rocket_env.env import RocketAttitudeEnv
 
     assert es_flights.fault_groups(8, ("a", "b", "c")) == [
@@ -509,6 +510,16 @@ def test_faults_deal_the_training_and_validation_rockets_to_each_fault(tmp_path)
         config.replace(env=config.env.replace(fault="stuck-roll-flap"))
     with pytest.raises(ValueError, match=r"CMAParams.faults='broken-flap'"):
         CMAParams(faults=("broken-flap",))
+    with pytest.raises(ValueError, match="train_rockets >= 3 and validation_rockets >= 4"):
+        CMAParams(faults=tuple(FAULTS), train_rockets=2)
+    with pytest.raises(ValueError, match="got 7 and 3"):
+        CMAParams(faults=tuple(FAULTS), validation_rockets=3)
+    # evaluate --set names a model trained on faults as the benchmark does
+    from experiments.heldout import score_model
+
+    assert score_model(out / "model.zip", "nominal", n_resamples=10)["controller"] == (
+        "CMA-flap+faults"
+    )
 
 
 def test_each_candidate_flies_its_own_weights_on_every_rocket():
