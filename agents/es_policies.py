@@ -170,18 +170,35 @@ class Flier:
             self._lqr = None
         else:
             raise ValueError(f"base={base!r} is not one of 'none', 'lqr'")
+        self._flights: int | None = None  # the batch's observations since reset()
 
     def reset(self) -> None:
         """Start new flights: the LQR's memory (estimates, integrals, references) is
         cleared."""
         if self._lqr is not None:
             self._lqr.reset()
+        self._flights = None
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        """Actions ``(P, F, 2)`` in [-1, 1] on observations ``(P, F, d)``."""
+        """Actions ``(P, F, 2)`` in [-1, 1] on observations ``(P, F, d)``.
+
+        Raises
+        ------
+        ValueError
+            With ``base="lqr"``, if the batch has another number of flights than the calls
+            since :meth:`reset` (the LQR keeps one memory per flight).
+        """
         action = self.family.act(self.weights, obs)
         if self._lqr is None:
             return action
+        flights = int(np.prod(obs.shape[:-1]))
+        if self._flights is None:
+            self._flights = flights
+        elif flights != self._flights:
+            raise ValueError(
+                f"the LQR residual has flown {self._flights} flights since reset() and got "
+                f"{flights}: reset it (ESModel.reset, ModelPolicy.reset) before other flights"
+            )
         flat = np.asarray(obs[..., : len(OBS_NAMES)], dtype=np.float32).reshape(-1, len(OBS_NAMES))
         base = np.asarray(self._lqr(flat), dtype=np.float64).reshape(action.shape)
         total: np.ndarray = np.clip(base + action, -1.0, 1.0)

@@ -617,6 +617,12 @@ def test_a_residual_batch_flies_as_its_single_flights_and_feeds_the_lqr_the_sum(
         told.applied([np.nan, 0.0])
     with pytest.raises(ValueError, match="needs a call since reset"):
         LQRPolicy().applied([0.0, 0.0])
+    model.reset()
+    model.predict(np.zeros(12, dtype=np.float32))
+    with pytest.raises(ValueError, match=r"flown 1 flights since reset\(\) and got 3.*ESModel"):
+        model.predict(np.zeros((3, 12), dtype=np.float32))
+    model.reset()
+    assert model.predict(np.zeros((3, 12), dtype=np.float32))[0].shape == (3, 2)
 
 
 def test_a_residual_search_starts_at_the_lqr_and_its_model_round_trips(tmp_path):
