@@ -65,6 +65,7 @@ from agents.es_flights import (
     _Batch,
     _beaten,
     _exact,
+    _Flown,
     _objective,
     _window_arrays,
     batch_lost_share,
@@ -161,19 +162,13 @@ class ESModel:
             {"algo": "cma", "env_id": "RocketAttitude-v0", "env": env.to_dict()},
         )
 
-    @property
-    def stateful(self) -> bool:
-        """Whether the policy keeps a memory between steps (``base="lqr"``: the LQR's), so
-        that :meth:`reset` must start each flight."""
-        return self.hyperparams.base != "none"
-
     def batch_policy(self) -> Flier:
         """The policy for one batch of flights flown together (:mod:`agents.es_flights`):
         observations ``(1, F, d)`` to actions ``(1, F, 2)``, with a memory of its own."""
         return Flier(self.family, self.weights[None], self.hyperparams.base)
 
     def reset(self) -> None:
-        """Start new flights: clear the memory of a stateful policy (:attr:`stateful`); the
+        """Start new flights: clear the memory of a residual on the LQR (``base="lqr"``); the
         next :meth:`predict` fixes the batch size until the next reset."""
         self._flier.reset()
 
@@ -181,7 +176,7 @@ class ESModel:
         self, observation: np.ndarray, deterministic: bool = True
     ) -> tuple[np.ndarray, None]:
         """The action for one observation ``(d,)`` or a batch ``(n, d)`` (SB3's signature;
-        the policy is deterministic either way). A stateful policy's calls between two
+        the policy is deterministic either way). With ``base="lqr"`` the calls between two
         :meth:`reset` calls are one flight (or batch of flights), step by step."""
         obs = np.asarray(observation, dtype=np.float64)
         single = obs.ndim == 1
@@ -321,22 +316,30 @@ class _Problem:
         self.valid_ref: dict[
             str, list[tuple[dict[str, np.ndarray], list[dict[str, WindowMetrics]]]]
         ] = {}
+
+        def grouped(
+            flights: Sequence[RocketParams], flight_seeds: Sequence[int], plan: str, copies: int
+        ) -> list[tuple[_Batch, _Flown]]:
+            """Each fault group's batch of `copies` per flight, and thesis-7.2 flown on it."""
+            out = []
+            for group, fault in fault_groups(len(flights), hp.faults):
+                own = [flights[i] for i in group]
+                own_seeds = [flight_seeds[i] for i in group]
+                batch = _Batch(own, plan, copies, _with_fault(env, fault), own_seeds)
+                ref = _Batch(own, plan, 1, _with_fault(gain, fault), own_seeds).fly(ref_policy)
+                out.append((batch, ref))
+            return out
+
         for plan in hp.plans:
-            self.train[plan], self.train_ref[plan] = [], []
-            for group, fault in fault_groups(len(rockets), hp.faults):
-                own, own_seeds = [rockets[i] for i in group], [seeds[i] for i in group]
-                mine, theirs = _with_fault(env, fault), _with_fault(gain, fault)
-                self.train[plan].append(_Batch(own, plan, hp.population, mine, own_seeds))
-                ref = _Batch(own, plan, 1, theirs, own_seeds).fly(ref_policy)
-                self.train_ref[plan].append(_window_arrays(ref))
-            self.valid[plan], self.valid_ref[plan] = [], []
-            for group, fault in fault_groups(len(valid), hp.faults):
-                own, own_seeds = [valid[i] for i in group], [valid_seeds[i] for i in group]
-                mine, theirs = _with_fault(env, fault), _with_fault(gain, fault)
-                self.valid[plan].append(_Batch(own, plan, 1, mine, own_seeds))
-                flown = _Batch(own, plan, 1, theirs, own_seeds).fly(ref_policy)
-                exact = [_exact(flown, i, self.limit) for i in range(len(own))]
-                self.valid_ref[plan].append((_window_arrays(flown), exact))
+            train = grouped(rockets, seeds, plan, hp.population)
+            self.train[plan] = [batch for batch, _ in train]
+            self.train_ref[plan] = [_window_arrays(ref) for _, ref in train]
+            valid_groups = grouped(valid, valid_seeds, plan, 1)
+            self.valid[plan] = [batch for batch, _ in valid_groups]
+            self.valid_ref[plan] = [
+                (_window_arrays(ref), [_exact(ref, i, self.limit) for i in range(len(b.rockets))])
+                for b, ref in valid_groups
+            ]
         self.flown_steps = 0
 
     def _policy(self, weights: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:

@@ -161,7 +161,6 @@ class Flier:
     def __init__(self, family: _Family, weights: np.ndarray, base: str = "none") -> None:
         self.family = family
         self.weights = weights
-        self.base = base
         if base == "lqr":
             from baselines.lqr import LQRPolicy  # python-control: only when needed
 
@@ -170,14 +169,12 @@ class Flier:
             self._lqr = None
         else:
             raise ValueError(f"base={base!r} is not one of 'none', 'lqr'")
-        self._flights: int | None = None  # the batch's observations since reset()
 
     def reset(self) -> None:
         """Start new flights: the LQR's memory (estimates, integrals, references) is
         cleared."""
         if self._lqr is not None:
             self._lqr.reset()
-        self._flights = None
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Actions ``(P, F, 2)`` in [-1, 1] on observations ``(P, F, d)``.
@@ -191,16 +188,14 @@ class Flier:
         action = self.family.act(self.weights, obs)
         if self._lqr is None:
             return action
-        flights = int(np.prod(obs.shape[:-1]))
-        if self._flights is None:
-            self._flights = flights
-        elif flights != self._flights:
-            raise ValueError(
-                f"the LQR residual has flown {self._flights} flights since reset() and got "
-                f"{flights}: reset it (ESModel.reset, ModelPolicy.reset) before other flights"
-            )
         flat = np.asarray(obs[..., : len(OBS_NAMES)], dtype=np.float32).reshape(-1, len(OBS_NAMES))
-        base = np.asarray(self._lqr(flat), dtype=np.float64).reshape(action.shape)
+        try:
+            lqr = self._lqr(flat)
+        except ValueError as exc:  # another batch size since reset(): say whose reset
+            raise ValueError(
+                f"the LQR residual's {exc} (ESModel.reset, ModelPolicy.reset)"
+            ) from exc
+        base = np.asarray(lqr, dtype=np.float64).reshape(action.shape)
         total: np.ndarray = np.clip(base + action, -1.0, 1.0)
         self._lqr.applied(total.reshape(-1, 2))
         return total

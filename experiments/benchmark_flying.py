@@ -18,7 +18,7 @@ from agents.pretrained import PREFIX, model_path, resolve
 from baselines import CONTROLLERS, make_controller, run_episode
 from experiments.backends import LocalBackend
 from experiments.benchmark_budgets import Budget, held_out_sets
-from experiments.benchmark_training import DESIGN_JOB, agent_name, run_dir_of, run_of
+from experiments.benchmark_training import DESIGN_JOB, agent_name, run_folder, run_of
 from experiments.grid import Backend, Job, Progress, run_jobs
 from rocket_env.metrics import Trajectory
 
@@ -206,11 +206,10 @@ def _controllers(
     ]
     for r in runs:
         model = Path(r["run_dir"]) / "best_model.zip"
-        algo, mode, variant = run_of(r)
-        run_dir = run_dir_of(algo, mode, r["seed"], variant)
+        run_dir = run_folder(r)
         out.append(
             _Controller(
-                agent_name(algo, mode, variant),
+                agent_name(*run_of(r)),
                 r["seed"],
                 _model_interface(model, r["mode"]),
                 f"{run_dir}/best_model.zip",

@@ -23,6 +23,7 @@ __all__ = [
     "agent_name",
     "family_name",
     "run_dir_of",
+    "run_folder",
     "run_of",
     "train_agents",
     "training_configs",
@@ -53,6 +54,13 @@ def run_of(run: Mapping[str, Any]) -> tuple[str, str, str]:
     """The algorithm, action mode and variant of a ``training_runs`` entry (an entry of a run
     before variants has none: ``""``)."""
     return run["algo"], run["mode"], run.get("variant", "")
+
+
+def run_folder(run: Mapping[str, Any]) -> str:
+    """The folder of a ``training_runs`` entry `run`, relative to the benchmark's output
+    directory (:func:`run_dir_of`)."""
+    algo, mode, variant = run_of(run)
+    return run_dir_of(algo, mode, run["seed"], variant)
 
 
 def _train_one(config_dict: dict[str, Any], run_dir: str, root: str) -> dict[str, Any]:

@@ -24,7 +24,7 @@ from agents.pretrained import CARD_FORMAT, card, reused_commits
 from experiments.benchmark_budgets import VARIANTS
 from experiments.benchmark_flying import Episode, sha256_of
 from experiments.benchmark_scores import REFERENCE, summarize
-from experiments.benchmark_training import agent_name, family_name, run_dir_of, run_of
+from experiments.benchmark_training import agent_name, family_name, run_folder, run_of
 from rocket_env.io import atomic_open
 from rocket_env.metrics import beats
 
@@ -204,9 +204,9 @@ def export(
         families.setdefault(run_of(r), []).append(r)
     written = []
     for (algo, mode, variant), runs in families.items():
-        scored = [(validation_score(bench / _rel(r), algo), r) for r in runs]
+        scored = [(validation_score(bench / run_folder(r), algo), r) for r in runs]
         best = max(scored, key=lambda x: x[0])[1]
-        run_dir = bench / _rel(best)
+        run_dir = bench / run_folder(best)
         name = family_name(algo, mode, variant)
         info = json.loads((run_dir / "train_info.json").read_text())
         config = json.loads((run_dir / "config.json").read_text())
@@ -282,9 +282,3 @@ def _write_model(run_dir: Path, folder: Path, algo: str, data: Mapping[str, Any]
 def _and(items: Sequence[str]) -> str:
     """`items` in words: ``a``, ``a and b``, ``a, b and c``."""
     return items[0] if len(items) == 1 else f"{', '.join(items[:-1])} and {items[-1]}"
-
-
-def _rel(run: Mapping[str, Any]) -> str:
-    """The folder of a ``training_runs`` entry `run`, relative to the benchmark's directory."""
-    algo, mode, variant = run_of(run)
-    return run_dir_of(algo, mode, run["seed"], variant)

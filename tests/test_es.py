@@ -619,7 +619,7 @@ def test_a_residual_batch_flies_as_its_single_flights_and_feeds_the_lqr_the_sum(
         LQRPolicy().applied([0.0, 0.0])
     model.reset()
     model.predict(np.zeros(12, dtype=np.float32))
-    with pytest.raises(ValueError, match=r"flown 1 flights since reset\(\) and got 3.*ESModel"):
+    with pytest.raises(ValueError, match=r"residual's .*batch of 1 since reset\(\).*ESModel.reset"):
         model.predict(np.zeros((3, 12), dtype=np.float32))
     model.reset()
     assert model.predict(np.zeros((3, 12), dtype=np.float32))[0].shape == (3, 2)
@@ -631,7 +631,7 @@ def test_a_residual_search_starts_at_the_lqr_and_its_model_round_trips(tmp_path)
     config = tiny(2, base="lqr", sigma=0.05)
     out = train(config, tmp_path / "run")
     model = es.load_model(out / "model.zip")
-    assert model.hyperparams.base == "lqr" and model.stateful
+    assert model.hyperparams.base == "lqr"
     zero = es.ESModel(model.hyperparams, model.env, np.zeros_like(model.weights))
     es.save_model(zero, tmp_path / "zero.zip")
     first = _history(out)[0]
