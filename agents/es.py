@@ -292,55 +292,130 @@ def _reference(
     return {**env, "action_mode": "gain", "error_integral": False}, policy
 
 
-class _Problem:
-    """The training and validation flights of a run, with thesis-7.2's results on them."""
+def _group_batch(
+    flights: Sequence[RocketParams],
+    flight_seeds: Sequence[int],
+    group: Sequence[int],
+    fault: str | None,
+    plan: str,
+    copies: int,
+    env: Mapping[str, Any],
+) -> tuple[_Batch, _Flown]:
+    """The batch of `copies` per flight of the fault group `group` (indices into `flights`,
+    flown with `fault`; ``agents.es_flights.fault_groups``) on `plan`, and thesis-7.2 flown
+    on its flights."""
+    gain, ref_policy = _reference(env)
+    own = [flights[i] for i in group]
+    own_seeds = [flight_seeds[i] for i in group]
+    batch = _Batch(own, plan, copies, _with_fault(env, fault), own_seeds)
+    ref = _Batch(own, plan, 1, _with_fault(gain, fault), own_seeds).fly(ref_policy)
+    return batch, ref
 
-    def __init__(self, config: TrainConfig) -> None:
+
+def _training_items(config: TrainConfig) -> list[tuple[str, list[int], str | None]]:
+    """The training batches of the search `config`, in the order the objective reads them:
+    one per plan and fault group, as ``(plan, rockets, fault)`` (the group's indices into
+    the nominal and randomized training rockets; ``agents.es_flights.fault_groups``)."""
+    hp = config.hyperparams
+    assert isinstance(hp, CMAParams)
+    groups = fault_groups(1 + hp.train_rockets, hp.faults)
+    return [(plan, group, fault) for plan in hp.plans for group, fault in groups]
+
+
+class _Training:
+    """The training flights of a search, or the share of them one worker flies (items
+    ``part``, ``part + parts``, ... of :func:`_training_items`), with thesis-7.2's windows
+    on each, and what the candidates score on them."""
+
+    def __init__(self, config: TrainConfig, part: int = 0, parts: int = 1) -> None:
         hp = config.hyperparams
         assert isinstance(hp, CMAParams)
         self.hp = hp
         env = _batch_kwargs(config.env)
-        self.env_kwargs = env
         self.family = make_family(hp, len(OBS_NAMES) + (2 if config.env.error_integral else 0))
         rockets = training_rockets(hp.train_rockets, config.seed)
         seeds = training_seeds(len(rockets), config.seed)
-        valid = validation_rockets(hp.validation_rockets)
-        valid_seeds = validation_seeds(hp.validation_rockets)
-        self.limit = rockets[0].flap_limit_deg
         self.bounds = LossBounds()  # the env's (EnvConfig has no loss bounds of its own)
-        gain, ref_policy = _reference(env)
-        # Each plan's flights: one batch per fault group (CMAParams.faults), rockets in order.
-        self.train: dict[str, list[_Batch]] = {}
-        self.valid: dict[str, list[_Batch]] = {}
-        self.train_ref: dict[str, list[dict[str, np.ndarray]]] = {}
-        self.valid_ref: dict[
-            str, list[tuple[dict[str, np.ndarray], list[dict[str, WindowMetrics]]]]
-        ] = {}
+        self.items: list[tuple[int, str, _Batch, dict[str, np.ndarray]]] = []
+        for index, (plan, group, fault) in enumerate(_training_items(config)):
+            if index % parts == part:
+                batch, ref = _group_batch(rockets, seeds, group, fault, plan, hp.population, env)
+                self.items.append((index, plan, batch, _window_arrays(ref)))
 
-        def grouped(
-            flights: Sequence[RocketParams], flight_seeds: Sequence[int], plan: str, copies: int
-        ) -> list[tuple[_Batch, _Flown]]:
-            """Each fault group's batch of `copies` per flight, and thesis-7.2 flown on it."""
-            out = []
-            for group, fault in fault_groups(len(flights), hp.faults):
-                own = [flights[i] for i in group]
-                own_seeds = [flight_seeds[i] for i in group]
-                batch = _Batch(own, plan, copies, _with_fault(env, fault), own_seeds)
-                ref = _Batch(own, plan, 1, _with_fault(gain, fault), own_seeds).fly(ref_policy)
-                out.append((batch, ref))
-            return out
+    def scores(self, weights: np.ndarray) -> tuple[list[tuple[int, np.ndarray, np.ndarray]], int]:
+        """Each own batch's objective and flights beaten ``(P, rockets)`` for the candidates
+        `weights` ``(P, n_params)``, by item index, and the env steps flown."""
+        out, flown_steps = [], 0
+        for index, _, batch, ref in self.items:
+            flown = batch.fly(Flier(self.family, weights, self.hp.base))  # a fresh memory
+            flown_steps += int(flown.steps.sum())
+            m = {
+                k: v.reshape(batch.copies, len(batch.rockets), -1)
+                for k, v in _window_arrays(flown).items()
+            }
+            lost = batch_lost_share(flown.data, flown.steps, self.bounds)
+            lost = lost.reshape(batch.copies, len(batch.rockets))
+            cost = _objective(m, ref, lost, self.hp.lost_penalty)
+            out.append((index, cost, _beaten(m, ref, lost)))
+        return out, flown_steps
 
-        for plan in hp.plans:
-            train = grouped(rockets, seeds, plan, hp.population)
-            self.train[plan] = [batch for batch, _ in train]
-            self.train_ref[plan] = [_window_arrays(ref) for _, ref in train]
-            valid_groups = grouped(valid, valid_seeds, plan, 1)
-            self.valid[plan] = [batch for batch, _ in valid_groups]
-            self.valid_ref[plan] = [
-                (_window_arrays(ref), [_exact(ref, i, self.limit) for i in range(len(b.rockets))])
-                for b, ref in valid_groups
-            ]
+
+class _Problem:
+    """The training and validation flights of a run, with thesis-7.2's results on them; the
+    training flights flown here (``workers=1``) or by `workers` processes
+    (:class:`agents.es_workers.Workers`), the same scores either way."""
+
+    def __init__(self, config: TrainConfig, workers: int = 1) -> None:
+        from agents.es_workers import Workers
+
+        hp = config.hyperparams
+        assert isinstance(hp, CMAParams)
+        self.hp = hp
+        self.items = _training_items(config)
+        # the workers first: they build their flights while this process builds its own
+        self._workers = Workers(config, workers) if workers > 1 else None
+        try:
+            env = _batch_kwargs(config.env)
+            self.env_kwargs = env
+            self.family = make_family(hp, len(OBS_NAMES) + (2 if config.env.error_integral else 0))
+            valid = validation_rockets(hp.validation_rockets)
+            valid_seeds = validation_seeds(hp.validation_rockets)
+            self.limit = RocketParams().flap_limit_deg  # the nominal training rocket's
+            self.bounds = LossBounds()  # the env's (EnvConfig has no loss bounds of its own)
+            self._training = _Training(config) if self._workers is None else None
+            # Each plan's validation flights: one batch per fault group, rockets in order.
+            self.valid: dict[str, list[_Batch]] = {}
+            self.valid_ref: dict[
+                str, list[tuple[dict[str, np.ndarray], list[dict[str, WindowMetrics]]]]
+            ] = {}
+            for plan in hp.plans:
+                self.valid[plan], self.valid_ref[plan] = [], []
+                for group, fault in fault_groups(len(valid), hp.faults):
+                    batch, ref = _group_batch(valid, valid_seeds, group, fault, plan, 1, env)
+                    exact = [_exact(ref, i, self.limit) for i in range(len(group))]
+                    self.valid[plan].append(batch)
+                    self.valid_ref[plan].append((_window_arrays(ref), exact))
+            if self._workers is not None:
+                self._workers.wait_ready()
+        except BaseException:
+            self.close()
+            raise
         self.flown_steps = 0
+
+    @property
+    def train(self) -> dict[str, list[_Batch]]:
+        """Each plan's training batches (flown in this process: ``workers=1``)."""
+        if self._training is None:
+            raise RuntimeError("the training batches are the workers'")
+        out: dict[str, list[_Batch]] = {}
+        for _, plan, batch, _ in self._training.items:
+            out.setdefault(plan, []).append(batch)
+        return out
+
+    def close(self) -> None:
+        """Stop the workers, if any."""
+        if self._workers is not None:
+            self._workers.close()
 
     def _policy(self, weights: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
         return Flier(self.family, weights, self.hp.base)  # a fresh memory for each batch
@@ -349,24 +424,20 @@ class _Problem:
         """Objective ``(P,)`` of each candidate on the training flights, and the share of
         them it beats thesis-7.2 on ``(P,)``: the mean over each plan's flights, then over
         the plans."""
+        if self._workers is not None:
+            results, flown_steps = self._workers.scores(weights)
+        else:
+            assert self._training is not None
+            results, flown_steps = self._training.scores(weights)
+        self.flown_steps += flown_steps
+        by_index = {index: (costs, wins) for index, costs, wins in results}
         total = np.zeros(weights.shape[0])
         beaten = np.zeros(weights.shape[0])
-        for plan, batches in self.train.items():
-            costs, wins = [], []
-            for batch, ref in zip(batches, self.train_ref[plan], strict=True):
-                flown = batch.fly(self._policy(weights))
-                self.flown_steps += int(flown.steps.sum())
-                m = {
-                    k: v.reshape(batch.copies, len(batch.rockets), -1)
-                    for k, v in _window_arrays(flown).items()
-                }
-                lost = batch_lost_share(flown.data, flown.steps, self.bounds)
-                lost = lost.reshape(batch.copies, len(batch.rockets))
-                costs.append(_objective(m, ref, lost, self.hp.lost_penalty))
-                wins.append(_beaten(m, ref, lost))
-            total += np.concatenate(costs, axis=1).mean(axis=1)
-            beaten += np.concatenate(wins, axis=1).mean(axis=1)
-        return total / len(self.train), beaten / len(self.train)
+        for plan in self.hp.plans:
+            own = [by_index[i] for i, item in enumerate(self.items) if item[0] == plan]
+            total += np.concatenate([costs for costs, _ in own], axis=1).mean(axis=1)
+            beaten += np.concatenate([wins for _, wins in own], axis=1).mean(axis=1)
+        return total / len(self.hp.plans), beaten / len(self.hp.plans)
 
     def validate(self, weights: np.ndarray) -> dict[str, Any]:
         """The policy `weights` on the validation flights: flights beaten (exact metrics,
@@ -451,7 +522,12 @@ def _newest_state(config: TrainConfig, ckpt_dir: Path) -> dict[str, Any] | None:
     return state
 
 
-def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = False) -> Path:
+def train(
+    config: TrainConfig,
+    out_dir: str | os.PathLike[str],
+    resume: bool = False,
+    workers: int = 1,
+) -> Path:
     """Run the CMA-ES search of `config` (``algo="cma"``) into `out_dir` (see the module's
     table of files); :func:`agents.train.train` calls this for ``"cma"``.
 
@@ -465,6 +541,11 @@ def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = F
         Continue the run in `out_dir` from its newest checkpoint (the CMA state, the
         generation, the best validation so far) to ``config.total_timesteps``. The resumed
         search is the uninterrupted one: the same candidates, the same model.
+    workers : int, optional
+        Processes that fly the training batches (:mod:`agents.es_workers`), from 2 to the
+        batches' count (plans × fault groups); 1, the default, flies them in this process.
+        The search is the same for any value, bit for bit; recorded per session in
+        ``train_info.json``.
 
     Returns
     -------
@@ -483,6 +564,9 @@ def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = F
     hp = config.hyperparams
     if not isinstance(hp, CMAParams):
         raise TypeError(f"agents.es.train needs algo='cma', got algo={config.algo!r}")
+    from agents.es_workers import check_workers
+
+    check_workers(config, workers)  # before the run directory is made
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"out_dir {out} exists and is not a directory")
@@ -506,8 +590,9 @@ def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = F
 
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.torch_threads)
+    problem: _Problem | None = None
     try:
-        problem = _Problem(config)
+        problem = _Problem(config, workers)
         if state is None:
             optimizer = CMA(
                 mean=problem.family.initial(config.seed),
@@ -531,6 +616,7 @@ def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = F
             None if state is None else str(Path(state["path"]).relative_to(out)),
             steps,
         )
+        info.session["workers"] = workers
         info.extra["flown_steps"] = problem.flown_steps
         info.update(steps)
         writer = SummaryWriter(str(out / "tb" / _TB_RUN), purge_step=steps if state else None)
@@ -612,6 +698,8 @@ def train(config: TrainConfig, out_dir: str | os.PathLike[str], resume: bool = F
         info.extra["flown_steps"] = problem.flown_steps
         info.update(steps, finished=True)
     finally:
+        if problem is not None:
+            problem.close()
         torch.set_num_threads(previous_threads)
     return out
 

@@ -390,6 +390,7 @@ def train(
     out_dir: str | os.PathLike[str],
     resume: bool = False,
     after_eval: BaseCallback | None = None,
+    workers: int = 1,
 ) -> Path:
     """Train `config`'s agent into `out_dir` and return `out_dir` as a path.
 
@@ -411,6 +412,9 @@ def train(
         ``callback_after_eval`` (its ``parent.last_mean_reward`` is the validation mean
         return); returning False ends training there, and the run is saved as usual.
         SB3 algorithms only (``agents.tune`` prunes trials with it).
+    workers : int, optional
+        CMA-ES only: processes that fly a generation's training batches
+        (:func:`agents.es.train`); the same search for any value. Default 1.
 
     Returns
     -------
@@ -441,7 +445,12 @@ def train(
 
         if after_eval is not None:
             raise ValueError("after_eval is for SB3 algorithms; CMA-ES validates in its own loop")
-        return es.train(config, out_dir, resume=resume)
+        return es.train(config, out_dir, resume=resume, workers=workers)
+    if workers != 1:
+        raise ValueError(
+            f"workers={workers!r} is for CMA-ES (algo='cma'); {config.algo.upper()} steps its "
+            "envs in this process (n_envs batches them)"
+        )
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"out_dir {out} exists and is not a directory")

@@ -82,7 +82,7 @@ def _train(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
                     f"{timesteps:,} rounded up to "
                     f"{config.total_timesteps:,} (both recorded in config.json)"
                 )
-        out = train(config, args.out, resume=args.resume)
+        out = train(config, args.out, resume=args.resume, workers=args.workers)
     except (FileExistsError, FileNotFoundError, ValueError, TypeError) as exc:
         parser.error(str(exc))
     print(
@@ -249,6 +249,15 @@ def add_train(add: AddCommand) -> None:
         help="training flights stepped together in the native vector env; PPO's rollout is "
         "n_steps × N, and the budget is rounded up to whole rollouts; ARS takes 1 only "
         "(default: the config's, 1)",
+    )
+    tr.add_argument(
+        "--workers",
+        type=int_in(1, 64),
+        default=1,
+        metavar="N",
+        help="cma only: processes that fly each generation's training batches, 2 up to "
+        "plans x fault groups (2 for the defaults' two plans: both cores); the same search "
+        "for any N (default: 1, in this process)",
     )
     tr.add_argument(
         "--config",

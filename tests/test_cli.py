@@ -242,10 +242,11 @@ def test_perf_prints_ratios_to_cartpole(capsys):
 def test_train_flags_set_the_training_conditions(tmp_path, monkeypatch):
     import agents.train
 
-    seen = []
+    seen, workers_seen = [], []
 
-    def fake_train(config, out, resume=False):
+    def fake_train(config, out, resume=False, workers=1):
         seen.append(config)
+        workers_seen.append(workers)
         return Path(out)
 
     monkeypatch.setattr(agents.train, "train", fake_train)
@@ -268,6 +269,9 @@ def test_train_flags_set_the_training_conditions(tmp_path, monkeypatch):
     kwargs = env.make_kwargs()
     assert kwargs["randomize"] is True and kwargs["fault"] == "weak-pitch-flap"
     assert kwargs["disturbances"] == {"turbulence_deg": 1.0, "delay_steps": 1}
+    cma = ["train", "--algo", "cma", "--timesteps", "1", "--workers", "2", "--out"]
+    assert main([*cma, str(tmp_path / "cma")]) == 0
+    assert workers_seen == [1, 1, 2]  # the default, and --workers as given
 
 
 @pytest.mark.parametrize(
@@ -463,7 +467,7 @@ def test_train_timesteps_rounds_up_to_whole_ppo_rollouts(tmp_path, monkeypatch, 
 
     seen = []
 
-    def fake_train(config, out, resume=False):
+    def fake_train(config, out, resume=False, workers=1):
         seen.append(config)
         save_config(config, Path(out) / "config.json")
         return Path(out)
@@ -495,7 +499,7 @@ def test_train_n_envs_sets_the_envs_and_rounds_to_their_rollouts(tmp_path, monke
 
     seen = []
     monkeypatch.setattr(
-        agents.train, "train", lambda config, out, resume=False: seen.append(config)
+        agents.train, "train", lambda config, out, resume=False, workers=1: seen.append(config)
     )
     argv = ["train", "--algo", "ppo", "--mode", "flap", "--n-envs", "3"]
     assert main([*argv, "--timesteps", "5000", "--out", str(tmp_path / "a")]) == 0

@@ -347,6 +347,63 @@ def test_a_rerun_and_a_resumed_run_give_the_same_model(run, tmp_path):
     assert not np.array_equal(es.load_model(other / "model.zip").weights, final)
 
 
+@pytest.mark.slow
+def test_workers_fly_the_same_search_and_a_dead_worker_is_named(run, tmp_path):
+    """Two worker processes (one plan each), and a faults search's eight batches over three
+    workers, give the search of one process bit for bit; resuming with another number of
+    workers continues it; a worker that dies is an error that names it."""
+    from agents.es_workers import Workers
+
+    config, out = run
+    two = train(config, tmp_path / "two", workers=2)
+    np.testing.assert_array_equal(
+        es.load_model(two / "model.zip").weights, es.load_model(out / "model.zip").weights
+    )
+    assert _history(two) == _history(out)
+    info = json.loads((two / "train_info.json").read_text())
+    assert [s["workers"] for s in info["sessions"]] == [2]
+    assert info["flown_steps"] == json.loads((out / "train_info.json").read_text())["flown_steps"]
+
+    faults = tiny(
+        2,
+        train_rockets=3,
+        validation_rockets=4,
+        faults=("stuck-roll-flap", "weak-pitch-flap", "slow-pitch-servo"),
+    )
+    one = faults.replace(total_timesteps=faults.rollout_steps)
+    alone = train(faults, tmp_path / "alone")
+    shared = train(one, tmp_path / "shared", workers=3)  # its first generation by 3 workers
+    shared = train(faults, shared, resume=True)  # and its second in this process
+    np.testing.assert_array_equal(
+        es.load_model(shared / "model.zip").weights, es.load_model(alone / "model.zip").weights
+    )
+    assert _history(shared) == _history(alone)
+
+    workers = Workers(config, 2)
+    try:
+        workers.wait_ready()
+        workers._procs[1].kill()
+        workers._procs[1].join()
+        candidates = np.zeros((config.hyperparams.population, es._Training(config).family.n_params))
+        with pytest.raises(
+            RuntimeError, match="CMA-ES worker 1 (has ended|ended without replying)"
+        ):
+            workers.scores(candidates)
+    finally:
+        workers.close()
+
+
+def test_workers_must_fit_the_search_and_are_for_cma_only(tmp_path):
+    config = tiny(1)  # two plans, no faults: two training batches
+    for n in (0, 3, True, 1.5):
+        with pytest.raises(ValueError, match="training batches"):
+            train(config, tmp_path / "run", workers=n)
+        assert not (tmp_path / "run").exists()  # refused before the run directory is made
+    ppo = default_config("ppo", "flap").with_timesteps(64)
+    with pytest.raises(ValueError, match="workers=2 is for CMA-ES"):
+        train(ppo, tmp_path / "ppo", workers=2)
+
+
 def test_corrupt_and_mismatched_model_files_are_clear_errors(run, tmp_path):
     _, out = run
     data = (out / "model.zip").read_bytes()
