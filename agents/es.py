@@ -44,6 +44,7 @@ steps actually flown (``flown_steps``).
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -52,6 +53,7 @@ import time
 import zipfile
 import zlib
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -401,6 +403,7 @@ class _Problem:
             self.close()
             raise
         self.flown_steps = 0
+        self._sent: np.ndarray | None = None  # the candidates flying (send, receive)
 
     @property
     def train(self) -> dict[str, list[_Batch]]:
@@ -420,12 +423,21 @@ class _Problem:
     def _policy(self, weights: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
         return Flier(self.family, weights, self.hp.base)  # a fresh memory for each batch
 
-    def scores(self, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Objective ``(P,)`` of each candidate on the training flights, and the share of
-        them it beats thesis-7.2 on ``(P,)``: the mean over each plan's flights, then over
-        the plans."""
+    def send(self, weights: np.ndarray) -> None:
+        """Start flying the candidates `weights` ``(P, n_params)`` on the training flights:
+        the workers start at once (:meth:`receive` gathers their scores), this process's
+        own batches fly in :meth:`receive`."""
         if self._workers is not None:
-            results, flown_steps = self._workers.scores(weights)
+            self._workers.send(weights)
+        self._sent = weights
+
+    def receive(self) -> tuple[np.ndarray, np.ndarray]:
+        """The scores of the candidates last sent (:meth:`scores`')."""
+        weights, self._sent = self._sent, None
+        if weights is None:
+            raise RuntimeError("receive() without send()")
+        if self._workers is not None:
+            results, flown_steps = self._workers.receive()
         else:
             assert self._training is not None
             results, flown_steps = self._training.scores(weights)
@@ -438,6 +450,13 @@ class _Problem:
             total += np.concatenate([costs for costs, _ in own], axis=1).mean(axis=1)
             beaten += np.concatenate([wins for _, wins in own], axis=1).mean(axis=1)
         return total / len(self.hp.plans), beaten / len(self.hp.plans)
+
+    def scores(self, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Objective ``(P,)`` of each candidate on the training flights, and the share of
+        them it beats thesis-7.2 on ``(P,)``: the mean over each plan's flights, then over
+        the plans."""
+        self.send(weights)
+        return self.receive()
 
     def validate(self, weights: np.ndarray) -> dict[str, Any]:
         """The policy `weights` on the validation flights: flights beaten (exact metrics,
@@ -488,6 +507,21 @@ class _Problem:
 # --- the run ------------------------------------------------------------------------------
 
 _STATE_FORMAT = "rocket-attitude/es-state/1"
+
+
+@dataclass(frozen=True)
+class _Snapshot:
+    """The search after a generation, kept to be validated and checkpointed while the next
+    generation flies: its mean, counters and (a checkpoint due) a copy of the optimizer."""
+
+    mean: np.ndarray
+    steps: int
+    generation: int
+    flown_steps: int
+    validate: bool = True
+    optimizer: CMA | None = None
+    rng_state: Any = None  # the optimizer's generator and covariance, which a copy of a
+    covariance: np.ndarray | None = None  # CMA does not keep (checkpoint's record)
 
 
 def _state_path(ckpt_dir: Path, steps: int) -> Path:
@@ -624,57 +658,73 @@ def train(
         def model_now() -> ESModel:
             return ESModel(hp, config.env, np.asarray(optimizer.mean), steps)
 
-        def validate() -> None:
+        def validate(at: _Snapshot) -> None:
             nonlocal best
-            v = problem.validate(np.asarray(optimizer.mean))
+            v = problem.validate(at.mean)
             key = (int(v["beaten"]), -float(v["objective"]))
             new_best = best is None or key > best
             if new_best:
                 best = key
-                save_model(model_now(), out / "best_model.zip")
+                save_model(ESModel(hp, config.env, at.mean, at.steps), out / "best_model.zip")
             history.append(
-                {"num_timesteps": steps, "generation": generation, **v, "new_best": new_best}
+                {"num_timesteps": at.steps, "generation": at.generation, **v, "new_best": new_best}
             )
             with atomic_open(history_path) as f:
                 json.dump({"evaluations": history}, f, indent=2, allow_nan=False)
                 f.write("\n")
-            writer.add_scalar("eval/beaten_fraction", v["beaten_fraction"], steps)
-            writer.add_scalar("eval/objective", v["objective"], steps)
+            writer.add_scalar("eval/beaten_fraction", v["beaten_fraction"], at.steps)
+            writer.add_scalar("eval/objective", v["objective"], at.steps)
             for plan, per in v["windows"].items():
                 for window, metrics in per.items():
                     for key_, value in metrics.items():
-                        writer.add_scalar(f"eval/{plan}/{window}/{key_}", value, steps)
+                        writer.add_scalar(f"eval/{plan}/{window}/{key_}", value, at.steps)
 
-        def checkpoint() -> None:
-            save_model(model_now(), ckpt_dir / f"{_CHECKPOINT_PREFIX}_{steps}_steps.zip")
+        def checkpoint(at: _Snapshot) -> None:
+            assert at.optimizer is not None
+            model = ESModel(hp, config.env, at.mean, at.steps)
+            save_model(model, ckpt_dir / f"{_CHECKPOINT_PREFIX}_{at.steps}_steps.zip")
             record = {
                 "format": _STATE_FORMAT,
-                "optimizer": optimizer,
+                "optimizer": at.optimizer,
                 # cmaes pickles a CMA without its random generator (a fresh one on load) and
                 # with its covariance's upper triangle only (which rounding had left not quite
                 # symmetric): both kept here, so that a resumed search is the run's, bit for bit.
-                "rng_state": optimizer._rng.get_state(),
-                "covariance": optimizer._C.copy(),
-                "steps": steps,
-                "generation": generation,
+                "rng_state": at.rng_state,
+                "covariance": at.covariance,
+                "steps": at.steps,
+                "generation": at.generation,
                 "best": best,
-                "flown_steps": problem.flown_steps,
+                "flown_steps": at.flown_steps,
             }
-            with atomic_open(_state_path(ckpt_dir, steps), "wb") as f:
+            with atomic_open(_state_path(ckpt_dir, at.steps), "wb") as f:
                 pickle.dump(record, f)
-            info.extra["flown_steps"] = problem.flown_steps
-            info.update(steps)
+            info.extra["flown_steps"] = at.flown_steps
+            info.update(at.steps)
+
+        def settle(at: _Snapshot) -> None:
+            """The validation and checkpoint due after generation ``at.generation``."""
+            if at.validate:
+                validate(at)
+            if at.optimizer is not None:
+                checkpoint(at)
 
         if state is None:
             writer.add_text("config", json.dumps(config.to_dict(), indent=2), 0)
-            validate()  # the initial policy: the baseline of the search's progress
+            validate(_Snapshot(np.asarray(optimizer.mean), 0, 0, 0))  # the search's baseline
         rollout = config.rollout_steps
         next_eval = (steps // config.eval.freq + 1) * config.eval.freq
         next_ckpt = (steps // config.checkpoint_freq + 1) * config.checkpoint_freq
+        pending: _Snapshot | None = None  # settled while the next generation flies
         while steps < config.total_timesteps:
             t0 = time.perf_counter()
             candidates = np.stack([optimizer.ask() for _ in range(hp.population)])
-            objective, beaten = problem.scores(candidates)
+            problem.send(candidates)  # the workers fly it from now
+            settling = 0.0
+            if pending is not None:
+                t1 = time.perf_counter()
+                settle(pending)
+                pending, settling = None, time.perf_counter() - t1
+            objective, beaten = problem.receive()
             optimizer.tell(list(zip(candidates, objective.tolist(), strict=True)))
             generation += 1
             steps += rollout
@@ -683,14 +733,25 @@ def train(
             writer.add_scalar("train/objective_mean", float(objective.mean()), steps)
             writer.add_scalar("train/beaten_fraction_best", float(beaten[best_i]), steps)
             writer.add_scalar("train/sigma", float(getattr(optimizer, "_sigma", math.nan)), steps)
-            writer.add_scalar("time/generation_s", time.perf_counter() - t0, steps)
+            generation_s = time.perf_counter() - t0 - settling
+            writer.add_scalar("time/generation_s", generation_s, steps)
             done = steps >= config.total_timesteps
-            if steps >= next_eval or done:
-                validate()
+            due_eval, due_ckpt = steps >= next_eval or done, steps >= next_ckpt or done
+            if due_eval or due_ckpt:  # of the search as it is now, before the next ask
+                pending = _Snapshot(
+                    np.array(optimizer.mean),
+                    steps,
+                    generation,
+                    problem.flown_steps,
+                    validate=due_eval,
+                    optimizer=copy.deepcopy(optimizer) if due_ckpt else None,
+                    rng_state=optimizer._rng.get_state() if due_ckpt else None,
+                    covariance=optimizer._C.copy() if due_ckpt else None,
+                )
                 next_eval = (steps // config.eval.freq + 1) * config.eval.freq
-            if steps >= next_ckpt or done:
-                checkpoint()
                 next_ckpt = (steps // config.checkpoint_freq + 1) * config.checkpoint_freq
+        if pending is not None:
+            settle(pending)
         writer.close()
         save_model(model_now(), out / "model.zip")
         if not (out / "best_model.zip").exists():

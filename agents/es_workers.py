@@ -122,15 +122,19 @@ class Workers:
         for i in range(len(self._conns)):
             self._receive(i, "ready")
 
-    def scores(self, weights: np.ndarray) -> tuple[list[tuple[int, np.ndarray, np.ndarray]], int]:
-        """Every worker's scores of the candidates `weights` (``_Training.scores``): the
-        items' objectives and flights beaten by item index, and the env steps flown."""
+    def send(self, weights: np.ndarray) -> None:
+        """Send every worker the candidates `weights` ``(P, n_params)`` to fly; they fly
+        while this process goes on, until :meth:`receive`."""
         for i, conn in enumerate(self._conns):
             try:
                 conn.send(weights)
             except (BrokenPipeError, OSError) as exc:
                 code = self._procs[i].exitcode
                 raise RuntimeError(f"CMA-ES worker {i} has ended (exit code {code})") from exc
+
+    def receive(self) -> tuple[list[tuple[int, np.ndarray, np.ndarray]], int]:
+        """Every worker's scores of the candidates last sent (``_Training.scores``): the
+        items' objectives and flights beaten by item index, and the env steps flown."""
         results: list[tuple[int, np.ndarray, np.ndarray]] = []
         flown_steps = 0
         for i in range(len(self._conns)):

@@ -388,7 +388,8 @@ def test_workers_fly_the_same_search_and_a_dead_worker_is_named(run, tmp_path):
         with pytest.raises(
             RuntimeError, match="CMA-ES worker 1 (has ended|ended without replying)"
         ):
-            workers.scores(candidates)
+            workers.send(candidates)
+            workers.receive()
     finally:
         workers.close()
 
