@@ -2121,6 +2121,7 @@ static PyObject *Rockets_advance(RocketsObject *self, PyObject *args) {
                                           "or (2, m), m <= 128 lanes from lane l0");
         goto done;
     }
+    if (m > 0 && lane_period_ok(self, l0, k, "advance") < 0) goto done; /* k past the rows */
     npy_intp dims[2] = {NS, m};
     out = (PyArrayObject *)PyArray_SimpleNew(2, dims, NPY_DOUBLE);
     if (out == NULL) goto done;

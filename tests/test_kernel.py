@@ -339,16 +339,26 @@ def test_profiles_of_many_rockets_are_appendix_a_bit_for_bit():
 
 
 def test_a_lanes_period_and_servo_speed_are_checked():
-    """Rockets.stages and pieces_advance refuse a period past the lane's profile and a speed
-    that is not a pair, naming the problem."""
+    """Rockets.stages, pieces_advance and advance refuse a period past the lane's profile and
+    a speed that is not a pair, naming the problem."""
     _, direct = _rockets(2)
     rockets = direct.rockets
     x, drive = np.zeros(plant.N_STATES), np.zeros(2)
-    for bad in (10**18, -1):
+    for bad in (10**18, 10**4):
         with pytest.raises(IndexError, match="stages: lane or period out of range"):
             rockets.stages(0, bad)
         with pytest.raises(IndexError, match="pieces_advance: lane or period out of range"):
             rockets.pieces_advance(0, bad, x, drive, LIM)
+        with pytest.raises(IndexError, match="advance: lane or period out of range"):
+            rockets.advance(0, bad, x[:, None], drive[:, None], LIM)
+    with pytest.raises(IndexError, match="stages: lane or period out of range"):
+        rockets.stages(0, -1)
+    with pytest.raises(IndexError, match="pieces_advance: lane or period out of range"):
+        rockets.pieces_advance(0, -1, x, drive, LIM)
+    with pytest.raises(ValueError, match="advance: x"):  # a negative period, as before
+        rockets.advance(0, -1, x[:, None], drive[:, None], LIM)
+    last = int(direct.n_steps.min()) - 1  # the last period of the shorter flight
+    assert rockets.advance(0, last, x[:, None], drive[:, None], LIM).shape == (9, 1)
     c0 = RocketParams().servo_stiffness_per_s2  # the lanes' servo
     for speed in ([0.5, 1.0], np.array([0.5, 1.0]), (0.5, 1.0)):  # any pair
         _, a = rockets.stages(0, 3, speed)
