@@ -230,7 +230,7 @@ def test_a_vector_step_that_fails_part_way_changes_nothing(monkeypatch):
     pieces, made from its rocket, and the rockets are taken away) puts every env's state,
     step, filter memory and disturbance state back, so the step then flies as if the failed
     one had not been."""
-    from rocket_env.vector import _Stack
+    from rocket_env.vector_rows import Stack
 
     kwargs = {
         # burnouts between substep edges: env 0's in period 33, env 1's in period 31
@@ -245,7 +245,7 @@ def test_a_vector_step_that_fails_part_way_changes_nothing(monkeypatch):
         venv.step(actions)
         twin.step(actions)
     before = [a.copy() for a in (venv._x, venv._k, venv._dist.turbulence, venv._dist.drift)]
-    monkeypatch.setattr(_Stack, "slots", lambda self, substeps: (None, None))
+    monkeypatch.setattr(Stack, "slots", lambda self, substeps: (None, None))
     venv._batch = None  # made again, without the rockets
     with pytest.raises(RuntimeError, match="needs pieces; no rockets"):
         venv.step(actions)
