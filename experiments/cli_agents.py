@@ -256,8 +256,8 @@ def add_train(add: AddCommand) -> None:
         default=1,
         metavar="N",
         help="cma only: processes that fly each generation's training batches, 2 up to "
-        "plans x fault groups (2 for the defaults' two plans: both cores); the same search "
-        "for any N (default: 1, in this process)",
+        "plans x fault groups (2 for the defaults' two plans: both cores), or 1: in this "
+        "process; the same search for any N",
     )
     tr.add_argument(
         "--config",
