@@ -600,7 +600,7 @@ def train(
         raise TypeError(f"agents.es.train needs algo='cma', got algo={config.algo!r}")
     from agents.es_workers import check_workers
 
-    check_workers(config, workers)  # before the run directory is made
+    workers = check_workers(config, workers)  # before the run directory is made
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"out_dir {out} exists and is not a directory")
@@ -653,7 +653,8 @@ def train(
         info.session["workers"] = workers
         info.extra["flown_steps"] = problem.flown_steps
         info.update(steps)
-        writer = SummaryWriter(str(out / "tb" / _TB_RUN), purge_step=steps if state else None)
+        # A resumed run drops the scalars logged after its checkpoint's step, not at it.
+        writer = SummaryWriter(str(out / "tb" / _TB_RUN), purge_step=steps + 1 if state else None)
 
         def model_now() -> ESModel:
             return ESModel(hp, config.env, np.asarray(optimizer.mean), steps)
@@ -717,8 +718,13 @@ def train(
         pending: _Snapshot | None = None  # settled while the next generation flies
         while steps < config.total_timesteps:
             t0 = time.perf_counter()
-            candidates = np.stack([optimizer.ask() for _ in range(hp.population)])
-            problem.send(candidates)  # the workers fly it from now
+            try:
+                candidates = np.stack([optimizer.ask() for _ in range(hp.population)])
+                problem.send(candidates)  # the workers fly it from now
+            except BaseException:  # interrupted, or a worker has ended: keep what is due
+                if pending is not None:
+                    settle(pending)
+                raise
             settling = 0.0
             if pending is not None:
                 t1 = time.perf_counter()

@@ -11,7 +11,7 @@ import pytest
 pytest.importorskip("cmaes")
 pytest.importorskip("tensorboard")
 
-from agents import es, es_flights, es_policies  # noqa: E402
+from agents import es, es_flights, es_policies, es_workers  # noqa: E402
 from agents.config import EnvConfig, default_config  # noqa: E402
 from agents.evaluate import ModelPolicy, evaluate, inspect_model, load_model  # noqa: E402
 from agents.hyperparams import CMAParams  # noqa: E402
@@ -340,6 +340,15 @@ def test_a_rerun_and_a_resumed_run_give_the_same_model(run, tmp_path):
     resumed = train(config, part, resume=True)
     np.testing.assert_array_equal(es.load_model(resumed / "model.zip").weights, final)
     assert _history(resumed) == _history(out)
+    # TensorBoard keeps the scalars at the checkpoint's step and drops none after it
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    def scalars(run):
+        acc = EventAccumulator(str(run / "tb" / "run_1"))
+        acc.Reload()
+        return {t: [e.step for e in acc.Scalars(t)] for t in ("eval/objective", "train/sigma")}
+
+    assert scalars(resumed) == scalars(out)
     info = json.loads((resumed / "train_info.json").read_text())
     g = config.rollout_steps
     assert [s["end_timesteps"] for s in info["sessions"]] == [4 * g, 6 * g]
@@ -383,19 +392,70 @@ def test_workers_fly_the_same_search_and_a_dead_worker_is_named(run, tmp_path):
     try:
         workers.wait_ready()
         workers._procs[1].kill()
-        workers._procs[1].join()
+        workers._procs[1].wait()
         candidates = np.zeros((config.hyperparams.population, es._Training(config).family.n_params))
-        with pytest.raises(
-            RuntimeError, match="CMA-ES worker 1 (has ended|ended without replying)"
-        ):
+        with pytest.raises(RuntimeError, match=r"CMA-ES worker 1 has ended \(exit code -9\)"):
             workers.send(candidates)
             workers.receive()
     finally:
         workers.close()
 
 
+@pytest.mark.slow
+def test_a_script_without_a_main_guard_trains_with_workers_from_standard_input(tmp_path):
+    """The workers import nothing of the script that starts them: a search with two workers
+    runs from a here-document, which has no file and no ``__main__`` guard."""
+    import subprocess
+    import sys
+
+    script = (
+        "from agents.config import default_config\n"
+        "from agents.train import train\n"
+        "c = default_config('cma', 'flap', hyperparams={'population': 6, 'train_rockets': 1,"
+        " 'validation_rockets': 2})\n"
+        f"train(c.replace(total_timesteps=c.rollout_steps), {str(tmp_path / 'run')!r}, workers=2)\n"
+        "print('trained')\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-"], input=script, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "trained"
+    assert (tmp_path / "run" / "model.zip").is_file()
+
+
+def test_an_interrupted_search_keeps_the_validation_and_checkpoint_due(tmp_path, monkeypatch):
+    """Generation g is validated and checkpointed while g + 1 flies: a search interrupted
+    as it starts g + 1 still writes them, and resumes from them."""
+    config = tiny(5).replace(eval={"freq": 3 * tiny(1).rollout_steps})
+    config = config.replace(checkpoint_freq=3 * config.rollout_steps)
+    sends = []
+    real_send = es._Problem.send
+
+    def send(self, weights):
+        sends.append(1)
+        if len(sends) == 4:  # generation 4 starts: generation 3's files are due
+            raise KeyboardInterrupt
+        real_send(self, weights)
+
+    monkeypatch.setattr(es._Problem, "send", send)
+    with pytest.raises(KeyboardInterrupt):
+        train(config, tmp_path / "run")
+    g = config.rollout_steps
+    assert (tmp_path / "run" / "checkpoints" / f"es_state_{3 * g}_steps.pkl").is_file()
+    assert [h["generation"] for h in _history(tmp_path / "run")] == [0, 3]
+    monkeypatch.setattr(es._Problem, "send", real_send)
+    resumed = train(config, tmp_path / "run", resume=True)
+    whole = train(config, tmp_path / "whole")
+    np.testing.assert_array_equal(
+        es.load_model(resumed / "model.zip").weights, es.load_model(whole / "model.zip").weights
+    )
+    assert _history(resumed) == _history(whole)
+
+
 def test_workers_must_fit_the_search_and_are_for_cma_only(tmp_path):
     config = tiny(1)  # two plans, no faults: two training batches
+    assert es_workers.check_workers(config, np.int64(2)) == 2  # any integer
     for n in (0, 3, True, 1.5):
         with pytest.raises(ValueError, match="training batches"):
             train(config, tmp_path / "run", workers=n)
