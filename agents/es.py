@@ -28,7 +28,8 @@ file                     content
 ``config.json``          the config (``algo="cma"``), its format tag and the versions
 ``model.zip``            the search's final mean (the format of :func:`save_model`)
 ``best_model.zip``       the mean that beat thesis-7.2 on the most validation flights,
-                         control kept (ties: the lower validation objective)
+                         control kept (ties: the lower validation objective); with
+                         ``CMAParams.select_on="objective"``, the lowest objective
 ``evaluations.json``     every validation: steps, generation, flights beaten and lost,
                          objective
 ``checkpoints/``         ``model_{steps}_steps.zip`` and ``es_state_{steps}_steps.pkl``
@@ -357,7 +358,7 @@ class _Training:
             }
             lost = batch_lost_share(flown.data, flown.steps, self.bounds)
             lost = lost.reshape(batch.copies, len(batch.rockets))
-            cost = _objective(m, ref, lost, self.hp.lost_penalty)
+            cost = _objective(m, ref, lost, self.hp.lost_penalty, self.hp.iae_weight)
             out.append((index, cost, _beaten(m, ref, lost)))
         return out, flown_steps
 
@@ -471,7 +472,13 @@ class _Problem:
                 flown = batch.fly(self._policy(weights[None]))
                 lost = batch_lost_share(flown.data, flown.steps, self.bounds)
                 costs.append(
-                    _objective(_window_arrays(flown), ref_arrays, lost, self.hp.lost_penalty)
+                    _objective(
+                        _window_arrays(flown),
+                        ref_arrays,
+                        lost,
+                        self.hp.lost_penalty,
+                        self.hp.iae_weight,
+                    )
                 )
                 mine = [_exact(flown, i, self.limit) for i in range(len(batch.rockets))]
                 kept = [
@@ -635,7 +642,7 @@ def train(
                 seed=config.seed,
             )
             steps = generation = 0
-            best: tuple[int, float] | None = None
+            best: tuple[float, ...] | None = None
             history: list[dict[str, Any]] = []
         else:
             optimizer = state["optimizer"]
@@ -662,7 +669,9 @@ def train(
         def validate(at: _Snapshot) -> None:
             nonlocal best
             v = problem.validate(at.mean)
-            key = (int(v["beaten"]), -float(v["objective"]))
+            key: tuple[float, ...] = (-float(v["objective"]),)  # CMAParams.select_on
+            if hp.select_on == "beaten":
+                key = (int(v["beaten"]), *key)
             new_best = best is None or key > best
             if new_best:
                 best = key

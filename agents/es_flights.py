@@ -17,6 +17,7 @@ import numpy as np
 
 from agents.config import TRAINING_SEEDS, EnvConfig
 from agents.flightsets import validation_set
+from agents.hyperparams import CMAParams
 from rocket_env.env import window_metrics
 from rocket_env.metrics import (
     BEATS_TOLERANCE,
@@ -49,7 +50,7 @@ _MARGIN_ERROR = 0.01
 _MARGIN_SETTLING_S = 0.1
 _NOT_SETTLED_EXTRA_S = 1.0  # a window that does not settle counts as its length plus this
 _VIOLATION_CAP = 10.0  # per term: a lost flight costs a bounded amount
-_IAE_WEIGHT = 1e-3
+_IAE_WEIGHT = CMAParams().iae_weight  # CMAParams' default, the objective's default
 _SCALE = 1.0  # violations in units of the maneuver's size
 _TOL = 1e-9
 
@@ -312,11 +313,13 @@ def _objective(
     ref: Mapping[str, np.ndarray],
     lost: np.ndarray | None = None,
     lost_penalty: float = 0.0,
+    iae_weight: float = _IAE_WEIGHT,
 ) -> np.ndarray:
-    """Per flight ``(..., F)``: how far each flight is from beating the reference, plus a
-    small share of its IAE (see ``docs/learners.md``). With `lost_penalty` > 0 a flight
-    that lost control (`lost`, ``(..., F)`` shares of :func:`batch_lost_share`) counts as
-    not beaten, whatever its windows, and adds `lost_penalty` times its share."""
+    """Per flight ``(..., F)``: how far each flight is from beating the reference, plus
+    `iae_weight` times its IAE (``CMAParams.iae_weight``; see ``docs/learners.md``). With
+    `lost_penalty` > 0 a flight that lost control (`lost`, ``(..., F)`` shares of
+    :func:`batch_lost_share`) counts as not beaten, whatever its windows, and adds
+    `lost_penalty` times its share."""
     size = _SCALE * np.maximum(ref["size_deg"], 1.0)
     length = ref["length_s"]
     ts = np.where(
@@ -330,7 +333,7 @@ def _objective(
     )
     hinge = sum(np.minimum(np.maximum(t, 0.0), _VIOLATION_CAP) for t in terms)
     iae = np.minimum(cand["iae_deg_s"] / (size * length), _VIOLATION_CAP)
-    total = np.where(ref["present"], hinge + _IAE_WEIGHT * iae, 0.0)
+    total = np.where(ref["present"], hinge + iae_weight * iae, 0.0)
     # CMA-ES ranks candidates, so the count of flights not beaten (with the margins) may
     # lead: the hinges only order candidates that fail as many flights.
     failed = np.any(ref["present"] & (hinge > 0.0), axis=-1)

@@ -42,6 +42,7 @@ __all__ = [
     "COUPLINGS",
     "ES_BASES",
     "ES_POLICIES",
+    "ES_SELECTIONS",
     "HYPERPARAMS",
     "LR_SCHEDULES",
     "SCHEDULE_VARIABLES",
@@ -56,6 +57,7 @@ __all__ = [
 
 ES_POLICIES = ("linear", "scheduled", "mlp")
 ES_BASES = ("none", "lqr")
+ES_SELECTIONS = ("beaten", "objective")
 SCHEDULE_VARIABLES = ("time", "qbar")
 COUPLINGS = ("decoupled", "full")
 LR_SCHEDULES = ("constant", "linear")
@@ -449,6 +451,16 @@ class CMAParams(Section):
         (``baselines.lqr.LQRPolicy``, designed on the thesis rocket, as the benchmark flies
         it) and the sum clipped to [-1, 1]; zero weights fly the LQR exactly
         (``docs/learners.md``, "Residual on the LQR"). Default ``"none"``.
+    iae_weight : float
+        The objective's weight of each flight's IAE (per window, in units of its maneuver size
+        times its length, capped at 10), beside the count of flights not beaten and the
+        hinges, in [0, 100]. Default 0.001: a tie-break; at 10 the IAE leads
+        (``docs/learners.md``, "Lower IAE than the LQR").
+    select_on : {"beaten", "objective"}
+        How ``best_model.zip`` is chosen among the validated means: ``"beaten"``, the most
+        validation flights beaten with control kept, then the lower validation objective;
+        ``"objective"``, the lower validation objective alone (with a large `iae_weight`,
+        the lower IAE). Default ``"beaten"``.
     """
 
     policy: str = chosen("linear", ES_POLICIES, "the policy's form")
@@ -464,6 +476,8 @@ class CMAParams(Section):
     lost_penalty: float = ranged(0.0, None, 0.0, 100.0, "the objective's cost of a loss")
     base: str = chosen("none", ES_BASES, "the controller the policy's output adds to")
     faults: tuple[str, ...] = ()
+    iae_weight: float = ranged(1e-3, None, 0.0, 100.0, "the objective's weight of the IAE")
+    select_on: str = chosen("beaten", ES_SELECTIONS, "how best_model.zip is chosen")
 
     def __post_init__(self) -> None:
         owner = type(self).__name__

@@ -514,6 +514,45 @@ def test_cma_config_checks():
     assert config.with_timesteps(1).total_timesteps == config.rollout_steps
     with pytest.raises(ValueError, match=r"CMAParams.plans='circle'"):
         CMAParams(plans=("ramped", "circle"))
+    with pytest.raises(ValueError, match=r"CMAParams.select_on='iae'"):
+        CMAParams(select_on="iae")
+    with pytest.raises(ValueError, match=r"CMAParams.iae_weight=-1"):
+        CMAParams(iae_weight=-1)
+
+
+def test_the_iae_weight_scales_the_iae_and_select_on_objective_keeps_the_lowest(tmp_path):
+    """CMAParams.iae_weight is the objective's IAE weight, term for term; with
+    select_on="objective" best_model.zip is the validated mean of the lowest objective, and
+    with the default the one beating the most flights."""
+    config = tiny(1)
+    problem = es._Problem(config)
+    (batch,) = problem.valid["ramped"]
+    ref_arrays, _ = problem.valid_ref["ramped"][0]
+    flown = batch.fly(problem._policy(np.zeros((1, problem.family.n_params))))
+    m = es_flights._window_arrays(flown)
+    at = {w: es_flights._objective(m, ref_arrays, iae_weight=w) for w in (0.0, 1e-3, 10.0)}
+    np.testing.assert_allclose(at[10.0] - at[0.0], 1e4 * (at[1e-3] - at[0.0]), rtol=1e-9)
+    assert np.all(at[10.0] > at[0.0])
+    for select_on in ("beaten", "objective"):
+        run = tiny(6, iae_weight=10.0, select_on=select_on)
+        out = train(run, tmp_path / select_on)
+        history = _history(out)
+        best = es.load_model(out / "best_model.zip").weights
+        key = {
+            "beaten": lambda h: (h["beaten"], -h["objective"]),
+            "objective": lambda h: -h["objective"],
+        }[select_on]
+        chosen = max(history, key=key)
+        gen = chosen["generation"]
+        if gen == 6:
+            np.testing.assert_array_equal(best, es.load_model(out / "model.zip").weights)
+        else:
+            ckpt = out / "checkpoints" / f"model_{gen * run.rollout_steps}_steps.zip"
+            if gen == 0:
+                assert not np.any(best)  # the initial mean: zero weights
+            else:
+                np.testing.assert_array_equal(best, es.load_model(ckpt).weights)
+        assert [h["new_best"] for h in history].count(True) >= 1
 
 
 def test_flap_mode_defaults_are_the_measured_two_minute_search():
