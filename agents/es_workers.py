@@ -55,7 +55,8 @@ def check_workers(config: TrainConfig, n: Any) -> int:
 
 
 def _send(stream: IO[bytes], message: Any) -> None:
-    pickle.dump(message, stream, protocol=pickle.HIGHEST_PROTOCOL)
+    """One message down a pipe (a worker's input or output), as one pickle."""
+    stream.write(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
     stream.flush()
 
 
