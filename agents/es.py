@@ -115,6 +115,12 @@ _STATE_PREFIX = "es_state"
 _TB_RUN = "run_1"
 
 
+def _obs_dim(env: EnvConfig) -> int:
+    """The size of the observation a policy of the env `env` reads: the env's, with its two
+    error integrals when ``error_integral`` is on."""
+    return len(OBS_NAMES) + (2 if env.error_integral else 0)
+
+
 # --- the model ----------------------------------------------------------------------------
 
 
@@ -144,7 +150,7 @@ class ESModel:
     ) -> None:
         self.hyperparams = hyperparams
         self.env = env
-        obs_dim = len(OBS_NAMES) + (2 if env.error_integral else 0)
+        obs_dim = _obs_dim(env)
         self.family = make_family(hyperparams, obs_dim)
         w = np.asarray(weights, dtype=np.float64)
         if w.shape != (self.family.n_params,) or not np.all(np.isfinite(w)):
@@ -335,7 +341,7 @@ class _Training:
         assert isinstance(hp, CMAParams)
         self.hp = hp
         env = _batch_kwargs(config.env)
-        self.family = make_family(hp, len(OBS_NAMES) + (2 if config.env.error_integral else 0))
+        self.family = make_family(hp, _obs_dim(config.env))
         rockets = training_rockets(hp.train_rockets, config.seed)
         seeds = training_seeds(len(rockets), config.seed)
         self.bounds = LossBounds()  # the env's (EnvConfig has no loss bounds of its own)
@@ -380,7 +386,7 @@ class _Problem:
         try:
             env = _batch_kwargs(config.env)
             self.env_kwargs = env
-            self.family = make_family(hp, len(OBS_NAMES) + (2 if config.env.error_integral else 0))
+            self.family = make_family(hp, _obs_dim(config.env))
             valid = validation_rockets(hp.validation_rockets)
             valid_seeds = validation_seeds(hp.validation_rockets)
             self.limit = RocketParams().flap_limit_deg  # the nominal training rocket's
@@ -519,16 +525,26 @@ _STATE_FORMAT = "rocket-attitude/es-state/1"
 @dataclass(frozen=True)
 class _Snapshot:
     """The search after a generation, kept to be validated and checkpointed while the next
-    generation flies: its mean, counters and (a checkpoint due) a copy of the optimizer."""
+    generation flies: its mean, counters and (a checkpoint due) the optimizer's state."""
 
     mean: np.ndarray
     steps: int
     generation: int
     flown_steps: int
     validate: bool = True
-    optimizer: CMA | None = None
-    rng_state: Any = None  # the optimizer's generator and covariance, which a copy of a
-    covariance: np.ndarray | None = None  # CMA does not keep (checkpoint's record)
+    optimizer: dict[str, Any] | None = None  # a checkpoint due: _optimizer_state's
+
+
+def _optimizer_state(optimizer: CMA) -> dict[str, Any]:
+    """A copy of `optimizer`'s whole state, as a checkpoint's record holds it. cmaes pickles
+    (and copies) a CMA without its random generator (a fresh one on load) and with its
+    covariance's upper triangle only (which rounding had left not quite symmetric): both are
+    kept beside it, so that a resumed search is the run's, bit for bit."""
+    return {
+        "optimizer": copy.deepcopy(optimizer),
+        "rng_state": optimizer._rng.get_state(),
+        "covariance": optimizer._C.copy(),
+    }
 
 
 def _state_path(ckpt_dir: Path, steps: int) -> Path:
@@ -695,12 +711,7 @@ def train(
             save_model(model, ckpt_dir / f"{_CHECKPOINT_PREFIX}_{at.steps}_steps.zip")
             record = {
                 "format": _STATE_FORMAT,
-                "optimizer": at.optimizer,
-                # cmaes pickles a CMA without its random generator (a fresh one on load) and
-                # with its covariance's upper triangle only (which rounding had left not quite
-                # symmetric): both kept here, so that a resumed search is the run's, bit for bit.
-                "rng_state": at.rng_state,
-                "covariance": at.covariance,
+                **at.optimizer,  # optimizer, rng_state, covariance
                 "steps": at.steps,
                 "generation": at.generation,
                 "best": best,
@@ -759,9 +770,7 @@ def train(
                     generation,
                     problem.flown_steps,
                     validate=due_eval,
-                    optimizer=copy.deepcopy(optimizer) if due_ckpt else None,
-                    rng_state=optimizer._rng.get_state() if due_ckpt else None,
-                    covariance=optimizer._C.copy() if due_ckpt else None,
+                    optimizer=_optimizer_state(optimizer) if due_ckpt else None,
                 )
                 next_eval = (steps // config.eval.freq + 1) * config.eval.freq
                 next_ckpt = (steps // config.checkpoint_freq + 1) * config.checkpoint_freq
