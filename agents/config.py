@@ -46,7 +46,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
-from agents.hyperparams import HYPERPARAMS, ARSParams, CMAParams, Hyperparams, PPOParams
+from agents.hyperparams import (
+    HYPERPARAMS,
+    RESIDUAL_OCTAVES,
+    ARSParams,
+    CMAParams,
+    Hyperparams,
+    PPOParams,
+)
 from agents.sections import EPISODE_STEPS, MAX_STEPS, Section
 from rocket_env.disturbances import FAULTS, Disturbances, get_disturbances
 from rocket_env.env import RewardWeights
@@ -443,11 +450,15 @@ class TrainConfig(Section):
                 f"{owner}: hyperparams.faults={hp.faults!r} deals faults to the training "
                 f"rockets; it cannot be combined with env.fault={self.env.fault!r}"
             )
-        if isinstance(hp, CMAParams) and hp.base != "none" and self.env.action_mode != "flap":
-            raise ValueError(
-                f"{owner}: hyperparams.base={hp.base!r} adds flap commands to a flap-mode "
-                f"controller's; it needs env.action_mode='flap', got {self.env.action_mode!r}"
-            )
+        if isinstance(hp, CMAParams) and hp.base != "none":
+            mode = "flap" if hp.base == "lqr" else "gain"
+            if self.env.action_mode != mode:
+                what = "flap commands" if mode == "flap" else "gains"
+                raise ValueError(
+                    f"{owner}: hyperparams.base={hp.base!r} corrects a {mode}-mode "
+                    f"controller's {what}; it needs env.action_mode={mode!r}, got "
+                    f"{self.env.action_mode!r}"
+                )
         if isinstance(hp, CMAParams) and self.env.randomize != (hp.train_rockets > 0):
             raise ValueError(
                 f"{owner}: CMA-ES trains on randomized rockets exactly when env.randomize: "
@@ -659,10 +670,10 @@ _DEFAULT_BUDGET: dict[tuple[str, str], int] = {
     ("ars", "flap"): 900_000,
     ("rppo", "gain"): 300_000,
     ("rppo", "flap"): 900_000,
-    # CMA-ES: gain mode, 120 generations of 12 candidates on 16 flights; flap mode, 600 of
-    # 24 candidates on 64 flights (_CMA_FLAP; docs/learners.md, "Two minutes" and "Longer
-    # searches": 600 generations beat 300 on fresh validation flights in five seeds of five).
-    ("cma", "gain"): 120 * 12 * 16 * EPISODE_STEPS,
+    # CMA-ES: gain mode, 200 generations of 24 candidates on 64 flights (_CMA_GAIN); flap
+    # mode, 600 of them (_CMA_FLAP; docs/learners.md, "Two minutes" and "Longer searches":
+    # 600 generations beat 300 on fresh validation flights in five seeds of five).
+    ("cma", "gain"): 200 * 24 * 64 * EPISODE_STEPS,
     ("cma", "flap"): 600 * 24 * 64 * EPISODE_STEPS,
 }
 
@@ -679,11 +690,25 @@ _CMA_FLAP: dict[str, Any] = {
 linear law scheduled over the flight time, 24 candidates on 32 rockets, an initial step of
 0.5. In three seeds the search with them beat the class's defaults on the validation rockets
 and both test sets in each seed, and the same search with a step of 1 on both test sets in
-each seed and on the validation rockets in two (docs/learners.md, "Two minutes"); gain mode
-keeps the class's defaults."""
+each seed and on the validation rockets in two (docs/learners.md, "Two minutes")."""
 
 
-_RESIDUAL_OCTAVES = {("ppo", "gain"): 1.0}
+_CMA_GAIN: dict[str, Any] = {
+    **_CMA_FLAP,
+    "sigma": 0.3,
+    "base": "thesis-7.2",
+    "iae_weight": 0.1,
+    "select_on": "objective",
+}
+"""CMA-ES's gain-mode defaults: residual gains on Table 7.2's schedule (``base``), the flap
+defaults' time-scheduled law, rockets and candidates, an initial step of 0.3, the IAE
+weighed in the objective at 0.1 and the best model chosen on the validation objective. Zero
+weights fly thesis-7.2 exactly, and they "beat" it on every flight by the tie rule, so
+choosing on the flights beaten would keep them; on absolute gains the search beat thesis-7.2
+on at most 7 of 64 randomized flights (docs/learners.md, "Residual gains by CMA-ES")."""
+
+
+_RESIDUAL_OCTAVES = {("ppo", "gain"): RESIDUAL_OCTAVES}
 """The agents whose default gain-mode actions correct thesis-7.2's gains (measured for PPO
 only: docs/learners.md, "Residual gains")."""
 
@@ -700,8 +725,10 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
     it (``docs/learners.md``, "Residual gains"). CMA-ES in flap mode searches a linear law
     scheduled over the flight time (3 knots) with 24 candidates on 32 training rockets and an
     initial step of 0.5 for 600 generations, where :class:`~agents.hyperparams.CMAParams`'s
-    defaults (kept in gain mode) are a linear law, 12 candidates, 8 rockets and a step of 1
-    (``docs/learners.md``, "Two minutes" and "Longer searches").
+    defaults are a linear law, 12 candidates, 8 rockets and a step of 1 (``docs/learners.md``,
+    "Two minutes" and "Longer searches"); in gain mode the same law on the same flights
+    corrects Table 7.2's gains (``base="thesis-7.2"``) for 200 generations, its objective
+    weighing the IAE (``docs/learners.md``, "Residual gains by CMA-ES").
 
     Parameters
     ----------
@@ -728,8 +755,8 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
     check_choice("action_mode", action_mode, ACTION_MODES, owner="default_config")
     hyperparams = HYPERPARAMS[algo]()
     es = isinstance(hyperparams, CMAParams)
-    if es and action_mode == "flap":
-        hyperparams = hyperparams.replace(**_CMA_FLAP)
+    if es:
+        hyperparams = hyperparams.replace(**(_CMA_FLAP if action_mode == "flap" else _CMA_GAIN))
     # CMA-ES trains on randomized rockets (CMAParams.train_rockets); a generation is its
     # rollout, and it validates every 5 generations and checkpoints every 10.
     generation = _rollout_steps(hyperparams, 1)

@@ -2,18 +2,23 @@
 interpolated between knots over flight time or dynamic pressure) and a small torch MLP,
 each mapping a population's weight vectors and observations to actions in one call; and
 :class:`Flier`, which flies a population's policies over a batch of flights, alone or as
-residuals on the LQR's flap commands (``CMAParams.base``).
+residuals on the LQR's flap commands or on thesis-7.2's gains (``CMAParams.base``).
 """
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
-from agents.hyperparams import CMAParams
+from agents.hyperparams import ES_BASES, RESIDUAL_OCTAVES, CMAParams
+from agents.residual import residual_to_action
 from rocket_env.flights import OBS_NAMES
+
+if TYPE_CHECKING:
+    from baselines.lqr import LQRPolicy
 
 __all__ = ["Flier", "make_family"]
 
@@ -154,21 +159,21 @@ class Flier:
     family : the policy family (:func:`make_family`)
     weights : numpy.ndarray
         The candidates' weights ``(P, n_params)``.
-    base : {"none", "lqr"}
+    base : {"none", "lqr", "thesis-7.2"}
         ``CMAParams.base``.
     """
 
     def __init__(self, family: _Family, weights: np.ndarray, base: str = "none") -> None:
         self.family = family
         self.weights = weights
+        if base not in ES_BASES:
+            raise ValueError(f"base={base!r} is not one of {', '.join(map(repr, ES_BASES))}")
+        self._residual_gains = base == "thesis-7.2"
+        self._lqr: LQRPolicy | None = None
         if base == "lqr":
             from baselines.lqr import LQRPolicy  # python-control: only when needed
 
-            self._lqr: LQRPolicy | None = LQRPolicy()
-        elif base == "none":
-            self._lqr = None
-        else:
-            raise ValueError(f"base={base!r} is not one of 'none', 'lqr'")
+            self._lqr = LQRPolicy()
 
     def reset(self) -> None:
         """Start new flights: the LQR's memory (estimates, integrals, references) is
@@ -186,6 +191,10 @@ class Flier:
             since :meth:`reset` (the LQR keeps one memory per flight).
         """
         action = self.family.act(self.weights, obs)
+        if self._residual_gains:  # Table 7.2's gains scaled by 2^r (float32 gain actions)
+            flat_obs = obs[..., : len(OBS_NAMES)].reshape(-1, len(OBS_NAMES))
+            gains = residual_to_action(action.reshape(-1, 2), flat_obs, RESIDUAL_OCTAVES)
+            return gains.astype(np.float64).reshape(action.shape)
         if self._lqr is None:
             return action
         flat = np.asarray(obs[..., : len(OBS_NAMES)], dtype=np.float32).reshape(-1, len(OBS_NAMES))

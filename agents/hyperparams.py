@@ -41,6 +41,7 @@ __all__ = [
     "ARS_POLICIES",
     "COUPLINGS",
     "ES_BASES",
+    "RESIDUAL_OCTAVES",
     "ES_POLICIES",
     "ES_SELECTIONS",
     "HYPERPARAMS",
@@ -56,7 +57,10 @@ __all__ = [
 ]
 
 ES_POLICIES = ("linear", "scheduled", "mlp")
-ES_BASES = ("none", "lqr")
+ES_BASES = ("none", "lqr", "thesis-7.2")
+RESIDUAL_OCTAVES = 1.0
+"""The octaves of the residual gains (``agents.residual``) the agents fly by default:
+PPO-gain's ``EnvConfig.gain_residual_octaves`` and CMA-ES's ``base="thesis-7.2"``."""
 ES_SELECTIONS = ("beaten", "objective")
 SCHEDULE_VARIABLES = ("time", "qbar")
 COUPLINGS = ("decoupled", "full")
@@ -384,11 +388,13 @@ class CMAParams(Section):
     and `train_rockets` randomized ones, each on every plan of `plans`) as one native
     vector-env batch per plan, and scores each candidate by how far it is from beating the
     thesis's Table 7.2 controller on those flights (``docs/learners.md``). The defaults below
-    are gain mode's; in flap mode :func:`agents.config.default_config` flies a time-scheduled
-    law (``policy="scheduled"``, ``schedule_on="time"``) with ``population=24``,
+    are the class's; :func:`agents.config.default_config` flies a time-scheduled law
+    (``policy="scheduled"``, ``schedule_on="time"``) with ``population=24``,
     ``train_rockets=31``, ``sigma=0.5`` (``docs/learners.md``, "Two minutes"),
     ``validation_rockets=32`` and ``lost_penalty=1`` (``docs/learners.md``, "Losses of
-    control").
+    control") in flap mode, and in gain mode the same as residual gains (``base="thesis-7.2"``,
+    ``sigma=0.3``, ``iae_weight=0.1``, ``select_on="objective"``; ``docs/learners.md``,
+    "Residual gains by CMA-ES").
 
     Parameters
     ----------
@@ -445,12 +451,16 @@ class CMAParams(Section):
         len(faults)`` and ``validation_rockets >= 1 + len(faults)``. It cannot be combined
         with the training env's own ``fault``.
         Default ``()``, none (``docs/learners.md``, "Training on faults").
-    base : {"none", "lqr"}
+    base : {"none", "lqr", "thesis-7.2"}
         ``"none"``: the policy's output is the action. ``"lqr"`` (flap mode only): a
         residual policy, whose output is added to the flap commands of the gain-scheduled LQR
         (``baselines.lqr.LQRPolicy``, designed on the thesis rocket, as the benchmark flies
         it) and the sum clipped to [-1, 1]; zero weights fly the LQR exactly
-        (``docs/learners.md``, "Residual on the LQR"). Default ``"none"``.
+        (``docs/learners.md``, "Residual on the LQR"). ``"thesis-7.2"`` (gain mode only):
+        residual gains, the policy's output ``r`` scaling Table 7.2's gains at the
+        observation's flight time by ``2^r`` (``agents.residual.residual_to_action`` at one
+        octave, as PPO-gain's); zero weights fly thesis-7.2 exactly (``docs/learners.md``,
+        "Residual gains by CMA-ES"). Default ``"none"``.
     iae_weight : float
         The objective's weight of each flight's IAE (per window, in units of its maneuver size
         times its length, capped at 10), beside the count of flights not beaten and the

@@ -105,6 +105,10 @@ _FOUR = (("ppo", "gain"), ("ppo", "flap"), ("sac", "gain"), ("sac", "flap"))
 # (docs/learners.md); `standard` and `full` train the defaults' 600 generations, 1.2 to 1.5
 # minutes a seed on the shared 2 cores (docs/learners.md, "Longer searches").
 _CMA = ("cma", "flap")
+# From `standard` up, CMA-ES in gain mode too: residual gains on Table 7.2's schedule, 200
+# generations of the same size (agents.config's gain defaults; docs/learners.md, "Residual
+# gains by CMA-ES"), about 50 s a seed.
+_CMA_GAIN = ("cma", "gain")
 # From `standard` up, CMA-ES also trains on the named faults (VARIANTS["faults"]): the same
 # search and generation, 2 to 2.2 minutes a seed (docs/learners.md, "Training on faults").
 _CMA_FAULTS = ("cma", "flap", "faults")
@@ -149,13 +153,14 @@ BUDGETS: dict[str, Budget] = {
     "standard": Budget(
         "standard",
         3,
-        (*_FOUR, _CONTRIB[0], _CMA, _CONTRIB[1], _CMA_FAULTS),
+        (*_FOUR, _CONTRIB[0], _CMA, _CONTRIB[1], _CMA_FAULTS, _CMA_GAIN),
         {
             "ppo": 150_000,
             "ppo-flap": 600_000,
             "sac": 20_000,
             "rppo": 90_000,
             "cma": 600 * _GENERATION,
+            "cma-gain": 200 * _GENERATION,
             "ars": 300_000,
         },
         validation_flights=16,
@@ -167,13 +172,23 @@ BUDGETS: dict[str, Budget] = {
     "full": Budget(
         "full",
         5,
-        (*_FOUR, ("td3", "gain"), ("td3", "flap"), _CONTRIB[0], _CMA, _CONTRIB[1], _CMA_FAULTS),
+        (
+            *_FOUR,
+            ("td3", "gain"),
+            ("td3", "flap"),
+            _CONTRIB[0],
+            _CMA,
+            _CONTRIB[1],
+            _CMA_FAULTS,
+            _CMA_GAIN,
+        ),
         {
             "ppo": 600_000,
             "sac": 150_000,
             "td3": 150_000,
             "rppo": 600_000,
             "cma": 600 * _GENERATION,
+            "cma-gain": 200 * _GENERATION,
             "ars": 600_000,
         },
         validation_flights=32,

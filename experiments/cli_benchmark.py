@@ -94,9 +94,8 @@ def _budget_help() -> str:
 _BUDGET_WALL_TIME = {
     "test": "under a minute on 2 cores",
     "quick": "a few minutes on 2 cores",
-    "standard": "under an hour on 2 cores (the published run: 1485 s for its first 121 jobs, "
-    "1541 s for the 36 of recurrent PPO and ARS, 434 s for the 18 of CMA-ES at its new "
-    "defaults)",
+    "standard": "about an hour on 2 cores (the published run's invocations and their wall "
+    "times: docs/benchmark.md)",
     "full": "not timed yet, several times standard",
 }
 

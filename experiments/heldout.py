@@ -74,9 +74,11 @@ def score_model(
     dict
         ``model``, ``controller`` (the model's name in the table, the benchmark's: ``ALGO-mode``,
         with ``+faults`` for a model trained on faults, ``CMAParams.faults``, and ``+lqr`` for a
-        residual on the LQR, ``CMAParams.base``), ``set``,
-        ``size``, ``flights`` (their names), ``reference``, ``statistics`` (controller to its
-        :func:`~experiments.benchmark_scores.summarize` entry on the set, the model first),
+        residual on the LQR's flap commands, ``CMAParams.base``; a residual on thesis-7.2's
+        gains is gain mode's own parametrization, as PPO-gain's, and keeps the family's
+        name), ``set``, ``size``, ``flights`` (their names), ``reference``, ``statistics``
+        (controller to its :func:`~experiments.benchmark_scores.summarize` entry on the set,
+        the model first),
         ``episodes`` (every flight of every controller, ``Episode`` fields) and ``versions``.
 
     Raises
@@ -104,12 +106,11 @@ def score_model(
     loaded = load_model(model)
     hyperparams = getattr(loaded, "hyperparams", None)
     # What a CMA-ES model trained on: faults (the benchmark's CMA-flap+faults is one), and
-    # a residual on a classical controller (CMAParams.base).
+    # a residual on the LQR (CMAParams.base="lqr").
     trained_on_faults = bool(getattr(hyperparams, "faults", ()))
     controller = agent_name(info.algo, info.action_mode, "faults" if trained_on_faults else "")
-    base = getattr(hyperparams, "base", "none")
-    if base != "none":
-        controller = f"{controller}+{base}"
+    if getattr(hyperparams, "base", "none") == "lqr":  # residual gains stay the family's
+        controller = f"{controller}+lqr"
     policy = ModelPolicy(loaded)
     episodes, _ = fly_flights(controller, None, policy, info.flight_env, set_name, flights)
     for name in dict.fromkeys((REFERENCE, *against)):

@@ -455,8 +455,9 @@ def test_every_option_has_help_and_shows_its_default(subcommand, capsys):
     if subcommand in ("train", "benchmark", "perf", "evaluate"):
         assert "(default:" in out
     if subcommand == "benchmark":
+        flowing = " ".join(out.split())  # argparse wraps the help text anywhere
         for budget in ("test", "quick", "standard", "full"):
-            assert f"{budget}: " in out  # each budget's contents and rough wall time
+            assert f"{budget}: " in flowing  # each budget's contents and rough wall time
     if subcommand == "perf":
         assert "CartPole" in out.split("options:")[0]  # a description, not just a usage
 

@@ -574,8 +574,10 @@ def test_flap_mode_defaults_are_the_measured_two_minute_search():
     assert flap.total_timesteps == 600 * flap.rollout_steps
     assert flap.eval.freq == 5 * flap.rollout_steps
     gain = default_config("cma", "gain")
-    assert gain.hyperparams == CMAParams()
-    assert gain.total_timesteps == 120 * 12 * 16 * 150
+    assert gain.hyperparams == hp.replace(
+        sigma=0.3, base="thesis-7.2", iae_weight=0.1, select_on="objective"
+    )
+    assert gain.total_timesteps == 200 * flap.rollout_steps
     # A changed flap field keeps the other flap defaults and the 600 generations.
     wider = default_config("cma", "flap", hyperparams={"population": 12})
     assert (wider.hyperparams.policy, wider.hyperparams.train_rockets) == ("scheduled", 31)
@@ -707,10 +709,12 @@ def test_each_candidate_flies_its_own_weights_on_every_rocket():
             np.testing.assert_array_equal(flown.data["pitch_deg"][i, : len(pitch)], pitch)
 
 
-def _residual_model(scale: float = 0.0) -> es.ESModel:
-    """A scheduled residual on the LQR, its weights `scale` times a fixed random vector."""
-    config = default_config("cma", "flap", hyperparams={"base": "lqr"})
-    family = es_policies.make_family(config.hyperparams, 12)
+def _residual_model(scale: float = 0.0, mode: str = "flap") -> es.ESModel:
+    """A scheduled residual, on the LQR in flap mode or on thesis-7.2's gains in gain mode,
+    its weights `scale` times a fixed random vector."""
+    base = "lqr" if mode == "flap" else "thesis-7.2"
+    config = default_config("cma", mode, hyperparams={"base": base})
+    family = es_policies.make_family(config.hyperparams, 12 if mode == "flap" else 10)
     weights = scale * np.random.default_rng(3).standard_normal(family.n_params)
     return es.ESModel(config.hyperparams, config.env, weights)
 
@@ -734,6 +738,52 @@ def test_a_zero_residual_on_the_lqr_flies_the_lqr_exactly(plan):
     got, _, _ = run_episode(make_env(interface), ModelPolicy(model), seed=0)
     for field in ("roll_deg", "pitch_deg", "roll_flap_deg", "pitch_flap_deg"):
         np.testing.assert_array_equal(getattr(got, field), getattr(want, field))
+
+
+@pytest.mark.parametrize("plan", ["ramped", "stepped"])
+def test_a_zero_gain_residual_flies_thesis_7_2_exactly(plan):
+    """base="thesis-7.2" with zero weights: the flight of the thesis's Table 7.2 controller
+    (baselines' registry, its own env), bit for bit, in the single env through ModelPolicy and
+    in a batch (es_flights._Batch); a nonzero residual flies its batch as its single flights
+    and differs from thesis-7.2."""
+    import gymnasium as gym
+
+    from agents.evaluate import model_env_config
+    from agents.train import make_env
+    from baselines import make_controller, run_episode
+    from baselines.registry import controller_env_kwargs
+    from rocket_env.params import RocketParams
+
+    ref_env = gym.make("RocketAttitude-v0", flight_plan=plan, **controller_env_kwargs("thesis-7.2"))
+    want, _, _ = run_episode(ref_env, make_controller("thesis-7.2"), seed=0)
+    fields = ("roll_deg", "pitch_deg", "roll_flap_deg", "pitch_flap_deg")
+    rockets = [RocketParams(), *es_flights.training_rockets(1, 5)[1:]]
+    for scale in (0.0, 0.2):
+        model = _residual_model(scale, "gain")
+        interface = model_env_config(model).replace(plan=plan)
+        env = model.env.flight().make_kwargs()
+        del env["flight_plan"]
+        flown = es_flights._Batch(rockets, plan, 1, env, [0, 1]).fly(model.batch_policy())
+        for i, params in enumerate(rockets):
+            single = make_env(interface, params=params)
+            got, _, _ = run_episode(single, ModelPolicy(model), seed=i)
+            for field in fields:
+                np.testing.assert_array_equal(
+                    getattr(flown.trajectory(i), field), getattr(got, field)
+                )
+            if i == 0:
+                same = all(np.array_equal(getattr(got, f), getattr(want, f)) for f in fields)
+                assert same == (scale == 0.0)
+
+
+def test_a_gain_residual_is_gain_mode_only_and_names_its_base():
+    """The base is checked against the action mode each way; heldout scoring names a CMA-ES
+    gain residual as its family (residual gains are gain mode's parametrization, as PPO-gain's),
+    a residual on the LQR with its base."""
+    with pytest.raises(ValueError, match="base='thesis-7.2'.*action_mode='gain'"):
+        default_config("cma", "flap", hyperparams={"base": "thesis-7.2"})
+    with pytest.raises(ValueError, match="base='pid' is not one of 'none', 'lqr', 'thesis-7.2'"):
+        es_policies.Flier(_residual_model(0.0, "gain").family, np.zeros((1, 1)), "pid")
 
 
 def test_a_residual_batch_flies_as_its_single_flights_and_feeds_the_lqr_the_sum():
