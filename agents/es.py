@@ -789,6 +789,27 @@ def train(
     return out
 
 
+def _against_reference(
+    model: ESModel, rockets: Sequence[RocketParams], seeds: Sequence[int], plan: str
+) -> tuple[list[bool], list[bool]]:
+    """Per flight of `rockets` (reset with `seeds`) on `plan`, in their order: whether
+    `model` beats thesis-7.2 there (exact metrics, the rule of :func:`beats`) and whether
+    it lost control (:func:`rocket_env.metrics.lost_control_time`). The flights are the
+    model's training env's (its disturbances and fault), the rockets dealt to its
+    ``CMAParams.faults`` as its validation deals them (:func:`_group_batch` per group of
+    :func:`agents.es_flights.fault_groups`, thesis-7.2 under the same fault)."""
+    env = _batch_kwargs(model.env)
+    limit = rockets[0].flap_limit_deg
+    won, lost = [False] * len(rockets), [False] * len(rockets)
+    for group, fault in fault_groups(len(rockets), model.hyperparams.faults):
+        batch, ref = _group_batch(rockets, seeds, group, fault, plan, 1, env)
+        mine = batch.fly(model.batch_policy())  # a fresh memory for each batch
+        for j, i in enumerate(group):
+            won[i] = beats(_exact(mine, j, limit), _exact(ref, j, limit))
+            lost[i] = lost_control_time(mine.trajectory(j)) is not None
+    return won, lost
+
+
 def beaten_flights(
     model_path: str | os.PathLike[str],
     n: int = 32,
@@ -797,9 +818,13 @@ def beaten_flights(
     """On how many flights the model at `model_path` beats thesis-7.2, per plan: the nominal
     flight and the benchmark's randomized set ``rocket_env.evaluation_flights(n)`` (exact
     metrics, ``rocket_env.metrics``; the rule of :func:`beats`), both flown in batches, with
-    the model's training disturbances and fault. On ``"random"``, flight ``i`` of the set
-    flies the plan its reset with seed ``i`` draws (as ``baselines.evaluate_flights`` does;
-    the nominal flight seed 0), scored on that plan's windows.
+    the model's training disturbances and fault. A model trained with ``CMAParams.faults``
+    flies them as its validation does: the randomized set's rockets dealt in turn to healthy
+    flight and to each fault (:func:`agents.es_flights.fault_groups`, rocket 0 healthy),
+    thesis-7.2 under the same fault; the nominal flight flies healthy. On ``"random"``,
+    flight ``i`` of the set flies the plan its reset with seed ``i`` draws (as
+    ``baselines.evaluate_flights`` does; the nominal flight seed 0), scored on that plan's
+    windows.
 
     Returns
     -------
@@ -809,19 +834,12 @@ def beaten_flights(
     from rocket_env.randomization import evaluation_flights
 
     model = load_model(model_path)
-    env = _batch_kwargs(model.env)
-    gain, ref_policy = _reference(env)
     out: dict[str, dict[str, int]] = {}
     for plan in plans:
         counts = {}
         for name, rockets in (("nominal", [RocketParams()]), ("randomized", evaluation_flights(n))):
-            seeds = range(len(rockets))
-            mine = _Batch(rockets, plan, 1, env, seeds).fly(model.batch_policy())
-            ref = _Batch(rockets, plan, 1, gain, seeds).fly(ref_policy)
-            limit = rockets[0].flap_limit_deg
-            counts[name] = sum(
-                beats(_exact(mine, i, limit), _exact(ref, i, limit)) for i in range(len(rockets))
-            )
+            won, _ = _against_reference(model, rockets, range(len(rockets)), plan)
+            counts[name] = sum(won)
         out[plan] = {**counts, "randomized_flights": n}
     return out
 
@@ -837,8 +855,12 @@ def validation_beaten(
     ``start + n - 1`` of the validation set (:func:`agents.flightsets.validation_set` of a
     randomized env, the stream of :func:`agents.es_flights.validation_rockets`; the default
     `start` is past the first 32, which runs validate on), each flown on every plan of
-    `plans` with the model's training disturbances and fault. A choice between searches made
-    on these flights leaves the test sets held out.
+    `plans` with the model's training disturbances and fault. A model trained with
+    ``CMAParams.faults`` flies them as its validation does: the `n` rockets dealt in turn to
+    healthy flight and to each fault (:func:`agents.es_flights.fault_groups`, the first of
+    them healthy), thesis-7.2 under the same fault; so with ``start=0`` and `n` its
+    ``validation_rockets`` these are the flights its run validated on. A choice between
+    searches made on these flights leaves the test sets held out.
 
     Returns
     -------
@@ -851,17 +873,11 @@ def validation_beaten(
     from agents.flightsets import validation_set
 
     model = load_model(model_path)
-    env = _batch_kwargs(model.env)
-    gain, ref_policy = _reference(env)
     flights = validation_set(EnvConfig(randomize=True), start + n)[start:]
     rockets, seeds = [f.params for f in flights], [f.seed for f in flights]
     out: dict[str, dict[str, int]] = {}
     for plan in plans:
-        mine = _Batch(rockets, plan, 1, env, seeds).fly(model.batch_policy())
-        ref = _Batch(rockets, plan, 1, gain, seeds).fly(ref_policy)
-        limit = rockets[0].flap_limit_deg
-        won = [beats(_exact(mine, i, limit), _exact(ref, i, limit)) for i in range(n)]
-        lost = [lost_control_time(mine.trajectory(i)) is not None for i in range(n)]
+        won, lost = _against_reference(model, rockets, seeds, plan)
         out[plan] = {
             "beaten": sum(won),
             "lost": sum(lost),

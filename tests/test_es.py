@@ -208,6 +208,66 @@ def test_validation_beaten_counts_single_env_flights(tmp_path):
     assert lost_any > 0 and kept_any > 0
 
 
+def test_beaten_flights_deal_a_faults_models_faults_and_count_single_env_flights(tmp_path):
+    """beaten_flights' counts (batched flights) against the same flights flown one by one in
+    the single env beside thesis-7.2's schedule: the shipped models without and with
+    CMAParams.faults, the latter's randomized rockets dealt to healthy flight and each fault
+    as its validation deals them (thesis-7.2 under the same fault), its nominal flight
+    healthy; on these rockets it beats thesis-7.2 on fewer flights faulted than healthy."""
+    from agents.evaluate import ModelPolicy, model_env_config
+    from agents.flightsets import Flight
+    from agents.pretrained import model_path
+    from baselines import ScheduledGainPolicy
+    from baselines.schedules import THESIS_7_2
+    from experiments.gain_diagnosis import GAIN_MODE, fly
+    from rocket_env.metrics import beats
+    from rocket_env.params import RocketParams
+    from rocket_env.plans import PLANS
+    from rocket_env.randomization import evaluation_flights
+
+    reference = ScheduledGainPolicy(THESIS_7_2)
+    rockets = evaluation_flights(4)
+    counts = {}
+    for name in ("cma-flap", "cma-flap-faults"):
+        model = load_model(model_path(name))
+        kinds = (None, *model.hyperparams.faults)
+        policy, interface = ModelPolicy(model), model_env_config(model)
+        got = es.beaten_flights(model_path(name), n=4, plans=("stepped",))
+
+        def won(params, seed, fault, policy=policy, interface=interface):
+            flight = Flight("f", PLANS["stepped"], params, seed, fault=fault)
+            mine, ref = fly(policy, flight, interface), fly(reference, flight, GAIN_MODE)
+            return beats(mine.windows, ref.windows)
+
+        randomized = sum(won(r, i, kinds[i % len(kinds)]) for i, r in enumerate(rockets))
+        nominal = int(won(RocketParams(), 0, None))
+        expected = {"nominal": nominal, "randomized": randomized, "randomized_flights": 4}
+        assert got == {"stepped": expected}, name
+        counts[name] = randomized
+    healthy = es.ESModel(model.hyperparams.replace(faults=()), model.env, model.weights)
+    es.save_model(healthy, tmp_path / "healthy.zip")
+    flown = es.beaten_flights(tmp_path / "healthy.zip", n=4, plans=("stepped",))
+    assert counts["cma-flap-faults"] < flown["stepped"]["randomized"]  # the faults flew
+
+
+def test_validation_beaten_deals_a_faults_models_faults_as_its_validation():
+    """validation_beaten of a model trained with CMAParams.faults, on the flights its run
+    validates on (start 0, its validation_rockets), counts the flights beaten with control
+    kept and the flights lost of the run's own validation (the rockets dealt to healthy
+    flight and each fault), not of those flights flown healthy."""
+    from agents.pretrained import model_path
+
+    model = es.load_model(model_path("cma-flap-faults"))
+    faults = model.hyperparams.faults
+    small = {"train_rockets": 3, "population": 4, "validation_rockets": 8, "faults": faults}
+    config = default_config("cma", "flap", hyperparams=small).replace(env=model.env)
+    v = es._Problem(config).validate(model.weights)
+    counts = es.validation_beaten(model_path("cma-flap-faults"), n=8, start=0)
+    assert sum(c["beaten_kept"] for c in counts.values()) == v["beaten"]
+    assert sum(c["lost"] for c in counts.values()) == v["lost"]
+    assert all(c["flights"] == 8 for c in counts.values()) and v["flights"] == 16
+
+
 def test_every_candidate_flies_a_rocket_with_its_draws_and_those_are_a_single_envs():
     """The copies of a rocket in a batch (one per candidate) fly the same turbulence, gyro
     noise and random plan (its reset seed), so candidates are ranked on the same flights; and
