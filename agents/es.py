@@ -547,6 +547,13 @@ def _optimizer_state(optimizer: CMA) -> dict[str, Any]:
     }
 
 
+def _write_history(path: Path, history: Sequence[Mapping[str, Any]]) -> None:
+    """Write the validations `history` atomically as the run's ``evaluations.json``."""
+    with atomic_open(path) as f:
+        json.dump({"evaluations": list(history)}, f, indent=2, allow_nan=False)
+        f.write("\n")
+
+
 def _state_path(ckpt_dir: Path, steps: int) -> Path:
     return ckpt_dir / f"{_STATE_PREFIX}_{steps}_steps.pkl"
 
@@ -597,7 +604,9 @@ def train(
     resume : bool, optional
         Continue the run in `out_dir` from its newest checkpoint (the CMA state, the
         generation, the best validation so far) to ``config.total_timesteps``. The resumed
-        search is the uninterrupted one: the same candidates, the same model.
+        search is the uninterrupted one: the same candidates, the same model, the same
+        ``evaluations.json`` (the validations written after the checkpoint, by generations
+        flown before an interrupt, are dropped from it at once and flown again).
     workers : int, optional
         Processes that fly the training batches (:mod:`agents.es_workers`), from 2 to the
         batches' count (plans × fault groups); 1, the default, flies them in this process.
@@ -666,7 +675,10 @@ def train(
             optimizer._C = state["covariance"]
             steps, generation, best = state["steps"], state["generation"], state["best"]
             problem.flown_steps = state["flown_steps"]
-            history = _read_history(history_path)
+            # Validations written after the checkpoint (by generations flown before an
+            # interrupt) are flown again from it: drop them now.
+            history = _read_history(history_path, upto=steps)
+            _write_history(history_path, history)
         info = _TrainInfo(
             out / "train_info.json",
             config,
@@ -695,9 +707,7 @@ def train(
             history.append(
                 {"num_timesteps": at.steps, "generation": at.generation, **v, "new_best": new_best}
             )
-            with atomic_open(history_path) as f:
-                json.dump({"evaluations": history}, f, indent=2, allow_nan=False)
-                f.write("\n")
+            _write_history(history_path, history)
             writer.add_scalar("eval/beaten_fraction", v["beaten_fraction"], at.steps)
             writer.add_scalar("eval/objective", v["objective"], at.steps)
             for plan, per in v["windows"].items():

@@ -375,14 +375,23 @@ class _TrainInfo:
             f.write("\n")
 
 
-def _read_history(path: Path) -> list[dict[str, Any]]:
+def _read_history(path: Path, upto: int | None = None) -> list[dict[str, Any]]:
+    """The entries of the evaluation history at `path` (``evaluations.json``): none if it is
+    missing or unreadable; with `upto`, only those of at most `upto` steps
+    (``num_timesteps``), so that a run resumed from its checkpoint at `upto` steps drops the
+    evaluations flown after that checkpoint, which it flies again."""
     if not path.is_file():
         return []
     try:
         history = json.loads(path.read_text(encoding="utf-8"))["evaluations"]
     except (ValueError, KeyError, TypeError):
         return []
-    return [h for h in history if isinstance(h, dict)]
+    entries = [h for h in history if isinstance(h, dict)]
+    if upto is None:
+        return entries
+    return [
+        h for h in entries if isinstance(h.get("num_timesteps"), int) and h["num_timesteps"] <= upto
+    ]
 
 
 def train(

@@ -513,6 +513,37 @@ def test_an_interrupted_search_keeps_the_validation_and_checkpoint_due(tmp_path,
     assert _history(resumed) == _history(whole)
 
 
+def test_a_resumed_search_drops_the_validations_after_its_checkpoint(run, tmp_path, monkeypatch):
+    """Validated every generation, checkpointed every third: a search interrupted as it
+    starts generation 5 has validated generation 4 past its checkpoint at 3. Resuming drops
+    that validation at once (it is flown again), and the resumed run's evaluations.json is
+    the uninterrupted run's."""
+    config, out = run  # six generations, validated every one
+    g = config.rollout_steps
+    config = config.replace(checkpoint_freq=3 * g)
+    sends = []
+    real_send = es._Problem.send
+
+    def send(self, weights):
+        sends.append(1)
+        if len(sends) in (5, 6):  # generation 5 starts; then the resumed session's first
+            raise KeyboardInterrupt
+        real_send(self, weights)
+
+    monkeypatch.setattr(es._Problem, "send", send)
+    with pytest.raises(KeyboardInterrupt):
+        train(config, tmp_path / "run")
+    assert (tmp_path / "run" / "checkpoints" / f"es_state_{3 * g}_steps.pkl").is_file()
+    assert not (tmp_path / "run" / "checkpoints" / f"es_state_{4 * g}_steps.pkl").exists()
+    assert [h["generation"] for h in _history(tmp_path / "run")] == [0, 1, 2, 3, 4]
+    with pytest.raises(KeyboardInterrupt):
+        train(config, tmp_path / "run", resume=True)
+    assert _history(tmp_path / "run") == _history(out)[:4]
+    monkeypatch.setattr(es._Problem, "send", real_send)
+    resumed = train(config, tmp_path / "run", resume=True)
+    assert _history(resumed) == _history(out)
+
+
 def test_workers_must_fit_the_search_and_are_for_cma_only(tmp_path):
     config = tiny(1)  # two plans, no faults: two training batches
     assert es_workers.check_workers(config, np.int64(2)) == 2  # any integer
