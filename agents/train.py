@@ -411,8 +411,9 @@ def train(
         Run directory (created). It must not hold a run already, unless `resume`.
     resume : bool, optional
         Continue the interrupted (or finished) run in `out_dir` from its newest checkpoint,
-        with its replay buffer for SAC and TD3, and step count, evaluation history, best
-        model, TensorBoard run and session record carried on, until the total reaches
+        with its replay buffer for SAC and TD3, and step count, evaluation history (up to
+        the checkpoint: later evaluations are flown again), best model, TensorBoard run and
+        session record carried on, until the total reaches
         ``config.total_timesteps``. `config` must equal the saved config except in
         :data:`~agents.config.RESUMABLE_FIELDS`; raising ``total_timesteps`` extends a run.
         A run interrupted before its first checkpoint starts again from scratch.
@@ -516,7 +517,10 @@ def train(
                         best_model_path=out / "best_model.zip",
                         history_path=out / "evaluations.json",
                         n_eval_episodes=eval_env.num_envs,
-                        history=_read_history(out / "evaluations.json") if point else (),
+                        # the evaluations past the checkpoint are flown again: dropped
+                        history=(
+                            _read_history(out / "evaluations.json", upto=start) if point else ()
+                        ),
                         callback_after_eval=after_eval,
                         verbose=config.verbose,
                     ),

@@ -365,6 +365,11 @@ def test_resume_after_an_interruption_continues_steps_and_replay_buffer(tmp_path
         "model_300_steps.zip",
     ]
 
+    # An evaluation written after the newest checkpoint (an interrupt between the two) is
+    # dropped on resume, and flown again: the history is the uninterrupted run's.
+    history = json.loads((tmp_path / "evaluations.json").read_text())
+    history["evaluations"].append({**history["evaluations"][-1], "num_timesteps": 450})
+    (tmp_path / "evaluations.json").write_text(json.dumps(history))
     train(config, tmp_path, resume=True)
     model = load_model(tmp_path / "model.zip")
     assert model.num_timesteps == config.total_timesteps
