@@ -18,10 +18,22 @@ __all__ = ["BUDGETS", "VARIANTS", "Agent", "Budget", "held_out_sets"]
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "faults": {"faults": tuple(FAULTS), "lost_penalty": 10.0},
+    "lqr": {
+        "base": "lqr",
+        "policy": "linear",
+        "sigma": 0.1,
+        "plans": ("ramped", "stepped", "random"),
+        "iae_weight": 10.0,
+        "select_on": "objective",
+    },
 }
 """Named variants of an agent's default config: the hyperparameters each changes. ``faults``
 (CMA-ES): the training and validation rockets dealt to healthy flight and to every named
-fault, a lost flight costing ten (``docs/learners.md``, "Training on faults, measured")."""
+fault, a lost flight costing ten (``docs/learners.md``, "Training on faults, measured").
+``lqr`` (CMA-ES, flap mode): a linear residual on the LQR's flap commands, trained on both
+thesis plans and a random plan per rocket, its objective led by the IAE and its best model
+chosen on the validation objective (``docs/learners.md``, "Lower IAE than the LQR,
+measured")."""
 
 
 class Agent(NamedTuple):
@@ -38,8 +50,9 @@ class Budget:
     """How much the benchmark trains and how many flights it flies.
 
     ``timesteps`` holds each agent's training budget in env steps, keyed by algorithm
-    (``"ppo"``) or, for one action mode only, by algorithm and mode (``"ppo-flap"``), which
-    takes precedence: :meth:`timesteps_of`. The set sizes count rockets (each flown on both
+    (``"ppo"``), or for one action mode only by algorithm and mode (``"ppo-flap"``), or for
+    one variant by its agent's name in the report (``"cma-flap+lqr"``), the most specific
+    key taking precedence: :meth:`timesteps_of`. The set sizes count rockets (each flown on both
     thesis plans, and with every fault in ``faults``) or, for ``random-plans``, plans; the
     ``nominal`` set is always its two flights.
     """
@@ -76,17 +89,18 @@ class Budget:
         check_int("validation_flights", self.validation_flights, 1, 1000, owner=owner)
         for name in ("randomized_rockets", "random_plans", "disturbed_rockets", "fault_rockets"):
             check_int(name, getattr(self, name), 1, 100_000, owner=owner)
-        missing = [
-            f"{algo}-{mode}"
-            for algo, mode, _ in self.agents
-            if f"{algo}-{mode}" not in self.timesteps and algo not in self.timesteps
-        ]
+        missing = [f"{a.algo}-{a.mode}" for a in agents if not self.timesteps_of(*a)]
         if missing:
             raise ValueError(f"budget {self.name}: no timesteps for {missing}")
 
-    def timesteps_of(self, algo: str, mode: str) -> int:
-        """The training budget (env steps) of agent ``algo`` in action mode ``mode``."""
-        return self.timesteps.get(f"{algo}-{mode}", self.timesteps.get(algo, 0))
+    def timesteps_of(self, algo: str, mode: str, variant: str = "") -> int:
+        """The training budget (env steps) of agent ``algo`` in action mode ``mode`` (with
+        its `variant`), 0 if the budget has none."""
+        keys = [f"{algo}-{mode}+{variant}"] if variant else []
+        for key in (*keys, f"{algo}-{mode}", algo):
+            if key in self.timesteps:
+                return self.timesteps[key]
+        return 0
 
     def set_size(self, name: str) -> int:
         """The size argument of :func:`agents.flightsets.held_out_set` for the set `name`."""
@@ -112,6 +126,11 @@ _CMA_GAIN = ("cma", "gain")
 # From `standard` up, CMA-ES also trains on the named faults (VARIANTS["faults"]): the same
 # search and generation, 2 to 2.2 minutes a seed (docs/learners.md, "Training on faults").
 _CMA_FAULTS = ("cma", "flap", "faults")
+# From `standard` up, CMA-ES's residual on the LQR with the IAE leading (VARIANTS["lqr"]):
+# 100 generations of 24 candidates on 32 rockets × 3 plans, 345 600 steps each (the measured
+# searches' length; their best models came at generations 25 to 90), about a minute a seed
+# with three workers (docs/learners.md, "Lower IAE than the LQR").
+_CMA_LQR = ("cma", "flap", "lqr")
 _GENERATION = 24 * 64 * 150
 # From `standard` up, the sb3-contrib families in flap mode (agents.contrib, docs/learners.md):
 # recurrent PPO, before the gradient-free searches, and ARS. Their `standard` budgets keep
@@ -153,7 +172,7 @@ BUDGETS: dict[str, Budget] = {
     "standard": Budget(
         "standard",
         3,
-        (*_FOUR, _CONTRIB[0], _CMA, _CONTRIB[1], _CMA_FAULTS, _CMA_GAIN),
+        (*_FOUR, _CONTRIB[0], _CMA, _CONTRIB[1], _CMA_FAULTS, _CMA_GAIN, _CMA_LQR),
         {
             "ppo": 150_000,
             "ppo-flap": 600_000,
@@ -161,6 +180,7 @@ BUDGETS: dict[str, Budget] = {
             "rppo": 90_000,
             "cma": 600 * _GENERATION,
             "cma-gain": 200 * _GENERATION,
+            "cma-flap+lqr": 100 * _GENERATION * 3 // 2,
             "ars": 300_000,
         },
         validation_flights=16,
@@ -181,6 +201,7 @@ BUDGETS: dict[str, Budget] = {
             _CONTRIB[1],
             _CMA_FAULTS,
             _CMA_GAIN,
+            _CMA_LQR,
         ),
         {
             "ppo": 600_000,
@@ -189,6 +210,7 @@ BUDGETS: dict[str, Budget] = {
             "rppo": 600_000,
             "cma": 600 * _GENERATION,
             "cma-gain": 200 * _GENERATION,
+            "cma-flap+lqr": 100 * _GENERATION * 3 // 2,
             "ars": 600_000,
         },
         validation_flights=32,

@@ -125,7 +125,7 @@ def _training_plan(budget: Budget) -> list[tuple[str, dict[str, Any]]]:
                 algo,
                 mode,
                 seed=seed,
-                total_timesteps=budget.timesteps_of(algo, mode),
+                total_timesteps=budget.timesteps_of(algo, mode, variant),
                 eval={"flights": budget.validation_flights},
                 **changes,
             )

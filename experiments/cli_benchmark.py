@@ -79,7 +79,7 @@ def _budget_help() -> str:
     parts = []
     for name, b in BUDGETS.items():
         agents = ", ".join(
-            f"{family_name(algo, mode, variant)} {b.timesteps_of(algo, mode):,}"
+            f"{family_name(algo, mode, variant)} {b.timesteps_of(algo, mode, variant):,}"
             for algo, mode, variant in b.agents
         )
         parts.append(

@@ -23,6 +23,7 @@ from experiments.benchmark import (  # noqa: E402
     summarize,
     training_configs,
 )
+from experiments.benchmark_budgets import VARIANTS  # noqa: E402
 from experiments.benchmark_training import agent_name, training_jobs  # noqa: E402
 from rocket_env.metrics import beats  # noqa: E402
 
@@ -114,15 +115,19 @@ def test_budgets_are_valid_and_whole_rollouts():
     from agents.config import default_config
 
     hp = default_config("cma", "flap").hyperparams
-    generation = hp.population * (hp.train_rockets + 1) * len(hp.plans) * 150
-    assert generation == 230_400
+    assert hp.population * (hp.train_rockets + 1) * len(hp.plans) * 150 == 230_400
     for budget in BUDGETS.values():
-        for algo, mode, _ in budget.agents:
-            assert budget.timesteps_of(algo, mode) > 0
+        for algo, mode, variant in budget.agents:
+            steps = budget.timesteps_of(algo, mode, variant)
+            assert steps > 0
             if algo == "ppo":
-                assert budget.timesteps_of(algo, mode) % 1500 == 0
-            if algo == "cma":
-                assert budget.timesteps_of(algo, mode) % generation == 0, budget.name
+                assert steps % 1500 == 0
+            if algo == "cma":  # the agent's own generation: population x flights x 150
+                changes = {"hyperparams": VARIANTS[variant]} if variant else {}
+                own = default_config(algo, mode, **changes).rollout_steps
+                assert steps % own == 0, (budget.name, algo, mode, variant)
+    assert BUDGETS["standard"].timesteps_of("cma", "flap", "lqr") == 100 * 345_600
+    assert BUDGETS["standard"].timesteps_of("cma", "flap", "faults") == 600 * 230_400
     assert ("cma", "flap", "") in BUDGETS["quick"].agents
     assert ("cma", "flap", "faults") in BUDGETS["standard"].agents
     with pytest.raises(ValueError, match="variant='windy'"):
@@ -360,8 +365,7 @@ def test_the_agents_table_of_the_docs_is_the_code():
     agents = {agent for b in BUDGETS.values() for agent in b.agents}
     assert table == {
         agent_name(*agent): [
-            b.timesteps_of(agent.algo, agent.mode) if agent in b.agents else None
-            for b in BUDGETS.values()
+            b.timesteps_of(*agent) if agent in b.agents else None for b in BUDGETS.values()
         ]
         for agent in agents
     }
