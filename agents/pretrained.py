@@ -27,8 +27,8 @@ Examples
 --------
 >>> from agents import pretrained
 >>> pretrained.names()  # doctest: +NORMALIZE_WHITESPACE
-['ars-flap', 'cma-flap', 'cma-flap-faults', 'cma-gain', 'ppo-flap', 'ppo-gain',
- 'rppo-flap', 'sac-flap', 'sac-gain']
+['ars-flap', 'cma-flap', 'cma-flap-faults', 'cma-flap-lqr', 'cma-gain', 'ppo-flap',
+ 'ppo-gain', 'rppo-flap', 'sac-flap', 'sac-gain']
 >>> pretrained.card("ppo-flap").held_out["benchmark"]["budget"]
 'standard'
 """
