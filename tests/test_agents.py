@@ -407,7 +407,11 @@ def test_resume_refuses_a_different_config_and_changes_nothing(runs):
     with pytest.raises(ValueError, match=r"hyperparams\.gamma: saved 0\.99, given 0\.98"):
         train(config.replace(hyperparams={"gamma": 0.98}), out, resume=True)
     with pytest.raises(ValueError, match=r"env\.action_mode"):
-        train(config.replace(env={"action_mode": "flap"}), out, resume=True)
+        train(
+            config.replace(env={"action_mode": "flap", "gain_residual_octaves": 0}),
+            out,
+            resume=True,
+        )
     with pytest.raises(ValueError, match="budget can only grow"):
         train(config.replace(total_timesteps=EPISODE_STEPS), out, resume=True)
     with pytest.raises(FileExistsError, match="resume=True"):
@@ -629,8 +633,8 @@ ROBUST = {
 def test_bad_training_conditions_fail_in_the_config(changes, error, message):
     with pytest.raises(error, match=message):
         EnvConfig(**changes)
-    with pytest.raises(error, match=message):  # and through the run's config
-        default_config("sac", env=changes)
+    with pytest.raises(error, match=message):  # and through the run's config (absolute gains)
+        default_config("td3", env=changes)
 
 
 def test_the_lead_realization_is_part_of_the_agents_interface():
