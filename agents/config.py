@@ -442,8 +442,8 @@ class TrainConfig(Section):
             )
         if isinstance(hp, CMAParams) and self.env.gain_residual_octaves:
             raise ValueError(
-                f"{owner}: CMA-ES policies map the observation to the gains themselves; "
-                "env.gain_residual_octaves is for the SB3 and sb3-contrib agents"
+                f"{owner}: env.gain_residual_octaves is for the SB3 and sb3-contrib agents; "
+                "CMA-ES corrects thesis-7.2's gains with hyperparams.base='thesis-7.2'"
             )
         if isinstance(hp, CMAParams) and hp.faults and self.env.fault is not None:
             raise ValueError(
@@ -710,8 +710,8 @@ on at most 7 of 64 randomized flights (docs/learners.md, "Residual gains by CMA-
 
 _RESIDUAL_OCTAVES = {("ppo", "gain"): RESIDUAL_OCTAVES, ("sac", "gain"): RESIDUAL_OCTAVES}
 """The agents whose default gain-mode actions correct thesis-7.2's gains, as measured for PPO
-and SAC (docs/learners.md, "Residual gains" and "SAC on residual gains"); TD3 and ARS keep
-absolute gains, unmeasured with them."""
+and SAC (docs/learners.md, "Residual gains" and "SAC on residual gains"); TD3, ARS and
+recurrent PPO keep absolute gains, unmeasured with them."""
 
 
 def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> TrainConfig:

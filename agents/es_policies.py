@@ -152,7 +152,10 @@ class Flier:
     (designed on the thesis rocket, one estimator per flight) and clipped to [-1, 1], and
     the LQR is told the summed command (:meth:`~baselines.lqr.TrackingPolicy.applied`), so
     its Kalman filter predicts with what the env applies. The LQR keeps a memory per flight:
-    :meth:`reset` before each batch of flights, whose size is then fixed until the next.
+    :meth:`reset` before each batch of flights, whose size is then fixed until the next. With
+    ``base="thesis-7.2"`` (gain mode) the family's output ``r`` is a residual on Table 7.2's
+    gains, flown as the gain action of ``K = clip(K_7.2(t) · 2^r, 0, 20)``
+    (:func:`agents.residual.residual_to_action`).
 
     Parameters
     ----------

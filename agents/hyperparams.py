@@ -60,7 +60,8 @@ ES_POLICIES = ("linear", "scheduled", "mlp")
 ES_BASES = ("none", "lqr", "thesis-7.2")
 RESIDUAL_OCTAVES = 1.0
 """The octaves of the residual gains (``agents.residual``) the agents fly by default:
-PPO-gain's ``EnvConfig.gain_residual_octaves`` and CMA-ES's ``base="thesis-7.2"``."""
+PPO-gain's and SAC-gain's ``EnvConfig.gain_residual_octaves`` and CMA-ES's
+``base="thesis-7.2"``."""
 ES_SELECTIONS = ("beaten", "objective")
 SCHEDULE_VARIABLES = ("time", "qbar")
 COUPLINGS = ("decoupled", "full")

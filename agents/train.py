@@ -416,7 +416,10 @@ def train(
         session record carried on, until the total reaches
         ``config.total_timesteps``. `config` must equal the saved config except in
         :data:`~agents.config.RESUMABLE_FIELDS`; raising ``total_timesteps`` extends a run.
-        A run interrupted before its first checkpoint starts again from scratch.
+        A run interrupted before its first checkpoint starts again from scratch. An SB3 resume
+        is not bit for bit the interrupted run, so ``best_model.zip`` may still be the model
+        of an evaluation it dropped until one of the resumed run's evaluations beats the
+        kept history's best.
     after_eval : stable_baselines3.common.callbacks.BaseCallback, optional
         Called after every evaluation on the validation set, as ``EvalCallback``'s
         ``callback_after_eval`` (its ``parent.last_mean_reward`` is the validation mean

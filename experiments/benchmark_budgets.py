@@ -51,8 +51,8 @@ class Budget:
 
     ``timesteps`` holds each agent's training budget in env steps, keyed by algorithm
     (``"ppo"``), or for one action mode only by algorithm and mode (``"ppo-flap"``), or for
-    one variant by its agent's name in the report (``"cma-flap+lqr"``), the most specific
-    key taking precedence: :meth:`timesteps_of`. The set sizes count rockets (each flown on both
+    one variant by ``algo-mode+variant`` (``"cma-flap+lqr"``), the most specific key taking
+    precedence: :meth:`timesteps_of`. The set sizes count rockets (each flown on both
     thesis plans, and with every fault in ``faults``) or, for ``random-plans``, plans; the
     ``nominal`` set is always its two flights.
     """
@@ -89,7 +89,11 @@ class Budget:
         check_int("validation_flights", self.validation_flights, 1, 1000, owner=owner)
         for name in ("randomized_rockets", "random_plans", "disturbed_rockets", "fault_rockets"):
             check_int(name, getattr(self, name), 1, 100_000, owner=owner)
-        missing = [f"{a.algo}-{a.mode}" for a in agents if not self.timesteps_of(*a)]
+        missing = [
+            f"{a.algo}-{a.mode}" + (f"+{a.variant}" if a.variant else "")
+            for a in agents
+            if not self.timesteps_of(*a)
+        ]
         if missing:
             raise ValueError(f"budget {self.name}: no timesteps for {missing}")
 
@@ -128,8 +132,9 @@ _CMA_GAIN = ("cma", "gain")
 _CMA_FAULTS = ("cma", "flap", "faults")
 # From `standard` up, CMA-ES's residual on the LQR with the IAE leading (VARIANTS["lqr"]):
 # 100 generations of 24 candidates on 32 rockets × 3 plans, 345 600 steps each (the measured
-# searches' length; their best models came at generations 25 to 90), about a minute a seed
-# with three workers (docs/learners.md, "Lower IAE than the LQR").
+# searches' length; their best models came at generations 25 to 90), a minute a seed with
+# three workers, two to three in one process as the benchmark trains it (docs/learners.md,
+# "Lower IAE than the LQR").
 _CMA_LQR = ("cma", "flap", "lqr")
 _GENERATION = 24 * 64 * 150
 # From `standard` up, the sb3-contrib families in flap mode (agents.contrib, docs/learners.md):

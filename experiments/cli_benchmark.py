@@ -94,7 +94,7 @@ def _budget_help() -> str:
 _BUDGET_WALL_TIME = {
     "test": "under a minute on 2 cores",
     "quick": "a few minutes on 2 cores",
-    "standard": "about an hour on 2 cores (the published run's invocations and their wall "
+    "standard": "about 75 minutes on 2 cores (the published run's invocations and their wall "
     "times: docs/benchmark.md)",
     "full": "not timed yet, several times standard",
 }

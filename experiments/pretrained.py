@@ -37,10 +37,19 @@ _DISTRIBUTION = (
 )
 
 
+def _cma_selection(run_dir: Path) -> str:
+    """How the CMA-ES run at `run_dir` chose its best model (``CMAParams.select_on`` in its
+    ``config.json``; ``"beaten"`` for a run from before the field)."""
+    config = json.loads((run_dir / "config.json").read_text())["config"]
+    return str(config["hyperparams"].get("select_on", "beaten"))
+
+
 def validation_score(run_dir: Path, algo: str) -> tuple[float, ...]:
-    """How well the run's ``best_model.zip`` did on the validation set, higher is better:
-    an SB3 run's best validation mean return, a CMA-ES run's (flights beaten, -objective)
-    (``evaluations.json``, each family's own rule for its best model).
+    """How well the run's ``best_model.zip`` did on the validation set, higher is better, by
+    the rule that chose it (``evaluations.json``): an SB3 run's best validation mean
+    return; a CMA-ES run's (flights beaten, -objective), or with ``select_on="objective"``
+    its -objective (the zero-weight start of a residual ties the reference on every flight,
+    so the flights beaten would pick it).
 
     Raises
     ------
@@ -54,6 +63,8 @@ def validation_score(run_dir: Path, algo: str) -> tuple[float, ...]:
         raise ValueError(f"run {run_dir} has no readable validation record {path}") from exc
     if not history:
         raise ValueError(f"run {run_dir} has no validation in {path}")
+    if algo == "cma" and _cma_selection(run_dir) == "objective":
+        return max((-float(h["objective"]),) for h in history)
     if algo == "cma":
         return max((float(h["beaten"]), -float(h["objective"])) for h in history)
     return (max(float(h["mean_reward"]) for h in history),)
@@ -219,7 +230,13 @@ def export(
             "chosen_by": (
                 f"the best validation score of its {len(runs)} seeds (seeds "
                 f"{sorted(r['seed'] for r in runs)}; "
-                + ("flights beaten, then objective" if algo == "cma" else "mean return")
+                + (
+                    "mean return"
+                    if algo != "cma"
+                    else "objective"
+                    if _cma_selection(run_dir) == "objective"
+                    else "flights beaten, then objective"
+                )
                 + " on the validation flights)"
             ),
             "training": {

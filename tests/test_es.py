@@ -650,7 +650,8 @@ def test_flap_mode_defaults_are_the_measured_two_minute_search():
     """Flap mode: 600 generations (docs/learners.md, "Longer searches") of 24 candidates of a
     time-scheduled linear law on 32 rockets x 2 plans, step 0.5 ("Two minutes"), 32
     validation rockets and a lost flight costing one failed flight plus its share after the
-    loss ("Losses of control"); gain mode keeps CMAParams's."""
+    loss ("Losses of control"); gain mode the same law on residual gains ("Residual gains by
+    CMA-ES")."""
     flap = default_config("cma", "flap")
     hp = flap.hyperparams
     assert (hp.policy, hp.schedule_on, hp.knots, hp.coupling) == (

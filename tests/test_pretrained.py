@@ -377,3 +377,21 @@ def _close(flown: dict, recorded: dict) -> None:
                 assert v == pytest.approx(r, rel=1e-6, abs=1e-9), (w, k)
             else:
                 assert v == r, (w, k)
+
+
+def test_a_cma_run_is_scored_by_the_rule_that_chose_its_best_model(tmp_path):
+    """validation_score follows CMAParams.select_on: with "objective" the lowest validation
+    objective wins, not the zero-weight start's flights beaten (a residual ties its reference
+    everywhere at generation 0); with "beaten" the flights beaten, then the objective."""
+    from experiments.pretrained import validation_score
+
+    history = [
+        {"generation": 0, "beaten": 62, "objective": 1.24},
+        {"generation": 5, "beaten": 30, "objective": 1.05},
+        {"generation": 10, "beaten": 34, "objective": 1.10},
+    ]
+    (tmp_path / "evaluations.json").write_text(json.dumps({"evaluations": history}))
+    for select_on, score in (("objective", (-1.05,)), ("beaten", (62.0, -1.24))):
+        config = {"config": {"hyperparams": {"select_on": select_on}}}
+        (tmp_path / "config.json").write_text(json.dumps(config))
+        assert validation_score(tmp_path, "cma") == score
