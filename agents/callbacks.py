@@ -57,6 +57,7 @@ __all__ = [
     "log_window_metrics",
     "replay_buffer_path",
     "save_model_atomic",
+    "write_history",
 ]
 
 WINDOW_METRICS = ("overshoot_deg", "settling_time_s", "settled", "steady_state_error_deg")
@@ -95,6 +96,14 @@ def save_model_atomic(model: Any, path: str | os.PathLike[str]) -> None:
     """``model.save`` into a temporary file that replaces `path` only once complete."""
     with atomic_open(path, "wb") as f:
         model.save(f)
+
+
+def write_history(path: str | os.PathLike[str], history: Sequence[Mapping[str, Any]]) -> None:
+    """Write a run's validation `history` atomically as its ``evaluations.json``
+    (``{"evaluations": [...]}``), the SB3 runs' and the CMA-ES runs' alike."""
+    with atomic_open(path) as f:
+        json.dump({"evaluations": list(history)}, f, indent=2, allow_nan=False)
+        f.write("\n")
 
 
 class WindowMetricsCallback(BaseCallback):
@@ -269,9 +278,7 @@ class FlightEvalCallback(EvalCallback):
                 "flights": [self._flights[i] for i in sorted(self._flights)],
             }
         )
-        with atomic_open(self.history_path) as f:
-            json.dump({"evaluations": self.history}, f, indent=2, allow_nan=False)
-            f.write("\n")
+        write_history(self.history_path, self.history)
         return go_on
 
 

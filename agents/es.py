@@ -547,13 +547,6 @@ def _optimizer_state(optimizer: CMA) -> dict[str, Any]:
     }
 
 
-def _write_history(path: Path, history: Sequence[Mapping[str, Any]]) -> None:
-    """Write the validations `history` atomically as the run's ``evaluations.json``."""
-    with atomic_open(path) as f:
-        json.dump({"evaluations": list(history)}, f, indent=2, allow_nan=False)
-        f.write("\n")
-
-
 def _state_path(ckpt_dir: Path, steps: int) -> Path:
     return ckpt_dir / f"{_STATE_PREFIX}_{steps}_steps.pkl"
 
@@ -625,6 +618,7 @@ def train(
     """
     from torch.utils.tensorboard import SummaryWriter
 
+    from agents.callbacks import write_history
     from agents.train import _check_resumable, _read_history, _TrainInfo
 
     hp = config.hyperparams
@@ -678,7 +672,7 @@ def train(
             # Validations written after the checkpoint (by generations flown before an
             # interrupt) are flown again from it: drop them now.
             history = _read_history(history_path, upto=steps)
-            _write_history(history_path, history)
+            write_history(history_path, history)
         info = _TrainInfo(
             out / "train_info.json",
             config,
@@ -707,7 +701,7 @@ def train(
             history.append(
                 {"num_timesteps": at.steps, "generation": at.generation, **v, "new_best": new_best}
             )
-            _write_history(history_path, history)
+            write_history(history_path, history)
             writer.add_scalar("eval/beaten_fraction", v["beaten_fraction"], at.steps)
             writer.add_scalar("eval/objective", v["objective"], at.steps)
             for plan, per in v["windows"].items():
