@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from agents.hyperparams import (
+    ES_BASE_MODES,
     HYPERPARAMS,
     RESIDUAL_OCTAVES,
     ARSParams,
@@ -451,7 +452,7 @@ class TrainConfig(Section):
                 f"rockets; it cannot be combined with env.fault={self.env.fault!r}"
             )
         if isinstance(hp, CMAParams) and hp.base != "none":
-            mode = "flap" if hp.base == "lqr" else "gain"
+            mode = ES_BASE_MODES[hp.base]
             if self.env.action_mode != mode:
                 what = "flap commands" if mode == "flap" else "gains"
                 raise ValueError(

@@ -41,6 +41,7 @@ __all__ = [
     "ARS_POLICIES",
     "COUPLINGS",
     "ES_BASES",
+    "ES_BASE_MODES",
     "RESIDUAL_OCTAVES",
     "ES_POLICIES",
     "ES_SELECTIONS",
@@ -57,7 +58,10 @@ __all__ = [
 ]
 
 ES_POLICIES = ("linear", "scheduled", "mlp")
-ES_BASES = ("none", "lqr", "thesis-7.2")
+ES_BASE_MODES = {"lqr": "flap", "thesis-7.2": "gain"}
+"""The controllers a CMA-ES policy can be a residual on (``CMAParams.base``), each with the
+action mode it corrects: the LQR's flap commands, thesis-7.2's gains."""
+ES_BASES = ("none", *ES_BASE_MODES)
 RESIDUAL_OCTAVES = 1.0
 """The octaves of the residual gains (``agents.residual``) the agents fly by default:
 PPO-gain's and SAC-gain's ``EnvConfig.gain_residual_octaves`` and CMA-ES's

@@ -37,11 +37,16 @@ _DISTRIBUTION = (
 )
 
 
-def _cma_selection(run_dir: Path) -> str:
-    """How the CMA-ES run at `run_dir` chose its best model (``CMAParams.select_on`` in its
-    ``config.json``; ``"beaten"`` for a run from before the field)."""
+def _selection_rule(run_dir: Path, algo: str) -> str:
+    """The rule that chose the best model of the run at `run_dir`: an SB3 run's
+    ``"mean return"``; a CMA-ES run's ``"objective"`` or ``"flights beaten, then
+    objective"`` (``CMAParams.select_on`` in its ``config.json``; the latter for a run from
+    before the field)."""
+    if algo != "cma":
+        return "mean return"
     config = json.loads((run_dir / "config.json").read_text())["config"]
-    return str(config["hyperparams"].get("select_on", "beaten"))
+    objective = config["hyperparams"].get("select_on", "beaten") == "objective"
+    return "objective" if objective else "flights beaten, then objective"
 
 
 def validation_score(run_dir: Path, algo: str) -> tuple[float, ...]:
@@ -63,7 +68,8 @@ def validation_score(run_dir: Path, algo: str) -> tuple[float, ...]:
         raise ValueError(f"run {run_dir} has no readable validation record {path}") from exc
     if not history:
         raise ValueError(f"run {run_dir} has no validation in {path}")
-    if algo == "cma" and _cma_selection(run_dir) == "objective":
+    rule = _selection_rule(run_dir, algo)
+    if rule == "objective":
         return max((-float(h["objective"]),) for h in history)
     if algo == "cma":
         return max((float(h["beaten"]), -float(h["objective"])) for h in history)
@@ -230,13 +236,7 @@ def export(
             "chosen_by": (
                 f"the best validation score of its {len(runs)} seeds (seeds "
                 f"{sorted(r['seed'] for r in runs)}; "
-                + (
-                    "mean return"
-                    if algo != "cma"
-                    else "objective"
-                    if _cma_selection(run_dir) == "objective"
-                    else "flights beaten, then objective"
-                )
+                + _selection_rule(run_dir, algo)
                 + " on the validation flights)"
             ),
             "training": {

@@ -868,10 +868,16 @@ def test_a_zero_gain_residual_flies_thesis_7_2_exactly(plan):
                 assert same == (scale == 0.0)
 
 
-def test_a_gain_residual_is_gain_mode_only_and_names_its_base():
+def test_a_gain_residual_is_gain_mode_only_and_names_its_base(tmp_path):
     """The base is checked against the action mode each way; heldout scoring names a CMA-ES
     gain residual as its family (residual gains are gain mode's parametrization, as PPO-gain's),
-    a residual on the LQR with its base."""
+    a residual on the LQR with its base (test_a_residual_search_starts_at_the_lqr...)."""
+    from experiments.heldout import score_model
+
+    es.save_model(_residual_model(0.0, "gain"), tmp_path / "zero.zip")
+    record = score_model(tmp_path / "zero.zip", "nominal", against=(), n_resamples=100)
+    assert record["controller"] == "CMA-gain"
+    assert record["statistics"]["CMA-gain"]["iae_ratios"] == [[1.0, 1.0]]  # thesis-7.2's
     with pytest.raises(ValueError, match="base='thesis-7.2'.*action_mode='gain'"):
         default_config("cma", "flap", hyperparams={"base": "thesis-7.2"})
     with pytest.raises(ValueError, match="base='pid' is not one of 'none', 'lqr', 'thesis-7.2'"):
