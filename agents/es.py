@@ -53,6 +53,7 @@ import pickle
 import time
 import zipfile
 import zlib
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -89,6 +90,7 @@ from rocket_env.metrics import (
     WindowMetrics,
     beats,
     lost_control_time,
+    worse_metrics,
 )
 from rocket_env.params import RocketParams
 
@@ -795,23 +797,27 @@ def train(
 
 def _against_reference(
     model: ESModel, rockets: Sequence[RocketParams], seeds: Sequence[int], plan: str
-) -> tuple[list[bool], list[bool]]:
+) -> tuple[list[bool], list[bool], list[list[str]]]:
     """Per flight of `rockets` (reset with `seeds`) on `plan`, in their order: whether
-    `model` beats thesis-7.2 there (exact metrics, the rule of :func:`beats`) and whether
-    it lost control (:func:`rocket_env.metrics.lost_control_time`). The flights are the
+    `model` beats thesis-7.2 there (exact metrics, the rule of :func:`beats`), whether
+    it lost control (:func:`rocket_env.metrics.lost_control_time`) and where it is worse
+    (``"window.metric"`` of :func:`rocket_env.metrics.worse_metrics`). The flights are the
     model's training env's (its disturbances and fault), the rockets dealt to its
     ``CMAParams.faults`` as its validation deals them (:func:`_group_batch` per group of
     :func:`agents.es_flights.fault_groups`, thesis-7.2 under the same fault)."""
     env = _batch_kwargs(model.env)
     limit = rockets[0].flap_limit_deg
     won, lost = [False] * len(rockets), [False] * len(rockets)
+    worse: list[list[str]] = [[] for _ in rockets]
     for group, fault in fault_groups(len(rockets), model.hyperparams.faults):
         batch, ref = _group_batch(rockets, seeds, group, fault, plan, 1, env)
         mine = batch.fly(model.batch_policy())  # a fresh memory for each batch
         for j, i in enumerate(group):
-            won[i] = beats(_exact(mine, j, limit), _exact(ref, j, limit))
+            theirs, ours = _exact(ref, j, limit), _exact(mine, j, limit)
+            won[i] = beats(ours, theirs)
             lost[i] = lost_control_time(mine.trajectory(j)) is not None
-    return won, lost
+            worse[i] = [f"{w}.{m}" for w, m in worse_metrics(ours, theirs)]
+    return won, lost, worse
 
 
 def beaten_flights(
@@ -842,7 +848,7 @@ def beaten_flights(
     for plan in plans:
         counts = {}
         for name, rockets in (("nominal", [RocketParams()]), ("randomized", evaluation_flights(n))):
-            won, _ = _against_reference(model, rockets, range(len(rockets)), plan)
+            won, _, _ = _against_reference(model, rockets, range(len(rockets)), plan)
             counts[name] = sum(won)
         out[plan] = {**counts, "randomized_flights": n}
     return out
@@ -869,23 +875,26 @@ def validation_beaten(
     Returns
     -------
     dict
-        ``{plan: {"beaten": k, "lost": l, "beaten_kept": m, "flights": n}}``: the rule of
-        :func:`beats` (``beaten``), the flights where the model lost control
-        (:func:`rocket_env.metrics.lost_control_time`), and those it beats without losing
-        control.
+        ``{plan: {"beaten": k, "lost": l, "beaten_kept": m, "flights": n, "worse": {...}}}``:
+        the rule of :func:`beats` (``beaten``), the flights where the model lost control
+        (:func:`rocket_env.metrics.lost_control_time`), those it beats without losing
+        control, and ``worse``, for each ``"window.metric"`` in which the model is worse
+        than thesis-7.2 on some flight (:func:`rocket_env.metrics.worse_metrics`), on how
+        many, the most first: what keeps the others from being beaten.
     """
     from agents.flightsets import validation_set
 
     model = load_model(model_path)
     flights = validation_set(EnvConfig(randomize=True), start + n)[start:]
     rockets, seeds = [f.params for f in flights], [f.seed for f in flights]
-    out: dict[str, dict[str, int]] = {}
+    out: dict[str, dict[str, Any]] = {}
     for plan in plans:
-        won, lost = _against_reference(model, rockets, seeds, plan)
+        won, lost, worse = _against_reference(model, rockets, seeds, plan)
         out[plan] = {
             "beaten": sum(won),
             "lost": sum(lost),
             "beaten_kept": sum(w and not k for w, k in zip(won, lost, strict=True)),
             "flights": n,
+            "worse": dict(Counter(key for keys in worse for key in keys).most_common()),
         }
     return out

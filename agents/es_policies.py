@@ -53,6 +53,8 @@ class _AffineFamily(_Family):
         index = {name: i for i, name in enumerate(OBS_NAMES)}
         if hp.coupling == "full":
             feats = [list(range(obs_dim))] * 2
+        elif hp.coupling == "none":  # each action its knots' constants alone
+            feats = [[], []]
         else:
             feats = []
             for c, names in enumerate(_CHANNEL_FEATURES):
@@ -60,7 +62,7 @@ class _AffineFamily(_Family):
                 if obs_dim > len(OBS_NAMES):  # the error integrals (error_integral=True)
                     f.append(_INTEGRALS[c])
                 feats.append(f)
-        self.features = [np.array(f) for f in feats]
+        self.features = [np.array(f, dtype=np.intp) for f in feats]
         self.offsets = np.cumsum([0] + [len(f) + 1 for f in feats])
         self.knots = 1 if hp.policy == "linear" else hp.knots
         self.schedule = index["time" if hp.schedule_on == "time" else "qbar"]

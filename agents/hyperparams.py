@@ -68,7 +68,7 @@ PPO-gain's and SAC-gain's ``EnvConfig.gain_residual_octaves`` and CMA-ES's
 ``base="thesis-7.2"``."""
 ES_SELECTIONS = ("beaten", "objective")
 SCHEDULE_VARIABLES = ("time", "qbar")
-COUPLINGS = ("decoupled", "full")
+COUPLINGS = ("decoupled", "full", "none")
 LR_SCHEDULES = ("constant", "linear")
 ARS_POLICIES = ("linear", "mlp")
 
@@ -409,11 +409,14 @@ class CMAParams(Section):
         values over `schedule_on`; ``"mlp"``: a small torch MLP (tanh hidden layers,
         `hidden`) of the whole observation. In gain mode the action is the gain pair, so
         the policy maps the observation to the gains. Default ``"linear"``.
-    coupling : {"decoupled", "full"}
+    coupling : {"decoupled", "full", "none"}
         Linear and scheduled policies: ``"decoupled"``, each action sees its own channel's
         observations (error, rate, flap, command, error integral) and the shared ones (time,
-        dynamic pressure); ``"full"``, all of them. Ignored by ``"mlp"``. Default
-        ``"decoupled"``.
+        dynamic pressure); ``"full"``, all of them; ``"none"``, none: each action is its
+        constant, or with ``policy="scheduled"`` its knots' values interpolated over
+        `schedule_on`, an open-loop schedule (on residual gains, a correction of Table 7.2's
+        schedule by time alone; an ablation, ``docs/learners.md``). Ignored by ``"mlp"``.
+        Default ``"decoupled"``.
     schedule_on : {"time", "qbar"}
         The scheduled policy's variable: flight time (``obs[8]``, 0 to 15 s) or dynamic
         pressure (``obs[9]``, in 350 lbf/ft^2). Default ``"qbar"``.

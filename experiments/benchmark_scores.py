@@ -11,14 +11,11 @@ import numpy as np
 
 from experiments import stats
 from experiments.benchmark_flying import Episode
-from rocket_env.metrics import beats
+from rocket_env.metrics import SCORED_METRICS, beats, worse_metrics
 
-__all__ = ["REFERENCE", "WINDOW_METRICS", "summarize", "unit_metrics"]
+__all__ = ["REFERENCE", "summarize", "unit_metrics", "worse_fractions"]
 
 REFERENCE = "thesis-7.2"  # the thesis's final design, the one to beat
-WINDOW_METRICS = ("overshoot_deg", "settling_time_s", "steady_state_error_deg")
-"""The per-window scores; a window that does not settle enters the settling statistics at
-the window's length."""
 
 
 def _iae(metrics: Mapping[str, Mapping[str, Any]]) -> float:
@@ -57,7 +54,7 @@ def unit_metrics(
     out = {
         f"{key}.{score}": float(np.mean([s[score] for s in scores]))
         for key, scores in groups.items()
-        for score in (*WINDOW_METRICS, "settled")
+        for score in (*SCORED_METRICS, "settled")
     }
     out["iae_deg_s"] = _iae(episode.metrics)
     out["time_at_flap_limit_s"] = float(
@@ -74,7 +71,8 @@ def summarize(
     (``docs/metrics.md``).
 
     For each controller and set: ``runs`` and ``flights`` (the units are runs × flights),
-    ``beats_fraction`` (the share of units that beat thesis-7.2's flight), ``p_improvement``
+    ``beats_fraction`` (the share of units that beat thesis-7.2's flight),
+    ``worse_fraction`` (:func:`worse_fractions`: what keeps the others from it), ``p_improvement``
     (P(IAE < thesis-7.2's IAE), :func:`experiments.stats.probability_of_improvement`),
     ``lost_flights`` (units that lost control; None while the env does not say),
     ``settled_fraction`` per window, and ``metrics``: for every score of
@@ -115,6 +113,7 @@ def summarize(
             matrix = _score_matrices(units)
             lost = [e.lost_control for row in grid for e in row]
             beat = [beats(e.metrics, reference[e.flight]) for row in grid for e in row]
+            worse = worse_fractions([e for row in grid for e in row], reference, by_channel)
             windows = [k.split(".")[0] for k in matrix if k.endswith(".settled")]
             out.setdefault(controller, {})[set_name] = {
                 "runs": len(runs),
@@ -122,6 +121,7 @@ def summarize(
                 "windows": windows,
                 "windows_are": "channels" if by_channel else "windows",
                 "beats_fraction": float(np.mean(beat)),
+                "worse_fraction": worse,
                 "p_improvement": stats.probability_of_improvement(matrix["iae_deg_s"], ref_iae),
                 "lost_flights": None if None in lost else sum(bool(x) for x in lost),
                 "settled_fraction": {w: float(matrix[f"{w}.settled"].mean()) for w in windows},
@@ -139,6 +139,33 @@ def summarize(
                 "iae_ratios": matrix["iae_ratio"].tolist(),  # runs × flights, for the profiles
             }
     return out
+
+
+def worse_fractions(
+    episodes: Sequence[Episode],
+    reference: Mapping[str, Mapping[str, Mapping[str, Any]]],
+    by_channel: bool = False,
+) -> dict[str, float]:
+    """For each window and metric of the rule that :func:`rocket_env.metrics.beats` applies,
+    the share of `episodes` that are worse there than `reference`'s flight (its metrics by
+    window, keyed by flight name): ``{"w.metric": share}`` for every window ``w`` of the
+    reference's flights (a channel, ``"roll"`` or ``"pitch"``, with `by_channel`: a flight
+    counts once when any of its windows of that channel is worse), metrics as
+    :data:`rocket_env.metrics.SCORED_METRICS`, in that order. A flight that beats the
+    reference counts nowhere; one that does not is worse in at least one pair or misses a
+    window. This is what keeps a controller's ``beats_fraction`` down (``docs/metrics.md``).
+    """
+
+    def key(e: Episode, w: str) -> str:
+        return str(e.windows[w]["channel"]) if by_channel else w
+
+    counts = {
+        f"{key(e, w)}.{m}": 0 for e in episodes for w in reference[e.flight] for m in SCORED_METRICS
+    }
+    for e in episodes:
+        for k in {f"{key(e, w)}.{m}" for w, m in worse_metrics(e.metrics, reference[e.flight])}:
+            counts[k] += 1
+    return {k: c / len(episodes) for k, c in counts.items()}
 
 
 def _score_matrices(units: Sequence[Sequence[Mapping[str, float]]]) -> dict[str, np.ndarray]:

@@ -120,7 +120,7 @@ def _evaluate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 def _evaluate_set(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     """``evaluate --set``: the model beside thesis-7.2 (and ``--against``) on a test set."""
     from experiments.heldout import score_model, write_scores
-    from experiments.report import headline_cells
+    from experiments.report import headline_cells, worse_line
 
     given = [f"--{k}" for k in ("episodes", "seed") if getattr(args, k) != parser.get_default(k)]
     if args.randomize:
@@ -148,6 +148,9 @@ def _evaluate_set(args: argparse.Namespace, parser: argparse.ArgumentParser) -> 
     n = len(record["flights"])
     print(f"{args.model} on the {args.set} set ({n} flights)")
     print(format_table([header, *rows]))
+    for controller, entry in record["statistics"].items():
+        if controller != reference:
+            print(f"{controller} is worse than {reference} on: {worse_line(entry)}")
     print(f"wrote {path}")
     return 0
 

@@ -41,6 +41,7 @@ __all__ = [
     "overview_table",
     "results_markdown",
     "summary_lines",
+    "worse_line",
     "write_report",
 ]
 
@@ -209,6 +210,22 @@ def headline_cells(controller: str, entry: Mapping[str, Any], reference: str) ->
         _interval(entry["metrics"]["iae_ratio"], 2),
         _lost(entry),
     ]
+
+
+def worse_line(entry: Mapping[str, Any], top: int = 3) -> str:
+    """What keeps a controller from beating the reference on a set, from its summary entry's
+    ``worse_fraction`` (:func:`experiments.benchmark_scores.worse_fractions`): its `top`
+    window metrics by the share of flights worse there, largest first, as ``"pitch_up ss
+    error 78 %, pitch_return overshoot 28 %"``; ``"nowhere"`` when no flight is worse."""
+    worse = sorted(
+        ((share, key) for key, share in entry.get("worse_fraction", {}).items() if share > 0),
+        key=lambda pair: -pair[0],
+    )[:top]
+    parts = []
+    for share, key in worse:
+        window, metric = key.rsplit(".", 1)
+        parts.append(f"{window} {_METRIC_TEXT[metric][0]} {share:.0%}")
+    return ", ".join(parts) or "nowhere"
 
 
 def overview_table(results: Mapping[str, Any]) -> list[str]:

@@ -39,12 +39,14 @@ __all__ = [
     "THESIS_WINDOWS",
     "LossBounds",
     "Trajectory",
+    "SCORED_METRICS",
     "Window",
     "WindowMetrics",
     "beats",
     "flight_metrics",
     "lost_control_time",
     "window_metrics",
+    "worse_metrics",
 ]
 
 _CHANNELS = ("roll", "pitch")
@@ -558,11 +560,37 @@ def beats(
     >>> beats({"roll": m}, {"roll": m}), beats({}, {"roll": m})
     (True, False)
     """
-    if not b:
+    if not b or any(w not in a for w in b):
         return False
-    for w, theirs in b.items():
-        if w not in a:
-            return False
-        if any(x > y + tolerance for x, y in zip(_scores(a[w]), _scores(theirs), strict=True)):
-            return False
-    return True
+    return not worse_metrics(a, b, tolerance)
+
+
+SCORED_METRICS = ("overshoot_deg", "settling_time_s", "steady_state_error_deg")
+"""The window metrics that :func:`beats` compares, in :func:`worse_metrics`'s order."""
+
+
+def worse_metrics(
+    a: Mapping[str, WindowMetrics | Mapping[str, Any]],
+    b: Mapping[str, WindowMetrics | Mapping[str, Any]],
+    tolerance: float = BEATS_TOLERANCE,
+) -> list[tuple[str, str]]:
+    """Where flight `a` is worse than flight `b` by :func:`beats`'s rule: the ``(window,
+    metric)`` pairs, over the windows of `b` that `a` covers, in which `a`'s overshoot,
+    settling time ("not settled" worse than any time) or steady-state error is more than
+    `tolerance` above `b`'s. `a` beats `b` when it covers every window of `b` (at least one)
+    and this is empty. The metric names are :data:`SCORED_METRICS`'.
+
+    Examples
+    --------
+    >>> m = {"settled": True, "settling_time_s": 1.5, "overshoot_deg": 2.0,
+    ...      "steady_state_error_deg": 0.1}
+    >>> worse_metrics({"roll": {**m, "settled": False}}, {"roll": m})
+    [('roll', 'settling_time_s')]
+    """
+    return [
+        (w, name)
+        for w, theirs in b.items()
+        if w in a
+        for name, x, y in zip(SCORED_METRICS, _scores(a[w]), _scores(theirs), strict=True)
+        if x > y + tolerance
+    ]

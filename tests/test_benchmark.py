@@ -74,6 +74,16 @@ def test_statistics_of_hand_made_flights():
     assert a["p_improvement"] == pytest.approx(5 / 8)
     assert a["lost_flights"] == 1
     assert out["thesis-7.2"]["s"]["lost_flights"] is None  # not reported: not counted
+    # what keeps A from it: seed 1's roll overshoot on flight b, 1 unit of 4; the reference
+    # is worse than itself nowhere
+    assert {k: v for k, v in a["worse_fraction"].items() if v} == {"roll.overshoot_deg": 0.25}
+    assert list(a["worse_fraction"])[:3] == [
+        "roll.overshoot_deg",
+        "roll.settling_time_s",
+        "roll.steady_state_error_deg",
+    ]
+    assert len(a["worse_fraction"]) == 6
+    assert not any(out["thesis-7.2"]["s"]["worse_fraction"].values())
     # IAE ratios 0.5, 0.5, 2, 1: IQM of the middle two, (0.5 + 1) / 2
     assert a["metrics"]["iae_ratio"]["iqm"] == pytest.approx(0.75)
     assert a["iae_ratios"] == [[0.5, 0.5], [2.0, 1.0]]
@@ -106,6 +116,21 @@ def test_sets_with_different_windows_are_scored_by_channel():
     # unsettled: each window at its own length, 5 and 4
     assert out["metrics"]["roll.settling_time_s"]["iqm"] == pytest.approx(4.5)
     assert out["metrics"]["pitch.overshoot_deg"]["iqm"] == pytest.approx(2.0)
+    # by channel: flight a is worse in its roll window's error, b in roll_1's overshoot (both
+    # unsettled: a tie), and in pitch nowhere; a flight counts once per channel and metric
+    agent = [
+        _episode("A", "a", None, _w(10.0, None, 2.0), _w(2.0, None, 1.0)),
+        Episode("A", "s", "b", "random", None, {"roll_1": _w(5.0, None, 3.0)}, windows_b),
+    ]
+    a = summarize(ref + agent, n_resamples=200)["A"]["s"]
+    assert a["worse_fraction"] == {
+        "roll.overshoot_deg": 0.5,
+        "roll.settling_time_s": 0.0,
+        "roll.steady_state_error_deg": 0.5,
+        "pitch.overshoot_deg": 0.0,
+        "pitch.settling_time_s": 0.0,
+        "pitch.steady_state_error_deg": 0.0,
+    }
 
 
 def test_budgets_are_valid_and_whole_rollouts():

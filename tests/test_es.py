@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import zipfile
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -183,7 +184,7 @@ def test_validation_beaten_counts_single_env_flights(tmp_path):
     from baselines import ScheduledGainPolicy
     from baselines.schedules import THESIS_7_2
     from experiments.gain_diagnosis import GAIN_MODE, fly
-    from rocket_env.metrics import beats
+    from rocket_env.metrics import beats, worse_metrics
     from rocket_env.plans import PLANS
 
     shipped = load_model(model_path("cma-flap"))
@@ -198,12 +199,23 @@ def test_validation_beaten_counts_single_env_flights(tmp_path):
         policy, interface = ModelPolicy(model), model_env_config(model)
         for plan in ("ramped", "stepped"):
             won = lost = kept = 0
+            worse: Counter[str] = Counter()
             for f in flights:
                 flight = dataclasses.replace(f, plan=PLANS[plan])
                 mine, ref = fly(policy, flight, interface), fly(reference, flight, GAIN_MODE)
                 w, gone = beats(mine.windows, ref.windows), mine.lost_control
                 won, lost, kept = won + w, lost + gone, kept + (w and not gone)
-            assert got[plan] == {"beaten": won, "lost": lost, "beaten_kept": kept, "flights": 3}
+                pairs = worse_metrics(mine.windows, ref.windows)
+                assert w == (not pairs and set(ref.windows) <= set(mine.windows))
+                worse.update(f"{window}.{metric}" for window, metric in pairs)
+            assert got[plan] == {
+                "beaten": won,
+                "lost": lost,
+                "beaten_kept": kept,
+                "flights": 3,
+                "worse": dict(worse),
+            }
+            assert list(got[plan]["worse"].values()) == sorted(worse.values(), reverse=True)
             lost_any, kept_any = lost_any + lost, kept_any + kept
     assert lost_any > 0 and kept_any > 0
 
@@ -306,7 +318,7 @@ def test_every_candidate_flies_a_rocket_with_its_draws_and_those_are_a_single_en
 
 
 @pytest.mark.parametrize("policy", ["linear", "scheduled", "mlp"])
-@pytest.mark.parametrize("coupling", ["decoupled", "full"])
+@pytest.mark.parametrize("coupling", ["decoupled", "full", "none"])
 def test_policies_act_in_the_box_and_predict_like_the_batch(policy, coupling):
     hp = CMAParams(policy=policy, coupling=coupling, train_rockets=0, knots=4, hidden=(5, 3))
     family = es_policies.make_family(hp, 12)
@@ -315,6 +327,8 @@ def test_policies_act_in_the_box_and_predict_like_the_batch(policy, coupling):
         ("linear", "full"): 26,
         ("scheduled", "decoupled"): 64,
         ("scheduled", "full"): 104,
+        ("linear", "none"): 2,
+        ("scheduled", "none"): 8,
     }.get((policy, coupling), 12 * 5 + 5 + 5 * 3 + 3 + 3 * 2 + 2)
     assert family.n_params == expected
     rng = np.random.default_rng(1)
@@ -342,6 +356,20 @@ def test_scheduled_weights_interpolate_between_knots():
     obs[0, :, 0] = 0.8
     obs[0, :, 9] = [0.25, 0.5, 1.0]
     np.testing.assert_allclose(family.act(weights, obs)[0, :, 0], [0.4, 0.8, 0.0])
+
+
+def test_an_uncoupled_schedule_sees_its_schedule_variable_alone():
+    """coupling="none": each action its knots' values interpolated over the flight time
+    (obs[8]), whatever the rest of the observation; knots at 0, 7.5 and 15 s."""
+    hp = CMAParams(policy="scheduled", coupling="none", schedule_on="time", knots=3)
+    family = es_policies.make_family(hp, 10)
+    weights = np.array([[0.2, -0.4, 0.6, 0.0, -0.2, 0.8]])  # (roll, pitch) at each knot
+    obs = np.random.default_rng(0).normal(0.0, 1.0, (1, 3, 10))
+    obs[0, :, 8] = [0.0, 0.25, 1.0]
+    expected = [[0.2, -0.4], [0.4, -0.2], [-0.2, 0.8]]
+    np.testing.assert_allclose(family.act(weights, obs)[0], expected)
+    obs[0, :, :8] = 0.0
+    np.testing.assert_allclose(family.act(weights, obs)[0], expected)
 
 
 def test_a_short_run_improves_its_objective_and_writes_its_files(run, tmp_path):

@@ -15,6 +15,7 @@ from agents import pretrained  # noqa: E402
 from experiments.benchmark_flying import Episode  # noqa: E402
 from experiments.benchmark_scores import summarize  # noqa: E402
 from experiments.heldout import DEFAULT_SIZES, score_model, write_scores  # noqa: E402
+from experiments.report import worse_line  # noqa: E402
 
 _PUBLISHED = Path(__file__).parents[1] / "docs" / "results" / "standard" / "results.json"
 _MODEL = "cma-flap"  # a linear law: its flights cost little
@@ -101,6 +102,9 @@ def test_the_cli_prints_the_table_and_writes_scores(tmp_path, capsys):
     assert lines[2].endswith(f"{card['lost_flights']}/2")
     record = json.loads((out / "scores.json").read_text())
     assert list(record["statistics"]) == ["CMA-flap", "thesis-7.2"]
+    entry = record["statistics"]["CMA-flap"]  # what keeps it from beating thesis-7.2
+    assert lines[4] == f"CMA-flap is worse than thesis-7.2 on: {worse_line(entry)}"
+    assert (worse_line(entry) == "nowhere") == (entry["beats_fraction"] == 1.0)
 
     for extra, message in (
         (["--episodes", "3"], "--episodes go with --plan"),

@@ -28,6 +28,7 @@ from rocket_env.metrics import (
     beats,
     flight_metrics,
     window_metrics,
+    worse_metrics,
 )
 
 Array = np.ndarray
@@ -605,6 +606,26 @@ def test_beats_is_no_worse_on_all_three_metrics_in_every_window():
     assert beats(ref, ref)  # no worse: a tie beats
     assert not beats({"roll": _window(2.0, 4.0, 0.7)}, ref)  # a window it does not cover loses
     assert not beats(ref, {})  # nothing to beat
+
+
+def test_worse_metrics_names_each_window_and_metric_that_loses():
+    ref = {"roll": _window(18.0, None, 14.0), "pitch_up": _window(5.0, 4.9, 1.0)}
+    assert worse_metrics(ref, ref) == []
+    a = {"roll": _window(19.0, 4.0, 14.5), "pitch_up": _window(6.0, None, 0.1)}
+    assert worse_metrics(a, ref) == [
+        ("roll", "overshoot_deg"),
+        ("roll", "steady_state_error_deg"),
+        ("pitch_up", "overshoot_deg"),
+        ("pitch_up", "settling_time_s"),  # not settled where the reference settles
+    ]
+    assert worse_metrics({"roll": a["roll"]}, ref) == worse_metrics(a, ref)[:2]  # covered only
+    # beats is no missing window and nothing worse, within the same tolerance
+    nudged = {
+        w: _window(m["overshoot_deg"] + 5e-5, None, m["steady_state_error_deg"])
+        for w, m in ref.items()
+    }
+    assert worse_metrics(nudged, ref) == [("pitch_up", "settling_time_s")]
+    assert worse_metrics(nudged, ref, tolerance=0.0)[0] == ("roll", "overshoot_deg")
 
 
 @pytest.mark.parametrize("metric", ["overshoot", "settling", "error"])
