@@ -53,6 +53,7 @@ __all__ = [
     "FlightEvalCallback",
     "RunCheckpointCallback",
     "WindowMetricsCallback",
+    "best_model_copy",
     "list_checkpoints",
     "log_window_metrics",
     "replay_buffer_path",
@@ -297,7 +298,10 @@ class RunCheckpointCallback(CheckpointCallback):
     A checkpoint is taken at the first rollout boundary at or after every `save_freq` env
     steps, when the model has made every update of the steps it counts (SB3's callback saves
     inside a rollout: PPO's model there is one update behind its step count and SAC's buffer
-    one transition short), and at the end of training.
+    one transition short), and at the end of training. With `best_model_path`, a copy of the
+    best model as it is then goes with each checkpoint, ``best_{name_prefix}_{steps}_steps.zip``
+    (:func:`best_model_copy`), so that a run resumed from it chooses among the evaluations it
+    keeps.
 
     Parameters
     ----------
@@ -312,6 +316,9 @@ class RunCheckpointCallback(CheckpointCallback):
         Also save the replay buffer of an off-policy model. Default False.
     on_save : callable, optional
         Called with the step count after each checkpoint.
+    best_model_path : pathlib.Path, optional
+        The run's best model (:class:`FlightEvalCallback`'s), copied with each checkpoint
+        when it exists.
     verbose : int, optional
         2 prints each save.
     """
@@ -323,6 +330,7 @@ class RunCheckpointCallback(CheckpointCallback):
         name_prefix: str = "model",
         save_replay_buffer: bool = False,
         on_save: Callable[[int], None] | None = None,
+        best_model_path: Path | None = None,
         verbose: int = 0,
     ) -> None:
         super().__init__(
@@ -333,6 +341,7 @@ class RunCheckpointCallback(CheckpointCallback):
             verbose=verbose,
         )
         self.on_save = on_save
+        self.best_model_path = best_model_path
         self._next_save = save_freq
         self._last_saved: int | None = None
 
@@ -364,6 +373,11 @@ class RunCheckpointCallback(CheckpointCallback):
             if self.verbose >= 2:
                 print(f"Saving model replay buffer checkpoint to {buffer_path}")
         model_path = Path(self._checkpoint_path(extension="zip"))
+        if self.best_model_path is not None and self.best_model_path.exists():
+            # before the model: a checkpoint is complete once its model file exists
+            copy = best_model_copy(Path(self.save_path), self.num_timesteps, self.name_prefix)
+            with atomic_open(copy, "wb") as f:
+                f.write(self.best_model_path.read_bytes())
         save_model_atomic(model, model_path)
         if self.verbose >= 2:
             print(f"Saving model checkpoint to {model_path}")
@@ -382,6 +396,13 @@ def list_checkpoints(save_path: Path, name_prefix: str = "model") -> list[tuple[
         if match and match["prefix"] == name_prefix:
             found.append((int(match["steps"]), path))
     return sorted(found)
+
+
+def best_model_copy(save_path: Path, steps: int, name_prefix: str = "model") -> Path:
+    """The copy of the best model that goes with the checkpoint at `steps` in `save_path`
+    (:class:`RunCheckpointCallback` with ``best_model_path``); it need not exist (no
+    evaluation before the checkpoint, or a run from before such copies were kept)."""
+    return save_path / f"best_{name_prefix}_{steps}_steps.zip"
 
 
 def replay_buffer_path(save_path: Path, steps: int, name_prefix: str = "model") -> Path:

@@ -21,8 +21,9 @@ file                     content
                          training env's, from seeds of their own)
 ``evaluations.json``     every evaluation: steps, mean return, each validation flight's
                          window metrics, new best
-``checkpoints/``         ``model_{steps}_steps.zip`` (all kept) and, for SAC and TD3,
-                         ``model_replay_buffer_{steps}_steps.pkl`` (the newest)
+``checkpoints/``         ``model_{steps}_steps.zip`` (all kept), the best model as it
+                         was then, ``best_model_{steps}_steps.zip``, and, for SAC and
+                         TD3, ``model_replay_buffer_{steps}_steps.pkl`` (the newest)
 ``tb/run_1/``            TensorBoard events: SB3's scalars, window metrics, HParams
 ``train_info.json``      env steps, wall time and versions of each session of the run
 =======================  ===============================================================
@@ -63,6 +64,7 @@ from agents.callbacks import (
     FlightEvalCallback,
     RunCheckpointCallback,
     WindowMetricsCallback,
+    best_model_copy,
     list_checkpoints,
     replay_buffer_path,
     save_model_atomic,
@@ -416,10 +418,9 @@ def train(
         session record carried on, until the total reaches
         ``config.total_timesteps``. `config` must equal the saved config except in
         :data:`~agents.config.RESUMABLE_FIELDS`; raising ``total_timesteps`` extends a run.
-        A run interrupted before its first checkpoint starts again from scratch. An SB3 resume
-        is not bit for bit the interrupted run, so ``best_model.zip`` may still be the model
-        of an evaluation it dropped until one of the resumed run's evaluations beats the
-        kept history's best.
+        A run interrupted before its first checkpoint starts again from scratch.
+        ``best_model.zip`` is put back to the checkpoint's copy, the best of the evaluations
+        kept (a run checkpointed before such copies were kept goes on with the one it has).
     after_eval : stable_baselines3.common.callbacks.BaseCallback, optional
         Called after every evaluation on the validation set, as ``EvalCallback``'s
         ``callback_after_eval`` (its ``parent.last_mean_reward`` is the validation mean
@@ -502,6 +503,10 @@ def train(
             {"algo": config.algo, "env_id": ENV_ID, "env": config.env.to_dict()},
         )
         start = int(model.num_timesteps)
+        kept_best = best_model_copy(ckpt_dir, start, _CHECKPOINT_PREFIX)
+        if point is not None and kept_best.exists():  # the best of the evaluations kept
+            with atomic_open(out / "best_model.zip", "wb") as f:
+                f.write(kept_best.read_bytes())
         info = _TrainInfo(
             out / "train_info.json",
             config,
@@ -533,6 +538,7 @@ def train(
                         name_prefix=_CHECKPOINT_PREFIX,
                         save_replay_buffer=config.off_policy,
                         on_save=info.update,
+                        best_model_path=out / "best_model.zip",
                         verbose=config.verbose,
                     ),
                 ]

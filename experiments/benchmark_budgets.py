@@ -86,6 +86,8 @@ class Budget:
                         f"{agent.algo!r} does not have"
                     )
         check_int("seeds", self.seeds, 1, len(TRAINING_SEEDS), owner=owner)
+        for key, steps in self.timesteps.items():
+            check_int(f"timesteps[{key!r}]", steps, 1, 10**12, owner=owner)
         check_int("validation_flights", self.validation_flights, 1, 1000, owner=owner)
         for name in ("randomized_rockets", "random_plans", "disturbed_rockets", "fault_rockets"):
             check_int(name, getattr(self, name), 1, 100_000, owner=owner)

@@ -251,6 +251,7 @@ def test_training_run_writes_its_files(runs, algo, mode):
     assert load_config(out / "config.json") == config
     ckpts = sorted(p.name for p in (out / "checkpoints").iterdir())
     expected = ["model_150_steps.zip", "model_300_steps.zip"]
+    expected += ["best_model_150_steps.zip", "best_model_300_steps.zip"]  # as it was then
     if config.off_policy:  # only the newest replay buffer is kept
         expected.append("model_replay_buffer_300_steps.pkl")
     assert ckpts == sorted(expected)
@@ -298,7 +299,10 @@ def test_ppo_on_several_native_envs_rounds_rollouts_and_logs_their_flights(tmp_p
     assert config.rollout_steps == 2 * EPISODE_STEPS
     out = train(config, tmp_path)
     ckpts = sorted(p.name for p in (out / "checkpoints").iterdir())
-    assert ckpts == ["model_300_steps.zip", "model_600_steps.zip"]
+    assert [c for c in ckpts if c.startswith("model_")] == [
+        "model_300_steps.zip",
+        "model_600_steps.zip",
+    ]
     assert [h["num_timesteps"] for h in _history(out)] == [300, 600]
     acc = _scalars(out / "tb" / "run_1")
     for window in WINDOWS:
@@ -388,6 +392,45 @@ def test_resume_after_an_interruption_continues_steps_and_replay_buffer(tmp_path
     assert [p.name for p in (tmp_path / "tb").iterdir()] == ["run_1"]  # one TensorBoard run
     steps = [e.step for e in _scalars(tmp_path / "tb" / "run_1").Scalars("eval/mean_reward")]
     assert steps == [150, 300, 450, 600]
+
+
+def test_a_resume_chooses_its_best_model_among_the_evaluations_it_keeps(tmp_path, monkeypatch):
+    """Each checkpoint keeps the best model as it was then; a resume from it puts that back,
+    so best_model.zip is not the model of an evaluation the resume drops (one written after
+    the newest checkpoint: another checkpoint's model stands in for it)."""
+    config = tiny("ppo", "flap", total=4 * EPISODE_STEPS)
+    original = agent_callbacks.WindowMetricsCallback._on_step
+    stop_at = [450]
+
+    def crash(self):
+        if self.num_timesteps == stop_at[0]:
+            raise _Interrupted
+        return original(self)
+
+    monkeypatch.setattr(agent_callbacks.WindowMetricsCallback, "_on_step", crash)
+    with pytest.raises(_Interrupted):
+        train(config, tmp_path)
+    ckpt = tmp_path / "checkpoints"
+    assert sorted(p.name for p in ckpt.glob("*.zip")) == [
+        "best_model_150_steps.zip",
+        "best_model_300_steps.zip",
+        "model_150_steps.zip",
+        "model_300_steps.zip",
+    ]
+    kept = (ckpt / "best_model_300_steps.zip").read_bytes()
+    assert (tmp_path / "best_model.zip").read_bytes() == kept
+    models = [(ckpt / f"model_{n}_steps.zip").read_bytes() for n in (150, 300)]
+    dropped = next(m for m in models if m != kept)  # a model that is not the kept best
+    (tmp_path / "best_model.zip").write_bytes(dropped)
+    stop_at[0] = 301  # the resumed run's first step: nothing evaluated yet
+    with pytest.raises(_Interrupted):
+        train(config, tmp_path, resume=True)
+    assert (tmp_path / "best_model.zip").read_bytes() == kept
+    monkeypatch.undo()
+    train(config, tmp_path, resume=True)
+    best = [h for h in _history(tmp_path) if h["new_best"]][-1]
+    model = load_model(tmp_path / "best_model.zip")
+    assert model.num_timesteps == best["num_timesteps"]  # the history's newest best
 
 
 def test_resume_extends_a_finished_run_to_a_larger_budget(runs, tmp_path):

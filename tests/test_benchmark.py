@@ -165,6 +165,9 @@ def test_budgets_are_valid_and_whole_rollouts():
         Budget("bad", 1, (("td3", "gain"),), {"ppo": 1500})
     with pytest.raises(ValueError, match="seeds"):
         Budget("bad", 0, (("ppo", "gain"),), {"ppo": 1500})
+    for steps in (0, -1500, 1500.0, True):  # a budget key's steps name the key
+        with pytest.raises(ValueError, match=r"timesteps\['ppo-flap'\]="):
+            Budget("bad", 1, (("ppo", "flap"),), {"ppo": 1500, "ppo-flap": steps})
     mixed = Budget("mixed", 1, (("ppo", "gain"), ("ppo", "flap")), {"ppo": 1, "ppo-flap": 2})
     assert (mixed.timesteps_of("ppo", "gain"), mixed.timesteps_of("ppo", "flap")) == (1, 2)
     with pytest.raises(ValueError, match="budget"):

@@ -165,7 +165,8 @@ def test_training_run_writes_its_files(runs, name, checkpoints):
         assert (out / file).is_file(), file
     assert load_config(out / "config.json") == config
     names = sorted(p.name for p in (out / "checkpoints").iterdir())
-    assert names == sorted(f"model_{n}_steps.zip" for n in checkpoints)
+    kept = [f"model_{n}_steps.zip" for n in checkpoints]
+    assert names == sorted([*kept, *(f"best_{k}" for k in kept)])  # with the best as it was
     assert [h["num_timesteps"] for h in _history(out)] == checkpoints
     info = json.loads((out / "train_info.json").read_text())
     assert info["env_steps"] == checkpoints[-1] and info["finished"] is True
@@ -353,7 +354,7 @@ def test_resume_after_an_interruption(tmp_path, monkeypatch, algo, total, crash_
     train(config, tmp_path, resume=True)
     model = load_model(tmp_path / "model.zip")
     assert model.num_timesteps == total
-    names = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
+    names = sorted(p.name for p in (tmp_path / "checkpoints").glob("model_*"))
     assert names == sorted(f"model_{k * unit}_steps.zip" for k in checkpoints)
     if algo == "ars":  # the search resumes from the checkpoint's weights, not from zero
         start = ALGORITHM_CLASSES["ars"].load(resumed_from, device="cpu")
