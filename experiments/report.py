@@ -216,7 +216,7 @@ def worse_line(entry: Mapping[str, Any], top: int = 3) -> str:
     """What keeps a controller from beating the reference on a set, from its summary entry's
     ``worse_fraction`` (:func:`experiments.benchmark_scores.worse_fractions`): its `top`
     window metrics by the share of flights worse there, largest first, as ``"pitch_up ss
-    error 78 %, pitch_return overshoot 28 %"``; ``"nowhere"`` when no flight is worse."""
+    error 78%, pitch_return overshoot 28%"``; ``"nowhere"`` when no flight is worse."""
     worse = sorted(
         ((share, key) for key, share in entry.get("worse_fraction", {}).items() if share > 0),
         key=lambda pair: -pair[0],
@@ -332,8 +332,40 @@ def results_markdown(results: Mapping[str, Any]) -> str:
     ]
     for set_name in _set_names(results):
         lines += _window_table(results, set_name)
+    lines += _worse_section(results)
     lines += _training(results)
     return "\n".join(lines)
+
+
+def _worse_section(results: Mapping[str, Any]) -> list[str]:
+    """Per test set, what keeps each controller from beating the reference: its three window
+    metrics with the most units worse (:func:`worse_line`). Empty for results from before
+    the statistics counted them."""
+    reference = results["reference"]
+    sets = _set_names(results)
+    controllers = [c for c in _controllers(results) if c != reference]
+    stats = results["statistics"]
+    if not all("worse_fraction" in e for c in controllers for e in stats[c].values()):
+        return []
+    lines = [
+        f"## Where they lose to {reference}",
+        "",
+        f"A unit that does not beat {reference} is worse than it in at least one window "
+        "metric (or does not reach a window). Per test set, each controller's three window "
+        f"metrics with the largest share of units worse there than {reference}'s flight "
+        '("worse" in `docs/metrics.md`; on random plans per channel); a unit may be worse in '
+        "several.",
+        "",
+        "| controller | " + " | ".join(f"`{s}`" for s in sets) + " |",
+        "|---|" + "---|" * len(sets),
+    ]
+    for controller in controllers:
+        cells = []
+        for s in sets:
+            entry = stats[controller].get(s)
+            cells.append("" if entry is None else worse_line(entry).replace(", ", "<br>"))
+        lines.append(f"| {controller} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
 
 
 def summary_lines(results: Mapping[str, Any], out: Path) -> list[str]:

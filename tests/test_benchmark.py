@@ -25,6 +25,7 @@ from experiments.benchmark import (  # noqa: E402
 )
 from experiments.benchmark_budgets import VARIANTS  # noqa: E402
 from experiments.benchmark_training import agent_name, training_jobs  # noqa: E402
+from experiments.report import worse_line  # noqa: E402
 from rocket_env.metrics import beats  # noqa: E402
 
 _WINDOWS = {
@@ -322,6 +323,15 @@ def test_benchmark_runs_end_to_end_at_the_test_budget(tmp_path, capsys):
         assert f"`{name}`" in headline
     for word in ("not settled", "beats thesis-7.2", "P(improvement)", "IQM", "[low, high]"):
         assert word in md.split("## Headline")[0]
+    assert sections[-2:] == ["## Where they lose to thesis-7.2", "## Training"]
+    worse = md.split("## Where they lose to thesis-7.2")[1].split("\n## ")[0]
+    for name in controllers:  # a row each, but for the reference
+        assert (f"| {name} |" in worse) == (name != "thesis-7.2")
+    row = next(line for line in worse.splitlines() if line.startswith("| pid |"))
+    cells = [c.strip() for c in row.strip("|").split("|")][1:]
+    assert cells == [
+        worse_line(on_disk["statistics"]["pid"][name]).replace(", ", "<br>") for name in sets
+    ]
     figures = ["trajectories_nominal.png", "iae_ratio.png", "performance_profile.png"]
     figures += [f"window_metrics_{name}.png" for name in sets]
     for figure in figures:
