@@ -577,6 +577,11 @@ def _check_flight(opts, actions, mode, seed):
                 assert value is not None and math.isfinite(value), key
 
 
+# Actions far outside the box are drawn on purpose: the env's warning about them is expected.
+_FAR_OUTSIDE = "ignore:gain-mode action far outside the box"
+
+
+@pytest.mark.filterwarnings(_FAR_OUTSIDE)
 @settings(max_examples=30, deadline=None, database=None)
 @given(**FLIGHTS)
 def test_any_options_and_actions_stay_finite_and_within_the_flap_limit(opts, actions, mode, seed):
@@ -584,6 +589,7 @@ def test_any_options_and_actions_stay_finite_and_within_the_flap_limit(opts, act
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings(_FAR_OUTSIDE)
 @settings(max_examples=300, deadline=None, database=None)
 @given(**FLIGHTS)
 def test_many_options_and_actions_stay_finite_and_within_the_flap_limit(opts, actions, mode, seed):
