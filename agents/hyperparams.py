@@ -414,8 +414,9 @@ class CMAParams(Section):
         observations (error, rate, flap, command, error integral) and the shared ones (time,
         dynamic pressure); ``"full"``, all of them; ``"none"``, none: each action is its
         constant, or with ``policy="scheduled"`` its knots' values interpolated over
-        `schedule_on`, an open-loop schedule (on residual gains, a correction of Table 7.2's
-        schedule by time alone; an ablation, ``docs/learners.md``). Ignored by ``"mlp"``.
+        `schedule_on`, an open-loop schedule (on residual gains with ``schedule_on="time"``,
+        a correction of Table 7.2's schedule by time alone; an ablation,
+        ``docs/learners.md``). Ignored by ``"mlp"``.
         Default ``"decoupled"``.
     schedule_on : {"time", "qbar"}
         The scheduled policy's variable: flight time (``obs[8]``, 0 to 15 s) or dynamic

@@ -420,7 +420,8 @@ def train(
         :data:`~agents.config.RESUMABLE_FIELDS`; raising ``total_timesteps`` extends a run.
         A run interrupted before its first checkpoint starts again from scratch.
         ``best_model.zip`` is put back to the checkpoint's copy, the best of the evaluations
-        kept (a run checkpointed before such copies were kept goes on with the one it has).
+        kept, or removed when no evaluation is kept (a run checkpointed before such copies
+        were kept goes on with the one it has).
     after_eval : stable_baselines3.common.callbacks.BaseCallback, optional
         Called after every evaluation on the validation set, as ``EvalCallback``'s
         ``callback_after_eval`` (its ``parent.last_mean_reward`` is the validation mean
@@ -503,10 +504,13 @@ def train(
             {"algo": config.algo, "env_id": ENV_ID, "env": config.env.to_dict()},
         )
         start = int(model.num_timesteps)
+        kept = _read_history(out / "evaluations.json", upto=start) if point else []
         kept_best = best_model_copy(ckpt_dir, start, _CHECKPOINT_PREFIX)
         if point is not None and kept_best.exists():  # the best of the evaluations kept
             with atomic_open(out / "best_model.zip", "wb") as f:
                 f.write(kept_best.read_bytes())
+        elif point is not None and not kept:  # no evaluation kept: no best model yet
+            (out / "best_model.zip").unlink(missing_ok=True)
         info = _TrainInfo(
             out / "train_info.json",
             config,
@@ -526,12 +530,13 @@ def train(
                         history_path=out / "evaluations.json",
                         n_eval_episodes=eval_env.num_envs,
                         # the evaluations past the checkpoint are flown again: dropped
-                        history=(
-                            _read_history(out / "evaluations.json", upto=start) if point else ()
-                        ),
+                        history=kept,
                         callback_after_eval=after_eval,
                         verbose=config.verbose,
                     ),
+                    # after the evaluations: a checkpoint at a step that is also an
+                    # evaluation's keeps that evaluation's best model (best_model_path), as
+                    # the history a resume from it keeps (_read_history's upto) holds it
                     RunCheckpointCallback(
                         config.checkpoint_freq,
                         str(ckpt_dir),

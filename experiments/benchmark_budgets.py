@@ -11,6 +11,7 @@ from typing import Any, NamedTuple
 from agents.config import TRAINING_SEEDS
 from agents.flightsets import TEST_SETS, Flight, held_out_set
 from agents.hyperparams import HYPERPARAMS
+from agents.sections import MAX_STEPS
 from rocket_env.disturbances import FAULTS
 from rocket_env.fields import check_choice, check_int
 
@@ -87,7 +88,7 @@ class Budget:
                     )
         check_int("seeds", self.seeds, 1, len(TRAINING_SEEDS), owner=owner)
         for key, steps in self.timesteps.items():
-            check_int(f"timesteps[{key!r}]", steps, 1, 10**12, owner=owner)
+            check_int(f"timesteps[{key!r}]", steps, 1, MAX_STEPS, owner=owner)
         check_int("validation_flights", self.validation_flights, 1, 1000, owner=owner)
         for name in ("randomized_rockets", "random_plans", "disturbed_rockets", "fault_rockets"):
             check_int(name, getattr(self, name), 1, 100_000, owner=owner)

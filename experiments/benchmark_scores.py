@@ -151,9 +151,10 @@ def worse_fractions(
     window, keyed by flight name): ``{"w.metric": share}`` for every window ``w`` of the
     reference's flights (a channel, ``"roll"`` or ``"pitch"``, with `by_channel`: a flight
     counts once when any of its windows of that channel is worse), metrics as
-    :data:`rocket_env.metrics.SCORED_METRICS`, in that order. A flight that beats the
-    reference counts nowhere; one that does not is worse in at least one pair or misses a
-    window. This is what keeps a controller's ``beats_fraction`` down (``docs/metrics.md``).
+    :data:`rocket_env.metrics.SCORED_METRICS`, in that order, and ``"w.missed"`` where some
+    flight did not cover the window (:func:`rocket_env.metrics.worse_metrics`). A flight
+    that beats the reference counts nowhere; one that does not counts in at least one key.
+    This is what keeps a controller's ``beats_fraction`` down (``docs/metrics.md``).
     """
 
     def key(e: Episode, w: str) -> str:
@@ -164,7 +165,7 @@ def worse_fractions(
     }
     for e in episodes:
         for k in {f"{key(e, w)}.{m}" for w, m in worse_metrics(e.metrics, reference[e.flight])}:
-            counts[k] += 1
+            counts[k] = counts.get(k, 0) + 1
     return {k: c / len(episodes) for k, c in counts.items()}
 
 

@@ -216,15 +216,20 @@ def worse_line(entry: Mapping[str, Any], top: int = 3) -> str:
     """What keeps a controller from beating the reference on a set, from its summary entry's
     ``worse_fraction`` (:func:`experiments.benchmark_scores.worse_fractions`): its `top`
     window metrics by the share of flights worse there, largest first, as ``"pitch_up ss
-    error 78%, pitch_return overshoot 28%"``; ``"nowhere"`` when no flight is worse."""
+    error 78%, pitch_return overshoot 28%"`` (a window a flight did not reach: ``"roll not
+    reached 5%"``); ``"nowhere"`` when no flight is worse, ``"not counted"`` for an entry from
+    before the statistics counted them."""
+    if "worse_fraction" not in entry:
+        return "not counted"
     worse = sorted(
-        ((share, key) for key, share in entry.get("worse_fraction", {}).items() if share > 0),
+        ((share, key) for key, share in entry["worse_fraction"].items() if share > 0),
         key=lambda pair: -pair[0],
     )[:top]
     parts = []
     for share, key in worse:
         window, metric = key.rsplit(".", 1)
-        parts.append(f"{window} {_METRIC_TEXT[metric][0]} {share:.0%}")
+        text = "not reached" if metric == "missed" else _METRIC_TEXT[metric][0]
+        parts.append(f"{window} {text} {share:.0%}")
     return ", ".join(parts) or "nowhere"
 
 
@@ -351,7 +356,7 @@ def _worse_section(results: Mapping[str, Any]) -> list[str]:
         f"## Where they lose to {reference}",
         "",
         f"A unit that does not beat {reference} is worse than it in at least one window "
-        "metric (or does not reach a window). Per test set, each controller's three window "
+        "metric, or does not reach a window. Per test set, each controller's three window "
         f"metrics with the largest share of units worse there than {reference}'s flight "
         '("worse" in `docs/metrics.md`; on random plans per channel); a unit may be worse in '
         "several.",

@@ -560,9 +560,7 @@ def beats(
     >>> beats({"roll": m}, {"roll": m}), beats({}, {"roll": m})
     (True, False)
     """
-    if not b or any(w not in a for w in b):
-        return False
-    return not worse_metrics(a, b, tolerance)
+    return bool(b) and not worse_metrics(a, b, tolerance)
 
 
 SCORED_METRICS = ("overshoot_deg", "settling_time_s", "steady_state_error_deg")
@@ -575,22 +573,24 @@ def worse_metrics(
     tolerance: float = BEATS_TOLERANCE,
 ) -> list[tuple[str, str]]:
     """Where flight `a` is worse than flight `b` by :func:`beats`'s rule: the ``(window,
-    metric)`` pairs, over the windows of `b` that `a` covers, in which `a`'s overshoot,
-    settling time ("not settled" worse than any time) or steady-state error is more than
-    `tolerance` above `b`'s. `a` beats `b` when it covers every window of `b` (at least one)
-    and this is empty. The metric names are :data:`SCORED_METRICS`'.
+    metric)`` pairs, in `b`'s window order, in which `a`'s overshoot, settling time ("not
+    settled" worse than any time) or steady-state error is more than `tolerance` above
+    `b`'s (the metric names of :data:`SCORED_METRICS`), and ``(window, "missed")`` for a
+    window of `b` that `a` does not cover. `a` beats `b` when `b` has a window and this is
+    empty.
 
     Examples
     --------
     >>> m = {"settled": True, "settling_time_s": 1.5, "overshoot_deg": 2.0,
     ...      "steady_state_error_deg": 0.1}
-    >>> worse_metrics({"roll": {**m, "settled": False}}, {"roll": m})
-    [('roll', 'settling_time_s')]
+    >>> worse_metrics({"roll": {**m, "settled": False}}, {"roll": m, "pitch_up": m})
+    [('roll', 'settling_time_s'), ('pitch_up', 'missed')]
     """
-    return [
-        (w, name)
-        for w, theirs in b.items()
-        if w in a
-        for name, x, y in zip(SCORED_METRICS, _scores(a[w]), _scores(theirs), strict=True)
-        if x > y + tolerance
-    ]
+    out = []
+    for w, theirs in b.items():
+        if w not in a:
+            out.append((w, "missed"))
+            continue
+        scores = zip(SCORED_METRICS, _scores(a[w]), _scores(theirs), strict=True)
+        out += [(w, name) for name, x, y in scores if x > y + tolerance]
+    return out

@@ -394,13 +394,11 @@ def test_resume_after_an_interruption_continues_steps_and_replay_buffer(tmp_path
     assert steps == [150, 300, 450, 600]
 
 
-def test_a_resume_chooses_its_best_model_among_the_evaluations_it_keeps(tmp_path, monkeypatch):
-    """Each checkpoint keeps the best model as it was then; a resume from it puts that back,
-    so best_model.zip is not the model of an evaluation the resume drops (one written after
-    the newest checkpoint: another checkpoint's model stands in for it)."""
-    config = tiny("ppo", "flap", total=4 * EPISODE_STEPS)
+def _crash_at(monkeypatch, steps: int) -> list[int]:
+    """Make training raise _Interrupted when its step count reaches `steps`; the returned
+    one-item list holds that count, for the test to move."""
+    stop_at = [steps]
     original = agent_callbacks.WindowMetricsCallback._on_step
-    stop_at = [450]
 
     def crash(self):
         if self.num_timesteps == stop_at[0]:
@@ -408,6 +406,15 @@ def test_a_resume_chooses_its_best_model_among_the_evaluations_it_keeps(tmp_path
         return original(self)
 
     monkeypatch.setattr(agent_callbacks.WindowMetricsCallback, "_on_step", crash)
+    return stop_at
+
+
+def test_a_resume_chooses_its_best_model_among_the_evaluations_it_keeps(tmp_path, monkeypatch):
+    """Each checkpoint keeps the best model as it was then; a resume from it puts that back,
+    so best_model.zip is not the model of an evaluation the resume drops (one written after
+    the newest checkpoint: another checkpoint's model stands in for it)."""
+    config = tiny("ppo", "flap", total=4 * EPISODE_STEPS)
+    stop_at = _crash_at(monkeypatch, 450)
     with pytest.raises(_Interrupted):
         train(config, tmp_path)
     ckpt = tmp_path / "checkpoints"
@@ -431,6 +438,29 @@ def test_a_resume_chooses_its_best_model_among_the_evaluations_it_keeps(tmp_path
     best = [h for h in _history(tmp_path) if h["new_best"]][-1]
     model = load_model(tmp_path / "best_model.zip")
     assert model.num_timesteps == best["num_timesteps"]  # the history's newest best
+
+
+def test_a_resume_with_no_evaluation_kept_has_no_best_model_yet(tmp_path, monkeypatch):
+    """Checkpoints every 300 steps, evaluations every 450: interrupted at 500, the run resumes
+    from its checkpoint at 300, before any evaluation, and the 450 evaluation's best model
+    goes with the dropped evaluation; the resumed run's own evaluations choose it again."""
+    config = tiny("ppo", "flap", total=4 * EPISODE_STEPS).replace(
+        checkpoint_freq=2 * EPISODE_STEPS, eval={"freq": 3 * EPISODE_STEPS}
+    )
+    stop_at = _crash_at(monkeypatch, 500)
+    with pytest.raises(_Interrupted):
+        train(config, tmp_path)
+    assert [h["num_timesteps"] for h in _history(tmp_path)] == [450]
+    assert (tmp_path / "best_model.zip").exists()
+    assert not list((tmp_path / "checkpoints").glob("best_*"))  # nothing evaluated by 300
+    stop_at[0] = 301
+    with pytest.raises(_Interrupted):
+        train(config, tmp_path, resume=True)
+    assert not (tmp_path / "best_model.zip").exists()
+    monkeypatch.undo()
+    train(config, tmp_path, resume=True)
+    best = [h for h in _history(tmp_path) if h["new_best"]][-1]
+    assert load_model(tmp_path / "best_model.zip").num_timesteps == best["num_timesteps"]
 
 
 def test_resume_extends_a_finished_run_to_a_larger_budget(runs, tmp_path):

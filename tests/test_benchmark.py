@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -124,6 +125,7 @@ def test_sets_with_different_windows_are_scored_by_channel():
         Episode("A", "s", "b", "random", None, {"roll_1": _w(5.0, None, 3.0)}, windows_b),
     ]
     a = summarize(ref + agent, n_resamples=200)["A"]["s"]
+    assert worse_line(a) == "roll overshoot 50%, roll ss error 50%"
     assert a["worse_fraction"] == {
         "roll.overshoot_deg": 0.5,
         "roll.settling_time_s": 0.0,
@@ -132,6 +134,13 @@ def test_sets_with_different_windows_are_scored_by_channel():
         "pitch.settling_time_s": 0.0,
         "pitch.steady_state_error_deg": 0.0,
     }
+    # a flight that does not reach a window counts there as "missed", not nowhere
+    short = [agent[0], replace(agent[1], metrics={})]
+    a = summarize(ref + short, n_resamples=200)["A"]["s"]
+    assert a["beats_fraction"] == 0.0
+    assert a["worse_fraction"]["roll.missed"] == 0.5
+    assert worse_line(a) == "roll ss error 50%, roll not reached 50%"  # b reached nothing
+    assert worse_line({}) == "not counted"
 
 
 def test_budgets_are_valid_and_whole_rollouts():

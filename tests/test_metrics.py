@@ -618,7 +618,9 @@ def test_worse_metrics_names_each_window_and_metric_that_loses():
         ("pitch_up", "overshoot_deg"),
         ("pitch_up", "settling_time_s"),  # not settled where the reference settles
     ]
-    assert worse_metrics({"roll": a["roll"]}, ref) == worse_metrics(a, ref)[:2]  # covered only
+    # a window it does not reach is missed, whatever its metrics elsewhere
+    assert worse_metrics({"roll": ref["roll"]}, ref) == [("pitch_up", "missed")]
+    assert not beats({"roll": ref["roll"]}, ref)
     # beats is no missing window and nothing worse, within the same tolerance
     nudged = {
         w: _window(m["overshoot_deg"] + 5e-5, None, m["steady_state_error_deg"])
