@@ -46,9 +46,9 @@ periods earlier (held at the pad's values for the first ``d``). The reward, the 
 ``info`` use the true state.
 
 **Servos.** The rate limit holds a flap's rate at the limit as the stop holds its
-deflection (the compiled step's ``servo_path``, ``rocket_env/_kernel.c``): a period in which a
-servo meets its rate limit integrates the servos exactly and splits the airframe's pieces at
-the servo's events; a
+deflection (the compiled step's ``servo_path``, ``rocket_env/csrc/rate_limit.c``): a period
+in which a servo meets its rate limit integrates the servos exactly and splits the airframe's
+pieces at the servo's events; a
 period in which neither servo meets a limit is the plain linear one and takes the composed
 map as without the option. The deadband keeps a servo's command unless the new one
 differs from it by more than the band. Fin mixing: the roll and pitch commands share the

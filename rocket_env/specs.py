@@ -1,7 +1,7 @@
 """What the compiled step (``rocket_env._kernel``) reads, by name: :class:`StepSpec` (the
 flight's tables and the env's settings) and :class:`DisturbedSpec` (its disturbances and
 fault). Both are plain dicts to the C side, which checks that every key is known and present
-(``spec_keys`` in ``rocket_env/_kernel.c``); here they are typed, so a misspelt or missing
+(``spec_keys`` in ``rocket_env/csrc/spec_parse.c``); here they are typed, so a misspelt or missing
 entry is a type error before it is a run-time one. ``rocket_env.env.step_spec`` and
 ``rocket_env.disturbances.disturbed_spec`` build them; ``tests/test_kernel.py`` checks the C
 side's key lists against these classes' fields."""

@@ -1,5 +1,5 @@
 """The servo rate limit in plain Python floats: the oracle of the compiled step's
-(``rocket_env/_kernel.c``: ``free_servo``, ``servo_path``, ``rate_limited``).
+(``rocket_env/csrc/rate_limit.c``: ``free_servo``, ``servo_path``, ``rate_limited``).
 
 ``Disturbances.servo_rate_limit_dps`` limits each flap's rate. Each servo is integrated exactly
 over a control period with its deflection stopped at the flap limit and its rate at the rate
