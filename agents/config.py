@@ -709,10 +709,15 @@ choosing on the flights beaten would keep them; on absolute gains the search bea
 on at most 7 of 64 randomized flights (docs/learners.md, "Residual gains by CMA-ES")."""
 
 
-_RESIDUAL_OCTAVES = {("ppo", "gain"): RESIDUAL_OCTAVES, ("sac", "gain"): RESIDUAL_OCTAVES}
-"""The agents whose default gain-mode actions correct thesis-7.2's gains, as measured for PPO
-and SAC (docs/learners.md, "Residual gains" and "SAC on residual gains"); TD3, ARS and
-recurrent PPO keep absolute gains, unmeasured with them."""
+_RESIDUAL_OCTAVES = {
+    ("ppo", "gain"): RESIDUAL_OCTAVES,
+    ("sac", "gain"): RESIDUAL_OCTAVES,
+    ("ars", "gain"): RESIDUAL_OCTAVES,
+}
+"""The agents whose default gain-mode actions correct thesis-7.2's gains, as measured for PPO,
+SAC and ARS (docs/learners.md, "Residual gains", "SAC on residual gains" and "TD3 and ARS on
+residual gains"); TD3 keeps absolute gains (measured: a lower IAE but a lower return on the
+validation flights in each seed), recurrent PPO too (unmeasured)."""
 
 
 def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> TrainConfig:
@@ -721,11 +726,12 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
     In flap mode the env observes the errors' time integrals (``EnvConfig.error_integral``):
     with them a memoryless flap policy can have integral action, and PPO's then cuts the
     1–2° pitch steady-state error it keeps without them to under 1° on average
-    (``docs/benchmark.md``). PPO and SAC in gain mode act on thesis-7.2's gains
+    (``docs/benchmark.md``). PPO, SAC and ARS in gain mode act on thesis-7.2's gains
     (``EnvConfig.gain_residual_octaves = 1``): with it PPO-gain's IAE falls below
     thesis-7.2's in three seeds of three, where with absolute gains it stays about 1.5 times
     it (``docs/learners.md``, "Residual gains"), and SAC-gain's validation IAE in three seeds
-    of three is below its absolute gains' ("SAC on residual gains"). CMA-ES in flap mode
+    of three is below its absolute gains' ("SAC on residual gains"); so do ARS's, whose
+    validation return is higher too ("TD3 and ARS on residual gains"). CMA-ES in flap mode
     searches a linear law scheduled over the flight time (3 knots) with 24 candidates on 32
     training rockets and an initial step of 0.5 for 600 generations, where
     :class:`~agents.hyperparams.CMAParams`'s defaults are a linear law, 12 candidates, 8

@@ -295,7 +295,7 @@ def add_train(add: AddCommand) -> None:
         metavar="OCTAVES",
         help="gain mode: the agent corrects thesis-7.2's gains, K = K_7.2(t) 2^(OCTAVES a), "
         "instead of setting K = 10 (a + 1) (agents.residual; default: the config's, 1 for "
-        "PPO and SAC, else 0)",
+        "PPO, SAC and ARS, else 0)",
     )
     out_option(tr, "run directory")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out")

@@ -196,8 +196,13 @@ def test_tensorboard_holds_the_training_flights_window_metrics(runs, name):
 
 def test_ars_linear_policy_is_clip_of_w_x(runs):
     """The ARS linear policy (no bias) flown by ModelPolicy is clip(W x, -1, 1) of its
-    weights, computed here by hand, on every step of a flight."""
+    weights, computed here by hand, on every step of a flight: in gain mode a correction of
+    thesis-7.2's gains (ARS-gain's default residual gains, agents.residual)."""
+    from agents.residual import residual_to_action
+
     config, out = runs["ars-gain"]
+    octaves = config.env.gain_residual_octaves
+    assert octaves == 1.0
     model = load_model(out / "best_model.zip")
     (weight,) = [p.detach().numpy() for p in model.policy.parameters()]
     assert weight.shape == (2, 10) and np.any(weight != 0)  # the search moved the weights
@@ -215,6 +220,7 @@ def test_ars_linear_policy_is_clip_of_w_x(runs):
     assert len(seen) == EPISODE_STEPS
     for obs, action in seen:
         expected = np.clip(weight.astype(np.float64) @ obs, -1.0, 1.0)
+        expected = residual_to_action(expected, obs, octaves)
         np.testing.assert_allclose(action, expected, rtol=1e-5, atol=1e-6)
 
 

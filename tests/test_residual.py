@@ -103,15 +103,16 @@ def test_residual_octaves_are_checked():
         default_config("cma", "gain", env={"gain_residual_octaves": 1.0})
 
 
-def test_ppo_and_sac_default_to_residual_gains_in_gain_mode():
-    """docs/learners.md, "Residual gains" and "SAC on residual gains": PPO-gain's and
-    SAC-gain's defaults correct thesis-7.2's gains at one octave; the others keep absolute
-    gains (CMA-ES corrects them by its own base)."""
+def test_ppo_sac_and_ars_default_to_residual_gains_in_gain_mode():
+    """docs/learners.md, "Residual gains", "SAC on residual gains" and "TD3 and ARS on
+    residual gains": PPO-gain's, SAC-gain's and ARS-gain's defaults correct thesis-7.2's gains
+    at one octave; TD3 and recurrent PPO keep absolute gains (CMA-ES corrects them by its own
+    base)."""
     octaves = {
         algo: default_config(algo, "gain").env.gain_residual_octaves
         for algo in ("ppo", "sac", "td3", "ars", "rppo", "cma")
     }
-    assert octaves == {"ppo": 1.0, "sac": 1.0, "td3": 0.0, "ars": 0.0, "rppo": 0.0, "cma": 0.0}
+    assert octaves == {"ppo": 1.0, "sac": 1.0, "td3": 0.0, "ars": 1.0, "rppo": 0.0, "cma": 0.0}
     assert default_config("cma", "gain").hyperparams.base == "thesis-7.2"
     assert default_config("sac", "flap").env.gain_residual_octaves == 0.0
 
