@@ -1,12 +1,14 @@
 """Hyperparameter tuning with Optuna, scored and pruned on the validation set (docs/tuning.md).
 
-:func:`tune` runs an Optuna study over an SB3 agent's hyperparameters. Each trial trains the
+:func:`tune` runs an Optuna study over an agent's hyperparameters. Each trial trains the
 agent's default config (:func:`agents.config.default_config`) with the trial's
 hyperparameters on the training distribution (:func:`agents.flightsets.training_env`:
 randomized rockets and random plans), as the benchmark trains it. The evaluations during
-training fly the validation set (``agents.flightsets.validation_set``); each is reported to
-Optuna, whose pruner stops a trial that falls behind the others at the same step. A trial's
-score is its best validation mean return. No test set of the benchmark is ever flown.
+training fly the validation set (``agents.flightsets.validation_set``). For an SB3 or
+sb3-contrib agent each is reported to Optuna, whose pruner stops a trial that falls behind
+the others at the same step, and a trial's score is its best validation mean return. A
+CMA-ES trial (its search's own validations, not pruned) scores what its run chose its best
+model by (:func:`cma_score`). No test set of the benchmark is ever flown.
 
 The study lives in Optuna's storage (a database URL, default ``sqlite:///<out>/study.db``),
 so an interrupted study resumes: a rerun with the same storage and study name runs only the
@@ -16,7 +18,7 @@ Example
 -------
 >>> from agents.tune import SEARCH_SPACES
 >>> sorted(SEARCH_SPACES)
-['ars', 'ppo', 'rppo', 'sac', 'td3']
+['ars', 'cma', 'ppo', 'rppo', 'sac', 'td3']
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ if TYPE_CHECKING:
 __all__ = [
     "SEARCH_SPACES",
     "TuneResult",
+    "cma_score",
     "default_trial",
     "sample_hyperparams",
     "trial_config",
@@ -94,18 +97,33 @@ def _ars(trial: optuna.Trial) -> dict[str, Any]:
     }
 
 
+def _cma(trial: optuna.Trial) -> dict[str, Any]:
+    # The search's own settings only: the objective's terms (iae_weight, lost_penalty), the
+    # policy's base and the selection rule stay the defaults', so that every trial's score
+    # (cma_score) is the same measure.
+    return {
+        "sigma": trial.suggest_float("sigma", 0.05, 2.0, log=True),
+        "population": trial.suggest_categorical("population", [12, 24, 48]),
+        "knots": trial.suggest_int("knots", 2, 8),
+        "train_rockets": trial.suggest_categorical("train_rockets", [15, 31, 63]),
+    }
+
+
 SEARCH_SPACES: dict[str, Callable[[optuna.Trial], dict[str, Any]]] = {
     "ppo": _ppo,
     "sac": _off_policy,
     "td3": _off_policy,
     "ars": _ars,
     "rppo": _rppo,
+    "cma": _cma,
 }
-"""Per SB3 or sb3-contrib algorithm, the function that draws a trial's hyperparameters
-(fields of its ``PPOParams``, ``SACParams``, ``TD3Params``, ``ARSParams`` or
-``RecurrentPPOParams``). The ranges follow the RL Baselines3 Zoo's samplers, cut to the
-fields that matter for a 150-step episode: the discount factor is kept where a 15 s
-flight's horizon lies (0.95 to 0.995)."""
+"""Per algorithm, the function that draws a trial's hyperparameters (fields of its
+``PPOParams``, ``SACParams``, ``TD3Params``, ``ARSParams``, ``RecurrentPPOParams`` or
+``CMAParams``). The SB3 and sb3-contrib ranges follow the RL Baselines3 Zoo's samplers, cut
+to the fields that matter for a 150-step episode: the discount factor is kept where a 15 s
+flight's horizon lies (0.95 to 0.995). CMA-ES's are its search's settings (initial step,
+candidates, the schedule's knots, training rockets); what its objective weighs and how it
+chooses its best model stay the defaults'."""
 
 
 def sample_hyperparams(trial: optuna.Trial, algo: str) -> dict[str, Any]:
@@ -114,7 +132,7 @@ def sample_hyperparams(trial: optuna.Trial, algo: str) -> dict[str, Any]:
     Raises
     ------
     ValueError
-        If `algo` has no search space (CMA-ES is tuned by its own step-size adaptation).
+        If `algo` has no search space.
     """
     check_choice("algo", algo, sorted(SEARCH_SPACES), owner="tune")
     return SEARCH_SPACES[algo](trial)
@@ -158,17 +176,56 @@ def trial_config(
     algo: str,
     mode: str,
     hyperparams: dict[str, Any],
-    timesteps: int,
+    timesteps: int | None = None,
     seed: int = 0,
-    validation_flights: int = 8,
+    validation_flights: int | None = None,
 ) -> TrainConfig:
     """The training run of one trial: the default config of `algo` in `mode` on the training
-    distribution, with `hyperparams`, `timesteps` steps (rounded up to whole rollouts) and
-    five evaluations of `validation_flights` validation flights, one every fifth of the run
-    (each a report to the pruner)."""
-    evaluations = {"flights": validation_flights, "freq": max(1, timesteps // 5)}
+    distribution, with `hyperparams` and `timesteps` steps (rounded up to whole rollouts).
+
+    An SB3 or sb3-contrib trial evaluates five times, one every fifth of the run (each a
+    report to the pruner), on `validation_flights` validation flights; by default 30,000
+    steps and 8 flights. A CMA-ES trial validates as its default config does (every 5
+    generations, on ``CMAParams.validation_rockets`` rockets per plan: `validation_flights`
+    sets them); by default it searches the default config's generations."""
+    if algo == "cma":
+        hp = dict(hyperparams)
+        if validation_flights is not None:
+            hp["validation_rockets"] = validation_flights
+        base = default_config(algo, mode, seed=seed, hyperparams=hp)
+        config = base.replace(env=training_env(base.env))
+        return config if timesteps is None else config.with_timesteps(timesteps)
+    timesteps = _SB3_TIMESTEPS if timesteps is None else timesteps
+    flights = _SB3_FLIGHTS if validation_flights is None else validation_flights
+    evaluations = {"flights": flights, "freq": max(1, timesteps // 5)}
     base = default_config(algo, mode, seed=seed, hyperparams=hyperparams, eval=evaluations)
     return base.replace(env=training_env(base.env)).with_timesteps(timesteps)
+
+
+_SB3_TIMESTEPS = 30_000  # an SB3 or sb3-contrib trial's default training steps
+_SB3_FLIGHTS = 8  # and validation flights per evaluation
+
+
+def cma_score(run_dir: str | os.PathLike[str]) -> float:
+    """A CMA-ES trial's score: the validation of the model its run kept (``best_model.zip``,
+    the newest validation marked ``new_best`` in ``evaluations.json``) by the rule the run
+    chose it by (``CMAParams.select_on``): the validation flights it beats with control kept
+    (``"beaten"``), or minus its validation objective (``"objective"``). Higher is better.
+
+    Raises
+    ------
+    ValueError
+        If the run kept no validated model.
+    """
+    run = Path(run_dir)
+    history = json.loads((run / "evaluations.json").read_text())["evaluations"]
+    kept = [h for h in history if h.get("new_best")]
+    if not kept:
+        raise ValueError(f"the CMA-ES run in {run} kept no validated model")
+    hyperparams = json.loads((run / "config.json").read_text())["config"]["hyperparams"]
+    if hyperparams["select_on"] == "beaten":
+        return float(kept[-1]["beaten"])
+    return -float(kept[-1]["objective"])
 
 
 class _ReportToTrial(BaseCallback):
@@ -199,7 +256,8 @@ class TuneResult:
     study_name, storage : str
         Where the study lives (rerun with both to resume or extend it).
     best_value : float
-        The best trial's best validation mean return.
+        The best trial's score: its best validation mean return, or for CMA-ES
+        :func:`cma_score`.
     best_params : dict
         Its hyperparameters (fields of the algorithm's params section).
     best_trial : int
@@ -224,18 +282,18 @@ def tune(
     trials: int,
     out_dir: str | os.PathLike[str],
     *,
-    timesteps: int = 30_000,
+    timesteps: int | None = None,
     storage: str | None = None,
     study_name: str | None = None,
     seed: int = 0,
-    validation_flights: int = 8,
+    validation_flights: int | None = None,
 ) -> TuneResult:
     """Tune `algo` in `mode` with `trials` Optuna trials; return and write the best.
 
     Parameters
     ----------
-    algo : {"ppo", "sac", "td3", "ars", "rppo"}
-        The SB3 or sb3-contrib algorithm.
+    algo : {"ppo", "sac", "td3", "ars", "rppo", "cma"}
+        The SB3 or sb3-contrib algorithm, or CMA-ES.
     mode : {"gain", "flap"}
         The action mode.
     trials : int
@@ -245,7 +303,8 @@ def tune(
         The study's directory: ``trials/<number>`` (each trial's run), ``best.json`` and,
         by default, the storage ``study.db``.
     timesteps : int, optional
-        Training steps of each trial, in [1, 1e9]. Default 30 000.
+        Training steps of each trial, in [1, 1e9]. Default 30 000; for CMA-ES the default
+        config's generations.
     storage : str, optional
         Optuna's storage URL (``sqlite:///path.db``, ``postgresql://...``). Default
         ``sqlite:///<out_dir>/study.db``.
@@ -254,7 +313,8 @@ def tune(
     seed : int, optional
         Seed of the sampler and of every trial's training. Default 0.
     validation_flights : int, optional
-        Validation flights per evaluation, in [1, 1000]. Default 8.
+        Validation flights per evaluation, in [1, 1000]. Default 8; for CMA-ES, rockets per
+        plan (``CMAParams.validation_rockets``), by default the default config's.
 
     Returns
     -------
@@ -280,8 +340,10 @@ def tune(
     check_choice("algo", algo, sorted(SEARCH_SPACES), owner="tune")
     check_choice("mode", mode, ("flap", "gain"), owner="tune")
     check_int("trials", trials, 1, 10_000, owner="tune")
-    check_int("timesteps", timesteps, 1, 10**9, owner="tune")
-    check_int("validation_flights", validation_flights, 1, 1000, owner="tune")
+    if timesteps is not None:
+        check_int("timesteps", timesteps, 1, 10**9, owner="tune")
+    if validation_flights is not None:
+        check_int("validation_flights", validation_flights, 1, 1000, owner="tune")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     storage = storage or f"sqlite:///{(out / 'study.db').resolve()}"
@@ -292,14 +354,19 @@ def tune(
         direction="maximize",
         load_if_exists=True,
         sampler=optuna.samplers.TPESampler(seed=seed),
-        # No pruning before two trials finished and the first fifth of a run is trained.
-        pruner=optuna.pruners.MedianPruner(n_startup_trials=2, n_warmup_steps=timesteps // 5),
+        # No pruning before two trials finished and the first fifth of a run is trained (a
+        # CMA-ES trial reports nothing: it is not pruned).
+        pruner=optuna.pruners.MedianPruner(
+            n_startup_trials=2, n_warmup_steps=(timesteps or _SB3_TIMESTEPS) // 5
+        ),
     )
 
     def objective(trial: optuna.Trial) -> float:
         config = trial_config(
             algo, mode, sample_hyperparams(trial, algo), timesteps, seed, validation_flights
         )
+        if algo == "cma":  # its own validations; the score of the model it kept
+            return cma_score(train(config, out / "trials" / str(trial.number)))
         report = _ReportToTrial(trial)
         run = train(config, out / "trials" / str(trial.number), after_eval=report)
         history = json.loads((run / "evaluations.json").read_text())["evaluations"]
@@ -330,7 +397,12 @@ def tune(
     )
     # The best trial's run recorded the config it trained: best.json quotes it.
     record = json.loads((out / "trials" / str(best.number) / "config.json").read_text())
-    summary = {**asdict(result), "algo": algo, "mode": mode, "timesteps": timesteps}
+    summary = {
+        **asdict(result),
+        "algo": algo,
+        "mode": mode,
+        "timesteps": record["config"]["total_timesteps"],
+    }
     with atomic_open(out / "best.json") as fh:
         json.dump({**summary, "config": record["config"]}, fh, indent=1)
     return result

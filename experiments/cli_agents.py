@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from agents.config import ALGORITHMS, CONTRIB_ALGORITHMS, SB3_ALGORITHMS
+from agents.config import ALGORITHMS
 from agents.flightsets import TEST_SETS
 from experiments.argtypes import int_in
 from experiments.cli_options import PLAN_CHOICES, SEED, AddCommand, out_dir, out_option
@@ -192,7 +192,8 @@ def _tune(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         f"study {result.study_name} ({result.storage}): {result.complete} complete, "
         f"{result.pruned} pruned, {result.failed} failed trials"
     )
-    print(f"best: trial {result.best_trial}, validation mean return {result.best_value:.2f}")
+    score = "score (agents.tune.cma_score)" if args.algo == "cma" else "validation mean return"
+    print(f"best: trial {result.best_trial}, {score} {result.best_value:.2f}")
     for name, value in result.best_params.items():
         print(f"  {name} = {value}")
     print(f"written to {Path(args.out) / 'best.json'}")
@@ -375,23 +376,23 @@ def add_pretrained(add: AddCommand) -> None:
 
 
 def add_tune(add: AddCommand) -> None:
-    """Register ``tune``: an SB3 agent's hyperparameters with Optuna."""
+    """Register ``tune``: an agent's hyperparameters with Optuna."""
     tu = add(
         "tune",
         _tune,
-        "tune an SB3 agent's hyperparameters with Optuna, on the validation set",
+        "tune an agent's hyperparameters with Optuna, on the validation set",
         "Run an Optuna study (TPE sampler, median pruner) over the hyperparameters of --algo "
         "in --mode. Each trial trains on the training distribution (randomized rockets, random "
-        "plans) and is scored, and pruned, on the validation set's mean return, never on a "
-        "test set. The study lives in --storage, so a rerun resumes it and runs only the "
-        "missing trials. Writes trials/<n>/ (each trial's run) and best.json into --out "
-        "(docs/tuning.md).",
+        "plans) and is scored, and pruned, on the validation set's mean return (CMA-ES: scored "
+        "by what its run chose its best model by, not pruned), never on a test set. The study "
+        "lives in --storage, so a rerun resumes it and runs only the missing trials. Writes "
+        "trials/<n>/ (each trial's run) and best.json into --out (docs/tuning.md).",
     )
     tu.add_argument(
         "--algo",
-        choices=(*SB3_ALGORITHMS, *CONTRIB_ALGORITHMS),
+        choices=ALGORITHMS,
         default="ppo",
-        help="the SB3 or sb3-contrib algorithm",
+        help="the SB3 or sb3-contrib algorithm, or CMA-ES",
     )
     tu.add_argument("--mode", choices=("gain", "flap"), default="gain", help="action mode")
     tu.add_argument(
@@ -403,9 +404,10 @@ def add_tune(add: AddCommand) -> None:
     tu.add_argument(
         "--timesteps",
         type=int_in(1, 10**9),
-        default=30_000,
+        default=None,
         metavar="N",
-        help="training steps of each trial (PPO rounds up to whole rollouts)",
+        help="training steps of each trial, rounded up to whole rollouts (default: 30000; "
+        "CMA-ES: its default config's generations)",
     )
     tu.add_argument(
         "--storage",
@@ -418,8 +420,9 @@ def add_tune(add: AddCommand) -> None:
     tu.add_argument(
         "--validation-flights",
         type=int_in(1, 1000),
-        default=8,
+        default=None,
         metavar="N",
-        help="validation flights per evaluation",
+        help="validation flights per evaluation (default: 8; CMA-ES: rockets per plan, its "
+        "default config's)",
     )
     out_option(tu, "study directory")

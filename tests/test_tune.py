@@ -44,6 +44,60 @@ def test_a_study_scores_trials_on_the_validation_set_and_resumes(tmp_path):
     assert len(list((tmp_path / "trials").iterdir())) == 3
 
 
+def test_a_cma_es_study_scores_each_trial_by_its_runs_own_rule(tmp_path, capsys):
+    """A CMA-ES trial searches one generation here; its score is the kept model's validation
+    by the run's select_on: flights beaten (flap mode's default) or minus the objective (gain
+    mode's), read back from the trial's own files; trial 0 is the defaults'."""
+    from agents.tune import cma_score, default_trial
+
+    generation = default_config("cma", "flap").rollout_steps  # the defaults' generation
+    result = tune("cma", "flap", 2, tmp_path / "flap", timesteps=1, validation_flights=2)
+    assert result.complete == 2 and result.pruned == 0
+    for n in (0, 1):
+        run = tmp_path / "flap" / "trials" / str(n)
+        history = json.loads((run / "evaluations.json").read_text())["evaluations"]
+        config = json.loads((run / "config.json").read_text())["config"]
+        assert config["hyperparams"]["validation_rockets"] == 2
+        assert config["env"]["randomize"] and config["env"]["plan"] == "random"
+        assert cma_score(run) == [h["beaten"] for h in history if h["new_best"]][-1]
+    first = json.loads((tmp_path / "flap" / "trials" / "0" / "config.json").read_text())
+    for name, value in default_trial("cma", "flap").items():
+        assert first["config"]["hyperparams"][name] == pytest.approx(value)
+    assert first["config"]["total_timesteps"] == generation  # one whole generation
+    best = json.loads((tmp_path / "flap" / "best.json").read_text())
+    assert best["best_value"] == max(
+        cma_score(tmp_path / "flap" / "trials" / str(n)) for n in (0, 1)
+    )
+
+    assert (
+        main(
+            [
+                "tune",
+                "--algo",
+                "cma",
+                "--mode",
+                "gain",
+                "--trials",
+                "1",
+                "--timesteps",
+                "1",
+                "--validation-flights",
+                "2",
+                "--out",
+                str(tmp_path / "gain"),
+            ]
+        )
+        == 0
+    )
+    assert "score (agents.tune.cma_score)" in capsys.readouterr().out
+    run = tmp_path / "gain" / "trials" / "0"
+    history = json.loads((run / "evaluations.json").read_text())["evaluations"]
+    assert cma_score(run) == -[h["objective"] for h in history if h["new_best"]][-1]
+    (run / "evaluations.json").write_text(json.dumps({"evaluations": []}))
+    with pytest.raises(ValueError, match="kept no validated model"):
+        cma_score(run)
+
+
 def test_the_search_spaces_name_fields_of_each_algorithm():
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
     for algo, space in SEARCH_SPACES.items():
@@ -69,7 +123,7 @@ def test_after_eval_returning_false_stops_training_there(tmp_path):
 
 def test_bad_input_is_named(tmp_path, capsys):
     with pytest.raises(ValueError, match="algo"):
-        tune("cma", "flap", 1, tmp_path)
+        tune("dqn", "flap", 1, tmp_path)
     with pytest.raises(ValueError, match="trials"):
         tune("ppo", "gain", 0, tmp_path)
     with pytest.raises(SystemExit):
