@@ -671,10 +671,10 @@ _DEFAULT_BUDGET: dict[tuple[str, str], int] = {
     ("ars", "flap"): 900_000,
     ("rppo", "gain"): 300_000,
     ("rppo", "flap"): 900_000,
-    # CMA-ES: gain mode, 200 generations of 24 candidates on 64 flights (_CMA_GAIN); flap
+    # CMA-ES: gain mode, 200 generations of 48 candidates on 64 flights (_CMA_GAIN); flap
     # mode, 600 of them (_CMA_FLAP; docs/learners.md, "Two minutes" and "Longer searches":
     # 600 generations beat 300 on fresh validation flights in five seeds of five).
-    ("cma", "gain"): 200 * 24 * 64 * EPISODE_STEPS,
+    ("cma", "gain"): 200 * 48 * 64 * EPISODE_STEPS,
     ("cma", "flap"): 600 * 24 * 64 * EPISODE_STEPS,
 }
 
@@ -696,17 +696,22 @@ each seed and on the validation rockets in two (docs/learners.md, "Two minutes")
 
 _CMA_GAIN: dict[str, Any] = {
     **_CMA_FLAP,
-    "sigma": 0.3,
+    "sigma": 0.27,
+    "population": 48,
+    "knots": 6,
     "base": "thesis-7.2",
     "iae_weight": 0.1,
     "select_on": "objective",
 }
 """CMA-ES's gain-mode defaults: residual gains on Table 7.2's schedule (``base``), the flap
-defaults' time-scheduled law, rockets and candidates, an initial step of 0.3, the IAE
-weighed in the objective at 0.1 and the best model chosen on the validation objective. Zero
+defaults' time-scheduled law and rockets, the IAE weighed in the objective at 0.1 and the
+best model chosen on the validation objective (docs/learners.md, "Residual gains by
+CMA-ES"), with the search's settings an Optuna study chose (docs/tuning.md, "CMA-ES in gain
+mode"): 48 candidates, 6 knots, an initial step of 0.27, over three seeds 77 of 128 fresh
+validation flights beaten against the earlier 24 candidates, 3 knots and step 0.3's 64. Zero
 weights fly thesis-7.2 exactly, and they "beat" it on every flight by the tie rule, so
 choosing on the flights beaten would keep them; on absolute gains the search beat thesis-7.2
-on at most 7 of 64 randomized flights (docs/learners.md, "Residual gains by CMA-ES")."""
+on at most 7 of 64 randomized flights."""
 
 
 _RESIDUAL_OCTAVES = {
@@ -736,9 +741,10 @@ def default_config(algo: str, action_mode: str = "gain", **changes: Any) -> Trai
     training rockets and an initial step of 0.5 for 600 generations, where
     :class:`~agents.hyperparams.CMAParams`'s defaults are a linear law, 12 candidates, 8
     rockets and a step of 1 (``docs/learners.md``, "Two minutes" and "Longer searches"); in
-    gain mode the same law on the same flights corrects Table 7.2's gains
-    (``base="thesis-7.2"``) for 200 generations, its objective weighing the IAE
-    (``docs/learners.md``, "Residual gains by CMA-ES").
+    gain mode a law of 6 knots corrects Table 7.2's gains (``base="thesis-7.2"``) on the same
+    flights, 48 candidates for 200 generations, its objective weighing the IAE
+    (``docs/learners.md``, "Residual gains by CMA-ES"; ``docs/tuning.md``, "CMA-ES in gain
+    mode").
 
     Parameters
     ----------

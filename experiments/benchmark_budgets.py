@@ -127,8 +127,8 @@ _FOUR = (("ppo", "gain"), ("ppo", "flap"), ("sac", "gain"), ("sac", "flap"))
 # minutes a seed on the shared 2 cores (docs/learners.md, "Longer searches").
 _CMA = ("cma", "flap")
 # From `standard` up, CMA-ES in gain mode too: residual gains on Table 7.2's schedule, 200
-# generations of the same size (agents.config's gain defaults; docs/learners.md, "Residual
-# gains by CMA-ES"), about 50 s a seed.
+# generations of twice the size, 48 candidates (agents.config's gain defaults, tuned:
+# docs/tuning.md, "CMA-ES in gain mode"), one to two minutes a seed.
 _CMA_GAIN = ("cma", "gain")
 # From `standard` up, CMA-ES also trains on the named faults (VARIANTS["faults"]): the same
 # search and generation, 2 to 2.2 minutes a seed (docs/learners.md, "Training on faults").
@@ -187,7 +187,7 @@ BUDGETS: dict[str, Budget] = {
             "sac": 20_000,
             "rppo": 90_000,
             "cma": 600 * _GENERATION,
-            "cma-gain": 200 * _GENERATION,
+            "cma-gain": 200 * 2 * _GENERATION,
             "cma-flap+lqr": 100 * _GENERATION * 3 // 2,
             "ars": 300_000,
         },
@@ -217,7 +217,7 @@ BUDGETS: dict[str, Budget] = {
             "td3": 150_000,
             "rppo": 600_000,
             "cma": 600 * _GENERATION,
-            "cma-gain": 200 * _GENERATION,
+            "cma-gain": 200 * 2 * _GENERATION,
             "cma-flap+lqr": 100 * _GENERATION * 3 // 2,
             "ars": 600_000,
         },

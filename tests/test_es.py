@@ -694,10 +694,15 @@ def test_flap_mode_defaults_are_the_measured_two_minute_search():
     assert flap.total_timesteps == 600 * flap.rollout_steps
     assert flap.eval.freq == 5 * flap.rollout_steps
     gain = default_config("cma", "gain")
-    assert gain.hyperparams == hp.replace(
-        sigma=0.3, base="thesis-7.2", iae_weight=0.1, select_on="objective"
+    assert gain.hyperparams == hp.replace(  # tuned: docs/tuning.md, "CMA-ES in gain mode"
+        sigma=0.27,
+        population=48,
+        knots=6,
+        base="thesis-7.2",
+        iae_weight=0.1,
+        select_on="objective",
     )
-    assert gain.total_timesteps == 200 * flap.rollout_steps
+    assert gain.total_timesteps == 200 * gain.rollout_steps == 400 * flap.rollout_steps
     # A changed flap field keeps the other flap defaults and the 600 generations.
     wider = default_config("cma", "flap", hyperparams={"population": 12})
     assert (wider.hyperparams.policy, wider.hyperparams.train_rockets) == ("scheduled", 31)
