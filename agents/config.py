@@ -17,7 +17,8 @@ it beside a run with the package versions that produced it.
 starting points taken from the algorithms' papers and stable-baselines3's defaults, adapted
 to this task (150 control steps of 0.1 s from ignition to apogee, a 10-dimensional
 observation, 12 with the error integrals of the flap-mode defaults, 2 actions in
-``[-1, 1]``); they have not been tuned.
+``[-1, 1]``), and measured here (``docs/learners.md``); CMA-ES's gain-mode search settings
+come from an Optuna study (``docs/tuning.md``), no other defaults do.
 
 This module imports neither torch nor stable-baselines3, so configs can be made, checked and
 compared cheaply.
@@ -707,8 +708,9 @@ _CMA_GAIN: dict[str, Any] = {
 defaults' time-scheduled law and rockets, the IAE weighed in the objective at 0.1 and the
 best model chosen on the validation objective (docs/learners.md, "Residual gains by
 CMA-ES"), with the search's settings an Optuna study chose (docs/tuning.md, "CMA-ES in gain
-mode"): 48 candidates, 6 knots, an initial step of 0.27, over three seeds 77 of 128 fresh
-validation flights beaten against the earlier 24 candidates, 3 knots and step 0.3's 64. Zero
+mode"): 48 candidates, 6 knots, an initial step of 0.27; over three seeds 74 of 128 fresh
+validation flights beaten (the study's trial, step 0.269: 77) against the earlier 24
+candidates, 3 knots and step 0.3's 64. Zero
 weights fly thesis-7.2 exactly, and they "beat" it on every flight by the tie rule, so
 choosing on the flights beaten would keep them; on absolute gains the search beat thesis-7.2
 on at most 7 of 64 randomized flights."""

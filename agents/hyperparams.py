@@ -397,9 +397,10 @@ class CMAParams(Section):
     (``policy="scheduled"``, ``schedule_on="time"``) with ``population=24``,
     ``train_rockets=31``, ``sigma=0.5`` (``docs/learners.md``, "Two minutes"),
     ``validation_rockets=32`` and ``lost_penalty=1`` (``docs/learners.md``, "Losses of
-    control") in flap mode, and in gain mode the same as residual gains (``base="thesis-7.2"``,
-    ``sigma=0.3``, ``iae_weight=0.1``, ``select_on="objective"``; ``docs/learners.md``,
-    "Residual gains by CMA-ES").
+    control") in flap mode, and in gain mode the same law on the same rockets as residual
+    gains (``base="thesis-7.2"``, ``iae_weight=0.1``, ``select_on="objective"``;
+    ``docs/learners.md``, "Residual gains by CMA-ES") with ``population=48``, ``knots=6`` and
+    ``sigma=0.27`` (an Optuna study's: ``docs/tuning.md``, "CMA-ES in gain mode").
 
     Parameters
     ----------

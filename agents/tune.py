@@ -401,7 +401,8 @@ def tune(
         **asdict(result),
         "algo": algo,
         "mode": mode,
-        "timesteps": record["config"]["total_timesteps"],
+        # as asked; by default the trials' own (CMA-ES: the best trial's generations)
+        "timesteps": timesteps if timesteps is not None else record["config"]["total_timesteps"],
     }
     with atomic_open(out / "best.json") as fh:
         json.dump({**summary, "config": record["config"]}, fh, indent=1)
