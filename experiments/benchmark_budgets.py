@@ -87,11 +87,11 @@ class Budget:
                         f"{agent.algo!r} does not have"
                     )
         check_int("seeds", self.seeds, 1, len(TRAINING_SEEDS), owner=owner)
-        for key, steps in self.timesteps.items():
-            check_int(f"timesteps[{key!r}]", steps, 1, MAX_STEPS, owner=owner)
         check_int("validation_flights", self.validation_flights, 1, 1000, owner=owner)
         for name in ("randomized_rockets", "random_plans", "disturbed_rockets", "fault_rockets"):
             check_int(name, getattr(self, name), 1, 100_000, owner=owner)
+        for key, steps in self.timesteps.items():
+            check_int(f"timesteps[{key!r}]", steps, 1, MAX_STEPS, owner=owner)
         missing = [
             f"{a.algo}-{a.mode}" + (f"+{a.variant}" if a.variant else "")
             for a in agents
@@ -99,6 +99,17 @@ class Budget:
         ]
         if missing:
             raise ValueError(f"budget {self.name}: no timesteps for {missing}")
+        keys = {
+            k
+            for a in agents
+            for k in (a.algo, f"{a.algo}-{a.mode}", f"{a.algo}-{a.mode}+{a.variant}")
+        }
+        unknown = sorted(set(self.timesteps) - keys)
+        if unknown:  # a misspelt key would leave its agent on another key's budget
+            raise ValueError(
+                f"{owner}: timesteps keys {unknown} name no agent of the budget "
+                f"(an algo, algo-mode or algo-mode+variant of {sorted(keys)})"
+            )
 
     def timesteps_of(self, algo: str, mode: str, variant: str = "") -> int:
         """The training budget (env steps) of agent ``algo`` in action mode ``mode`` (with

@@ -175,6 +175,8 @@ def test_budgets_are_valid_and_whole_rollouts():
         Budget("bad", 1, (("td3", "gain"),), {"ppo": 1500})
     with pytest.raises(ValueError, match="seeds"):
         Budget("bad", 0, (("ppo", "gain"),), {"ppo": 1500})
+    with pytest.raises(ValueError, match=r"timesteps keys \['ppo-falp'\] name no agent"):
+        Budget("bad", 1, (("ppo", "flap"),), {"ppo": 1500, "ppo-falp": 3000})
     for steps in (0, -1500, 1500.0, True):  # a budget key's steps name the key
         with pytest.raises(ValueError, match=r"timesteps\['ppo-flap'\]="):
             Budget("bad", 1, (("ppo", "flap"),), {"ppo": 1500, "ppo-flap": steps})
