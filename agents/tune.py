@@ -32,8 +32,9 @@ from typing import TYPE_CHECKING, Any
 
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
-from agents.config import TrainConfig, default_config
+from agents.config import TrainConfig, default_config, load_config
 from agents.flightsets import training_env
+from agents.hyperparams import CMAParams
 from rocket_env.fields import check_choice, check_int
 from rocket_env.io import atomic_open
 
@@ -172,6 +173,10 @@ def default_trial(algo: str, mode: str) -> dict[str, Any]:
     return params
 
 
+_SB3_TIMESTEPS = 30_000  # an SB3 or sb3-contrib trial's default training steps
+_SB3_FLIGHTS = 8  # and validation flights per evaluation
+
+
 def trial_config(
     algo: str,
     mode: str,
@@ -202,10 +207,6 @@ def trial_config(
     return base.replace(env=training_env(base.env)).with_timesteps(timesteps)
 
 
-_SB3_TIMESTEPS = 30_000  # an SB3 or sb3-contrib trial's default training steps
-_SB3_FLIGHTS = 8  # and validation flights per evaluation
-
-
 def cma_score(run_dir: str | os.PathLike[str]) -> float:
     """A CMA-ES trial's score: the validation of the model its run kept (``best_model.zip``,
     the newest validation marked ``new_best`` in ``evaluations.json``) by the rule the run
@@ -215,15 +216,17 @@ def cma_score(run_dir: str | os.PathLike[str]) -> float:
     Raises
     ------
     ValueError
-        If the run kept no validated model.
+        If the run is not a CMA-ES run or kept no validated model.
     """
     run = Path(run_dir)
+    hp = load_config(run / "config.json").hyperparams
+    if not isinstance(hp, CMAParams):
+        raise ValueError(f"the run in {run} is not a CMA-ES run")
     history = json.loads((run / "evaluations.json").read_text())["evaluations"]
     kept = [h for h in history if h.get("new_best")]
     if not kept:
         raise ValueError(f"the CMA-ES run in {run} kept no validated model")
-    hyperparams = json.loads((run / "config.json").read_text())["config"]["hyperparams"]
-    if hyperparams["select_on"] == "beaten":
+    if hp.select_on == "beaten":
         return float(kept[-1]["beaten"])
     return -float(kept[-1]["objective"])
 

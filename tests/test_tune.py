@@ -96,6 +96,11 @@ def test_a_cma_es_study_scores_each_trial_by_its_runs_own_rule(tmp_path, capsys)
     (run / "evaluations.json").write_text(json.dumps({"evaluations": []}))
     with pytest.raises(ValueError, match="kept no validated model"):
         cma_score(run)
+    from agents.config import save_config
+
+    save_config(default_config("ppo", "gain"), run / "config.json")
+    with pytest.raises(ValueError, match="not a CMA-ES run"):
+        cma_score(run)
 
 
 def test_the_search_spaces_name_fields_of_each_algorithm():
