@@ -107,6 +107,11 @@ static PyMethodDef kernel_functions[] = {
      "rk4_maps(z, h)\n--\n\nThe RK4 step of ``z' = Z z`` of each piece as a matrix: ``z`` "
      "``(n, 3, M, M)`` its Z at the start, middle and end, ``h`` ``(n,)`` the lengths; "
      "returns ``(n, M, M)`` (periods._rk4_maps)."},
+    {"crossings", (PyCFunction)kernel_crossings, METH_VARARGS,
+     "crossings(d, m)\n--\n\nWhere a flap meets its stop in each interval, from its distances "
+     "to the stop at the ends ``d`` ``(2, n)`` (``d[0] < 0 < d[1]``) and its scaled rates ``m`` "
+     "``(2, n)``: ``(fast, bisected)``, the stop split's fraction found without bisection "
+     "(-1 where that cannot vouch for it) and by bisection, each ``(n,)`` (for the tests)."},
     {"profiles", (PyCFunction)kernel_profiles, METH_VARARGS,
      "profiles(consts, dt, n_max)\n--\n\nAppendix A's flight profile of up to 128 rockets at "
      "once (rocket_env.profile.FlightProfile.from_params, rocket_env.profile.profile_lanes): "

@@ -554,3 +554,49 @@ def test_compiled_continuous_lead_periods_are_the_python_periods_bit_for_bit():
         assert np.abs(got[list(plant.FLAPS)]).max() <= LIM
         on_stop += int(np.any(np.abs(got[list(plant.FLAPS)]) == LIM))
     assert on_stop > 20
+
+
+def _bisected(d0, m0, d1, m1):
+    """plant._split_at_stop's 40 halvings on the Hermite interpolant, elementwise."""
+    lo, hi = np.zeros_like(d0), np.ones_like(d0)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        below = plant._hermite(mid, d0, m0, d1, m1) < 0.0
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    return hi
+
+
+def test_the_stop_crossing_without_bisection_is_the_bisections_to_the_bit():
+    """The stop split's crossing found without the 40 halvings (where it vouches for it) is
+    the bisection's result bit for bit, on intervals like a flight's and on ones built so
+    that the root sits on, beside or between the bisection's grid points (2^-40 apart), near
+    the interval's ends, and with slopes from steep to nearly flat."""
+    rng = np.random.default_rng(7)
+    n = 40_000
+    d0 = -rng.exponential(1e-3, n)  # like a flight's: 0.1 deg short of the stop, on
+    d1 = rng.exponential(1e-3, n)
+    m0, m1 = rng.normal(2e-3, 2e-3, n), rng.normal(2e-3, 2e-3, n)
+    cases = [(d0, m0, d1, m1)]
+    grid = 2.0**-40
+    for offset in (0.0, 1e-9, -1e-9, 0.25, 0.5, -0.25, 1e-3):
+        # the root at (k + offset) grid points: d1 so that the interpolant vanishes there
+        k = rng.integers(1, 2**40, n).astype(float)
+        k[:50], k[50:100] = rng.integers(1, 4, 50), 2.0**40 - rng.integers(1, 4, 50)
+        r = (k + offset) * grid
+        a0, b0 = rng.uniform(-1.0, -1e-6, n), rng.uniform(0.0, 2.0, n)
+        b1 = rng.uniform(0.0, 2.0, n) * rng.choice([1.0, 1e-3, 1e-8], n)
+        s2, s3 = r * r, r * r * r
+        a1 = -((2 * s3 - 3 * s2 + 1) * a0 + (s3 - 2 * s2 + r) * b0 + (s3 - s2) * b1) / (
+            -2 * s3 + 3 * s2
+        )
+        ok = a1 > 0.0
+        cases.append((a0[ok], b0[ok], a1[ok], b1[ok]))
+    for a0, b0, a1, b1 in cases:
+        fast, slow = _kernel.crossings(np.stack([a0, a1]), np.stack([b0, b1]))
+        np.testing.assert_array_equal(slow, _bisected(a0, b0, a1, b1))
+        vouched = fast >= 0.0
+        np.testing.assert_array_equal(fast[vouched], slow[vouched])
+        assert np.all(fast[~vouched] == -1.0)
+        assert vouched.mean() > 0.25, vouched.mean()  # not only the bisection is held to it
+    with pytest.raises(ValueError, match="d\\[0\\] < 0 < d\\[1\\]"):
+        _kernel.crossings(np.array([[1e-3], [2e-3]]), np.zeros((2, 1)))

@@ -144,7 +144,7 @@ LANES void stage_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
      * interval without branches, lane by lane otherwise */
     Py_ssize_t rel = js[0] - (row0 ? row0[0] : 0); /* the lanes' row in vel */
     int inside = 1;
-    for (Py_ssize_t l = 0; l < m && inside; l++)
+    for (Py_ssize_t l = 0; l < m; l++) /* all lanes, without an early exit: vectorised */
         inside &= (js[l] >= 0) & (js[l] - (row0 ? row0[l] : 0) == rel) & (js[l] < len[l] - 1) &
                   (ts[l] != tjs[l]);
     if (inside) { /* lanes side by side (ls = 1: a gathered run) or a row apart (lane-major) */
@@ -329,7 +329,7 @@ LANES void direct_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
                 xn[s] = y[s * RUN + l];
             }
             split_at_stop(xl, xn, dl, stages, 0.0, 1.0, hs[l], lim, 0, w != NULL ? wl : NULL, ol,
-                          1);
+                          PLANT); /* stage_matrix's pattern */
             for (int s = 0; s < NS; s++) out[s * RUN + l] = ol[s];
         }
     }
@@ -403,7 +403,8 @@ static double lane_piece(const RocketsObject *r, Py_ssize_t l, double t0, double
 
 static void pieces_of_lane(Pieces *q, const RocketsObject *r, Py_ssize_t l, Py_ssize_t k,
                            const double *speed) {
-    q->t = NULL, q->r = r, q->l = l, q->k = k, q->speed = speed, q->blocked = 1;
+    q->t = NULL, q->r = r, q->l = l, q->k = k, q->speed = speed;
+    q->blocked = PLANT; /* stage_matrix's pattern */
     q->h = q->a = q->phi = q->gamma = NULL;
     q->count = lane_edges(r, l, k, q->edges) - 1;
 }
@@ -521,7 +522,7 @@ static void stack_period(const Pieces *q, const double *x, const double *drive, 
             map_piece(stages, phi, gamma, 1, 1, h, cur, drive, lim, nxt);
         } else {
             double h = piece_at(q, j, buf, &stages);
-            rk4_step(cur, drive, stages, h, lim, w, nxt, 1);
+            rk4_step(cur, drive, stages, h, lim, w, nxt, q->blocked);
         }
         memcpy(cur, nxt, sizeof cur);
     }

@@ -4,6 +4,32 @@
 /* ---------------------------------------------------------------------------------------- */
 /* Table                                                                                    */
 
+/* How much of a piece's A is zero, the `blocked` argument of matvec, a_at and those that
+ * call them: nothing known (DENSE), the entries outside the roll and pitch blocks (BLOCKED),
+ * or every entry outside the plant's own pattern (PLANT: the servos' rows and the entries
+ * the flight varies, as plant.system_matrices makes them without couplings). */
+enum { DENSE = 0, BLOCKED = 1, PLANT = 2 };
+
+/* The plant's pattern: row i's nonzero columns PLANT_COLS[i][0 .. PLANT_COUNT[i] - 1]. */
+static const int PLANT_COUNT[NS] = {1, 2, 1, 2, 1, 2, 4, 1, 4};
+static const int PLANT_COLS[NS][4] = {{1}, {0, 1}, {3}, {0, 3}, {5},
+                                      {4, 5}, {4, 6, 7, 8}, {8}, {4, 6, 7, 8}};
+
+/* 1 when each of the `count` matrices of `m` (9 x 9 each) is zero outside the plant's
+ * pattern. */
+static int within_plant(const double *m, Py_ssize_t count) {
+    for (Py_ssize_t n = 0; n < count; n++)
+        for (int i = 0; i < NS; i++)
+            for (int j = 0, c = 0; j < NS; j++) {
+                if (c < PLANT_COUNT[i] && PLANT_COLS[i][c] == j) {
+                    c++;
+                    continue;
+                }
+                if (m[n * NN + i * NS + j] != 0.0) return 0;
+            }
+    return 1;
+}
+
 typedef struct {
     PyObject_HEAD
     PyObject *arrays; /* tuple: keeps every array below alive */
@@ -17,7 +43,7 @@ typedef struct {
     Py_ssize_t substeps;
     double w_y, w_r, w_e, mc0, c0, c1, margin, inv_c0;
     int blocked, pieces_blocked; /* the maps do not couple roll and pitch (periods._block_maps) */
-    int stages_blocked;          /* nor the pieces' A */
+    int stages_blocked;          /* nor the pieces' A: DENSE, BLOCKED or PLANT (matvec) */
 } TableObject;
 
 /* The pieces of one period: a table's (t, period p: its h and a), or made from lane l's
@@ -190,7 +216,9 @@ static int Table_init(TableObject *self, PyObject *args, PyObject *kwds) {
         self->first != NULL &&
         within_blocks(self->piece_phi, self->piece_gamma, self->n_pieces, 0);
     self->stages_blocked =
-        self->first != NULL && within_blocks(self->a, NULL, 3 * self->n_pieces, 0);
+        self->first == NULL || !within_blocks(self->a, NULL, 3 * self->n_pieces, 0)
+            ? DENSE
+            : (within_plant(self->a, 3 * self->n_pieces) ? PLANT : BLOCKED);
     PyObject *keep = PyTuple_New(n);
     if (keep == NULL) goto fail;
     for (int i = 0; i < n; i++) PyTuple_SET_ITEM(keep, i, (PyObject *)arr[i]);
