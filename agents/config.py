@@ -518,7 +518,8 @@ class TrainConfig(Section):
         Raises
         ------
         ValueError
-            If `timesteps` is not an integer in [1, 1e9], or `n_envs` not allowed.
+            If `timesteps` is not an integer in [1, 1e9] or rounds up past 1e9, or `n_envs`
+            not allowed.
 
         Examples
         --------
@@ -534,6 +535,12 @@ class TrainConfig(Section):
         check_int("n_envs", n, 1, 4096, owner="TrainConfig.with_timesteps")
         rollout = _rollout_steps(self.hyperparams, n)
         rounded = -(-timesteps // rollout) * rollout
+        if rounded > MAX_STEPS:
+            raise ValueError(
+                f"TrainConfig.with_timesteps: timesteps {timesteps:,} rounds up to {rounded:,} "
+                f"(whole rollouts of {rollout:,}), past {MAX_STEPS:,}; ask for at most "
+                f"{MAX_STEPS // rollout * rollout:,}"
+            )
         return self.replace(
             n_envs=n,
             total_timesteps=rounded,

@@ -301,7 +301,9 @@ def tune(
         The action mode.
     trials : int
         Finished trials (complete or pruned) the study should hold, in [1, 10 000]; a
-        resumed study runs only the missing ones.
+        resumed study runs only the missing ones, and only with the `algo`, `mode`,
+        `timesteps`, `seed` and `validation_flights` it was started with (the study
+        records them).
     out_dir : str or os.PathLike
         The study's directory: ``trials/<number>`` (each trial's run), ``best.json`` and,
         by default, the storage ``study.db``.
@@ -326,7 +328,8 @@ def tune(
     Raises
     ------
     ValueError
-        If an argument is out of range or unknown, or no trial of the study finished.
+        If an argument is out of range or unknown, a resumed study was started with other
+        settings, or no trial of the study finished.
     gymnasium.error.DependencyNotInstalled
         If Optuna is not installed (the ``train`` extra has it).
     """
@@ -347,6 +350,9 @@ def tune(
         check_int("timesteps", timesteps, 1, 10**9, owner="tune")
     if validation_flights is not None:
         check_int("validation_flights", validation_flights, 1, 1000, owner="tune")
+    # the defaults' trial with these settings: what cannot train (a budget that rounds up
+    # past the limit) is refused before anything is written
+    trial_config(algo, mode, default_trial(algo, mode), timesteps, seed, validation_flights)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     storage = storage or f"sqlite:///{(out / 'study.db').resolve()}"
@@ -363,6 +369,29 @@ def tune(
             n_startup_trials=2, n_warmup_steps=(timesteps or _SB3_TIMESTEPS) // 5
         ),
     )
+
+    # What the trials' scores depend on, beside the sampled hyperparameters: a resumed study
+    # goes on only with the same, so that its trials stay comparable.
+    settings = {
+        "algo": algo,
+        "mode": mode,
+        "timesteps": timesteps,
+        "seed": seed,
+        "validation_flights": validation_flights,
+    }
+    recorded = study.user_attrs.get("settings")
+    if recorded is not None and recorded != settings:
+        changed = ", ".join(
+            f"{name} {recorded.get(name)!r} (now {value!r})"
+            for name, value in settings.items()
+            if recorded.get(name) != value
+        )
+        raise ValueError(
+            f"study {study_name!r} in {storage} was run with {changed}: resume it with the "
+            "same settings, or name a new study (study_name; --study-name)"
+        )
+    if recorded is None:
+        study.set_user_attr("settings", settings)
 
     def objective(trial: optuna.Trial) -> float:
         config = trial_config(

@@ -170,3 +170,21 @@ def test_a_new_study_runs_the_defaults_first(algo, tmp_path):
     config = json.loads((tmp_path / "trials" / "0" / "config.json").read_text())["config"]
     for name, value in params.items():
         assert config["hyperparams"][name] == pytest.approx(value)
+
+
+def test_a_study_resumes_only_with_the_settings_it_was_started_with(tmp_path):
+    """Its trials' scores depend on the budget, the validation flights and the seed: a
+    resumed study with others is refused, naming them, and runs no trial."""
+    tune("sac", "flap", 1, tmp_path, **_FAST)
+    with pytest.raises(ValueError, match=r"timesteps 300 \(now 600\)"):
+        tune("sac", "flap", 2, tmp_path, timesteps=600, validation_flights=1)
+    with pytest.raises(ValueError, match=r"seed 0 \(now 1\), validation_flights 1 \(now 2\)"):
+        tune("sac", "flap", 2, tmp_path, timesteps=300, validation_flights=2, seed=1)
+    assert [p.name for p in (tmp_path / "trials").iterdir()] == ["0"]
+    assert tune("sac", "flap", 2, tmp_path, **_FAST).complete == 2  # the same: it goes on
+
+
+def test_a_budget_that_rounds_past_the_limit_is_refused_before_a_study(tmp_path):
+    with pytest.raises(ValueError, match="rounds up to .* past 1,000,000,000"):
+        tune("ppo", "flap", 1, tmp_path, timesteps=10**9 - 1)
+    assert not list(tmp_path.iterdir())
