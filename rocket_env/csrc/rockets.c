@@ -352,6 +352,13 @@ static void direct_period(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
                           const double *speed, double lim, double *out) {
     double edges[MAX_PIECE_EDGES], jumps[2], grid[MAX_PIECE_EDGES * RUN];
     const Py_ssize_t plain = r->substeps + 1;
+    if (m == 1) { /* one lane (the single env's): the lane loops of one known length */
+        lane_jumps(r, l0, jumps);
+        Py_ssize_t count = piece_edges(r->period, r->substeps, ks[0], jumps, edges);
+        for (Py_ssize_t p = 0; p < count; p++) grid[p * RUN] = edges[p];
+        direct_lanes(r, l0, 1, grid, count, x, xs, drive, ds, w, speed, lim, out);
+        return;
+    }
     for (Py_ssize_t i = 0; i < m;) {
         Py_ssize_t j = i;
         for (; j < m; j++) {
