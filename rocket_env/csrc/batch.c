@@ -268,6 +268,24 @@ static Py_ssize_t run_length(const BatchObject *b, Py_ssize_t i, const npy_bool 
 }
 
 
+/* The observations of the run of m envs from env i at `row` into o, their info columns at. */
+LANES void observe_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, Py_ssize_t row,
+                       float *o, double **at) {
+    const Spec *s = &self->spec;
+    const Py_ssize_t n = self->n;
+    const double *x = self->x + i;
+    double acc[RUN];
+    if (self->dist.meas != NULL) { /* the observations see the states as measured */
+        double xm[NS * RUN];
+        for (Py_ssize_t l = 0; l < m; l++)
+            sensed_state(&self->dist, i + l, self->k[i + l], x + l, n, xm + l, RUN);
+        observation_lanes(s, xm, RUN, m, row, self->integral + 2 * i, o, acc);
+    } else {
+        observation_lanes(s, x, n, m, row, self->integral + 2 * i, o, acc);
+    }
+    info_lanes(s, x, n, m, row, at);
+}
+
 /* The observations (n, obs) and the info's 10 columns at every env's step; NULL on error. */
 VECTOR_CLONES
 static PyObject *batch_observe(BatchObject *self, PyArrayObject **obs_out) {
@@ -277,7 +295,7 @@ static PyObject *batch_observe(BatchObject *self, PyArrayObject **obs_out) {
     PyArrayObject *obs = (PyArrayObject *)PyArray_SimpleNew(2, od, NPY_FLOAT32);
     PyObject *values = obs ? PyTuple_New(10) : NULL;
     if (values == NULL) goto fail;
-    double *cols[10], acc[RUN];
+    double *cols[10];
     for (int j = 0; j < 10; j++) {
         PyObject *col = PyArray_SimpleNew(1, vd, NPY_DOUBLE);
         if (col == NULL) goto fail;
@@ -291,18 +309,12 @@ static PyObject *batch_observe(BatchObject *self, PyArrayObject **obs_out) {
             PyErr_Format(PyExc_IndexError, "env %zd is past its flight's tables", i);
             goto fail;
         }
-        const double *x = self->x + i;
         double *at[10];
         for (int j = 0; j < 10; j++) at[j] = cols[j] + i;
-        if (self->dist.meas != NULL) { /* the observations see the states as measured */
-            double xm[NS * RUN];
-            for (Py_ssize_t l = 0; l < m; l++)
-                sensed_state(&self->dist, i + l, self->k[i + l], x + l, n, xm + l, RUN);
-            observation_lanes(s, xm, RUN, m, row, self->integral + 2 * i, o + i * od[1], acc);
-        } else {
-            observation_lanes(s, x, n, m, row, self->integral + 2 * i, o + i * od[1], acc);
-        }
-        info_lanes(s, x, n, m, row, at);
+        if (m == 1) /* each env of a batch of different rockets alone: one lane, known */
+            observe_run(self, i, 1, row, o + i * od[1], at);
+        else
+            observe_run(self, i, m, row, o + i * od[1], at);
         i += m;
     }
     *obs_out = obs;
@@ -379,13 +391,8 @@ static const Pieces *run_pieces(BatchObject *b, const TableObject *t, Py_ssize_t
  * (advance_one); with a rate limit, every lane on its own (limited_period); then a stuck flap
  * put back, the measurements, and the integrals from the measured states. 0, or -1 with an
  * exception set (a period no table or rocket holds the pieces of). */
-VECTOR_CLONES
-static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double *a,
-                     double *rw, npy_bool *te, npy_bool *tr) {
-    if (m < 1 || m > RUN) { /* run_length's runs (and the lane buffers' room) */
-        PyErr_SetString(PyExc_SystemError, "Batch: a run of 1 to RUN envs");
-        return -1;
-    }
+LANES int batch_run_lanes(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double *a,
+                          double *rw, npy_bool *te, npy_bool *tr) {
     const Spec *s = &self->spec;
     const Dist *dist = &self->dist;
     const int disturbed = dist->refs != NULL;
@@ -504,6 +511,19 @@ static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double
         tr[l] = max_steps >= 0 && steps[l] >= max_steps;
     }
     return 0;
+}
+
+/* batch_run_lanes of the run of m envs from env i; a run of one env (each env of a batch
+ * of different rockets steps alone) with the lane loops' length known, the same operations. */
+VECTOR_CLONES
+static int batch_run(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const double *a,
+                     double *rw, npy_bool *te, npy_bool *tr) {
+    if (m < 1 || m > RUN) { /* run_length's runs (and the lane buffers' room) */
+        PyErr_SetString(PyExc_SystemError, "Batch: a run of 1 to RUN envs");
+        return -1;
+    }
+    if (m == 1) return batch_run_lanes(self, i, 1, a, rw, te, tr);
+    return batch_run_lanes(self, i, m, a, rw, te, tr);
 }
 
 /* The lanes `lanes` (m of them, lane j at period ks[j]) of `r` gathered into `g`, lane j of
