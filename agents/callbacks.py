@@ -301,7 +301,8 @@ class RunCheckpointCallback(CheckpointCallback):
     one transition short), and at the end of training. With `best_model_path`, a copy of the
     best model as it is then goes with each checkpoint, ``best_{name_prefix}_{steps}_steps.zip``
     (:func:`best_model_copy`), so that a run resumed from it chooses among the evaluations it
-    keeps.
+    keeps; while the best model does not change, the copies are hard links of one file (where
+    the file system has them).
 
     Parameters
     ----------
@@ -344,6 +345,7 @@ class RunCheckpointCallback(CheckpointCallback):
         self.best_model_path = best_model_path
         self._next_save = save_freq
         self._last_saved: int | None = None
+        self._best_copied: tuple[tuple[int, int, int, int], Path] | None = None
 
     def _on_training_start(self) -> None:
         self._next_save = (self.num_timesteps // self.save_freq + 1) * self.save_freq
@@ -358,6 +360,26 @@ class RunCheckpointCallback(CheckpointCallback):
     def _on_training_end(self) -> None:
         if self._last_saved != self.num_timesteps:
             self.save()
+
+    def _copy_best(self, best: Path, copy: Path) -> None:
+        """Write `copy` of the best model atomically: a hard link to the previous
+        checkpoint's copy when the best model is still the file that copy was made from (a
+        new best is a new file, saved atomically), else its bytes."""
+        st = best.stat()
+        key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+        if self._best_copied is not None and self._best_copied[0] == key:
+            tmp = copy.with_name(copy.name + ".link.tmp")
+            try:
+                os.link(self._best_copied[1], tmp)
+                os.replace(tmp, copy)
+                self._best_copied = (key, copy)
+                return
+            except OSError:  # gone, or no hard links here: write the bytes
+                with contextlib.suppress(OSError):
+                    tmp.unlink()
+        with atomic_open(copy, "wb") as f:
+            f.write(best.read_bytes())
+        self._best_copied = (key, copy)
 
     def save(self) -> Path:
         """Checkpoint the model (and replay buffer) now; return the model's path."""
@@ -376,8 +398,7 @@ class RunCheckpointCallback(CheckpointCallback):
         if self.best_model_path is not None and self.best_model_path.exists():
             # before the model: a checkpoint is complete once its model file exists
             copy = best_model_copy(Path(self.save_path), self.num_timesteps, self.name_prefix)
-            with atomic_open(copy, "wb") as f:
-                f.write(self.best_model_path.read_bytes())
+            self._copy_best(self.best_model_path, copy)
         save_model_atomic(model, model_path)
         if self.verbose >= 2:
             print(f"Saving model checkpoint to {model_path}")

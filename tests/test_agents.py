@@ -409,6 +409,28 @@ def _crash_at(monkeypatch, steps: int) -> list[int]:
     return stop_at
 
 
+def test_checkpoints_share_one_copy_of_a_best_model_that_did_not_change(tmp_path):
+    """Each checkpoint's copy of the best model is a hard link of the previous one while the
+    best model is the same file, and a file of its own once a new best replaces it."""
+    from rocket_env.io import atomic_open
+
+    best, ckpt = tmp_path / "best_model.zip", tmp_path / "checkpoints"
+    ckpt.mkdir()
+    cb = agent_callbacks.RunCheckpointCallback(150, str(ckpt), best_model_path=best)
+    with atomic_open(best, "wb") as f:
+        f.write(b"first best")
+    copies = [agent_callbacks.best_model_copy(ckpt, n) for n in (150, 300, 450)]
+    cb._copy_best(best, copies[0])
+    cb._copy_best(best, copies[1])
+    assert copies[1].stat().st_ino == copies[0].stat().st_ino != best.stat().st_ino
+    with atomic_open(best, "wb") as f:  # a new best: a new file
+        f.write(b"second best")
+    cb._copy_best(best, copies[2])
+    assert [c.read_bytes() for c in copies] == [b"first best"] * 2 + [b"second best"]
+    assert copies[2].stat().st_ino != copies[1].stat().st_ino
+    assert not list(ckpt.glob("*.tmp"))
+
+
 def test_a_resume_chooses_its_best_model_among_the_evaluations_it_keeps(tmp_path, monkeypatch):
     """Each checkpoint keeps the best model as it was then; a resume from it puts that back,
     so best_model.zip is not the model of an evaluation the resume drops (one written after
