@@ -570,7 +570,8 @@ def test_the_stop_crossing_without_bisection_is_the_bisections_to_the_bit():
     """The stop split's crossing found without the 40 halvings (where it vouches for it) is
     the bisection's result bit for bit, on intervals like a flight's and on ones built so
     that the root sits on, beside or between the bisection's grid points (2^-40 apart), near
-    the interval's ends, and with slopes from steep to nearly flat."""
+    the interval's ends, with slopes from steep to nearly flat, and at magnitudes near
+    underflow and overflow (where it leaves them to the bisection)."""
     rng = np.random.default_rng(7)
     n = 40_000
     d0 = -rng.exponential(1e-3, n)  # like a flight's: 0.1 deg short of the stop, on
@@ -591,12 +592,18 @@ def test_the_stop_crossing_without_bisection_is_the_bisections_to_the_bit():
         )
         ok = a1 > 0.0
         cases.append((a0[ok], b0[ok], a1[ok], b1[ok]))
+    for scale in (1e-300, 1e-170, 1e150, 1e306):  # near underflow and overflow: bisected
+        cases.append(tuple(v * scale for v in cases[0]))
     for a0, b0, a1, b1 in cases:
         fast, slow = _kernel.crossings(np.stack([a0, a1]), np.stack([b0, b1]))
         np.testing.assert_array_equal(slow, _bisected(a0, b0, a1, b1))
         vouched = fast >= 0.0
         np.testing.assert_array_equal(fast[vouched], slow[vouched])
         assert np.all(fast[~vouched] == -1.0)
-        assert vouched.mean() > 0.25, vouched.mean()  # not only the bisection is held to it
+        scale = np.abs(a0) + np.abs(b0) + np.abs(a1) + np.abs(b1)
+        if np.all((scale > 1e-150) & (scale < 1e150)):
+            assert vouched.mean() > 0.25, vouched.mean()  # not only the bisection is held
+        else:
+            assert vouched.mean() < 0.5  # out of its range it bisects
     with pytest.raises(ValueError, match="d\\[0\\] < 0 < d\\[1\\]"):
         _kernel.crossings(np.array([[1e-3], [2e-3]]), np.zeros((2, 1)))

@@ -183,11 +183,14 @@ static double bisect_crossing(double d0, double m0, double d1, double m1) {
  * bisection ends at that point. Newton's method locates the root; hermite itself, at the
  * grid points around it, finds the sign change, and a window whose ends do not bracket it
  * (Newton not converged) goes to the bisection. Grid points 0 and 1 are the bisection's
- * starting ends, never evaluated (h(0) = d0 < 0 < d1 = h(1)). tests/test_kernel.py holds it
- * to the bisection on roots placed on and between grid points. */
+ * starting ends, never evaluated (h(0) = d0 < 0 < d1 = h(1)). For S in [2^-500, 2^500] (far
+ * from underflow and overflow), else it bisects. tests/test_kernel.py holds it to the
+ * bisection on roots placed on and between grid points, and at extreme magnitudes. */
 static double fast_crossing(double d0, double m0, double d1, double m1) {
     const double size = fabs(d0) + fabs(m0) + fabs(d1) + fabs(m1);
-    if (!(size < INFINITY)) return -1.0;
+    /* magnitudes where the bounds below hold: no underflow in c2^2 or hermite, no overflow
+     * in 3 c3 (a flight's S is 1e-19 or more; non-finite data fails here too) */
+    if (!(size >= 0x1p-500 && size <= 0x1p500)) return -1.0;
     const double c3 = 2.0 * d0 + m0 - 2.0 * d1 + m1, c2 = -3.0 * d0 - 2.0 * m0 + 3.0 * d1 - m1;
     double slope = m0 < m1 ? m0 : m1; /* h' at the ends, then at its minimum inside */
     if (c3 > 0.0 && -c2 > 0.0 && -c2 < 3.0 * c3) {
