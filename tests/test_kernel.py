@@ -9,6 +9,7 @@ import pickle
 
 import numpy as np
 import pytest
+from fresh import fresh_python
 from python_step import python_env
 
 import rocket_env._kernel as _kernel
@@ -607,3 +608,36 @@ def test_the_stop_crossing_without_bisection_is_the_bisections_to_the_bit():
             assert vouched.mean() < 0.5  # out of its range it bisects
     with pytest.raises(ValueError, match="d\\[0\\] < 0 < d\\[1\\]"):
         _kernel.crossings(np.array([[1e-3], [2e-3]]), np.zeros((2, 1)))
+
+
+def test_randomized_envs_step_in_a_thread_with_a_small_stack():
+    """The compiled step keeps no large buffer on the stack (a randomized rocket's direct
+    periods took over 1 MiB, and crashed a thread with macOS's 512 KiB default): randomized
+    envs, single and vector, the default and 50 substeps, step in such a thread."""
+    code = """
+import threading
+import gymnasium as gym
+import rocket_env
+
+threading.stack_size(512 * 1024)
+done = []
+
+def run():
+    for kwargs in ({"randomize": True}, {"randomize": True, "substeps": 50}):
+        env = gym.make("RocketAttitude-v0", **kwargs)
+        env.reset(seed=0)
+        for _ in range(20):
+            env.step(env.action_space.sample())
+        envs = gym.make_vec("RocketAttitude-v0", num_envs=32,
+                            vectorization_mode="vector_entry_point", **kwargs)
+        envs.reset(seed=0)
+        for _ in range(20):
+            envs.step(envs.action_space.sample())
+    done.append(True)
+
+thread = threading.Thread(target=run)
+thread.start()
+thread.join()
+print(bool(done))
+"""
+    assert fresh_python(code) == ["True"]

@@ -263,7 +263,8 @@ LANES void derivative_lanes(const double *restrict s, const double *restrict sv,
  * piece by plant.rk4_step's arithmetic, lane by lane (held flaps decided at the piece's start;
  * a lane whose piece runs past a stop split at it, alone). */
 LANES void direct_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
-                        const double *edges, Py_ssize_t count, const double *x, Py_ssize_t xs,
+                        const double *edges, Py_ssize_t es, Py_ssize_t count,
+                        const double *x, Py_ssize_t xs,
                         const double *drive, Py_ssize_t ds, const double *w,
                         const double *speed, double lim, double *restrict out) {
     double st[3][N_ENTRIES * RUN], k1[NS * RUN], k2[NS * RUN], k3[NS * RUN], k4[NS * RUN];
@@ -281,8 +282,8 @@ LANES void direct_lanes(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
     double ts[3][RUN], tjs[3][RUN], hs[RUN];
     Py_ssize_t js[3][RUN];
     for (Py_ssize_t p = 0; p + 1 < count; p++) {
-        for (Py_ssize_t l = 0; l < m; l++) { /* lane l's piece p: edges[p * RUN + l] on */
-            double t0 = edges[p * RUN + l], t1 = edges[(p + 1) * RUN + l];
+        for (Py_ssize_t l = 0; l < m; l++) { /* lane l's piece p: edges[p * es + l] on */
+            double t0 = edges[p * es + l], t1 = edges[(p + 1) * es + l];
             hs[l] = t1 - t0;
             ts[0][l] = t0 + eps;
             ts[1][l] = 0.5 * (t0 + t1);
@@ -344,19 +345,24 @@ static inline void lane_jumps(const RocketsObject *r, Py_ssize_t l, double jumps
 /* Period ks[l] of lane l0 + l, for the m lanes from l0: the lanes whose period holds no jump
  * together (each on its own period's substep grid), the others alone (their own edges); x at
  * stride xs, drives at ds, the wind w at stride RUN (or NULL: none), the servos' speed (or
- * NULL), out at stride RUN. */
+ * NULL), out at stride RUN. The lanes' grids (substeps + 1 edges a lane) are kept on the
+ * stack up to 15 substeps and on the heap beyond (without the memory, lane by lane: the same
+ * numbers), so that the stack holds no grid of the largest substeps' size. */
 VECTOR_CLONES
 static void direct_period(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
                           const npy_int64 *ks, const double *x, Py_ssize_t xs,
                           const double *drive, Py_ssize_t ds, const double *w,
                           const double *speed, double lim, double *out) {
-    double edges[MAX_PIECE_EDGES], jumps[2], grid[MAX_PIECE_EDGES * RUN];
+    double edges[MAX_PIECE_EDGES], jumps[2], small[16 * RUN];
     const Py_ssize_t plain = r->substeps + 1;
-    if (m == 1) { /* one lane (the single env's): the lane loops of one known length */
-        lane_jumps(r, l0, jumps);
-        Py_ssize_t count = piece_edges(r->period, r->substeps, ks[0], jumps, edges);
-        for (Py_ssize_t p = 0; p < count; p++) grid[p * RUN] = edges[p];
-        direct_lanes(r, l0, 1, grid, count, x, xs, drive, ds, w, speed, lim, out);
+    double *grid = m > 1 && plain > 16 ? PyMem_RawMalloc(plain * RUN * sizeof(double)) : small;
+    if (m == 1 || grid == NULL) { /* one lane (the single env's), or each alone: m known */
+        for (Py_ssize_t j = 0; j < m; j++) {
+            lane_jumps(r, l0 + j, jumps);
+            Py_ssize_t count = piece_edges(r->period, r->substeps, ks[j], jumps, edges);
+            direct_lanes(r, l0 + j, 1, edges, 1, count, x + j, xs, drive + j, ds,
+                         w != NULL ? w + j : NULL, speed, lim, out + j);
+        }
         return;
     }
     for (Py_ssize_t i = 0; i < m;) {
@@ -368,18 +374,18 @@ static void direct_period(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
             for (Py_ssize_t p = 0; p < plain; p++) grid[p * RUN + j - i] = edges[p];
         }
         if (j > i) /* lanes i..j-1: each on its plain substep grid */
-            direct_lanes(r, l0 + i, j - i, grid, plain, x + i, xs, drive + i, ds,
+            direct_lanes(r, l0 + i, j - i, grid, RUN, plain, x + i, xs, drive + i, ds,
                          w != NULL ? w + i : NULL, speed, lim, out + i);
         if (j < m) { /* lane j alone, split at its jump */
             lane_jumps(r, l0 + j, jumps);
             Py_ssize_t count = piece_edges(r->period, r->substeps, ks[j], jumps, edges);
-            for (Py_ssize_t p = 0; p < count; p++) grid[p * RUN] = edges[p];
-            direct_lanes(r, l0 + j, 1, grid, count, x + j, xs, drive + j, ds,
+            direct_lanes(r, l0 + j, 1, edges, 1, count, x + j, xs, drive + j, ds,
                          w != NULL ? w + j : NULL, speed, lim, out + j);
             j++;
         }
         i = j;
     }
+    if (grid != small) PyMem_RawFree(grid);
 }
 
 /* Period k's piece edges of lane l of `r` (periods._layout's): their count, at most
