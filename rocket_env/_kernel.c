@@ -141,6 +141,10 @@ static PyObject *key_tuple(const char *const *keys) {
 
 PyMODINIT_FUNC PyInit__kernel(void) {
     import_array();
+    if (!plant_pattern_is_stage_matrix()) {
+        PyErr_SetString(PyExc_SystemError, "_kernel: PLANT_COLS is not stage_matrix's pattern");
+        return NULL;
+    }
     if (PyType_Ready(&TableType) < 0 || PyType_Ready(&FlightType) < 0 ||
         PyType_Ready(&BatchType) < 0 || PyType_Ready(&RocketsType) < 0)
         return NULL;

@@ -221,6 +221,19 @@ static void stage_matrix(const double *s, Py_ssize_t l, double c0, double c1,
     for (int e = 0; e < N_ENTRIES; e++) a[ENTRY_AT[e][0] * NS + ENTRY_AT[e][1]] = s[e * RUN + l];
 }
 
+/* 1 when the plant's pattern (PLANT_COLS, which matvec and a_at rely on for the pieces made
+ * here) is exactly stage_matrix's nonzero entries: checked when the module loads. */
+static int plant_pattern_is_stage_matrix(void) {
+    double s[N_ENTRIES * RUN], a[NN];
+    for (int e = 0; e < N_ENTRIES; e++) s[e * RUN] = 1.0;
+    stage_matrix(s, 0, 1.0, 1.0, NULL, a);
+    if (!within_plant(a, 1)) return 0;
+    for (int i = 0; i < NS; i++)
+        for (int c = 0; c < PLANT_COUNT[i]; c++)
+            if (a[i * NS + PLANT_COLS[i][c]] == 0.0) return 0;
+    return 1;
+}
+
 /* x' = A x + B e (+ B_w w) of lanes 0..m-1 (plant.derivative; A's nonzero entries only: the
  * servo rows' sv = (A[1, 0], A[1, 1], A[5, 4], A[5, 5]) and the stage's entries s), y at
  * stride ys, drives at ds, the wind w (alpha_w at w[l], delta_b at w[RUN + l]; NULL: none)
@@ -342,6 +355,24 @@ static inline void lane_jumps(const RocketsObject *r, Py_ssize_t l, double jumps
     jumps[1] = r->c[R_BURN * r->n + l];
 }
 
+/* Period k's piece edges of lane l of `r` (periods._layout's): their count, at most
+ * MAX_PIECE_EDGES. */
+static Py_ssize_t lane_edges(const RocketsObject *r, Py_ssize_t l, Py_ssize_t k, double *edges) {
+    double jumps[2];
+    lane_jumps(r, l, jumps);
+    return piece_edges(r->period, r->substeps, k, jumps, edges);
+}
+
+/* Period k of lane l of `r` alone, on its own edges (stride 1, a jump inside included), with
+ * the lane count 1 known to the compiler; as direct_lanes otherwise. */
+LANES void direct_alone(const RocketsObject *r, Py_ssize_t l, npy_int64 k, const double *x,
+                        Py_ssize_t xs, const double *drive, Py_ssize_t ds, const double *w,
+                        const double *speed, double lim, double *out) {
+    double edges[MAX_PIECE_EDGES];
+    Py_ssize_t count = lane_edges(r, l, k, edges);
+    direct_lanes(r, l, 1, edges, 1, count, x, xs, drive, ds, w, speed, lim, out);
+}
+
 /* Period ks[l] of lane l0 + l, for the m lanes from l0: the lanes whose period holds no jump
  * together (each on its own period's substep grid), the others alone (their own edges); x at
  * stride xs, drives at ds, the wind w at stride RUN (or NULL: none), the servos' speed (or
@@ -353,34 +384,27 @@ static void direct_period(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
                           const npy_int64 *ks, const double *x, Py_ssize_t xs,
                           const double *drive, Py_ssize_t ds, const double *w,
                           const double *speed, double lim, double *out) {
-    double edges[MAX_PIECE_EDGES], jumps[2], small[16 * RUN];
+    double edges[MAX_PIECE_EDGES], small[16 * RUN];
     const Py_ssize_t plain = r->substeps + 1;
     double *grid = m > 1 && plain > 16 ? PyMem_RawMalloc(plain * RUN * sizeof(double)) : small;
-    if (m == 1 || grid == NULL) { /* one lane (the single env's), or each alone: m known */
-        for (Py_ssize_t j = 0; j < m; j++) {
-            lane_jumps(r, l0 + j, jumps);
-            Py_ssize_t count = piece_edges(r->period, r->substeps, ks[j], jumps, edges);
-            direct_lanes(r, l0 + j, 1, edges, 1, count, x + j, xs, drive + j, ds,
-                         w != NULL ? w + j : NULL, speed, lim, out + j);
-        }
+    if (m == 1 || grid == NULL) { /* one lane (the single env's), or each alone */
+        for (Py_ssize_t j = 0; j < m; j++)
+            direct_alone(r, l0 + j, ks[j], x + j, xs, drive + j, ds, w != NULL ? w + j : NULL,
+                         speed, lim, out + j);
         return;
     }
     for (Py_ssize_t i = 0; i < m;) {
         Py_ssize_t j = i;
         for (; j < m; j++) {
-            lane_jumps(r, l0 + j, jumps);
-            Py_ssize_t count = piece_edges(r->period, r->substeps, ks[j], jumps, edges);
-            if (count != plain) break;
+            if (lane_edges(r, l0 + j, ks[j], edges) != plain) break;
             for (Py_ssize_t p = 0; p < plain; p++) grid[p * RUN + j - i] = edges[p];
         }
         if (j > i) /* lanes i..j-1: each on its plain substep grid */
             direct_lanes(r, l0 + i, j - i, grid, RUN, plain, x + i, xs, drive + i, ds,
                          w != NULL ? w + i : NULL, speed, lim, out + i);
         if (j < m) { /* lane j alone, split at its jump */
-            lane_jumps(r, l0 + j, jumps);
-            Py_ssize_t count = piece_edges(r->period, r->substeps, ks[j], jumps, edges);
-            direct_lanes(r, l0 + j, 1, edges, 1, count, x + j, xs, drive + j, ds,
-                         w != NULL ? w + j : NULL, speed, lim, out + j);
+            direct_alone(r, l0 + j, ks[j], x + j, xs, drive + j, ds, w != NULL ? w + j : NULL,
+                         speed, lim, out + j);
             j++;
         }
         i = j;
@@ -388,13 +412,6 @@ static void direct_period(const RocketsObject *r, Py_ssize_t l0, Py_ssize_t m,
     if (grid != small) PyMem_RawFree(grid);
 }
 
-/* Period k's piece edges of lane l of `r` (periods._layout's): their count, at most
- * MAX_PIECE_EDGES. */
-static Py_ssize_t lane_edges(const RocketsObject *r, Py_ssize_t l, Py_ssize_t k, double *edges) {
-    double jumps[2];
-    lane_jumps(r, l, jumps);
-    return piece_edges(r->period, r->substeps, k, jumps, edges);
-}
 
 /* The piece from edges t0 to t1 of lane l (periods._layout's, to the bit): A at its start,
  * middle and end (3 x 9 x 9) in a, with the servos' `speed` (stage_matrix); returns its
