@@ -116,6 +116,17 @@ static PyMethodDef kernel_functions[] = {
      "profiles(consts, dt, n_max)\n--\n\nAppendix A's flight profile of up to 128 rockets at "
      "once (rocket_env.profile.FlightProfile.from_params, rocket_env.profile.profile_lanes): "
      "``(n_grid, altitude, velocity, apogee, rail_exit)``."},
+    {"interp_slopes", (PyCFunction)kernel_interp_slopes, METH_VARARGS,
+     "interp_slopes(values, dt)\n--\n\nrocket_env.flights.interp_slopes of ``values`` "
+     "``(N, lanes)`` on the grid ``dt * i``: ``(N, lanes)``, 0 on the last row."},
+    {"flight_rows", (PyCFunction)kernel_flight_rows, METH_VARARGS,
+     "flight_rows(t_ctrl, cmd, altitude, velocity, n_grid, dt, scales, rho)\n--\n\n"
+     "rocket_env.flights.flight_rows of several flights: their profiles' altitude and "
+     "velocity ``(N, lanes)`` on the grid ``dt * i`` (lane ``l``'s first ``n_grid[l]`` "
+     "samples), read at the control times ``t_ctrl`` ``(n + 1,)``, with the commands ``cmd`` "
+     "``(n + 1, 2)`` (rad), the air densities ``rho`` ``(lanes,)`` and the observation scales "
+     "(roll error, pitch error, time, qbar): ``(obs_offset (lanes, n + 1, 10), info_table "
+     "(lanes, n + 1, 6))``."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef kernel_module = {

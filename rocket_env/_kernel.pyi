@@ -168,3 +168,14 @@ def crossings(d: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ..
 def profiles(
     consts: np.ndarray, dt: float, n_max: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...
+def flight_rows(
+    t_ctrl: np.ndarray,
+    cmd: np.ndarray,
+    altitude: np.ndarray,
+    velocity: np.ndarray,
+    n_grid: np.ndarray,
+    dt: float,
+    scales: tuple[float, float, float, float],
+    rho: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]: ...
+def interp_slopes(values: np.ndarray, dt: float) -> np.ndarray: ...

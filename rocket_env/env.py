@@ -43,6 +43,7 @@ from rocket_env.lead import LEAD_REALIZATIONS, LeadFilter
 from rocket_env.metrics import LossBounds
 from rocket_env.params import CONTROL_PERIOD_S, RocketParams, field_names
 from rocket_env.plans import FlightPlan, RandomPlanConfig, get_plan, random_plan
+from rocket_env.profile import FlightProfile
 from rocket_env.randomization import FlightSampler, RandomizationConfig, env_sampler
 from rocket_env.specs import StepSpec
 
@@ -665,6 +666,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._direct_fault: tuple[np.ndarray | None, tuple[float, float] | None] = (None, None)
         self._fault_table: periods.StepTable | None = None  # a weak or slow fault's, tabulated
         self._direct: DirectFlights | None = None  # a randomized rocket's, flown directly
+        self._profile: FlightProfile | None = None  # a direct flight's, made on first use
         self._build_tables()
         self._nominal_tables: FlightTables = self._tables
         self._k = self.n_steps  # no episode until reset(): step() raises
@@ -683,7 +685,6 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         self._info_table = info_table
         self._time = info_table[:, 0]
         self._alt, self._vel = info_table[:, 1], info_table[:, 2]
-        self._info_rows = info_table.tolist()  # floats: the info reads a row a step
         self._states = np.zeros((n_steps + 1, plant.N_STATES))
         self._flight = self._compiled_flight()
 
@@ -691,7 +692,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         """Fly ``params`` with its periods integrated directly (a randomized rocket, flown
         once: ``DirectFlights``), as a vector env's lane."""
         self._direct = flights = direct_flights([self.params], self.plan, self.substeps)
-        self.profile = flights.profiles.profile(0)
+        self._profile = None  # made from flights.profiles on first use
         n = int(flights.n_steps[0])
         if self._disturbed:  # this flight's control samples: its draws, as if tabulated
             self._dist = FlightDisturbances(
@@ -718,7 +719,7 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
                 tables = with_plan(tables, self.flight_plan)
         else:
             tables = flight_tables(p, self.flight_plan, self.substeps, disturbance_inputs=wind)
-        self.profile = tables.profile
+        self._profile = tables.profile
         self._table = tables.table
         self._limit = p.flap_limit_rad
         self._flap_drive = p.servo_stiffness_per_s2 * self._limit  # e_a holding a flap at limit
@@ -735,6 +736,14 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
         compiled step over them."""
         self._tables = tables
         self._take_rows(tables.n_steps, tables.cmd, tables.obs_offset, tables.info_table)
+
+    @property
+    def profile(self) -> FlightProfile:
+        """The flight profile of the rocket flown (Appendix A's vertical flight)."""
+        if self._profile is None:
+            assert self._direct is not None
+            self._profile = self._direct.profiles.profile(0)
+        return self._profile
 
     @property
     def plan(self) -> FlightPlan:
@@ -917,7 +926,9 @@ class RocketAttitudeEnv(gym.Env[np.ndarray, np.ndarray]):
     def _info(self) -> dict[str, Any]:
         xl = self._x.tolist()
         i, j = plant.FLAPS
-        return step_info(xl[plant.ROLL], xl[plant.PITCH], xl[i], xl[j], self._info_rows[self._k])
+        return step_info(
+            xl[plant.ROLL], xl[plant.PITCH], xl[i], xl[j], self._info_table[self._k].tolist()
+        )
 
     @property
     def states(self) -> np.ndarray:

@@ -34,6 +34,13 @@ OBS_SCALES = {
     "time": 15.0,
     "qbar": 350.0,
 }
+# The scales the compiled flight_rows divides by, in its order.
+_ROW_SCALES = (
+    OBS_SCALES["roll_error"],
+    OBS_SCALES["pitch_error"],
+    OBS_SCALES["time"],
+    OBS_SCALES["qbar"],
+)
 OBS_NAMES = (
     "roll_error",
     "pitch_error",
@@ -88,16 +95,24 @@ def flight_tables(
         disturbance_inputs=disturbance_inputs,
     )
     t_ctrl, cmd = control_samples(plan, n_steps)
-    alt, vel = profile.altitude(t_ctrl), profile.velocity(t_ctrl)
-    offset, info = flight_rows(t_ctrl, cmd, alt, vel, params.air_density_slug_ft3)
+    samples = len(profile.time_s)
+    offset, info = flight_rows(
+        t_ctrl,
+        cmd,
+        profile.altitude_ft.reshape(samples, 1),
+        profile.velocity_fps.reshape(samples, 1),
+        np.array([samples]),
+        float(profile.time_s[1]),
+        np.array([params.air_density_slug_ft3]),
+    )
     return FlightTables(
         profile=profile,
         n_steps=n_steps,
         table=table,
         cmd=cmd,
         time=t_ctrl,
-        obs_offset=offset,
-        info_table=info,
+        obs_offset=offset[0],
+        info_table=info[0],
     )
 
 
@@ -140,31 +155,38 @@ def flight_steps(apogee_time_s: float) -> int:
     return max(1, math.floor(apogee_time_s / CONTROL_PERIOD_S + 1e-9))
 
 
+@functools.lru_cache(maxsize=64)
 def control_samples(plan: FlightPlan, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
     """The control times ``(n + 1,)`` (s) and the plan's commands there ``(n + 1, 2)``
-    (rad)."""
+    (rad); computed once for a plan and a length (a plan flown again by other rockets), so
+    the arrays are read-only."""
     t_ctrl = np.arange(n_steps + 1) * CONTROL_PERIOD_S
     roll_cmd, pitch_cmd = plan.commands(t_ctrl)
-    return t_ctrl, np.radians(np.stack([roll_cmd, pitch_cmd], axis=-1))
+    cmd = np.radians(np.stack([roll_cmd, pitch_cmd], axis=-1))
+    t_ctrl.flags.writeable = cmd.flags.writeable = False
+    return t_ctrl, cmd
 
 
 def flight_rows(
-    t_ctrl: np.ndarray, cmd: np.ndarray, alt: Any, vel: Any, rho: Any
+    t_ctrl: np.ndarray,
+    cmd: np.ndarray,
+    altitude: np.ndarray,
+    velocity: np.ndarray,
+    n_grid: np.ndarray,
+    dt: float,
+    rho: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``FlightTables.obs_offset`` and ``info_table`` from the control times and commands and
-    the altitude and velocity there: of one flight (``alt``, ``vel`` ``(n + 1,)``, ``rho`` a
-    float) or of several (``(lanes, n + 1)``, ``rho`` ``(lanes, 1)``), the same operations."""
-    qbar = 0.5 * rho * vel * vel  # FlightProfile.dynamic_pressure
-    lanes = np.shape(alt)[:-1]
-    s = OBS_SCALES
-    offset = np.zeros((*lanes, len(t_ctrl), len(OBS_NAMES)))
-    offset[..., 8] = t_ctrl / s["time"]
-    offset[..., 9] = qbar / s["qbar"]
-    zeros = np.zeros_like(t_ctrl)
-    columns = (t_ctrl, alt, vel, qbar, zeros, zeros)
-    info = np.stack(np.broadcast_arrays(*columns), axis=-1)
-    _command_columns(cmd, offset, info)
-    return offset, info
+    """``FlightTables.obs_offset`` and ``info_table`` of several flights ``(lanes, n + 1,
+    columns)``, from the control times ``t_ctrl`` ``(n + 1,)`` and commands ``cmd`` ``(n + 1,
+    2)`` (rad), each flight's profile (``altitude``, ``velocity`` ``(N, lanes)`` on the grid
+    ``dt * i``, lane ``l``'s first ``n_grid[l]`` samples, as :class:`ProfileLanes` holds them)
+    and air density ``rho`` ``(lanes,)``: the altitude and velocity (>= 0) at the control times
+    by ``np.interp``'s formula, the dynamic pressure ``rho U^2 / 2``
+    (``FlightProfile.dynamic_pressure``), and the columns of :data:`OBS_NAMES` and
+    :data:`INFO_KEYS` that do not depend on the state, in the compiled kernel
+    (``rocket_env._kernel.flight_rows``; ``tests/python_step.py`` holds the numpy version it
+    is tested against)."""
+    return _kernel.flight_rows(t_ctrl, cmd, altitude, velocity, n_grid, dt, _ROW_SCALES, rho)
 
 
 @dataclass(frozen=True, eq=False)
@@ -215,15 +237,13 @@ class DirectFlights:
         )
 
 
-def interp_slopes(time: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """``np.interp``'s slope of each grid interval of ``values`` sampled at ``time`` (along
-    axis 0; ``values`` ``(N,)`` or ``(N, lanes)``), ``dy / dx`` as ``np.interp`` computes it,
-    0 after the last sample: what the compiled step evaluates a profile with
-    (``rocket_env._kernel.Rockets``)."""
-    slope = np.zeros_like(values)
-    step = np.diff(time).reshape(-1, *([1] * (values.ndim - 1)))
-    slope[:-1] = np.diff(values, axis=0) / step
-    return slope
+def interp_slopes(values: np.ndarray, dt: float) -> np.ndarray:
+    """``np.interp``'s slope of each grid interval of ``values`` ``(N, lanes)`` sampled at
+    ``dt * i`` (along axis 0), ``dy / dx`` as ``np.interp`` computes it, 0 after the last
+    sample: what the compiled step evaluates a profile with (``rocket_env._kernel.Rockets``);
+    compiled (``rocket_env._kernel.interp_slopes``; ``tests/python_step.py`` holds the NumPy
+    version it is tested against)."""
+    return _kernel.interp_slopes(values, dt)
 
 
 def direct_flights(
@@ -235,22 +255,23 @@ def direct_flights(
     profiles = profile_lanes(params)
     n_steps = np.array([flight_steps(t) for t in profiles.apogee_time_s.tolist()])
     t_ctrl, cmd = control_samples(plan, int(n_steps.max()))
-    grid = profiles.dt * np.arange(profiles.velocity_fps.shape[0])
-    alt = np.empty((len(params), len(t_ctrl)))
-    vel = np.empty_like(alt)
-    for lane, n in enumerate(profiles.n_grid.tolist()):  # FlightProfile.altitude, .velocity
-        alt[lane] = np.interp(t_ctrl, grid[:n], profiles.altitude_ft[:n, lane])
-        vel[lane] = np.interp(t_ctrl, grid[:n], profiles.velocity_fps[:n, lane])
-    np.maximum(vel, 0.0, out=vel)
-    rho = np.array([[p.air_density_slug_ft3] for p in params])
-    offset, info = flight_rows(t_ctrl, cmd, alt, vel, rho)
+    rho = np.array([p.air_density_slug_ft3 for p in params])
+    offset, info = flight_rows(
+        t_ctrl,
+        cmd,
+        profiles.altitude_ft,
+        profiles.velocity_fps,
+        profiles.n_grid,
+        profiles.dt,
+        rho,
+    )
     consts = np.array(
         [
             plant.lane_constants(p, rail)
             for p, rail in zip(params, profiles.rail_exit_time_s.tolist(), strict=True)
         ]
     ).T.copy()
-    slope = interp_slopes(grid, profiles.velocity_fps)
+    slope = interp_slopes(profiles.velocity_fps, profiles.dt)
     return DirectFlights(
         params=tuple(params),
         profiles=profiles,

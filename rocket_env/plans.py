@@ -171,8 +171,8 @@ class FlightPlan:
         if self.reward_sizes_deg is not None:
             return self.reward_sizes_deg
         return (
-            max(float(np.max(np.abs(self.roll_deg))), 1.0),
-            max(float(np.max(np.abs(self.pitch_deg))), 1.0),
+            max(max(map(abs, self.roll_deg)), 1.0),
+            max(max(map(abs, self.pitch_deg)), 1.0),
         )
 
     def as_dict(self) -> dict[str, Any]:

@@ -193,29 +193,34 @@ def profile_lanes(params: Sequence[RocketParams], dt: float = PROFILE_DT_S) -> P
         _kernel.profiles(np.ascontiguousarray(consts[i : i + _LANES]), dt, n_max)
         for i in range(0, len(consts), _LANES)
     ]
-    n_grid = np.concatenate([part[0] for part in parts])
+    n_grid = parts[0][0] if len(parts) == 1 else np.concatenate([part[0] for part in parts])
     if np.any(n_grid < 0):
         raise ValueError(f"the flight does not reach apogee within {MAX_FLIGHT_S} s")
-    rows = int(n_grid.max())
-
-    def stacked(j: int) -> np.ndarray:
-        out = np.zeros((rows, len(consts)))
-        col = 0
-        for part in parts:
-            block = part[j]
-            out[: block.shape[0], col : col + block.shape[1]] = block
-            col += block.shape[1]
-        return out
-
+    if len(parts) == 1:  # the integrator's own arrays ((rows, lanes), zero past a lane's end)
+        _, altitude, velocity, apogee, rail = parts[0]
+    else:
+        apogee, rail = (np.concatenate([part[j] for part in parts]) for j in (3, 4))
+        altitude, velocity = (_stacked([part[j] for part in parts], n_grid) for j in (1, 2))
     return ProfileLanes(
         dt=dt,
         burnout_time_s=np.array([p.burn_time_s for p in params], dtype=np.float64),
         n_grid=n_grid,
-        altitude_ft=stacked(1),
-        velocity_fps=stacked(2),
-        apogee_time_s=np.concatenate([part[3] for part in parts]),
-        rail_exit_time_s=np.concatenate([part[4] for part in parts]),
+        altitude_ft=altitude,
+        velocity_fps=velocity,
+        apogee_time_s=apogee,
+        rail_exit_time_s=rail,
     )
+
+
+def _stacked(blocks: Sequence[np.ndarray], n_grid: np.ndarray) -> np.ndarray:
+    """The integrator's blocks of lanes side by side, ``(max(n_grid), lanes)``, zero past a
+    lane's end."""
+    out = np.zeros((int(n_grid.max()), len(n_grid)))
+    col = 0
+    for block in blocks:
+        out[: block.shape[0], col : col + block.shape[1]] = block
+        col += block.shape[1]
+    return out
 
 
 @functools.lru_cache(maxsize=256)

@@ -166,6 +166,7 @@ class RandomizationConfig:
         return dataclasses.asdict(self)
 
 
+@functools.cache
 def range_names() -> tuple[str, ...]:
     """The ranges of :class:`RandomizationConfig`, in the order their uniforms are drawn."""
     return tuple(f.name for f in dataclasses.fields(RandomizationConfig))
@@ -194,7 +195,13 @@ _FIELD_RANGES = {
 
 def _clip(name: str, value: float) -> float:
     low, high = _FIELD_RANGES[name]
-    return float(min(max(value, low), high))
+    return float(_clamp(value, low, high))
+
+
+def _clamp(x: float, low: float, high: float) -> float:
+    """``min(max(x, low), high)`` (``np.clip``'s value for a number), written out: it costs
+    less."""
+    return low if low > x else high if high < x else x
 
 
 @dataclass(frozen=True)
@@ -346,41 +353,46 @@ class FlightSampler:
 
     def sample_lanes(self, rngs: Sequence[np.random.Generator]) -> list[DrawnFlight]:
         """Draw one rocket with each generator of ``rngs`` (a vector env's envs, each with its
-        own): each draws its uniforms, and the rockets are computed from them together, the
-        same operations for one as for many, so a rocket is the same whichever envs draw
-        beside it."""
+        own): each draws its uniforms and computes its rocket from them alone, in plain floats
+        (a few envs reset together, for which NumPy's calls cost more than the arithmetic), so
+        a rocket is the same whichever envs draw beside it."""
         names = range_names()
-        u = np.array([rng.uniform(-1.0, 1.0, size=len(names)) for rng in rngs])
-        factor = 1.0 + self._widths * u.reshape(len(rngs), len(names))  # (lanes, ranges)
+        widths = self._widths
         fields, nominal, low, high, of_range = self._drawn_fields
         p = self.nominal
-        f = factor[:, of_range]  # each drawn field's factor
-        values = np.minimum(np.maximum(nominal * f, low), high)  # _clip of nominal * factor
-        mass = names.index("mass")
-        values[:, -2] = np.minimum(
-            np.maximum(p.fuel_mass_slug + p.burnout_mass_slug * factor[:, mass], low[-2]), high[-2]
-        )
-        scale = factor[:, names.index("velocity")]
-        if self._thrust_nodes is not None:
-            values[:, -1] = np.minimum(
-                np.maximum(self.thrust_for_velocity(scale), low[-1]), high[-1]
-            )
-        else:
-            f[:, -1] = 1.0
-        values = np.where(f != 1.0, values, nominal)  # a factor of 1 keeps the nominal value
-        changed = values != nominal
+        mass, velocity = names.index("mass"), names.index("velocity")
+        drawn_thrust = self._thrust_nodes is not None
         out = []
-        for row, mask, s in zip(values.tolist(), changed.tolist(), scale.tolist(), strict=True):
-            changes = {name: v for name, v, c in zip(fields, row, mask, strict=True) if c}
-            out.append(DrawnFlight(params=_drawn(p, changes), velocity_scale=s, changes=changes))
+        for rng in rngs:
+            u = rng.uniform(-1.0, 1.0, size=len(names)).tolist()
+            factor = [1.0 + w * x for w, x in zip(widths, u, strict=True)]
+            values = [
+                _clamp(v * factor[r], lo, hi)
+                for v, r, lo, hi in zip(nominal, of_range, low, high, strict=True)
+            ]
+            lift_off = p.fuel_mass_slug + p.burnout_mass_slug * factor[mass]
+            values[-2] = _clamp(lift_off, low[-2], high[-2])
+            scale = factor[velocity]
+            if drawn_thrust:
+                values[-1] = _clamp(self.thrust_for_velocity(scale), low[-1], high[-1])
+            # a factor of 1 keeps the nominal value (so does an undrawn thrust)
+            changes = {
+                name: v
+                for name, v, v0, r in zip(fields, values, nominal, of_range, strict=True)
+                if factor[r] != 1.0 and v != v0 and (drawn_thrust or name != "thrust_lbf")
+            }
+            params = _drawn(p, changes)
+            out.append(DrawnFlight(params=params, velocity_scale=scale, changes=changes))
         return out
 
     @functools.cached_property
-    def _widths(self) -> np.ndarray:
-        return np.array([getattr(self.config, name) for name in range_names()])
+    def _widths(self) -> list[float]:
+        return [float(getattr(self.config, name)) for name in range_names()]
 
     @functools.cached_property
-    def _drawn_fields(self) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _drawn_fields(
+        self,
+    ) -> tuple[list[str], list[float], list[float], list[float], list[int]]:
         """The drawn fields in the order of a draw's changes (the scaled ones, the lift-off
         mass, the thrust), their nominal values, ranges and the range that draws each."""
         names = range_names()
@@ -391,16 +403,10 @@ class FlightSampler:
             of_range += [names.index(key)] * len(scaled)
         fields += ["total_mass_slug", "thrust_lbf"]
         of_range += [names.index("mass"), names.index("velocity")]
-        ranges = np.array([_FIELD_RANGES[name] for name in fields])
-        nominal = np.array([getattr(self.nominal, name) for name in fields])
-        return fields, nominal, ranges[:, 0], ranges[:, 1], np.array(of_range)
-
-
-def _clip_lanes(name: str, values: np.ndarray) -> np.ndarray:
-    """:func:`_clip` of every lane's value (the same minimum and maximum)."""
-    low, high = _FIELD_RANGES[name]
-    clipped: np.ndarray = np.minimum(np.maximum(values, low), high)
-    return clipped
+        low = [float(_FIELD_RANGES[name][0]) for name in fields]
+        high = [float(_FIELD_RANGES[name][1]) for name in fields]
+        nominal = [float(getattr(self.nominal, name)) for name in fields]
+        return fields, nominal, low, high, of_range
 
 
 def _drawn(nominal: RocketParams, changes: dict[str, float]) -> RocketParams:

@@ -222,7 +222,8 @@ class Stack(Rows):
             self._kernels, self._slots = {}, None
         # the slot's rocket as direct_flights gives it
         self.vel[i, :samples] = profile.velocity_fps
-        self.slope[i, :samples] = interp_slopes(profile.time_s, profile.velocity_fps)
+        dt = float(profile.time_s[1])  # the grid dt * i
+        self.slope[i, :samples] = interp_slopes(profile.velocity_fps.reshape(samples, 1), dt)[:, 0]
         self.n_grid[i] = samples
         rail = profile.rail_exit_time_s
         self.consts[:, i] = plant.lane_constants(params, rail)

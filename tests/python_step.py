@@ -14,6 +14,9 @@ together is written out here in plain floats (:func:`lead_period`), the compiled
 arithmetic operation for operation, so that the two agree bit for bit.
 
 ``python_env(env)`` makes ``env.step`` this step; reset stays the env's own.
+:func:`flight_rows` and :func:`interp_slopes` are the rows of a flight's tables and its
+profile's slopes in NumPy, the oracles of the compiled ``rocket_env.flights.flight_rows`` and
+``interp_slopes``.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ from rocket_env.env import (
     check_actions,
     loss_info,
 )
+from rocket_env.flights import OBS_NAMES, OBS_SCALES
 from rocket_env.metrics import LossBounds
 
 
@@ -473,3 +477,43 @@ def table_period(
     w = None if disturbance is None else disturbance[None]
     out: np.ndarray = one.advance(x[None], drive[None], 0, limit_rad, w)[0][0]
     return out
+
+
+def flight_rows(
+    t_ctrl: np.ndarray,
+    cmd: np.ndarray,
+    altitude: np.ndarray,
+    velocity: np.ndarray,
+    n_grid: np.ndarray,
+    dt: float,
+    rho: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``rocket_env.flights.flight_rows`` in NumPy: each lane's ``FlightProfile.altitude``,
+    ``.velocity`` and ``.dynamic_pressure`` at the control times, then the rows' columns."""
+    lanes = len(n_grid)
+    grid = dt * np.arange(altitude.shape[0])
+    alt = np.empty((lanes, len(t_ctrl)))
+    vel = np.empty_like(alt)
+    for lane, n in enumerate(n_grid.tolist()):
+        alt[lane] = np.interp(t_ctrl, grid[:n], altitude[:n, lane])
+        vel[lane] = np.maximum(np.interp(t_ctrl, grid[:n], velocity[:n, lane]), 0.0)
+    qbar = 0.5 * rho[:, None] * vel * vel
+    s = OBS_SCALES
+    offset = np.zeros((lanes, len(t_ctrl), len(OBS_NAMES)))
+    offset[..., 8] = t_ctrl / s["time"]
+    offset[..., 9] = qbar / s["qbar"]
+    offset[..., 0] = offset[..., 6] = cmd[:, 0] / s["roll_error"]
+    offset[..., 1] = offset[..., 7] = cmd[:, 1] / s["pitch_error"]
+    deg = 180.0 / math.pi
+    columns = (t_ctrl, alt, vel, qbar, cmd[:, 0] * deg, cmd[:, 1] * deg)
+    info = np.stack(np.broadcast_arrays(*columns), axis=-1)
+    return offset, info
+
+
+def interp_slopes(values: np.ndarray, dt: float) -> np.ndarray:
+    """``rocket_env.flights.interp_slopes`` in NumPy: ``np.diff`` of the values over that of
+    the grid ``dt * i``, 0 on the last row."""
+    time = dt * np.arange(values.shape[0])
+    slope = np.zeros_like(values)
+    slope[:-1] = np.diff(values, axis=0) / np.diff(time)[:, None]
+    return slope

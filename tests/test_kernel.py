@@ -322,6 +322,41 @@ def _rockets(n: int) -> tuple[list[RocketParams], DirectFlights]:
     return flights, direct_flights(flights, get_plan("ramped"), 10)
 
 
+def test_flight_rows_are_numpys_bit_for_bit():
+    """The compiled rows of a flight's tables and its profile's slopes against their NumPy
+    versions (tests/python_step.py): many rockets' profiles (of different lengths) read at the
+    control times, at times on the profile's grid samples, between them, before it and past
+    its end, with commands of both signs."""
+    import python_step
+
+    from rocket_env.flights import flight_rows, interp_slopes
+    from rocket_env.profile import profile_lanes
+
+    flights, _ = _rockets(24)
+    profiles = profile_lanes(flights)
+    rng = np.random.default_rng(3)
+    dt = profiles.dt
+    n = int(profiles.n_grid.max())
+    on_grid = dt * np.arange(n + 20)  # through every lane's end and past the longest
+    between = np.sort(rng.uniform(-0.5, dt * (n + 5), 400))
+    for t in (0.1 * np.arange(170), on_grid, between, np.array([0.0]), np.array([-1.0])):
+        cmd = rng.normal(0.0, 0.3, (len(t), 2))
+        rho = np.array([p.air_density_slug_ft3 for p in flights])
+        args = (t, cmd, profiles.altitude_ft, profiles.velocity_fps, profiles.n_grid, dt, rho)
+        for got, want in zip(flight_rows(*args), python_step.flight_rows(*args), strict=True):
+            np.testing.assert_array_equal(got, want)
+    for values in (profiles.velocity_fps, profiles.altitude_ft[:7, :3].copy(), np.zeros((1, 2))):
+        got = interp_slopes(values, dt)
+        np.testing.assert_array_equal(got, python_step.interp_slopes(values, dt))
+    one = (t, cmd[:, :1], profiles.altitude_ft, profiles.velocity_fps, profiles.n_grid, dt, rho)
+    with pytest.raises(ValueError, match="cmd must be"):
+        flight_rows(*one)
+    short = profiles.n_grid.copy()
+    short[0] = 0
+    with pytest.raises(ValueError, match="n_grid outside"):
+        flight_rows(t, cmd, profiles.altitude_ft, profiles.velocity_fps, short, dt, rho)
+
+
 def test_profiles_of_many_rockets_are_appendix_a_bit_for_bit():
     """The compiled integrator, many lanes at once and one alone, against Appendix A's script
     in plain Python floats (tests/reference.py), every sample and the apogee and rail exit."""

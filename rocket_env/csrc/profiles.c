@@ -159,3 +159,109 @@ fail:
     Py_XDECREF(apo);
     return NULL;
 }
+
+/* np.interp(t, dt * arange(len), y[0:len, l]) for lane l of y (N, g): its formula (numpy's
+ * arr_interp: the value at a sample, else slope * (t - x_j) + y_j and from the other end if
+ * that is NaN), the ends held outside the grid. */
+static inline double grid_interp(const double *y, Py_ssize_t g, Py_ssize_t l, Py_ssize_t len,
+                                 double dt, double t) {
+    if (t != t) return t;
+    if (!(t >= 0.0)) return y[l];
+    Py_ssize_t j = grid_index(t, dt);
+    if (j >= len - 1) return y[(len - 1) * g + l];
+    double xj = dt * (double)j, xk = dt * (double)(j + 1);
+    double yj = y[j * g + l], yk = y[(j + 1) * g + l];
+    if (xj == t) return yj;
+    double slope = (yk - yj) / (xk - xj);
+    double r = slope * (t - xj) + yj;
+    if (r != r) {
+        r = slope * (t - xk) + yk;
+        if (r != r && yj == yk) r = yj;
+    }
+    return r;
+}
+
+/* rocket_env.flights.flight_rows of g flights: each lane's altitude and velocity (>= 0) at
+ * the control times, then its observation offsets and info rows, as the tests' numpy
+ * version computes them (tests/python_step.py). */
+static PyObject *kernel_flight_rows(PyObject *Py_UNUSED(module), PyObject *args) {
+    PyObject *t_o, *c_o, *a_o, *v_o, *n_o, *r_o;
+    double dt, s_roll, s_pitch, s_time, s_qbar;
+    if (!PyArg_ParseTuple(args, "OOOOOd(dddd)O", &t_o, &c_o, &a_o, &v_o, &n_o, &dt, &s_roll,
+                          &s_pitch, &s_time, &s_qbar, &r_o))
+        return NULL;
+    npy_intp d1[1] = {-1};
+    const double *tc = own_data(t_o, 1, d1, 0, "t_ctrl");
+    if (tc == NULL) return NULL;
+    Py_ssize_t n1 = PyArray_DIM((PyArrayObject *)t_o, 0);
+    npy_intp dc[2] = {n1, 2}, dp[2] = {-1, -1};
+    const double *cmd = own_data(c_o, 2, dc, 0, "cmd");
+    const double *alt = cmd ? own_data(a_o, 2, dp, 0, "altitude") : NULL;
+    if (alt == NULL) return NULL;
+    Py_ssize_t rows = PyArray_DIM((PyArrayObject *)a_o, 0), g = PyArray_DIM((PyArrayObject *)a_o, 1);
+    npy_intp dv[2] = {rows, g}, dg[1] = {g};
+    const double *vel = own_data(v_o, 2, dv, 0, "velocity");
+    const double *rho = vel ? own_data(r_o, 1, dg, 0, "rho") : NULL;
+    if (rho == NULL) return NULL;
+    PyArrayObject *na = (PyArrayObject *)n_o;
+    if (!PyArray_Check(n_o) || PyArray_TYPE(na) != NPY_INT64 || PyArray_NDIM(na) != 1 ||
+        PyArray_DIM(na, 0) != g || !PyArray_IS_C_CONTIGUOUS(na) || !PyArray_ISALIGNED(na)) {
+        PyErr_SetString(PyExc_ValueError, "n_grid must be a C-contiguous int64 array (lanes,)");
+        return NULL;
+    }
+    const npy_int64 *len = (const npy_int64 *)PyArray_DATA(na);
+    for (Py_ssize_t l = 0; l < g; l++)
+        if (len[l] < 1 || len[l] > rows) {
+            PyErr_SetString(PyExc_ValueError, "flight_rows: n_grid outside the profiles' rows");
+            return NULL;
+        }
+    npy_intp doff[3] = {g, n1, 10}, dinf[3] = {g, n1, 6};
+    PyArrayObject *off = (PyArrayObject *)PyArray_ZEROS(3, doff, NPY_DOUBLE, 0);
+    PyArrayObject *inf = off ? (PyArrayObject *)PyArray_SimpleNew(3, dinf, NPY_DOUBLE) : NULL;
+    if (inf == NULL) {
+        Py_XDECREF(off);
+        return NULL;
+    }
+    double *o = (double *)PyArray_DATA(off), *f = (double *)PyArray_DATA(inf);
+    const double deg = 180.0 / M_PI;
+    for (Py_ssize_t l = 0; l < g; l++) {
+        for (Py_ssize_t k = 0; k < n1; k++, o += 10, f += 6) {
+            double t = tc[k];
+            double a = grid_interp(alt, g, l, (Py_ssize_t)len[l], dt, t);
+            double u = grid_interp(vel, g, l, (Py_ssize_t)len[l], dt, t);
+            u = u > 0.0 || u != u ? u : 0.0; /* np.maximum(u, 0.0) */
+            double qbar = 0.5 * rho[l] * u * u;
+            double roll = cmd[2 * k], pitch = cmd[2 * k + 1];
+            o[0] = o[6] = roll / s_roll;
+            o[1] = o[7] = pitch / s_pitch;
+            o[8] = t / s_time;
+            o[9] = qbar / s_qbar;
+            f[0] = t, f[1] = a, f[2] = u, f[3] = qbar;
+            f[4] = roll * deg, f[5] = pitch * deg;
+        }
+    }
+    return Py_BuildValue("(NN)", off, inf);
+}
+
+/* rocket_env.flights.interp_slopes on the grid dt * i: np.interp's slope of each interval of
+ * each lane of values (N, g), (v[i + 1] - v[i]) / (dt * (i + 1) - dt * i), 0 on the last row. */
+static PyObject *kernel_interp_slopes(PyObject *Py_UNUSED(module), PyObject *args) {
+    PyObject *v_o;
+    double dt;
+    if (!PyArg_ParseTuple(args, "Od", &v_o, &dt)) return NULL;
+    npy_intp dv[2] = {-1, -1};
+    const double *v = own_data(v_o, 2, dv, 0, "values");
+    if (v == NULL) return NULL;
+    Py_ssize_t rows = PyArray_DIM((PyArrayObject *)v_o, 0), g = PyArray_DIM((PyArrayObject *)v_o, 1);
+    npy_intp ds[2] = {rows, g};
+    PyArrayObject *out = (PyArrayObject *)PyArray_SimpleNew(2, ds, NPY_DOUBLE);
+    if (out == NULL) return NULL;
+    double *s = (double *)PyArray_DATA(out);
+    for (Py_ssize_t i = 0; i + 1 < rows; i++) {
+        double step = dt * (double)(i + 1) - dt * (double)i;
+        for (Py_ssize_t l = 0; l < g; l++)
+            s[i * g + l] = (v[(i + 1) * g + l] - v[i * g + l]) / step;
+    }
+    for (Py_ssize_t l = 0; rows > 0 && l < g; l++) s[(rows - 1) * g + l] = 0.0;
+    return (PyObject *)out;
+}
