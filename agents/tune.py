@@ -207,6 +207,23 @@ def trial_config(
     return base.replace(env=training_env(base.env)).with_timesteps(timesteps)
 
 
+def _resolved_settings(settings: dict[str, Any], defaults: TrainConfig) -> dict[str, Any]:
+    """A study's settings with ``timesteps`` and ``validation_flights`` of None replaced by
+    the value they stand for in every trial (:func:`trial_config`'s default, the defaults'
+    trial config `defaults`'s validation rockets for CMA-ES). A CMA-ES study's default budget
+    stays None: it is each trial's default generations of its own population, not one
+    number of steps."""
+    out = dict(settings)
+    if out.get("timesteps") is None and defaults.algo != "cma":
+        out["timesteps"] = _SB3_TIMESTEPS
+    if out.get("validation_flights") is None:
+        hp = defaults.hyperparams
+        out["validation_flights"] = (
+            hp.validation_rockets if isinstance(hp, CMAParams) else _SB3_FLIGHTS
+        )
+    return out
+
+
 def cma_score(run_dir: str | os.PathLike[str]) -> float:
     """A CMA-ES trial's score: the validation of the model its run kept (``best_model.zip``,
     the newest validation marked ``new_best`` in ``evaluations.json``) by the rule the run
@@ -352,6 +369,7 @@ def tune(
         check_int("validation_flights", validation_flights, 1, 1000, owner="tune")
     # the defaults' trial with these settings: what cannot train (a budget that rounds up
     # past the limit) is refused before anything is written
+    defaults = trial_config(algo, mode, default_trial(algo, mode), None, seed, None)
     trial_config(algo, mode, default_trial(algo, mode), timesteps, seed, validation_flights)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -372,14 +390,20 @@ def tune(
 
     # What the trials' scores depend on, beside the sampled hyperparameters: a resumed study
     # goes on only with the same, so that its trials stay comparable.
-    settings = {
-        "algo": algo,
-        "mode": mode,
-        "timesteps": timesteps,
-        "seed": seed,
-        "validation_flights": validation_flights,
-    }
+    # (a default is recorded as its value, so that naming it resumes a study run without it)
+    settings = _resolved_settings(
+        {
+            "algo": algo,
+            "mode": mode,
+            "timesteps": timesteps,
+            "seed": seed,
+            "validation_flights": validation_flights,
+        },
+        defaults,
+    )
     recorded = study.user_attrs.get("settings")
+    if recorded is not None:  # a study recorded before defaults were resolved holds None
+        recorded = _resolved_settings(recorded, defaults)
     if recorded is not None and recorded != settings:
         changed = ", ".join(
             f"{name} {recorded.get(name)!r} (now {value!r})"

@@ -196,28 +196,45 @@ def _batch_infos(infos: Sequence[tuple[int, Mapping[str, Any]]], num_envs: int) 
     for i, info in infos:
         for key, value in info.items():
             by_key.setdefault(key, []).append((i, value))
+    # Keys of numbers of one type at the same envs (a reset's drawn fields, mostly) are
+    # batched together: one block of values and one of masks, a row each.
+    groups: dict[tuple[type, tuple[int, ...]], list[str]] = {}
+    for key, items in by_key.items():
+        kind = type(items[0][1])
+        if (kind in (int, float, bool) or issubclass(kind, np.number)) and all(
+            type(v) is kind for _, v in items
+        ):
+            groups.setdefault((kind, tuple(i for i, _ in items)), []).append(key)
+    batched: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for (kind, envs), keys in groups.items():
+        values = np.zeros((len(keys), num_envs), dtype=kind)
+        values[:, envs] = [[v for _, v in by_key[key]] for key in keys]
+        masks = np.zeros((len(keys), num_envs), dtype=np.bool_)
+        masks[:, envs] = True
+        for key, row, mask in zip(keys, values, masks, strict=True):
+            batched[key] = row, mask
     out: dict[str, Any] = {}
     for key, items in by_key.items():
-        envs = [i for i, _ in items]
+        if key in batched:
+            out[key], out["_" + key] = batched[key]
+            continue
+        envs_of = [i for i, _ in items]
         first = items[0][1]
         array: Any
         if isinstance(first, dict):
             array = _batch_infos(items, num_envs)
         else:
             kind = type(first)
-            if kind in (int, float, bool) or issubclass(kind, np.number):
+            if kind in (int, float, bool) or issubclass(kind, np.number):  # of mixed types
                 array = np.zeros(num_envs, dtype=kind)
             elif isinstance(first, np.ndarray):
                 array = np.zeros((num_envs, *first.shape), dtype=first.dtype)
             else:
                 array = np.full(num_envs, None, dtype=object)
-            if array.dtype != object and all(type(v) is kind for _, v in items):
-                array[envs] = [v for _, v in items]
-            else:  # one at a time, as _add_info assigns them
-                for i, v in items:
-                    array[i] = v
+            for i, v in items:  # one at a time, as _add_info assigns them
+                array[i] = v
         mask = np.zeros(num_envs, dtype=np.bool_)
-        mask[envs] = True
+        mask[envs_of] = True
         out[key], out["_" + key] = array, mask
     return out
 

@@ -184,6 +184,27 @@ def test_a_study_resumes_only_with_the_settings_it_was_started_with(tmp_path):
     assert tune("sac", "flap", 2, tmp_path, **_FAST).complete == 2  # the same: it goes on
 
 
+def test_a_study_run_with_the_defaults_resumes_with_them_named(tmp_path, monkeypatch):
+    """A default is recorded as the value it stands for: a study started without
+    ``timesteps`` and ``validation_flights`` resumes with them named (and one recorded as
+    None before, by an older version, too); another value is still refused."""
+    import agents.tune as tune_module
+
+    monkeypatch.setattr(tune_module, "_SB3_TIMESTEPS", 300)
+    monkeypatch.setattr(tune_module, "_SB3_FLIGHTS", 1)
+    tune("sac", "flap", 1, tmp_path)
+    assert tune("sac", "flap", 2, tmp_path, **_FAST).complete == 2
+    import optuna
+
+    study = optuna.load_study(study_name="sac-flap", storage=f"sqlite:///{tmp_path / 'study.db'}")
+    recorded = dict(study.user_attrs["settings"])
+    assert recorded["timesteps"] == 300 and recorded["validation_flights"] == 1
+    study.set_user_attr("settings", {**recorded, "timesteps": None, "validation_flights": None})
+    assert tune("sac", "flap", 3, tmp_path, **_FAST).complete == 3
+    with pytest.raises(ValueError, match=r"validation_flights 1 \(now 2\)"):
+        tune("sac", "flap", 4, tmp_path, timesteps=300, validation_flights=2)
+
+
 def test_a_budget_that_rounds_past_the_limit_is_refused_before_a_study(tmp_path):
     with pytest.raises(ValueError, match="rounds up to .* past 1,000,000,000"):
         tune("ppo", "flap", 1, tmp_path, timesteps=10**9 - 1)

@@ -342,7 +342,11 @@ def test_batched_infos_are_gymnasiums_add_info_env_by_env():
     n = 7
     infos = []
     for i in sorted(rng.choice(n, 5, replace=False).tolist()):
-        info: dict[str, Any] = {"velocity_scale": float(rng.normal()), "count": int(i)}
+        info: dict[str, Any] = {
+            "velocity_scale": float(rng.normal()),
+            "count": int(i),
+            "height": float(rng.normal()),  # batched beside velocity_scale (same envs)
+        }
         if i % 2:
             info["params"] = {"thrust_lbf": float(rng.normal()), "flag": bool(i % 3)}
         else:
@@ -358,4 +362,6 @@ def test_batched_infos_are_gymnasiums_add_info_env_by_env():
     assert data_equivalence(batched, oracle, exact=True)
     assert list(batched) == list(oracle)
     assert batched["mixed"].dtype == oracle["mixed"].dtype == np.int64
+    for a, b in (("velocity_scale", "height"), ("_velocity_scale", "_height")):
+        assert not np.shares_memory(batched[a], batched[b])  # a write to one leaves the other
     sync.close()
