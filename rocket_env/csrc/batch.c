@@ -418,8 +418,7 @@ LANES int batch_run_lanes(BatchObject *self, Py_ssize_t i, Py_ssize_t m, const d
         for (Py_ssize_t l = 0; l < m; l++) sensed_state(dist, i + l, k0, x + l, n, xm + l, RUN);
         drive_lanes(s, xm, RUN, m, row, a, self->e_prev + 2 * i, self->y_prev + 2 * i, drive,
                     RUN);
-        for (Py_ssize_t l = 0; l < m; l++)
-            actuate(dist, i + l, k0, s->flap_drive, x + l, n, drive + l, RUN);
+        actuate_lanes(dist, i, m, k0, s->flap_drive, x, n, drive, RUN);
         t = dist_table(dist, t, k0);
         for (Py_ssize_t l = 0; l < m; l++)
             if (dist_wind(dist, i + l, k0, w + l, RUN)) gw = t->gamma_w + period * 2 * NS;
@@ -602,7 +601,7 @@ static int batch_direct(BatchObject *self, const double *a, const npy_bool *live
         drive_lanes(s, disturbed ? xm : self->x + i, disturbed ? 1 : n, 1, batch_row(self, i),
                     a + 2 * i, self->e_prev + 2 * i, self->y_prev + 2 * i, drive + i, n);
         if (disturbed) {
-            actuate(dist, i, k[i], s->flap_drive, self->x + i, n, drive + i, n);
+            actuate_lanes(dist, i, 1, k[i], s->flap_drive, self->x + i, n, drive + i, n);
             windy |= dist_wind(dist, i, k[i], wind + i, n);
         }
         if (self->direct[i]) first[k[i] + 1]++, count++;

@@ -224,42 +224,49 @@ static inline int fault_acts(const Dist *d, Py_ssize_t k) {
     return d->fault != FAULT_NONE && k >= d->fault_step;
 }
 
-/* tests/python_step.py's _actuate for env i at step k, in place: the drives the servos get (fin
- * mixing, deadband, the fault; drive c at drive[c * ds]); a flap that sticks now (k the
- * onset) has its angle kept and its rate zeroed in x (at stride xs). */
-static void actuate(const Dist *d, Py_ssize_t i, Py_ssize_t k, double flap_drive, double *x,
-                    Py_ssize_t xs, double *drive_at, Py_ssize_t ds) {
+/* tests/python_step.py's _actuate for envs i..i+m-1 at step k (lanes of one step: the same
+ * branches), in place: the drives the servos get (fin mixing, deadband, the fault; lane l's
+ * drive c at drive[c * ds + l]); a flap that sticks now (k the onset) has its angle kept and
+ * its rate zeroed in x (lane l's state j at x[j * xs + l]). Lane by lane, without branches. */
+LANES void actuate_lanes(const Dist *d, Py_ssize_t i, Py_ssize_t m, Py_ssize_t k,
+                         double flap_drive, double *x, Py_ssize_t xs, double *drive,
+                         Py_ssize_t ds) {
     int active = fault_acts(d, k);
     int stuck = active && d->fault == FAULT_STUCK ? d->fault_index : -1;
-    double drive[2] = {drive_at[0], drive_at[ds]};
+    double *const ch[2] = {drive, drive + ds}; /* each channel's lanes */
+    const double *angle = d->stuck + i;
     if (stuck >= 0) {
-        if (k == d->fault_step) { /* frozen: rate zeroed, held by c0 delta */
-            int flap = FLAPS[stuck];
-            d->stuck[i] = x[flap * xs];
-            x[(flap + 1) * xs] = 0.0;
-        }
-        drive[stuck] = d->c0 * d->stuck[i];
+        int flap = FLAPS[stuck];
+        if (k == d->fault_step) /* frozen: rate zeroed, held by c0 delta */
+            for (Py_ssize_t l = 0; l < m; l++) {
+                d->stuck[i + l] = x[flap * xs + l];
+                x[(flap + 1) * xs + l] = 0.0;
+            }
+        for (Py_ssize_t l = 0; l < m; l++) ch[stuck][l] = d->c0 * angle[l];
     }
     if (d->fin_mixing) { /* pitch first; a stuck flap's channel holds its share first */
         int first = stuck < 0 ? 1 : stuck;
-        double lead = np_clip(drive[first], -flap_drive, flap_drive);
-        double room = flap_drive - fabs(lead);
-        room = 0.0 > room ? 0.0 : room; /* Python's max(room, 0.0) */
-        drive[first] = lead;
-        drive[1 - first] = np_clip(drive[1 - first], -room, room);
+        double *lead_ch = ch[first], *rest = ch[1 - first];
+        for (Py_ssize_t l = 0; l < m; l++) {
+            double lead = np_clip(lead_ch[l], -flap_drive, flap_drive);
+            double room = flap_drive - fabs(lead);
+            room = 0.0 > room ? 0.0 : room; /* Python's max(room, 0.0) */
+            lead_ch[l] = lead;
+            rest[l] = np_clip(rest[l], -room, room);
+        }
     }
     if (d->has_deadband)
-        for (int j = 0; j < 2; j++) {
-            double *held = d->held + 2 * i + j;
-            *held = fabs(drive[j] - *held) > d->deadband ? drive[j] : *held;
-            drive[j] = *held;
-        }
+        for (int j = 0; j < 2; j++)
+            for (Py_ssize_t l = 0; l < m; l++) {
+                double *held = d->held + 2 * (i + l) + j, e = ch[j][l];
+                *held = fabs(e - *held) > d->deadband ? e : *held;
+                ch[j][l] = *held;
+            }
     if (stuck >= 0)
-        drive[stuck] = d->c0 * d->stuck[i];
+        for (Py_ssize_t l = 0; l < m; l++) ch[stuck][l] = d->c0 * angle[l];
     else if (active && d->fault == FAULT_SLOW)
-        drive[d->fault_index] *= d->slow_gain; /* the DC gain kept: e_a scaled as c0 is */
-    drive_at[0] = drive[0];
-    drive_at[ds] = drive[1];
+        for (Py_ssize_t l = 0; l < m; l++)
+            ch[d->fault_index][l] *= d->slow_gain; /* the DC gain kept: e_a scaled as c0 is */
 }
 
 /* The table env i flies at step k: the fault's from its onset, else `table`. */
@@ -323,7 +330,7 @@ static int disturbed_advance(const Dist *d, const TableObject *table,
                              const RocketsObject *rockets, const double *speed, Py_ssize_t i,
                              Py_ssize_t k, Py_ssize_t p, double lim, double flap_drive,
                              double *x, double *drive) {
-    actuate(d, i, k, flap_drive, x, 1, drive, 1);
+    actuate_lanes(d, i, 1, k, flap_drive, x, 1, drive, 1);
     const TableObject *t = dist_table(d, table, k);
     double w[2], out[NS];
     int windy = dist_wind(d, i, k, w, 1);

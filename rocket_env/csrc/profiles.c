@@ -198,7 +198,8 @@ static PyObject *kernel_flight_rows(PyObject *Py_UNUSED(module), PyObject *args)
     const double *cmd = own_data(c_o, 2, dc, 0, "cmd");
     const double *alt = cmd ? own_data(a_o, 2, dp, 0, "altitude") : NULL;
     if (alt == NULL) return NULL;
-    Py_ssize_t rows = PyArray_DIM((PyArrayObject *)a_o, 0), g = PyArray_DIM((PyArrayObject *)a_o, 1);
+    PyArrayObject *aa = (PyArrayObject *)a_o;
+    Py_ssize_t rows = PyArray_DIM(aa, 0), g = PyArray_DIM(aa, 1);
     npy_intp dv[2] = {rows, g}, dg[1] = {g};
     const double *vel = own_data(v_o, 2, dv, 0, "velocity");
     const double *rho = vel ? own_data(r_o, 1, dg, 0, "rho") : NULL;
@@ -252,7 +253,8 @@ static PyObject *kernel_interp_slopes(PyObject *Py_UNUSED(module), PyObject *arg
     npy_intp dv[2] = {-1, -1};
     const double *v = own_data(v_o, 2, dv, 0, "values");
     if (v == NULL) return NULL;
-    Py_ssize_t rows = PyArray_DIM((PyArrayObject *)v_o, 0), g = PyArray_DIM((PyArrayObject *)v_o, 1);
+    PyArrayObject *va = (PyArrayObject *)v_o;
+    Py_ssize_t rows = PyArray_DIM(va, 0), g = PyArray_DIM(va, 1);
     npy_intp ds[2] = {rows, g};
     PyArrayObject *out = (PyArrayObject *)PyArray_SimpleNew(2, ds, NPY_DOUBLE);
     if (out == NULL) return NULL;
