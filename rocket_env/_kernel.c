@@ -71,6 +71,15 @@
 #define LANES static inline
 #endif
 
+/* A loop over the plant's pattern unrolled in full (its trip counts are constants). */
+#if defined(__GNUC__) && !defined(__clang__)
+#define UNROLLED _Pragma("GCC unroll 9")
+#elif defined(__clang__)
+#define UNROLLED _Pragma("unroll")
+#else
+#define UNROLLED
+#endif
+
 #define NS 9           /* states */
 #define NN (NS * NS)   /* entries of A */
 #define NA (NS + 2)    /* the continuous lead's augmented state: the plant's and two networks' */

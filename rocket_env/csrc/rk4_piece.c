@@ -11,8 +11,10 @@ static inline double side_of(double v) { return copysign(1.0, v); }
  * zero term changes nothing: the same result, the terms left in added in the same order). */
 static inline void matvec(const double *a, const double *x, double *out, int blocked) {
     if (blocked == PLANT) {
+        UNROLLED
         for (int i = 0; i < NS; i++) {
             double s = 0.0;
+            UNROLLED
             for (int c = 0; c < PLANT_COUNT[i]; c++) {
                 int j = PLANT_COLS[i][c];
                 s += a[i * NS + j] * x[j];
@@ -100,7 +102,9 @@ static void a_at(const double *stages, double tau, double *out, int blocked) {
     double c1 = 2.0 * tau * (tau - 0.5);
     const double *a0 = stages, *ah = stages + NN, *a1 = stages + 2 * NN;
     if (blocked == PLANT) {
+        UNROLLED
         for (int i = 0; i < NS; i++)
+            UNROLLED
             for (int c = 0; c < PLANT_COUNT[i]; c++) {
                 int j = i * NS + PLANT_COLS[i][c];
                 out[j] = c0 * a0[j] - ch * ah[j] + c1 * a1[j];
