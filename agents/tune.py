@@ -402,7 +402,9 @@ def tune(
         defaults,
     )
     recorded = study.user_attrs.get("settings")
-    if recorded is not None:  # a study recorded before defaults were resolved holds None
+    # a study recorded before defaults were resolved holds None (resolved as this algo's and
+    # mode's only when the study's are these: else the refusal names the algo or mode)
+    if recorded is not None and (recorded.get("algo"), recorded.get("mode")) == (algo, mode):
         recorded = _resolved_settings(recorded, defaults)
     if recorded is not None and recorded != settings:
         changed = ", ".join(

@@ -101,9 +101,9 @@ def flight_tables(
         cmd,
         profile.altitude_ft.reshape(samples, 1),
         profile.velocity_fps.reshape(samples, 1),
-        np.array([samples]),
+        np.array([samples], dtype=np.int64),
         float(profile.time_s[1]),
-        np.array([params.air_density_slug_ft3]),
+        np.array([params.air_density_slug_ft3], dtype=np.float64),
     )
     return FlightTables(
         profile=profile,
@@ -255,7 +255,7 @@ def direct_flights(
     profiles = profile_lanes(params)
     n_steps = np.array([flight_steps(t) for t in profiles.apogee_time_s.tolist()])
     t_ctrl, cmd = control_samples(plan, int(n_steps.max()))
-    rho = np.array([p.air_density_slug_ft3 for p in params])
+    rho = np.array([p.air_density_slug_ft3 for p in params], dtype=np.float64)
     offset, info = flight_rows(
         t_ctrl,
         cmd,

@@ -77,7 +77,8 @@ class FlightPlan:
     times_s : sequence of float
         Strictly increasing table times (s).
     roll_deg, pitch_deg : sequence of float
-        Commands at those times (deg).
+        Commands at those times (deg). A zero is held as +0.0 (-0.0 too, so that equal plans
+        hold the same bits: their commands are computed once, ``flights.control_samples``).
     interpolation : {"linear", "previous"}
         ``"linear"`` ramps between rows; ``"previous"`` holds each row until the next (steps).
         Before the first row and after the last, the nearest row is held.
@@ -126,6 +127,8 @@ class FlightPlan:
                 values = tuple(float(v) for v in array)
             if not all(math.isfinite(v) for v in values):
                 raise ValueError(f"flight plan {key} holds a non-finite value: {list(values)}")
+            if 0.0 in values:  # (-0.0 == 0.0) a -0.0 held as +0.0
+                values = tuple(v + 0.0 for v in values)
             object.__setattr__(self, key, values)
         if not len(self.times_s) == len(self.roll_deg) == len(self.pitch_deg):
             raise ValueError(

@@ -197,7 +197,8 @@ def _batch_infos(infos: Sequence[tuple[int, Mapping[str, Any]]], num_envs: int) 
         for key, value in info.items():
             by_key.setdefault(key, []).append((i, value))
     # Keys of numbers of one type at the same envs (a reset's drawn fields, mostly) are
-    # batched together: one block of values and one of masks, a row each.
+    # batched together: one block of values and one of masks, a row each (each key's arrays
+    # are views of its block's rows: separate memory, the block kept alive by any of them).
     groups: dict[tuple[type, tuple[int, ...]], list[str]] = {}
     for key, items in by_key.items():
         kind = type(items[0][1])

@@ -339,7 +339,8 @@ def test_flight_rows_are_numpys_bit_for_bit():
     n = int(profiles.n_grid.max())
     on_grid = dt * np.arange(n + 20)  # through every lane's end and past the longest
     between = np.sort(rng.uniform(-0.5, dt * (n + 5), 400))
-    for t in (0.1 * np.arange(170), on_grid, between, np.array([0.0]), np.array([-1.0])):
+    far = np.array([-np.inf, -0.0, 1e17, np.inf, np.nan])  # np.interp's ends, and NaN
+    for t in (0.1 * np.arange(170), on_grid, between, np.array([0.0]), np.array([-1.0]), far):
         cmd = rng.normal(0.0, 0.3, (len(t), 2))
         rho = np.array([p.air_density_slug_ft3 for p in flights])
         args = (t, cmd, profiles.altitude_ft, profiles.velocity_fps, profiles.n_grid, dt, rho)
@@ -351,10 +352,22 @@ def test_flight_rows_are_numpys_bit_for_bit():
     one = (t, cmd[:, :1], profiles.altitude_ft, profiles.velocity_fps, profiles.n_grid, dt, rho)
     with pytest.raises(ValueError, match="cmd must be"):
         flight_rows(*one)
+    one = profiles.n_grid.copy()
+    one[:] = 1  # one sample: np.interp gives it for any time, NaN included
+    args = (far, cmd[: len(far)], profiles.altitude_ft, profiles.velocity_fps, one, dt, rho)
+    for got, want in zip(flight_rows(*args), python_step.flight_rows(*args), strict=True):
+        np.testing.assert_array_equal(got, want)
     short = profiles.n_grid.copy()
     short[0] = 0
     with pytest.raises(ValueError, match="n_grid outside"):
         flight_rows(t, cmd, profiles.altitude_ft, profiles.velocity_fps, short, dt, rho)
+    for bad in (0.0, -dt, np.inf, np.nan):
+        with pytest.raises(ValueError, match="dt must be positive and finite"):
+            flight_rows(
+                t, cmd, profiles.altitude_ft, profiles.velocity_fps, profiles.n_grid, bad, rho
+            )
+        with pytest.raises(ValueError, match="dt must be positive and finite"):
+            interp_slopes(profiles.velocity_fps, bad)
 
 
 def test_profiles_of_many_rockets_are_appendix_a_bit_for_bit():

@@ -309,3 +309,18 @@ def test_a_malformed_table_is_refused_whatever_its_types(columns, match):
     """Plain float tuples (the plans the env draws) and other sequences are checked alike."""
     with pytest.raises(ValueError, match=match):
         FlightPlan(*columns)
+
+
+def test_a_negative_zero_command_is_held_as_zero():
+    """Equal plans hold the same bits (their commands are computed once for both,
+    ``flights.control_samples``): a -0.0 in a plan's table is held as +0.0, so whichever of two
+    equal plans is flown first, the commands' signs are the same."""
+    from rocket_env.flights import control_samples
+
+    signed = FlightPlan((0.0, 5.0), (-0.0, 10.0), (0.0, -0.0), "linear", "signed")
+    plain = FlightPlan((0.0, 5.0), (0.0, 10.0), (0.0, 0.0), "linear", "signed")
+    assert signed == plain
+    assert [math.copysign(1.0, v) for v in signed.roll_deg + signed.pitch_deg] == [1.0] * 4
+    for plan in (signed, plain):
+        _, cmd = control_samples(plan, 3)
+        assert not np.signbit(cmd[0]).any()

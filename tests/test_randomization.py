@@ -356,3 +356,74 @@ def test_gymnasium_and_sb3_checkers_pass_with_randomized_flights(mode):
         warnings.simplefilter("error")
         gym_check(gym.make("RocketAttitude-v0", action_mode=mode, randomize=True).unwrapped)
         sb3_check(gym.make("RocketAttitude-v0", action_mode=mode, randomize=True), warn=True)
+
+
+def _numpy_draws(sampler: FlightSampler, rngs: list) -> list[tuple[dict, float]]:
+    """The draws of ``sampler.sample_lanes`` computed by NumPy array operations over all the
+    lanes at once (the package's previous version, kept as the oracle of its plain-float
+    one): each lane's ``(changes, velocity_scale)``."""
+    from rocket_env.randomization import _FIELD_RANGES, _SCALED_FIELDS
+
+    names = range_names()
+    widths = np.array([getattr(sampler.config, name) for name in names])
+    fields, of_range = [], []
+    for key, scaled in _SCALED_FIELDS.items():
+        fields += scaled
+        of_range += [names.index(key)] * len(scaled)
+    fields += ["total_mass_slug", "thrust_lbf"]
+    of_range += [names.index("mass"), names.index("velocity")]
+    ranges = np.array([_FIELD_RANGES[name] for name in fields])
+    low, high = ranges[:, 0], ranges[:, 1]
+    p = sampler.nominal
+    nominal = np.array([getattr(p, name) for name in fields])
+    u = np.array([rng.uniform(-1.0, 1.0, size=len(names)) for rng in rngs])
+    factor = 1.0 + widths * u
+    f = factor[:, of_range]
+    values = np.minimum(np.maximum(nominal * f, low), high)
+    values[:, -2] = np.minimum(
+        np.maximum(
+            p.fuel_mass_slug + p.burnout_mass_slug * factor[:, names.index("mass")], low[-2]
+        ),
+        high[-2],
+    )
+    scale = factor[:, names.index("velocity")]
+    if sampler._thrust_nodes is not None:
+        values[:, -1] = np.minimum(
+            np.maximum(sampler.thrust_for_velocity(scale), low[-1]), high[-1]
+        )
+    else:
+        f[:, -1] = 1.0
+    values = np.where(f != 1.0, values, nominal)
+    changed = values != nominal
+    return [
+        ({n: v for n, v, c in zip(fields, row, mask, strict=True) if c}, s)
+        for row, mask, s in zip(values.tolist(), changed.tolist(), scale.tolist(), strict=True)
+    ]
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        {},
+        {"velocity": 0.0},
+        {"mass": 0.0, "cl_p": 0.0, "burn_time": 0.0},
+        {"velocity": 0.5, "mass": 0.3, "cm_alpha": 1.0, "drag_coefficient": 0.5},
+        "disabled",
+    ],
+    ids=["default", "no-velocity", "some-off", "wide", "disabled"],
+)
+def test_draws_in_plain_floats_are_numpys_bit_for_bit(config):
+    """``FlightSampler.sample_lanes`` draws each rocket in plain floats: against the same
+    draws by NumPy array operations over every lane (the oracle), for one lane and several,
+    every drawn value, its type, the changes' order and the velocity scale."""
+    cfg = RandomizationConfig.disabled() if config == "disabled" else RandomizationConfig(**config)
+    sampler = FlightSampler(cfg)
+    for seed in range(40):
+        for lanes in (1, 5):
+            got = sampler.sample_lanes([np.random.default_rng([seed, i]) for i in range(lanes)])
+            want = _numpy_draws(sampler, [np.random.default_rng([seed, i]) for i in range(lanes)])
+            for drawn, (changes, scale) in zip(got, want, strict=True):
+                assert list(drawn.changes.items()) == list(changes.items())
+                assert all(type(v) is float for v in drawn.changes.values())
+                assert drawn.velocity_scale == scale and type(drawn.velocity_scale) is float
+                assert drawn.params == sampler.nominal.replace(**changes)

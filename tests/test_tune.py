@@ -205,6 +205,19 @@ def test_a_study_run_with_the_defaults_resumes_with_them_named(tmp_path, monkeyp
         tune("sac", "flap", 4, tmp_path, timesteps=300, validation_flights=2)
 
 
+def test_a_cma_studys_default_budget_stays_default_and_its_flights_resolve():
+    """CMA-ES: None budget is each trial's default generations (kept None); None validation
+    flights are the default config's validation rockets; given values are kept."""
+    from agents.tune import _resolved_settings, default_trial, trial_config
+
+    defaults = trial_config("cma", "flap", default_trial("cma", "flap"))
+    rockets = defaults.hyperparams.validation_rockets
+    got = _resolved_settings({"timesteps": None, "validation_flights": None}, defaults)
+    assert got == {"timesteps": None, "validation_flights": rockets}
+    given = {"timesteps": 1000, "validation_flights": 3}
+    assert _resolved_settings(given, defaults) == given
+
+
 def test_a_budget_that_rounds_past_the_limit_is_refused_before_a_study(tmp_path):
     with pytest.raises(ValueError, match="rounds up to .* past 1,000,000,000"):
         tune("ppo", "flap", 1, tmp_path, timesteps=10**9 - 1)

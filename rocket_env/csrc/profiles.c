@@ -160,15 +160,17 @@ fail:
     return NULL;
 }
 
-/* np.interp(t, dt * arange(len), y[0:len, l]) for lane l of y (N, g): its formula (numpy's
- * arr_interp: the value at a sample, else slope * (t - x_j) + y_j and from the other end if
- * that is NaN), the ends held outside the grid. */
+/* np.interp(t, dt * arange(len), y[0:len, l]) for lane l of y (N, g), dt > 0 finite: its
+ * formula (numpy's arr_interp: one sample's value for any t, NaN for a NaN t, the ends held
+ * outside the grid, the value at a sample, else slope * (t - x_j) + y_j and from the other
+ * end if that is NaN). */
 static inline double grid_interp(const double *y, Py_ssize_t g, Py_ssize_t l, Py_ssize_t len,
                                  double dt, double t) {
+    if (len == 1) return y[l];
     if (t != t) return t;
     if (!(t >= 0.0)) return y[l];
+    if (t >= dt * (double)(len - 1)) return y[(len - 1) * g + l]; /* on or past the last */
     Py_ssize_t j = grid_index(t, dt);
-    if (j >= len - 1) return y[(len - 1) * g + l];
     double xj = dt * (double)j, xk = dt * (double)(j + 1);
     double yj = y[j * g + l], yk = y[(j + 1) * g + l];
     if (xj == t) return yj;
@@ -190,6 +192,11 @@ static PyObject *kernel_flight_rows(PyObject *Py_UNUSED(module), PyObject *args)
     if (!PyArg_ParseTuple(args, "OOOOOd(dddd)O", &t_o, &c_o, &a_o, &v_o, &n_o, &dt, &s_roll,
                           &s_pitch, &s_time, &s_qbar, &r_o))
         return NULL;
+    if (!(dt > 0.0 && dt < INFINITY)) {
+        PyErr_Format(PyExc_ValueError, "flight_rows: dt must be positive and finite, got %R",
+                     PyTuple_GET_ITEM(args, 5));
+        return NULL;
+    }
     npy_intp d1[1] = {-1};
     const double *tc = own_data(t_o, 1, d1, 0, "t_ctrl");
     if (tc == NULL) return NULL;
@@ -250,6 +257,11 @@ static PyObject *kernel_interp_slopes(PyObject *Py_UNUSED(module), PyObject *arg
     PyObject *v_o;
     double dt;
     if (!PyArg_ParseTuple(args, "Od", &v_o, &dt)) return NULL;
+    if (!(dt > 0.0 && dt < INFINITY)) {
+        PyErr_Format(PyExc_ValueError, "interp_slopes: dt must be positive and finite, got %R",
+                     PyTuple_GET_ITEM(args, 1));
+        return NULL;
+    }
     npy_intp dv[2] = {-1, -1};
     const double *v = own_data(v_o, 2, dv, 0, "values");
     if (v == NULL) return NULL;
