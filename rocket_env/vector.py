@@ -184,6 +184,11 @@ def _as_params(p: object, n: int) -> RocketParams:
     raise ValueError(f"params[{n}] is a {type(p).__name__}, not a RocketParams or a mapping")
 
 
+def _is_number_type(kind: type) -> bool:
+    """A Python or NumPy number type, which ``_add_info`` batches in an array of its dtype."""
+    return kind in (int, float, bool) or issubclass(kind, np.number)
+
+
 def _batch_infos(infos: Sequence[tuple[int, Mapping[str, Any]]], num_envs: int) -> dict[str, Any]:
     """Envs' info dicts ``(env index, info)`` batched as Gymnasium's ``VectorEnv._add_info``
     batches them one env after the other, key by key at once: a key's values in an array of
@@ -202,9 +207,7 @@ def _batch_infos(infos: Sequence[tuple[int, Mapping[str, Any]]], num_envs: int) 
     groups: dict[tuple[type, tuple[int, ...]], list[str]] = {}
     for key, items in by_key.items():
         kind = type(items[0][1])
-        if (kind in (int, float, bool) or issubclass(kind, np.number)) and all(
-            type(v) is kind for _, v in items
-        ):
+        if _is_number_type(kind) and all(type(v) is kind for _, v in items):
             groups.setdefault((kind, tuple(i for i, _ in items)), []).append(key)
     batched: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for (kind, envs), keys in groups.items():
@@ -226,7 +229,7 @@ def _batch_infos(infos: Sequence[tuple[int, Mapping[str, Any]]], num_envs: int) 
             array = _batch_infos(items, num_envs)
         else:
             kind = type(first)
-            if kind in (int, float, bool) or issubclass(kind, np.number):  # of mixed types
+            if _is_number_type(kind):  # of mixed types
                 array = np.zeros(num_envs, dtype=kind)
             elif isinstance(first, np.ndarray):
                 array = np.zeros((num_envs, *first.shape), dtype=first.dtype)
